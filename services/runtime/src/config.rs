@@ -1,0 +1,249 @@
+//! One TOML file for the whole deployment, a section per service.
+//!
+//! Every key has a default that runs the simulation, so a missing file section (or no file at
+//! all) is valid. An unknown key, a wrong type or an out-of-range value is an error whose one
+//! line names the file, the section and the key; binaries exit with code 2 on it.
+
+use serde::Deserialize;
+use serde::de::DeserializeOwned;
+use std::path::{Path, PathBuf};
+
+/// A configuration problem; `Display` is the one line a binary prints.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    /// The file could not be read.
+    #[error("config {path}: cannot read: {source}")]
+    Read {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        source: std::io::Error,
+    },
+    /// The file is not valid TOML.
+    #[error("config {path}: {message}")]
+    Syntax {
+        /// The file.
+        path: PathBuf,
+        /// The parser's message, with line and column.
+        message: String,
+    },
+    /// A section has an unknown key or a value of the wrong type.
+    #[error("config {path}: [{section}] {message}")]
+    Section {
+        /// The file.
+        path: PathBuf,
+        /// The section (`tracker`).
+        section: String,
+        /// What is wrong, naming the key.
+        message: String,
+    },
+    /// A value is out of range or inconsistent.
+    #[error("config {path}: [{section}] {key}: {message}")]
+    Value {
+        /// The file.
+        path: PathBuf,
+        /// The section.
+        section: String,
+        /// The key.
+        key: String,
+        /// What is wrong with it.
+        message: String,
+    },
+    /// A section name no service knows.
+    #[error("config {path}: unknown section [{section}] (known: {known})")]
+    UnknownSection {
+        /// The file.
+        path: PathBuf,
+        /// The section found.
+        section: String,
+        /// The sections that exist.
+        known: String,
+    },
+}
+
+/// A section's own range checks, run after it was parsed.
+pub trait Validate {
+    /// Returns `(key, problem)` for the first bad value.
+    fn validate(&self) -> Result<(), (&'static str, String)>;
+}
+
+/// The parsed configuration file (or the empty one that means "all defaults").
+#[derive(Debug, Clone)]
+pub struct ConfigFile {
+    path: PathBuf,
+    table: toml::Table,
+}
+
+impl ConfigFile {
+    /// Reads and parses `path`.
+    pub fn load(path: &Path) -> Result<Self, ConfigError> {
+        let text = std::fs::read_to_string(path)
+            .map_err(|source| ConfigError::Read { path: path.to_owned(), source })?;
+        Self::parse(path, &text)
+    }
+
+    /// Parses `text` as if read from `path`.
+    pub fn parse(path: &Path, text: &str) -> Result<Self, ConfigError> {
+        let table: toml::Table = text.parse().map_err(|e: toml::de::Error| ConfigError::Syntax {
+            path: path.to_owned(),
+            message: e.to_string().lines().next().unwrap_or("invalid TOML").trim().to_string()
+                + &location(text, e.span()),
+        })?;
+        Ok(ConfigFile { path: path.to_owned(), table })
+    }
+
+    /// The configuration with every default (no file).
+    pub fn defaults() -> Self {
+        ConfigFile { path: PathBuf::from("<defaults>"), table: toml::Table::new() }
+    }
+
+    /// The file this came from.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// Resolves a path written in the file: relative paths are relative to the file's folder.
+    pub fn resolve(&self, p: &Path) -> PathBuf {
+        if p.is_absolute() {
+            return p.to_owned();
+        }
+        match self.path.parent() {
+            Some(dir) if self.table_is_from_file() => dir.join(p),
+            _ => p.to_owned(),
+        }
+    }
+
+    fn table_is_from_file(&self) -> bool {
+        self.path.as_os_str() != "<defaults>"
+    }
+
+    /// Parses and validates section `name` (defaults when absent).
+    pub fn section<T: DeserializeOwned + Default + Validate>(&self, name: &str) -> Result<T, ConfigError> {
+        let value: T = match self.table.get(name) {
+            None => T::default(),
+            Some(toml::Value::Table(t)) => toml::Value::Table(t.clone()).try_into().map_err(
+                |e: toml::de::Error| ConfigError::Section {
+                    path: self.path.clone(),
+                    section: name.to_string(),
+                    message: e.message().trim().to_string(),
+                },
+            )?,
+            Some(_) => {
+                return Err(ConfigError::Section {
+                    path: self.path.clone(),
+                    section: name.to_string(),
+                    message: "must be a table ([section])".into(),
+                });
+            }
+        };
+        value.validate().map_err(|(key, message)| ConfigError::Value {
+            path: self.path.clone(),
+            section: name.to_string(),
+            key: key.to_string(),
+            message,
+        })?;
+        Ok(value)
+    }
+
+    /// Rejects a top-level section that is not in `known`.
+    pub fn check_sections(&self, known: &[&str]) -> Result<(), ConfigError> {
+        for key in self.table.keys() {
+            if !known.contains(&key.as_str()) {
+                return Err(ConfigError::UnknownSection {
+                    path: self.path.clone(),
+                    section: key.clone(),
+                    known: known.join(", "),
+                });
+            }
+        }
+        Ok(())
+    }
+}
+
+fn location(text: &str, span: Option<std::ops::Range<usize>>) -> String {
+    match span {
+        Some(r) => {
+            let before = &text[..r.start.min(text.len())];
+            let line = before.matches('\n').count() + 1;
+            let col = before.len() - before.rfind('\n').map_or(0, |i| i + 1) + 1;
+            format!(" (line {line}, column {col})")
+        }
+        None => String::new(),
+    }
+}
+
+/// How a service waits for input.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum WaitMode {
+    /// Sleep in an iceoryx2 WaitSet until a publisher notifies (tens of µs per wake-up, no CPU).
+    #[default]
+    Waitset,
+    /// Spin on the subscribers (1–2 µs, but one core is burnt).
+    BusyPoll,
+}
+
+/// `[deployment]`: what every process of one deployment shares.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct DeploymentConfig {
+    /// Deployment instance: prefix of every channel name (`<instance>/track`).
+    pub instance: String,
+    /// An iceoryx2 config file (`deploy/iceoryx2.toml`); the stock `iox2` CLI reads the same one.
+    pub iceoryx2_config: Option<PathBuf>,
+    /// Overrides the iceoryx2 file prefix in /dev/shm (isolates tests).
+    pub iceoryx2_prefix: Option<String>,
+    /// Overrides the iceoryx2 root folder (default /tmp/iceoryx2).
+    pub iceoryx2_root: Option<PathBuf>,
+    /// Heartbeat period of every service, ms.
+    pub heartbeat_ms: u64,
+    /// Longest sleep of a wait loop, ms: the bound on how late a service sees a shutdown.
+    pub tick_ms: u64,
+    /// Default wait mode of the services.
+    pub wait: WaitMode,
+    /// Default log level (`RUST_LOG` overrides it).
+    pub log: String,
+}
+
+impl Default for DeploymentConfig {
+    fn default() -> Self {
+        DeploymentConfig {
+            instance: "evcatch".into(),
+            iceoryx2_config: None,
+            iceoryx2_prefix: None,
+            iceoryx2_root: None,
+            heartbeat_ms: 100,
+            tick_ms: 50,
+            wait: WaitMode::Waitset,
+            log: "info".into(),
+        }
+    }
+}
+
+impl Validate for DeploymentConfig {
+    fn validate(&self) -> Result<(), (&'static str, String)> {
+        let ok_name = |s: &str| {
+            !s.is_empty()
+                && s.len() <= 48
+                && s.chars().all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-')
+        };
+        if !ok_name(&self.instance) {
+            return Err(("instance", format!("`{}` must be 1–48 characters of A–Z a–z 0–9 _ -", self.instance)));
+        }
+        if let Some(p) = &self.iceoryx2_prefix
+            && (!ok_name(p) || p.len() > 32)
+        {
+            return Err(("iceoryx2_prefix", format!("`{p}` must be 1–32 characters of A–Z a–z 0–9 _ -")));
+        }
+        if !(1..=60_000).contains(&self.heartbeat_ms) {
+            return Err(("heartbeat_ms", format!("{} is outside 1..=60000", self.heartbeat_ms)));
+        }
+        if !(1..=1_000).contains(&self.tick_ms) {
+            return Err(("tick_ms", format!("{} is outside 1..=1000", self.tick_ms)));
+        }
+        if tracing_subscriber::EnvFilter::try_new(&self.log).is_err() {
+            return Err(("log", format!("`{}` is not a log filter (try info, debug, warn)", self.log)));
+        }
+        Ok(())
+    }
+}

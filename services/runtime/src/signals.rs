@@ -1,0 +1,32 @@
+//! Who owns SIGINT and SIGTERM: this module, through `ctrlc`, once per process.
+//!
+//! iceoryx2's own handler is disabled on every node and WaitSet we create (it would swallow
+//! SIGTERM while the process waits outside iceoryx2 calls); the wait loop polls the flag set
+//! here at least once per deadline tick, so a signal stops a service within one tick.
+
+use std::sync::Once;
+use std::sync::atomic::{AtomicBool, Ordering};
+
+static SHUTDOWN: AtomicBool = AtomicBool::new(false);
+static INSTALL: Once = Once::new();
+
+/// Installs the SIGINT/SIGTERM handler (idempotent). Returns an error text if another handler
+/// was installed by someone else first.
+pub fn install() -> Result<(), String> {
+    let mut result = Ok(());
+    INSTALL.call_once(|| {
+        result = ctrlc::set_handler(|| SHUTDOWN.store(true, Ordering::SeqCst))
+            .map_err(|e| format!("cannot install the SIGINT/SIGTERM handler: {e}"));
+    });
+    result
+}
+
+/// True once SIGINT or SIGTERM arrived, or `request_shutdown` was called.
+pub fn shutdown_requested() -> bool {
+    SHUTDOWN.load(Ordering::SeqCst)
+}
+
+/// Asks the process's loops to stop, as a signal would.
+pub fn request_shutdown() {
+    SHUTDOWN.store(true, Ordering::SeqCst);
+}

@@ -1,0 +1,34 @@
+//! `evcatch config FILE`: validates every section of a deployment config.
+
+use super::CliError;
+use evcatch_runtime::{ConfigFile, DeploymentConfig, ShellSection};
+use std::path::PathBuf;
+
+/// Options of `evcatch config`.
+#[derive(clap::Args)]
+pub struct ConfigArgs {
+    /// The file to check.
+    file: PathBuf,
+}
+
+/// The sections a deployment config may have.
+pub const SECTIONS: &[&str] = &["deployment", "camera", "tracker", "predictor", "planner", "franka", "supervisor"];
+
+/// Checks every section the way the services will parse it.
+pub fn check(file: &ConfigFile) -> Result<(), CliError> {
+    file.check_sections(SECTIONS)?;
+    file.section::<DeploymentConfig>("deployment")?;
+    for s in ["camera", "tracker", "predictor", "planner", "franka"] {
+        file.section::<ShellSection>(s)?;
+    }
+    file.section::<evcatch_supervisor::shell::SupervisorConfig>("supervisor")?;
+    Ok(())
+}
+
+/// Runs the check and says so.
+pub fn run(a: ConfigArgs) -> Result<(), CliError> {
+    let file = ConfigFile::load(&a.file)?;
+    check(&file)?;
+    println!("{}: ok", a.file.display());
+    Ok(())
+}

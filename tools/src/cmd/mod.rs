@@ -1,0 +1,60 @@
+//! One module per CLI verb.
+
+pub mod bench;
+pub mod clean;
+pub mod config;
+pub mod probe;
+pub mod run;
+pub mod schema;
+pub mod service;
+
+use evcatch_runtime::{ConfigError, IpcError};
+use std::process::ExitCode;
+
+/// A verb's failure: config problems exit 2, everything else 1.
+#[derive(Debug, thiserror::Error)]
+pub enum CliError {
+    /// Bad config or arguments.
+    #[error(transparent)]
+    Config(#[from] ConfigError),
+    /// IPC failure.
+    #[error(transparent)]
+    Ipc(#[from] IpcError),
+    /// Bad usage that clap cannot see.
+    #[error("{0}")]
+    Usage(String),
+    /// Anything else.
+    #[error("{0}")]
+    Other(String),
+}
+
+/// Prints one error line and maps it to the exit code.
+pub fn report(r: Result<(), CliError>) -> ExitCode {
+    match r {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("evcatch: error: {e}");
+            ExitCode::from(match e {
+                CliError::Config(_) | CliError::Usage(_) => 2,
+                _ => 1,
+            })
+        }
+    }
+}
+
+/// `--config FILE` or, when absent, `deploy/evcatch.toml` if it exists here, else defaults.
+pub fn default_config(explicit: Option<std::path::PathBuf>) -> Option<std::path::PathBuf> {
+    explicit.or_else(|| {
+        let p = std::path::PathBuf::from("deploy/evcatch.toml");
+        p.exists().then_some(p)
+    })
+}
+
+/// Opens an IPC node for a CLI tool on the deployment in `config`.
+pub fn tool_ipc(config: Option<std::path::PathBuf>, role: &str) -> Result<evcatch_runtime::Ipc, CliError> {
+    let args = evcatch_runtime::ServiceArgs { config: default_config(config), generation: 0 };
+    let (file, dep) = evcatch_runtime::service::load_config(&args)?;
+    evcatch_runtime::logging::init("warn", role);
+    evcatch_runtime::signals::install().map_err(CliError::Other)?;
+    Ok(evcatch_runtime::Ipc::new(&file, &dep, &format!("{role}-{}", std::process::id()))?)
+}

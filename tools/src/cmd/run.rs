@@ -1,0 +1,39 @@
+//! `evcatch run`: the main job — a supervised deployment of every service.
+
+use evcatch_runtime::{ServiceArgs, service_main};
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+/// Options of `evcatch run`.
+#[derive(clap::Args)]
+pub struct RunArgs {
+    /// Deployment config; default `deploy/evcatch.toml` when present, else built-in defaults.
+    #[arg(long, short = 'c', value_name = "FILE")]
+    config: Option<PathBuf>,
+    /// Stop by itself after this many seconds (default: run until Ctrl-C or SIGTERM).
+    #[arg(long, value_name = "S")]
+    duration: Option<f64>,
+}
+
+/// Runs the supervisor in this process; it starts the services as child processes.
+pub fn run(a: RunArgs) -> ExitCode {
+    if let Some(d) = a.duration {
+        if !(d.is_finite() && d > 0.0) {
+            eprintln!("evcatch: error: --duration must be a positive number of seconds, got {d}");
+            return ExitCode::from(2);
+        }
+        std::thread::spawn(move || {
+            std::thread::sleep(std::time::Duration::from_secs_f64(d));
+            evcatch_runtime::signals::request_shutdown();
+        });
+    }
+    let args = ServiceArgs { config: super::default_config(a.config), generation: 0 };
+    // Every section is checked before any process starts: a typo fails here, not in a child.
+    if let Err(e) = evcatch_runtime::service::load_config(&args)
+        .map_err(super::CliError::from)
+        .and_then(|(file, _)| super::config::check(&file))
+    {
+        return super::report(Err(e));
+    }
+    service_main::<evcatch_supervisor::shell::SupervisorShell>(&args)
+}

@@ -1,0 +1,50 @@
+//! `evcatch`: one binary for a whole deployment — run it, start any service, probe channels,
+//! print the wire schema, benchmark the IPC.
+
+mod cmd;
+mod decode;
+mod pattern;
+
+use clap::{Parser, Subcommand};
+use std::process::ExitCode;
+
+/// evcatch: catch a bouncing ball with a Franka Panda watched by an event camera.
+#[derive(Parser)]
+#[command(name = "evcatch", version, propagate_version = true)]
+struct Cli {
+    #[command(subcommand)]
+    verb: Verb,
+}
+
+#[derive(Subcommand)]
+enum Verb {
+    /// Start a deployment: the supervisor and every service as separate processes.
+    Run(cmd::run::RunArgs),
+    /// Run one service in this process (what the supervisor and systemd units start).
+    Service(cmd::service::ServiceCmd),
+    /// Inspect and exercise live channels.
+    #[command(subcommand)]
+    Probe(cmd::probe::ProbeCmd),
+    /// Print the wire schema: payload layouts, channels and QoS.
+    Schema(cmd::schema::SchemaArgs),
+    /// Check a deployment config file: every section, every key.
+    Config(cmd::config::ConfigArgs),
+    /// Remove the shared-memory leftovers of crashed processes of a deployment.
+    Clean(cmd::clean::CleanArgs),
+    /// Benchmarks, side by side with a baseline, printed as ratios.
+    #[command(subcommand)]
+    Bench(cmd::bench::BenchCmd),
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    match cli.verb {
+        Verb::Run(a) => cmd::run::run(a),
+        Verb::Service(a) => cmd::service::run(a),
+        Verb::Probe(a) => cmd::report(cmd::probe::run(a)),
+        Verb::Schema(a) => cmd::report(cmd::schema::run(a)),
+        Verb::Config(a) => cmd::report(cmd::config::run(a)),
+        Verb::Clean(a) => cmd::report(cmd::clean::run(a)),
+        Verb::Bench(a) => cmd::report(cmd::bench::run(a)),
+    }
+}
