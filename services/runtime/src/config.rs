@@ -86,8 +86,7 @@ impl ConfigFile {
     pub fn parse(path: &Path, text: &str) -> Result<Self, ConfigError> {
         let table: toml::Table = text.parse().map_err(|e: toml::de::Error| ConfigError::Syntax {
             path: path.to_owned(),
-            message: e.to_string().lines().next().unwrap_or("invalid TOML").trim().to_string()
-                + &location(text, e.span()),
+            message: format!("{}: {}", location(text, e.span()), e.message().trim().replace('\n', "; ")),
         })?;
         Ok(ConfigFile { path: path.to_owned(), table })
     }
@@ -121,13 +120,23 @@ impl ConfigFile {
     pub fn section<T: DeserializeOwned + Default + Validate>(&self, name: &str) -> Result<T, ConfigError> {
         let value: T = match self.table.get(name) {
             None => T::default(),
-            Some(toml::Value::Table(t)) => toml::Value::Table(t.clone()).try_into().map_err(
-                |e: toml::de::Error| ConfigError::Section {
-                    path: self.path.clone(),
-                    section: name.to_string(),
-                    message: e.message().trim().to_string(),
-                },
-            )?,
+            // serde_path_to_error names the offending key even for type errors, which the
+            // plain `toml::Value` deserializer does not.
+            Some(toml::Value::Table(t)) => serde_path_to_error::deserialize(toml::Value::Table(t.clone()))
+                .map_err(|e| {
+                    let path = e.path().to_string();
+                    let inner = e.into_inner();
+                    let message = inner.message().trim().to_string();
+                    ConfigError::Section {
+                        path: self.path.clone(),
+                        section: name.to_string(),
+                        message: if path == "." || message.contains(&format!("`{path}`")) {
+                            message
+                        } else {
+                            format!("{path}: {message}")
+                        },
+                    }
+                })?,
             Some(_) => {
                 return Err(ConfigError::Section {
                     path: self.path.clone(),
@@ -166,9 +175,9 @@ fn location(text: &str, span: Option<std::ops::Range<usize>>) -> String {
             let before = &text[..r.start.min(text.len())];
             let line = before.matches('\n').count() + 1;
             let col = before.len() - before.rfind('\n').map_or(0, |i| i + 1) + 1;
-            format!(" (line {line}, column {col})")
+            format!("line {line}, column {col}")
         }
-        None => String::new(),
+        None => "invalid TOML".to_string(),
     }
 }
 
