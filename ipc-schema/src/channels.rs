@@ -6,7 +6,7 @@
 //! instance keeps two deployments, or two parallel tests, apart.
 
 use crate::payloads::{
-    Event, EventBatchHeader, Frame, Health, Outcome, Prediction, RobotCommand, RobotState,
+    Event, EventBatchHeader, Frame, Health, Outcome, Ping, Prediction, RobotCommand, RobotState,
     TrackSample, Truth,
 };
 use core::fmt::Debug;
@@ -117,6 +117,15 @@ channel!(
     HealthCh, "health", Health, (), Qos { max_publishers: 16, ..Qos::fixed(64, 16) }
 );
 
+channel!(
+    /// Latency benchmark, outbound leg: a one-sample queue like iceoryx2's own benchmark.
+    BenchPing, "bench/ping", Ping, (), Qos { subscriber_max_buffer_size: 1, ..Qos::fixed(1, 1) }
+);
+channel!(
+    /// Latency benchmark, return leg.
+    BenchPong, "bench/pong", Ping, (), Qos { subscriber_max_buffer_size: 1, ..Qos::fixed(1, 1) }
+);
+
 /// The names of every channel, for probes and cleanup.
 pub const ALL_CHANNELS: &[&str] = &[
     Events::NAME,
@@ -133,4 +142,32 @@ pub const ALL_CHANNELS: &[&str] = &[
 /// The full iceoryx2 service name of a channel in a deployment instance.
 pub fn service_name(instance: &str, channel: &str) -> String {
     format!("{instance}/{channel}")
+}
+
+fn qos_row<C: Channel>() -> String {
+    let q = C::QOS;
+    format!(
+        "| `{}` | {} | {} | {} | {} | {} | {} |\n",
+        C::NAME, q.history_size, q.subscriber_max_buffer_size, q.max_publishers, q.max_subscribers,
+        q.enable_safe_overflow, q.initial_max_slice_len
+    )
+}
+
+/// The channel QoS table in Markdown (part of `ipc-schema/README.md`).
+pub fn qos_markdown() -> String {
+    let mut s = String::from(
+        "| channel | history | buffer | max publishers | max subscribers | safe overflow | initial slice len |\n|---|---:|---:|---:|---:|---|---:|\n",
+    );
+    s += &qos_row::<Events>();
+    s += &qos_row::<Frames>();
+    s += &qos_row::<TruthCh>();
+    s += &qos_row::<Track>();
+    s += &qos_row::<Predictions>();
+    s += &qos_row::<Commands>();
+    s += &qos_row::<RobotStates>();
+    s += &qos_row::<Outcomes>();
+    s += &qos_row::<HealthCh>();
+    s += &qos_row::<BenchPing>();
+    s += &qos_row::<BenchPong>();
+    s
 }

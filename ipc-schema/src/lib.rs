@@ -28,6 +28,6 @@ pub fn layout_markdown() -> String {
     macro_rules! t {
         ($($ty:ty),*) => { $( out.push_str(&markdown_table::<$ty>(name(unsafe { <$ty as ZeroCopySend>::type_name() }))); out.push('\n'); )* };
     }
-    t!(Stamp, Event, EventBatchHeader, Frame, Truth, TrackSample, Prediction, RobotCommand, RobotState, Outcome, Health);
+    t!(Stamp, Event, EventBatchHeader, Frame, Truth, TrackSample, Prediction, RobotCommand, RobotState, Outcome, Health, Ping);
     out
 }

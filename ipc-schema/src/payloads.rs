@@ -308,6 +308,21 @@ payload! {
     }
 }
 
+/// Bytes of opaque filler in a `Ping`, so the sample is 64 bytes like a small control message.
+pub const PING_FILL: usize = 32;
+
+payload! {
+    /// A 64-byte diagnostic sample: `evcatch bench ipc` measures one-hop latency with it.
+    pub struct Ping as "evcatch_ping_t", "evcatch::Ping@1" {
+        pub stamp: Stamp,
+        /// Round-trip counter; `u64::MAX` asks the echo side to stop.
+        pub sequence: u64,
+        /// Filler, echoed back unchanged (two arrays: `Default` stops at 32 elements).
+        pub fill: [u8; PING_FILL],
+        pub fill2: [u8; 8],
+    }
+}
+
 /// A payload that carries a `Stamp` (every channel payload or header does).
 pub trait Stamped {
     /// The sample's times.
@@ -322,4 +337,4 @@ macro_rules! stamped {
         fn stamp_mut(&mut self) -> &mut Stamp { &mut self.stamp }
     })* };
 }
-stamped!(EventBatchHeader, Frame, Truth, TrackSample, Prediction, RobotCommand, RobotState, Outcome, Health);
+stamped!(Ping, EventBatchHeader, Frame, Truth, TrackSample, Prediction, RobotCommand, RobotState, Outcome, Health);

@@ -199,6 +199,11 @@ fn health() {
 }
 
 #[test]
+fn ping() {
+    check::<Ping>(64, 8, &[("stamp", 0), ("sequence", 16), ("fill", 24), ("fill2", 56)]);
+}
+
+#[test]
 fn type_names_are_namespaced_and_versioned() {
     // SAFETY: reading a type name has no precondition.
     let names = unsafe {
@@ -213,6 +218,7 @@ fn type_names_are_namespaced_and_versioned() {
             <RobotState as ZeroCopySend>::type_name(),
             <Outcome as ZeroCopySend>::type_name(),
             <Health as ZeroCopySend>::type_name(),
+            <Ping as ZeroCopySend>::type_name(),
         ]
     };
     let suffix = format!("@{SCHEMA_VERSION}");
@@ -229,10 +235,14 @@ fn type_names_are_namespaced_and_versioned() {
 fn readme_documents_the_current_layout() {
     let readme = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/README.md"))
         .expect("ipc-schema/README.md exists");
+    assert!(
+        readme.contains(&ipc_schema::channels::qos_markdown()),
+        "ipc-schema/README.md has a stale channel table: regenerate it with `evcatch schema --write ipc-schema/README.md`"
+    );
     let generated = layout_markdown();
     assert!(
         readme.contains(&generated),
-        "ipc-schema/README.md is stale: regenerate the layout section with `evcatch schema --markdown`"
+        "ipc-schema/README.md is stale: regenerate it with `evcatch schema --write ipc-schema/README.md`"
     );
 }
 

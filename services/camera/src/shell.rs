@@ -18,7 +18,8 @@ impl ServiceShell for CameraShell {
         let _events = ctx.ipc.events_outbox()?;
         let _frames = ctx.ipc.outbox::<Frames>()?;
         let _truth = ctx.ipc.outbox::<TruthCh>()?;
-        ctx.serve(config.wait, &[], |_| Ok(Flow::Continue))?;
+        let mode = ctx.wait_mode(config.wait);
+        ctx.serve(mode, &[], |_| Ok(Flow::Continue))?;
         Ok(())
     }
 }

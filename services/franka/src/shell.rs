@@ -13,13 +13,14 @@ impl ServiceShell for FrankaShell {
     type Config = ShellSection;
 
     fn run(ctx: &mut ServiceContext, config: ShellSection) -> Result<(), ServiceError> {
-        let commands = ctx.ipc.inbox::<Commands>()?;
-        let truth = ctx.ipc.inbox::<TruthCh>()?;
+        let mode = ctx.wait_mode(config.wait);
+        let commands = ctx.ipc.inbox_for::<Commands>(mode)?;
+        let truth = ctx.ipc.inbox_for::<TruthCh>(mode)?;
         // The 1 kHz robot state and the referee's outcomes are published here once the
         // simulated Panda lands.
         let _states = ctx.ipc.outbox::<RobotStates>()?;
         let _outcomes = ctx.ipc.outbox::<Outcomes>()?;
-        ctx.serve(config.wait, &[commands.listener(), truth.listener()], |counters| {
+        ctx.serve(mode, &[commands.listener(), truth.listener()], |counters| {
             counters.received += commands.drain(|_| {})?;
             counters.received += truth.drain(|_| {})?;
             Ok(Flow::Continue)

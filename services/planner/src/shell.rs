@@ -13,11 +13,12 @@ impl ServiceShell for PlannerShell {
     type Config = ShellSection;
 
     fn run(ctx: &mut ServiceContext, config: ShellSection) -> Result<(), ServiceError> {
-        let predictions = ctx.ipc.inbox::<Predictions>()?;
-        let states = ctx.ipc.inbox::<RobotStates>()?;
+        let mode = ctx.wait_mode(config.wait);
+        let predictions = ctx.ipc.inbox_for::<Predictions>(mode)?;
+        let states = ctx.ipc.inbox_for::<RobotStates>(mode)?;
         // Commands are published here once the convergence test and strategies land.
         let _commands = ctx.ipc.outbox::<Commands>()?;
-        ctx.serve(config.wait, &[predictions.listener(), states.listener()], |counters| {
+        ctx.serve(mode, &[predictions.listener(), states.listener()], |counters| {
             counters.received += predictions.drain(|_| {})?;
             counters.received += states.drain(|_| {})?;
             Ok(Flow::Continue)

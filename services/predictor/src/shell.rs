@@ -14,11 +14,12 @@ impl ServiceShell for PredictorShell {
     type Config = ShellSection;
 
     fn run(ctx: &mut ServiceContext, config: ShellSection) -> Result<(), ServiceError> {
-        let track = ctx.ipc.inbox::<Track>()?;
+        let mode = ctx.wait_mode(config.wait);
+        let track = ctx.ipc.inbox_for::<Track>(mode)?;
         // One prediction per valid sample is published here once the LSTM core lands.
         let _predictions = ctx.ipc.outbox::<Predictions>()?;
         let mut check = SampleCheck::new();
-        ctx.serve(config.wait, &[track.listener()], |counters| {
+        ctx.serve(mode, &[track.listener()], |counters| {
             while let Some(s) = track.receive()? {
                 counters.received += 1;
                 if let Err(problem) = check.check(&s) {

@@ -6,7 +6,7 @@
 //! its listener can, and the publisher notifies after every send.
 
 use crate::clock::monotonic_ns;
-use crate::config::{ConfigFile, DeploymentConfig};
+use crate::config::{ConfigFile, DeploymentConfig, WaitMode};
 use iceoryx2::node::{NodeState, NodeView};
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
@@ -64,7 +64,8 @@ pub enum IpcError {
 
 /// The process's iceoryx2 node, bound to one deployment instance.
 pub struct Ipc {
-    node: Node<Svc>,
+    // Declared first so it is dropped before the domain is released (see `Drop`).
+    node: std::mem::ManuallyDrop<Node<Svc>>,
     instance: String,
     config: iceoryx2::config::Config,
 }
@@ -72,6 +73,16 @@ pub struct Ipc {
 impl std::fmt::Debug for Ipc {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("Ipc").field("instance", &self.instance).finish_non_exhaustive()
+    }
+}
+
+impl Drop for Ipc {
+    /// Drops the node, then, if it was the last live node of the domain, removes iceoryx2's
+    /// per-domain counter segment, so a process that exits last leaves /dev/shm as it found it.
+    fn drop(&mut self) {
+        // SAFETY: `node` is never used after this.
+        unsafe { std::mem::ManuallyDrop::drop(&mut self.node) };
+        let _ = Self::cleanup_domain(&self.config, None);
     }
 }
 
@@ -117,7 +128,7 @@ impl Ipc {
             .signal_handling_mode(SignalHandlingMode::Disabled)
             .create::<Svc>()
             .map_err(|e| IpcError::Setup(format!("cannot create node `{node_name}`: {e:?}")))?;
-        Ok(Ipc { node, instance: dep.instance.clone(), config })
+        Ok(Ipc { node: std::mem::ManuallyDrop::new(node), instance: dep.instance.clone(), config })
     }
 
     /// The underlying node.
@@ -236,34 +247,53 @@ impl Ipc {
     where
         C::Payload: ZeroCopySend + Sized,
     {
+        self.inbox_for::<C>(WaitMode::Waitset)
+    }
+
+    /// A subscriber on channel `C` for a reader that waits in `mode`: a busy-polling reader gets
+    /// no listener, so publishers send it no wake-up (a syscall per sample otherwise).
+    pub fn inbox_for<C: Channel>(&self, mode: WaitMode) -> Result<Inbox<C>, IpcError>
+    where
+        C::Payload: ZeroCopySend + Sized,
+    {
         let (full, service) = self.pubsub::<C>(|b| b.open_or_create())?;
         let subscriber = service
             .subscriber_builder()
             .create()
             .map_err(|e| IpcError::Channel { channel: full.clone(), what: format!("subscriber: {e:?}") })?;
-        self.finish_inbox::<C>(full, subscriber)
+        self.finish_inbox::<C>(full, subscriber, mode)
     }
 
     /// A subscriber on the event-batch channel.
     pub fn events_inbox(&self) -> Result<Inbox<Events>, IpcError> {
+        self.events_inbox_for(WaitMode::Waitset)
+    }
+
+    /// A subscriber on the event-batch channel for a reader that waits in `mode`.
+    pub fn events_inbox_for(&self, mode: WaitMode) -> Result<Inbox<Events>, IpcError> {
         let (full, service) = self.pubsub::<Events>(|b| b.open_or_create())?;
         let subscriber = service
             .subscriber_builder()
             .create()
             .map_err(|e| IpcError::Channel { channel: full.clone(), what: format!("subscriber: {e:?}") })?;
-        self.finish_inbox::<Events>(full, subscriber)
+        self.finish_inbox::<Events>(full, subscriber, mode)
     }
 
     fn finish_inbox<C: Channel>(
         &self,
         full: String,
         subscriber: Subscriber<Svc, C::Payload, C::Header>,
+        mode: WaitMode,
     ) -> Result<Inbox<C>, IpcError> {
-        let listener = self
-            .event::<C>()?
-            .listener_builder()
-            .create()
-            .map_err(|e| IpcError::Channel { channel: full.clone(), what: format!("listener: {e:?}") })?;
+        let listener = match mode {
+            WaitMode::BusyPoll => None,
+            WaitMode::Waitset => Some(
+                self.event::<C>()?
+                    .listener_builder()
+                    .create()
+                    .map_err(|e| IpcError::Channel { channel: full.clone(), what: format!("listener: {e:?}") })?,
+            ),
+        };
         Ok(Inbox { subscriber, listener, channel: full, received: Default::default() })
     }
 
@@ -419,7 +449,7 @@ impl Outbox<Events> {
 /// A subscriber on one channel plus the listener a WaitSet sleeps on.
 pub struct Inbox<C: Channel> {
     subscriber: Subscriber<Svc, C::Payload, C::Header>,
-    listener: Listener<Svc>,
+    listener: Option<Listener<Svc>>,
     channel: String,
     received: std::cell::Cell<u64>,
 }
@@ -431,9 +461,9 @@ impl<C: Channel> std::fmt::Debug for Inbox<C> {
 }
 
 impl<C: Channel> Inbox<C> {
-    /// The listener to attach to a WaitSet.
-    pub fn listener(&self) -> &Listener<Svc> {
-        &self.listener
+    /// The listener to attach to a WaitSet (`None` for a busy-polling reader).
+    pub fn listener(&self) -> Option<&Listener<Svc>> {
+        self.listener.as_ref()
     }
 
     /// Samples received through this port.
@@ -448,7 +478,9 @@ impl<C: Channel> Inbox<C> {
 
     /// Consumes pending wake-up notifications (the samples stay queued).
     pub fn clear_notifications(&self) {
-        let _ = self.listener.try_wait(|_| {});
+        if let Some(l) = &self.listener {
+            let _ = l.try_wait(|_| {});
+        }
     }
 
     fn err(&self, what: impl std::fmt::Debug) -> IpcError {

@@ -22,3 +22,6 @@ pub use ipc::{Inbox, Ipc, IpcError, Outbox};
 pub use service::{ServiceArgs, ServiceContext, ServiceError, ServiceShell, service_main};
 pub use wait_loop::{Flow, LoopExit};
 pub use section::ShellSection;
+
+#[cfg(test)]
+mod config_tests;

@@ -86,21 +86,20 @@ impl ServiceContext {
         Duration::from_millis(self.deployment.tick_ms)
     }
 
-    /// The deployment's wait mode.
-    pub fn wait_mode(&self) -> WaitMode {
-        self.deployment.wait
+    /// The wait mode of this service: its section's override, else the deployment's.
+    pub fn wait_mode(&self, section_override: Option<WaitMode>) -> WaitMode {
+        section_override.unwrap_or(self.deployment.wait)
     }
 
     /// Runs the standard loop until shutdown: wakes on any of `listeners` (or every tick),
-    /// calls `drain` to empty the inboxes, and beats the heartbeat when due. `wait` overrides
-    /// the deployment's wait mode for this service.
+    /// calls `drain` to empty the inboxes, and beats the heartbeat when due. `mode` must be the
+    /// one the inboxes were opened for (`wait_mode`).
     pub fn serve(
         &mut self,
-        wait: Option<WaitMode>,
-        listeners: &[&iceoryx2::port::listener::Listener<crate::ipc::Svc>],
+        mode: WaitMode,
+        listeners: &[Option<&iceoryx2::port::listener::Listener<crate::ipc::Svc>>],
         mut drain: impl FnMut(&mut Counters) -> Result<crate::Flow, ServiceError>,
     ) -> Result<crate::LoopExit, ServiceError> {
-        let mode = wait.unwrap_or(self.deployment.wait);
         let tick = self.tick().min(Duration::from_millis(self.deployment.heartbeat_ms));
         self.heartbeat.beat(HealthState::Ready, &self.counters)?;
         tracing::info!(?mode, inputs = listeners.len(), "{} ready", self.kind);

@@ -32,7 +32,7 @@ pub enum LoopExit {
 /// `BusyPoll` mode it never sleeps and calls `body` continuously. `body` must drain its inboxes
 /// (a wake-up can stand for several samples) and beat the heartbeat when due.
 pub fn run<E: From<String>>(
-    listeners: &[&Listener<Svc>],
+    listeners: &[Option<&Listener<Svc>>],
     mode: WaitMode,
     tick: Duration,
     mut body: impl FnMut() -> Result<Flow, E>,
@@ -40,13 +40,12 @@ pub fn run<E: From<String>>(
     if body()? == Flow::Stop {
         return Ok(LoopExit::Finished);
     }
+    let listeners: Vec<&Listener<Svc>> = listeners.iter().flatten().copied().collect();
     match mode {
         WaitMode::BusyPoll => loop {
+            // Busy-polling readers have no listeners (see `Ipc::inbox_for`): no syscall here.
             if shutdown_requested() {
                 return Ok(LoopExit::Shutdown);
-            }
-            for l in listeners {
-                let _ = l.try_wait(|_| {});
             }
             if body()? == Flow::Stop {
                 return Ok(LoopExit::Finished);
@@ -69,7 +68,7 @@ pub fn run<E: From<String>>(
                 .create::<Svc>()
                 .map_err(|e| E::from(format!("cannot create WaitSet: {e:?}")))?;
             let mut guards = Vec::with_capacity(listeners.len());
-            for l in listeners {
+            for l in &listeners {
                 guards.push(
                     waitset
                         .attach_notification(*l)
@@ -83,7 +82,7 @@ pub fn run<E: From<String>>(
                 waitset
                     .wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, tick)
                     .map_err(|e| E::from(format!("WaitSet wait failed: {e:?}")))?;
-                for l in listeners {
+                for l in &listeners {
                     let _ = l.try_wait(|_| {});
                 }
                 if body()? == Flow::Stop {

@@ -129,7 +129,8 @@ impl ServiceShell for SupervisorShell {
     type Config = SupervisorConfig;
 
     fn run(ctx: &mut ServiceContext, config: SupervisorConfig) -> Result<(), ServiceError> {
-        let health = ctx.ipc.inbox::<HealthCh>()?;
+        let mode = ctx.wait_mode(config.wait);
+        let health = ctx.ipc.inbox_for::<HealthCh>(mode)?;
         let config_path = ctx.file.path().exists().then(|| ctx.file.path().to_path_buf());
         let mut roster = Roster::new();
         let mut children = Children { procs: vec![], stop_timeout: Duration::from_millis(config.stop_timeout_ms) };
@@ -146,7 +147,7 @@ impl ServiceShell for SupervisorShell {
         let started = Instant::now();
         let mut announced = false;
         let ctx_instance = ctx.ipc.instance().to_string();
-        let result = ctx.serve(config.wait, &[health.listener()], |counters| {
+        let result = ctx.serve(mode, &[health.listener()], |counters| {
             let now = monotonic_ns();
             counters.received += health.drain(|h| {
                 if roster.heartbeat(&h, now)

@@ -14,11 +14,12 @@ impl ServiceShell for TrackerShell {
     type Config = ShellSection;
 
     fn run(ctx: &mut ServiceContext, config: ShellSection) -> Result<(), ServiceError> {
-        let events = ctx.ipc.events_inbox()?;
+        let mode = ctx.wait_mode(config.wait);
+        let events = ctx.ipc.events_inbox_for(mode)?;
         // Track samples are published here once the centre-of-mass core lands (Tracker issue).
         let _track = ctx.ipc.outbox::<Track>()?;
         let mut check = BatchCheck::new();
-        ctx.serve(config.wait, &[events.listener()], |counters| {
+        ctx.serve(mode, &[events.listener()], |counters| {
             while let Some(v) = events.receive_batch(|h, e| check.check(h, e, |_| {}))? {
                 counters.received += v.valid + v.out_of_range + v.backwards;
                 counters.dropped += v.out_of_range + v.backwards;

@@ -124,7 +124,7 @@ struct EchoOpts {
 
 /// Runs the wait loop until `count` samples were printed, a timeout, or Ctrl-C.
 fn echo_loop(
-    listener: &iceoryx2::port::listener::Listener<evcatch_runtime::ipc::Svc>,
+    listener: Option<&iceoryx2::port::listener::Listener<evcatch_runtime::ipc::Svc>>,
     opts: EchoOpts,
     mut drain: impl FnMut() -> Result<u64, CliError>,
 ) -> Result<(), CliError> {

@@ -1,0 +1,25 @@
+//! `evcatch bench`: benchmarks printed side by side with a baseline, as ratios.
+
+mod ipc;
+mod stats;
+
+use super::CliError;
+
+/// Benchmark verbs.
+#[derive(clap::Subcommand)]
+pub enum BenchCmd {
+    /// One-hop IPC latency of a 64-byte sample between two processes, busy-poll and WaitSet,
+    /// beside iceoryx2's own benchmark method (two threads, raw iceoryx2) on this machine.
+    Ipc(ipc::IpcArgs),
+    /// The echo side of `bench ipc` (started by it as a child process).
+    #[command(hide = true)]
+    IpcEcho(ipc::EchoArgs),
+}
+
+/// Runs a benchmark.
+pub fn run(cmd: BenchCmd) -> Result<(), CliError> {
+    match cmd {
+        BenchCmd::Ipc(a) => ipc::run(a),
+        BenchCmd::IpcEcho(a) => ipc::echo(a),
+    }
+}
