@@ -1,4 +1,5 @@
-//! evcatch camera service: the simulated event and frame camera and the recording readers
-//! (cores arrive with the "Camera service" issue), and its process shell.
+//! evcatch camera service: the simulated event and frame camera and the recording readers and
+//! writers, and its process shell.
 
+pub mod formats;
 pub mod shell;

@@ -1,0 +1,180 @@
+//! Event recording formats: streaming readers (constant memory, format detected from content)
+//! and writers.
+//!
+//! Every reader turns bytes into `ipc_schema::Event`s in the recording's own time base (µs).
+//! A reader never panics and never loops forever on bad input: corrupt, truncated or foreign
+//! bytes give one `FormatError` that names the byte offset. Events outside the sensor are the
+//! caller's business (`SensorFilter` counts and drops them), so a reader reports what the
+//! file says.
+
+pub mod aedat4;
+pub mod ecd;
+pub mod error;
+pub mod evt2;
+pub mod evt3;
+pub mod sensor_filter;
+pub mod yarp;
+
+pub use error::{FormatError, FormatErrorKind};
+pub use sensor_filter::SensorFilter;
+
+use ipc_schema::Event;
+use std::io::Read;
+use std::path::Path;
+
+/// The recording formats evcatch reads.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Format {
+    /// iniVation AEDAT 4.0 (event packets; LZ4 or zstd compression).
+    Aedat4,
+    /// Prophesee EVT 2.0 RAW.
+    Evt2,
+    /// Prophesee EVT 3.0 RAW.
+    Evt3,
+    /// Event Camera Dataset text: `t x y p` per line, t in seconds.
+    Ecd,
+    /// YARP `AE` datalog (`data.log`) of the iCub event-driven lab.
+    YarpAe,
+}
+
+impl Format {
+    /// Lower-case name (`aedat4`, `evt2`, `evt3`, `ecd`, `yarp`).
+    pub fn name(self) -> &'static str {
+        match self {
+            Format::Aedat4 => "aedat4",
+            Format::Evt2 => "evt2",
+            Format::Evt3 => "evt3",
+            Format::Ecd => "ecd",
+            Format::YarpAe => "yarp",
+        }
+    }
+}
+
+/// A sensor size in pixels.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct SensorSize {
+    /// Columns.
+    pub width: u16,
+    /// Rows.
+    pub height: u16,
+}
+
+/// A streaming event reader.
+pub trait EventReader {
+    /// The format being read.
+    fn format(&self) -> Format;
+    /// The sensor size the file declares, if it declares one.
+    fn sensor(&self) -> Option<SensorSize>;
+    /// Appends up to `max` events to `out` (`max` ≥ 1); returns how many were appended.
+    /// `Ok(0)` means the end of the stream. Memory stays bounded by `max` plus one block of
+    /// the file format, whatever the file length.
+    fn read_events(&mut self, out: &mut Vec<Event>, max: usize) -> Result<usize, FormatError>;
+    /// Bytes consumed from the input so far (for progress and error offsets).
+    fn bytes_read(&self) -> u64;
+}
+
+/// A streaming event writer.
+pub trait EventWriter {
+    /// Appends events (in time order).
+    fn write_events(&mut self, events: &[Event]) -> Result<(), FormatError>;
+    /// Flushes everything; the file is complete only after this returns Ok.
+    fn finish(self: Box<Self>) -> Result<(), FormatError>;
+}
+
+/// Guesses the format from the first bytes of a file (at least 64 bytes when available).
+pub fn detect(head: &[u8]) -> Option<Format> {
+    if head.starts_with(b"#!AER-DAT4.0") {
+        return Some(Format::Aedat4);
+    }
+    if head.starts_with(b"% ") || head.starts_with(b"%\n") {
+        let text = String::from_utf8_lossy(&head[..head.len().min(4096)]).to_ascii_lowercase();
+        if text.contains("evt 3.0") || text.contains("format evt3") || text.contains("evt3") {
+            return Some(Format::Evt3);
+        }
+        if text.contains("evt 2.0") || text.contains("format evt2") || text.contains("evt2") {
+            return Some(Format::Evt2);
+        }
+        return None;
+    }
+    // YARP datalog lines start with "<seq> <time> AE (" — a number, a float, then the bottle.
+    let first_line = head.split(|&b| b == b'\n').next().unwrap_or(&[]);
+    let line = String::from_utf8_lossy(first_line);
+    let mut words = line.split_whitespace();
+    if let (Some(a), Some(b), Some(c)) = (words.next(), words.next(), words.next()) {
+        if a.parse::<u64>().is_ok() && b.parse::<f64>().is_ok() && (c == "AE" || c.starts_with("AE")) {
+            return Some(Format::YarpAe);
+        }
+        if let Some(d) = words.next()
+            && a.parse::<f64>().is_ok()
+            && b.parse::<u32>().is_ok()
+            && c.parse::<u32>().is_ok()
+            && d.parse::<u8>().is_ok()
+        {
+            return Some(Format::Ecd);
+        }
+    }
+    None
+}
+
+/// Format chosen by a file name's extension (for writers).
+pub fn format_from_extension(path: &Path) -> Option<Format> {
+    match path.extension()?.to_str()?.to_ascii_lowercase().as_str() {
+        "aedat4" => Some(Format::Aedat4),
+        "raw" | "evt2" => Some(Format::Evt2),
+        "evt3" => Some(Format::Evt3),
+        "txt" | "ecd" => Some(Format::Ecd),
+        "log" => Some(Format::YarpAe),
+        _ => None,
+    }
+}
+
+/// Opens a recording, detecting its format from its first bytes.
+pub fn open_reader(path: &Path) -> Result<Box<dyn EventReader>, FormatError> {
+    let mut f = std::fs::File::open(path).map_err(|e| FormatError::io(0, &e))?;
+    let mut head = vec![0u8; 4096];
+    let mut n = 0;
+    while n < head.len() {
+        match f.read(&mut head[n..]) {
+            Ok(0) => break,
+            Ok(k) => n += k,
+            Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
+            Err(e) => return Err(FormatError::io(n as u64, &e)),
+        }
+    }
+    head.truncate(n);
+    let format = detect(&head).ok_or_else(|| {
+        FormatError::new(FormatErrorKind::UnknownFormat, 0, "not AEDAT4, EVT 2.0/3.0, ECD text or a YARP AE log")
+    })?;
+    let file = std::fs::File::open(path).map_err(|e| FormatError::io(0, &e))?;
+    let input = std::io::BufReader::with_capacity(1 << 16, file);
+    reader_for(format, Box::new(input))
+}
+
+/// A reader of `format` over any byte stream.
+pub fn reader_for(format: Format, input: Box<dyn Read>) -> Result<Box<dyn EventReader>, FormatError> {
+    match format {
+        Format::Aedat4 => aedat4::reader(input),
+        Format::Evt2 => evt2::reader(input),
+        Format::Evt3 => evt3::reader(input),
+        Format::Ecd => ecd::reader(input),
+        Format::YarpAe => yarp::reader(input),
+    }
+}
+
+/// A writer of `format` for a sensor of `sensor` pixels.
+pub fn writer_for(
+    format: Format,
+    output: Box<dyn std::io::Write>,
+    sensor: SensorSize,
+) -> Result<Box<dyn EventWriter>, FormatError> {
+    match format {
+        Format::Ecd => ecd::writer(output, sensor),
+        Format::Evt2 => evt2::writer(output, sensor),
+        Format::Evt3 => evt3::writer(output, sensor),
+        other => Err(FormatError::new(
+            FormatErrorKind::Unsupported,
+            0,
+            &format!("writing {} is not supported (write ecd, evt2 or evt3)", other.name()),
+        )),
+    }
+}
