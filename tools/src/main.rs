@@ -31,6 +31,12 @@ enum Verb {
     Config(cmd::config::ConfigArgs),
     /// Remove the shared-memory leftovers of crashed processes of a deployment.
     Clean(cmd::clean::CleanArgs),
+    /// Summarise a recording: format, sensor, events, time range, rates.
+    Info(cmd::recording::InfoArgs),
+    /// Convert a recording between formats (by the output's extension).
+    Convert(cmd::recording::ConvertArgs),
+    /// Simulate throws into a recording and its truth CSV.
+    Simulate(cmd::recording::SimulateArgs),
     /// Benchmarks, side by side with a baseline, printed as ratios.
     #[command(subcommand)]
     Bench(cmd::bench::BenchCmd),
@@ -46,5 +52,8 @@ fn main() -> ExitCode {
         Verb::Config(a) => cmd::report(cmd::config::run(a)),
         Verb::Clean(a) => cmd::report(cmd::clean::run(a)),
         Verb::Bench(a) => cmd::report(cmd::bench::run(a)),
+        Verb::Info(a) => cmd::report(cmd::recording::info(a)),
+        Verb::Convert(a) => cmd::report(cmd::recording::convert(a)),
+        Verb::Simulate(a) => cmd::report(cmd::recording::simulate(a)),
     }
 }

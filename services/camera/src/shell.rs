@@ -1,8 +1,15 @@
-//! The camera's process shell: a source, with no inputs.
+//! The camera's process shell: a source paced in data time, published as event batches (and
+//! truth and frames in simulation).
 
-use evcatch_runtime::{Flow, ServiceContext, ServiceError, ServiceShell, ShellSection};
-use ipc_schema::ServiceKind;
+use crate::config::CameraConfig;
+use crate::source::{Chunk, open_source};
+use evcatch_runtime::{ServiceContext, ServiceError, ServiceShell};
 use ipc_schema::channels::{Frames, TruthCh};
+use ipc_schema::{EventBatchHeader, FRAME_MAX_BYTES, FRAME_MAX_HEIGHT, FRAME_MAX_WIDTH, ServiceKind, Stamp};
+use std::time::{Duration, Instant};
+
+/// Most events in one shared-memory sample; a denser batch is split.
+pub const MAX_EVENTS_PER_SAMPLE: usize = 1 << 16;
 
 /// `evcatch-camera` / `evcatch service camera`.
 #[derive(Debug)]
@@ -10,16 +17,89 @@ pub struct CameraShell;
 
 impl ServiceShell for CameraShell {
     const KIND: ServiceKind = ServiceKind::Camera;
-    type Config = ShellSection;
+    type Config = CameraConfig;
 
-    fn run(ctx: &mut ServiceContext, config: ShellSection) -> Result<(), ServiceError> {
-        // The channels exist (with the schema's QoS) from the moment the camera is up; batches,
-        // frames and truth are published here once the simulator and readers land.
-        let _events = ctx.ipc.events_outbox()?;
-        let _frames = ctx.ipc.outbox::<Frames>()?;
-        let _truth = ctx.ipc.outbox::<TruthCh>()?;
-        let mode = ctx.wait_mode(config.wait);
-        ctx.serve(mode, &[], |_| Ok(Flow::Continue))?;
-        Ok(())
+    fn run(ctx: &mut ServiceContext, config: CameraConfig) -> Result<(), ServiceError> {
+        let mut source = open_source(&config).map_err(|e| ServiceError::Runtime(e.to_string()))?;
+        let sensor = source.sensor();
+        if config.frames.enabled && (sensor.width as usize > FRAME_MAX_WIDTH || sensor.height as usize > FRAME_MAX_HEIGHT) {
+            return Err(ServiceError::Runtime(format!(
+                "frames of {}×{} exceed the frame channel's {FRAME_MAX_WIDTH}×{FRAME_MAX_HEIGHT}",
+                sensor.width, sensor.height
+            )));
+        }
+        let mut events = ctx.ipc.events_outbox()?;
+        let mut truth = ctx.ipc.outbox::<TruthCh>()?;
+        let mut frames = ctx.ipc.outbox::<Frames>()?;
+        let t0 = source.start_us().map_err(|e| ServiceError::Runtime(e.to_string()))?;
+        let wall0 = Instant::now();
+        let batch_us = config.batch_us;
+        let mut next_end = t0 + batch_us;
+        let mut sequence = 0u64;
+        let mut frame_sequence = 0u64;
+        let mut chunk = Chunk::default();
+        let mut live = true;
+        tracing::info!(?config.source, width = sensor.width, height = sensor.height, speed = config.speed, "camera source open");
+        ctx.run_timed(|counters| {
+            if !live {
+                return Ok(None);
+            }
+            // Data time the wall clock has reached (speed 0: everything, one batch per call).
+            let due = |end: i64| -> Option<Instant> {
+                (config.speed > 0.0)
+                    .then(|| wall0 + Duration::from_secs_f64((end - t0) as f64 * 1e-6 / config.speed))
+            };
+            let mut batches = 0;
+            while due(next_end).is_none_or(|d| d <= Instant::now()) {
+                chunk.clear();
+                live = source.fill(next_end, &mut chunk).map_err(|e| ServiceError::Runtime(e.to_string()))?;
+                let header = EventBatchHeader {
+                    stamp: Stamp { data_time_us: next_end, publish_time_ns: 0 },
+                    sequence,
+                    first_time_us: next_end - batch_us,
+                    last_time_us: next_end,
+                    dropped: source.dropped(),
+                    width: sensor.width,
+                    height: sensor.height,
+                    count: 0,
+                };
+                for part in chunk.events.chunks(MAX_EVENTS_PER_SAMPLE).chain(chunk.events.is_empty().then_some(&[][..])) {
+                    events.publish_batch(EventBatchHeader { sequence, ..header }, part)?;
+                    sequence += 1;
+                    counters.published += 1;
+                }
+                for t in &chunk.truth {
+                    truth.publish(*t)?;
+                    counters.published += 1;
+                }
+                for f in &chunk.frames {
+                    frames.publish_in_place(|out| {
+                        out.stamp.data_time_us = (f.exposure_start_us + f.exposure_end_us) / 2;
+                        out.sequence = frame_sequence;
+                        out.exposure_start_us = f.exposure_start_us;
+                        out.exposure_end_us = f.exposure_end_us;
+                        out.width = f.width;
+                        out.height = f.height;
+                        out.channels = f.channels;
+                        let n = f.data.len().min(FRAME_MAX_BYTES);
+                        out.data[..n].copy_from_slice(&f.data[..n]);
+                    })?;
+                    frame_sequence += 1;
+                    counters.published += 1;
+                }
+                counters.dropped = source.dropped();
+                next_end += batch_us;
+                batches += 1;
+                if !live {
+                    tracing::info!(batches = sequence, "source ended; camera idle until stopped");
+                    return Ok(None);
+                }
+                if config.speed == 0.0 && batches >= 64 {
+                    // As fast as possible, but yield to the heartbeat and shutdown now and then.
+                    return Ok(Some(Instant::now()));
+                }
+            }
+            Ok(due(next_end))
+        })
     }
 }

@@ -110,6 +110,28 @@ impl ServiceContext {
         })
     }
 
+    /// Runs a source's loop until shutdown: `body` does the work that is due and returns when
+    /// it wants to run next (None = at the next tick); between calls the thread sleeps, never
+    /// longer than a tick, so heartbeats and shutdown requests are served in time.
+    pub fn run_timed(
+        &mut self,
+        mut body: impl FnMut(&mut Counters) -> Result<Option<std::time::Instant>, ServiceError>,
+    ) -> Result<(), ServiceError> {
+        self.heartbeat.beat(HealthState::Ready, &self.counters)?;
+        tracing::info!("{} ready", self.kind);
+        let tick = self.tick().min(Duration::from_millis(self.deployment.heartbeat_ms));
+        while !signals::shutdown_requested() {
+            let next = body(&mut self.counters)?;
+            self.heartbeat.beat_if_due(HealthState::Ready, &self.counters)?;
+            let now = std::time::Instant::now();
+            let wake = next.unwrap_or(now + tick).min(now + tick);
+            if let Some(d) = wake.checked_duration_since(now) {
+                std::thread::sleep(d);
+            }
+        }
+        Ok(())
+    }
+
     /// Beats the heartbeat if due, as `Ready`.
     pub fn beat_if_due(&mut self) -> Result<(), ServiceError> {
         Ok(self.heartbeat.beat_if_due(HealthState::Ready, &self.counters)?)

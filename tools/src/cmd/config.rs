@@ -18,7 +18,8 @@ pub const SECTIONS: &[&str] = &["deployment", "camera", "tracker", "predictor", 
 pub fn check(file: &ConfigFile) -> Result<(), CliError> {
     file.check_sections(SECTIONS)?;
     file.section::<DeploymentConfig>("deployment")?;
-    for s in ["camera", "tracker", "predictor", "planner", "franka"] {
+    file.section::<evcatch_camera::CameraConfig>("camera")?;
+    for s in ["tracker", "predictor", "planner", "franka"] {
         file.section::<ShellSection>(s)?;
     }
     file.section::<evcatch_supervisor::shell::SupervisorConfig>("supervisor")?;

@@ -4,6 +4,7 @@ pub mod bench;
 pub mod clean;
 pub mod config;
 pub mod probe;
+pub mod recording;
 pub mod run;
 pub mod schema;
 pub mod service;

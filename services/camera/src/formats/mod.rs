@@ -12,6 +12,7 @@ pub mod ecd;
 pub mod error;
 pub mod evt2;
 pub mod evt3;
+pub mod evt_header;
 pub mod sensor_filter;
 pub mod yarp;
 

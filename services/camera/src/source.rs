@@ -1,0 +1,239 @@
+//! Event sources behind one interface: the simulator and recordings. The camera shell, the
+//! CLI (`info`, `convert`, `simulate`) and `evcatch replay` all read events through this.
+
+use crate::config::{CameraConfig, Source};
+use crate::formats::{EventReader, FormatError, SensorFilter, SensorSize, open_reader};
+use crate::sim::frames::FrameImage;
+use crate::sim::simulator::SimError;
+use crate::sim::{Simulator, ThrowRecord};
+use ipc_schema::{Event, Truth};
+use std::path::Path;
+
+/// Why a source stopped.
+#[derive(Debug, thiserror::Error)]
+pub enum SourceError {
+    /// The recording is unreadable or corrupt.
+    #[error("{path}: {error}")]
+    Format {
+        /// The file.
+        path: String,
+        /// What and where.
+        error: FormatError,
+    },
+    /// The simulator cannot go on.
+    #[error(transparent)]
+    Sim(#[from] SimError),
+    /// The configuration cannot work.
+    #[error("{0}")]
+    Config(String),
+}
+
+/// Data of one interval of data time.
+#[derive(Debug, Default)]
+pub struct Chunk {
+    /// Events, time-ordered, inside the sensor.
+    pub events: Vec<Event>,
+    /// Ground truth (simulation only).
+    pub truth: Vec<Truth>,
+    /// Frames (simulation with the frame camera on).
+    pub frames: Vec<FrameImage>,
+}
+
+impl Chunk {
+    /// Empties the chunk, keeping its allocations.
+    pub fn clear(&mut self) {
+        self.events.clear();
+        self.truth.clear();
+        self.frames.clear();
+    }
+}
+
+/// A source of events (and, in simulation, truth and frames), read interval by interval.
+pub trait EventSource {
+    /// Sensor size.
+    fn sensor(&self) -> SensorSize;
+    /// Data time where the stream starts, µs.
+    fn start_us(&mut self) -> Result<i64, SourceError>;
+    /// Appends everything with data time < `t_end_us`. Returns false once the stream has
+    /// ended (everything was delivered).
+    fn fill(&mut self, t_end_us: i64, chunk: &mut Chunk) -> Result<bool, SourceError>;
+    /// Events dropped so far (outside the sensor, out of time order).
+    fn dropped(&self) -> u64;
+}
+
+/// The simulator as a source; it ends when its configured throws are done (never for 0).
+#[derive(Debug)]
+pub struct SimSource {
+    sim: Simulator,
+    end_us: Option<i64>,
+}
+
+/// Simulated time kept after the last throw, so the ball's exit is complete, µs.
+pub const SIM_TAIL_US: i64 = 500_000;
+
+impl SimSource {
+    /// The simulator of `cfg` (frames per `cfg.frames`).
+    pub fn new(cfg: &CameraConfig) -> Result<Self, SourceError> {
+        let frames = cfg.frames.enabled.then_some(cfg.frames);
+        Ok(SimSource { sim: Simulator::new(&cfg.sim, frames)?, end_us: None })
+    }
+
+    /// The throws finished so far.
+    pub fn records(&self) -> &[ThrowRecord] {
+        self.sim.records()
+    }
+
+    /// The simulator.
+    pub fn simulator(&self) -> &Simulator {
+        &self.sim
+    }
+}
+
+impl EventSource for SimSource {
+    fn sensor(&self) -> SensorSize {
+        let c = self.sim.camera().config();
+        SensorSize { width: c.width, height: c.height }
+    }
+
+    fn start_us(&mut self) -> Result<i64, SourceError> {
+        Ok(0)
+    }
+
+    fn fill(&mut self, t_end_us: i64, chunk: &mut Chunk) -> Result<bool, SourceError> {
+        let end = match self.end_us {
+            Some(e) => t_end_us.min(e),
+            None => t_end_us,
+        };
+        if end > self.sim.now_us() {
+            self.sim.advance(end, &mut chunk.events, &mut chunk.truth, &mut chunk.frames)?;
+        }
+        if self.end_us.is_none() && self.sim.all_throws_done() {
+            self.end_us = Some(self.sim.now_us() + SIM_TAIL_US);
+        }
+        Ok(self.end_us.is_none_or(|e| self.sim.now_us() < e))
+    }
+
+    fn dropped(&self) -> u64 {
+        0
+    }
+}
+
+/// Events read from a recording per call to the reader.
+const READ_BLOCK: usize = 1 << 16;
+
+/// A recording as a source.
+pub struct ReplaySource {
+    path: String,
+    reader: Box<dyn EventReader>,
+    sensor: SensorSize,
+    filter: SensorFilter,
+    pending: Vec<Event>,
+    next: usize,
+    newest_us: i64,
+    backwards: u64,
+    ended: bool,
+}
+
+impl std::fmt::Debug for ReplaySource {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("ReplaySource").field("path", &self.path).field("sensor", &self.sensor).finish_non_exhaustive()
+    }
+}
+
+impl ReplaySource {
+    /// Opens `path`; `sensor` overrides (or supplies, for header-less formats) the sensor size.
+    pub fn open(path: &Path, sensor: Option<SensorSize>) -> Result<Self, SourceError> {
+        let name = path.display().to_string();
+        let reader = open_reader(path).map_err(|error| SourceError::Format { path: name.clone(), error })?;
+        let sensor = sensor.or(reader.sensor()).ok_or_else(|| {
+            SourceError::Config(format!(
+                "{name}: the {} format declares no sensor size; give one ([camera.replay] sensor = [W, H] or --sensor WxH)",
+                reader.format().name()
+            ))
+        })?;
+        Ok(ReplaySource {
+            path: name,
+            reader,
+            sensor,
+            filter: SensorFilter::new(sensor),
+            pending: Vec::with_capacity(READ_BLOCK),
+            next: 0,
+            newest_us: i64::MIN,
+            backwards: 0,
+            ended: false,
+        })
+    }
+
+    /// The format being read.
+    pub fn format(&self) -> crate::formats::Format {
+        self.reader.format()
+    }
+
+    /// Bytes of the file consumed so far.
+    pub fn bytes_read(&self) -> u64 {
+        self.reader.bytes_read()
+    }
+
+    /// Ensures `pending[next..]` is not empty unless the file has ended.
+    fn refill(&mut self) -> Result<(), SourceError> {
+        while self.next >= self.pending.len() && !self.ended {
+            self.pending.clear();
+            self.next = 0;
+            let n = self
+                .reader
+                .read_events(&mut self.pending, READ_BLOCK)
+                .map_err(|error| SourceError::Format { path: self.path.clone(), error })?;
+            if n == 0 {
+                self.ended = true;
+            }
+            self.filter.apply(&mut self.pending);
+        }
+        Ok(())
+    }
+}
+
+impl EventSource for ReplaySource {
+    fn sensor(&self) -> SensorSize {
+        self.sensor
+    }
+
+    fn start_us(&mut self) -> Result<i64, SourceError> {
+        self.refill()?;
+        Ok(self.pending.get(self.next).map_or(0, |e| e.t_us))
+    }
+
+    fn fill(&mut self, t_end_us: i64, chunk: &mut Chunk) -> Result<bool, SourceError> {
+        loop {
+            self.refill()?;
+            let Some(e) = self.pending.get(self.next) else { return Ok(false) };
+            if e.t_us >= t_end_us {
+                return Ok(true);
+            }
+            self.next += 1;
+            if e.t_us < self.newest_us {
+                // Time going backwards in a recording: counted and skipped, so every consumer
+                // sees a monotonic stream.
+                self.backwards += 1;
+                continue;
+            }
+            self.newest_us = e.t_us;
+            chunk.events.push(*e);
+        }
+    }
+
+    fn dropped(&self) -> u64 {
+        self.filter.dropped() + self.backwards
+    }
+}
+
+/// The source `cfg` asks for.
+pub fn open_source(cfg: &CameraConfig) -> Result<Box<dyn EventSource>, SourceError> {
+    match cfg.source {
+        Source::Sim => Ok(Box::new(SimSource::new(cfg)?)),
+        Source::Replay => {
+            let file = cfg.replay.file.as_ref().ok_or_else(|| SourceError::Config("[camera.replay] file is not set".into()))?;
+            let sensor = cfg.replay.sensor.map(|[w, h]| SensorSize { width: w, height: h });
+            Ok(Box::new(ReplaySource::open(file, sensor)?))
+        }
+    }
+}

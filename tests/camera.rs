@@ -1,0 +1,103 @@
+//! The camera service as a process: simulated and replayed events arrive over shared memory
+//! exactly as the offline tools read them.
+
+mod harness;
+
+use harness::Sandbox;
+use ipc_schema::channels::{Events, TruthCh};
+use std::time::{Duration, Instant};
+
+/// Collects every event batch until `n_events` arrived or `timeout`; checks batch order.
+fn collect_events(sb: &Sandbox, n_events: u64, timeout: Duration) -> (u64, u64, Vec<ipc_schema::Event>) {
+    let ipc = sb.ipc("test-events");
+    let inbox = ipc.events_inbox().expect("events inbox");
+    let truth = ipc.inbox::<TruthCh>().expect("truth inbox");
+    let start = Instant::now();
+    let (mut events, mut truth_n, mut last_seq) = (vec![], 0u64, None::<u64>);
+    let mut batches = 0u64;
+    while (events.len() as u64) < n_events && start.elapsed() < timeout {
+        while let Some(()) = inbox
+            .receive_batch(|h, ev| {
+                if let Some(l) = last_seq {
+                    assert_eq!(h.sequence, l + 1, "batches arrive in order without gaps");
+                }
+                last_seq = Some(h.sequence);
+                assert_eq!(h.count as usize, ev.len());
+                assert!(h.width == 304 && h.height == 240);
+                events.extend_from_slice(ev);
+                batches += 1;
+            })
+            .expect("receive")
+        {}
+        truth_n += truth.drain(|_| {}).expect("truth");
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    let _ = <Events as ipc_schema::Channel>::NAME;
+    (batches, truth_n, events)
+}
+
+#[test]
+fn the_simulated_camera_publishes_ordered_batches_and_truth() {
+    let mut sb = Sandbox::new("[camera]\nspeed = 4.0\n[camera.sim]\nthrows = 1\nfirst_throw_s = 0.1\n");
+    let mut cmd = sb.evcatch();
+    cmd.args(["service", "camera", "--config"]).arg(&sb.config);
+    let cam = sb.spawn(cmd);
+    let (batches, truth, events) = collect_events(&sb, 20_000, Duration::from_secs(30));
+    sb.signal(cam, libc::SIGTERM);
+    let done = sb.wait(cam, Duration::from_secs(10));
+    assert!(done.status.success(), "{}", done.stderr);
+    assert!(events.len() >= 20_000, "{} events in {batches} batches", events.len());
+    assert!(truth > 100, "truth samples: {truth}");
+    assert!(events.windows(2).all(|w| w[0].t_us <= w[1].t_us), "time-ordered across batches");
+    assert!(events.iter().all(|e| e.x < 304 && e.y < 240));
+    sb.finish();
+}
+
+#[test]
+fn a_replayed_recording_arrives_event_for_event() {
+    let mut sb = Sandbox::new("");
+    let rec = sb.dir.join("rec.txt");
+    let mut sim = sb.evcatch();
+    sim.args(["simulate", "--throws", "1", "--seed", "5", "--out"]).arg(&rec);
+    let made = sb.run(sim, Duration::from_secs(60));
+    assert!(made.status.success(), "{}", made.stderr);
+    let text = std::fs::read_to_string(&rec).expect("recording");
+    let expected: Vec<(i64, u16, u16, u8)> = text
+        .lines()
+        .map(|l| {
+            let f: Vec<&str> = l.split_whitespace().collect();
+            let t: f64 = f[0].parse().expect("t");
+            ((t * 1e6).round() as i64, f[1].parse().expect("x"), f[2].parse().expect("y"), f[3].parse().expect("p"))
+        })
+        .collect();
+    let base = std::fs::read_to_string(&sb.config).expect("config");
+    let cfg = sb.write(
+        "replay.toml",
+        &format!("{base}[camera]\nsource = \"replay\"\nspeed = 5\n[camera.replay]\nfile = \"{}\"\nsensor = [304, 240]\n", rec.display()),
+    );
+    let mut cmd = sb.evcatch();
+    cmd.args(["service", "camera", "--config"]).arg(&cfg);
+    // Subscribe before the camera starts so no batch is missed.
+    let ipc = {
+        let (file, dep) = (evcatch_runtime::ConfigFile::load(&cfg).expect("cfg"), ());
+        let _ = dep;
+        let dep: evcatch_runtime::DeploymentConfig = file.section("deployment").expect("dep");
+        evcatch_runtime::Ipc::new(&file, &dep, "test-replay").expect("ipc")
+    };
+    let inbox = ipc.events_inbox().expect("inbox");
+    let cam = sb.spawn(cmd);
+    let mut got = vec![];
+    let start = Instant::now();
+    while got.len() < expected.len() && start.elapsed() < Duration::from_secs(30) {
+        while let Some(()) = inbox.receive_batch(|_, ev| got.extend(ev.iter().map(|e| (e.t_us, e.x, e.y, e.polarity)))).expect("rx") {}
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    sb.signal(cam, libc::SIGTERM);
+    let done = sb.wait(cam, Duration::from_secs(10));
+    assert!(done.status.success(), "{}", done.stderr);
+    assert_eq!(got.len(), expected.len());
+    assert!(got == expected, "the live stream equals the file");
+    drop(inbox);
+    drop(ipc);
+    sb.finish();
+}

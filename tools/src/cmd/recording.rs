@@ -1,0 +1,270 @@
+//! `evcatch info`, `evcatch convert` and `evcatch simulate`: recordings on disk.
+
+use super::CliError;
+use evcatch_camera::config::CameraConfig;
+use evcatch_camera::formats::{EventWriter, SensorSize, format_from_extension, writer_for};
+use evcatch_camera::source::{Chunk, EventSource, ReplaySource, SimSource};
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+/// Data time read per step while streaming a file, µs (bounds memory by the densest 50 ms).
+const WINDOW_US: i64 = 50_000;
+
+fn parse_sensor(s: &str) -> Result<SensorSize, CliError> {
+    let (w, h) = s.split_once(['x', 'X']).ok_or_else(|| CliError::Usage(format!("--sensor `{s}` must be WIDTHxHEIGHT")))?;
+    let (w, h) = (w.trim().parse::<u16>(), h.trim().parse::<u16>());
+    match (w, h) {
+        (Ok(w), Ok(h)) if (1..=1280).contains(&w) && (1..=720).contains(&h) => Ok(SensorSize { width: w, height: h }),
+        _ => Err(CliError::Usage(format!("--sensor `{s}` must be WIDTHxHEIGHT within 1280x720"))),
+    }
+}
+
+fn source_err(e: evcatch_camera::source::SourceError) -> CliError {
+    CliError::Other(e.to_string())
+}
+
+/// Options of `evcatch info`.
+#[derive(clap::Args)]
+pub struct InfoArgs {
+    /// The recording.
+    file: PathBuf,
+    /// One JSON object instead of text.
+    #[arg(long)]
+    json: bool,
+    /// Sensor size for formats without a header (ECD, YARP), e.g. 304x240.
+    #[arg(long, value_name = "WxH")]
+    sensor: Option<String>,
+}
+
+/// Summarises a recording: format, sensor, event count, time range, mean and peak rate.
+pub fn info(a: InfoArgs) -> Result<(), CliError> {
+    let sensor = a.sensor.as_deref().map(parse_sensor).transpose()?;
+    // A header-less format (ECD, YARP) is summarised against the largest sensor we support.
+    let (mut src, declared) = match ReplaySource::open(&a.file, sensor) {
+        Ok(s) => (s, true),
+        Err(evcatch_camera::source::SourceError::Config(_)) => {
+            (ReplaySource::open(&a.file, Some(SensorSize { width: 1280, height: 720 })).map_err(source_err)?, false)
+        }
+        Err(e) => return Err(source_err(e)),
+    };
+    let start = src.start_us().map_err(source_err)?;
+    let mut chunk = Chunk::default();
+    let (mut count, mut first, mut last) = (0u64, None::<i64>, start);
+    let (mut on, mut peak_per_ms) = (0u64, 0usize);
+    let mut t = start;
+    loop {
+        chunk.clear();
+        let more = src.fill(t + WINDOW_US, &mut chunk).map_err(source_err)?;
+        for e in &chunk.events {
+            first.get_or_insert(e.t_us);
+            last = e.t_us;
+            on += e.polarity as u64;
+        }
+        // Peak rate over 1 ms windows inside this window.
+        let mut i = 0;
+        while i < chunk.events.len() {
+            let t0 = chunk.events[i].t_us;
+            let j = chunk.events[i..].partition_point(|e| e.t_us < t0 + 1_000) + i;
+            peak_per_ms = peak_per_ms.max(j - i);
+            i = j;
+        }
+        count += chunk.events.len() as u64;
+        t += WINDOW_US;
+        if !more {
+            break;
+        }
+    }
+    let first = first.unwrap_or(start);
+    let duration_s = (last - first) as f64 * 1e-6;
+    let mean = if duration_s > 0.0 { count as f64 / duration_s } else { 0.0 };
+    let s = src.sensor();
+    let j = serde_json::json!({
+        "file": a.file.display().to_string(),
+        "format": src.format().name(),
+        "width": s.width, "height": s.height, "sensor_declared": declared,
+        "events": count, "on_events": on, "dropped": src.dropped(),
+        "first_t_us": first, "last_t_us": last, "duration_s": duration_s,
+        "mean_rate_ev_s": mean, "peak_rate_ev_s": peak_per_ms as f64 * 1e3,
+        "bytes": src.bytes_read(),
+    });
+    if a.json {
+        println!("{j}");
+    } else {
+        println!("file      {}", a.file.display());
+        println!("format    {}", src.format().name());
+        if declared {
+            println!("sensor    {}x{}", s.width, s.height);
+        } else {
+            println!("sensor    not declared by the format (checked against 1280x720; give --sensor WxH)");
+        }
+        println!("events    {count} ({on} ON), {} dropped (outside the sensor or out of time order)", src.dropped());
+        println!("time      {first} .. {last} µs ({duration_s:.3} s)");
+        println!("rate      mean {:.0} ev/s, peak {:.0} ev/s (1 ms window)", mean, peak_per_ms as f64 * 1e3);
+    }
+    Ok(())
+}
+
+/// Writes to `out.tmp`, renames to `out` only when everything succeeded: no half-written file.
+struct AtomicFile {
+    tmp: PathBuf,
+    path: PathBuf,
+    done: bool,
+}
+
+impl AtomicFile {
+    fn create(path: &Path) -> Result<(Self, std::fs::File), CliError> {
+        let mut tmp = path.as_os_str().to_owned();
+        tmp.push(".partial");
+        let tmp = PathBuf::from(tmp);
+        let f = std::fs::File::create(&tmp).map_err(|e| CliError::Other(format!("{}: {e}", tmp.display())))?;
+        Ok((AtomicFile { tmp, path: path.to_owned(), done: false }, f))
+    }
+
+    fn commit(mut self) -> Result<(), CliError> {
+        std::fs::rename(&self.tmp, &self.path).map_err(|e| CliError::Other(format!("{}: {e}", self.path.display())))?;
+        self.done = true;
+        Ok(())
+    }
+}
+
+impl Drop for AtomicFile {
+    fn drop(&mut self) {
+        if !self.done {
+            let _ = std::fs::remove_file(&self.tmp);
+        }
+    }
+}
+
+fn open_writer(path: &Path, sensor: SensorSize) -> Result<(AtomicFile, Box<dyn EventWriter>), CliError> {
+    let format = format_from_extension(path).ok_or_else(|| {
+        CliError::Usage(format!("{}: unknown output extension (use .txt/.ecd, .raw/.evt2 or .evt3)", path.display()))
+    })?;
+    let (atomic, file) = AtomicFile::create(path)?;
+    let w = writer_for(format, Box::new(std::io::BufWriter::with_capacity(1 << 20, file)), sensor)
+        .map_err(|e| CliError::Other(format!("{}: {e}", path.display())))?;
+    Ok((atomic, w))
+}
+
+/// Options of `evcatch convert`.
+#[derive(clap::Args)]
+pub struct ConvertArgs {
+    /// Input recording (format detected from content).
+    input: PathBuf,
+    /// Output recording (format from the extension: .txt/.ecd, .raw/.evt2, .evt3).
+    output: PathBuf,
+    /// Sensor size for inputs without a header (ECD, YARP), e.g. 304x240.
+    #[arg(long, value_name = "WxH")]
+    sensor: Option<String>,
+}
+
+/// Converts between formats, streaming.
+pub fn convert(a: ConvertArgs) -> Result<(), CliError> {
+    let sensor = a.sensor.as_deref().map(parse_sensor).transpose()?;
+    let mut src = ReplaySource::open(&a.input, sensor).map_err(source_err)?;
+    let (atomic, mut w) = open_writer(&a.output, src.sensor())?;
+    let mut t = src.start_us().map_err(source_err)?;
+    let mut chunk = Chunk::default();
+    let mut count = 0u64;
+    loop {
+        chunk.clear();
+        let more = src.fill(t + WINDOW_US, &mut chunk).map_err(source_err)?;
+        w.write_events(&chunk.events).map_err(|e| CliError::Other(format!("{}: {e}", a.output.display())))?;
+        count += chunk.events.len() as u64;
+        t += WINDOW_US;
+        if !more {
+            break;
+        }
+    }
+    w.finish().map_err(|e| CliError::Other(format!("{}: {e}", a.output.display())))?;
+    atomic.commit()?;
+    eprintln!("{count} events written to {} ({} dropped)", a.output.display(), src.dropped());
+    Ok(())
+}
+
+/// Options of `evcatch simulate`.
+#[derive(clap::Args)]
+pub struct SimulateArgs {
+    /// Number of throws.
+    #[arg(long, default_value_t = 10)]
+    throws: u32,
+    /// Output recording (.txt/.ecd, .raw/.evt2, .evt3).
+    #[arg(long, short)]
+    out: PathBuf,
+    /// Also write the throws' truth as CSV.
+    #[arg(long)]
+    truth: Option<PathBuf>,
+    /// Seed (overrides `[camera.sim] seed`).
+    #[arg(long)]
+    seed: Option<u64>,
+    /// Deployment config whose `[camera.sim]` to use (default: built-in defaults).
+    #[arg(long, short = 'c')]
+    config: Option<PathBuf>,
+}
+
+/// Header of a truth CSV (the field recordings' columns).
+pub const TRUTH_HEADER: &str = "throw,t_start_us,t_cross_us,y_cross_px,x_cross_px,duration_s,speed_mps";
+
+/// Simulates throws into a recording and its truth.
+pub fn simulate(a: SimulateArgs) -> Result<(), CliError> {
+    if a.throws == 0 {
+        return Err(CliError::Usage("--throws must be at least 1".into()));
+    }
+    let mut cfg: CameraConfig = match &a.config {
+        Some(p) => evcatch_runtime::ConfigFile::load(p)?.section("camera")?,
+        None => CameraConfig::default(),
+    };
+    cfg.sim.throws = a.throws;
+    cfg.frames.enabled = false;
+    if let Some(s) = a.seed {
+        cfg.sim.seed = s;
+    }
+    let mut src = SimSource::new(&cfg).map_err(source_err)?;
+    let (atomic, mut w) = open_writer(&a.out, src.sensor())?;
+    let mut chunk = Chunk::default();
+    let mut t = 0;
+    let mut reported = 0;
+    let started = std::time::Instant::now();
+    loop {
+        chunk.clear();
+        let more = src.fill(t + WINDOW_US, &mut chunk).map_err(source_err)?;
+        w.write_events(&chunk.events).map_err(|e| CliError::Other(format!("{}: {e}", a.out.display())))?;
+        t += WINDOW_US;
+        let done = src.records().len();
+        if done > reported {
+            reported = done;
+            eprintln!("simulate: throw {done}/{} ({:.1} s simulated)", a.throws, t as f64 * 1e-6);
+        }
+        if !more {
+            break;
+        }
+    }
+    w.finish().map_err(|e| CliError::Other(format!("{}: {e}", a.out.display())))?;
+    if let Some(path) = &a.truth {
+        let (tatomic, file) = AtomicFile::create(path)?;
+        let mut out = std::io::BufWriter::new(file);
+        let io = |e: std::io::Error| CliError::Other(format!("{}: {e}", path.display()));
+        writeln!(out, "{TRUTH_HEADER}").map_err(io)?;
+        for r in src.records() {
+            writeln!(
+                out,
+                "{},{},{},{:.3},{:.1},{:.4},{:.3}",
+                r.throw, r.t_start_us, r.t_cross_us, r.y_cross_px, r.x_cross_px, r.duration_s, r.speed_mps
+            )
+            .map_err(io)?;
+        }
+        out.flush().map_err(io)?;
+        drop(out);
+        tatomic.commit()?;
+    }
+    atomic.commit()?;
+    let wall = started.elapsed().as_secs_f64();
+    eprintln!(
+        "simulate: {} throws, {:.1} s of data in {:.2} s ({:.0}× real time) → {}",
+        a.throws,
+        t as f64 * 1e-6,
+        wall,
+        t as f64 * 1e-6 / wall.max(1e-9),
+        a.out.display()
+    );
+    Ok(())
+}
