@@ -245,8 +245,7 @@ mod tests {
             w.write_events(b).expect("write");
         }
         w.finish().expect("finish");
-        let bytes = sink.0.lock().expect("lock").clone();
-        bytes
+        sink.0.lock().expect("lock").clone()
     }
 
     #[test]

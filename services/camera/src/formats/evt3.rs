@@ -404,8 +404,7 @@ mod tests {
             wr.write_events(b).expect("write");
         }
         wr.finish().expect("finish");
-        let bytes = sink.0.lock().expect("lock").clone();
-        bytes
+        sink.0.lock().expect("lock").clone()
     }
 
     fn word_types(bytes: &[u8]) -> Vec<u16> {

@@ -97,22 +97,31 @@ pub fn detect(head: &[u8]) -> Option<Format> {
         }
         return None;
     }
-    // YARP datalog lines start with "<seq> <time> AE (" — a number, a float, then the bottle.
-    let first_line = head.split(|&b| b == b'\n').next().unwrap_or(&[]);
-    let line = String::from_utf8_lossy(first_line);
-    let mut words = line.split_whitespace();
-    if let (Some(a), Some(b), Some(c)) = (words.next(), words.next(), words.next()) {
-        if a.parse::<u64>().is_ok() && b.parse::<f64>().is_ok() && (c == "AE" || c.starts_with("AE")) {
-            return Some(Format::YarpAe);
+    // Text formats: look at the first lines that are neither blank nor comments.
+    let text = String::from_utf8_lossy(&head[..head.len().min(4096)]);
+    for line in text.lines().map(str::trim).filter(|l| !l.is_empty() && !l.starts_with('#')).take(4) {
+        let words: Vec<&str> = line.split_whitespace().collect();
+        // YARP datalog: "<seq> <time> [<time>] TAG (…)" — a counter, one or two stamps, a tag.
+        if words.len() >= 4
+            && words[0].parse::<u64>().is_ok()
+            && words[1].parse::<f64>().is_ok()
+            && line.contains('(')
+        {
+            let tag_at = if words[2].parse::<f64>().is_ok() { 3 } else { 2 };
+            if words.get(tag_at).is_some_and(|w| w.chars().all(|c| c.is_ascii_uppercase() || c.is_ascii_digit())) {
+                return Some(Format::YarpAe);
+            }
         }
-        if let Some(d) = words.next()
-            && a.parse::<f64>().is_ok()
-            && b.parse::<u32>().is_ok()
-            && c.parse::<u32>().is_ok()
-            && d.parse::<u8>().is_ok()
+        // ECD: "t x y p".
+        if words.len() == 4
+            && words[0].parse::<f64>().is_ok()
+            && words[1].parse::<u32>().is_ok()
+            && words[2].parse::<u32>().is_ok()
+            && words[3].parse::<u8>().is_ok()
         {
             return Some(Format::Ecd);
         }
+        return None;
     }
     None
 }
@@ -172,10 +181,26 @@ pub fn writer_for(
         Format::Ecd => ecd::writer(output, sensor),
         Format::Evt2 => evt2::writer(output, sensor),
         Format::Evt3 => evt3::writer(output, sensor),
+        Format::YarpAe => yarp::writer(output, sensor),
         other => Err(FormatError::new(
             FormatErrorKind::Unsupported,
             0,
-            &format!("writing {} is not supported (write ecd, evt2 or evt3)", other.name()),
+            &format!("writing {} is not supported (write ecd, evt2, evt3 or yarp)", other.name()),
         )),
+    }
+}
+
+#[cfg(test)]
+mod detect_tests {
+    use super::*;
+
+    #[test]
+    fn text_formats_are_detected_past_comments_and_non_event_lines() {
+        assert_eq!(detect(b"# events\n\n0.000100 3 4 1\n"), Some(Format::Ecd));
+        assert_eq!(detect(b"12 1612345678.5 IMUS (1 2)\n13 1612345678.6 AE (5 6)\n"), Some(Format::YarpAe));
+        assert_eq!(detect(b"7 1.25 1.5 AE (1 2 3 4)\n"), Some(Format::YarpAe));
+        assert_eq!(detect(b"#!AER-DAT4.0\r\n"), Some(Format::Aedat4));
+        assert_eq!(detect(b"hello world\n"), None);
+        assert_eq!(detect(b""), None);
     }
 }

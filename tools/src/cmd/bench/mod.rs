@@ -1,5 +1,6 @@
 //! `evcatch bench`: benchmarks printed side by side with a baseline, as ratios.
 
+mod formats;
 mod ipc;
 mod stats;
 
@@ -11,6 +12,9 @@ pub enum BenchCmd {
     /// One-hop IPC latency of a 64-byte sample between two processes, busy-poll and WaitSet,
     /// beside iceoryx2's own benchmark method (two threads, raw iceoryx2) on this machine.
     Ipc(ipc::IpcArgs),
+    /// Recording decoders and the simulator: AEDAT4 beside PyPI aedat, EVT 2.0/3.0 rates,
+    /// simulator speed, decoder memory against file length.
+    Formats(formats::FormatsArgs),
     /// The echo side of `bench ipc` (started by it as a child process).
     #[command(hide = true)]
     IpcEcho(ipc::EchoArgs),
@@ -21,5 +25,6 @@ pub fn run(cmd: BenchCmd) -> Result<(), CliError> {
     match cmd {
         BenchCmd::Ipc(a) => ipc::run(a),
         BenchCmd::IpcEcho(a) => ipc::echo(a),
+        BenchCmd::Formats(a) => formats::run(a),
     }
 }

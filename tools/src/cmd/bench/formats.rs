@@ -1,0 +1,251 @@
+//! Recording benchmarks: AEDAT4 decoding beside the PyPI `aedat` decoder on the same files,
+//! EVT 2.0 / 3.0 decoding rates, simulator speed against real time, and decoder memory
+//! against file length — each printed as a ratio to its baseline or target.
+
+use crate::cmd::CliError;
+use evcatch_camera::config::CameraConfig;
+use evcatch_camera::formats::{Format, SensorSize, open_reader, writer_for};
+use evcatch_camera::source::{Chunk, EventSource, SimSource};
+use ipc_schema::Event;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+/// Options of `evcatch bench formats`.
+#[derive(clap::Args)]
+pub struct FormatsArgs {
+    /// Folder of AEDAT4 recordings to decode beside PyPI `aedat` (skipped when absent).
+    #[arg(long, default_value = "../shared/field/recordings")]
+    field: PathBuf,
+    /// Synthetic events per EVT file.
+    #[arg(long, default_value_t = 20_000_000)]
+    events: usize,
+    /// Throws simulated for the simulator's speed.
+    #[arg(long, default_value_t = 20)]
+    throws: u32,
+    /// Print JSON lines instead of the table.
+    #[arg(long)]
+    json: bool,
+}
+
+struct Row {
+    what: String,
+    value: f64,
+    unit: &'static str,
+    baseline: String,
+    ratio: f64,
+    target: &'static str,
+}
+
+/// Decodes a file with our reader: (events, Σx + Σy + ON checksum, seconds).
+fn decode(path: &Path) -> Result<(u64, u64, f64), CliError> {
+    let start = Instant::now();
+    let mut r = open_reader(path).map_err(|e| CliError::Other(format!("{}: {e}", path.display())))?;
+    let mut buf: Vec<Event> = Vec::with_capacity(1 << 16);
+    let (mut n, mut sum) = (0u64, 0u64);
+    loop {
+        buf.clear();
+        let k = r.read_events(&mut buf, 1 << 16).map_err(|e| CliError::Other(format!("{}: {e}", path.display())))?;
+        if k == 0 {
+            break;
+        }
+        n += k as u64;
+        for e in &buf {
+            sum += e.x as u64 + e.y as u64 + e.polarity as u64;
+        }
+    }
+    Ok((n, sum, start.elapsed().as_secs_f64()))
+}
+
+fn aedat_rows(dir: &Path, rows: &mut Vec<Row>) -> Result<(), CliError> {
+    let mut files: Vec<PathBuf> = match std::fs::read_dir(dir) {
+        Ok(d) => d.flatten().map(|e| e.path()).filter(|p| p.extension().is_some_and(|x| x == "aedat4")).collect(),
+        Err(_) => {
+            eprintln!("bench formats: {} not found; AEDAT4 comparison skipped", dir.display());
+            return Ok(());
+        }
+    };
+    files.sort();
+    let (mut n, mut secs) = (0u64, 0.0);
+    for f in &files {
+        let (k, _, s) = decode(f)?;
+        n += k;
+        secs += s;
+    }
+    let ours = n as f64 / secs / 1e6;
+    let script = concat!(env!("CARGO_MANIFEST_DIR"), "/py/aedat_reference.py");
+    let out = std::process::Command::new("python3").arg(script).args(&files).output();
+    let (base, label) = match out {
+        Ok(o) if o.status.success() => {
+            let text = String::from_utf8_lossy(&o.stdout);
+            let mut bn = 0.0;
+            let mut bs = 0.0;
+            for line in text.lines() {
+                let j: serde_json::Value = serde_json::from_str(line).map_err(|e| CliError::Other(format!("aedat_reference.py: {e}")))?;
+                bn += j["events"].as_f64().unwrap_or(0.0);
+                bs += j["seconds"].as_f64().unwrap_or(0.0);
+            }
+            if bn as u64 != n {
+                return Err(CliError::Other(format!("PyPI aedat read {bn} events, evcatch {n}: the decoders disagree")));
+            }
+            (bn / bs / 1e6, "PyPI aedat (decode + same sums)".to_string())
+        }
+        _ => (f64::NAN, "PyPI aedat not installed (pip install aedat)".to_string()),
+    };
+    rows.push(Row {
+        what: format!("AEDAT4 decode, {} field files, {} Mev", files.len(), n / 1_000_000),
+        value: ours,
+        unit: "Mev/s",
+        baseline: format!("{label}: {base:.1} Mev/s"),
+        ratio: ours / base,
+        target: "≥ 1",
+    });
+    Ok(())
+}
+
+/// Writes `n` synthetic camera-like events (bursts along rows at slowly rising time).
+fn synthetic(n: usize) -> Vec<Event> {
+    let mut v = Vec::with_capacity(n);
+    let mut state = 0x9E37_79B9_7F4A_7C15u64;
+    let mut t = 0i64;
+    while v.len() < n {
+        state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        t += (state >> 60) as i64;
+        let y = ((state >> 20) % 240) as u16;
+        let x0 = ((state >> 32) % 280) as u16;
+        let p = ((state >> 13) & 1) as u8;
+        for k in 0..((state >> 40) % 12 + 1) as u16 {
+            v.push(Event { t_us: t, x: x0 + k * ((state >> 50) % 2 + 1) as u16, y, polarity: p, _pad: [0; 3] });
+        }
+    }
+    v.truncate(n);
+    v
+}
+
+fn write_file(path: &Path, format: Format, events: &[Event]) -> Result<(), CliError> {
+    let f = std::fs::File::create(path).map_err(|e| CliError::Other(format!("{}: {e}", path.display())))?;
+    let mut w = writer_for(format, Box::new(std::io::BufWriter::with_capacity(1 << 20, f)), SensorSize { width: 304, height: 240 })
+        .map_err(|e| CliError::Other(e.to_string()))?;
+    for c in events.chunks(1 << 16) {
+        w.write_events(c).map_err(|e| CliError::Other(e.to_string()))?;
+    }
+    w.finish().map_err(|e| CliError::Other(e.to_string()))
+}
+
+/// Peak resident memory (KiB) of `evcatch info FILE` run as a child.
+fn child_peak_rss_kib(file: &Path) -> Result<i64, CliError> {
+    let exe = std::env::current_exe().map_err(|e| CliError::Other(e.to_string()))?;
+    let child = std::process::Command::new(exe)
+        .args(["info", "--json", "--sensor", "304x240"])
+        .arg(file)
+        .stdout(std::process::Stdio::null())
+        .spawn()
+        .map_err(|e| CliError::Other(e.to_string()))?;
+    let mut status = 0;
+    // SAFETY: an all-zero rusage is valid; wait4 fills it for our own child.
+    let mut usage: libc::rusage = unsafe { std::mem::zeroed() };
+    // SAFETY: the pid is our unreaped child.
+    let r = unsafe { libc::wait4(child.id() as libc::pid_t, &mut status, 0, &mut usage) };
+    if r < 0 {
+        return Err(CliError::Other("wait4 failed".into()));
+    }
+    Ok(usage.ru_maxrss)
+}
+
+fn evt_rows(n: usize, rows: &mut Vec<Row>) -> Result<(), CliError> {
+    let dir = std::env::temp_dir().join(format!("evcatch-bench-formats-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).map_err(|e| CliError::Other(e.to_string()))?;
+    let result = (|| {
+        let events = synthetic(n);
+        for (format, ext, target, target_label) in [(Format::Evt3, "evt3", 100.0, "≥ 1 (100 Mev/s)"), (Format::Evt2, "raw", 150.0, "≥ 1 (150 Mev/s)")] {
+            let path = dir.join(format!("synthetic.{ext}"));
+            write_file(&path, format, &events)?;
+            let mut best = 0.0f64;
+            for _ in 0..3 {
+                let (k, _, s) = decode(&path)?;
+                if k as usize != n {
+                    return Err(CliError::Other(format!("{ext}: wrote {n} events, read back {k}")));
+                }
+                best = best.max(k as f64 / s / 1e6);
+            }
+            rows.push(Row {
+                what: format!("{} decode, {} Mev synthetic, one core", format.name(), n / 1_000_000),
+                value: best,
+                unit: "Mev/s",
+                baseline: format!("target {target} Mev/s"),
+                ratio: best / target,
+                target: target_label,
+            });
+        }
+        // Memory against length: the same decoder on a file 1× and 4× as long.
+        let short = dir.join("short.evt3");
+        let long = dir.join("long.evt3");
+        write_file(&short, Format::Evt3, &events[..n / 4])?;
+        write_file(&long, Format::Evt3, &events)?;
+        let (a, b) = (child_peak_rss_kib(&short)?, child_peak_rss_kib(&long)?);
+        rows.push(Row {
+            what: "decoder peak RSS, 4× longer file (evcatch info)".into(),
+            value: b as f64 / 1024.0,
+            unit: "MiB",
+            baseline: format!("1× file: {:.1} MiB", a as f64 / 1024.0),
+            ratio: b as f64 / a as f64,
+            target: "≈ 1 (flat)",
+        });
+        Ok(())
+    })();
+    let _ = std::fs::remove_dir_all(&dir);
+    result
+}
+
+fn sim_row(throws: u32, rows: &mut Vec<Row>) -> Result<(), CliError> {
+    let mut cfg = CameraConfig::default();
+    cfg.sim.throws = throws;
+    let mut src = SimSource::new(&cfg).map_err(|e| CliError::Other(e.to_string()))?;
+    let mut chunk = Chunk::default();
+    let (mut t, mut n) = (0i64, 0u64);
+    let start = Instant::now();
+    loop {
+        chunk.clear();
+        t += 50_000;
+        let more = src.fill(t, &mut chunk).map_err(|e| CliError::Other(e.to_string()))?;
+        n += chunk.events.len() as u64;
+        if !more {
+            break;
+        }
+    }
+    let wall = start.elapsed().as_secs_f64();
+    let factor = t as f64 * 1e-6 / wall;
+    rows.push(Row {
+        what: format!("simulator, {throws} throws, default settings ({:.1} Mev)", n as f64 / 1e6),
+        value: factor,
+        unit: "× real time",
+        baseline: "target 10× real time".into(),
+        ratio: factor / 10.0,
+        target: "≥ 1",
+    });
+    Ok(())
+}
+
+/// Runs every recording benchmark and prints the table.
+pub fn run(a: FormatsArgs) -> Result<(), CliError> {
+    let mut rows = vec![];
+    eprintln!("bench formats: AEDAT4 …");
+    aedat_rows(&a.field, &mut rows)?;
+    eprintln!("bench formats: EVT 3.0 / 2.0 …");
+    evt_rows(a.events, &mut rows)?;
+    eprintln!("bench formats: simulator …");
+    sim_row(a.throws, &mut rows)?;
+    if a.json {
+        for r in &rows {
+            println!(
+                "{}",
+                serde_json::json!({"bench": "formats", "what": r.what, "value": r.value, "unit": r.unit, "baseline": r.baseline, "ratio": r.ratio, "target": r.target})
+            );
+        }
+        return Ok(());
+    }
+    println!("{:<52} {:>10} {:<12} {:<44} {:>7} {}", "benchmark", "value", "unit", "baseline", "ratio", "target");
+    for r in &rows {
+        println!("{:<52} {:>10.1} {:<12} {:<44} {:>7.2} {}", r.what, r.value, r.unit, r.baseline, r.ratio, r.target);
+    }
+    Ok(())
+}
