@@ -226,6 +226,56 @@ impl EventSource for ReplaySource {
     }
 }
 
+/// A recording played again and again, shifted in time so the stream stays monotonic.
+#[derive(Debug)]
+pub struct Repeating {
+    path: std::path::PathBuf,
+    sensor: Option<SensorSize>,
+    inner: ReplaySource,
+    offset_us: i64,
+    last_us: i64,
+    dropped_before: u64,
+}
+
+impl Repeating {
+    /// Opens `path` for endless replay.
+    pub fn open(path: &Path, sensor: Option<SensorSize>) -> Result<Self, SourceError> {
+        let inner = ReplaySource::open(path, sensor)?;
+        Ok(Repeating { path: path.to_owned(), sensor, inner, offset_us: 0, last_us: 0, dropped_before: 0 })
+    }
+}
+
+impl EventSource for Repeating {
+    fn sensor(&self) -> SensorSize {
+        self.inner.sensor()
+    }
+
+    fn start_us(&mut self) -> Result<i64, SourceError> {
+        self.inner.start_us()
+    }
+
+    fn fill(&mut self, t_end_us: i64, chunk: &mut Chunk) -> Result<bool, SourceError> {
+        let first = chunk.events.len();
+        let more = self.inner.fill(t_end_us - self.offset_us, chunk)?;
+        for e in &mut chunk.events[first..] {
+            e.t_us += self.offset_us;
+        }
+        self.last_us = chunk.events.last().map_or(self.last_us, |e| e.t_us);
+        if !more {
+            // Start again one millisecond after the last event of this pass.
+            self.dropped_before += self.inner.dropped();
+            self.inner = ReplaySource::open(&self.path, self.sensor)?;
+            let start = self.inner.start_us()?;
+            self.offset_us = self.last_us.max(t_end_us) + 1_000 - start;
+        }
+        Ok(true)
+    }
+
+    fn dropped(&self) -> u64 {
+        self.dropped_before + self.inner.dropped()
+    }
+}
+
 /// The source `cfg` asks for.
 pub fn open_source(cfg: &CameraConfig) -> Result<Box<dyn EventSource>, SourceError> {
     match cfg.source {
@@ -233,7 +283,11 @@ pub fn open_source(cfg: &CameraConfig) -> Result<Box<dyn EventSource>, SourceErr
         Source::Replay => {
             let file = cfg.replay.file.as_ref().ok_or_else(|| SourceError::Config("[camera.replay] file is not set".into()))?;
             let sensor = cfg.replay.sensor.map(|[w, h]| SensorSize { width: w, height: h });
-            Ok(Box::new(ReplaySource::open(file, sensor)?))
+            if cfg.replay.repeat {
+                Ok(Box::new(Repeating::open(file, sensor)?))
+            } else {
+                Ok(Box::new(ReplaySource::open(file, sensor)?))
+            }
         }
     }
 }

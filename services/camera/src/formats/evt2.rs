@@ -398,22 +398,24 @@ mod tests {
     #[test]
     fn random_bytes_never_panic_or_hang() {
         let mut rng = rand_pcg::Pcg64::seed_from_u64(11);
-        for i in 0..200 {
+        for _ in 0..200 {
             let len = rng.random_range(0..=4096);
-            let mut bytes: Vec<u8> = if i % 2 == 0 { HEADER.to_vec() } else { Vec::new() };
-            bytes.extend((0..len).map(|_| rng.random::<u8>()));
-            let Ok(mut r) = reader(Box::new(Cursor::new(bytes.clone()))) else { continue };
+            let noise: Vec<u8> = (0..len).map(|_| rng.random::<u8>()).collect();
             let max = rng.random_range(1..64);
-            let mut out = Vec::new();
-            let mut calls = 0;
-            while let Ok(n) = r.read_events(&mut out, max) {
-                calls += 1;
-                assert!(calls <= bytes.len() + 2, "too many calls");
-                if n == 0 {
-                    break;
+            for bytes in [[HEADER, &noise].concat(), noise.clone()] {
+                let Ok(mut r) = reader(Box::new(Cursor::new(bytes.clone()))) else { continue };
+                let mut out = Vec::new();
+                let mut calls = 0;
+                while let Ok(n) = r.read_events(&mut out, max) {
+                    calls += 1;
+                    // At most one event per 4-byte word, at least one event per call.
+                    assert!(calls <= bytes.len() + 2, "too many calls");
+                    if n == 0 {
+                        break;
+                    }
                 }
+                assert!(r.bytes_read() <= bytes.len() as u64);
             }
-            assert!(r.bytes_read() <= bytes.len() as u64);
         }
     }
 

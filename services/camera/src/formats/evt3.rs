@@ -33,6 +33,9 @@ const CONTINUED_12: u16 = 0xF;
 const WRAP: i64 = 1 << 24;
 /// A TIME_HIGH this far (in 4096 µs units) below the previous one is a wrap, not jitter.
 const WRAP_THRESHOLD: u16 = 2048;
+/// Latest time the writer accepts (2^40 µs ≈ 12.7 days): every 2^24 µs of silence costs two
+/// TIME_HIGH words, so an unbounded time would mean unbounded output for one event.
+const WRITE_TIME_LIMIT: i64 = 1 << 40;
 
 /// A streaming EVT 3.0 reader over `input`; the header is read here.
 pub fn reader(input: Box<dyn Read>) -> Result<Box<dyn EventReader>, FormatError> {
@@ -40,7 +43,8 @@ pub fn reader(input: Box<dyn Read>) -> Result<Box<dyn EventReader>, FormatError>
     Ok(Box::new(Evt3Reader { input, sensor: header.sensor, s: State::default(), failed: None }))
 }
 
-/// A streaming EVT 3.0 writer for a sensor of `sensor` pixels (at most 2048×2048).
+/// A streaming EVT 3.0 writer for a sensor of `sensor` pixels (at most 2048×2048), for times
+/// below 2^40 µs.
 pub fn writer(output: Box<dyn Write>, sensor: SensorSize) -> Result<Box<dyn EventWriter>, FormatError> {
     evt_header::check_sensor(sensor)?;
     let mut out = BlockOutput::new(output);
@@ -312,7 +316,7 @@ impl Evt3Writer {
 
 impl EventWriter for Evt3Writer {
     fn write_events(&mut self, events: &[Event]) -> Result<(), FormatError> {
-        evt_header::check_batch(events, self.sensor, self.last_t, i64::MAX, self.out.offset())?;
+        evt_header::check_batch(events, self.sensor, self.last_t, WRITE_TIME_LIMIT, self.out.offset())?;
         let mut rest = events;
         while let Some(first) = rest.first() {
             let same = |a: &Event, b: &Event| a.t_us == b.t_us && a.y == b.y && a.polarity == b.polarity && b.x > a.x;
@@ -652,7 +656,7 @@ mod tests {
         let sink = Shared::default();
         let mut wr = writer(Box::new(sink.clone()), sensor).expect("writer");
         wr.write_events(&[ev(100, 1, 1, 1)]).expect("ok");
-        for bad in [ev(100, 10, 0, 1), ev(100, 0, 5, 1), ev(100, 0, 0, 2), ev(99, 0, 0, 1)] {
+        for bad in [ev(100, 10, 0, 1), ev(100, 0, 5, 1), ev(100, 0, 0, 2), ev(99, 0, 0, 1), ev(WRITE_TIME_LIMIT, 0, 0, 0)] {
             let err = wr.write_events(&[ev(100, 2, 2, 0), bad]).expect_err("refused");
             assert_eq!(err.kind, FormatErrorKind::Corrupt, "{bad:?}");
         }
@@ -667,23 +671,24 @@ mod tests {
     #[test]
     fn random_bytes_never_panic_or_hang() {
         let mut rng = rand_pcg::Pcg64::seed_from_u64(13);
-        for i in 0..200 {
+        for _ in 0..200 {
             let len = rng.random_range(0..=4096);
-            let mut bytes: Vec<u8> = if i % 2 == 0 { HEADER.to_vec() } else { Vec::new() };
-            bytes.extend((0..len).map(|_| rng.random::<u8>()));
-            let Ok(mut r) = reader(Box::new(Cursor::new(bytes.clone()))) else { continue };
+            let noise: Vec<u8> = (0..len).map(|_| rng.random::<u8>()).collect();
             let max = rng.random_range(1..64);
-            let mut out = Vec::new();
-            let mut calls = 0;
-            while let Ok(n) = r.read_events(&mut out, max) {
-                calls += 1;
-                // At most 12 events per 2-byte word, at least one event per call.
-                assert!(calls <= 6 * bytes.len() + 2, "too many calls");
-                if n == 0 {
-                    break;
+            for bytes in [[HEADER, &noise].concat(), noise.clone()] {
+                let Ok(mut r) = reader(Box::new(Cursor::new(bytes.clone()))) else { continue };
+                let mut out = Vec::new();
+                let mut calls = 0;
+                while let Ok(n) = r.read_events(&mut out, max) {
+                    calls += 1;
+                    // At most 12 events per 2-byte word, at least one event per call.
+                    assert!(calls <= 6 * bytes.len() + 2, "too many calls");
+                    if n == 0 {
+                        break;
+                    }
                 }
+                assert!(r.bytes_read() <= bytes.len() as u64);
             }
-            assert!(r.bytes_read() <= bytes.len() as u64);
         }
     }
 

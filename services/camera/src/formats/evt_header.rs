@@ -402,6 +402,21 @@ mod tests {
     }
 
     #[test]
+    fn random_header_like_text_never_panics() {
+        use rand::{Rng, SeedableRng};
+        let pieces: [&[u8]; 12] =
+            [b"% ", b"%", b"\n", b"\r\n", b"format EVT3;", b"width=", b"height=", b"geometry ", b"x", b"12", b"99999", b"end"];
+        let mut rng = rand_pcg::Pcg64::seed_from_u64(1);
+        for _ in 0..500 {
+            let bytes: Vec<u8> =
+                (0..rng.random_range(0..30)).flat_map(|_| pieces[rng.random_range(0..pieces.len())].to_vec()).collect();
+            if let Ok((_, off, rest)) = parse(&bytes) {
+                assert_eq!(off as usize + rest.len(), bytes.len());
+            }
+        }
+    }
+
+    #[test]
     fn written_header_parses_back() {
         let mut out = Vec::new();
         write_header(&mut out, "3.0", "EVT3", SensorSize { width: 1280, height: 720 });
