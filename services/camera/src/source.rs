@@ -235,13 +235,14 @@ pub struct Repeating {
     offset_us: i64,
     last_us: i64,
     dropped_before: u64,
+    events_this_pass: u64,
 }
 
 impl Repeating {
     /// Opens `path` for endless replay.
     pub fn open(path: &Path, sensor: Option<SensorSize>) -> Result<Self, SourceError> {
         let inner = ReplaySource::open(path, sensor)?;
-        Ok(Repeating { path: path.to_owned(), sensor, inner, offset_us: 0, last_us: 0, dropped_before: 0 })
+        Ok(Repeating { path: path.to_owned(), sensor, inner, offset_us: 0, last_us: 0, dropped_before: 0, events_this_pass: 0 })
     }
 }
 
@@ -261,7 +262,12 @@ impl EventSource for Repeating {
             e.t_us += self.offset_us;
         }
         self.last_us = chunk.events.last().map_or(self.last_us, |e| e.t_us);
+        self.events_this_pass += (chunk.events.len() - first) as u64;
         if !more {
+            if self.events_this_pass == 0 {
+                return Ok(false); // nothing to repeat
+            }
+            self.events_this_pass = 0;
             // Start again one millisecond after the last event of this pass.
             self.dropped_before += self.inner.dropped();
             self.inner = ReplaySource::open(&self.path, self.sensor)?;

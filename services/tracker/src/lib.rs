@@ -6,6 +6,7 @@
 //! skipped, never trusted.
 
 pub mod batch_check;
+pub mod com;
 pub mod shell;
 
 pub use batch_check::{BatchCheck, BatchVerdict};

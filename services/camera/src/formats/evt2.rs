@@ -251,12 +251,12 @@ mod tests {
     #[test]
     fn decodes_every_word_type() {
         let words = [
-            (TIME_HIGH << 28) | 5,          // time high = 5 << 6 = 320
-            cd(CD_ON, 3, 100, 200),         // ON at 323
-            cd(CD_OFF, 63, 2047, 2047),     // OFF at 383, largest address
-            (EXT_TRIGGER << 28) | (1 << 8), // skipped
-            (OTHERS << 28) | 0x123,         // skipped
-            (CONTINUED << 28) | 0xfff_ffff, // skipped
+            (TIME_HIGH << 28) | 5,           // time high = 5 << 6 = 320
+            cd(CD_ON, 3, 100, 200),          // ON at 323
+            cd(CD_OFF, 63, 2047, 2047),      // OFF at 383, largest address
+            (EXT_TRIGGER << 28) | (1 << 8),  // skipped
+            (OTHERS << 28) | 0x123,          // skipped
+            (CONTINUED << 28) | 0xfff_ffff,  // skipped
             (TIME_HIGH << 28) | 0x0fff_ffff, // largest time high
             cd(CD_ON, 1, 0, 0),
         ];

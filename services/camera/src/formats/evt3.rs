@@ -420,15 +420,15 @@ mod tests {
     fn decodes_every_word_type() {
         let events = decode(&[
             w(TIME_HIGH, 0x123),
-            w(TIME_LOW, 0x456),              // t = 0x123456
-            w(ADDR_Y, 1 << 11 | 700),        // y = 700, system-type bit ignored
-            w(ADDR_X, 1 << 11 | 1279),       // ON at x 1279
-            w(ADDR_X, 5),                    // OFF at x 5
-            w(VECT_BASE_X, 1 << 11 | 100),   // ON vector from x 100
-            w(VECT_12, 0b1000_0000_0101),    // x 100, 102, 111
-            w(VECT_8, 0b1000_0001),          // x 112, 119
-            w(VECT_12, 0),                   // nothing, base 120 -> 132
-            w(VECT_8, 1),                    // x 132
+            w(TIME_LOW, 0x456),            // t = 0x123456
+            w(ADDR_Y, 1 << 11 | 700),      // y = 700, system-type bit ignored
+            w(ADDR_X, 1 << 11 | 1279),     // ON at x 1279
+            w(ADDR_X, 5),                  // OFF at x 5
+            w(VECT_BASE_X, 1 << 11 | 100), // ON vector from x 100
+            w(VECT_12, 0b1000_0000_0101),  // x 100, 102, 111
+            w(VECT_8, 0b1000_0001),        // x 112, 119
+            w(VECT_12, 0),                 // nothing, base 120 -> 132
+            w(VECT_8, 1),                  // x 132
             w(EXT_TRIGGER, 0x101),
             w(OTHERS, 0x014),
             w(CONTINUED_4, 0xf),
@@ -563,7 +563,8 @@ mod tests {
                 self.0.read(&mut b[..n])
             }
         }
-        let words = [w(ADDR_Y, 3), w(TIME_HIGH, 7), w(VECT_BASE_X, 40), w(VECT_12, 0x0f0), w(TIME_LOW, 1), w(ADDR_X, 2)];
+        let words =
+            [w(ADDR_Y, 3), w(TIME_HIGH, 7), w(VECT_BASE_X, 40), w(VECT_12, 0x0f0), w(TIME_LOW, 1), w(ADDR_X, 2)];
         let expected = decode(&words);
         let mut r = reader(Box::new(Trickle(Cursor::new(file(&words))))).expect("reader");
         assert_eq!(r.sensor(), Some(SensorSize { width: 1280, height: 720 }));
@@ -656,7 +657,9 @@ mod tests {
         let sink = Shared::default();
         let mut wr = writer(Box::new(sink.clone()), sensor).expect("writer");
         wr.write_events(&[ev(100, 1, 1, 1)]).expect("ok");
-        for bad in [ev(100, 10, 0, 1), ev(100, 0, 5, 1), ev(100, 0, 0, 2), ev(99, 0, 0, 1), ev(WRITE_TIME_LIMIT, 0, 0, 0)] {
+        for bad in
+            [ev(100, 10, 0, 1), ev(100, 0, 5, 1), ev(100, 0, 0, 2), ev(99, 0, 0, 1), ev(WRITE_TIME_LIMIT, 0, 0, 0)]
+        {
             let err = wr.write_events(&[ev(100, 2, 2, 0), bad]).expect_err("refused");
             assert_eq!(err.kind, FormatErrorKind::Corrupt, "{bad:?}");
         }

@@ -404,8 +404,20 @@ mod tests {
     #[test]
     fn random_header_like_text_never_panics() {
         use rand::{Rng, SeedableRng};
-        let pieces: [&[u8]; 12] =
-            [b"% ", b"%", b"\n", b"\r\n", b"format EVT3;", b"width=", b"height=", b"geometry ", b"x", b"12", b"99999", b"end"];
+        let pieces: [&[u8]; 12] = [
+            b"% ",
+            b"%",
+            b"\n",
+            b"\r\n",
+            b"format EVT3;",
+            b"width=",
+            b"height=",
+            b"geometry ",
+            b"x",
+            b"12",
+            b"99999",
+            b"end",
+        ];
         let mut rng = rand_pcg::Pcg64::seed_from_u64(1);
         for _ in 0..500 {
             let bytes: Vec<u8> =
