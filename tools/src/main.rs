@@ -37,6 +37,8 @@ enum Verb {
     Convert(cmd::recording::ConvertArgs),
     /// Simulate throws into a recording and its truth CSV.
     Simulate(cmd::recording::SimulateArgs),
+    /// Track a recording with the centre-of-mass tracker: CSV `trajectory,t_us,x_px,y_px`.
+    Track(cmd::track::TrackArgs),
     /// Benchmarks, side by side with a baseline, printed as ratios.
     #[command(subcommand)]
     Bench(cmd::bench::BenchCmd),
@@ -52,6 +54,7 @@ fn main() -> ExitCode {
         Verb::Config(a) => cmd::report(cmd::config::run(a)),
         Verb::Clean(a) => cmd::report(cmd::clean::run(a)),
         Verb::Bench(a) => cmd::report(cmd::bench::run(a)),
+        Verb::Track(a) => cmd::report(cmd::track::run(a)),
         Verb::Info(a) => cmd::report(cmd::recording::info(a)),
         Verb::Convert(a) => cmd::report(cmd::recording::convert(a)),
         Verb::Simulate(a) => cmd::report(cmd::recording::simulate(a)),

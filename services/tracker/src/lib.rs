@@ -1,12 +1,17 @@
-//! evcatch tracker service: the event-driven centre-of-mass tracker (core arrives with the
-//! "Tracker service" issue) and its process shell.
-//!
-//! What is here now is the part of the core every event consumer needs first: validation of
-//! incoming event batches against the sensor and the clock, so bad input is counted and
-//! skipped, never trusted.
+//! evcatch tracker service: the seed's event-driven centre-of-mass tracker, its samplings, the
+//! frame baseline, and the process shell.
 
 pub mod batch_check;
 pub mod com;
+pub mod config;
+pub mod core;
+pub mod eval;
+pub mod frame_tracker;
+pub mod prefilter;
+pub mod sampling;
 pub mod shell;
 
 pub use batch_check::{BatchCheck, BatchVerdict};
+pub use config::TrackerConfig;
+pub use core::TrackerCore;
+pub use sampling::TrackPoint;

@@ -1,31 +1,124 @@
-//! The tracker's process shell: events in, track samples out.
+//! The tracker's process shell: events (or frames) in, track samples out.
 
 use crate::batch_check::BatchCheck;
-use evcatch_runtime::{Flow, ServiceContext, ServiceError, ServiceShell, ShellSection};
-use ipc_schema::ServiceKind;
-use ipc_schema::channels::Track;
+use crate::config::{Input, TrackerConfig};
+use crate::core::TrackerCore;
+use crate::frame_tracker::segment;
+use crate::sampling::TrackPoint;
+use evcatch_runtime::{Counters, Flow, Outbox, ServiceContext, ServiceError, ServiceShell};
+use ipc_schema::channels::{Frames, Track};
+use ipc_schema::{Sampling, ServiceKind, Stamp, TRACK_END, TRACK_FIRST, TrackSample};
 
 /// `evcatch-tracker` / `evcatch service tracker`.
 #[derive(Debug)]
 pub struct TrackerShell;
 
+/// Stamps track points for the wire and publishes them.
+struct Publisher {
+    outbox: Outbox<Track>,
+    sampling: Sampling,
+    sequence: u64,
+}
+
+impl Publisher {
+    fn publish(&mut self, p: &TrackPoint, counters: &mut Counters) -> Result<(), ServiceError> {
+        let flags = if p.first { TRACK_FIRST } else { 0 } | if p.end { TRACK_END } else { 0 };
+        self.outbox.publish(TrackSample {
+            stamp: Stamp { data_time_us: p.t_us, publish_time_ns: 0 },
+            sequence: self.sequence,
+            trajectory_id: p.trajectory,
+            sampling: self.sampling as u8,
+            flags,
+            _pad: [0; 2],
+            t_us: p.t_us,
+            dt_us: p.dt_us,
+            x_px: p.x as f32,
+            y_px: p.y as f32,
+        })?;
+        self.sequence += 1;
+        counters.published += 1;
+        Ok(())
+    }
+}
+
 impl ServiceShell for TrackerShell {
     const KIND: ServiceKind = ServiceKind::Tracker;
-    type Config = ShellSection;
+    type Config = TrackerConfig;
 
-    fn run(ctx: &mut ServiceContext, config: ShellSection) -> Result<(), ServiceError> {
+    fn run(ctx: &mut ServiceContext, config: TrackerConfig) -> Result<(), ServiceError> {
         let mode = ctx.wait_mode(config.wait);
-        let events = ctx.ipc.events_inbox_for(mode)?;
-        // Track samples are published here once the centre-of-mass core lands (Tracker issue).
-        let _track = ctx.ipc.outbox::<Track>()?;
-        let mut check = BatchCheck::new();
-        ctx.serve(mode, &[events.listener()], |counters| {
-            while let Some(v) = events.receive_batch(|h, e| check.check(h, e, |_| {}))? {
-                counters.received += v.valid + v.out_of_range + v.backwards;
-                counters.dropped += v.out_of_range + v.backwards;
+        let mut publisher = Publisher { outbox: ctx.ipc.outbox::<Track>()?, sampling: config.sampling.0, sequence: 0 };
+        let mut points: Vec<TrackPoint> = Vec::with_capacity(256);
+        match config.input {
+            Input::Events => {
+                let events = ctx.ipc.events_inbox_for(mode)?;
+                let mut check = BatchCheck::new();
+                let mut core: Option<TrackerCore> = None;
+                let mut kept = Vec::with_capacity(1 << 16);
+                ctx.serve(mode, &[events.listener()], |counters| {
+                    loop {
+                        kept.clear();
+                        let got = events.receive_batch(|h, ev| {
+                            let v = check.check(h, ev, |e| kept.push(*e));
+                            // The sensor size comes with the stream; the core is built for it.
+                            let c = core.get_or_insert_with(|| TrackerCore::new(&config, h.width, h.height));
+                            c.push_events(&kept, &mut |p| points.push(p));
+                            c.advance(h.last_time_us, &mut |p| points.push(p));
+                            v
+                        })?;
+                        let Some(v) = got else { break };
+                        counters.received += v.valid + v.out_of_range + v.backwards;
+                        counters.dropped += v.out_of_range + v.backwards + v.lost_batches;
+                        for p in points.drain(..) {
+                            publisher.publish(&p, counters)?;
+                        }
+                    }
+                    Ok(Flow::Continue)
+                })?;
             }
-            Ok(Flow::Continue)
-        })?;
+            Input::Frames => {
+                let frames = ctx.ipc.inbox_for::<Frames>(mode)?;
+                let cfg = config.frames;
+                let (mut trajectory, mut last_t, mut tracking) = (0u32, 0i64, false);
+                ctx.serve(mode, &[frames.listener()], |counters| {
+                    while let Some(found) = frames.receive_with(|f| {
+                        let (w, h, ch) = (f.width as usize, f.height as usize, f.channels as usize);
+                        (segment(&cfg, w, h, ch, &f.data), f.stamp.data_time_us)
+                    })? {
+                        counters.received += 1;
+                        let (blob, t) = found;
+                        match blob {
+                            // A ball already past the column is leaving: no new trajectory.
+                            Some(b) if !tracking && b.x >= config.com.interception_x_px => {}
+                            Some(b) => {
+                                let first = !tracking;
+                                if first {
+                                    trajectory += 1;
+                                }
+                                tracking = true;
+                                let end = b.x >= config.com.interception_x_px;
+                                let p = TrackPoint {
+                                    trajectory,
+                                    t_us: t,
+                                    dt_us: if first { 0 } else { t - last_t },
+                                    x: b.x,
+                                    y: b.y,
+                                    first,
+                                    end,
+                                };
+                                last_t = t;
+                                publisher.publish(&p, counters)?;
+                                if end {
+                                    tracking = false;
+                                }
+                            }
+                            None => tracking = tracking && t - last_t < config.com.reset_us,
+                        }
+                    }
+                    Ok(Flow::Continue)
+                })?;
+            }
+        }
         Ok(())
     }
 }

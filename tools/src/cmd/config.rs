@@ -19,7 +19,8 @@ pub fn check(file: &ConfigFile) -> Result<(), CliError> {
     file.check_sections(SECTIONS)?;
     file.section::<DeploymentConfig>("deployment")?;
     file.section::<evcatch_camera::CameraConfig>("camera")?;
-    for s in ["tracker", "predictor", "planner", "franka"] {
+    file.section::<evcatch_tracker::TrackerConfig>("tracker")?;
+    for s in ["predictor", "planner", "franka"] {
         file.section::<ShellSection>(s)?;
     }
     file.section::<evcatch_supervisor::shell::SupervisorConfig>("supervisor")?;

@@ -8,6 +8,7 @@ pub mod recording;
 pub mod run;
 pub mod schema;
 pub mod service;
+pub mod track;
 
 use evcatch_runtime::{ConfigError, IpcError};
 use std::process::ExitCode;

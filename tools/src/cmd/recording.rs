@@ -10,7 +10,8 @@ use std::path::{Path, PathBuf};
 /// Data time read per step while streaming a file, µs (bounds memory by the densest 50 ms).
 const WINDOW_US: i64 = 50_000;
 
-fn parse_sensor(s: &str) -> Result<SensorSize, CliError> {
+/// Parses `WIDTHxHEIGHT`.
+pub fn parse_sensor(s: &str) -> Result<SensorSize, CliError> {
     let (w, h) = s.split_once(['x', 'X']).ok_or_else(|| CliError::Usage(format!("--sensor `{s}` must be WIDTHxHEIGHT")))?;
     let (w, h) = (w.trim().parse::<u16>(), h.trim().parse::<u16>());
     match (w, h) {

@@ -156,6 +156,12 @@ fn evt_rows(n: usize, rows: &mut Vec<Row>) -> Result<(), CliError> {
     std::fs::create_dir_all(&dir).map_err(|e| CliError::Other(e.to_string()))?;
     let result = (|| {
         let events = synthetic(n);
+        // Files for the memory check, written now so the events can be freed before the
+        // children run (a spawned child's peak RSS counts the parent's pages until exec).
+        let short = dir.join("short.evt3");
+        let long = dir.join("long.evt3");
+        write_file(&short, Format::Evt3, &events[..n / 4])?;
+        write_file(&long, Format::Evt3, &events)?;
         for (format, ext, target, target_label) in [(Format::Evt3, "evt3", 100.0, "≥ 1 (100 Mev/s)"), (Format::Evt2, "raw", 150.0, "≥ 1 (150 Mev/s)")] {
             let path = dir.join(format!("synthetic.{ext}"));
             write_file(&path, format, &events)?;
@@ -177,10 +183,7 @@ fn evt_rows(n: usize, rows: &mut Vec<Row>) -> Result<(), CliError> {
             });
         }
         // Memory against length: the same decoder on a file 1× and 4× as long.
-        let short = dir.join("short.evt3");
-        let long = dir.join("long.evt3");
-        write_file(&short, Format::Evt3, &events[..n / 4])?;
-        write_file(&long, Format::Evt3, &events)?;
+        drop(events);
         let (a, b) = (child_peak_rss_kib(&short)?, child_peak_rss_kib(&long)?);
         rows.push(Row {
             what: "decoder peak RSS, 4× longer file (evcatch info)".into(),

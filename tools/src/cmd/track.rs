@@ -1,0 +1,101 @@
+//! `evcatch track`: runs the tracker core on a recording, as the live service would.
+
+use super::CliError;
+use evcatch_camera::formats::SensorSize;
+use evcatch_camera::source::{Chunk, EventSource, ReplaySource};
+use evcatch_tracker::TrackerConfig;
+use evcatch_tracker::TrackerCore;
+use evcatch_tracker::config::SamplingName;
+use evcatch_tracker::eval::{evaluate, parse_reference};
+use ipc_schema::Sampling;
+use std::io::Write;
+use std::path::PathBuf;
+
+/// Options of `evcatch track`.
+#[derive(clap::Args)]
+pub struct TrackArgs {
+    /// The recording.
+    recording: PathBuf,
+    /// events (Δ px), events33hz, events10hz or full (default: `[tracker] sampling`).
+    #[arg(long)]
+    sampling: Option<String>,
+    /// Write the CSV here instead of standard output.
+    #[arg(long, short)]
+    out: Option<PathBuf>,
+    /// Deployment config whose `[tracker]` to use (default: built-in defaults).
+    #[arg(long, short = 'c')]
+    config: Option<PathBuf>,
+    /// Sensor size for formats without a header (ECD, YARP), e.g. 304x240.
+    #[arg(long, value_name = "WxH")]
+    sensor: Option<String>,
+    /// A reference track CSV (`throw,t_us,x_px,y_px`): print detection and RMSE as JSON.
+    #[arg(long)]
+    reference: Option<PathBuf>,
+}
+
+/// Tracks a recording and writes `trajectory,t_us,x_px,y_px`.
+pub fn run(a: TrackArgs) -> Result<(), CliError> {
+    let mut cfg: TrackerConfig = match &a.config {
+        Some(p) => evcatch_runtime::ConfigFile::load(p)?.section("tracker")?,
+        None => TrackerConfig::default(),
+    };
+    if let Some(s) = &a.sampling {
+        let mode = SamplingName::try_from(s.clone()).map_err(CliError::Usage)?;
+        if matches!(mode.0, Sampling::Frames30Hz | Sampling::Frames60Hz) {
+            return Err(CliError::Usage("frame samplings need frames; recordings hold events".into()));
+        }
+        cfg.sampling = mode;
+    }
+    let sensor = match &a.sensor {
+        Some(s) => Some(super::recording::parse_sensor(s)?),
+        None => None,
+    };
+    let reference = match &a.reference {
+        Some(p) => Some(
+            parse_reference(&std::fs::read_to_string(p).map_err(|e| CliError::Other(format!("{}: {e}", p.display())))?)
+                .map_err(|e| CliError::Other(format!("{}: {e}", p.display())))?,
+        ),
+        None => None,
+    };
+    let mut src = ReplaySource::open(&a.recording, sensor).map_err(|e| CliError::Other(e.to_string()))?;
+    let SensorSize { width, height } = src.sensor();
+    let mut core = TrackerCore::new(&cfg, width, height);
+    let mut points = vec![];
+    let mut chunk = Chunk::default();
+    let mut t = src.start_us().map_err(|e| CliError::Other(e.to_string()))?;
+    loop {
+        chunk.clear();
+        t += 10_000;
+        let more = src.fill(t, &mut chunk).map_err(|e| CliError::Other(e.to_string()))?;
+        core.push_events(&chunk.events, &mut |p| points.push(p));
+        core.advance(t, &mut |p| points.push(p));
+        if !more {
+            break;
+        }
+    }
+    let mut text = String::from("trajectory,t_us,x_px,y_px\n");
+    for p in &points {
+        text.push_str(&format!("{},{},{:.3},{:.3}\n", p.trajectory, p.t_us, p.x, p.y));
+    }
+    match &a.out {
+        Some(path) => {
+            let tmp = path.with_extension("csv.partial");
+            std::fs::write(&tmp, &text)
+                .and_then(|_| std::fs::rename(&tmp, path))
+                .map_err(|e| CliError::Other(format!("{}: {e}", path.display())))?;
+        }
+        None => std::io::stdout().write_all(text.as_bytes()).map_err(|e| CliError::Other(e.to_string()))?,
+    }
+    if let Some(refs) = reference {
+        let e = evaluate(&points, &refs);
+        eprintln!(
+            "{}",
+            serde_json::json!({
+                "recording": a.recording.display().to_string(), "sampling": cfg.sampling.0.as_str(),
+                "throws": e.throws, "detected_once": e.detected_once, "missed": e.missed, "split": e.split,
+                "spurious": e.spurious, "rmse_px": e.rmse_px, "samples": e.samples,
+            })
+        );
+    }
+    Ok(())
+}
