@@ -25,7 +25,7 @@ pub struct ComConfig {
     pub k: f64,
     /// Spatial sampling step Δ: a sample when the centre moved more than this, pixels.
     pub delta_px: f64,
-    /// Back to detection when nothing was output for this long, µs.
+    /// Back to detection when the centre has not moved Δ for this long, µs.
     pub reset_us: i64,
     /// The interception column: crossing it ends the trajectory, pixels.
     pub interception_x_px: f64,
@@ -104,7 +104,9 @@ pub struct ComTracker {
     sum: (f64, f64, i128),
     centre: (f64, f64),
     trajectory: u32,
+    /// Last time the centre moved more than Δ from `anchor` (the seed's "output").
     last_move_us: i64,
+    anchor: (f64, f64),
     emitted_first: bool,
 }
 
@@ -120,6 +122,7 @@ impl ComTracker {
             centre: (0.0, 0.0),
             trajectory: 0,
             last_move_us: 0,
+            anchor: (0.0, 0.0),
             emitted_first: false,
         }
     }
@@ -191,6 +194,7 @@ impl ComTracker {
             }
             self.batch = batch;
             self.centre = (mx + 0.5, my + 0.5);
+            self.anchor = self.centre;
             self.last_move_us = e.t_us;
             self.emitted_first = false;
         }
@@ -223,7 +227,12 @@ impl ComTracker {
         let n = self.queue.len() as f64;
         self.centre = (self.sum.0 / n, self.sum.1 / n);
         let t_mean = (self.sum.2 / self.queue.len() as i128) as i64;
-        self.last_move_us = e.t_us;
+        // "Nothing output for reset_us" = the centre did not move Δ: a blob that stays put
+        // (a flickering light, a hot cluster) is released instead of holding the tracker.
+        if (self.centre.0 - self.anchor.0).hypot(self.centre.1 - self.anchor.1) > self.cfg.delta_px.max(0.5) {
+            self.anchor = self.centre;
+            self.last_move_us = e.t_us;
+        }
         let mark = if !self.emitted_first {
             self.emitted_first = true;
             Mark::First

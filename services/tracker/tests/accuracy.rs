@@ -1,0 +1,131 @@
+//! Tracker accuracy on the field recordings (when present) and on simulated throws with
+//! heavy noise, against independent references: the lab's reference track and the
+//! simulator's ground truth.
+
+use evcatch_camera::CameraConfig;
+use evcatch_camera::source::{Chunk, EventSource, ReplaySource, SimSource};
+use evcatch_tracker::eval::{RefTrack, evaluate, parse_reference};
+use evcatch_tracker::{TrackPoint, TrackerConfig, TrackerCore};
+use ipc_schema::Event;
+use std::path::Path;
+
+const FIELD: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../../shared/field/recordings");
+
+fn track(src: &mut dyn EventSource, cfg: &TrackerConfig, mut edit: impl FnMut(&mut Vec<Event>)) -> Vec<TrackPoint> {
+    let s = src.sensor();
+    let mut core = TrackerCore::new(cfg, s.width, s.height);
+    let (mut points, mut chunk) = (vec![], Chunk::default());
+    let mut t = src.start_us().expect("start");
+    loop {
+        chunk.clear();
+        t += 10_000;
+        let more = src.fill(t, &mut chunk).expect("fill");
+        edit(&mut chunk.events);
+        core.push_events(&chunk.events, &mut |p| points.push(p));
+        core.advance(t, &mut |p| points.push(p));
+        if !more {
+            break;
+        }
+    }
+    points
+}
+
+#[test]
+fn every_field_throw_is_tracked_once_within_1_5_px() {
+    let dir = Path::new(FIELD);
+    if !dir.exists() {
+        eprintln!("SKIPPED: {FIELD} not found (the field recordings live beside the checkout)");
+        return;
+    }
+    let cfg = TrackerConfig::default();
+    for i in 0..10 {
+        let rec = dir.join(format!("field-{i:02}.aedat4"));
+        let refs = parse_reference(&std::fs::read_to_string(dir.join(format!("field-{i:02}.track.csv"))).expect("reference"))
+            .expect("parses");
+        let mut src = ReplaySource::open(&rec, None).expect("opens");
+        let e = evaluate(&track(&mut src, &cfg, |_| {}), &refs);
+        eprintln!("field-{i:02}: {}/{} once, {} spurious, RMSE {:.3} px", e.detected_once, e.throws, e.spurious, e.rmse_px);
+        assert_eq!(e.detected_once, e.throws, "field-{i:02}: missed {:?}, split {:?}", e.missed, e.split);
+        assert_eq!(e.spurious, 0, "field-{i:02}");
+        assert!(e.rmse_px <= 1.5, "field-{i:02}: RMSE {}", e.rmse_px);
+    }
+}
+
+/// Simulated throws with their truth as the reference track (ball centre every ms).
+fn simulated(cfg: CameraConfig) -> (SimSource, Vec<RefTrack>) {
+    let mut src = SimSource::new(&cfg).expect("sim");
+    // Run once to collect the truth, then again (same seed) for the events.
+    let mut chunk = Chunk::default();
+    let mut refs: Vec<RefTrack> = vec![];
+    let mut t = 0;
+    loop {
+        chunk.clear();
+        t += 50_000;
+        let more = src.fill(t, &mut chunk).expect("fill");
+        for tr in &chunk.truth {
+            // The reference ends at the crossing, like the lab's.
+            if tr.stamp.data_time_us > tr.crossing_time_us || tr.flags & ipc_schema::TRUTH_IN_VIEW == 0 {
+                continue;
+            }
+            match refs.iter_mut().find(|r| r.throw == tr.throw_id) {
+                Some(r) => r.points.push((tr.stamp.data_time_us, tr.x_px as f64, tr.y_px as f64)),
+                None => refs.push(RefTrack { throw: tr.throw_id, points: vec![(tr.stamp.data_time_us, tr.x_px as f64, tr.y_px as f64)] }),
+            }
+        }
+        if !more {
+            break;
+        }
+    }
+    (SimSource::new(&cfg).expect("sim"), refs)
+}
+
+#[test]
+fn hot_pixels_heavy_background_activity_and_a_second_blob_do_not_derail_it() {
+    let mut cam = CameraConfig::default();
+    cam.sim.throws = 6;
+    cam.sim.seed = 11;
+    cam.sim.sensor.hot_pixels = 40;
+    cam.sim.sensor.hot_pixel_rate_hz = 2_000.0;
+    cam.sim.sensor.background_rate_hz = 1.0; // 73 k ev/s of noise, about the ball's own rate
+    let (mut src, refs) = simulated(cam);
+    // Noise at twice the ball's event rate is what the correlation pre-filter is for: without
+    // it no batch of 300 events is compact enough to detect the ball.
+    let cfg = TrackerConfig {
+        prefilter: evcatch_tracker::prefilter::PrefilterConfig { refractory_us: 0, correlation_us: 5_000 },
+        ..Default::default()
+    };
+    // A second blob crossing the top of the image while each ball flies (from 100 ms after the
+    // throw starts), 8 px wide, as dense as the ball.
+    let spans: Vec<(i64, i64)> = refs.iter().map(|r| (r.points[0].0 + 100_000, r.points.last().map_or(0, |p| p.0))).collect();
+    let mut k = 0u64;
+    let points = track(&mut src, &cfg, |evs| {
+        let (Some(t0), Some(t1)) = (evs.first().map(|e| e.t_us), evs.last().map(|e| e.t_us)) else { return };
+        let Some(&(a, b)) = spans.iter().find(|(a, b)| t0 < *b && t1 > *a) else { return };
+        let mut t = t0.max(a);
+        while t < t1.min(b) {
+            k += 1;
+            let ang = k as f64 * 0.61;
+            let cx = 20.0 + (t - a) as f64 * 3e-4; // 300 px/s to the right
+            let (x, y) = (cx + 4.0 * ang.cos(), 14.0 + 4.0 * ang.sin());
+            evs.push(Event { t_us: t, x: x.max(0.0) as u16, y: y as u16, polarity: (k % 2) as u8, _pad: [0; 3] });
+            t += 25; // 40 k ev/s
+        }
+        evs.sort_by_key(|e| e.t_us);
+    });
+    let e = evaluate(&points, &refs);
+    eprintln!("noisy sim: {}/{} once, {} spurious, RMSE {:.3} px", e.detected_once, e.throws, e.spurious, e.rmse_px);
+    assert_eq!(e.detected_once, e.throws, "missed {:?}, split {:?}", e.missed, e.split);
+    assert!(e.rmse_px <= 1.5, "RMSE {}", e.rmse_px);
+    // The distractor may be tracked as its own (spurious) trajectory, but never inside a throw.
+}
+
+#[test]
+fn events_outside_the_sensor_are_ignored_without_harm() {
+    let cfg = TrackerConfig { prefilter: evcatch_tracker::prefilter::PrefilterConfig { refractory_us: 1, correlation_us: 0 }, ..Default::default() };
+    let mut core = TrackerCore::new(&cfg, 304, 240);
+    let evs: Vec<Event> = (0..5000).map(|i| Event { t_us: i, x: 60_000, y: 65_535, polarity: 1, _pad: [0; 3] }).collect();
+    let mut n = 0;
+    core.push_events(&evs, &mut |_| n += 1);
+    assert_eq!(n, 0);
+    assert_eq!(core.filtered(), 5000);
+}
