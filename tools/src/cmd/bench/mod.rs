@@ -3,6 +3,7 @@
 mod formats;
 mod ipc;
 mod stats;
+mod tracker;
 
 use super::CliError;
 
@@ -15,6 +16,8 @@ pub enum BenchCmd {
     /// Recording decoders and the simulator: AEDAT4 beside PyPI aedat, EVT 2.0/3.0 rates,
     /// simulator speed, decoder memory against file length.
     Formats(formats::FormatsArgs),
+    /// Tracker throughput on a field recording and per-batch processing latency.
+    Tracker(tracker::TrackerArgs),
     /// The echo side of `bench ipc` (started by it as a child process).
     #[command(hide = true)]
     IpcEcho(ipc::EchoArgs),
@@ -26,5 +29,6 @@ pub fn run(cmd: BenchCmd) -> Result<(), CliError> {
         BenchCmd::Ipc(a) => ipc::run(a),
         BenchCmd::IpcEcho(a) => ipc::echo(a),
         BenchCmd::Formats(a) => formats::run(a),
+        BenchCmd::Tracker(a) => tracker::run(a),
     }
 }

@@ -1,0 +1,85 @@
+//! Tracker throughput on a field recording (or simulated throws) and the processing latency
+//! of one event batch — the events → track-sample latency inside the service.
+
+use super::stats::summarize;
+use crate::cmd::CliError;
+use evcatch_camera::CameraConfig;
+use evcatch_camera::source::{Chunk, EventSource, ReplaySource, SimSource};
+use evcatch_runtime::monotonic_ns;
+use evcatch_tracker::{TrackerConfig, TrackerCore};
+use ipc_schema::Event;
+use std::path::PathBuf;
+
+/// Options of `evcatch bench tracker`.
+#[derive(clap::Args)]
+pub struct TrackerArgs {
+    /// Recording to track (default: the first field recording, else 30 simulated throws).
+    #[arg(long, default_value = "../shared/field/recordings/field-00.aedat4")]
+    recording: PathBuf,
+    /// Passes over the recording (the best is reported).
+    #[arg(long, default_value_t = 3)]
+    passes: usize,
+}
+
+/// Loads every event of the recording as 1 ms batches.
+fn load(a: &TrackerArgs) -> Result<(String, Vec<Vec<Event>>, u16, u16), CliError> {
+    let mut src: Box<dyn EventSource> = if a.recording.exists() {
+        Box::new(ReplaySource::open(&a.recording, None).map_err(|e| CliError::Other(e.to_string()))?)
+    } else {
+        let mut cfg = CameraConfig::default();
+        cfg.sim.throws = 30;
+        eprintln!("bench tracker: {} not found; using 30 simulated throws", a.recording.display());
+        Box::new(SimSource::new(&cfg).map_err(|e| CliError::Other(e.to_string()))?)
+    };
+    let s = src.sensor();
+    let mut t = src.start_us().map_err(|e| CliError::Other(e.to_string()))?;
+    let mut batches = vec![];
+    let mut chunk = Chunk::default();
+    loop {
+        chunk.clear();
+        t += 1_000;
+        let more = src.fill(t, &mut chunk).map_err(|e| CliError::Other(e.to_string()))?;
+        batches.push(chunk.events.clone());
+        if !more {
+            break;
+        }
+    }
+    let name = if a.recording.exists() { a.recording.display().to_string() } else { "30 simulated throws".into() };
+    Ok((name, batches, s.width, s.height))
+}
+
+/// Runs the benchmark and prints it.
+pub fn run(a: TrackerArgs) -> Result<(), CliError> {
+    let (name, batches, w, h) = load(&a)?;
+    let n: usize = batches.iter().map(Vec::len).sum();
+    let cfg = TrackerConfig::default();
+    let (mut best, mut lat) = (0.0f64, vec![]);
+    let mut samples = 0usize;
+    for _ in 0..a.passes.max(1) {
+        let mut core = TrackerCore::new(&cfg, w, h);
+        let mut per_batch = Vec::with_capacity(batches.len());
+        samples = 0;
+        let start = monotonic_ns();
+        for b in &batches {
+            let t0 = monotonic_ns();
+            core.push_events(b, &mut |_| samples += 1);
+            if !b.is_empty() {
+                per_batch.push((monotonic_ns() - t0) as f64);
+            }
+        }
+        let rate = n as f64 / ((monotonic_ns() - start) as f64 * 1e-9) / 1e6;
+        if rate > best {
+            best = rate;
+            lat = per_batch;
+        }
+    }
+    let l = summarize(&mut lat);
+    println!("tracker on {name}: {:.1} Mev, {samples} track samples", n as f64 / 1e6);
+    println!("throughput  {best:.1} Mev/s on one core   target 20 Mev/s   ratio {:.2}", best / 20.0);
+    println!(
+        "latency     1 ms batch → its track samples: p50 {:.2} µs, p99 {:.2} µs (batches with events)",
+        l.p50_ns / 1e3,
+        l.p99_ns / 1e3
+    );
+    Ok(())
+}
