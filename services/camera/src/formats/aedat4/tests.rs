@@ -559,7 +559,7 @@ fn random_bytes_never_panic_and_terminate() {
 
 // ---- the shared field recordings ------------------------------------------------------------
 
-const FIELD_DIR: &str = "/work/shared/field/recordings";
+const FIELD_DIR: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../../shared/field/recordings");
 
 /// Per file: (name, events, first t, last t, Σx, Σy, ON count).
 ///
