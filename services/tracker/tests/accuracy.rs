@@ -129,3 +129,54 @@ fn events_outside_the_sensor_are_ignored_without_harm() {
     assert_eq!(n, 0);
     assert_eq!(core.filtered(), 5000);
 }
+
+/// The frame baseline on simulated frames: at 60 Hz (15 ms exposure) the ball is segmented in
+/// most frames of a flight; at 30 Hz (30 ms exposure) the smear washes its colour out and the segmentation fails — the seed's observation — and the
+/// tracker reports nothing rather than a wrong position.
+#[test]
+fn the_frame_baseline_works_at_60_hz_and_fails_honestly_under_30_hz_blur() {
+    use evcatch_tracker::frame_tracker::{FrameTrackerConfig, segment};
+    let rate = |rate_hz: f64, exposure_fraction: f64| -> (usize, usize, f64) {
+        let mut cam = CameraConfig::default();
+        cam.sim.throws = 4;
+        cam.sim.seed = 3;
+        cam.frames.enabled = true;
+        cam.frames.rate_hz = rate_hz;
+        cam.frames.exposure_fraction = exposure_fraction;
+        cam.frames.noise_sigma = 0.0; // irrelevant to blur, and the slowest part of rendering
+        let mut src = SimSource::new(&cam).expect("sim");
+        let (mut chunk, mut t) = (Chunk::default(), 0);
+        let (mut in_flight, mut found, mut err) = (0, 0, 0.0f64);
+        let mut truth: Vec<ipc_schema::Truth> = vec![];
+        loop {
+            chunk.clear();
+            t += 50_000;
+            let more = src.fill(t, &mut chunk).expect("fill");
+            truth.extend(chunk.truth.iter().copied());
+            for f in &chunk.frames {
+                let mid = (f.exposure_start_us + f.exposure_end_us) / 2;
+                // Frames whose mid-exposure has the ball well inside the image.
+                let Some(tr) = truth.iter().rev().find(|tr| (tr.stamp.data_time_us - mid).abs() <= 500) else { continue };
+                if !(10.0..290.0).contains(&tr.x_px) {
+                    continue;
+                }
+                in_flight += 1;
+                if let Some(b) = segment(&FrameTrackerConfig::default(), 304, 240, 3, &f.data) {
+                    found += 1;
+                    err = err.max((b.x - tr.x_px as f64).hypot(b.y - tr.y_px as f64));
+                }
+            }
+            if !more {
+                break;
+            }
+        }
+        (in_flight, found, err)
+    };
+    // The default shutter (open 90 % of the frame): 15 ms at 60 Hz, 30 ms at 30 Hz.
+    let (n60, f60, e60) = rate(60.0, 0.9);
+    let (n30, f30, _) = rate(30.0, 0.9);
+    eprintln!("frames: 60 Hz {f60}/{n60} segmented (max error {e60:.1} px), 30 Hz {f30}/{n30}");
+    assert!(n60 > 50 && f60 * 10 >= n60 * 8, "60 Hz: {f60}/{n60}");
+    assert!(e60 < 4.0, "a segmented ball is where the truth says: {e60}");
+    assert!(f30 * 2 < n30, "30 Hz blur must break segmentation: {f30}/{n30}");
+}
