@@ -1,10 +1,12 @@
-//! evcatch predictor service: the stateful LSTM and physics end-point predictors (cores arrive
-//! with the "Predictor" issue) and its process shell.
-//!
-//! What is here now: validation of incoming track samples, so NaN, unknown codes and time going
-//! backwards are counted and skipped before any model sees them.
+//! evcatch predictor service: end-point predictors (the seed's stateful LSTM and a physics
+//! baseline) behind one interface, training, and the process shell.
 
+pub mod endpoint;
+pub mod lstm;
+pub mod model;
+pub mod physics;
 pub mod sample_check;
 pub mod shell;
 
+pub use endpoint::{EndPoint, EndPointPredictor, TrackInput};
 pub use sample_check::{SampleCheck, SampleProblem};

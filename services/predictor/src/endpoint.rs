@@ -1,0 +1,36 @@
+//! The interface every end-point predictor implements (LSTM and physics baseline alike).
+
+/// One track sample as a predictor sees it (pixels, µs; the sensor's time base).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TrackInput {
+    /// Trajectory id; a new id starts a new trajectory.
+    pub trajectory: u32,
+    /// Time of the position, µs.
+    pub t_us: i64,
+    /// Time since the previous sample of the trajectory, µs (0 for the first).
+    pub dt_us: i64,
+    /// Column of the ball centre.
+    pub x_px: f64,
+    /// Row of the ball centre (grows downwards).
+    pub y_px: f64,
+}
+
+/// A prediction of where and when the ball centre crosses the interception column.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EndPoint {
+    /// Row at the crossing, pixels.
+    pub y_f_px: f64,
+    /// Time of the crossing, µs (same time base as the input).
+    pub t_f_us: i64,
+}
+
+/// A stateful end-point predictor fed one track sample at a time.
+pub trait EndPointPredictor {
+    /// Forgets the trajectory in flight.
+    fn reset(&mut self);
+    /// Takes the next sample of the current trajectory and predicts the end point.
+    /// The caller resets on a new trajectory id or a long silence (see `Session`).
+    fn step(&mut self, s: &TrackInput) -> EndPoint;
+    /// A stable identifier of the model (0 for models without weights).
+    fn model_id(&self) -> u64;
+}

@@ -1,0 +1,284 @@
+//! A trained model on disk: safetensors with PyTorch's parameter names, plus the metadata that
+//! says how to feed it and read it.
+//!
+//! Tensors: `lstm.weight_ih_l0` [4H, 3], `lstm.weight_hh_l0` [4H, H], `lstm.bias_ih_l0` [4H],
+//! `lstm.bias_hh_l0` [4H] (gates i, f, g, o), `head.weight` [2, H], `head.bias` [2], all F32 —
+//! the `state_dict()` of a PyTorch module with an `nn.LSTM(3, H, batch_first=True)` named
+//! `lstm` and an `nn.Linear(H, 2)` named `head`, so a model trained in PyTorch loads unchanged.
+//!
+//! Encoding (metadata `normalisation`, JSON; defaults shown):
+//! - inputs x/`x_scale` (304), y/`y_scale` (240), dt/`dt_scale_us` (100 000 µs: 1 = 100 ms);
+//! - outputs [ŷ_F/`out_y_scale` (240), (t̂_F − t)/`out_t_scale_us` (10⁶ µs)]: the crossing row,
+//!   and the time still to go before the crossing, in seconds, from the sample's own time.
+
+use crate::endpoint::{EndPoint, TrackInput};
+use crate::lstm::LstmWeights;
+use safetensors::tensor::{Dtype, SafeTensors, TensorView};
+use serde::{Deserialize, Serialize};
+use std::collections::HashMap;
+use std::path::Path;
+
+/// Format tag in the metadata; a file without it (or another version) is refused.
+pub const FORMAT: &str = "evcatch-lstm/1";
+
+/// How track samples map to the model's inputs and its outputs back to pixels and µs.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Normalisation {
+    /// Input x is x_px / x_scale.
+    pub x_scale: f64,
+    /// Input y is y_px / y_scale.
+    pub y_scale: f64,
+    /// Input dt is dt_us / dt_scale_us.
+    pub dt_scale_us: f64,
+    /// Output 0 is ŷ_F / out_y_scale.
+    pub out_y_scale: f64,
+    /// Output 1 is (t̂_F − t) / out_t_scale_us.
+    pub out_t_scale_us: f64,
+}
+
+impl Default for Normalisation {
+    fn default() -> Self {
+        Normalisation { x_scale: 304.0, y_scale: 240.0, dt_scale_us: 100_000.0, out_y_scale: 240.0, out_t_scale_us: 1e6 }
+    }
+}
+
+impl Normalisation {
+    /// The model input of one sample.
+    #[inline]
+    pub fn encode(&self, s: &TrackInput) -> [f32; 3] {
+        [(s.x_px / self.x_scale) as f32, (s.y_px / self.y_scale) as f32, (s.dt_us as f64 / self.dt_scale_us) as f32]
+    }
+
+    /// The training target for a sample at `t_us` whose trajectory crosses at (`y_f`, `t_f`).
+    #[inline]
+    pub fn target(&self, t_us: i64, y_f_px: f64, t_f_us: i64) -> [f32; 2] {
+        [(y_f_px / self.out_y_scale) as f32, ((t_f_us - t_us) as f64 / self.out_t_scale_us) as f32]
+    }
+
+    /// The end point a model output means for a sample at `t_us`.
+    #[inline]
+    pub fn decode(&self, out: &[f32], t_us: i64) -> EndPoint {
+        let y = out.first().copied().unwrap_or(0.0) as f64 * self.out_y_scale;
+        let tau = out.get(1).copied().unwrap_or(0.0) as f64 * self.out_t_scale_us;
+        EndPoint { y_f_px: y, t_f_us: t_us + tau.round() as i64 }
+    }
+}
+
+/// Everything about a model besides its weights.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ModelMeta {
+    /// The sampling it was trained for (`events`, `events33hz`, `events10hz`).
+    pub sampling: String,
+    /// The interception column it predicts for, pixels.
+    pub interception_x_px: f64,
+    /// Input and output encoding.
+    pub normalisation: Normalisation,
+    /// How it was trained (data, seed, epochs, losses, time), free-form JSON.
+    pub manifest: serde_json::Value,
+}
+
+/// Weights plus metadata.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Model {
+    /// Parameters.
+    pub weights: LstmWeights,
+    /// Metadata.
+    pub meta: ModelMeta,
+}
+
+/// Why a model file was refused.
+#[derive(Debug, thiserror::Error)]
+#[error("model {path}: {message}")]
+pub struct ModelError {
+    /// The file.
+    pub path: String,
+    /// What is wrong.
+    pub message: String,
+}
+
+const NAMES: [&str; 6] =
+    ["lstm.weight_ih_l0", "lstm.weight_hh_l0", "lstm.bias_ih_l0", "lstm.bias_hh_l0", "head.weight", "head.bias"];
+
+fn f32s(bytes: &[u8]) -> Vec<f32> {
+    bytes.chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect()
+}
+
+impl Model {
+    /// Parses a model from the bytes of a safetensors file (`path` names it in errors).
+    pub fn from_bytes(path: &str, bytes: &[u8]) -> Result<Self, ModelError> {
+        let err = |m: String| ModelError { path: path.to_string(), message: m };
+        let (_, header) = SafeTensors::read_metadata(bytes).map_err(|e| err(format!("not a safetensors file: {e}")))?;
+        let st = SafeTensors::deserialize(bytes).map_err(|e| err(format!("not a safetensors file: {e}")))?;
+        let meta: HashMap<String, String> = header.metadata().clone().unwrap_or_default();
+        match meta.get("format").map(String::as_str) {
+            Some(FORMAT) => {}
+            Some(other) => return Err(err(format!("format `{other}`, expected `{FORMAT}`"))),
+            None => return Err(err(format!("no `format` metadata (expected `{FORMAT}`)"))),
+        }
+        let mut tensors = Vec::with_capacity(6);
+        for name in NAMES {
+            let t = st.tensor(name).map_err(|_| err(format!("tensor `{name}` is missing")))?;
+            if t.dtype() != Dtype::F32 {
+                return Err(err(format!("tensor `{name}` is {:?}, expected F32", t.dtype())));
+            }
+            tensors.push((t.shape().to_vec(), f32s(t.data())));
+        }
+        let (ih, hh) = (&tensors[0].0, &tensors[1].0);
+        if ih.len() != 2 || hh.len() != 2 || ih[0] % 4 != 0 {
+            return Err(err(format!("lstm.weight_ih_l0 {ih:?} / weight_hh_l0 {hh:?} are not [4H, I] / [4H, H]")));
+        }
+        let (hidden, input) = (ih[0] / 4, ih[1]);
+        let output = tensors[4].0.first().copied().unwrap_or(0);
+        let want: [Vec<usize>; 6] = [
+            vec![4 * hidden, input],
+            vec![4 * hidden, hidden],
+            vec![4 * hidden],
+            vec![4 * hidden],
+            vec![output, hidden],
+            vec![output],
+        ];
+        for ((name, (shape, _)), w) in NAMES.iter().zip(&tensors).zip(&want) {
+            if shape != w {
+                return Err(err(format!("tensor `{name}` has shape {shape:?}, expected {w:?}")));
+            }
+        }
+        if input != 3 || output != 2 {
+            return Err(err(format!("the model maps {input} inputs to {output} outputs; evcatch needs 3 → 2")));
+        }
+        let mut it = tensors.into_iter().map(|(_, v)| v);
+        let mut next = || it.next().unwrap_or_default();
+        let weights = LstmWeights {
+            input,
+            hidden,
+            output,
+            weight_ih: next(),
+            weight_hh: next(),
+            bias_ih: next(),
+            bias_hh: next(),
+            head_weight: next(),
+            head_bias: next(),
+        };
+        weights.check().map_err(err)?;
+        let normalisation: Normalisation = match meta.get("normalisation") {
+            Some(j) => serde_json::from_str(j).map_err(|e| err(format!("metadata `normalisation`: {e}")))?,
+            None => return Err(err("no `normalisation` metadata".into())),
+        };
+        for (k, v) in [
+            ("x_scale", normalisation.x_scale),
+            ("y_scale", normalisation.y_scale),
+            ("dt_scale_us", normalisation.dt_scale_us),
+            ("out_y_scale", normalisation.out_y_scale),
+            ("out_t_scale_us", normalisation.out_t_scale_us),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(err(format!("normalisation {k} = {v} must be positive")));
+            }
+        }
+        let sampling = meta.get("sampling").cloned().ok_or_else(|| err("no `sampling` metadata".into()))?;
+        let interception_x_px = meta
+            .get("interception_x_px")
+            .and_then(|v| v.parse::<f64>().ok())
+            .filter(|v| v.is_finite())
+            .ok_or_else(|| err("no valid `interception_x_px` metadata".into()))?;
+        let manifest = meta.get("manifest").and_then(|m| serde_json::from_str(m).ok()).unwrap_or(serde_json::Value::Null);
+        Ok(Model { weights, meta: ModelMeta { sampling, interception_x_px, normalisation, manifest } })
+    }
+
+    /// Loads a model file.
+    pub fn load(path: &Path) -> Result<Self, ModelError> {
+        let name = path.display().to_string();
+        let bytes = std::fs::read(path).map_err(|e| ModelError { path: name.clone(), message: format!("cannot read: {e}") })?;
+        Self::from_bytes(&name, &bytes)
+    }
+
+    /// The safetensors bytes of this model.
+    pub fn to_bytes(&self) -> Result<Vec<u8>, String> {
+        let w = &self.weights;
+        let (h, i, o) = (w.hidden, w.input, w.output);
+        let shapes: [Vec<usize>; 6] = [vec![4 * h, i], vec![4 * h, h], vec![4 * h], vec![4 * h], vec![o, h], vec![o]];
+        let bytes: Vec<Vec<u8>> = w.params().iter().map(|t| t.iter().flat_map(|v| v.to_le_bytes()).collect()).collect();
+        let mut views = Vec::with_capacity(6);
+        for ((name, shape), b) in NAMES.iter().zip(shapes).zip(&bytes) {
+            views.push((name.to_string(), TensorView::new(Dtype::F32, shape, b).map_err(|e| e.to_string())?));
+        }
+        let mut meta = HashMap::new();
+        meta.insert("format".to_string(), FORMAT.to_string());
+        meta.insert("sampling".to_string(), self.meta.sampling.clone());
+        meta.insert("interception_x_px".to_string(), self.meta.interception_x_px.to_string());
+        meta.insert("normalisation".to_string(), serde_json::to_string(&self.meta.normalisation).map_err(|e| e.to_string())?);
+        meta.insert("manifest".to_string(), self.meta.manifest.to_string());
+        safetensors::serialize(views, Some(meta)).map_err(|e| e.to_string())
+    }
+
+    /// Writes the model (to a temporary file renamed into place: never half-written).
+    pub fn save(&self, path: &Path) -> Result<(), ModelError> {
+        let name = path.display().to_string();
+        let err = |m: String| ModelError { path: name.clone(), message: m };
+        let bytes = self.to_bytes().map_err(err)?;
+        let tmp = path.with_extension("safetensors.partial");
+        std::fs::write(&tmp, bytes).and_then(|_| std::fs::rename(&tmp, path)).map_err(|e| err(format!("cannot write: {e}")))
+    }
+
+    /// The model id published with every prediction.
+    pub fn id(&self) -> u64 {
+        self.weights.fingerprint()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn model() -> Model {
+        Model {
+            weights: LstmWeights::init(3, 6, 2, 1),
+            meta: ModelMeta {
+                sampling: "events".into(),
+                interception_x_px: 290.0,
+                normalisation: Normalisation::default(),
+                manifest: serde_json::json!({"epochs": 3}),
+            },
+        }
+    }
+
+    #[test]
+    fn save_and_load_round_trip_exactly() {
+        let m = model();
+        let bytes = m.to_bytes().expect("serialises");
+        let back = Model::from_bytes("mem", &bytes).expect("loads");
+        assert_eq!(back, m);
+        assert_eq!(back.id(), m.id());
+    }
+
+    #[test]
+    fn corrupt_and_mismatched_files_are_refused_with_a_reason() {
+        let bytes = model().to_bytes().expect("serialises");
+        let e = Model::from_bytes("m", &bytes[..bytes.len() / 2]).expect_err("truncated");
+        assert!(e.to_string().contains("model m:"), "{e}");
+        assert!(Model::from_bytes("m", b"garbage").is_err());
+        // Wrong shapes: a head of 3 outputs.
+        let mut w = model();
+        w.weights = LstmWeights::init(3, 6, 3, 1);
+        let e = Model::from_bytes("m", &w.to_bytes().expect("serialises")).expect_err("3 outputs");
+        assert!(e.to_string().contains("3 → 2") || e.to_string().contains("outputs"), "{e}");
+        // NaN weights.
+        let mut w = model();
+        w.weights.weight_hh[3] = f32::NAN;
+        let e = Model::from_bytes("m", &w.to_bytes().expect("serialises")).expect_err("NaN");
+        assert!(e.to_string().contains("NaN"), "{e}");
+        // Missing metadata.
+        let raw = safetensors::serialize(Vec::<(String, TensorView)>::new(), None).expect("empty file");
+        assert!(Model::from_bytes("m", &raw).expect_err("no format").to_string().contains("format"));
+    }
+
+    #[test]
+    fn encoding_round_trips_the_end_point() {
+        let n = Normalisation::default();
+        let t = n.target(1_000_000, 180.0, 1_250_000);
+        assert_eq!(t, [0.75, 0.25]);
+        assert_eq!(n.decode(&t, 1_000_000), EndPoint { y_f_px: 180.0, t_f_us: 1_250_000 });
+        let s = TrackInput { trajectory: 1, t_us: 0, dt_us: 50_000, x_px: 152.0, y_px: 60.0 };
+        assert_eq!(n.encode(&s), [0.5, 0.25, 0.5]);
+    }
+}

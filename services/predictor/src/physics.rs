@@ -1,0 +1,1 @@
+//! Physics baseline (being written).
