@@ -3,9 +3,11 @@
 
 pub mod endpoint;
 pub mod lstm;
+pub mod lstm_predictor;
 pub mod model;
 pub mod physics;
 pub mod sample_check;
+pub mod session;
 pub mod shell;
 
 pub use endpoint::{EndPoint, EndPointPredictor, TrackInput};

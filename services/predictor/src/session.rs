@@ -1,0 +1,190 @@
+//! A predictor in service: resets on a new trajectory or after a silence, computes the
+//! convergence measure γ, and remembers the trajectory in flight so a replacement process can
+//! rebuild the same state (hot-swap).
+
+use crate::endpoint::{EndPoint, EndPointPredictor, TrackInput};
+
+/// State is dropped after this long without a sample (the seed: 2 s).
+pub const RESET_AFTER_US: i64 = 2_000_000;
+
+/// γ(i) = mean over the last N predictions of |ŷ_F(j) − ŷ_F(j−1)| / (t(j) − t(j−1)), px/s.
+#[derive(Debug, Clone)]
+pub struct Gamma {
+    n: usize,
+    rates: std::collections::VecDeque<f64>,
+    last: Option<(i64, f64)>,
+}
+
+impl Gamma {
+    /// γ over the last `n` changes (the seed: 15 for events, 3 at 33 Hz, 1 at 10 Hz).
+    pub fn new(n: usize) -> Self {
+        Gamma { n: n.max(1), rates: std::collections::VecDeque::with_capacity(n.max(1) + 1), last: None }
+    }
+
+    /// Default N for a sampling name.
+    pub fn default_n(sampling: &str) -> usize {
+        match sampling {
+            "events33hz" => 3,
+            "events10hz" => 1,
+            _ => 15,
+        }
+    }
+
+    /// Forgets the trajectory.
+    pub fn reset(&mut self) {
+        self.rates.clear();
+        self.last = None;
+    }
+
+    /// Takes the prediction made at `t_us`; returns γ once N changes are known (else NaN).
+    pub fn push(&mut self, t_us: i64, y_f: f64) -> f64 {
+        if let Some((t0, y0)) = self.last {
+            let dt = (t_us - t0) as f64 * 1e-6;
+            if dt > 0.0 {
+                self.rates.push_back((y_f - y0).abs() / dt);
+                if self.rates.len() > self.n {
+                    self.rates.pop_front();
+                }
+            }
+        }
+        self.last = Some((t_us, y_f));
+        if self.rates.len() < self.n { f64::NAN } else { self.rates.iter().sum::<f64>() / self.n as f64 }
+    }
+}
+
+/// One answer of the session.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Answer {
+    /// The end point.
+    pub end: EndPoint,
+    /// γ, px/s (NaN until N predictions).
+    pub gamma: f64,
+}
+
+/// A predictor plus the rules around it.
+pub struct Session {
+    predictor: Box<dyn EndPointPredictor + Send>,
+    gamma: Gamma,
+    trajectory: Option<u32>,
+    last_t_us: i64,
+    history: Vec<TrackInput>,
+}
+
+impl std::fmt::Debug for Session {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Session").field("trajectory", &self.trajectory).field("history", &self.history.len()).finish()
+    }
+}
+
+/// Samples of one trajectory kept for a hand-over (a 1.2 s throw at 1 kHz fits).
+const HISTORY_CAP: usize = 8_192;
+
+impl Session {
+    /// A session around `predictor` with γ over the last `gamma_n` predictions.
+    pub fn new(predictor: Box<dyn EndPointPredictor + Send>, gamma_n: usize) -> Self {
+        Session { predictor, gamma: Gamma::new(gamma_n), trajectory: None, last_t_us: i64::MIN, history: Vec::with_capacity(HISTORY_CAP) }
+    }
+
+    /// The model id.
+    pub fn model_id(&self) -> u64 {
+        self.predictor.model_id()
+    }
+
+    /// The samples of the trajectory in flight (what a replacement must replay).
+    pub fn history(&self) -> &[TrackInput] {
+        &self.history
+    }
+
+    fn restart(&mut self, trajectory: u32) {
+        self.predictor.reset();
+        self.gamma.reset();
+        self.history.clear();
+        self.trajectory = Some(trajectory);
+    }
+
+    /// Predicts for one sample, resetting first on a new trajectory or a silence of 2 s.
+    pub fn step(&mut self, s: &TrackInput) -> Answer {
+        if self.trajectory != Some(s.trajectory) || s.t_us - self.last_t_us > RESET_AFTER_US {
+            self.restart(s.trajectory);
+        }
+        self.last_t_us = s.t_us;
+        let mut input = *s;
+        if self.history.is_empty() {
+            input.dt_us = 0;
+        }
+        if self.history.len() < HISTORY_CAP {
+            self.history.push(input);
+        }
+        let end = self.predictor.step(&input);
+        let gamma = self.gamma.push(s.t_us, end.y_f_px);
+        Answer { end, gamma }
+    }
+
+    /// Rebuilds the state of a trajectory in flight from its samples (hot-swap hand-over):
+    /// afterwards the session answers the next sample exactly as the old one would.
+    pub fn rebuild(&mut self, samples: &[TrackInput]) -> Option<Answer> {
+        let mut last = None;
+        for s in samples {
+            last = Some(self.step(s));
+        }
+        last
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A predictor that counts steps since its last reset (y_F = steps).
+    struct Counter(u32);
+    impl EndPointPredictor for Counter {
+        fn reset(&mut self) {
+            self.0 = 0;
+        }
+        fn step(&mut self, s: &TrackInput) -> EndPoint {
+            self.0 += 1;
+            EndPoint { y_f_px: self.0 as f64, t_f_us: s.t_us }
+        }
+        fn model_id(&self) -> u64 {
+            7
+        }
+    }
+
+    fn s(traj: u32, t_us: i64) -> TrackInput {
+        TrackInput { trajectory: traj, t_us, dt_us: 1000, x_px: 0.0, y_px: 0.0 }
+    }
+
+    #[test]
+    fn resets_on_a_new_trajectory_and_after_two_seconds_of_silence() {
+        let mut ss = Session::new(Box::new(Counter(0)), 1);
+        assert_eq!(ss.step(&s(1, 0)).end.y_f_px, 1.0);
+        assert_eq!(ss.step(&s(1, 1000)).end.y_f_px, 2.0);
+        assert_eq!(ss.step(&s(2, 2000)).end.y_f_px, 1.0, "new trajectory");
+        assert_eq!(ss.step(&s(2, 2_003_000)).end.y_f_px, 1.0, "silence > 2 s");
+        assert_eq!(ss.history().len(), 1);
+        assert_eq!(ss.history()[0].dt_us, 0, "the first sample after a reset has dt = 0");
+    }
+
+    #[test]
+    fn gamma_is_the_mean_rate_of_change_over_the_last_n() {
+        let mut g = Gamma::new(2);
+        assert!(g.push(0, 100.0).is_nan());
+        assert!(g.push(100_000, 110.0).is_nan(), "one change known, N = 2");
+        // rates 100 px/s and 50 px/s → 75.
+        assert!((g.push(200_000, 115.0) - 75.0).abs() < 1e-9);
+        // window slides: 50 and 0 → 25.
+        assert!((g.push(300_000, 115.0) - 25.0).abs() < 1e-9);
+        assert_eq!(Gamma::default_n("events10hz"), 1);
+    }
+
+    #[test]
+    fn rebuilding_from_history_reproduces_the_next_answer() {
+        let mut a = Session::new(Box::new(Counter(0)), 3);
+        for t in 0..10 {
+            a.step(&s(4, t * 1000));
+        }
+        let mut b = Session::new(Box::new(Counter(0)), 3);
+        b.rebuild(a.history());
+        assert_eq!(a.step(&s(4, 10_000)), b.step(&s(4, 10_000)));
+    }
+}
