@@ -22,12 +22,21 @@ Prints one JSON line per benchmark:
       clip, Adam step for every batch); building the padded batch tensors is done before and
       not timed. padding_fraction = padded steps / (batch size x longest length), summed over batches.
 `--threads` sets torch.set_num_threads (default 1) and torch.set_num_interop_threads.
+`--omp-passive` sets OMP_WAIT_POLICY=PASSIVE before torch loads (OpenMP workers sleep instead of
+spinning between parallel regions). On this 2-core machine, with --threads 2 and anything else
+running (a cargo build), the default spinning made the epoch 2-5x slower than with one thread;
+passive waiting avoids that. The chosen setting is printed on stderr; the JSON keys stay as above.
+Run the baseline on an otherwise idle machine.
 """
 
 import argparse
 import json
+import os
 import sys
 import time
+
+if "--omp-passive" in sys.argv[1:]:
+    os.environ["OMP_WAIT_POLICY"] = "PASSIVE"  # must be set before libgomp is loaded with torch
 
 import numpy as np
 import torch
@@ -132,6 +141,7 @@ def main() -> None:
     ap.add_argument("--sequences", type=int, default=5000)
     ap.add_argument("--batch", type=int, default=32)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--omp-passive", action="store_true", help="OMP_WAIT_POLICY=PASSIVE (see above)")
     only = ap.add_mutually_exclusive_group()
     only.add_argument("--step-only", action="store_true")
     only.add_argument("--epoch-only", action="store_true")
@@ -142,7 +152,8 @@ def main() -> None:
         torch.set_num_interop_threads(a.threads)
     except RuntimeError:
         pass
-    print(f"torch {torch.__version__}, threads {torch.get_num_threads()}", file=sys.stderr)
+    print(f"torch {torch.__version__}, threads {torch.get_num_threads()}, "
+          f"OMP_WAIT_POLICY={os.environ.get('OMP_WAIT_POLICY', '(unset)')}", file=sys.stderr)
     if not a.epoch_only:
         print(json.dumps(bench_step(a.threads, a.hidden, seed=a.seed)), flush=True)
     if not a.step_only:

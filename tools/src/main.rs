@@ -39,6 +39,14 @@ enum Verb {
     Simulate(cmd::recording::SimulateArgs),
     /// Track a recording with the centre-of-mass tracker: CSV `trajectory,t_us,x_px,y_px`.
     Track(cmd::track::TrackArgs),
+    /// Simulate and label the predictor's training data (train/val/test, every sampling).
+    Dataset(cmd::learn::DatasetArgs),
+    /// Train an LSTM end-point predictor on a dataset.
+    Train(cmd::learn::TrainArgs),
+    /// Fine-tune a model on recordings (or track CSVs).
+    Finetune(cmd::learn::FinetuneArgs),
+    /// Predict end points for a track CSV, one row per sample.
+    Predict(cmd::learn::PredictArgs),
     /// Benchmarks, side by side with a baseline, printed as ratios.
     #[command(subcommand)]
     Bench(cmd::bench::BenchCmd),
@@ -54,6 +62,10 @@ fn main() -> ExitCode {
         Verb::Config(a) => cmd::report(cmd::config::run(a)),
         Verb::Clean(a) => cmd::report(cmd::clean::run(a)),
         Verb::Bench(a) => cmd::report(cmd::bench::run(a)),
+        Verb::Dataset(a) => cmd::report(cmd::learn::dataset(a)),
+        Verb::Train(a) => cmd::report(cmd::learn::train_cmd(a)),
+        Verb::Finetune(a) => cmd::report(cmd::learn::finetune(a)),
+        Verb::Predict(a) => cmd::report(cmd::learn::predict(a)),
         Verb::Track(a) => cmd::report(cmd::track::run(a)),
         Verb::Info(a) => cmd::report(cmd::recording::info(a)),
         Verb::Convert(a) => cmd::report(cmd::recording::convert(a)),

@@ -1,6 +1,7 @@
 //! evcatch predictor service: end-point predictors (the seed's stateful LSTM and a physics
 //! baseline) behind one interface, training, and the process shell.
 
+pub mod dataset;
 pub mod endpoint;
 pub mod lstm;
 pub mod lstm_predictor;
@@ -9,6 +10,7 @@ pub mod physics;
 pub mod sample_check;
 pub mod session;
 pub mod shell;
+pub mod training;
 
 pub use endpoint::{EndPoint, EndPointPredictor, TrackInput};
 pub use sample_check::{SampleCheck, SampleProblem};

@@ -1,9 +1,51 @@
-//! The predictor's process shell: track samples in, predictions out.
+//! The predictor's process shell: one prediction for every valid track sample.
 
+use crate::endpoint::{EndPointPredictor, TrackInput};
+use crate::lstm_predictor::LstmPredictor;
+use crate::model::Model;
+use crate::physics::{PhysicsConfig, PhysicsPredictor};
 use crate::sample_check::SampleCheck;
-use evcatch_runtime::{Flow, ServiceContext, ServiceError, ServiceShell, ShellSection};
-use ipc_schema::ServiceKind;
+use crate::session::{Gamma, Session};
+use evcatch_runtime::{Flow, ServiceContext, ServiceError, ServiceShell, Validate, WaitMode, monotonic_ns};
 use ipc_schema::channels::{Predictions, Track};
+use ipc_schema::{Prediction, ServiceKind, Stamp};
+use serde::Deserialize;
+use std::path::PathBuf;
+
+/// `[predictor]`.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PredictorConfig {
+    /// A model file (.safetensors, relative to the config file), or `physics` for the
+    /// ballistic baseline.
+    pub model: String,
+    /// γ over this many predictions (default: 15 / 3 / 1 for events / 33 Hz / 10 Hz).
+    pub gamma_n: Option<usize>,
+    /// The physics baseline's parameters.
+    pub physics: PhysicsConfig,
+    /// Overrides `[deployment] wait`.
+    pub wait: Option<WaitMode>,
+}
+
+impl Default for PredictorConfig {
+    fn default() -> Self {
+        PredictorConfig { model: "physics".into(), gamma_n: None, physics: PhysicsConfig::default(), wait: None }
+    }
+}
+
+impl Validate for PredictorConfig {
+    fn validate(&self) -> Result<(), (&'static str, String)> {
+        if self.model.trim().is_empty() {
+            return Err(("model", "must be a model file or `physics`".into()));
+        }
+        if let Some(n) = self.gamma_n
+            && !(1..=1000).contains(&n)
+        {
+            return Err(("gamma_n", format!("{n} is outside 1..=1000")));
+        }
+        self.physics.validate().map_err(|(k, m)| ("physics", format!("{k}: {m}")))
+    }
+}
 
 /// `evcatch-predictor` / `evcatch service predictor`.
 #[derive(Debug)]
@@ -11,21 +53,53 @@ pub struct PredictorShell;
 
 impl ServiceShell for PredictorShell {
     const KIND: ServiceKind = ServiceKind::Predictor;
-    type Config = ShellSection;
+    type Config = PredictorConfig;
 
-    fn run(ctx: &mut ServiceContext, config: ShellSection) -> Result<(), ServiceError> {
+    fn run(ctx: &mut ServiceContext, config: PredictorConfig) -> Result<(), ServiceError> {
+        let (predictor, sampling): (Box<dyn EndPointPredictor + Send>, String) = if config.model == "physics" {
+            (Box::new(PhysicsPredictor::new(config.physics)), "events".into())
+        } else {
+            let path: PathBuf = ctx.file.resolve(std::path::Path::new(&config.model));
+            let m = Model::load(&path).map_err(|e| ServiceError::Runtime(e.to_string()))?;
+            let s = m.meta.sampling.clone();
+            tracing::info!(model = %path.display(), sampling = %s, hidden = m.weights.hidden, id = format!("{:016x}", m.id()), "model loaded");
+            (Box::new(LstmPredictor::new(m)), s)
+        };
+        let mut session = Session::new(predictor, config.gamma_n.unwrap_or_else(|| Gamma::default_n(&sampling)));
+        let model_id = session.model_id();
         let mode = ctx.wait_mode(config.wait);
         let track = ctx.ipc.inbox_for::<Track>(mode)?;
-        // One prediction per valid sample is published here once the LSTM core lands.
-        let _predictions = ctx.ipc.outbox::<Predictions>()?;
+        let mut out = ctx.ipc.outbox::<Predictions>()?;
         let mut check = SampleCheck::new();
+        let generation = ctx.generation;
+        let mut sequence = 0u64;
         ctx.serve(mode, &[track.listener()], |counters| {
             while let Some(s) = track.receive()? {
                 counters.received += 1;
                 if let Err(problem) = check.check(&s) {
                     counters.dropped += 1;
                     tracing::debug!(?problem, sequence = s.sequence, "track sample skipped");
+                    continue;
                 }
+                let t0 = monotonic_ns();
+                let input = TrackInput { trajectory: s.trajectory_id, t_us: s.t_us, dt_us: s.dt_us, x_px: s.x_px as f64, y_px: s.y_px as f64 };
+                let ans = session.step(&input);
+                let compute = (monotonic_ns() - t0).min(u32::MAX as u64) as u32;
+                out.publish(Prediction {
+                    stamp: Stamp { data_time_us: s.t_us, publish_time_ns: 0 },
+                    sequence,
+                    track_sequence: s.sequence,
+                    trajectory_id: s.trajectory_id,
+                    generation,
+                    t_f_us: ans.end.t_f_us,
+                    model_id,
+                    y_f_px: ans.end.y_f_px as f32,
+                    gamma: ans.gamma as f32,
+                    compute_ns: compute,
+                    _pad: [0; 4],
+                })?;
+                sequence += 1;
+                counters.published += 1;
             }
             Ok(Flow::Continue)
         })?;

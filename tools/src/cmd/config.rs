@@ -20,7 +20,8 @@ pub fn check(file: &ConfigFile) -> Result<(), CliError> {
     file.section::<DeploymentConfig>("deployment")?;
     file.section::<evcatch_camera::CameraConfig>("camera")?;
     file.section::<evcatch_tracker::TrackerConfig>("tracker")?;
-    for s in ["predictor", "planner", "franka"] {
+    file.section::<evcatch_predictor::shell::PredictorConfig>("predictor")?;
+    for s in ["planner", "franka"] {
         file.section::<ShellSection>(s)?;
     }
     file.section::<evcatch_supervisor::shell::SupervisorConfig>("supervisor")?;

@@ -3,6 +3,8 @@
 pub mod bench;
 pub mod clean;
 pub mod config;
+pub mod learn;
+pub mod plot;
 pub mod probe;
 pub mod recording;
 pub mod run;

@@ -1,0 +1,271 @@
+//! Training data: simulated throws run through the real tracker, one sequence per trajectory
+//! and sampling, labelled with where and when the tracker's own full-rate track crosses the
+//! interception column.
+//!
+//! The label comes from the full-rate track, interpolated between the two centre updates
+//! around the column — not from the last sample of the subsampled track, which at 10 Hz can
+//! be up to 100 ms (and tens of pixels) before the crossing. The same labelling serves
+//! fine-tuning on recordings, where no ground truth exists.
+
+use crate::endpoint::TrackInput;
+use evcatch_camera::CameraConfig;
+use evcatch_camera::source::{Chunk, EventSource, SimSource};
+use evcatch_tracker::TrackerConfig;
+use evcatch_tracker::com::ComTracker;
+use evcatch_tracker::prefilter::Prefilter;
+use evcatch_tracker::sampling::{Sampler, TrackPoint};
+use ipc_schema::{Event, Sampling};
+use std::collections::BTreeMap;
+use std::io::Write;
+use std::path::Path;
+
+/// One labelled trajectory of one sampling.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Labelled {
+    /// Trajectory id (unique in its file).
+    pub trajectory: u32,
+    /// Samples before the crossing, in order (`dt_us` = 0 on the first).
+    pub samples: Vec<TrackInput>,
+    /// Row at the crossing.
+    pub y_f_px: f64,
+    /// Time of the crossing, µs.
+    pub t_f_us: i64,
+}
+
+/// Where the full-rate track `full` (one trajectory, time-ordered) crosses column `x_col`,
+/// interpolated linearly between the two updates around it.
+pub fn crossing(full: &[TrackPoint], x_col: f64) -> Option<(f64, i64)> {
+    full.windows(2).find(|w| w[0].x < x_col && w[1].x >= x_col).map(|w| {
+        let f = (x_col - w[0].x) / (w[1].x - w[0].x);
+        (w[0].y + f * (w[1].y - w[0].y), w[0].t_us + (f * (w[1].t_us - w[0].t_us) as f64).round() as i64)
+    })
+}
+
+/// Runs the tracker once over `events`, producing the full-rate track and every requested
+/// sampling from the same centre updates.
+pub struct MultiTracker {
+    pre: Prefilter,
+    com: ComTracker,
+    full: Sampler,
+    samplers: Vec<Sampler>,
+    /// Full-rate points.
+    pub full_points: Vec<TrackPoint>,
+    /// Points per requested sampling (same order as requested).
+    pub points: Vec<Vec<TrackPoint>>,
+}
+
+impl MultiTracker {
+    /// A tracker for a `width` × `height` sensor producing `samplings`.
+    pub fn new(cfg: &TrackerConfig, width: u16, height: u16, samplings: &[Sampling]) -> Self {
+        MultiTracker {
+            pre: Prefilter::new(cfg.prefilter, width, height),
+            com: ComTracker::new(cfg.com),
+            full: Sampler::new(Sampling::Full, 0.0),
+            samplers: samplings.iter().map(|&s| Sampler::new(s, cfg.com.delta_px)).collect(),
+            full_points: vec![],
+            points: vec![vec![]; samplings.len()],
+        }
+    }
+
+    /// Feeds time-ordered events.
+    pub fn push(&mut self, events: &[Event]) {
+        let active = self.pre.is_active();
+        for e in events {
+            if active && !self.pre.keep(e) {
+                continue;
+            }
+            let (full, samplers, fp, pts) = (&mut self.full, &mut self.samplers, &mut self.full_points, &mut self.points);
+            self.com.push(e, &mut |c| {
+                full.push(c, e.t_us, &mut |p| fp.push(p));
+                for (s, out) in samplers.iter_mut().zip(pts.iter_mut()) {
+                    s.push(c, e.t_us, &mut |p| out.push(p));
+                }
+            });
+        }
+        if let Some(last) = events.last() {
+            for (s, out) in self.samplers.iter_mut().zip(self.points.iter_mut()) {
+                s.tick(last.t_us, &mut |p| out.push(p));
+            }
+        }
+    }
+
+    /// Labels every trajectory that crossed the column: one `Vec<Labelled>` per sampling.
+    pub fn label(&self, x_col: f64) -> Vec<Vec<Labelled>> {
+        let mut full: BTreeMap<u32, Vec<TrackPoint>> = BTreeMap::new();
+        for p in &self.full_points {
+            full.entry(p.trajectory).or_default().push(*p);
+        }
+        let labels: BTreeMap<u32, (f64, i64)> = full.iter().filter_map(|(t, pts)| Some((*t, crossing(pts, x_col)?))).collect();
+        self.points
+            .iter()
+            .map(|pts| {
+                let mut by: BTreeMap<u32, Vec<TrackInput>> = BTreeMap::new();
+                for p in pts {
+                    if let Some(&(_, t_f)) = labels.get(&p.trajectory)
+                        && p.t_us < t_f
+                    {
+                        let v = by.entry(p.trajectory).or_default();
+                        let dt = v.last().map_or(0, |l: &TrackInput| p.t_us - l.t_us);
+                        v.push(TrackInput { trajectory: p.trajectory, t_us: p.t_us, dt_us: dt, x_px: p.x, y_px: p.y });
+                    }
+                }
+                by.into_iter()
+                    .filter(|(_, v)| v.len() >= 3)
+                    .map(|(t, samples)| {
+                        let (y_f_px, t_f_us) = labels[&t];
+                        Labelled { trajectory: t, samples, y_f_px, t_f_us }
+                    })
+                    .collect()
+            })
+            .collect()
+    }
+}
+
+/// Simulates `throws` throws with `seed` and labels them for every sampling.
+pub fn simulate(
+    camera: &CameraConfig,
+    tracker: &TrackerConfig,
+    samplings: &[Sampling],
+    seed: u64,
+    throws: u32,
+    mut progress: impl FnMut(u32),
+) -> Result<Vec<Vec<Labelled>>, String> {
+    let mut cam = camera.clone();
+    cam.sim.seed = seed;
+    cam.sim.throws = throws;
+    cam.frames.enabled = false;
+    // Short pauses between throws, still longer than the tracker's reset, so each throw is a
+    // fresh detection and no time is spent simulating empty seconds.
+    cam.sim.distribution.gap_s = [1.2, 1.5];
+    let mut src = SimSource::new(&cam).map_err(|e| e.to_string())?;
+    let s = src.sensor();
+    let mut mt = MultiTracker::new(tracker, s.width, s.height, samplings);
+    let (mut chunk, mut t, mut done) = (Chunk::default(), 0i64, 0u32);
+    loop {
+        chunk.clear();
+        t += 100_000;
+        let more = src.fill(t, &mut chunk).map_err(|e| e.to_string())?;
+        mt.push(&chunk.events);
+        let now = src.records().len() as u32;
+        if now > done {
+            progress(now - done);
+            done = now;
+        }
+        if !more {
+            break;
+        }
+    }
+    Ok(mt.label(tracker.com.interception_x_px))
+}
+
+/// Header of a dataset CSV.
+pub const HEADER: &str = "trajectory,t_us,dt_us,x_px,y_px,y_f_px,t_f_us";
+
+/// Writes labelled trajectories as CSV (renumbering trajectories from `first_id`).
+pub fn write_csv(out: &mut impl Write, items: &[Labelled]) -> std::io::Result<()> {
+    writeln!(out, "{HEADER}")?;
+    for l in items {
+        for s in &l.samples {
+            writeln!(out, "{},{},{},{:.3},{:.3},{:.3},{}", l.trajectory, s.t_us, s.dt_us, s.x_px, s.y_px, l.y_f_px, l.t_f_us)?;
+        }
+    }
+    Ok(())
+}
+
+/// Reads a dataset CSV back; one error line naming the line on bad input.
+pub fn read_csv(path: &Path) -> Result<Vec<Labelled>, String> {
+    let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
+    let mut lines = text.lines().enumerate();
+    if lines.next().map(|(_, h)| h.trim()) != Some(HEADER) {
+        return Err(format!("{}: expected the header `{HEADER}`", path.display()));
+    }
+    let mut out: Vec<Labelled> = vec![];
+    for (i, line) in lines {
+        if line.trim().is_empty() {
+            continue;
+        }
+        let bad = || format!("{}: line {}: `{line}` does not match `{HEADER}`", path.display(), i + 1);
+        let f: Vec<&str> = line.split(',').collect();
+        if f.len() != 7 {
+            return Err(bad());
+        }
+        let traj: u32 = f[0].trim().parse().map_err(|_| bad())?;
+        let t: i64 = f[1].trim().parse().map_err(|_| bad())?;
+        let dt: i64 = f[2].trim().parse().map_err(|_| bad())?;
+        let (x, y, yf): (f64, f64, f64) = (
+            f[3].trim().parse().map_err(|_| bad())?,
+            f[4].trim().parse().map_err(|_| bad())?,
+            f[5].trim().parse().map_err(|_| bad())?,
+        );
+        let tf: i64 = f[6].trim().parse().map_err(|_| bad())?;
+        if !(x.is_finite() && y.is_finite() && yf.is_finite()) || dt < 0 {
+            return Err(bad());
+        }
+        let s = TrackInput { trajectory: traj, t_us: t, dt_us: dt, x_px: x, y_px: y };
+        match out.last_mut() {
+            Some(l) if l.trajectory == traj => l.samples.push(s),
+            _ => out.push(Labelled { trajectory: traj, samples: vec![s], y_f_px: yf, t_f_us: tf }),
+        }
+    }
+    Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn tp(t_us: i64, x: f64, y: f64) -> TrackPoint {
+        TrackPoint { trajectory: 1, t_us, dt_us: 0, x, y, first: false, end: false }
+    }
+
+    #[test]
+    fn the_label_is_the_interpolated_full_rate_crossing() {
+        let full = [tp(0, 280.0, 100.0), tp(1000, 288.0, 110.0), tp(2000, 292.0, 120.0)];
+        assert_eq!(crossing(&full, 290.0), Some((115.0, 1500)));
+        assert_eq!(crossing(&full[..2], 290.0), None);
+    }
+
+    #[test]
+    fn simulated_labels_match_the_simulator_truth_and_subsampled_tracks_end_early() {
+        let cam = CameraConfig::default();
+        let trk = TrackerConfig::default();
+        let samplings = [Sampling::Events, Sampling::Events10Hz];
+        let sets = simulate(&cam, &trk, &samplings, 5, 3, |_| {}).expect("simulates");
+        // The same throws' truth.
+        let mut c2 = cam.clone();
+        c2.sim.seed = 5;
+        c2.sim.throws = 3;
+        c2.sim.distribution.gap_s = [1.2, 1.5];
+        let mut src = SimSource::new(&c2).expect("sim");
+        let (mut chunk, mut t) = (Chunk::default(), 0);
+        loop {
+            chunk.clear();
+            t += 100_000;
+            if !src.fill(t, &mut chunk).expect("fill") {
+                break;
+            }
+        }
+        let truth = src.records().to_vec();
+        assert_eq!(sets[0].len(), 3, "every throw labelled");
+        for (l, r) in sets[0].iter().zip(&truth) {
+            assert!((l.y_f_px - r.y_cross_px).abs() < 1.5, "label row {} vs truth {}", l.y_f_px, r.y_cross_px);
+            assert!((l.t_f_us - r.t_cross_us).abs() < 3_000, "label time {} vs truth {}", l.t_f_us, r.t_cross_us);
+        }
+        // At 10 Hz the last sample is well before the crossing; the label is not that sample.
+        for l in &sets[1] {
+            let last = l.samples.last().expect("samples");
+            assert!(last.t_us < l.t_f_us && l.t_f_us - last.t_us <= 100_000 + 5_000);
+        }
+        // CSV round trip.
+        let mut buf = vec![];
+        write_csv(&mut buf, &sets[0]).expect("writes");
+        let dir = std::env::temp_dir().join(format!("evcatch-ds-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).expect("dir");
+        let p = dir.join("x.csv");
+        std::fs::write(&p, &buf).expect("write");
+        let back = read_csv(&p).expect("reads");
+        assert_eq!(back.len(), sets[0].len());
+        assert_eq!(back[0].samples.len(), sets[0][0].samples.len());
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}

@@ -1,0 +1,226 @@
+//! The training loop: length-bucketed masked batches, the batch split over both cores, Adam
+//! with exponential learning-rate decay, global gradient clipping, validation every epoch and
+//! best-model keeping.
+
+use crate::dataset::Labelled;
+use crate::lstm::LstmWeights;
+use crate::lstm::train::{Adam, Batch, Cache, Sequence, backward, clip_grad_norm, forward};
+use crate::model::Normalisation;
+use rand::SeedableRng;
+use rand::seq::SliceRandom;
+
+/// Training hyper-parameters (the seed's: Adam, lr 0.01 with decay, MSE on every step).
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct TrainConfig {
+    /// Hidden units.
+    pub hidden: usize,
+    /// Passes over the training set.
+    pub epochs: usize,
+    /// Sequences per batch.
+    pub batch: usize,
+    /// Initial learning rate.
+    pub lr: f64,
+    /// Learning rate multiplied by this after every epoch.
+    pub lr_decay: f64,
+    /// Global gradient-norm limit.
+    pub clip: f64,
+    /// Seed of the initial weights and the batch order.
+    pub seed: u64,
+    /// Threads per batch (the batch is split between them).
+    pub threads: usize,
+}
+
+impl Default for TrainConfig {
+    fn default() -> Self {
+        TrainConfig { hidden: 350, epochs: 20, batch: 32, lr: 0.01, lr_decay: 0.85, clip: 1.0, seed: 1, threads: 2 }
+    }
+}
+
+/// What one epoch did.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct EpochReport {
+    /// Epoch number from 1.
+    pub epoch: usize,
+    /// Mean training loss.
+    pub train_loss: f64,
+    /// Validation loss.
+    pub val_loss: f64,
+    /// Learning rate used.
+    pub lr: f64,
+    /// Wall time of the epoch, s.
+    pub seconds: f64,
+}
+
+/// Turns labelled trajectories into normalised sequences (targets at every step).
+pub fn sequences(items: &[Labelled], norm: &Normalisation) -> Vec<Sequence> {
+    items
+        .iter()
+        .map(|l| {
+            let mut s = Sequence { inputs: Vec::with_capacity(3 * l.samples.len()), targets: Vec::with_capacity(2 * l.samples.len()) };
+            for (k, p) in l.samples.iter().enumerate() {
+                let mut p = *p;
+                if k == 0 {
+                    p.dt_us = 0;
+                }
+                s.inputs.extend_from_slice(&norm.encode(&p));
+                s.targets.extend_from_slice(&norm.target(p.t_us, l.y_f_px, l.t_f_us));
+            }
+            s
+        })
+        .collect()
+}
+
+/// Batches of similar length (sorted by length, cut every `size`): little padding.
+fn buckets(seqs: &[Sequence], size: usize) -> Vec<Vec<usize>> {
+    let mut idx: Vec<usize> = (0..seqs.len()).collect();
+    idx.sort_by_key(|&i| seqs[i].len(3));
+    idx.chunks(size.max(1)).map(|c| c.to_vec()).collect()
+}
+
+/// Loss and gradient of one batch, the batch split across `threads` threads.
+fn batch_grad(w: &LstmWeights, seqs: &[&Sequence], threads: usize, caches: &mut [Cache]) -> (f64, LstmWeights, usize) {
+    let parts: Vec<&[&Sequence]> = seqs.chunks(seqs.len().div_ceil(threads.max(1)).max(1)).collect();
+    let results: Vec<(f64, LstmWeights, usize)> = std::thread::scope(|s| {
+        let handles: Vec<_> = parts
+            .iter()
+            .zip(caches.iter_mut())
+            .map(|(part, cache)| {
+                s.spawn(move || {
+                    let b = Batch::new(part, 3, 2);
+                    let loss = forward(w, &b, cache);
+                    let mut g = LstmWeights::zeros(w.input, w.hidden, w.output);
+                    backward(w, &b, cache, &mut g);
+                    (loss, g, b.valid)
+                })
+            })
+            .collect();
+        handles.into_iter().map(|h| h.join().unwrap_or_else(|_| (f64::NAN, LstmWeights::zeros(w.input, w.hidden, w.output), 0))).collect()
+    });
+    // Each part's gradient is of its own mean; weight them back into the mean of the batch.
+    let total: usize = results.iter().map(|r| r.2).sum();
+    let mut g = LstmWeights::zeros(w.input, w.hidden, w.output);
+    let mut loss = 0.0;
+    for (l, gp, n) in &results {
+        let f = *n as f32 / total.max(1) as f32;
+        loss += l * *n as f64 / total.max(1) as f64;
+        for (a, b) in g.params_mut().into_iter().zip(gp.params()) {
+            a.iter_mut().zip(b.iter()).for_each(|(x, y)| *x += f * y);
+        }
+    }
+    (loss, g, total)
+}
+
+/// Mean loss over `seqs` (validation).
+pub fn evaluate(w: &LstmWeights, seqs: &[Sequence], batch: usize) -> f64 {
+    let mut cache = Cache::default();
+    let (mut sum, mut n) = (0.0, 0usize);
+    for b in buckets(seqs, batch) {
+        let refs: Vec<&Sequence> = b.iter().map(|&i| &seqs[i]).collect();
+        let bt = Batch::new(&refs, 3, 2);
+        sum += forward(w, &bt, &mut cache) * bt.valid as f64;
+        n += bt.valid;
+    }
+    if n == 0 { f64::NAN } else { sum / n as f64 }
+}
+
+/// Trains from `init` (or fresh weights); returns the weights of the best validation epoch
+/// and every epoch's report. `progress` is called after each epoch.
+pub fn train(
+    train: &[Sequence],
+    val: &[Sequence],
+    cfg: &TrainConfig,
+    init: Option<LstmWeights>,
+    mut progress: impl FnMut(&EpochReport),
+) -> (LstmWeights, Vec<EpochReport>) {
+    let mut w = init.unwrap_or_else(|| LstmWeights::init(3, cfg.hidden, 2, cfg.seed));
+    let mut adam = Adam::new(&w, cfg.lr);
+    let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(cfg.seed);
+    let mut order = buckets(train, cfg.batch);
+    let mut caches: Vec<Cache> = (0..cfg.threads.max(1)).map(|_| Cache::default()).collect();
+    let mut best = (evaluate(&w, val, cfg.batch), w.clone());
+    let mut reports = vec![];
+    for epoch in 1..=cfg.epochs {
+        let start = std::time::Instant::now();
+        order.shuffle(&mut rng);
+        let (mut sum, mut n) = (0.0, 0usize);
+        for b in &order {
+            let refs: Vec<&Sequence> = b.iter().map(|&i| &train[i]).collect();
+            let (loss, mut g, valid) = batch_grad(&w, &refs, cfg.threads, &mut caches);
+            if !loss.is_finite() {
+                continue;
+            }
+            clip_grad_norm(&mut g, cfg.clip);
+            adam.step(&mut w, &g);
+            sum += loss * valid as f64;
+            n += valid;
+        }
+        let val_loss = evaluate(&w, val, cfg.batch);
+        let r = EpochReport { epoch, train_loss: sum / n.max(1) as f64, val_loss, lr: adam.lr, seconds: start.elapsed().as_secs_f64() };
+        if val_loss < best.0 {
+            best = (val_loss, w.clone());
+        }
+        progress(&r);
+        reports.push(r);
+        adam.lr *= cfg.lr_decay;
+    }
+    (best.1, reports)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::endpoint::TrackInput;
+
+    /// Straight-line "throws": y_F is the row where the line reaches x = 290, a function the
+    /// LSTM can learn from a handful of samples.
+    fn lines(n: usize, seed: u64) -> Vec<Labelled> {
+        let mut s = seed;
+        let mut r = || {
+            s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (s >> 11) as f64 / (1u64 << 53) as f64
+        };
+        (0..n)
+            .map(|k| {
+                let (y0, slope, v) = (60.0 + 120.0 * r(), -0.3 + 0.6 * r(), 400.0 + 300.0 * r());
+                let samples: Vec<TrackInput> = (0..20)
+                    .map(|j| {
+                        let x = 10.0 + 12.0 * j as f64;
+                        TrackInput { trajectory: k as u32, t_us: (x / v * 1e6) as i64, dt_us: if j == 0 { 0 } else { (12.0 / v * 1e6) as i64 }, x_px: x, y_px: y0 + slope * x }
+                    })
+                    .collect();
+                Labelled { trajectory: k as u32, samples, y_f_px: y0 + slope * 290.0, t_f_us: (290.0 / v * 1e6) as i64 }
+            })
+            .collect()
+    }
+
+    #[test]
+    fn training_learns_a_simple_end_point_and_keeps_the_best_epoch() {
+        let norm = Normalisation::default();
+        let (tr, va) = (sequences(&lines(96, 1), &norm), sequences(&lines(32, 2), &norm));
+        let cfg = TrainConfig { hidden: 16, epochs: 15, batch: 16, lr: 0.01, lr_decay: 0.9, clip: 1.0, seed: 3, threads: 2 };
+        let before = evaluate(&LstmWeights::init(3, 16, 2, 3), &va, 16);
+        let (w, reports) = train(&tr, &va, &cfg, None, |_| {});
+        let after = evaluate(&w, &va, 16);
+        assert_eq!(reports.len(), 15);
+        assert!(after < before * 0.2, "validation loss {before} → {after}");
+        let best = reports.iter().map(|r| r.val_loss).fold(f64::INFINITY, f64::min);
+        assert!((after - best).abs() < 1e-9, "the best epoch's weights are returned");
+    }
+
+    #[test]
+    fn a_split_batch_has_the_gradient_of_the_whole_batch() {
+        let norm = Normalisation::default();
+        let seqs = sequences(&lines(6, 4), &norm);
+        let refs: Vec<&Sequence> = seqs.iter().collect();
+        let w = LstmWeights::init(3, 8, 2, 1);
+        let mut caches: Vec<Cache> = (0..2).map(|_| Cache::default()).collect();
+        let (l1, g1, _) = batch_grad(&w, &refs, 1, &mut caches);
+        let (l2, g2, _) = batch_grad(&w, &refs, 2, &mut caches);
+        assert!((l1 - l2).abs() < 1e-6);
+        for (a, b) in g1.params().iter().zip(g2.params()) {
+            for (x, y) in a.iter().zip(b.iter()) {
+                assert!((x - y).abs() < 1e-5 + 1e-4 * x.abs());
+            }
+        }
+    }
+}

@@ -1,0 +1,463 @@
+//! `evcatch dataset`, `train`, `finetune` and `predict`: the predictor's offline life.
+
+use super::CliError;
+use evcatch_camera::CameraConfig;
+use evcatch_camera::source::{Chunk, EventSource, ReplaySource};
+use evcatch_predictor::dataset::{Labelled, MultiTracker, read_csv, simulate, write_csv};
+use evcatch_predictor::endpoint::{EndPointPredictor, TrackInput};
+use evcatch_predictor::lstm_predictor::LstmPredictor;
+use evcatch_predictor::model::{Model, ModelMeta, Normalisation};
+use evcatch_predictor::session::{Gamma, Session};
+use evcatch_predictor::training::{EpochReport, TrainConfig, sequences, train};
+use evcatch_tracker::TrackerConfig;
+use evcatch_tracker::config::SamplingName;
+use ipc_schema::Sampling;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicU32, AtomicUsize, Ordering};
+
+fn other(e: impl std::fmt::Display) -> CliError {
+    CliError::Other(e.to_string())
+}
+
+fn sampling(s: &str) -> Result<Sampling, CliError> {
+    let m = SamplingName::try_from(s.to_string()).map_err(CliError::Usage)?.0;
+    match m {
+        Sampling::Events | Sampling::Events33Hz | Sampling::Events10Hz => Ok(m),
+        _ => Err(CliError::Usage(format!("the predictor is trained for events, events33hz or events10hz, not `{s}`"))),
+    }
+}
+
+/// Options of `evcatch dataset`.
+#[derive(clap::Args)]
+pub struct DatasetArgs {
+    /// Output folder (train/, val/, test/ with one CSV per sampling, manifest.json).
+    #[arg(long)]
+    out: PathBuf,
+    /// Training throws.
+    #[arg(long, default_value_t = 5000)]
+    train: u32,
+    /// Validation throws.
+    #[arg(long, default_value_t = 250)]
+    val: u32,
+    /// Test throws.
+    #[arg(long, default_value_t = 150)]
+    test: u32,
+    /// Seed: the same seed gives the same files.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Deployment config whose `[camera]` and `[tracker]` to use (default: built-in defaults).
+    #[arg(long, short = 'c')]
+    config: Option<PathBuf>,
+    /// Worker threads (default: every core).
+    #[arg(long)]
+    threads: Option<usize>,
+}
+
+const SAMPLINGS: [Sampling; 3] = [Sampling::Events, Sampling::Events33Hz, Sampling::Events10Hz];
+/// Throws per work unit; the unit's seed depends only on the dataset seed, split and index,
+/// so the files do not depend on the number of threads.
+const CHUNK: u32 = 25;
+
+fn configs(path: &Option<PathBuf>) -> Result<(CameraConfig, TrackerConfig), CliError> {
+    match path {
+        Some(p) => {
+            let f = evcatch_runtime::ConfigFile::load(p)?;
+            Ok((f.section("camera")?, f.section("tracker")?))
+        }
+        None => Ok((CameraConfig::default(), TrackerConfig::default())),
+    }
+}
+
+/// Simulates and labels the three splits.
+pub fn dataset(a: DatasetArgs) -> Result<(), CliError> {
+    let (cam, trk) = configs(&a.config)?;
+    let threads = a.threads.unwrap_or_else(|| std::thread::available_parallelism().map_or(2, |n| n.get())).max(1);
+    std::fs::create_dir_all(&a.out).map_err(|e| other(format!("{}: {e}", a.out.display())))?;
+    let start = std::time::Instant::now();
+    let mut manifest = serde_json::json!({ "seed": a.seed, "samplings": SAMPLINGS.map(|s| s.as_str()), "splits": {} });
+    for (split_idx, (name, n)) in [("train", a.train), ("val", a.val), ("test", a.test)].into_iter().enumerate() {
+        let chunks = n.div_ceil(CHUNK) as usize;
+        let next = AtomicUsize::new(0);
+        let done = AtomicU32::new(0);
+        let results: Vec<std::sync::Mutex<Option<Result<Vec<Vec<Labelled>>, String>>>> = (0..chunks).map(|_| std::sync::Mutex::new(None)).collect();
+        std::thread::scope(|s| {
+            for _ in 0..threads {
+                s.spawn(|| {
+                    loop {
+                        let k = next.fetch_add(1, Ordering::SeqCst);
+                        if k >= chunks {
+                            break;
+                        }
+                        let throws = CHUNK.min(n - k as u32 * CHUNK);
+                        let seed = a.seed.wrapping_mul(1_000_003).wrapping_add(split_idx as u64 * 100_003 + k as u64);
+                        let r = simulate(&cam, &trk, &SAMPLINGS, seed, throws, |d| {
+                            let t = done.fetch_add(d, Ordering::SeqCst) + d;
+                            eprint!("\rdataset: {name} {t}/{n} throws ({:.0} s)   ", start.elapsed().as_secs_f64());
+                        });
+                        if let Ok(mut slot) = results[k].lock() {
+                            *slot = Some(r);
+                        }
+                    }
+                });
+            }
+        });
+        eprintln!();
+        let split_dir = a.out.join(name);
+        std::fs::create_dir_all(&split_dir).map_err(|e| other(format!("{}: {e}", split_dir.display())))?;
+        let mut per_sampling: Vec<Vec<Labelled>> = vec![vec![]; SAMPLINGS.len()];
+        for (k, slot) in results.into_iter().enumerate() {
+            let r = slot.into_inner().map_err(|_| other("a worker panicked"))?.ok_or_else(|| other("a work unit did not run"))?;
+            for (si, mut items) in r.map_err(other)?.into_iter().enumerate() {
+                for l in &mut items {
+                    l.trajectory += k as u32 * 10_000; // unique ids across work units
+                    for s in &mut l.samples {
+                        s.trajectory = l.trajectory;
+                    }
+                }
+                per_sampling[si].extend(items);
+            }
+        }
+        let mut counts = serde_json::Map::new();
+        for (s, items) in SAMPLINGS.iter().zip(&per_sampling) {
+            let path = split_dir.join(format!("{}.csv", s.as_str()));
+            let tmp = path.with_extension("csv.partial");
+            let f = std::fs::File::create(&tmp).map_err(|e| other(format!("{}: {e}", tmp.display())))?;
+            let mut w = std::io::BufWriter::new(f);
+            write_csv(&mut w, items).and_then(|_| w.flush()).map_err(|e| other(format!("{}: {e}", tmp.display())))?;
+            drop(w);
+            std::fs::rename(&tmp, &path).map_err(|e| other(format!("{}: {e}", path.display())))?;
+            counts.insert(s.as_str().into(), serde_json::json!({"trajectories": items.len(), "samples": items.iter().map(|l| l.samples.len()).sum::<usize>()}));
+        }
+        manifest["splits"][name] = serde_json::json!({ "throws": n, "per_sampling": counts });
+    }
+    manifest["seconds"] = serde_json::json!(start.elapsed().as_secs_f64());
+    std::fs::write(a.out.join("manifest.json"), serde_json::to_string_pretty(&manifest).map_err(other)?).map_err(other)?;
+    eprintln!("dataset: done in {:.0} s → {}", start.elapsed().as_secs_f64(), a.out.display());
+    Ok(())
+}
+
+/// Options of `evcatch train`.
+#[derive(clap::Args)]
+pub struct TrainArgs {
+    /// Dataset folder (from `evcatch dataset`).
+    #[arg(long)]
+    data: PathBuf,
+    /// events, events33hz or events10hz.
+    #[arg(long)]
+    sampling: String,
+    /// Output model (.safetensors); the loss curve goes beside it (.loss.csv, .loss.png).
+    #[arg(long, short)]
+    out: PathBuf,
+    /// Epochs.
+    #[arg(long, default_value_t = 20)]
+    epochs: usize,
+    /// Hidden units.
+    #[arg(long, default_value_t = 350)]
+    hidden: usize,
+    /// Batch size.
+    #[arg(long, default_value_t = 32)]
+    batch: usize,
+    /// Initial learning rate.
+    #[arg(long, default_value_t = 0.01)]
+    lr: f64,
+    /// Learning-rate factor per epoch.
+    #[arg(long, default_value_t = 0.85)]
+    lr_decay: f64,
+    /// Seed of the initial weights and batch order.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Threads per batch.
+    #[arg(long, default_value_t = 2)]
+    threads: usize,
+    /// Use at most this many training trajectories (0 = all).
+    #[arg(long, default_value_t = 0)]
+    limit: usize,
+}
+
+fn check_train_args(epochs: usize, lr: f64, decay: f64) -> Result<(), CliError> {
+    if epochs == 0 {
+        return Err(CliError::Usage("--epochs must be at least 1".into()));
+    }
+    if !(lr.is_finite() && lr > 0.0 && lr < 1.0) || !(decay.is_finite() && decay > 0.0 && decay <= 1.0) {
+        return Err(CliError::Usage("--lr must be in (0, 1) and --lr-decay in (0, 1]".into()));
+    }
+    Ok(())
+}
+
+fn write_curve(out: &Path, reports: &[EpochReport]) -> Result<(), CliError> {
+    let csv = out.with_extension("loss.csv");
+    let mut text = String::from("epoch,train_loss,val_loss,lr,seconds\n");
+    for r in reports {
+        text.push_str(&format!("{},{:.6e},{:.6e},{:.6e},{:.2}\n", r.epoch, r.train_loss, r.val_loss, r.lr, r.seconds));
+    }
+    std::fs::write(&csv, text).map_err(|e| other(format!("{}: {e}", csv.display())))?;
+    let series = [
+        ("train", [31, 119, 180], reports.iter().map(|r| (r.epoch as f64, r.train_loss)).collect()),
+        ("validation", [255, 127, 14], reports.iter().map(|r| (r.epoch as f64, r.val_loss)).collect()),
+    ];
+    super::plot::line_chart(&out.with_extension("loss.png"), &series, 480, 300).map_err(other)
+}
+
+fn fit(
+    train_set: &[Labelled],
+    val_set: &[Labelled],
+    cfg: &TrainConfig,
+    init: Option<Model>,
+    meta: ModelMeta,
+    out: &Path,
+    what: &str,
+) -> Result<(), CliError> {
+    let norm = meta.normalisation;
+    let (tr, va) = (sequences(train_set, &norm), sequences(val_set, &norm));
+    if tr.is_empty() || va.is_empty() {
+        return Err(CliError::Other(format!("{what}: no training or validation trajectories")));
+    }
+    eprintln!("{what}: {} training / {} validation trajectories, hidden {}, {} epochs", tr.len(), va.len(), cfg.hidden, cfg.epochs);
+    let start = std::time::Instant::now();
+    let (w, reports) = train(&tr, &va, cfg, init.map(|m| m.weights), |r| {
+        eprintln!("{what}: epoch {:>3}  train {:.3e}  val {:.3e}  lr {:.2e}  {:.1} s", r.epoch, r.train_loss, r.val_loss, r.lr, r.seconds);
+    });
+    let best = reports.iter().map(|r| r.val_loss).fold(f64::INFINITY, f64::min);
+    let mut meta = meta;
+    meta.manifest["train_seconds"] = serde_json::json!(start.elapsed().as_secs_f64());
+    meta.manifest["best_val_loss"] = serde_json::json!(best);
+    meta.manifest["config"] = serde_json::to_value(cfg).map_err(other)?;
+    meta.manifest["epochs_report"] = serde_json::to_value(&reports).map_err(other)?;
+    let model = Model { weights: w, meta };
+    model.save(out).map_err(other)?;
+    write_curve(out, &reports)?;
+    eprintln!("{what}: best validation loss {best:.4e} → {} ({:.0} s)", out.display(), start.elapsed().as_secs_f64());
+    Ok(())
+}
+
+/// Trains a model on a dataset.
+pub fn train_cmd(a: TrainArgs) -> Result<(), CliError> {
+    check_train_args(a.epochs, a.lr, a.lr_decay)?;
+    let s = sampling(&a.sampling)?;
+    let mut tr = read_csv(&a.data.join("train").join(format!("{}.csv", s.as_str()))).map_err(other)?;
+    let va = read_csv(&a.data.join("val").join(format!("{}.csv", s.as_str()))).map_err(other)?;
+    if a.limit > 0 {
+        tr.truncate(a.limit);
+    }
+    let cfg = TrainConfig { hidden: a.hidden, epochs: a.epochs, batch: a.batch, lr: a.lr, lr_decay: a.lr_decay, clip: 1.0, seed: a.seed, threads: a.threads };
+    let ds_manifest: serde_json::Value = std::fs::read_to_string(a.data.join("manifest.json"))
+        .ok()
+        .and_then(|t| serde_json::from_str(&t).ok())
+        .unwrap_or(serde_json::Value::Null);
+    let meta = ModelMeta {
+        sampling: s.as_str().into(),
+        interception_x_px: TrackerConfig::default().com.interception_x_px,
+        normalisation: Normalisation::default(),
+        manifest: serde_json::json!({ "kind": "simulation", "dataset": a.data.display().to_string(), "dataset_manifest": ds_manifest,
+            "command": std::env::args().collect::<Vec<_>>().join(" ") }),
+    };
+    fit(&tr, &va, &cfg, None, meta, &a.out, "train")
+}
+
+/// Options of `evcatch finetune`.
+#[derive(clap::Args)]
+pub struct FinetuneArgs {
+    /// The model to start from.
+    #[arg(long)]
+    model: PathBuf,
+    /// The fine-tuned model.
+    #[arg(long, short)]
+    out: PathBuf,
+    /// Recordings to track (labels: where the tracker's own full-rate track crosses the column).
+    recordings: Vec<PathBuf>,
+    /// Track CSVs (`trajectory,t_us,x_px,y_px`) instead of recordings; labels: their crossing.
+    #[arg(long, num_args = 1..)]
+    tracks: Vec<PathBuf>,
+    /// The interception column (default: the model's).
+    #[arg(long)]
+    interception_x: Option<f64>,
+    /// Epochs.
+    #[arg(long, default_value_t = 10)]
+    epochs: usize,
+    /// Initial learning rate (smaller than from scratch).
+    #[arg(long, default_value_t = 0.002)]
+    lr: f64,
+    /// Learning-rate factor per epoch.
+    #[arg(long, default_value_t = 0.85)]
+    lr_decay: f64,
+    /// Every k-th trajectory is held out for validation.
+    #[arg(long, default_value_t = 10)]
+    val_every: usize,
+    /// Threads per batch.
+    #[arg(long, default_value_t = 2)]
+    threads: usize,
+}
+
+/// Labels the trajectories of recordings with the tracker (model's sampling).
+pub fn label_recordings(paths: &[PathBuf], s: Sampling, x_col: f64) -> Result<Vec<Labelled>, CliError> {
+    let mut trk = TrackerConfig::default();
+    trk.com.interception_x_px = x_col;
+    let mut all = vec![];
+    for (k, p) in paths.iter().enumerate() {
+        let mut src = ReplaySource::open(p, None).map_err(other)?;
+        let sz = src.sensor();
+        let mut mt = MultiTracker::new(&trk, sz.width, sz.height, &[s]);
+        let (mut chunk, mut t) = (Chunk::default(), src.start_us().map_err(other)?);
+        loop {
+            chunk.clear();
+            t += 100_000;
+            let more = src.fill(t, &mut chunk).map_err(other)?;
+            mt.push(&chunk.events);
+            if !more {
+                break;
+            }
+        }
+        let mut items = mt.label(x_col).into_iter().next().unwrap_or_default();
+        for l in &mut items {
+            l.trajectory += k as u32 * 10_000;
+        }
+        eprintln!("finetune: {}: {} labelled trajectories", p.display(), items.len());
+        all.extend(items);
+    }
+    Ok(all)
+}
+
+fn label_tracks(paths: &[PathBuf], x_col: f64) -> Result<Vec<Labelled>, CliError> {
+    let mut all = vec![];
+    for (k, p) in paths.iter().enumerate() {
+        for (traj, pts) in read_track_csv(p)? {
+            let full: Vec<evcatch_tracker::TrackPoint> = pts
+                .iter()
+                .map(|s| evcatch_tracker::TrackPoint { trajectory: traj, t_us: s.t_us, dt_us: s.dt_us, x: s.x_px, y: s.y_px, first: false, end: false })
+                .collect();
+            if let Some((y_f, t_f)) = evcatch_predictor::dataset::crossing(&full, x_col) {
+                let samples: Vec<TrackInput> = pts.into_iter().filter(|s| s.t_us < t_f).collect();
+                if samples.len() >= 3 {
+                    all.push(Labelled { trajectory: traj + k as u32 * 10_000, samples, y_f_px: y_f, t_f_us: t_f });
+                }
+            }
+        }
+    }
+    Ok(all)
+}
+
+/// Fine-tunes a model on real data.
+pub fn finetune(a: FinetuneArgs) -> Result<(), CliError> {
+    check_train_args(a.epochs, a.lr, a.lr_decay)?;
+    if a.recordings.is_empty() == a.tracks.is_empty() {
+        return Err(CliError::Usage("give recordings or --tracks, not both, not neither".into()));
+    }
+    let base = Model::load(&a.model).map_err(other)?;
+    let s = sampling(&base.meta.sampling)?;
+    let x_col = a.interception_x.unwrap_or(base.meta.interception_x_px);
+    let items = if a.tracks.is_empty() { label_recordings(&a.recordings, s, x_col)? } else { label_tracks(&a.tracks, x_col)? };
+    let every = a.val_every.max(2);
+    let (mut tr, mut va) = (vec![], vec![]);
+    for (i, l) in items.into_iter().enumerate() {
+        if i % every == every - 1 { va.push(l) } else { tr.push(l) }
+    }
+    let cfg = TrainConfig { hidden: base.weights.hidden, epochs: a.epochs, batch: 16, lr: a.lr, lr_decay: a.lr_decay, clip: 1.0, seed: 1, threads: a.threads };
+    let mut meta = base.meta.clone();
+    meta.interception_x_px = x_col;
+    meta.manifest = serde_json::json!({ "kind": "finetune", "base_model": a.model.display().to_string(), "base_manifest": base.meta.manifest,
+        "data": a.recordings.iter().chain(&a.tracks).map(|p| p.display().to_string()).collect::<Vec<_>>(),
+        "command": std::env::args().collect::<Vec<_>>().join(" ") });
+    fit(&tr, &va, &cfg, Some(base), meta, &a.out, "finetune")
+}
+
+/// Reads `trajectory,t_us,x_px,y_px` (dt computed per trajectory).
+pub fn read_track_csv(p: &Path) -> Result<Vec<(u32, Vec<TrackInput>)>, CliError> {
+    let text = std::fs::read_to_string(p).map_err(|e| other(format!("{}: {e}", p.display())))?;
+    let mut lines = text.lines().enumerate();
+    let header = lines.next().map(|(_, h)| h.trim().to_string()).unwrap_or_default();
+    if !header.starts_with("trajectory,t_us,x_px,y_px") {
+        return Err(other(format!("{}: expected the header `trajectory,t_us,x_px,y_px`", p.display())));
+    }
+    let mut out: Vec<(u32, Vec<TrackInput>)> = vec![];
+    for (i, line) in lines {
+        if line.trim().is_empty() {
+            continue;
+        }
+        let bad = || other(format!("{}: line {}: `{line}` is not trajectory,t_us,x_px,y_px", p.display(), i + 1));
+        let f: Vec<&str> = line.split(',').map(str::trim).collect();
+        if f.len() < 4 {
+            return Err(bad());
+        }
+        let traj: u32 = f[0].parse().map_err(|_| bad())?;
+        let t: i64 = f[1].parse().map_err(|_| bad())?;
+        let (x, y): (f64, f64) = (f[2].parse().map_err(|_| bad())?, f[3].parse().map_err(|_| bad())?);
+        if !(x.is_finite() && y.is_finite()) {
+            return Err(bad());
+        }
+        match out.last_mut() {
+            Some((tr, v)) if *tr == traj => {
+                let dt = v.last().map_or(0, |l| t - l.t_us);
+                if dt < 0 {
+                    return Err(other(format!("{}: line {}: time goes backwards in trajectory {traj}", p.display(), i + 1)));
+                }
+                v.push(TrackInput { trajectory: traj, t_us: t, dt_us: dt, x_px: x, y_px: y });
+            }
+            _ => out.push((traj, vec![TrackInput { trajectory: traj, t_us: t, dt_us: 0, x_px: x, y_px: y }])),
+        }
+    }
+    Ok(out)
+}
+
+/// Options of `evcatch predict`.
+#[derive(clap::Args)]
+pub struct PredictArgs {
+    /// Model (.safetensors), or `physics` for the ballistic baseline.
+    #[arg(long)]
+    model: String,
+    /// Track CSV (`trajectory,t_us,x_px,y_px`).
+    track: PathBuf,
+    /// Write here instead of standard output.
+    #[arg(long, short)]
+    out: Option<PathBuf>,
+    /// The interception column for the physics baseline (the LSTM's is in its metadata).
+    #[arg(long)]
+    interception_x: Option<f64>,
+    /// γ over this many predictions (default: the sampling's, 15 / 3 / 1).
+    #[arg(long)]
+    gamma_n: Option<usize>,
+}
+
+/// Builds the predictor named by `--model`.
+pub fn predictor(model: &str, interception_x: Option<f64>) -> Result<(Box<dyn EndPointPredictor + Send>, String), CliError> {
+    if model == "physics" {
+        let mut cfg = evcatch_predictor::physics::PhysicsConfig::default();
+        if let Some(x) = interception_x {
+            cfg.interception_x_px = x;
+        }
+        cfg.validate().map_err(|(k, m)| CliError::Usage(format!("physics {k}: {m}")))?;
+        return Ok((Box::new(evcatch_predictor::physics::PhysicsPredictor::new(cfg)), "events".into()));
+    }
+    let m = Model::load(Path::new(model)).map_err(other)?;
+    if let Some(x) = interception_x
+        && (x - m.meta.interception_x_px).abs() > 1e-9
+    {
+        return Err(CliError::Usage(format!(
+            "the model predicts for column {} and cannot be moved to {x}; fine-tune it with --interception-x",
+            m.meta.interception_x_px
+        )));
+    }
+    let s = m.meta.sampling.clone();
+    Ok((Box::new(LstmPredictor::new(m)), s))
+}
+
+/// One row per input sample: `trajectory,t_us,x_px,y_px,y_f_px,t_f_us,gamma`.
+pub fn predict(a: PredictArgs) -> Result<(), CliError> {
+    let (p, sampling) = predictor(&a.model, a.interception_x)?;
+    let mut session = Session::new(p, a.gamma_n.unwrap_or_else(|| Gamma::default_n(&sampling)));
+    let mut text = String::from("trajectory,t_us,x_px,y_px,y_f_px,t_f_us,gamma\n");
+    for (_, samples) in read_track_csv(&a.track)? {
+        for s in samples {
+            let ans = session.step(&s);
+            let g = if ans.gamma.is_finite() { format!("{:.3}", ans.gamma) } else { String::new() };
+            text.push_str(&format!("{},{},{:.3},{:.3},{:.3},{},{}\n", s.trajectory, s.t_us, s.x_px, s.y_px, ans.end.y_f_px, ans.end.t_f_us, g));
+        }
+    }
+    match &a.out {
+        Some(path) => {
+            let tmp = path.with_extension("csv.partial");
+            std::fs::write(&tmp, &text).and_then(|_| std::fs::rename(&tmp, path)).map_err(|e| other(format!("{}: {e}", path.display())))
+        }
+        None => std::io::stdout().write_all(text.as_bytes()).map_err(other),
+    }
+}
