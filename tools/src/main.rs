@@ -47,6 +47,8 @@ enum Verb {
     Finetune(cmd::learn::FinetuneArgs),
     /// Predict end points for a track CSV, one row per sample.
     Predict(cmd::learn::PredictArgs),
+    /// End-point error along the trajectory for models and the physics baseline.
+    Accuracy(cmd::learn::AccuracyArgs),
     /// Benchmarks, side by side with a baseline, printed as ratios.
     #[command(subcommand)]
     Bench(cmd::bench::BenchCmd),
@@ -66,6 +68,7 @@ fn main() -> ExitCode {
         Verb::Train(a) => cmd::report(cmd::learn::train_cmd(a)),
         Verb::Finetune(a) => cmd::report(cmd::learn::finetune(a)),
         Verb::Predict(a) => cmd::report(cmd::learn::predict(a)),
+        Verb::Accuracy(a) => cmd::report(cmd::learn::accuracy(a)),
         Verb::Track(a) => cmd::report(cmd::track::run(a)),
         Verb::Info(a) => cmd::report(cmd::recording::info(a)),
         Verb::Convert(a) => cmd::report(cmd::recording::convert(a)),

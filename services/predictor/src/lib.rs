@@ -1,6 +1,7 @@
 //! evcatch predictor service: end-point predictors (the seed's stateful LSTM and a physics
 //! baseline) behind one interface, training, and the process shell.
 
+pub mod accuracy;
 pub mod dataset;
 pub mod endpoint;
 pub mod lstm;

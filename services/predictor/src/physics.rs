@@ -8,8 +8,17 @@
 //! costs O(1) however long the trajectory is:
 //! - vertical: one gravity shared by all arcs, each arc with its own launch height and speed,
 //!   `y = a_k + b_k t + ½ g t²`;
-//! - horizontal: one continuous curve `x = x0 + v t + ½ a t²` whose slope may jump at each
-//!   bounce (tangential loss), i.e. a ramp `d_k (t − t_k)` per bounce inside the window.
+//! - horizontal: one continuous line `x = x0 + v t` (optionally `+ ½ a t²`) whose slope may
+//!   jump at each bounce (tangential loss), i.e. a ramp `d_k (t − t_k)` per bounce inside the
+//!   window; samples are weighted by `exp(−age / horizontal_memory_s)` because the image speed
+//!   of the ball drifts along the trajectory (lens distortion, perspective) more than a constant
+//!   acceleration describes.
+//!
+//! Defaults were chosen on the 310 field throws (see the ignored `physics_ablation` test):
+//! forgetting with 0.05 s beat equal weights (t error at 90 % of the track 2.8 ms vs 4.7 ms),
+//! a fitted constant horizontal acceleration hurt early predictions (t error at 50 %: 15–21 ms
+//! vs 9 ms), three arcs beat one at 33 Hz, and a fitted gravity was marginally better than a
+//! fixed one.
 //!
 //! What the physics already tells us enters as Gaussian priors (pseudo-observations weighted by
 //! `noise_px² / σ²`): gravity near `gravity_px_s2`, little horizontal acceleration, and right
@@ -55,6 +64,9 @@ pub struct PhysicsConfig {
     pub fit_horizontal_accel: bool,
     /// Prior standard deviation of the horizontal acceleration, px/s².
     pub horizontal_accel_sigma_px_s2: f64,
+    /// Time constant of the horizontal fit's forgetting, s (0 = equal weights): the image speed
+    /// drifts along the trajectory (lens, perspective), so recent samples matter more.
+    pub horizontal_memory_s: f64,
     /// Normal restitution at a bounce: v_y ← −e·v_y.
     pub restitution: f64,
     /// Prior standard deviation of the restitution (bounce to bounce spread).
@@ -93,8 +105,9 @@ impl Default for PhysicsConfig {
             fit_gravity: true,
             gravity_sigma_px_s2: 100.0,
             gravity_fit_min_span_s: 0.1,
-            fit_horizontal_accel: true,
+            fit_horizontal_accel: false,
             horizontal_accel_sigma_px_s2: 200.0,
+            horizontal_memory_s: 0.05,
             restitution: 0.75,
             restitution_sigma: 0.08,
             tangential_loss: 0.08,
@@ -122,6 +135,7 @@ impl PhysicsConfig {
             ("gravity_sigma_px_s2", self.gravity_sigma_px_s2, 1e-3, 1e5),
             ("gravity_fit_min_span_s", self.gravity_fit_min_span_s, 0.0, 100.0),
             ("horizontal_accel_sigma_px_s2", self.horizontal_accel_sigma_px_s2, 1e-3, 1e5),
+            ("horizontal_memory_s", self.horizontal_memory_s, 0.0, 100.0),
             ("restitution", self.restitution, 0.0, 1.0),
             ("restitution_sigma", self.restitution_sigma, 1e-4, 10.0),
             ("tangential_loss", self.tangential_loss, 0.0, 0.99),
@@ -156,25 +170,32 @@ struct Sample {
     y: f64,
 }
 
-/// Running sums over an arc: Σtᵘ (u ≤ 4), Σx·tᵘ and Σy·tᵘ (u ≤ 2), t in s from the origin.
+/// Running sums over an arc: Σtᵘ (u ≤ 4) and Σy·tᵘ (u ≤ 2), t in s from the origin, for the
+/// vertical fit; the same with forgetting weights (Σw·tᵘ, Σw·x·tᵘ) for the horizontal fit.
 #[derive(Debug, Clone, Copy, Default)]
 struct Moments {
     t: [f64; 5],
-    x: [f64; 3],
     y: [f64; 3],
+    tw: [f64; 5],
+    xw: [f64; 3],
 }
 
 impl Moments {
-    fn add(&mut self, t: f64, x: f64, y: f64) {
+    fn add(&mut self, t: f64, x: f64, y: f64, w: f64) {
         let mut p = 1.0;
         for u in 0..5 {
             self.t[u] += p;
+            self.tw[u] += w * p;
             if u < 3 {
-                self.x[u] += x * p;
                 self.y[u] += y * p;
+                self.xw[u] += w * x * p;
             }
             p *= t;
         }
+    }
+
+    fn decay(&mut self, f: f64) {
+        self.tw.iter_mut().chain(self.xw.iter_mut()).for_each(|v| *v *= f);
     }
 
     fn count(&self) -> f64 {
@@ -243,17 +264,15 @@ impl Normal {
     /// Adds the samples of one arc. `basis[p]` is parameter p's basis function there, as a
     /// polynomial in t (zero when the parameter does not act on the arc); `z[u]` = Σ target·tᵘ.
     fn add_arc(&mut self, basis: &[[f64; 3]; MAXP], tm: &[f64; 5], z: &[f64; 3]) {
-        for p in 0..self.n {
-            let bp = &basis[p];
+        for (p, bp) in basis.iter().enumerate().take(self.n) {
             if bp.iter().all(|&c| c == 0.0) {
                 continue;
             }
-            for q in 0..self.n {
-                let bq = &basis[q];
+            for (q, bq) in basis.iter().enumerate().take(self.n) {
                 let mut s = 0.0;
-                for u in 0..3 {
-                    for v in 0..3 {
-                        s += bp[u] * bq[v] * tm[u + v];
+                for (u, bu) in bp.iter().enumerate() {
+                    for (v, bv) in bq.iter().enumerate() {
+                        s += bu * bv * tm[u + v];
                     }
                 }
                 self.a[p][q] += s;
@@ -291,10 +310,11 @@ impl Normal {
             }
             a.swap(c, piv);
             r.swap(c, piv);
+            let pivot_row = a[c];
             for i in c + 1..n {
-                let f = a[i][c] / a[c][c];
-                for j in c..n {
-                    a[i][j] -= f * a[c][j];
+                let f = a[i][c] / pivot_row[c];
+                for (aij, acj) in a[i][c..n].iter_mut().zip(&pivot_row[c..n]) {
+                    *aij -= f * acj;
                 }
                 r[i] -= f * r[c];
             }
@@ -368,12 +388,30 @@ impl PhysicsPredictor {
         (s.t_us - self.t0_us) as f64 * 1e-6
     }
 
-    fn rebuild_moments(&mut self, arc: usize, end: usize) {
+    /// Weight of a sample in the horizontal fit, relative to the newest sample.
+    fn x_weight(&self, t_us: i64) -> f64 {
+        let newest = self.samples.last().map_or(t_us, |s| s.t_us);
+        self.x_decay((newest - t_us) as f64 * 1e-6)
+    }
+
+    /// Forgetting factor over `dt` seconds. The image speed of the ball is not constant (lens,
+    /// perspective), so recent samples say more about the speed to come; floored so a long
+    /// silence cannot underflow the sums to zero.
+    fn x_decay(&self, dt: f64) -> f64 {
+        let m = self.cfg.horizontal_memory_s;
+        if m > 0.0 { (-dt.max(0.0) / m).exp().max(1e-30) } else { 1.0 }
+    }
+
+    fn arc_moments(&self, from: usize, end: usize) -> Moments {
         let mut m = Moments::default();
-        for s in &self.samples[self.arcs[arc].start..end] {
-            m.add((s.t_us - self.t0_us) as f64 * 1e-6, s.x, s.y);
+        for s in &self.samples[from..end] {
+            m.add((s.t_us - self.t0_us) as f64 * 1e-6, s.x, s.y, self.x_weight(s.t_us));
         }
-        self.arcs[arc].m = m;
+        m
+    }
+
+    fn rebuild_moments(&mut self, arc: usize, end: usize) {
+        self.arcs[arc].m = self.arc_moments(self.arcs[arc].start, end);
     }
 
     fn arc_end(&self, arc: usize) -> usize {
@@ -446,11 +484,7 @@ impl PhysicsPredictor {
             basis[off + 2 * j] = [1.0, 0.0, 0.0];
             basis[off + 2 * j + 1] = [0.0, 1.0, 0.0];
             let m = &a.m;
-            let z = [
-                m.y[0] - 0.5 * g0 * m.t[2],
-                m.y[1] - 0.5 * g0 * m.t[3],
-                m.y[2] - 0.5 * g0 * m.t[4],
-            ];
+            let z = [m.y[0] - 0.5 * g0 * m.t[2], m.y[1] - 0.5 * g0 * m.t[3], m.y[2] - 0.5 * g0 * m.t[4]];
             ne.add_arc(&basis, &m.t, &z);
             if let Some(b) = a.bounce {
                 let tb = b.t_b;
@@ -496,7 +530,7 @@ impl PhysicsPredictor {
                 let tb = ak.bounce.map_or_else(|| self.arc_t0(first + k), |b| b.t_b);
                 basis[offx + k - 1] = [-tb, 1.0, 0.0];
             }
-            ne.add_arc(&basis, &a.m.t, &a.m.x);
+            ne.add_arc(&basis, &a.m.tw, &a.m.xw);
         }
         for (k, ak) in win.iter().enumerate() {
             let Some(b) = ak.bounce else { continue };
@@ -541,9 +575,11 @@ impl PhysicsPredictor {
     /// Looks for a bounce at the current peak after the newest sample `i` was added.
     fn detect_bounce(&mut self, i: usize) {
         let (h, window, noise) = (self.cfg.bounce_hysteresis_px, self.cfg.bounce_window_px, self.cfg.noise_px);
-        let (Some(ya), Some(yp), Some(yi)) =
-            (self.samples.get(self.apex).map(|s| s.y), self.samples.get(self.peak).map(|s| s.y), self.samples.get(i).map(|s| s.y))
-        else {
+        let (Some(ya), Some(yp), Some(yi)) = (
+            self.samples.get(self.apex).map(|s| s.y),
+            self.samples.get(self.peak).map(|s| s.y),
+            self.samples.get(i).map(|s| s.y),
+        ) else {
             return;
         };
         let cur = self.arcs.len() - 1;
@@ -584,11 +620,8 @@ impl PhysicsPredictor {
             old_y: old.y,
             learned: false,
         };
-        let mut arc = Arc { start: new_start, m: Moments::default(), bounce: Some(bounce) };
-        for s in &self.samples[new_start..] {
-            arc.m.add((s.t_us - self.t0_us) as f64 * 1e-6, s.x, s.y);
-        }
-        self.arcs.push(arc);
+        let m = self.arc_moments(new_start, self.samples.len());
+        self.arcs.push(Arc { start: new_start, m, bounce: Some(bounce) });
         // Restart the apex/peak search inside the new arc.
         self.apex = new_start;
         self.peak = new_start;
@@ -762,10 +795,7 @@ impl EndPointPredictor for PhysicsPredictor {
             self.reset();
         }
         let fallback = |me: &Self| {
-            me.last.unwrap_or(EndPoint {
-                y_f_px: if s.y_px.is_finite() { s.y_px } else { me.row },
-                t_f_us: s.t_us,
-            })
+            me.last.unwrap_or(EndPoint { y_f_px: if s.y_px.is_finite() { s.y_px } else { me.row }, t_f_us: s.t_us })
         };
         if !(s.x_px.is_finite() && s.y_px.is_finite()) {
             return fallback(self);
@@ -785,11 +815,13 @@ impl EndPointPredictor for PhysicsPredictor {
             self.apex = 0;
             self.peak = 0;
         }
+        let f = self.x_decay(self.samples.last().map_or(0.0, |l| (smp.t_us - l.t_us) as f64 * 1e-6));
+        self.arcs.iter_mut().for_each(|a| a.m.decay(f));
         self.samples.push(smp);
         let i = self.samples.len() - 1;
         let t = self.ts(&smp);
         if let Some(a) = self.arcs.last_mut() {
-            a.m.add(t, smp.x, smp.y);
+            a.m.add(t, smp.x, smp.y, 1.0);
         }
         self.track_extremes(i);
         self.detect_bounce(i);
@@ -811,6 +843,7 @@ impl EndPointPredictor for PhysicsPredictor {
 }
 
 #[cfg(test)]
+#[allow(clippy::unwrap_used)]
 mod tests {
     use super::*;
 
@@ -955,7 +988,7 @@ mod tests {
         }
         // Before the bounce the prediction rests on the bounce model, still close here
         // because the priors are near the truth.
-        let before = eps.iter().zip(&samples).filter(|(_, s)| s.0 < t_b - 0.02).last().unwrap().0;
+        let before = eps.iter().zip(&samples).rfind(|(_, s)| s.0 < t_b - 0.02).unwrap().0;
         let (ey, et) = errors(before, truth);
         assert!(ey < 15.0 && et < 5e-3, "before the bounce: {ey:.2} px, {:.2} ms", et * 1e3);
     }
@@ -965,8 +998,11 @@ mod tests {
         let th = one_bounce();
         let truth = th.crossing(290.0);
         let mut noise = Lcg(7);
-        let samples: Vec<_> =
-            th.spatial(2.0, 290.0).into_iter().map(|(t, x, y)| (t, x + noise.uniform(0.7), y + noise.uniform(0.7))).collect();
+        let samples: Vec<_> = th
+            .spatial(2.0, 290.0)
+            .into_iter()
+            .map(|(t, x, y)| (t, x + noise.uniform(0.7), y + noise.uniform(0.7)))
+            .collect();
         let mut p = PhysicsPredictor::new(PhysicsConfig::default());
         let eps = run(&mut p, &samples);
         let n = eps.len();
@@ -999,7 +1035,11 @@ mod tests {
             let eps = run(&mut p, &samples);
             let k = samples.iter().position(|s| s.0 > arcs[2].t + 0.05).unwrap();
             let (ey, et) = errors(&eps[k], truth);
-            println!("two bounces, {name}: {} bounces seen, after the 2nd: {ey:.2} px, {:.2} ms", p.bounces(), et * 1e3);
+            println!(
+                "two bounces, {name}: {} bounces seen, after the 2nd: {ey:.2} px, {:.2} ms",
+                p.bounces(),
+                et * 1e3
+            );
             assert_eq!(p.bounces(), 2, "{name}");
             assert!(ey < 3.0 && et < 4e-3, "{name}: {ey:.2} px, {:.2} ms", et * 1e3);
         }
@@ -1091,7 +1131,13 @@ mod tests {
 
     fn read_csv(path: &std::path::Path) -> Option<Vec<Vec<f64>>> {
         let text = std::fs::read_to_string(path).ok()?;
-        Some(text.lines().skip(1).filter(|l| !l.trim().is_empty()).map(|l| l.split(',').filter_map(|v| v.trim().parse().ok()).collect()).collect())
+        Some(
+            text.lines()
+                .skip(1)
+                .filter(|l| !l.trim().is_empty())
+                .map(|l| l.split(',').filter_map(|v| v.trim().parse().ok()).collect())
+                .collect(),
+        )
     }
 
     /// Sessions of throws from `field-NN.{track,truth}.csv`, or `None` if the folder is missing.
@@ -1108,7 +1154,11 @@ mod tests {
                 .iter()
                 .filter(|r| r.len() >= 4)
                 .map(|r| FieldThrow {
-                    samples: track.iter().filter(|s| s.len() >= 4 && s[0] == r[0]).map(|s| (s[1] as i64, s[2], s[3])).collect(),
+                    samples: track
+                        .iter()
+                        .filter(|s| s.len() >= 4 && s[0] == r[0])
+                        .map(|s| (s[1] as i64, s[2], s[3]))
+                        .collect(),
                     t_cross_us: r[2] as i64,
                     y_cross: r[3],
                 })
@@ -1122,7 +1172,12 @@ mod tests {
     const FRACTIONS: [f64; 4] = [0.25, 0.5, 0.75, 0.9];
 
     /// Mean |y error| (px) and |t error| (ms) at each fraction of the samples, and throw count.
-    fn field_errors(sessions: &[Vec<FieldThrow>], cfg: &PhysicsConfig, noise_px: f64) -> ([f64; 4], [f64; 4], usize) {
+    fn field_errors(
+        sessions: &[Vec<FieldThrow>],
+        cfg: &PhysicsConfig,
+        noise_px: f64,
+        period_us: i64,
+    ) -> ([f64; 4], [f64; 4], usize) {
         let (mut ey, mut et, mut n) = ([0.0; 4], [0.0; 4], 0);
         let mut r = Lcg(42);
         for session in sessions {
@@ -1130,12 +1185,27 @@ mod tests {
             let mut p = PhysicsPredictor::new(cfg.clone());
             for (id, th) in session.iter().enumerate() {
                 p.reset();
+                // Optionally thin the track to one sample per `period_us` (a frame-rate tracker).
+                let mut kept: Vec<(i64, f64, f64)> = Vec::new();
+                for &s in &th.samples {
+                    if kept.last().is_none_or(|l| s.0 - l.0 >= period_us) {
+                        kept.push(s);
+                    }
+                }
+                let th = FieldThrow { samples: kept, t_cross_us: th.t_cross_us, y_cross: th.y_cross };
                 let len = th.samples.len();
-                let at: Vec<usize> = FRACTIONS.iter().map(|f| ((f * len as f64).ceil() as usize).clamp(1, len) - 1).collect();
+                let at: Vec<usize> =
+                    FRACTIONS.iter().map(|f| ((f * len as f64).ceil() as usize).clamp(1, len) - 1).collect();
                 let mut prev = None;
                 for (k, &(t, x, y)) in th.samples.iter().enumerate() {
                     let (x, y) = (x + r.uniform(noise_px), y + r.uniform(noise_px));
-                    let e = p.step(&TrackInput { trajectory: id as u32, t_us: t, dt_us: prev.map_or(0, |p| t - p), x_px: x, y_px: y });
+                    let e = p.step(&TrackInput {
+                        trajectory: id as u32,
+                        t_us: t,
+                        dt_us: prev.map_or(0, |p| t - p),
+                        x_px: x,
+                        y_px: y,
+                    });
                     prev = Some(t);
                     for (j, &a) in at.iter().enumerate() {
                         if a == k {
@@ -1157,7 +1227,7 @@ mod tests {
             println!("skipped: no field recordings folder");
             return;
         };
-        let (ey, et, n) = field_errors(&sessions, &PhysicsConfig::default(), 0.0);
+        let (ey, et, n) = field_errors(&sessions, &PhysicsConfig::default(), 0.0, 0);
         println!("field, {n} throws: mean |y_F − y_cross| px, |t_F − t_cross| ms");
         for (j, f) in FRACTIONS.iter().enumerate() {
             println!("  at {:>2.0} %: {:6.2} px {:7.2} ms", f * 100.0, ey[j], et[j]);
@@ -1180,17 +1250,27 @@ mod tests {
         let variants: Vec<(&str, PhysicsConfig)> = vec![
             ("default", d.clone()),
             ("fixed gravity", PhysicsConfig { fit_gravity: false, ..d.clone() }),
-            ("no horizontal accel", PhysicsConfig { fit_horizontal_accel: false, ..d.clone() }),
-            ("fixed g, no accel", PhysicsConfig { fit_gravity: false, fit_horizontal_accel: false, ..d.clone() }),
+            ("equal x weights", PhysicsConfig { horizontal_memory_s: 0.0, ..d.clone() }),
+            ("x memory 0.03 s", PhysicsConfig { horizontal_memory_s: 0.03, ..d.clone() }),
+            ("x memory 0.1 s", PhysicsConfig { horizontal_memory_s: 0.1, ..d.clone() }),
+            (
+                "x accel, sigma 30",
+                PhysicsConfig { fit_horizontal_accel: true, horizontal_accel_sigma_px_s2: 30.0, ..d.clone() },
+            ),
+            ("x accel, sigma 200", PhysicsConfig { fit_horizontal_accel: true, ..d.clone() }),
+            (
+                "x accel, equal weights",
+                PhysicsConfig { fit_horizontal_accel: true, horizontal_memory_s: 0.0, ..d.clone() },
+            ),
             ("fit_arcs 1", PhysicsConfig { fit_arcs: 1, ..d.clone() }),
             ("fit_arcs 2", PhysicsConfig { fit_arcs: 2, ..d.clone() }),
-            ("fit_arcs 4", PhysicsConfig { fit_arcs: 4, ..d.clone() }),
             ("no row learning", PhysicsConfig { learn_bounce_row: false, ..d.clone() }),
+            ("tangential loss 0.05", PhysicsConfig { tangential_loss: 0.05, ..d.clone() }),
         ];
-        for noise in [0.0, 0.7] {
-            println!("field tracks + uniform ±{noise} px noise: y px at 25/50/75/90 % | t ms");
+        for (noise, period) in [(0.0, 0), (0.7, 0), (0.7, 30_000)] {
+            println!("field tracks + uniform ±{noise} px noise, period {period} µs: y px at 25/50/75/90 % | t ms");
             for (name, cfg) in &variants {
-                let (ey, et, _) = field_errors(&sessions, cfg, noise);
+                let (ey, et, _) = field_errors(&sessions, cfg, noise, period);
                 println!(
                     "  {name:<22} {:6.2} {:6.2} {:6.2} {:6.2} | {:6.2} {:6.2} {:6.2} {:6.2}",
                     ey[0], ey[1], ey[2], ey[3], et[0], et[1], et[2], et[3]

@@ -461,3 +461,50 @@ pub fn predict(a: PredictArgs) -> Result<(), CliError> {
         None => std::io::stdout().write_all(text.as_bytes()).map_err(other),
     }
 }
+
+/// Options of `evcatch accuracy`.
+#[derive(clap::Args)]
+pub struct AccuracyArgs {
+    /// Models (.safetensors) and/or `physics`.
+    #[arg(long, num_args = 1.., required = true)]
+    model: Vec<String>,
+    /// Labelled trajectories: a dataset CSV (`evcatch dataset`), or recordings to track and
+    /// label like `finetune` does.
+    data: Vec<PathBuf>,
+    /// Sampling used to track recordings (default: each model's own).
+    #[arg(long)]
+    sampling: Option<String>,
+    /// One JSON line per model instead of the table.
+    #[arg(long)]
+    json: bool,
+}
+
+/// Mean end-point error at 25/50/75/90 % of each trajectory, per model.
+pub fn accuracy(a: AccuracyArgs) -> Result<(), CliError> {
+    if a.data.is_empty() {
+        return Err(CliError::Usage("give a dataset CSV or recordings".into()));
+    }
+    println!("{:<44} {:>6} | mean |ŷ_F − y_F| px at 25/50/75/90 % | mean |t̂_F − t_F| ms at 25/50/75/90 %", "model", "n");
+    for m in &a.model {
+        let (mut p, own) = predictor(m, None)?;
+        let s = sampling(a.sampling.as_deref().unwrap_or(&own))?;
+        let csv = a.data.iter().all(|d| d.extension().is_some_and(|e| e == "csv"));
+        let items = if csv {
+            let mut all = vec![];
+            for d in &a.data {
+                all.extend(read_csv(d).map_err(other)?);
+            }
+            all
+        } else {
+            label_recordings(&a.data, s, 290.0)?
+        };
+        let acc = evcatch_predictor::accuracy::measure(p.as_mut(), &items);
+        if a.json {
+            println!("{}", serde_json::json!({"model": m, "sampling": s.as_str(), "accuracy": acc}));
+        } else {
+            let f = |v: [f64; 4]| v.iter().map(|x| format!("{x:6.1}")).collect::<Vec<_>>().join(" ");
+            println!("{:<44} {:>6} | {} | {}", m, acc.trajectories, f(acc.y_error_px), f(acc.t_error_ms));
+        }
+    }
+    Ok(())
+}

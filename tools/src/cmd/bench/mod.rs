@@ -2,6 +2,7 @@
 
 mod formats;
 mod ipc;
+mod lstm;
 mod stats;
 mod tracker;
 
@@ -18,6 +19,8 @@ pub enum BenchCmd {
     Formats(formats::FormatsArgs),
     /// Tracker throughput on a field recording and per-batch processing latency.
     Tracker(tracker::TrackerArgs),
+    /// The LSTM run-time step beside PyTorch's LSTMCell (one thread).
+    Lstm(lstm::LstmArgs),
     /// The echo side of `bench ipc` (started by it as a child process).
     #[command(hide = true)]
     IpcEcho(ipc::EchoArgs),
@@ -30,5 +33,6 @@ pub fn run(cmd: BenchCmd) -> Result<(), CliError> {
         BenchCmd::IpcEcho(a) => ipc::echo(a),
         BenchCmd::Formats(a) => formats::run(a),
         BenchCmd::Tracker(a) => tracker::run(a),
+        BenchCmd::Lstm(a) => lstm::run(a),
     }
 }
