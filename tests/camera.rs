@@ -78,12 +78,7 @@ fn a_replayed_recording_arrives_event_for_event() {
     let mut cmd = sb.evcatch();
     cmd.args(["service", "camera", "--config"]).arg(&cfg);
     // Subscribe before the camera starts so no batch is missed.
-    let ipc = {
-        let (file, dep) = (evcatch_runtime::ConfigFile::load(&cfg).expect("cfg"), ());
-        let _ = dep;
-        let dep: evcatch_runtime::DeploymentConfig = file.section("deployment").expect("dep");
-        evcatch_runtime::Ipc::new(&file, &dep, "test-replay").expect("ipc")
-    };
+    let ipc = sb.ipc("test-replay");
     let inbox = ipc.events_inbox().expect("inbox");
     let cam = sb.spawn(cmd);
     let mut got = vec![];

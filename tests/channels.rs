@@ -18,7 +18,7 @@ fn check_track_json(i: u64, j: &serde_json::Value) {
     assert_eq!(f("sampling"), i % 6);
     assert_eq!(f("flags"), i % 8);
     assert_eq!(f("t_us"), 1_000_000 + 1_000 * i);
-    assert_eq!(f("dt_us"), if i % 10 == 0 { 0 } else { 1_000 });
+    assert_eq!(f("dt_us"), if i.is_multiple_of(10) { 0 } else { 1_000 });
     assert_eq!(f("x_px").as_f64(), Some(0.5 * i as f64));
     assert_eq!(f("y_px").as_f64(), Some(240.0 - 0.25 * i as f64));
     assert_eq!(j["stamp"]["data_time_us"], 1_000_000 + 1_000 * i);

@@ -5,7 +5,7 @@ use ipc_schema::Event;
 use serde::Deserialize;
 
 /// `[tracker.prefilter]`.
-#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct PrefilterConfig {
     /// Drop an event when the same pixel fired with the same polarity less than this ago, µs
@@ -14,12 +14,6 @@ pub struct PrefilterConfig {
     /// Drop an event when none of its 8 neighbours fired less than this ago, µs (0 = off).
     /// Removes isolated background activity.
     pub correlation_us: i64,
-}
-
-impl Default for PrefilterConfig {
-    fn default() -> Self {
-        PrefilterConfig { refractory_us: 0, correlation_us: 0 }
-    }
 }
 
 impl PrefilterConfig {

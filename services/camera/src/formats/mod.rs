@@ -99,7 +99,7 @@ pub fn detect(head: &[u8]) -> Option<Format> {
     }
     // Text formats: look at the first lines that are neither blank nor comments.
     let text = String::from_utf8_lossy(&head[..head.len().min(4096)]);
-    for line in text.lines().map(str::trim).filter(|l| !l.is_empty() && !l.starts_with('#')).take(4) {
+    if let Some(line) = text.lines().map(str::trim).find(|l| !l.is_empty() && !l.starts_with('#')) {
         let words: Vec<&str> = line.split_whitespace().collect();
         // YARP datalog: "<seq> <time> [<time>] TAG (…)" — a counter, one or two stamps, a tag.
         if words.len() >= 4
@@ -121,7 +121,6 @@ pub fn detect(head: &[u8]) -> Option<Format> {
         {
             return Some(Format::Ecd);
         }
-        return None;
     }
     None
 }

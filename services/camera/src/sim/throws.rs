@@ -142,6 +142,7 @@ impl Throw {
 }
 
 /// Draws throws until one satisfies every acceptance range (at most `tries`).
+#[allow(clippy::too_many_arguments)]
 pub fn draw_throw(
     rng: &mut impl Rng,
     dist: &ThrowDistribution,
