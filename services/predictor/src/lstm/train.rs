@@ -116,6 +116,26 @@ pub struct Cache {
     out: Vec<f32>,
 }
 
+impl Cache {
+    /// Head output of sequence `b` at step `t` after `forward` (batch of `size`).
+    pub fn output(&self, t: usize, b: usize, size: usize, outputs: usize) -> &[f32] {
+        let r = t * size + b;
+        &self.out[r * outputs..(r + 1) * outputs]
+    }
+
+    /// Hidden state of sequence `b` after step `t`.
+    pub fn hidden(&self, t: usize, b: usize, size: usize, hidden: usize) -> &[f32] {
+        let r = (t + 1) * size + b;
+        &self.h[r * hidden..(r + 1) * hidden]
+    }
+
+    /// Cell state of sequence `b` after step `t`.
+    pub fn cell_state(&self, t: usize, b: usize, size: usize, hidden: usize) -> &[f32] {
+        let r = (t + 1) * size + b;
+        &self.c[r * hidden..(r + 1) * hidden]
+    }
+}
+
 /// Forward pass over `batch`; returns the masked MSE (mean over valid step × output pairs).
 pub fn forward(w: &LstmWeights, batch: &Batch, cache: &mut Cache) -> f64 {
     let (i_n, h_n, o_n) = (w.input, w.hidden, w.output);
