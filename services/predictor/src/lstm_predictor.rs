@@ -1,7 +1,7 @@
 //! The LSTM behind the `EndPointPredictor` interface.
 
 use crate::endpoint::{EndPoint, EndPointPredictor, TrackInput};
-use crate::lstm::cell::LstmStep;
+use crate::lstm::cell::{LstmStep, Precision};
 use crate::model::Model;
 
 /// A loaded model with its run-time state.
@@ -13,9 +13,14 @@ pub struct LstmPredictor {
 }
 
 impl LstmPredictor {
-    /// Prepares `model` for stepping.
+    /// Prepares `model` for stepping with f32 weights.
     pub fn new(model: Model) -> Self {
-        let step = LstmStep::new(&model.weights);
+        Self::with_precision(model, Precision::F32)
+    }
+
+    /// Prepares `model` for stepping with its matrix stored in `precision`.
+    pub fn with_precision(model: Model, precision: Precision) -> Self {
+        let step = LstmStep::with_precision(&model.weights, precision);
         let id = model.id();
         LstmPredictor { model, step, id }
     }
@@ -34,7 +39,7 @@ impl EndPointPredictor for LstmPredictor {
     fn step(&mut self, s: &TrackInput) -> EndPoint {
         let x = self.model.meta.normalisation.encode(s);
         let out = self.step.step(&x);
-        self.model.meta.normalisation.decode(out, s.t_us)
+        self.model.meta.normalisation.decode(out, s)
     }
 
     fn model_id(&self) -> u64 {

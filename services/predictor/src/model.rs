@@ -8,8 +8,10 @@
 //!
 //! Encoding (metadata `normalisation`, JSON; defaults shown):
 //! - inputs x/`x_scale` (304), y/`y_scale` (240), dt/`dt_scale_us` (100 000 µs: 1 = 100 ms);
-//! - outputs [ŷ_F/`out_y_scale` (240), (t̂_F − t)/`out_t_scale_us` (10⁶ µs)]: the crossing row,
-//!   and the time still to go before the crossing, in seconds, from the sample's own time.
+//! - outputs [(ŷ_F − y)/`out_y_scale` (240), (t̂_F − t)/`out_t_scale_us` (10⁶ µs)]: the rows
+//!   the ball still has to travel to its crossing (`residual_y = true`; with `false`, the
+//!   crossing row itself), and the time still to go before the crossing, in seconds, both
+//!   from the sample's own position and time.
 
 use crate::endpoint::{EndPoint, TrackInput};
 use crate::lstm::LstmWeights;
@@ -35,11 +37,16 @@ pub struct Normalisation {
     pub out_y_scale: f64,
     /// Output 1 is (t̂_F − t) / out_t_scale_us.
     pub out_t_scale_us: f64,
+    /// Output 0 is the remaining drop (ŷ_F − y) / out_y_scale instead of ŷ_F / out_y_scale:
+    /// the target shrinks to 0 as the ball nears the column, so late predictions are fine
+    /// corrections instead of absolute rows.
+    #[serde(default)]
+    pub residual_y: bool,
 }
 
 impl Default for Normalisation {
     fn default() -> Self {
-        Normalisation { x_scale: 304.0, y_scale: 240.0, dt_scale_us: 100_000.0, out_y_scale: 240.0, out_t_scale_us: 1e6 }
+        Normalisation { x_scale: 304.0, y_scale: 240.0, dt_scale_us: 100_000.0, out_y_scale: 240.0, out_t_scale_us: 1e6, residual_y: true }
     }
 }
 
@@ -50,18 +57,22 @@ impl Normalisation {
         [(s.x_px / self.x_scale) as f32, (s.y_px / self.y_scale) as f32, (s.dt_us as f64 / self.dt_scale_us) as f32]
     }
 
-    /// The training target for a sample at `t_us` whose trajectory crosses at (`y_f`, `t_f`).
+    /// The training target for sample `s` of a trajectory crossing at (`y_f`, `t_f`).
     #[inline]
-    pub fn target(&self, t_us: i64, y_f_px: f64, t_f_us: i64) -> [f32; 2] {
-        [(y_f_px / self.out_y_scale) as f32, ((t_f_us - t_us) as f64 / self.out_t_scale_us) as f32]
+    pub fn target(&self, s: &TrackInput, y_f_px: f64, t_f_us: i64) -> [f32; 2] {
+        let y = if self.residual_y { y_f_px - s.y_px } else { y_f_px };
+        [(y / self.out_y_scale) as f32, ((t_f_us - s.t_us) as f64 / self.out_t_scale_us) as f32]
     }
 
-    /// The end point a model output means for a sample at `t_us`.
+    /// The end point a model output means for sample `s`.
     #[inline]
-    pub fn decode(&self, out: &[f32], t_us: i64) -> EndPoint {
-        let y = out.first().copied().unwrap_or(0.0) as f64 * self.out_y_scale;
+    pub fn decode(&self, out: &[f32], s: &TrackInput) -> EndPoint {
+        let mut y = out.first().copied().unwrap_or(0.0) as f64 * self.out_y_scale;
+        if self.residual_y {
+            y += s.y_px;
+        }
         let tau = out.get(1).copied().unwrap_or(0.0) as f64 * self.out_t_scale_us;
-        EndPoint { y_f_px: y, t_f_us: t_us + tau.round() as i64 }
+        EndPoint { y_f_px: y, t_f_us: s.t_us + tau.round() as i64 }
     }
 }
 
@@ -274,11 +285,15 @@ mod tests {
 
     #[test]
     fn encoding_round_trips_the_end_point() {
-        let n = Normalisation::default();
-        let t = n.target(1_000_000, 180.0, 1_250_000);
+        let n = Normalisation { residual_y: false, ..Default::default() };
+        let s = TrackInput { trajectory: 1, t_us: 1_000_000, dt_us: 50_000, x_px: 152.0, y_px: 60.0 };
+        let t = n.target(&s, 180.0, 1_250_000);
         assert_eq!(t, [0.75, 0.25]);
-        assert_eq!(n.decode(&t, 1_000_000), EndPoint { y_f_px: 180.0, t_f_us: 1_250_000 });
-        let s = TrackInput { trajectory: 1, t_us: 0, dt_us: 50_000, x_px: 152.0, y_px: 60.0 };
+        assert_eq!(n.decode(&t, &s), EndPoint { y_f_px: 180.0, t_f_us: 1_250_000 });
         assert_eq!(n.encode(&s), [0.5, 0.25, 0.5]);
+        let r = Normalisation::default();
+        let t = r.target(&s, 180.0, 1_250_000);
+        assert_eq!(t, [0.5, 0.25], "120 rows still to go");
+        assert_eq!(r.decode(&t, &s), EndPoint { y_f_px: 180.0, t_f_us: 1_250_000 });
     }
 }

@@ -1,6 +1,7 @@
 //! The predictor's process shell: one prediction for every valid track sample.
 
 use crate::endpoint::{EndPointPredictor, TrackInput};
+use crate::lstm::cell::Precision;
 use crate::lstm_predictor::LstmPredictor;
 use crate::model::Model;
 use crate::physics::{PhysicsConfig, PhysicsPredictor};
@@ -12,6 +13,26 @@ use ipc_schema::{Prediction, ServiceKind, Stamp};
 use serde::Deserialize;
 use std::path::PathBuf;
 
+/// `precision` as written in the config.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum PrecisionName {
+    /// f32 weights.
+    F32,
+    /// f16 weights.
+    F16,
+}
+
+impl PrecisionName {
+    /// The step's precision.
+    pub fn precision(self) -> Precision {
+        match self {
+            PrecisionName::F32 => Precision::F32,
+            PrecisionName::F16 => Precision::F16,
+        }
+    }
+}
+
 /// `[predictor]`.
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -19,6 +40,9 @@ pub struct PredictorConfig {
     /// A model file (.safetensors, relative to the config file), or `physics` for the
     /// ballistic baseline.
     pub model: String,
+    /// Weight storage of the run-time step: `f16` (half the memory traffic; predictions within
+    /// a few hundredths of a pixel of f32) or `f32`.
+    pub precision: PrecisionName,
     /// γ over this many predictions (default: 15 / 3 / 1 for events / 33 Hz / 10 Hz).
     pub gamma_n: Option<usize>,
     /// The physics baseline's parameters.
@@ -29,7 +53,7 @@ pub struct PredictorConfig {
 
 impl Default for PredictorConfig {
     fn default() -> Self {
-        PredictorConfig { model: "physics".into(), gamma_n: None, physics: PhysicsConfig::default(), wait: None }
+        PredictorConfig { model: "physics".into(), precision: PrecisionName::F16, gamma_n: None, physics: PhysicsConfig::default(), wait: None }
     }
 }
 
@@ -63,7 +87,7 @@ impl ServiceShell for PredictorShell {
             let m = Model::load(&path).map_err(|e| ServiceError::Runtime(e.to_string()))?;
             let s = m.meta.sampling.clone();
             tracing::info!(model = %path.display(), sampling = %s, hidden = m.weights.hidden, id = format!("{:016x}", m.id()), "model loaded");
-            (Box::new(LstmPredictor::new(m)), s)
+            (Box::new(LstmPredictor::with_precision(m, config.precision.precision())), s)
         };
         let mut session = Session::new(predictor, config.gamma_n.unwrap_or_else(|| Gamma::default_n(&sampling)));
         let model_id = session.model_id();

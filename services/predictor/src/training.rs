@@ -63,7 +63,7 @@ pub fn sequences(items: &[Labelled], norm: &Normalisation) -> Vec<Sequence> {
                     p.dt_us = 0;
                 }
                 s.inputs.extend_from_slice(&norm.encode(&p));
-                s.targets.extend_from_slice(&norm.target(p.t_us, l.y_f_px, l.t_f_us));
+                s.targets.extend_from_slice(&norm.target(&p, l.y_f_px, l.t_f_us));
             }
             s
         })

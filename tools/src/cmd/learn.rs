@@ -418,8 +418,12 @@ pub struct PredictArgs {
     gamma_n: Option<usize>,
 }
 
-/// Builds the predictor named by `--model`.
+/// Builds the predictor named by `--model` (`name@f16` stores the weights in half precision).
 pub fn predictor(model: &str, interception_x: Option<f64>) -> Result<(Box<dyn EndPointPredictor + Send>, String), CliError> {
+    let (model, precision) = match model.strip_suffix("@f16") {
+        Some(m) => (m, evcatch_predictor::lstm::cell::Precision::F16),
+        None => (model, evcatch_predictor::lstm::cell::Precision::F32),
+    };
     if model == "physics" {
         let mut cfg = evcatch_predictor::physics::PhysicsConfig::default();
         if let Some(x) = interception_x {
@@ -438,7 +442,7 @@ pub fn predictor(model: &str, interception_x: Option<f64>) -> Result<(Box<dyn En
         )));
     }
     let s = m.meta.sampling.clone();
-    Ok((Box::new(LstmPredictor::new(m)), s))
+    Ok((Box::new(LstmPredictor::with_precision(m, precision)), s))
 }
 
 /// One row per input sample: `trajectory,t_us,x_px,y_px,y_f_px,t_f_us,gamma`.
@@ -465,7 +469,7 @@ pub fn predict(a: PredictArgs) -> Result<(), CliError> {
 /// Options of `evcatch accuracy`.
 #[derive(clap::Args)]
 pub struct AccuracyArgs {
-    /// Models (.safetensors) and/or `physics`.
+    /// Models (.safetensors, `M.safetensors@f16` for half-precision weights) and/or `physics`.
     #[arg(long, num_args = 1.., required = true)]
     model: Vec<String>,
     /// Labelled trajectories: a dataset CSV (`evcatch dataset`), or recordings to track and

@@ -6,9 +6,29 @@
 
 use super::weights::LstmWeights;
 
-#[inline]
-fn sigmoid(x: f32) -> f32 {
-    1.0 / (1.0 + (-x).exp())
+/// e^x for f32, branch-free so the gate loops vectorise (libm's `expf` is a call per value,
+/// which was a third of the run-time step). Cody–Waite reduction x = n·ln2 + r, |r| ≤ ln2/2,
+/// a degree-6 Taylor polynomial for e^r (relative error < 2e-7), and 2^n put into the
+/// exponent bits. Inputs are clamped to ±87, where f32 saturates anyway.
+#[inline(always)]
+pub fn exp(x: f32) -> f32 {
+    let x = x.clamp(-87.0, 87.0);
+    let n = (x * std::f32::consts::LOG2_E).round();
+    let r = x - n * 0.693_145_75 - n * 1.428_606_8e-6;
+    let p = 1.0 + r * (1.0 + r * (0.5 + r * (1.0 / 6.0 + r * (1.0 / 24.0 + r * (1.0 / 120.0 + r * (1.0 / 720.0))))));
+    f32::from_bits(((n as i32 + 127) as u32) << 23) * p
+}
+
+/// The logistic function.
+#[inline(always)]
+pub fn sigmoid(x: f32) -> f32 {
+    1.0 / (1.0 + exp(-x))
+}
+
+/// tanh through e^{2x}: 1 − 2/(e^{2x} + 1) (absolute error < 3e-7).
+#[inline(always)]
+pub fn tanh(x: f32) -> f32 {
+    1.0 - 2.0 / (exp(2.0 * x) + 1.0)
 }
 
 /// Applies the gate nonlinearities to one unit block `z` = [i | f | g | o] (each `c.len()`
@@ -20,25 +40,95 @@ pub fn cell(z: &mut [f32], c: &mut [f32], h: &mut [f32], tanh_c: &mut [f32]) {
     let (zi, rest) = z.split_at_mut(n);
     let (zf, rest) = rest.split_at_mut(n);
     let (zg, zo) = rest.split_at_mut(n);
+    // Separate straight loops over slices: each one vectorises.
+    zi.iter_mut().for_each(|v| *v = sigmoid(*v));
+    zf.iter_mut().for_each(|v| *v = sigmoid(*v));
+    zg.iter_mut().for_each(|v| *v = tanh(*v));
+    zo.iter_mut().for_each(|v| *v = sigmoid(*v));
     for k in 0..n {
-        let i = sigmoid(zi[k]);
-        let f = sigmoid(zf[k]);
-        let g = zg[k].tanh();
-        let o = sigmoid(zo[k]);
-        zi[k] = i;
-        zf[k] = f;
-        zg[k] = g;
-        zo[k] = o;
-        let cn = f * c[k] + i * g;
-        c[k] = cn;
-        let t = cn.tanh();
-        tanh_c[k] = t;
-        h[k] = o * t;
+        c[k] = zf[k] * c[k] + zi[k] * zg[k];
+    }
+    for k in 0..n {
+        tanh_c[k] = tanh(c[k]);
+    }
+    for k in 0..n {
+        h[k] = zo[k] * tanh_c[k];
     }
 }
 
 /// Rows of the fused matrix are padded to a multiple of this many f32 (one AVX register).
 const LANES: usize = 8;
+
+/// How the run-time step stores its fused weight matrix.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Precision {
+    /// f32, as trained.
+    #[default]
+    F32,
+    /// IEEE half precision, converted to f32 on the fly: half the memory traffic of a step
+    /// that is bound by cache bandwidth. Products and sums stay in f32.
+    F16,
+}
+
+#[derive(Debug, Clone)]
+enum Fused {
+    F32(Vec<f32>, DotFn),
+    F16(Vec<u16>, DotF16Fn),
+}
+
+type DotF16Fn = fn(&[u16], &[f32]) -> f32;
+
+fn dot_f16_portable(a: &[u16], b: &[f32]) -> f32 {
+    let mut acc = [0f32; LANES];
+    for (ca, cb) in a.chunks_exact(LANES).zip(b.chunks_exact(LANES)) {
+        for j in 0..LANES {
+            acc[j] += half::f16::from_bits(ca[j]).to_f32() * cb[j];
+        }
+    }
+    acc.iter().sum()
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma,f16c")]
+unsafe fn dot_f16_avx2_impl(a: &[u16], b: &[f32]) -> f32 {
+    use std::arch::x86_64::*;
+    let n = a.len().min(b.len()) / LANES * LANES;
+    // SAFETY (whole block): loads stay inside `a[..n]` and `b[..n]`; the features are enabled
+    // for this function and the caller checked the CPU has them.
+    unsafe {
+        let (mut s0, mut s1) = (_mm256_setzero_ps(), _mm256_setzero_ps());
+        let mut i = 0;
+        while i + 2 * LANES <= n {
+            let w0 = _mm256_cvtph_ps(_mm_loadu_si128(a.as_ptr().add(i).cast()));
+            let w1 = _mm256_cvtph_ps(_mm_loadu_si128(a.as_ptr().add(i + LANES).cast()));
+            s0 = _mm256_fmadd_ps(w0, _mm256_loadu_ps(b.as_ptr().add(i)), s0);
+            s1 = _mm256_fmadd_ps(w1, _mm256_loadu_ps(b.as_ptr().add(i + LANES)), s1);
+            i += 2 * LANES;
+        }
+        if i < n {
+            let w0 = _mm256_cvtph_ps(_mm_loadu_si128(a.as_ptr().add(i).cast()));
+            s0 = _mm256_fmadd_ps(w0, _mm256_loadu_ps(b.as_ptr().add(i)), s0);
+        }
+        let s = _mm256_add_ps(s0, s1);
+        let q = _mm_add_ps(_mm256_extractf128_ps(s, 1), _mm256_castps256_ps128(s));
+        let d = _mm_add_ps(q, _mm_movehl_ps(q, q));
+        _mm_cvtss_f32(_mm_add_ss(d, _mm_shuffle_ps(d, d, 1)))
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+fn dot_f16_avx2(a: &[u16], b: &[f32]) -> f32 {
+    // SAFETY: selected only after `is_x86_feature_detected!` confirmed AVX2, FMA and F16C.
+    unsafe { dot_f16_avx2_impl(a, b) }
+}
+
+fn select_dot_f16() -> DotF16Fn {
+    #[cfg(target_arch = "x86_64")]
+    if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") && std::is_x86_feature_detected!("f16c") {
+        return dot_f16_avx2;
+    }
+    dot_f16_portable
+}
 
 /// The run-time predictor state: fused weights [W_ih | W_hh], summed biases, the state and
 /// every scratch buffer, allocated once. `step` allocates nothing.
@@ -48,7 +138,7 @@ pub struct LstmStep {
     hidden: usize,
     output: usize,
     k: usize,
-    w: Vec<f32>,
+    w: Fused,
     b: Vec<f32>,
     head_w: Vec<f32>,
     head_b: Vec<f32>,
@@ -57,7 +147,6 @@ pub struct LstmStep {
     z: Vec<f32>,
     tanh_c: Vec<f32>,
     out: Vec<f32>,
-    dot: DotFn,
 }
 
 type DotFn = fn(&[f32], &[f32]) -> f32;
@@ -117,8 +206,13 @@ fn select_dot() -> DotFn {
 }
 
 impl LstmStep {
-    /// Prepares the run-time form of `w` (fused, padded rows) with a zero state.
+    /// Prepares the run-time form of `w` (fused, padded rows, f32) with a zero state.
     pub fn new(w: &LstmWeights) -> Self {
+        Self::with_precision(w, Precision::F32)
+    }
+
+    /// As `new`, storing the fused matrix in `precision`.
+    pub fn with_precision(w: &LstmWeights, precision: Precision) -> Self {
         let (i, h, o) = (w.input, w.hidden, w.output);
         let k = (i + h).div_ceil(LANES) * LANES;
         let mut fused = vec![0f32; 4 * h * k];
@@ -127,12 +221,16 @@ impl LstmStep {
             fused[r * k + i..r * k + i + h].copy_from_slice(&w.weight_hh[r * h..(r + 1) * h]);
         }
         let b = w.bias_ih.iter().zip(&w.bias_hh).map(|(a, b)| a + b).collect();
+        let w_store = match precision {
+            Precision::F32 => Fused::F32(fused, select_dot()),
+            Precision::F16 => Fused::F16(fused.iter().map(|v| half::f16::from_f32(*v).to_bits()).collect(), select_dot_f16()),
+        };
         LstmStep {
             input: i,
             hidden: h,
             output: o,
             k,
-            w: fused,
+            w: w_store,
             b,
             head_w: w.head_weight.clone(),
             head_b: w.head_bias.clone(),
@@ -141,7 +239,6 @@ impl LstmStep {
             z: vec![0.0; 4 * h],
             tanh_c: vec![0.0; h],
             out: vec![0.0; o],
-            dot: select_dot(),
         }
     }
 
@@ -172,9 +269,18 @@ impl LstmStep {
     pub fn step(&mut self, x: &[f32]) -> &[f32] {
         let (i, h) = (self.input, self.hidden);
         self.v[..i].copy_from_slice(&x[..i]);
-        let dot = self.dot;
-        for (r, z) in self.z.iter_mut().enumerate() {
-            *z = dot(&self.w[r * self.k..(r + 1) * self.k], &self.v) + self.b[r];
+        let k = self.k;
+        match &self.w {
+            Fused::F32(w, dot) => {
+                for (r, z) in self.z.iter_mut().enumerate() {
+                    *z = dot(&w[r * k..(r + 1) * k], &self.v) + self.b[r];
+                }
+            }
+            Fused::F16(w, dot) => {
+                for (r, z) in self.z.iter_mut().enumerate() {
+                    *z = dot(&w[r * k..(r + 1) * k], &self.v) + self.b[r];
+                }
+            }
         }
         let (_, rest) = self.v.split_at_mut(i);
         cell(&mut self.z, &mut self.c, &mut rest[..h], &mut self.tanh_c);
@@ -188,5 +294,43 @@ impl LstmStep {
     /// Outputs per step.
     pub fn outputs(&self) -> usize {
         self.output
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn fast_exp_sigmoid_and_tanh_match_libm() {
+        let mut worst = (0.0f64, 0.0f64, 0.0f64);
+        for k in -20_000..=20_000 {
+            let x = k as f32 * 0.004;
+            let e = (exp(x) as f64 - (x as f64).exp()).abs() / (x as f64).exp();
+            let s = (sigmoid(x) as f64 - 1.0 / (1.0 + (-(x as f64)).exp())).abs();
+            let t = (tanh(x) as f64 - (x as f64).tanh()).abs();
+            worst = (worst.0.max(e), worst.1.max(s), worst.2.max(t));
+        }
+        assert!(worst.0 < 5e-7 && worst.1 < 3e-7 && worst.2 < 5e-7, "{worst:?}");
+        assert!(exp(-200.0) >= 0.0 && exp(200.0).is_finite());
+        assert_eq!(sigmoid(0.0), 0.5);
+    }
+
+    #[test]
+    fn the_portable_and_simd_dot_products_agree_and_f16_stays_close() {
+        let w = LstmWeights::init(3, 37, 2, 5);
+        let (mut a, mut b) = (LstmStep::new(&w), LstmStep::with_precision(&w, Precision::F16));
+        let a_v: Vec<f32> = (0..48).map(|k| (k as f32 * 0.37).sin()).collect();
+        let b_v: Vec<f32> = (0..48).map(|k| (k as f32 * 0.11).cos()).collect();
+        assert!((dot_portable(&a_v, &b_v) - select_dot()(&a_v, &b_v)).abs() < 1e-5);
+        let h: Vec<u16> = a_v.iter().map(|v| half::f16::from_f32(*v).to_bits()).collect();
+        assert!((dot_f16_portable(&h, &b_v) - select_dot_f16()(&h, &b_v)).abs() < 1e-5);
+        for k in 0..50 {
+            let x = [k as f32 / 50.0, 0.5, 0.03];
+            let (oa, ob) = (a.step(&x).to_vec(), b.step(&x).to_vec());
+            for (p, q) in oa.iter().zip(&ob) {
+                assert!((p - q).abs() < 2e-3, "f16 drifted: {p} vs {q}");
+            }
+        }
     }
 }
