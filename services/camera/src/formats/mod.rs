@@ -203,3 +203,20 @@ mod detect_tests {
         assert_eq!(detect(b""), None);
     }
 }
+
+/// Decodes `data` as `format` to the end or the first error, with a bound on the number of
+/// calls: what the fuzz targets and the random-bytes tests run. Returns the events read.
+pub fn decode_bounded(format: Format, data: &[u8]) -> usize {
+    let input: Box<dyn Read> = Box::new(std::io::Cursor::new(data.to_vec()));
+    let Ok(mut r) = reader_for(format, input) else { return 0 };
+    let (mut out, mut total) = (Vec::new(), 0);
+    // Every call makes progress, ends or fails: more calls than bytes would be a hang.
+    for _ in 0..(data.len() + 2) {
+        out.clear();
+        match r.read_events(&mut out, 4096) {
+            Ok(0) | Err(_) => break,
+            Ok(n) => total += n,
+        }
+    }
+    total
+}
