@@ -116,10 +116,61 @@ unsafe fn dot_f16_avx2_impl(a: &[u16], b: &[f32]) -> f32 {
     }
 }
 
+/// Four rows at once (`w` holds rows r..r+4 of length `k`): eight independent FMA chains
+/// hide the FMA latency that a single row's two chains cannot.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma,f16c")]
+unsafe fn dot4_f16_avx2_impl(w: &[u16], k: usize, b: &[f32], out: &mut [f32; 4]) {
+    use std::arch::x86_64::*;
+    let n = k.min(b.len()) / LANES * LANES;
+    assert!(w.len() >= 3 * k + n && b.len() >= n);
+    // SAFETY (whole block): the assert bounds every load (row j reads w[j·k .. j·k + n] and
+    // b[..n]); the features are enabled here and were detected by the caller.
+    unsafe {
+        let mut acc = [_mm256_setzero_ps(); 8];
+        let p = w.as_ptr();
+        let mut i = 0;
+        while i + 2 * LANES <= n {
+            let v0 = _mm256_loadu_ps(b.as_ptr().add(i));
+            let v1 = _mm256_loadu_ps(b.as_ptr().add(i + LANES));
+            for j in 0..4 {
+                let r = p.add(j * k + i);
+                acc[2 * j] = _mm256_fmadd_ps(_mm256_cvtph_ps(_mm_loadu_si128(r.cast())), v0, acc[2 * j]);
+                acc[2 * j + 1] = _mm256_fmadd_ps(_mm256_cvtph_ps(_mm_loadu_si128(r.add(LANES).cast())), v1, acc[2 * j + 1]);
+            }
+            i += 2 * LANES;
+        }
+        if i < n {
+            let v0 = _mm256_loadu_ps(b.as_ptr().add(i));
+            for j in 0..4 {
+                let r = p.add(j * k + i);
+                acc[2 * j] = _mm256_fmadd_ps(_mm256_cvtph_ps(_mm_loadu_si128(r.cast())), v0, acc[2 * j]);
+            }
+        }
+        for j in 0..4 {
+            let s = _mm256_add_ps(acc[2 * j], acc[2 * j + 1]);
+            let q = _mm_add_ps(_mm256_extractf128_ps(s, 1), _mm256_castps256_ps128(s));
+            let d = _mm_add_ps(q, _mm_movehl_ps(q, q));
+            out[j] = _mm_cvtss_f32(_mm_add_ss(d, _mm_shuffle_ps(d, d, 1)));
+        }
+    }
+}
+
 #[cfg(target_arch = "x86_64")]
 fn dot_f16_avx2(a: &[u16], b: &[f32]) -> f32 {
     // SAFETY: selected only after `is_x86_feature_detected!` confirmed AVX2, FMA and F16C.
     unsafe { dot_f16_avx2_impl(a, b) }
+}
+
+fn has_f16_simd() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") && std::is_x86_feature_detected!("f16c")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
 }
 
 fn select_dot_f16() -> DotF16Fn {
@@ -147,6 +198,8 @@ pub struct LstmStep {
     z: Vec<f32>,
     tanh_c: Vec<f32>,
     out: Vec<f32>,
+    /// The four-row f16 kernel may run (AVX2 + FMA + F16C present).
+    simd4: bool,
 }
 
 type DotFn = fn(&[f32], &[f32]) -> f32;
@@ -239,6 +292,7 @@ impl LstmStep {
             z: vec![0.0; 4 * h],
             tanh_c: vec![0.0; h],
             out: vec![0.0; o],
+            simd4: has_f16_simd(),
         }
     }
 
@@ -277,8 +331,23 @@ impl LstmStep {
                 }
             }
             Fused::F16(w, dot) => {
-                for (r, z) in self.z.iter_mut().enumerate() {
-                    *z = dot(&w[r * k..(r + 1) * k], &self.v) + self.b[r];
+                let rows = self.z.len();
+                let mut r = 0;
+                #[cfg(target_arch = "x86_64")]
+                if self.simd4 {
+                    let mut four = [0f32; 4];
+                    while r + 4 <= rows {
+                        // SAFETY: `simd4` is set only when AVX2, FMA and F16C were detected.
+                        unsafe { dot4_f16_avx2_impl(&w[r * k..(r + 4) * k], k, &self.v, &mut four) };
+                        for j in 0..4 {
+                            self.z[r + j] = four[j] + self.b[r + j];
+                        }
+                        r += 4;
+                    }
+                }
+                while r < rows {
+                    self.z[r] = dot(&w[r * k..(r + 1) * k], &self.v) + self.b[r];
+                    r += 1;
                 }
             }
         }
@@ -325,9 +394,15 @@ mod tests {
         assert!((dot_portable(&a_v, &b_v) - select_dot()(&a_v, &b_v)).abs() < 1e-5);
         let h: Vec<u16> = a_v.iter().map(|v| half::f16::from_f32(*v).to_bits()).collect();
         assert!((dot_f16_portable(&h, &b_v) - select_dot_f16()(&h, &b_v)).abs() < 1e-5);
+        let mut one_row = b.clone();
+        one_row.simd4 = false;
         for k in 0..50 {
             let x = [k as f32 / 50.0, 0.5, 0.03];
             let (oa, ob) = (a.step(&x).to_vec(), b.step(&x).to_vec());
+            let oc = one_row.step(&x).to_vec();
+            for (p, q) in ob.iter().zip(&oc) {
+                assert!((p - q).abs() < 1e-5, "four-row kernel {p} vs one-row {q}");
+            }
             for (p, q) in oa.iter().zip(&ob) {
                 assert!((p - q).abs() < 2e-3, "f16 drifted: {p} vs {q}");
             }
