@@ -78,11 +78,32 @@ def bench_step(threads: int, hidden: int, warmup: int = 2000, timed: int = 20000
     }
 
 
-def bench_epoch(threads: int, sequences: int, batch: int, hidden: int, seed: int = 0) -> dict:
+def load_dataset(path: str):
+    """Sequences of an `evcatch dataset` CSV, encoded exactly as evcatch's trainer does
+    (services/predictor/src/model.rs): inputs x/304, y/240, dt/1e5 µs (0 on the first
+    step); targets (y_F - y)/240 and (t_F - t)/1e6 µs."""
+    d = np.loadtxt(path, delimiter=",", skiprows=1, dtype=np.float64)
+    traj = d[:, 0].astype(np.int64)
+    cuts = np.flatnonzero(np.diff(traj)) + 1
+    xs, ys = [], []
+    for part in np.split(d, cuts):
+        dt = part[:, 2].copy()
+        dt[0] = 0.0
+        xs.append(np.stack([part[:, 3] / 304.0, part[:, 4] / 240.0, dt / 1e5], axis=1).astype(np.float32))
+        ys.append(np.stack([(part[:, 5] - part[:, 4]) / 240.0, (part[:, 6] - part[:, 1]) / 1e6], axis=1).astype(np.float32))
+    return xs, ys
+
+
+def bench_epoch(threads: int, sequences: int, batch: int, hidden: int, seed: int = 0, data: str = "") -> dict:
     rng = np.random.default_rng(seed)
-    lengths = rng.integers(30, 250, size=sequences, endpoint=True)
-    xs = [rng.standard_normal((n, INPUT), dtype=np.float32) for n in lengths]
-    ys = [rng.standard_normal((n, OUTPUT), dtype=np.float32) for n in lengths]
+    if data:
+        xs, ys = load_dataset(data)
+        lengths = np.array([len(x) for x in xs])
+        sequences = len(xs)
+    else:
+        lengths = rng.integers(30, 250, size=sequences, endpoint=True)
+        xs = [rng.standard_normal((n, INPUT), dtype=np.float32) for n in lengths]
+        ys = [rng.standard_normal((n, OUTPUT), dtype=np.float32) for n in lengths]
 
     # Length buckets: sort by length, cut into batches, shuffle the batch order.
     order = np.argsort(lengths, kind="stable")
@@ -131,6 +152,8 @@ def bench_epoch(threads: int, sequences: int, batch: int, hidden: int, seed: int
         "hidden": hidden,
         "seconds": round(seconds, 3),
         "padding_fraction": round(padded_steps / total_steps, 5),
+        "steps": int(lengths.sum()),
+        "data": data or "synthetic",
     }
 
 
@@ -141,6 +164,7 @@ def main() -> None:
     ap.add_argument("--sequences", type=int, default=5000)
     ap.add_argument("--batch", type=int, default=32)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--data", default="", help="an `evcatch dataset` CSV (e.g. DIR/train/events.csv) instead of synthetic sequences")
     ap.add_argument("--omp-passive", action="store_true", help="OMP_WAIT_POLICY=PASSIVE (see above)")
     only = ap.add_mutually_exclusive_group()
     only.add_argument("--step-only", action="store_true")
@@ -157,7 +181,7 @@ def main() -> None:
     if not a.epoch_only:
         print(json.dumps(bench_step(a.threads, a.hidden, seed=a.seed)), flush=True)
     if not a.step_only:
-        print(json.dumps(bench_epoch(a.threads, a.sequences, a.batch, a.hidden, seed=a.seed)), flush=True)
+        print(json.dumps(bench_epoch(a.threads, a.sequences, a.batch, a.hidden, seed=a.seed, data=a.data)), flush=True)
 
 
 if __name__ == "__main__":
