@@ -173,6 +173,13 @@ pub struct TrainArgs {
     /// Use at most this many training trajectories (0 = all).
     #[arg(long, default_value_t = 0)]
     limit: usize,
+    /// Pixels per input unit for x and y (default 304 and 240: the sensor). A smaller scale
+    /// makes the small per-step moves of densely sampled tracks visible to the network.
+    #[arg(long)]
+    input_scale_px: Option<f64>,
+    /// Microseconds per input unit of dt (default 100 000).
+    #[arg(long)]
+    dt_scale_us: Option<f64>,
 }
 
 fn check_train_args(epochs: usize, lr: f64, decay: f64) -> Result<(), CliError> {
@@ -245,10 +252,24 @@ pub fn train_cmd(a: TrainArgs) -> Result<(), CliError> {
         .ok()
         .and_then(|t| serde_json::from_str(&t).ok())
         .unwrap_or(serde_json::Value::Null);
+    let mut normalisation = Normalisation::default();
+    if let Some(v) = a.input_scale_px {
+        if !(v.is_finite() && v > 0.0) {
+            return Err(CliError::Usage(format!("--input-scale-px {v} must be positive")));
+        }
+        normalisation.x_scale = v;
+        normalisation.y_scale = v;
+    }
+    if let Some(v) = a.dt_scale_us {
+        if !(v.is_finite() && v > 0.0) {
+            return Err(CliError::Usage(format!("--dt-scale-us {v} must be positive")));
+        }
+        normalisation.dt_scale_us = v;
+    }
     let meta = ModelMeta {
         sampling: s.as_str().into(),
         interception_x_px: TrackerConfig::default().com.interception_x_px,
-        normalisation: Normalisation::default(),
+        normalisation,
         manifest: serde_json::json!({ "kind": "simulation", "dataset": a.data.display().to_string(), "dataset_manifest": ds_manifest,
             "command": std::env::args().collect::<Vec<_>>().join(" ") }),
     };
