@@ -133,14 +133,8 @@ impl EventReader for Evt2Reader {
             return Err(e.clone());
         }
         let start = out.len();
-        self.read_inner(out, max).or_else(|e| {
-            // Events decoded before the bad word are delivered first; the error comes next call.
-            self.failed = Some(e.clone());
-            match out.len() - start {
-                0 => Err(e),
-                n => Ok(n),
-            }
-        })
+        let result = self.read_inner(out, max);
+        evt_header::deliver_then_fail(&mut self.failed, out.len() - start, result)
     }
 
     fn bytes_read(&self) -> u64 {

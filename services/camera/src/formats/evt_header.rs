@@ -107,6 +107,20 @@ impl BlockInput {
     }
 }
 
+/// The end of a reader's `read_events`: events decoded before a bad word are delivered
+/// first (`Ok(delivered)`), and the error, kept in `failed`, comes on the next call and every
+/// call after it.
+pub fn deliver_then_fail(
+    failed: &mut Option<FormatError>,
+    delivered: usize,
+    result: Result<usize, FormatError>,
+) -> Result<usize, FormatError> {
+    result.or_else(|e| {
+        *failed = Some(e.clone());
+        if delivered == 0 { Err(e) } else { Ok(delivered) }
+    })
+}
+
 /// Reads and parses the header (if any), leaving `input` at the first data byte.
 pub fn read_header(input: &mut BlockInput) -> Result<RawHeader, FormatError> {
     let mut fields = Fields::default();
