@@ -240,6 +240,61 @@ fn measure_evcatch(mode: WaitMode, iterations: usize, warmup: usize) -> Result<V
     Ok(out)
 }
 
+fn err(what: &str, e: &dyn std::fmt::Debug) -> CliError {
+    CliError::Other(format!("baseline {what}: {e:?}"))
+}
+
+fn waitset() -> Result<WaitSet<ipc::Service>, CliError> {
+    WaitSetBuilder::new().signal_handling_mode(SignalHandlingMode::Disabled).create::<ipc::Service>().map_err(|e| err("waitset", &e))
+}
+
+type RawPubSub = iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, [u8], ()>;
+type RawEvent = iceoryx2::service::port_factory::event::PortFactory<ipc::Service>;
+
+/// One side of the baseline ping-pong: raw iceoryx2 ports, no evcatch code.
+struct Peer {
+    tx: iceoryx2::port::publisher::Publisher<ipc::Service, [u8], ()>,
+    rx: iceoryx2::port::subscriber::Subscriber<ipc::Service, [u8], ()>,
+    notify: iceoryx2::port::notifier::Notifier<ipc::Service>,
+    listen: iceoryx2::port::listener::Listener<ipc::Service>,
+}
+
+/// Bytes per baseline sample: the size of evcatch's `Ping`.
+const SIZE: usize = size_of::<Ping>();
+
+impl Peer {
+    fn new(out: &RawPubSub, out_ev: &RawEvent, inp: &RawPubSub, inp_ev: &RawEvent) -> Result<Self, CliError> {
+        Ok(Peer {
+            tx: out.publisher_builder().initial_max_slice_len(SIZE).create().map_err(|e| err("publisher", &e))?,
+            rx: inp.subscriber_builder().create().map_err(|e| err("subscriber", &e))?,
+            notify: out_ev.notifier_builder().create().map_err(|e| err("notifier", &e))?,
+            listen: inp_ev.listener_builder().create().map_err(|e| err("listener", &e))?,
+        })
+    }
+
+    fn send(&self, mode: WaitMode) -> Result<(), CliError> {
+        let sample = self.tx.loan_slice_uninit(SIZE).map_err(|e| err("loan", &e))?;
+        sample.write_from_fn(|_| 0u8).send().map_err(|e| err("send", &e))?;
+        if mode == WaitMode::Waitset {
+            self.notify.notify().map_err(|e| err("notify", &e))?;
+        }
+        Ok(())
+    }
+
+    fn receive(&self, ws: &WaitSet<ipc::Service>, mode: WaitMode) -> Result<(), CliError> {
+        loop {
+            if mode == WaitMode::Waitset {
+                ws.wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, Duration::from_millis(200))
+                    .map_err(|e| err("wait", &e))?;
+                let _ = self.listen.try_wait(|_| {});
+            }
+            if self.rx.receive().map_err(|e| err("receive", &e))?.is_some() {
+                return Ok(());
+            }
+        }
+    }
+}
+
 /// iceoryx2's method: raw `[u8]` publish-subscribe (history 0, buffer 1, safe overflow) between
 /// two threads pinned to cores 0 and 1; in WaitSet mode each send is followed by an event
 /// notification and the receiver sleeps in a WaitSet, as evcatch's services do.
@@ -251,7 +306,6 @@ fn measure_iceoryx2(mode: WaitMode, iterations: usize, warmup: usize) -> Result<
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<ipc::Service>()
         .map_err(|e| CliError::Other(format!("node: {e:?}")))?;
-    let err = |what: &str, e: &dyn std::fmt::Debug| CliError::Other(format!("baseline {what}: {e:?}"));
     let make = |name: &str| -> Result<_, CliError> {
         let sn = ServiceName::new(name).map_err(|e| err("name", &e))?;
         let ps = node
@@ -271,52 +325,25 @@ fn measure_iceoryx2(mode: WaitMode, iterations: usize, warmup: usize) -> Result<
     let (b2a, b2a_ev) = make("b2a")?;
     let total = warmup + iterations;
     let startup = Barrier::new(2);
-    const SIZE: usize = size_of::<Ping>();
 
     let result = std::thread::scope(|s| -> Result<(Vec<f64>, f64), CliError> {
         let responder = s.spawn(|| -> Result<(), CliError> {
             pin(1);
-            let tx = b2a.publisher_builder().initial_max_slice_len(SIZE).create().map_err(|e| err("publisher", &e))?;
-            let rx = a2b.subscriber_builder().create().map_err(|e| err("subscriber", &e))?;
-            let notify = b2a_ev.notifier_builder().create().map_err(|e| err("notifier", &e))?;
-            let listen = a2b_ev.listener_builder().create().map_err(|e| err("listener", &e))?;
-            let ws = WaitSetBuilder::new()
-                .signal_handling_mode(SignalHandlingMode::Disabled)
-                .create::<ipc::Service>()
-                .map_err(|e| err("waitset", &e))?;
-            let _g = ws.attach_notification(&listen).map_err(|e| err("attach", &e))?;
+            let peer = Peer::new(&b2a, &b2a_ev, &a2b, &a2b_ev)?;
+            let ws = waitset()?;
+            let _g = ws.attach_notification(&peer.listen).map_err(|e| err("attach", &e))?;
             startup.wait();
             for _ in 0..total {
-                loop {
-                    if mode == WaitMode::Waitset {
-                        ws.wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, Duration::from_millis(200))
-                            .map_err(|e| err("wait", &e))?;
-                        let _ = listen.try_wait(|_| {});
-                    }
-                    if rx.receive().map_err(|e| err("receive", &e))?.is_some() {
-                        break;
-                    }
-                }
-                let sample = tx.loan_slice_uninit(SIZE).map_err(|e| err("loan", &e))?;
-                let sample = sample.write_from_fn(|_| 0u8);
-                sample.send().map_err(|e| err("send", &e))?;
-                if mode == WaitMode::Waitset {
-                    notify.notify().map_err(|e| err("notify", &e))?;
-                }
+                peer.receive(&ws, mode)?;
+                peer.send(mode)?;
             }
             Ok(())
         });
 
         pin(0);
-        let tx = a2b.publisher_builder().initial_max_slice_len(SIZE).create().map_err(|e| err("publisher", &e))?;
-        let rx = b2a.subscriber_builder().create().map_err(|e| err("subscriber", &e))?;
-        let notify = a2b_ev.notifier_builder().create().map_err(|e| err("notifier", &e))?;
-        let listen = b2a_ev.listener_builder().create().map_err(|e| err("listener", &e))?;
-        let ws = WaitSetBuilder::new()
-            .signal_handling_mode(SignalHandlingMode::Disabled)
-            .create::<ipc::Service>()
-            .map_err(|e| err("waitset", &e))?;
-        let _g = ws.attach_notification(&listen).map_err(|e| err("attach", &e))?;
+        let peer = Peer::new(&a2b, &a2b_ev, &b2a, &b2a_ev)?;
+        let ws = waitset()?;
+        let _g = ws.attach_notification(&peer.listen).map_err(|e| err("attach", &e))?;
         startup.wait();
         // Both threads' ports exist now; give the connections a moment to be established.
         std::thread::sleep(Duration::from_millis(20));
@@ -327,22 +354,8 @@ fn measure_iceoryx2(mode: WaitMode, iterations: usize, warmup: usize) -> Result<
                 measured_start = monotonic_ns();
             }
             let t0 = monotonic_ns();
-            let sample = tx.loan_slice_uninit(SIZE).map_err(|e| err("loan", &e))?;
-            let sample = sample.write_from_fn(|_| 0u8);
-            sample.send().map_err(|e| err("send", &e))?;
-            if mode == WaitMode::Waitset {
-                notify.notify().map_err(|e| err("notify", &e))?;
-            }
-            loop {
-                if mode == WaitMode::Waitset {
-                    ws.wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, Duration::from_millis(200))
-                        .map_err(|e| err("wait", &e))?;
-                    let _ = listen.try_wait(|_| {});
-                }
-                if rx.receive().map_err(|e| err("receive", &e))?.is_some() {
-                    break;
-                }
-            }
+            peer.send(mode)?;
+            peer.receive(&ws, mode)?;
             if i >= warmup {
                 out.push((monotonic_ns() - t0) as f64 / 2.0);
             }
