@@ -88,6 +88,17 @@ fn dot_f16_portable(a: &[u16], b: &[f32]) -> f32 {
     acc.iter().sum()
 }
 
+/// The sum of the eight lanes of `v` (the end of every dot-product kernel).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx")]
+#[inline]
+unsafe fn hsum(v: std::arch::x86_64::__m256) -> f32 {
+    use std::arch::x86_64::*;
+    let q = _mm_add_ps(_mm256_extractf128_ps(v, 1), _mm256_castps256_ps128(v));
+    let d = _mm_add_ps(q, _mm_movehl_ps(q, q));
+    _mm_cvtss_f32(_mm_add_ss(d, _mm_shuffle_ps(d, d, 1)))
+}
+
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma,f16c")]
 unsafe fn dot_f16_avx2_impl(a: &[u16], b: &[f32]) -> f32 {
@@ -109,10 +120,7 @@ unsafe fn dot_f16_avx2_impl(a: &[u16], b: &[f32]) -> f32 {
             let w0 = _mm256_cvtph_ps(_mm_loadu_si128(a.as_ptr().add(i).cast()));
             s0 = _mm256_fmadd_ps(w0, _mm256_loadu_ps(b.as_ptr().add(i)), s0);
         }
-        let s = _mm256_add_ps(s0, s1);
-        let q = _mm_add_ps(_mm256_extractf128_ps(s, 1), _mm256_castps256_ps128(s));
-        let d = _mm_add_ps(q, _mm_movehl_ps(q, q));
-        _mm_cvtss_f32(_mm_add_ss(d, _mm_shuffle_ps(d, d, 1)))
+        hsum(_mm256_add_ps(s0, s1))
     }
 }
 
@@ -148,10 +156,7 @@ unsafe fn dot4_f16_avx2_impl(w: &[u16], k: usize, b: &[f32], out: &mut [f32; 4])
             }
         }
         for j in 0..4 {
-            let s = _mm256_add_ps(acc[2 * j], acc[2 * j + 1]);
-            let q = _mm_add_ps(_mm256_extractf128_ps(s, 1), _mm256_castps256_ps128(s));
-            let d = _mm_add_ps(q, _mm_movehl_ps(q, q));
-            out[j] = _mm_cvtss_f32(_mm_add_ss(d, _mm_shuffle_ps(d, d, 1)));
+            out[j] = hsum(_mm256_add_ps(acc[2 * j], acc[2 * j + 1]));
         }
     }
 }
@@ -233,13 +238,7 @@ unsafe fn dot_avx2_impl(a: &[f32], b: &[f32]) -> f32 {
         if i < n {
             s0 = _mm256_fmadd_ps(_mm256_loadu_ps(a.as_ptr().add(i)), _mm256_loadu_ps(b.as_ptr().add(i)), s0);
         }
-        let s = _mm256_add_ps(s0, s1);
-        let hi = _mm256_extractf128_ps(s, 1);
-        let lo = _mm256_castps256_ps128(s);
-        let q = _mm_add_ps(hi, lo);
-        let d = _mm_add_ps(q, _mm_movehl_ps(q, q));
-        let e = _mm_add_ss(d, _mm_shuffle_ps(d, d, 1));
-        _mm_cvtss_f32(e)
+        hsum(_mm256_add_ps(s0, s1))
     }
 }
 
