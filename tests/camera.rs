@@ -4,7 +4,7 @@
 mod harness;
 
 use harness::Sandbox;
-use ipc_schema::channels::{Events, TruthCh};
+use ipc_schema::channels::TruthCh;
 use std::time::{Duration, Instant};
 
 /// Collects every event batch until `n_events` arrived or `timeout`; checks batch order.
@@ -32,7 +32,6 @@ fn collect_events(sb: &Sandbox, n_events: u64, timeout: Duration) -> (u64, u64, 
         truth_n += truth.drain(|_| {}).expect("truth");
         std::thread::sleep(Duration::from_millis(1));
     }
-    let _ = <Events as ipc_schema::Channel>::NAME;
     (batches, truth_n, events)
 }
 
