@@ -4,6 +4,7 @@
 mod cmd;
 mod decode;
 mod pattern;
+mod pipeline;
 
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;
@@ -35,6 +36,10 @@ enum Verb {
     Info(cmd::recording::InfoArgs),
     /// Convert a recording between formats (by the output's extension).
     Convert(cmd::recording::ConvertArgs),
+    /// Run a recording through tracker, predictor, planner and the simulated Panda in one process.
+    Replay(cmd::replay::ReplayArgs),
+    /// Fit the pixel→height calibration to `pixel_y,robot_z_m` pairs.
+    Calibrate(cmd::calibrate::CalibrateArgs),
     /// Simulate throws into a recording and its truth CSV.
     Simulate(cmd::recording::SimulateArgs),
     /// Track a recording with the centre-of-mass tracker: CSV `trajectory,t_us,x_px,y_px`.
@@ -72,6 +77,8 @@ fn main() -> ExitCode {
         Verb::Track(a) => cmd::report(cmd::track::run(a)),
         Verb::Info(a) => cmd::report(cmd::recording::info(a)),
         Verb::Convert(a) => cmd::report(cmd::recording::convert(a)),
+        Verb::Replay(a) => cmd::report(cmd::replay::run(a)),
+        Verb::Calibrate(a) => cmd::report(cmd::calibrate::run(a)),
         Verb::Simulate(a) => cmd::report(cmd::recording::simulate(a)),
     }
 }

@@ -1,4 +1,8 @@
-//! evcatch planner service: convergence test, strategies and calibration (core arrives with the
-//! "Planner and Franka driver" issue) and its process shell.
+//! evcatch planner service: the convergence test, the strategies (conv, dec, closed-loop), the
+//! pixel→height calibration, and its process shell.
 
+pub mod calibration;
+pub mod config;
+pub mod convergence;
+pub mod plan;
 pub mod shell;

@@ -1,6 +1,14 @@
 //! The planner's process shell: predictions and robot state in, commands out.
 
-use evcatch_runtime::{Flow, ServiceContext, ServiceError, ServiceShell, ShellSection};
+use crate::calibration::Calibration;
+use crate::config::{PlannerConfig, load_calibration};
+use crate::plan::{Planner, PredictionIn};
+use evcatch_camera::CameraConfig;
+use evcatch_camera::sim::camera_model::Camera;
+use evcatch_franka::config::FrankaConfig;
+use evcatch_franka::profile::AxisState;
+use evcatch_franka::sim_robot::capability;
+use evcatch_runtime::{Flow, ServiceContext, ServiceError, ServiceShell};
 use ipc_schema::ServiceKind;
 use ipc_schema::channels::{Commands, Predictions, RobotStates};
 
@@ -8,19 +16,58 @@ use ipc_schema::channels::{Commands, Predictions, RobotStates};
 #[derive(Debug)]
 pub struct PlannerShell;
 
+/// Builds the planner of a deployment — its `[planner]`, the robot's capability from `[franka]`
+/// and, for `calibration = "sim"`, the camera of `[camera.sim]` — and returns its calibration.
+pub fn planner_for(file: &evcatch_runtime::ConfigFile, config: &PlannerConfig) -> Result<(Planner, Calibration), ServiceError> {
+    let franka: FrankaConfig = file.section("franka")?;
+    let camera: CameraConfig = file.section("camera")?;
+    let (model, _) = capability(&franka.line(), &franka.motion).map_err(|e| ServiceError::Runtime(e.to_string()))?;
+    let calibration = load_calibration(&config.calibration, &Camera::new(camera.sim.lens), camera.sim.interception_x_px, |p| file.resolve(p))
+        .map_err(|e| ServiceError::Runtime(format!("[planner] calibration: {e}")))?;
+    tracing::info!(model = calibration.model.name(), strategy = %config.strategy, "calibration loaded");
+    Ok((Planner::new(config.decision(), model, calibration.model), calibration))
+}
+
 impl ServiceShell for PlannerShell {
     const KIND: ServiceKind = ServiceKind::Planner;
-    type Config = ShellSection;
+    type Config = PlannerConfig;
 
-    fn run(ctx: &mut ServiceContext, config: ShellSection) -> Result<(), ServiceError> {
+    fn run(ctx: &mut ServiceContext, config: PlannerConfig) -> Result<(), ServiceError> {
+        let (mut planner, _) = planner_for(&ctx.file, &config)?;
         let mode = ctx.wait_mode(config.wait);
         let predictions = ctx.ipc.inbox_for::<Predictions>(mode)?;
         let states = ctx.ipc.inbox_for::<RobotStates>(mode)?;
-        // Commands are published here once the convergence test and strategies land.
-        let _commands = ctx.ipc.outbox::<Commands>()?;
+        let mut commands = ctx.ipc.outbox::<Commands>()?;
+        let mut robot = AxisState::at_rest(f64::NAN);
+        let mut sequence = 0u64;
         ctx.serve(mode, &[predictions.listener(), states.listener()], |counters| {
-            counters.received += predictions.drain(|_| {})?;
-            counters.received += states.drain(|_| {})?;
+            while let Some(s) = states.receive()? {
+                counters.received += 1;
+                if s.gripper_z_m.is_finite() && s.gripper_vz_mps.is_finite() {
+                    robot = AxisState { position: s.gripper_z_m, velocity: s.gripper_vz_mps, acceleration: 0.0 };
+                }
+            }
+            while let Some(p) = predictions.receive()? {
+                counters.received += 1;
+                if !robot.position.is_finite() {
+                    // No robot state yet: nothing to plan from.
+                    counters.dropped += 1;
+                    continue;
+                }
+                let input = PredictionIn { trajectory: p.trajectory_id, t_us: p.stamp.data_time_us, y_f_px: p.y_f_px as f64, t_f_us: p.t_f_us, gamma: p.gamma as f64 };
+                if !(input.y_f_px.is_finite()) {
+                    counters.dropped += 1;
+                    continue;
+                }
+                if let Some(c) = planner.on_prediction(&input, &robot) {
+                    commands.publish(c.to_payload(sequence))?;
+                    sequence += 1;
+                    counters.published += 1;
+                }
+                for r in planner.take_finished() {
+                    tracing::info!(trajectory = r.trajectory, t_conv_us = ?r.t_conv_us, feasible = r.feasible, reason = %r.reason, "throw planned");
+                }
+            }
             Ok(Flow::Continue)
         })?;
         Ok(())

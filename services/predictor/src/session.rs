@@ -7,50 +7,9 @@ use crate::endpoint::{EndPoint, EndPointPredictor, TrackInput};
 /// State is dropped after this long without a sample (the seed: 2 s).
 pub const RESET_AFTER_US: i64 = 2_000_000;
 
-/// γ(i) = mean over the last N predictions of |ŷ_F(j) − ŷ_F(j−1)| / (t(j) − t(j−1)), px/s.
-#[derive(Debug, Clone)]
-pub struct Gamma {
-    n: usize,
-    rates: std::collections::VecDeque<f64>,
-    last: Option<(i64, f64)>,
-}
-
-impl Gamma {
-    /// γ over the last `n` changes (the seed: 15 for events, 3 at 33 Hz, 1 at 10 Hz).
-    pub fn new(n: usize) -> Self {
-        Gamma { n: n.max(1), rates: std::collections::VecDeque::with_capacity(n.max(1) + 1), last: None }
-    }
-
-    /// Default N for a sampling name.
-    pub fn default_n(sampling: &str) -> usize {
-        match sampling {
-            "events33hz" => 3,
-            "events10hz" => 1,
-            _ => 15,
-        }
-    }
-
-    /// Forgets the trajectory.
-    pub fn reset(&mut self) {
-        self.rates.clear();
-        self.last = None;
-    }
-
-    /// Takes the prediction made at `t_us`; returns γ once N changes are known (else NaN).
-    pub fn push(&mut self, t_us: i64, y_f: f64) -> f64 {
-        if let Some((t0, y0)) = self.last {
-            let dt = (t_us - t0) as f64 * 1e-6;
-            if dt > 0.0 {
-                self.rates.push_back((y_f - y0).abs() / dt);
-                if self.rates.len() > self.n {
-                    self.rates.pop_front();
-                }
-            }
-        }
-        self.last = Some((t_us, y_f));
-        if self.rates.len() < self.n { f64::NAN } else { self.rates.iter().sum::<f64>() / self.n as f64 }
-    }
-}
+/// γ lives with the convergence test in the planner; the predictor publishes it with each
+/// prediction so that probes and the CLI see it.
+pub use evcatch_planner::convergence::Gamma;
 
 /// One answer of the session.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -163,18 +122,6 @@ mod tests {
         assert_eq!(ss.step(&s(2, 2_003_000)).end.y_f_px, 1.0, "silence > 2 s");
         assert_eq!(ss.history().len(), 1);
         assert_eq!(ss.history()[0].dt_us, 0, "the first sample after a reset has dt = 0");
-    }
-
-    #[test]
-    fn gamma_is_the_mean_rate_of_change_over_the_last_n() {
-        let mut g = Gamma::new(2);
-        assert!(g.push(0, 100.0).is_nan());
-        assert!(g.push(100_000, 110.0).is_nan(), "one change known, N = 2");
-        // rates 100 px/s and 50 px/s → 75.
-        assert!((g.push(200_000, 115.0) - 75.0).abs() < 1e-9);
-        // window slides: 50 and 0 → 25.
-        assert!((g.push(300_000, 115.0) - 25.0).abs() < 1e-9);
-        assert_eq!(Gamma::default_n("events10hz"), 1);
     }
 
     #[test]

@@ -1,12 +1,14 @@
 //! One module per CLI verb.
 
 pub mod bench;
+pub mod calibrate;
 pub mod clean;
 pub mod config;
 pub mod learn;
 pub mod plot;
 pub mod probe;
 pub mod recording;
+pub mod replay;
 pub mod run;
 pub mod schema;
 pub mod service;
@@ -61,4 +63,16 @@ pub fn tool_ipc(config: Option<std::path::PathBuf>, role: &str) -> Result<evcatc
     evcatch_runtime::logging::init("warn", role);
     evcatch_runtime::signals::install().map_err(CliError::Other)?;
     Ok(evcatch_runtime::Ipc::new(&file, &dep, &format!("{role}-{}", std::process::id()))?)
+}
+
+/// Writes `bytes` to `path` through `path.partial` and a rename: a failure never leaves a
+/// half-written file under the real name.
+pub fn write_atomic(path: &std::path::Path, bytes: &[u8]) -> Result<(), CliError> {
+    let mut tmp = path.as_os_str().to_owned();
+    tmp.push(".partial");
+    let tmp = std::path::PathBuf::from(tmp);
+    std::fs::write(&tmp, bytes).and_then(|_| std::fs::rename(&tmp, path)).map_err(|e| {
+        let _ = std::fs::remove_file(&tmp);
+        CliError::Other(format!("{}: {e}", path.display()))
+    })
 }

@@ -194,6 +194,10 @@ pub struct SimulateArgs {
     /// Also write the throws' truth as CSV.
     #[arg(long)]
     truth: Option<PathBuf>,
+    /// Also write a calibration session as `pixel_y,robot_z_m` pairs (the lab's protocol: 8
+    /// heights × 10 acquisitions, 0.3 px of noise) for `evcatch calibrate`.
+    #[arg(long)]
+    calibration: Option<PathBuf>,
     /// Seed (overrides `[camera.sim] seed`).
     #[arg(long)]
     seed: Option<u64>,
@@ -202,8 +206,9 @@ pub struct SimulateArgs {
     config: Option<PathBuf>,
 }
 
-/// Header of a truth CSV (the field recordings' columns).
-pub const TRUTH_HEADER: &str = "throw,t_start_us,t_cross_us,y_cross_px,x_cross_px,duration_s,speed_mps";
+/// Header of a truth CSV: the field recordings' columns, plus the ball's height at the
+/// crossing (which only a simulation knows).
+pub const TRUTH_HEADER: &str = "throw,t_start_us,t_cross_us,y_cross_px,x_cross_px,duration_s,speed_mps,z_cross_m";
 
 /// Simulates throws into a recording and its truth.
 pub fn simulate(a: SimulateArgs) -> Result<(), CliError> {
@@ -248,14 +253,30 @@ pub fn simulate(a: SimulateArgs) -> Result<(), CliError> {
         for r in src.records() {
             writeln!(
                 out,
-                "{},{},{},{:.3},{:.1},{:.4},{:.3}",
-                r.throw, r.t_start_us, r.t_cross_us, r.y_cross_px, r.x_cross_px, r.duration_s, r.speed_mps
+                "{},{},{},{:.3},{:.1},{:.4},{:.3},{:.4}",
+                r.throw, r.t_start_us, r.t_cross_us, r.y_cross_px, r.x_cross_px, r.duration_s, r.speed_mps, r.z_cross_m
             )
             .map_err(io)?;
         }
         out.flush().map_err(io)?;
         drop(out);
         tatomic.commit()?;
+    }
+    if let Some(path) = &a.calibration {
+        let cam = evcatch_camera::sim::camera_model::Camera::new(cfg.sim.lens);
+        let pairs = evcatch_camera::sim::calibration_pairs::calibration_pairs(
+            &cam,
+            cfg.sim.interception_x_px,
+            &evcatch_camera::sim::calibration_pairs::lab_heights(),
+            10,
+            0.3,
+            cfg.sim.seed,
+        );
+        let mut text = String::from("pixel_y,robot_z_m\n");
+        for p in pairs {
+            text.push_str(&format!("{:.3},{:.4}\n", p.pixel_y, p.robot_z_m));
+        }
+        super::write_atomic(path, text.as_bytes())?;
     }
     atomic.commit()?;
     let wall = started.elapsed().as_secs_f64();

@@ -9,3 +9,4 @@ pub mod simulator;
 pub mod throws;
 
 pub use simulator::{SimConfig, Simulator, ThrowRecord};
+pub mod calibration_pairs;

@@ -1,0 +1,366 @@
+//! The planner's core: from predictions (and the robot's state) to motion commands, by one of
+//! three strategies, with a report per throw.
+//!
+//! - `conv` (seed): at t_conv, move to the converged ŷ_F with the seed's quintic; ignore later
+//!   predictions. A throw that never converges is not attempted.
+//! - `dec` (seed): wait for the latest start t̂_dec = t̂_F − T_min − margin, where T_min is the
+//!   time-optimal motion from the robot's current state; then move time-optimally; ignore later
+//!   predictions. The planner starts on the last prediction before t̂_dec would pass (the next
+//!   one is expected one sample period later).
+//! - `closed-loop` (the seed's proposed future work): start at t_conv (or at t̂_dec if that comes
+//!   first) and re-target on every later prediction that moves the target by more than a
+//!   threshold, time-optimally from the current state; the driver checks every limit.
+//!
+//! Heights come from ŷ_F through the pixel→height calibration; a target outside the gripper's
+//! range is clamped and reported as infeasible.
+
+use crate::calibration::CalibrationModel;
+use crate::convergence::ConvergenceTest;
+use evcatch_franka::motion::MotionModel;
+use evcatch_franka::profile::{AxisState, Profile};
+use ipc_schema::{CommandKind, Strategy};
+use serde::Deserialize;
+
+/// `[planner]` settings of the decision rules.
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct DecisionConfig {
+    /// conv, dec or closed-loop.
+    #[serde(with = "strategy_name")]
+    pub strategy: Strategy,
+    /// Convergence threshold γ*, px/s.
+    pub gamma_star_px_s: f64,
+    /// Safety margin subtracted from the latest start, s.
+    pub margin_s: f64,
+    /// closed-loop: re-target when the target moves by more than this, m.
+    pub retarget_threshold_m: f64,
+}
+
+impl Default for DecisionConfig {
+    fn default() -> Self {
+        DecisionConfig { strategy: Strategy::Dec, gamma_star_px_s: 40.0, margin_s: 0.02, retarget_threshold_m: 0.002 }
+    }
+}
+
+impl DecisionConfig {
+    /// Returns `(key, problem)` for the first bad value.
+    pub fn validate(&self) -> Result<(), (&'static str, String)> {
+        if !(self.gamma_star_px_s.is_finite() && self.gamma_star_px_s > 0.0) {
+            return Err(("gamma_star_px_s", format!("{} must be a positive number", self.gamma_star_px_s)));
+        }
+        if !(self.margin_s.is_finite() && (0.0..=1.0).contains(&self.margin_s)) {
+            return Err(("margin_s", format!("{} must be within 0–1 s", self.margin_s)));
+        }
+        if !(self.retarget_threshold_m.is_finite() && self.retarget_threshold_m >= 0.0) {
+            return Err(("retarget_threshold_m", format!("{} must be ≥ 0", self.retarget_threshold_m)));
+        }
+        Ok(())
+    }
+}
+
+/// serde for a `Strategy` written by name.
+pub mod strategy_name {
+    use ipc_schema::Strategy;
+    use serde::{Deserialize, Deserializer};
+
+    /// Parses `conv`, `dec` or `closed-loop`.
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Strategy, D::Error> {
+        let s = String::deserialize(d)?;
+        Strategy::from_name(&s).ok_or_else(|| serde::de::Error::custom(format!("unknown strategy {s:?} (conv, dec, closed-loop)")))
+    }
+}
+
+/// One prediction as the planner sees it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PredictionIn {
+    /// Trajectory id.
+    pub trajectory: u32,
+    /// Data time of the track sample it answers, µs.
+    pub t_us: i64,
+    /// Predicted crossing row, px.
+    pub y_f_px: f64,
+    /// Predicted crossing time, µs.
+    pub t_f_us: i64,
+    /// γ, px/s (NaN until known).
+    pub gamma: f64,
+}
+
+/// A motion command: the driver's own request type, so both sides agree on its meaning.
+pub use evcatch_franka::motion::MotionRequest as Command;
+
+/// What the planner did for one throw (`evcatch replay --json`).
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct ThrowReport {
+    /// Trajectory id.
+    pub trajectory: u32,
+    /// First prediction, µs.
+    pub t_first_us: i64,
+    /// Convergence time, µs (None if never).
+    pub t_conv_us: Option<i64>,
+    /// When the planner committed to moving, µs (None if it never moved).
+    pub t_decision_us: Option<i64>,
+    /// ŷ_F of the prediction used (the last one, for closed-loop), px.
+    pub y_f_px: Option<f64>,
+    /// t̂_F of the prediction used, µs.
+    pub t_f_us: Option<i64>,
+    /// Final gripper target, m.
+    pub z_target_m: Option<f64>,
+    /// When the gripper reaches its final target, µs.
+    pub t_arrive_us: Option<i64>,
+    /// Whether the planned motion arrives by t̂_F inside the range.
+    pub feasible: bool,
+    /// Why not, when not feasible.
+    pub reason: String,
+    /// Commands sent.
+    pub commands: u32,
+}
+
+#[derive(Debug)]
+struct Throw {
+    report: ThrowReport,
+    last_t_us: i64,
+    last_gap_us: i64,
+    committed: bool,
+}
+
+/// The planner's decision state.
+#[derive(Debug)]
+pub struct Planner {
+    config: DecisionConfig,
+    model: MotionModel,
+    calibration: CalibrationModel,
+    convergence: ConvergenceTest,
+    throw: Option<Throw>,
+    finished: Vec<ThrowReport>,
+}
+
+impl Planner {
+    /// A planner deciding with `config`, moving with `model`, mapping rows to heights with
+    /// `calibration`.
+    pub fn new(config: DecisionConfig, model: MotionModel, calibration: CalibrationModel) -> Self {
+        Planner { config, model, calibration, convergence: ConvergenceTest::new(config.gamma_star_px_s), throw: None, finished: vec![] }
+    }
+
+    /// The strategy.
+    pub fn strategy(&self) -> Strategy {
+        self.config.strategy
+    }
+
+    /// Takes one prediction and the robot's current state; returns the command to send, if any.
+    pub fn on_prediction(&mut self, p: &PredictionIn, robot: &AxisState) -> Option<Command> {
+        if !(p.y_f_px.is_finite()) {
+            return None;
+        }
+        if self.throw.as_ref().is_none_or(|t| t.report.trajectory != p.trajectory) {
+            self.finish();
+            self.convergence.reset();
+            self.throw = Some(Throw {
+                report: ThrowReport {
+                    trajectory: p.trajectory,
+                    t_first_us: p.t_us,
+                    t_conv_us: None,
+                    t_decision_us: None,
+                    y_f_px: None,
+                    t_f_us: None,
+                    z_target_m: None,
+                    t_arrive_us: None,
+                    feasible: false,
+                    reason: "no decision".into(),
+                    commands: 0,
+                },
+                last_t_us: p.t_us,
+                last_gap_us: 0,
+                committed: false,
+            });
+        }
+        let converged_now = self.convergence.observe(p.t_us, p.gamma);
+        let strategy = self.config.strategy;
+        let (target, inside) = self.model.clamp(self.calibration.height_m(p.y_f_px));
+        let throw = self.throw.as_mut()?;
+        if p.t_us > throw.last_t_us {
+            throw.last_gap_us = p.t_us - throw.last_t_us;
+        }
+        throw.last_t_us = p.t_us;
+        if converged_now {
+            throw.report.t_conv_us = Some(p.t_us);
+        }
+        let latest_start = |model: &MotionModel, margin: f64| -> Option<i64> {
+            let t_min = model.fastest(robot, target).ok()?.duration();
+            Some(p.t_f_us - ((t_min + margin) * 1e6).round() as i64)
+        };
+        let kind = if !throw.committed {
+            let go = match strategy {
+                Strategy::Conv => converged_now,
+                Strategy::Dec => latest_start(&self.model, self.config.margin_s).is_some_and(|t_dec| p.t_us + throw.last_gap_us >= t_dec),
+                Strategy::ClosedLoop => {
+                    converged_now || latest_start(&self.model, self.config.margin_s).is_some_and(|t_dec| p.t_us + throw.last_gap_us >= t_dec)
+                }
+            };
+            if !go {
+                return None;
+            }
+            throw.committed = true;
+            throw.report.t_decision_us = Some(p.t_us);
+            CommandKind::Move
+        } else if strategy == Strategy::ClosedLoop && p.t_us < p.t_f_us {
+            let current = throw.report.z_target_m.unwrap_or(robot.position);
+            if (target - current).abs() <= self.config.retarget_threshold_m {
+                return None;
+            }
+            CommandKind::Retarget
+        } else {
+            return None;
+        };
+        let profile = self.model.profile(strategy, robot, target).ok()?;
+        let arrival = p.t_us + (profile.duration() * 1e6).round() as i64;
+        let r = &mut throw.report;
+        r.y_f_px = Some(p.y_f_px);
+        r.t_f_us = Some(p.t_f_us);
+        r.z_target_m = Some(target);
+        r.t_arrive_us = Some(arrival);
+        r.commands += 1;
+        r.feasible = inside && arrival <= p.t_f_us;
+        r.reason = if !inside {
+            format!("target {:.3} m outside the gripper's range (clamped)", self.calibration.height_m(p.y_f_px))
+        } else if arrival > p.t_f_us {
+            format!("arrives {:.1} ms after the predicted crossing", (arrival - p.t_f_us) as f64 * 1e-3)
+        } else {
+            String::new()
+        };
+        Some(Command { kind, strategy, trajectory: p.trajectory, target_z_m: target, start_time_us: p.t_us, arrival_time_us: arrival })
+    }
+
+    /// Closes the throw in progress (its report joins `take_finished`).
+    pub fn finish(&mut self) {
+        if let Some(mut t) = self.throw.take() {
+            if t.report.t_decision_us.is_none() {
+                t.report.reason = match self.config.strategy {
+                    Strategy::Conv => "never converged".into(),
+                    _ => "no prediction reached the decision time".into(),
+                };
+            }
+            self.finished.push(t.report);
+        }
+    }
+
+    /// Reports of the throws closed so far, oldest first.
+    pub fn take_finished(&mut self) -> Vec<ThrowReport> {
+        std::mem::take(&mut self.finished)
+    }
+
+    /// The trajectory in progress, if any.
+    pub fn current(&self) -> Option<&ThrowReport> {
+        self.throw.as_ref().map(|t| &t.report)
+    }
+
+    /// The profile a command makes from `robot` (what the driver will execute), for callers
+    /// that simulate the robot themselves.
+    pub fn profile_for(&self, c: &Command, robot: &AxisState) -> Option<Profile> {
+        self.model.profile(c.strategy, robot, c.target_z_m).ok()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use evcatch_franka::motion::MotionConfig;
+
+    /// Rows map to heights as z = (222 − y) / 200 (the sim camera's scale, level).
+    fn calib() -> CalibrationModel {
+        CalibrationModel::Quadratic { a: 0.0, b: -1.0 / 200.0, c: 222.0 / 200.0 }
+    }
+
+    fn planner(strategy: Strategy) -> Planner {
+        let cfg = DecisionConfig { strategy, gamma_star_px_s: 50.0, ..DecisionConfig::default() };
+        let mc = MotionConfig::default();
+        Planner::new(cfg, MotionModel::new(mc, mc.limits()), calib())
+    }
+
+    /// A throw predicted every 10 ms from t = 0 to 750 ms, crossing at 800 ms; ŷ_F settles from
+    /// 60 px off onto row 142 (0.4 m) with γ given.
+    fn throw(traj: u32) -> Vec<PredictionIn> {
+        (0..=75)
+            .map(|i| {
+                let t = i as i64 * 10_000;
+                let y = 142.0 + 60.0 * (-(i as f64) / 8.0).exp();
+                let gamma = if i < 2 { f64::NAN } else { 60.0 * (-(i as f64) / 8.0).exp() / 8.0 * 100.0 };
+                PredictionIn { trajectory: traj, t_us: t, y_f_px: y, t_f_us: 800_000, gamma }
+            })
+            .collect()
+    }
+
+    fn run(p: &mut Planner, preds: &[PredictionIn]) -> Vec<Command> {
+        let home = AxisState::at_rest(0.325);
+        preds.iter().filter_map(|x| p.on_prediction(x, &home)).collect()
+    }
+
+    #[test]
+    fn conv_moves_once_at_the_first_prediction_below_gamma_star() {
+        let mut p = planner(Strategy::Conv);
+        let cmds = run(&mut p, &throw(1));
+        assert_eq!(cmds.len(), 1);
+        // γ = 750·e^(−i/8) < 50 first at i = 22 (e^(−22/8) = 0.0639 → 47.9).
+        assert_eq!(cmds[0].start_time_us, 220_000);
+        let y = 142.0 + 60.0 * (-22.0f64 / 8.0).exp();
+        assert!((cmds[0].target_z_m - (222.0 - y) / 200.0).abs() < 1e-12);
+        p.finish();
+        let r = &p.take_finished()[0];
+        assert_eq!(r.t_conv_us, Some(220_000));
+        assert!(r.feasible, "{r:?}");
+    }
+
+    #[test]
+    fn dec_starts_at_the_last_prediction_before_the_latest_start() {
+        let mut p = planner(Strategy::Dec);
+        let cmds = run(&mut p, &throw(1));
+        assert_eq!(cmds.len(), 1);
+        let c = cmds[0];
+        // Independent check: the latest start from rest at home to the target.
+        let mc = MotionConfig::default();
+        let m = MotionModel::new(mc, mc.limits());
+        let t_min = m.fastest(&AxisState::at_rest(0.325), c.target_z_m).expect("valid in this test").duration();
+        let t_dec = 800_000.0 - (t_min + 0.02) * 1e6;
+        assert!((c.start_time_us as f64) <= t_dec && (c.start_time_us as f64) > t_dec - 20_000.0, "{c:?} t_dec {t_dec}");
+        assert!(c.arrival_time_us <= 800_000);
+    }
+
+    #[test]
+    fn closed_loop_starts_at_convergence_and_retargets() {
+        let mut p = planner(Strategy::ClosedLoop);
+        let cmds = run(&mut p, &throw(1));
+        assert_eq!(cmds[0].kind, CommandKind::Move);
+        assert_eq!(cmds[0].start_time_us, 220_000);
+        assert!(cmds.len() > 1 && cmds[1..].iter().all(|c| c.kind == CommandKind::Retarget));
+        // Every re-target moved the goal by more than the threshold.
+        for w in cmds.windows(2) {
+            assert!((w[1].target_z_m - w[0].target_z_m).abs() > 0.002);
+        }
+    }
+
+    #[test]
+    fn conv_without_convergence_reports_why_and_a_new_trajectory_closes_the_old() {
+        let mut p = planner(Strategy::Conv);
+        let mut preds = throw(1);
+        for x in &mut preds {
+            x.gamma = 1e3;
+        }
+        assert!(run(&mut p, &preds).is_empty());
+        run(&mut p, &throw(2));
+        let done = p.take_finished();
+        assert_eq!(done.len(), 1);
+        assert_eq!(done[0].reason, "never converged");
+        assert!(!done[0].feasible);
+    }
+
+    #[test]
+    fn a_target_outside_the_range_is_clamped_and_infeasible() {
+        let mut p = planner(Strategy::Conv);
+        let mut preds = throw(1);
+        for x in &mut preds {
+            x.y_f_px -= 200.0; // 1 m higher
+        }
+        let cmds = run(&mut p, &preds);
+        assert_eq!(cmds[0].target_z_m, MotionConfig::default().height_max_m);
+        assert!(p.current().is_some_and(|r| !r.feasible && r.reason.contains("outside")));
+    }
+}
