@@ -21,6 +21,9 @@ use evcatch_franka::profile::{AxisState, Profile};
 use ipc_schema::{CommandKind, Strategy};
 use serde::Deserialize;
 
+/// A plan is feasible when the gripper is this close to its target at t̂_F, m.
+pub const REACH_TOLERANCE_M: f64 = 0.01;
+
 /// `[planner]` settings of the decision rules.
 #[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -107,7 +110,7 @@ pub struct ThrowReport {
     pub z_target_m: Option<f64>,
     /// When the gripper reaches its final target, µs.
     pub t_arrive_us: Option<i64>,
-    /// Whether the planned motion arrives by t̂_F inside the range.
+    /// Whether the planned motion is inside the range and within 1 cm of its target at t̂_F.
     pub feasible: bool,
     /// Why not, when not feasible.
     pub reason: String,
@@ -213,17 +216,21 @@ impl Planner {
         };
         let profile = self.model.profile(strategy, robot, target).ok()?;
         let arrival = p.t_us + (profile.duration() * 1e6).round() as i64;
+        // Feasible: inside the range, and the gripper within 1 cm of the target at t̂_F (a
+        // late re-target by a millimetre "arrives" after t̂_F but is already there).
+        let at_crossing = profile.sample((p.t_f_us - p.t_us) as f64 * 1e-6).position;
+        let short_m = (at_crossing - target).abs();
         let r = &mut throw.report;
         r.y_f_px = Some(p.y_f_px);
         r.t_f_us = Some(p.t_f_us);
         r.z_target_m = Some(target);
         r.t_arrive_us = Some(arrival);
         r.commands += 1;
-        r.feasible = inside && arrival <= p.t_f_us;
+        r.feasible = inside && short_m <= REACH_TOLERANCE_M;
         r.reason = if !inside {
             format!("target {:.3} m outside the gripper's range (clamped)", self.calibration.height_m(p.y_f_px))
-        } else if arrival > p.t_f_us {
-            format!("arrives {:.1} ms after the predicted crossing", (arrival - p.t_f_us) as f64 * 1e-3)
+        } else if short_m > REACH_TOLERANCE_M {
+            format!("{:.1} cm short of the target at the predicted crossing (arrives {:.1} ms late)", short_m * 100.0, (arrival - p.t_f_us) as f64 * 1e-3)
         } else {
             String::new()
         };

@@ -1,7 +1,7 @@
 //! `evcatch config FILE`: validates every section of a deployment config.
 
 use super::CliError;
-use evcatch_runtime::{ConfigFile, DeploymentConfig, ShellSection};
+use evcatch_runtime::{ConfigFile, DeploymentConfig};
 use std::path::PathBuf;
 
 /// Options of `evcatch config`.
@@ -21,9 +21,8 @@ pub fn check(file: &ConfigFile) -> Result<(), CliError> {
     file.section::<evcatch_camera::CameraConfig>("camera")?;
     file.section::<evcatch_tracker::TrackerConfig>("tracker")?;
     file.section::<evcatch_predictor::shell::PredictorConfig>("predictor")?;
-    for s in ["planner", "franka"] {
-        file.section::<ShellSection>(s)?;
-    }
+    file.section::<evcatch_planner::config::PlannerConfig>("planner")?;
+    file.section::<evcatch_franka::config::FrankaConfig>("franka")?;
     file.section::<evcatch_supervisor::shell::SupervisorConfig>("supervisor")?;
     Ok(())
 }
