@@ -80,7 +80,8 @@ pub fn dataset(a: DatasetArgs) -> Result<(), CliError> {
         let chunks = n.div_ceil(CHUNK) as usize;
         let next = AtomicUsize::new(0);
         let done = AtomicU32::new(0);
-        let results: Vec<std::sync::Mutex<Option<Result<Vec<Vec<Labelled>>, String>>>> = (0..chunks).map(|_| std::sync::Mutex::new(None)).collect();
+        type Slot = std::sync::Mutex<Option<Result<Vec<Vec<Labelled>>, String>>>;
+        let results: Vec<Slot> = (0..chunks).map(|_| std::sync::Mutex::new(None)).collect();
         std::thread::scope(|s| {
             for _ in 0..threads {
                 s.spawn(|| {
@@ -186,7 +187,7 @@ fn check_train_args(epochs: usize, lr: f64, decay: f64) -> Result<(), CliError> 
     if epochs == 0 {
         return Err(CliError::Usage("--epochs must be at least 1".into()));
     }
-    if !(lr.is_finite() && lr > 0.0 && lr < 1.0) || !(decay.is_finite() && decay > 0.0 && decay <= 1.0) {
+    if !(lr.is_finite() && lr > 0.0 && lr < 1.0 && decay.is_finite() && decay > 0.0 && decay <= 1.0) {
         return Err(CliError::Usage("--lr must be in (0, 1) and --lr-decay in (0, 1]".into()));
     }
     Ok(())
@@ -439,11 +440,13 @@ pub struct PredictArgs {
     gamma_n: Option<usize>,
 }
 
-/// Builds the predictor named by `--model` (`name@f16` stores the weights in half precision).
+/// Builds the predictor named by `--model` (`name@f16` stores the weights in half precision,
+/// `name@i16` as int16).
 pub fn predictor(model: &str, interception_x: Option<f64>) -> Result<(Box<dyn EndPointPredictor + Send>, String), CliError> {
-    let (model, precision) = match model.strip_suffix("@f16") {
-        Some(m) => (m, evcatch_predictor::lstm::cell::Precision::F16),
-        None => (model, evcatch_predictor::lstm::cell::Precision::F32),
+    let (model, precision) = match (model.strip_suffix("@f16"), model.strip_suffix("@i16")) {
+        (Some(m), _) => (m, evcatch_predictor::lstm::cell::Precision::F16),
+        (_, Some(m)) => (m, evcatch_predictor::lstm::cell::Precision::I16),
+        _ => (model, evcatch_predictor::lstm::cell::Precision::F32),
     };
     if model == "physics" {
         let mut cfg = evcatch_predictor::physics::PhysicsConfig::default();
@@ -490,7 +493,8 @@ pub fn predict(a: PredictArgs) -> Result<(), CliError> {
 /// Options of `evcatch accuracy`.
 #[derive(clap::Args)]
 pub struct AccuracyArgs {
-    /// Models (.safetensors, `M.safetensors@f16` for half-precision weights) and/or `physics`.
+    /// Models (.safetensors, `M.safetensors@f16` for half-precision weights, `@i16` for int16)
+    /// and/or `physics`.
     #[arg(long, num_args = 1.., required = true)]
     model: Vec<String>,
     /// Labelled trajectories: a dataset CSV (`evcatch dataset`), or recordings to track and

@@ -1,22 +1,30 @@
 //! The LSTM cell shared by inference and training, and the allocation-free run-time step.
 //!
 //! The gate pre-activations z = W_ih·x + b_ih + W_hh·h + b_hh come from a matrix-vector
-//! product at run time and from a GEMM in training; what happens to them — the nonlinearities
-//! and the state update — is `cell`, the same code on both paths.
+//! product at run time (`super::kernels`, packed weights in f32, f16 or int16) and from a GEMM
+//! in training; what happens to them — the nonlinearities and the state update — is `cell`,
+//! the same code on both paths. The run-time step compiles `cell` once more inside an
+//! AVX-512 / AVX2 `#[target_feature]` wrapper (the same source, wider vectors, bit-identical
+//! results: element-wise IEEE arithmetic, no reassociation).
 
+use super::kernels::{Isa, Packed, ROUND_MAGIC, ROUND_MAGIC_BITS, Scratch};
 use super::weights::LstmWeights;
 
 /// e^x for f32, branch-free so the gate loops vectorise (libm's `expf` is a call per value,
 /// which was a third of the run-time step). Cody–Waite reduction x = n·ln2 + r, |r| ≤ ln2/2,
 /// a degree-6 Taylor polynomial for e^r (relative error < 2e-7), and 2^n put into the
-/// exponent bits. Inputs are clamped to ±87, where f32 saturates anyway.
+/// exponent bits. Inputs are clamped to ±87, where f32 saturates anyway. n is rounded by
+/// adding 1.5·2^23 (ties to even), not `f32::round`: on x86-64's baseline SSE2 `round` is a
+/// libm call per value, which kept the loops scalar (6 µs of a 25 µs step).
 #[inline(always)]
 pub fn exp(x: f32) -> f32 {
     let x = x.clamp(-87.0, 87.0);
-    let n = (x * std::f32::consts::LOG2_E).round();
+    let t = x * std::f32::consts::LOG2_E + ROUND_MAGIC;
+    let n = t - ROUND_MAGIC;
     let r = x - n * 0.693_145_75 - n * 1.428_606_8e-6;
     let p = 1.0 + r * (1.0 + r * (0.5 + r * (1.0 / 6.0 + r * (1.0 / 24.0 + r * (1.0 / 120.0 + r * (1.0 / 720.0))))));
-    f32::from_bits(((n as i32 + 127) as u32) << 23) * p
+    let e = (t.to_bits() as i32).wrapping_sub(ROUND_MAGIC_BITS) + 127;
+    f32::from_bits((e as u32) << 23) * p
 }
 
 /// The logistic function.
@@ -34,7 +42,10 @@ pub fn tanh(x: f32) -> f32 {
 /// Applies the gate nonlinearities to one unit block `z` = [i | f | g | o] (each `c.len()`
 /// long) in place — sigmoid, sigmoid, tanh, sigmoid — then c ← f·c + i·g, h ← o·tanh(c), and
 /// leaves tanh(c) in `tanh_c` (training needs it for the backward pass).
-#[inline]
+///
+/// `inline(always)` so that the run-time step's `#[target_feature]` wrappers compile it with
+/// their vector width.
+#[inline(always)]
 pub fn cell(z: &mut [f32], c: &mut [f32], h: &mut [f32], tanh_c: &mut [f32]) {
     let n = c.len();
     let (zi, rest) = z.split_at_mut(n);
@@ -56,10 +67,7 @@ pub fn cell(z: &mut [f32], c: &mut [f32], h: &mut [f32], tanh_c: &mut [f32]) {
     }
 }
 
-/// Rows of the fused matrix are padded to a multiple of this many f32 (one AVX register).
-const LANES: usize = 8;
-
-/// How the run-time step stores its fused weight matrix.
+/// How the run-time step stores W_hh (W_ih, the biases and the head stay f32).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum Precision {
     /// f32, as trained.
@@ -68,242 +76,182 @@ pub enum Precision {
     /// IEEE half precision, converted to f32 on the fly: half the memory traffic of a step
     /// that is bound by cache bandwidth. Products and sums stay in f32.
     F16,
+    /// int16 with one f32 scale per row (symmetric, max |w| ↦ 32767), multiplied by h as
+    /// 16-bit fixed point; the sums are exact in i32 and scaled back to f32. f16's memory
+    /// traffic with several times its accuracy, and no conversion: AVX-512 VNNI does 32
+    /// multiply-adds per instruction (see `super::kernels`).
+    I16,
 }
 
-#[derive(Debug, Clone)]
-enum Fused {
-    F32(Vec<f32>, DotFn),
-    F16(Vec<u16>, DotF16Fn),
-}
+impl Precision {
+    /// Every precision.
+    pub const ALL: [Precision; 3] = [Precision::F32, Precision::F16, Precision::I16];
 
-type DotF16Fn = fn(&[u16], &[f32]) -> f32;
-
-fn dot_f16_portable(a: &[u16], b: &[f32]) -> f32 {
-    let mut acc = [0f32; LANES];
-    for (ca, cb) in a.chunks_exact(LANES).zip(b.chunks_exact(LANES)) {
-        for j in 0..LANES {
-            acc[j] += half::f16::from_bits(ca[j]).to_f32() * cb[j];
-        }
-    }
-    acc.iter().sum()
-}
-
-/// The sum of the eight lanes of `v` (the end of every dot-product kernel).
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx")]
-#[inline]
-unsafe fn hsum(v: std::arch::x86_64::__m256) -> f32 {
-    use std::arch::x86_64::*;
-    let q = _mm_add_ps(_mm256_extractf128_ps(v, 1), _mm256_castps256_ps128(v));
-    let d = _mm_add_ps(q, _mm_movehl_ps(q, q));
-    _mm_cvtss_f32(_mm_add_ss(d, _mm_shuffle_ps(d, d, 1)))
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma,f16c")]
-unsafe fn dot_f16_avx2_impl(a: &[u16], b: &[f32]) -> f32 {
-    use std::arch::x86_64::*;
-    let n = a.len().min(b.len()) / LANES * LANES;
-    // SAFETY (whole block): loads stay inside `a[..n]` and `b[..n]`; the features are enabled
-    // for this function and the caller checked the CPU has them.
-    unsafe {
-        let (mut s0, mut s1) = (_mm256_setzero_ps(), _mm256_setzero_ps());
-        let mut i = 0;
-        while i + 2 * LANES <= n {
-            let w0 = _mm256_cvtph_ps(_mm_loadu_si128(a.as_ptr().add(i).cast()));
-            let w1 = _mm256_cvtph_ps(_mm_loadu_si128(a.as_ptr().add(i + LANES).cast()));
-            s0 = _mm256_fmadd_ps(w0, _mm256_loadu_ps(b.as_ptr().add(i)), s0);
-            s1 = _mm256_fmadd_ps(w1, _mm256_loadu_ps(b.as_ptr().add(i + LANES)), s1);
-            i += 2 * LANES;
-        }
-        if i < n {
-            let w0 = _mm256_cvtph_ps(_mm_loadu_si128(a.as_ptr().add(i).cast()));
-            s0 = _mm256_fmadd_ps(w0, _mm256_loadu_ps(b.as_ptr().add(i)), s0);
-        }
-        hsum(_mm256_add_ps(s0, s1))
-    }
-}
-
-/// Four rows at once (`w` holds rows r..r+4 of length `k`): eight independent FMA chains
-/// hide the FMA latency that a single row's two chains cannot.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma,f16c")]
-unsafe fn dot4_f16_avx2_impl(w: &[u16], k: usize, b: &[f32], out: &mut [f32; 4]) {
-    use std::arch::x86_64::*;
-    let n = k.min(b.len()) / LANES * LANES;
-    assert!(w.len() >= 3 * k + n && b.len() >= n);
-    // SAFETY (whole block): the assert bounds every load (row j reads w[j·k .. j·k + n] and
-    // b[..n]); the features are enabled here and were detected by the caller.
-    unsafe {
-        let mut acc = [_mm256_setzero_ps(); 8];
-        let p = w.as_ptr();
-        let mut i = 0;
-        while i + 2 * LANES <= n {
-            let v0 = _mm256_loadu_ps(b.as_ptr().add(i));
-            let v1 = _mm256_loadu_ps(b.as_ptr().add(i + LANES));
-            for j in 0..4 {
-                let r = p.add(j * k + i);
-                acc[2 * j] = _mm256_fmadd_ps(_mm256_cvtph_ps(_mm_loadu_si128(r.cast())), v0, acc[2 * j]);
-                acc[2 * j + 1] = _mm256_fmadd_ps(_mm256_cvtph_ps(_mm_loadu_si128(r.add(LANES).cast())), v1, acc[2 * j + 1]);
-            }
-            i += 2 * LANES;
-        }
-        if i < n {
-            let v0 = _mm256_loadu_ps(b.as_ptr().add(i));
-            for j in 0..4 {
-                let r = p.add(j * k + i);
-                acc[2 * j] = _mm256_fmadd_ps(_mm256_cvtph_ps(_mm_loadu_si128(r.cast())), v0, acc[2 * j]);
-            }
-        }
-        for j in 0..4 {
-            out[j] = hsum(_mm256_add_ps(acc[2 * j], acc[2 * j + 1]));
+    /// The name used in configs and reports (`f32`, `f16`, `i16`).
+    pub fn name(self) -> &'static str {
+        match self {
+            Precision::F32 => "f32",
+            Precision::F16 => "f16",
+            Precision::I16 => "i16",
         }
     }
 }
 
-#[cfg(target_arch = "x86_64")]
-fn dot_f16_avx2(a: &[u16], b: &[f32]) -> f32 {
-    // SAFETY: selected only after `is_x86_feature_detected!` confirmed AVX2, FMA and F16C.
-    unsafe { dot_f16_avx2_impl(a, b) }
+/// a·b with 16 independent partial sums, so that the loop vectorises without fast-math (a
+/// single running sum is a chain of dependent adds: ~1 µs for the head's 700 products).
+#[inline(always)]
+fn dot(a: &[f32], b: &[f32]) -> f32 {
+    let mut acc = [0f32; 16];
+    let (ca, cb) = (a.chunks_exact(16), b.chunks_exact(16));
+    let (ra, rb) = (ca.remainder(), cb.remainder());
+    for (x, y) in ca.zip(cb) {
+        for l in 0..16 {
+            acc[l] += x[l] * y[l];
+        }
+    }
+    for (l, (x, y)) in ra.iter().zip(rb).enumerate() {
+        acc[l] += x * y;
+    }
+    let mut w = 8;
+    while w > 0 {
+        for l in 0..w {
+            acc[l] += acc[l + w];
+        }
+        w /= 2;
+    }
+    acc[0]
 }
 
-fn has_f16_simd() -> bool {
+/// What follows the matrix product: `cell` on z, then the head out = W·h + b.
+struct Finish<'a> {
+    z: &'a mut [f32],
+    c: &'a mut [f32],
+    h: &'a mut [f32],
+    tanh_c: &'a mut [f32],
+    head_w: &'a [f32],
+    head_b: &'a [f32],
+    out: &'a mut [f32],
+}
+
+impl Finish<'_> {
+    #[inline(always)]
+    fn run_portable(self) {
+        cell(self.z, self.c, self.h, self.tanh_c);
+        let n = self.h.len();
+        for (o, out) in self.out.iter_mut().enumerate() {
+            *out = self.head_b[o] + dot(self.h, &self.head_w[o * n..(o + 1) * n]);
+        }
+    }
+
+    /// # Safety
+    /// The CPU has AVX-512 F/BW/DQ/VL, AVX2, FMA and F16C.
     #[cfg(target_arch = "x86_64")]
-    {
-        std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") && std::is_x86_feature_detected!("f16c")
+    #[target_feature(enable = "avx512f,avx512bw,avx512dq,avx512vl,avx2,fma,f16c")]
+    unsafe fn run_avx512(self) {
+        self.run_portable()
     }
-    #[cfg(not(target_arch = "x86_64"))]
-    {
-        false
-    }
-}
 
-fn select_dot_f16() -> DotF16Fn {
+    /// # Safety
+    /// The CPU has AVX2, FMA and F16C.
     #[cfg(target_arch = "x86_64")]
-    if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") && std::is_x86_feature_detected!("f16c") {
-        return dot_f16_avx2;
+    #[target_feature(enable = "avx2,fma,f16c")]
+    unsafe fn run_avx2(self) {
+        self.run_portable()
     }
-    dot_f16_portable
+
+    /// Runs with the vector width of `isa` (the same code and results on each).
+    fn run(self, isa: Isa) {
+        match isa {
+            #[cfg(target_arch = "x86_64")]
+            // SAFETY: `LstmStep` picks `isa` only among those `Isa::runs` confirmed.
+            Isa::Avx512 => unsafe { self.run_avx512() },
+            #[cfg(target_arch = "x86_64")]
+            // SAFETY: as above.
+            Isa::Avx2 => unsafe { self.run_avx2() },
+            _ => self.run_portable(),
+        }
+    }
 }
 
-/// The run-time predictor state: fused weights [W_ih | W_hh], summed biases, the state and
-/// every scratch buffer, allocated once. `step` allocates nothing.
+/// The run-time predictor state: the packed weights (`super::kernels`), the head, the state
+/// and every scratch buffer, allocated once. `step` allocates nothing.
 #[derive(Debug, Clone)]
 pub struct LstmStep {
     input: usize,
     hidden: usize,
     output: usize,
-    k: usize,
-    w: Fused,
-    b: Vec<f32>,
+    w: Packed,
+    /// The matrix kernel.
+    isa: Isa,
+    /// The vector width of `cell` and the head (AVX-512 also where int16 lacks VNNI).
+    cell_isa: Isa,
+    scratch: Scratch,
     head_w: Vec<f32>,
     head_b: Vec<f32>,
-    v: Vec<f32>,
+    h: Vec<f32>,
     c: Vec<f32>,
     z: Vec<f32>,
     tanh_c: Vec<f32>,
     out: Vec<f32>,
-    /// The four-row f16 kernel may run (AVX2 + FMA + F16C present).
-    simd4: bool,
-}
-
-type DotFn = fn(&[f32], &[f32]) -> f32;
-
-fn dot_portable(a: &[f32], b: &[f32]) -> f32 {
-    // Eight independent partial sums so the compiler can vectorise without fast-math.
-    let mut acc = [0f32; LANES];
-    for (ca, cb) in a.chunks_exact(LANES).zip(b.chunks_exact(LANES)) {
-        for j in 0..LANES {
-            acc[j] += ca[j] * cb[j];
-        }
-    }
-    acc.iter().sum()
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-unsafe fn dot_avx2_impl(a: &[f32], b: &[f32]) -> f32 {
-    use std::arch::x86_64::*;
-    let n = a.len().min(b.len()) / LANES * LANES;
-    // SAFETY (whole block): loads stay inside `a[..n]` and `b[..n]`; AVX2/FMA are enabled
-    // for this function and the caller checked the CPU supports them.
-    unsafe {
-        let (mut s0, mut s1) = (_mm256_setzero_ps(), _mm256_setzero_ps());
-        let mut i = 0;
-        while i + 2 * LANES <= n {
-            s0 = _mm256_fmadd_ps(_mm256_loadu_ps(a.as_ptr().add(i)), _mm256_loadu_ps(b.as_ptr().add(i)), s0);
-            s1 = _mm256_fmadd_ps(_mm256_loadu_ps(a.as_ptr().add(i + LANES)), _mm256_loadu_ps(b.as_ptr().add(i + LANES)), s1);
-            i += 2 * LANES;
-        }
-        if i < n {
-            s0 = _mm256_fmadd_ps(_mm256_loadu_ps(a.as_ptr().add(i)), _mm256_loadu_ps(b.as_ptr().add(i)), s0);
-        }
-        hsum(_mm256_add_ps(s0, s1))
-    }
-}
-
-#[cfg(target_arch = "x86_64")]
-fn dot_avx2(a: &[f32], b: &[f32]) -> f32 {
-    // SAFETY: selected only after `is_x86_feature_detected!` confirmed AVX2 and FMA.
-    unsafe { dot_avx2_impl(a, b) }
-}
-
-/// The fastest dot product this CPU supports (runtime detection: the binary runs anywhere).
-fn select_dot() -> DotFn {
-    #[cfg(target_arch = "x86_64")]
-    if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
-        return dot_avx2;
-    }
-    dot_portable
 }
 
 impl LstmStep {
-    /// Prepares the run-time form of `w` (fused, padded rows, f32) with a zero state.
+    /// Prepares the run-time form of `w` (packed, f32) with a zero state.
     pub fn new(w: &LstmWeights) -> Self {
         Self::with_precision(w, Precision::F32)
     }
 
-    /// As `new`, storing the fused matrix in `precision`.
+    /// As `new`, storing W_hh in `precision`, with the fastest kernel this CPU runs.
     pub fn with_precision(w: &LstmWeights, precision: Precision) -> Self {
+        Self::build(w, precision, Isa::best(precision), Isa::best(Precision::F32))
+    }
+
+    /// As `with_precision` with the kernels of `isa` (matrix and cell), or `None` when this CPU
+    /// cannot run them — for tests and benchmarks that compare kernels.
+    pub fn with_kernel(w: &LstmWeights, precision: Precision, isa: Isa) -> Option<Self> {
+        isa.runs(precision).then(|| Self::build(w, precision, isa, isa))
+    }
+
+    fn build(w: &LstmWeights, precision: Precision, isa: Isa, cell_isa: Isa) -> Self {
+        let packed = Packed::new(w, precision);
         let (i, h, o) = (w.input, w.hidden, w.output);
-        let k = (i + h).div_ceil(LANES) * LANES;
-        let mut fused = vec![0f32; 4 * h * k];
-        for r in 0..4 * h {
-            fused[r * k..r * k + i].copy_from_slice(&w.weight_ih[r * i..(r + 1) * i]);
-            fused[r * k + i..r * k + i + h].copy_from_slice(&w.weight_hh[r * h..(r + 1) * h]);
-        }
-        let b = w.bias_ih.iter().zip(&w.bias_hh).map(|(a, b)| a + b).collect();
-        let w_store = match precision {
-            Precision::F32 => Fused::F32(fused, select_dot()),
-            Precision::F16 => Fused::F16(fused.iter().map(|v| half::f16::from_f32(*v).to_bits()).collect(), select_dot_f16()),
-        };
         LstmStep {
             input: i,
             hidden: h,
             output: o,
-            k,
-            w: w_store,
-            b,
+            scratch: packed.scratch(),
+            z: vec![0.0; packed.z_len()],
+            w: packed,
+            isa,
+            cell_isa,
             head_w: w.head_weight.clone(),
             head_b: w.head_bias.clone(),
-            v: vec![0.0; k],
+            h: vec![0.0; h],
             c: vec![0.0; h],
-            z: vec![0.0; 4 * h],
             tanh_c: vec![0.0; h],
             out: vec![0.0; o],
-            simd4: has_f16_simd(),
         }
+    }
+
+    /// The weight precision.
+    pub fn precision(&self) -> Precision {
+        self.w.precision()
+    }
+
+    /// The matrix kernel in use.
+    pub fn kernel(&self) -> Isa {
+        self.isa
     }
 
     /// Zero state: the start of a trajectory.
     pub fn reset(&mut self) {
-        self.v.iter_mut().for_each(|x| *x = 0.0);
+        self.h.iter_mut().for_each(|x| *x = 0.0);
         self.c.iter_mut().for_each(|x| *x = 0.0);
     }
 
     /// The hidden state h.
     pub fn h(&self) -> &[f32] {
-        &self.v[self.input..self.input + self.hidden]
+        &self.h
     }
 
     /// The cell state c.
@@ -314,48 +262,23 @@ impl LstmStep {
     /// Sets the state (h, c), e.g. a state handed over by another process.
     pub fn set_state(&mut self, h: &[f32], c: &[f32]) {
         let n = self.hidden;
-        self.v[self.input..self.input + n].copy_from_slice(&h[..n]);
+        self.h.copy_from_slice(&h[..n]);
         self.c.copy_from_slice(&c[..n]);
     }
 
     /// One step: consumes input `x` (len I), updates the state, returns the head's outputs.
     pub fn step(&mut self, x: &[f32]) -> &[f32] {
-        let (i, h) = (self.input, self.hidden);
-        self.v[..i].copy_from_slice(&x[..i]);
-        let k = self.k;
-        match &self.w {
-            Fused::F32(w, dot) => {
-                for (r, z) in self.z.iter_mut().enumerate() {
-                    *z = dot(&w[r * k..(r + 1) * k], &self.v) + self.b[r];
-                }
-            }
-            Fused::F16(w, dot) => {
-                let rows = self.z.len();
-                let mut r = 0;
-                #[cfg(target_arch = "x86_64")]
-                if self.simd4 {
-                    let mut four = [0f32; 4];
-                    while r + 4 <= rows {
-                        // SAFETY: `simd4` is set only when AVX2, FMA and F16C were detected.
-                        unsafe { dot4_f16_avx2_impl(&w[r * k..(r + 4) * k], k, &self.v, &mut four) };
-                        for j in 0..4 {
-                            self.z[r + j] = four[j] + self.b[r + j];
-                        }
-                        r += 4;
-                    }
-                }
-                while r < rows {
-                    self.z[r] = dot(&w[r * k..(r + 1) * k], &self.v) + self.b[r];
-                    r += 1;
-                }
-            }
+        self.w.matvec(self.isa, &x[..self.input], &self.h, &mut self.scratch, &mut self.z);
+        Finish {
+            z: &mut self.z[..4 * self.hidden],
+            c: &mut self.c,
+            h: &mut self.h,
+            tanh_c: &mut self.tanh_c,
+            head_w: &self.head_w,
+            head_b: &self.head_b,
+            out: &mut self.out,
         }
-        let (_, rest) = self.v.split_at_mut(i);
-        cell(&mut self.z, &mut self.c, &mut rest[..h], &mut self.tanh_c);
-        let hv = &self.v[i..i + h];
-        for (o, out) in self.out.iter_mut().enumerate() {
-            *out = self.head_b[o] + hv.iter().zip(&self.head_w[o * h..(o + 1) * h]).map(|(a, b)| a * b).sum::<f32>();
-        }
+        .run(self.cell_isa);
         &self.out
     }
 
@@ -384,27 +307,192 @@ mod tests {
         assert_eq!(sigmoid(0.0), 0.5);
     }
 
-    #[test]
-    fn the_portable_and_simd_dot_products_agree_and_f16_stays_close() {
-        let w = LstmWeights::init(3, 37, 2, 5);
-        let (mut a, mut b) = (LstmStep::new(&w), LstmStep::with_precision(&w, Precision::F16));
-        let a_v: Vec<f32> = (0..48).map(|k| (k as f32 * 0.37).sin()).collect();
-        let b_v: Vec<f32> = (0..48).map(|k| (k as f32 * 0.11).cos()).collect();
-        assert!((dot_portable(&a_v, &b_v) - select_dot()(&a_v, &b_v)).abs() < 1e-5);
-        let h: Vec<u16> = a_v.iter().map(|v| half::f16::from_f32(*v).to_bits()).collect();
-        assert!((dot_f16_portable(&h, &b_v) - select_dot_f16()(&h, &b_v)).abs() < 1e-5);
-        let mut one_row = b.clone();
-        one_row.simd4 = false;
-        for k in 0..50 {
-            let x = [k as f32 / 50.0, 0.5, 0.03];
-            let (oa, ob) = (a.step(&x).to_vec(), b.step(&x).to_vec());
-            let oc = one_row.step(&x).to_vec();
-            for (p, q) in ob.iter().zip(&oc) {
-                assert!((p - q).abs() < 1e-5, "four-row kernel {p} vs one-row {q}");
-            }
-            for (p, q) in oa.iter().zip(&ob) {
-                assert!((p - q).abs() < 2e-3, "f16 drifted: {p} vs {q}");
+    /// Random weights in PyTorch's initial range, plus a few large ones (trained matrices have
+    /// outliers, which set the int16 row scales).
+    fn weights(hidden: usize, seed: u64) -> LstmWeights {
+        let mut w = LstmWeights::init(3, hidden, 2, seed);
+        for (k, v) in w.weight_hh.iter_mut().enumerate() {
+            if k % 97 == 5 {
+                *v *= 6.0;
             }
         }
+        w
+    }
+
+    fn lcg(s: &mut u64) -> f32 {
+        *s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        ((*s >> 40) as f32 / (1u64 << 24) as f32) * 2.0 - 1.0
+    }
+
+    #[test]
+    fn cell_and_head_are_bit_identical_on_every_isa() {
+        let (h, o) = (37usize, 2usize);
+        let mut s = 3u64;
+        let z0: Vec<f32> = (0..4 * h).map(|_| 6.0 * lcg(&mut s)).collect();
+        let c0: Vec<f32> = (0..h).map(|_| 2.0 * lcg(&mut s)).collect();
+        let hw: Vec<f32> = (0..o * h).map(|_| lcg(&mut s)).collect();
+        let hb = [0.25f32, -0.5];
+        let run = |isa: Isa| {
+            let (mut z, mut c, mut hh, mut t, mut out) = (z0.clone(), c0.clone(), vec![0f32; h], vec![0f32; h], vec![0f32; o]);
+            Finish { z: &mut z, c: &mut c, h: &mut hh, tanh_c: &mut t, head_w: &hw, head_b: &hb, out: &mut out }.run(isa);
+            (z, c, hh, t, out)
+        };
+        let reference = run(Isa::Portable);
+        for isa in Isa::available(Precision::F32) {
+            assert!(run(isa) == reference, "{isa:?} differs from the portable cell");
+        }
+    }
+
+    /// z of every kernel of every precision against the portable kernel of that precision
+    /// (1e-5 of Σ|w·h|: only the order of the f32 sums differs; int16's integer sums are
+    /// exact) and against f64 with the unrounded weights: f32 1e-5, f16 2^-11 of Σ|w·h| (f16's
+    /// relative rounding error), int16 the exact bound Σ_j s_r/2·|h_j| + |w_rj|/(2·32767) of
+    /// rounding w to a multiple of its row scale s_r and h to one of 1/32767 (+ 1e-5 of
+    /// Σ|w·h| for the f32 arithmetic).
+    #[test]
+    fn every_kernel_matches_the_portable_one_and_the_f32_reference() {
+        for hidden in [5usize, 37, 350] {
+            let w = weights(hidden, hidden as u64);
+            let mut s = 11u64;
+            let x = [3.7f32, -1.2, 0.4];
+            let h: Vec<f32> = (0..hidden).map(|_| 0.999 * lcg(&mut s)).collect();
+            let rows = 4 * hidden;
+            let (mut exact, mut mag) = (vec![0f64; rows], vec![0f64; rows]);
+            for r in 0..rows {
+                let row = &w.weight_hh[r * hidden..(r + 1) * hidden];
+                exact[r] = (w.bias_ih[r] + w.bias_hh[r]) as f64
+                    + (0..3).map(|k| w.weight_ih[r * 3 + k] as f64 * x[k] as f64).sum::<f64>()
+                    + row.iter().zip(&h).map(|(a, b)| *a as f64 * *b as f64).sum::<f64>();
+                mag[r] = 1.0 + (0..3).map(|k| (w.weight_ih[r * 3 + k] * x[k]).abs() as f64).sum::<f64>()
+                    + row.iter().zip(&h).map(|(a, b)| (a * b).abs() as f64).sum::<f64>();
+            }
+            for precision in Precision::ALL {
+                let p = Packed::new(&w, precision);
+                let mut scratch = p.scratch();
+                let mut reference = vec![0f32; p.z_len()];
+                p.matvec(Isa::Portable, &x, &h, &mut scratch, &mut reference);
+                for r in 0..rows {
+                    let row = &w.weight_hh[r * hidden..(r + 1) * hidden];
+                    let bound = match precision {
+                        Precision::F32 => 1e-5 * mag[r],
+                        Precision::F16 => (0.5f64.powi(11) + 1e-5) * mag[r],
+                        Precision::I16 => {
+                            let s_r = row.iter().fold(0f32, |m, v| m.max(v.abs())) as f64 / 32767.0;
+                            1e-5 * mag[r]
+                                + row.iter().zip(&h).map(|(a, b)| s_r / 2.0 * b.abs() as f64 + a.abs() as f64 / (2.0 * 32767.0)).sum::<f64>()
+                        }
+                    };
+                    let err = (reference[r] as f64 - exact[r]).abs();
+                    assert!(err <= bound, "{precision:?} H={hidden} row {r}: {} vs exact {}, bound {bound}", reference[r], exact[r]);
+                }
+                for isa in Isa::available(precision) {
+                    let mut z = vec![f32::NAN; p.z_len()];
+                    p.matvec(isa, &x, &h, &mut scratch, &mut z);
+                    for r in 0..rows {
+                        assert!(
+                            ((z[r] - reference[r]).abs() as f64) <= 1e-5 * mag[r],
+                            "{precision:?} {isa:?} H={hidden} row {r}: {} vs portable {}",
+                            z[r],
+                            reference[r]
+                        );
+                    }
+                }
+            }
+        }
+    }
+
+    /// Whole steps along a trajectory: each kernel against the portable one of its precision
+    /// (1e-4) and each reduced precision against f32 (f16 2e-3, int16 5e-4 on outputs of
+    /// magnitude ≈ 0.1–1).
+    #[test]
+    fn steps_agree_across_kernels_and_stay_close_to_f32() {
+        let w = weights(37, 5);
+        let mut reference = LstmStep::with_kernel(&w, Precision::F32, Isa::Portable).expect("portable runs");
+        let mut steps: Vec<(LstmStep, LstmStep)> = Vec::new();
+        for precision in Precision::ALL {
+            for isa in Isa::available(precision) {
+                let portable = LstmStep::with_kernel(&w, precision, Isa::Portable).expect("portable runs");
+                steps.push((LstmStep::with_kernel(&w, precision, isa).expect("available"), portable));
+            }
+        }
+        let mut worst = [0f32; 3];
+        for k in 0..60 {
+            let x = [k as f32 / 6.0, 8.0 - k as f32 / 10.0, 1.0];
+            let want = reference.step(&x).to_vec();
+            for (fast, portable) in steps.iter_mut() {
+                let (a, b) = (fast.step(&x).to_vec(), portable.step(&x).to_vec());
+                let p = fast.precision();
+                for ((a, b), r) in a.iter().zip(&b).zip(&want) {
+                    assert!((a - b).abs() < 1e-4, "{p:?} {:?} kernel {a} vs portable {b}", fast.kernel());
+                    let i = Precision::ALL.iter().position(|q| *q == p).expect("listed");
+                    worst[i] = worst[i].max((a - r).abs());
+                }
+            }
+        }
+        assert!(worst[0] < 1e-5 && worst[1] < 2e-3 && worst[2] < 5e-4, "worst |Δ| vs f32 (f32, f16, i16): {worst:?}");
+    }
+
+    /// Counts the allocations of the current thread (tests run on threads of their own).
+    struct Counting;
+
+    thread_local! {
+        static ALLOCATIONS: std::cell::Cell<usize> = const { std::cell::Cell::new(0) };
+    }
+
+    // SAFETY: every method forwards to the system allocator with the caller's arguments, so
+    // it upholds `GlobalAlloc`'s contract exactly as `System` does; the counter is a
+    // const-initialised thread-local without destructor, which never allocates.
+    unsafe impl std::alloc::GlobalAlloc for Counting {
+        unsafe fn alloc(&self, layout: std::alloc::Layout) -> *mut u8 {
+            let _ = ALLOCATIONS.try_with(|n| n.set(n.get() + 1));
+            // SAFETY: forwarded unchanged; the caller upholds `alloc`'s contract.
+            unsafe { std::alloc::System.alloc(layout) }
+        }
+
+        unsafe fn dealloc(&self, ptr: *mut u8, layout: std::alloc::Layout) {
+            // SAFETY: forwarded unchanged; `ptr` came from `System` through `alloc`/`realloc`.
+            unsafe { std::alloc::System.dealloc(ptr, layout) }
+        }
+
+        unsafe fn realloc(&self, ptr: *mut u8, layout: std::alloc::Layout, new_size: usize) -> *mut u8 {
+            let _ = ALLOCATIONS.try_with(|n| n.set(n.get() + 1));
+            // SAFETY: forwarded unchanged; the caller upholds `realloc`'s contract.
+            unsafe { std::alloc::System.realloc(ptr, layout, new_size) }
+        }
+    }
+
+    #[global_allocator]
+    static ALLOCATOR: Counting = Counting;
+
+    #[test]
+    fn the_step_allocates_nothing_with_any_kernel() {
+        let w = weights(37, 4);
+        for precision in Precision::ALL {
+            for isa in Isa::available(precision) {
+                let mut step = LstmStep::with_kernel(&w, precision, isa).expect("available");
+                let before = ALLOCATIONS.with(|n| n.get());
+                for k in 0..20 {
+                    std::hint::black_box(step.step(&[k as f32 * 0.1, 0.5, 0.2]));
+                }
+                assert_eq!(ALLOCATIONS.with(|n| n.get()), before, "{precision:?} {isa:?} allocated");
+            }
+        }
+    }
+
+    #[test]
+    fn set_state_reset_and_defaults() {
+        let w = weights(37, 2);
+        let mut a = LstmStep::with_precision(&w, Precision::I16);
+        let h: Vec<f32> = (0..37).map(|k| (k as f32 * 0.3).sin() * 0.9).collect();
+        let c: Vec<f32> = (0..37).map(|k| (k as f32 * 0.2).cos()).collect();
+        a.set_state(&h, &c);
+        assert_eq!((a.h(), a.c()), (&h[..], &c[..]));
+        let first = a.step(&[0.1, 0.2, 0.3]).to_vec();
+        a.set_state(&h, &c);
+        assert_eq!(a.step(&[0.1, 0.2, 0.3]), &first[..], "deterministic from a given state");
+        a.reset();
+        assert!(a.h().iter().chain(a.c()).all(|v| *v == 0.0));
+        assert_eq!((a.outputs(), a.precision()), (2, Precision::I16));
+        assert_eq!(Isa::best(Precision::F32), *Isa::available(Precision::F32).first().expect("portable at least"));
     }
 }

@@ -2,6 +2,9 @@
 //! run-time step that allocates nothing, and batched back-propagation through time.
 
 pub mod cell;
+pub mod kernels;
+#[cfg(test)]
+mod precision_tests;
 pub mod train;
 pub mod weights;
 

@@ -359,9 +359,9 @@ mod tests {
             step.reset();
             for k in 0..s.len(3) {
                 let out = step.step(&s.inputs[k * 3..k * 3 + 3]).to_vec();
-                for o in 0..2 {
+                for (o, value) in out.iter().enumerate().take(2) {
                     let batched = cache.out[(k * batch.size + j) * 2 + o];
-                    assert!((out[o] - batched).abs() < 1e-5, "seq {j} step {k}: {} vs {batched}", out[o]);
+                    assert!((value - batched).abs() < 1e-5, "seq {j} step {k}: {value} vs {batched}");
                 }
             }
         }

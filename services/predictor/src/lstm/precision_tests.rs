@@ -1,0 +1,102 @@
+//! The reduced precisions against f32 on the shipped models (`models/*.safetensors`), along
+//! realistic tracks: simulated throws run through the real tracker (four per sampling), or
+//! the `evcatch dataset` CSVs in `$EVCATCH_PRECISION_DATA` (e.g. `/tmp/ds/test`) when set.
+//! Differences are of the de-normalised outputs: rows still to travel (px) and time still to
+//! go (µs). Run with `--nocapture` to see the table.
+
+use super::cell::{LstmStep, Precision};
+use crate::accuracy;
+use crate::dataset::{Labelled, read_csv, simulate};
+use crate::lstm_predictor::LstmPredictor;
+use crate::model::Model;
+use evcatch_camera::CameraConfig;
+use evcatch_tracker::TrackerConfig;
+use ipc_schema::Sampling;
+use std::path::Path;
+
+const MODELS: [&str; 3] = ["events", "events33hz", "events10hz"];
+const SAMPLINGS: [Sampling; 3] = [Sampling::Events, Sampling::Events33Hz, Sampling::Events10Hz];
+
+/// Worst and mean |Δ| against f32 over every step of every track.
+#[derive(Debug, Default, Clone, Copy)]
+struct Diff {
+    steps: usize,
+    max_px: f64,
+    sum_px: f64,
+    max_us: f64,
+    sum_us: f64,
+}
+
+fn tracks() -> Vec<Vec<Labelled>> {
+    match std::env::var("EVCATCH_PRECISION_DATA") {
+        Ok(dir) => SAMPLINGS
+            .iter()
+            .map(|s| read_csv(&Path::new(&dir).join(format!("{}.csv", s.as_str()))).expect("dataset CSV"))
+            .collect(),
+        Err(_) => simulate(&CameraConfig::default(), &TrackerConfig::default(), &SAMPLINGS, 7, 4, |_| {}).expect("simulates"),
+    }
+}
+
+#[test]
+fn reduced_precisions_stay_within_half_a_pixel_and_half_a_millisecond_of_f32_on_the_shipped_models() {
+    let sets = tracks();
+    let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/../../models");
+    for (name, items) in MODELS.iter().zip(&sets) {
+        let path = Path::new(dir).join(format!("{name}.safetensors"));
+        let Ok(model) = Model::load(&path) else {
+            eprintln!("{}: not present, skipped", path.display());
+            continue;
+        };
+        let norm = model.meta.normalisation;
+        let mut reference = LstmStep::with_precision(&model.weights, Precision::F32);
+        let mut reduced: Vec<(LstmStep, Diff)> = [Precision::F16, Precision::I16]
+            .into_iter()
+            .map(|p| (LstmStep::with_precision(&model.weights, p), Diff::default()))
+            .collect();
+        for l in items {
+            reference.reset();
+            reduced.iter_mut().for_each(|(s, _)| s.reset());
+            for (k, s) in l.samples.iter().enumerate() {
+                let mut s = *s;
+                if k == 0 {
+                    s.dt_us = 0;
+                }
+                let x = norm.encode(&s);
+                let want = reference.step(&x).to_vec();
+                for (step, d) in reduced.iter_mut() {
+                    let got = step.step(&x);
+                    let px = (got[0] - want[0]).abs() as f64 * norm.out_y_scale;
+                    let us = (got[1] - want[1]).abs() as f64 * norm.out_t_scale_us;
+                    d.steps += 1;
+                    d.max_px = d.max_px.max(px);
+                    d.sum_px += px;
+                    d.max_us = d.max_us.max(us);
+                    d.sum_us += us;
+                }
+            }
+        }
+        for (step, d) in &reduced {
+            let p = step.precision();
+            let acc = |p: Precision| accuracy::measure(&mut LstmPredictor::with_precision(model.clone(), p), items);
+            let (a32, ap) = (acc(Precision::F32), acc(p));
+            eprintln!(
+                "{name:<11} {:<3} vs f32 over {} steps of {} tracks: |Δy| max {:.4} px mean {:.4} px, |Δt| max {:.1} µs mean {:.1} µs; \
+                 mean |ŷ_F − y_F| at 25/50/75/90 %: f32 {:.2?} px, {} {:.2?} px; |t̂_F − t_F| f32 {:.2?} ms, {} {:.2?} ms",
+                p.name(),
+                d.steps,
+                items.len(),
+                d.max_px,
+                d.sum_px / d.steps.max(1) as f64,
+                d.max_us,
+                d.sum_us / d.steps.max(1) as f64,
+                a32.y_error_px,
+                p.name(),
+                ap.y_error_px,
+                a32.t_error_ms,
+                p.name(),
+                ap.t_error_ms,
+            );
+            assert!(d.max_px < 0.5 && d.max_us < 500.0, "{name} {p:?} drifts from f32: {d:?}");
+        }
+    }
+}
