@@ -60,7 +60,10 @@ impl Heartbeat {
             dropped: counters.dropped,
             errors: counters.errors,
             beats: self.beats,
-        })
+        })?;
+        // systemd's READY/WATCHDOG/STOPPING/STATUS ride on the heartbeat (no-op outside systemd).
+        crate::notify::on_beat(self.kind, state, counters);
+        Ok(())
     }
 
     /// Publishes if a period has passed since the last beat.

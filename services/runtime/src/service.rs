@@ -103,11 +103,14 @@ impl ServiceContext {
         let tick = self.tick().min(Duration::from_millis(self.deployment.heartbeat_ms));
         self.heartbeat.beat(HealthState::Ready, &self.counters)?;
         tracing::info!(?mode, inputs = listeners.len(), "{} ready", self.kind);
-        crate::wait_loop::run(listeners, mode, tick, || {
+        let exit = crate::wait_loop::run(listeners, mode, tick, || {
             let flow = drain(&mut self.counters)?;
             self.heartbeat.beat_if_due(HealthState::Ready, &self.counters)?;
             Ok(flow)
-        })
+        });
+        // Shutdown begins here (the supervisor still has to stop its children).
+        crate::notify::on_loop_exit(&self.counters);
+        exit
     }
 
     /// Runs a source's loop until shutdown: `body` does the work that is due and returns when
@@ -129,6 +132,7 @@ impl ServiceContext {
                 std::thread::sleep(d);
             }
         }
+        crate::notify::on_loop_exit(&self.counters);
         Ok(())
     }
 
@@ -182,6 +186,7 @@ fn run_service<S: ServiceShell>(args: &ServiceArgs) -> Result<(), ServiceError> 
     let ipc = Ipc::new(&file, &deployment, &node_name)?;
     let health = ipc.outbox::<HealthCh>()?;
     let heartbeat = Heartbeat::new(health, S::KIND, args.generation, Duration::from_millis(deployment.heartbeat_ms));
+    crate::notify::check_heartbeat_period(Duration::from_millis(deployment.heartbeat_ms));
     let mut ctx = ServiceContext {
         kind: S::KIND,
         file,
