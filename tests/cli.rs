@@ -10,6 +10,8 @@ const VERBS: &[&[&str]] = &[
     &["run"], &["service"], &["probe", "list"], &["probe", "echo"], &["probe", "pub"], &["schema"], &["config"],
     &["clean"], &["info"], &["convert"], &["simulate"], &["track"], &["dataset"], &["train"], &["finetune"],
     &["predict"], &["accuracy"], &["bench", "ipc"], &["bench", "formats"], &["bench", "tracker"], &["bench", "lstm"],
+    &["bench", "chaos"], &["replay"], &["calibrate"], &["ctl", "status"], &["ctl", "restart"], &["ctl", "stop"], &["swap"],
+    &["probe", "hz"], &["probe", "bw"], &["probe", "record"], &["probe", "play"],
 ];
 
 #[test]
@@ -32,6 +34,7 @@ fn bad_files_give_one_line_and_leave_no_partial_output() {
     let garbage = sb.write("garbage.bin", "not a recording at all\n");
     let bad_model = sb.write("bad.safetensors", "{}");
     let track = sb.write("t.csv", "trajectory,t_us,x_px,y_px\n1,0,1,2\n1,-5,nan,3\n");
+    let bad_pairs = sb.write("pairs.csv", "pixel_y,robot_z_m\n100,0.5\n120,NaN\n");
     let out = sb.dir.join("out.txt");
     let cases: Vec<Vec<String>> = vec![
         vec!["info".into(), garbage.display().to_string()],
@@ -40,6 +43,14 @@ fn bad_files_give_one_line_and_leave_no_partial_output() {
         vec!["predict".into(), "--model".into(), bad_model.display().to_string(), track.display().to_string()],
         vec!["predict".into(), "--model".into(), "physics".into(), track.display().to_string()],
         vec!["simulate".into(), "--throws".into(), "0".into(), "--out".into(), out.display().to_string()],
+        vec!["replay".into(), garbage.display().to_string(), "--model".into(), "physics".into()],
+        vec!["replay".into(), junk.display().to_string(), "--model".into(), "physics".into(), "--truth".into(), track.display().to_string()],
+        vec!["replay".into(), junk.display().to_string(), "--strategy".into(), "later".into()],
+        vec!["calibrate".into(), track.display().to_string(), "-o".into(), out.display().to_string()],
+        vec!["calibrate".into(), bad_pairs.display().to_string(), "-o".into(), out.display().to_string()],
+        vec!["swap".into(), "predictor".into(), "--model".into(), sb.dir.join("missing.safetensors").display().to_string()],
+        vec!["ctl".into(), "restart".into(), "robot".into()],
+        vec!["ctl".into(), "status".into(), "--config".into(), sb.config.display().to_string()],
     ];
     for args in &cases {
         let mut c = sb.evcatch();

@@ -70,8 +70,9 @@ fn run_stops_cleanly_on_ctrl_c() {
 }
 
 #[test]
-fn a_killed_service_stops_the_deployment_loudly_and_leaks_nothing() {
-    let mut sb = Sandbox::new("");
+fn a_service_dying_past_its_restart_intensity_stops_the_deployment_loudly_and_leaks_nothing() {
+    // Intensity 0: the first death is one too many.
+    let mut sb = Sandbox::new("[supervisor.restart]\nintensity = 0\n");
     let run = start_run(&mut sb);
     let pids = wait_until_ready(&sb, Duration::from_secs(30));
     // SAFETY: the pid was just reported alive by its own heartbeat.
@@ -79,7 +80,7 @@ fn a_killed_service_stops_the_deployment_loudly_and_leaks_nothing() {
     let done = sb.wait(run, Duration::from_secs(20));
     assert_eq!(done.status.code(), Some(1), "stderr:\n{}", done.stderr);
     let last = done.stderr_lines().last().map(|s| s.to_string()).unwrap_or_default();
-    assert!(last.contains("tracker") && last.contains("exited unexpectedly") && last.contains("signal: 9"), "{last}");
+    assert!(last.contains("tracker") && last.contains("killed by signal 9") && last.contains("giving up"), "{last}");
     for (name, pid) in &pids {
         assert!(!process_exists(*pid), "{name} (pid {pid}) still runs");
     }

@@ -6,7 +6,7 @@
 //! instance keeps two deployments, or two parallel tests, apart.
 
 use crate::payloads::{
-    Event, EventBatchHeader, Frame, Health, Outcome, Ping, Prediction, RobotCommand, RobotState,
+    Event, EventBatchHeader, Frame, Health, Outcome, Ping, Prediction, RobotCommand, RobotState, SwapOrder,
     TrackSample, Truth,
 };
 use core::fmt::Debug;
@@ -93,8 +93,9 @@ channel!(
     TruthCh, "truth", Truth, (), Qos::fixed(256, 2)
 );
 channel!(
-    /// Track samples from the tracker.
-    Track, "track", TrackSample, (), Qos::fixed(256, 2)
+    /// Track samples from the tracker. The history lets a predictor started beside the running
+    /// one (hot-swap) receive the trajectory in flight and rebuild its state.
+    Track, "track", TrackSample, (), Qos { history_size: 2048, ..Qos::fixed(2048, 2) }
 );
 channel!(
     /// Predictions; two publishers at once so a new predictor can start beside the old one.
@@ -107,6 +108,10 @@ channel!(
 channel!(
     /// Robot state from the driver (1 kHz in simulation); the latest one is kept for late readers.
     RobotStates, "robot_state", RobotState, (), Qos { history_size: 1, ..Qos::fixed(64, 2) }
+);
+channel!(
+    /// Hand-over orders of a predictor hot-swap, from the supervisor to both predictors.
+    SwapOrders, "swap", SwapOrder, (), Qos { history_size: 1, ..Qos::fixed(8, 1) }
 );
 channel!(
     /// Hit/miss verdicts.
@@ -137,6 +142,7 @@ pub const ALL_CHANNELS: &[&str] = &[
     RobotStates::NAME,
     Outcomes::NAME,
     HealthCh::NAME,
+    SwapOrders::NAME,
 ];
 
 /// The full iceoryx2 service name of a channel in a deployment instance.
@@ -167,6 +173,7 @@ pub fn qos_markdown() -> String {
     s += &qos_row::<RobotStates>();
     s += &qos_row::<Outcomes>();
     s += &qos_row::<HealthCh>();
+    s += &qos_row::<SwapOrders>();
     s += &qos_row::<BenchPing>();
     s += &qos_row::<BenchPong>();
     s

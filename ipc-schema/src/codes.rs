@@ -125,6 +125,20 @@ wire_enum! {
 }
 
 wire_enum! {
+    /// What a `ControlRequest` asks the supervisor.
+    pub enum ControlCommand {
+        /// Every service's state, as JSON.
+        Status = 0 => "status",
+        /// Restart one service now.
+        Restart = 1 => "restart",
+        /// Stop the deployment.
+        Stop = 2 => "stop",
+        /// Replace the predictor process while it runs.
+        Swap = 3 => "swap",
+    }
+}
+
+wire_enum! {
     /// `Health::state`.
     pub enum HealthState {
         /// Ports being opened.

@@ -323,6 +323,63 @@ payload! {
     }
 }
 
+payload! {
+    /// A predictor hot-swap hand-over: the predictor of `old_generation` answers the track
+    /// samples with `sequence < handover_sequence` and then exits; the one of `new_generation`
+    /// answers from `handover_sequence` on. Both see the same samples, so every sample gets
+    /// exactly one prediction.
+    pub struct SwapOrder as "evcatch_swap_order_t", "evcatch::SwapOrder@1" {
+        /// `data_time_us` = the supervisor's latest track sample time.
+        pub stamp: Stamp,
+        /// Generation of the running predictor.
+        pub old_generation: u32,
+        /// Generation of its replacement.
+        pub new_generation: u32,
+        /// First track-sample `sequence` the new predictor answers.
+        pub handover_sequence: u64,
+    }
+}
+
+/// Bytes of a `ControlRequest`'s text argument (8 × 32: `Default` stops at 32 elements).
+pub const CONTROL_ARG_BYTES: usize = 256;
+
+payload! {
+    /// A request to the supervisor on the `control` request-response service; the response is
+    /// a UTF-8 JSON document (a byte slice).
+    pub struct ControlRequest as "evcatch_control_request_t", "evcatch::ControlRequest@1" {
+        /// Chosen by the client, echoed in the response.
+        pub sequence: u64,
+        /// A `ControlCommand` value.
+        pub command: u8,
+        /// A `ServiceKind` value (for restart and swap).
+        pub service: u8,
+        pub _pad: [u8; 6],
+        /// NUL-padded UTF-8 text: for swap, `model=PATH` and/or `exec=PATH` separated by `\n`.
+        pub arg: [[u8; 32]; 8],
+    }
+}
+
+impl ControlRequest {
+    /// Stores `text` in `arg`; false if it does not fit (`CONTROL_ARG_BYTES` bytes).
+    pub fn set_arg(&mut self, text: &str) -> bool {
+        let b = text.as_bytes();
+        if b.len() > CONTROL_ARG_BYTES {
+            return false;
+        }
+        self.arg = [[0; 32]; 8];
+        for (i, byte) in b.iter().enumerate() {
+            self.arg[i / 32][i % 32] = *byte;
+        }
+        true
+    }
+
+    /// The text in `arg` (up to the first NUL), if it is UTF-8.
+    pub fn arg_text(&self) -> Option<String> {
+        let bytes: Vec<u8> = self.arg.iter().flatten().copied().take_while(|b| *b != 0).collect();
+        String::from_utf8(bytes).ok()
+    }
+}
+
 /// A payload that carries a `Stamp` (every channel payload or header does).
 pub trait Stamped {
     /// The sample's times.
@@ -337,4 +394,4 @@ macro_rules! stamped {
         fn stamp_mut(&mut self) -> &mut Stamp { &mut self.stamp }
     })* };
 }
-stamped!(Ping, EventBatchHeader, Frame, Truth, TrackSample, Prediction, RobotCommand, RobotState, Outcome, Health);
+stamped!(Ping, SwapOrder, EventBatchHeader, Frame, Truth, TrackSample, Prediction, RobotCommand, RobotState, Outcome, Health);

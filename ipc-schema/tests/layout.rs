@@ -204,6 +204,20 @@ fn ping() {
 }
 
 #[test]
+fn swap_order() {
+    check::<SwapOrder>(32, 8, &[("stamp", 0), ("old_generation", 16), ("new_generation", 20), ("handover_sequence", 24)]);
+}
+
+#[test]
+fn control_request() {
+    check::<ControlRequest>(272, 8, &[("sequence", 0), ("command", 8), ("service", 9), ("_pad", 10), ("arg", 16)]);
+    let mut r = ControlRequest::default();
+    assert!(r.set_arg("model=/x/y.safetensors"));
+    assert_eq!(r.arg_text().as_deref(), Some("model=/x/y.safetensors"));
+    assert!(!r.set_arg(&"a".repeat(257)), "too long");
+}
+
+#[test]
 fn type_names_are_namespaced_and_versioned() {
     // SAFETY: reading a type name has no precondition.
     let names = unsafe {
@@ -219,6 +233,8 @@ fn type_names_are_namespaced_and_versioned() {
             <Outcome as ZeroCopySend>::type_name(),
             <Health as ZeroCopySend>::type_name(),
             <Ping as ZeroCopySend>::type_name(),
+            <ControlRequest as ZeroCopySend>::type_name(),
+            <SwapOrder as ZeroCopySend>::type_name(),
         ]
     };
     let suffix = format!("@{SCHEMA_VERSION}");

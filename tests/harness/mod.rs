@@ -93,6 +93,37 @@ impl Sandbox {
     }
 
     /// The pid of child `i`.
+    /// Spawns a long-running child whose output goes to `<name>.out` / `<name>.err` in the
+    /// sandbox (a pipe nobody reads would fill and block it).
+    pub fn spawn_logged(&mut self, mut cmd: Command, name: &str) -> usize {
+        let out = std::fs::File::create(self.dir.join(format!("{name}.out"))).expect("log file");
+        let err = std::fs::File::create(self.dir.join(format!("{name}.err"))).expect("log file");
+        let child = cmd.stdin(Stdio::null()).stdout(out).stderr(err).spawn().expect("spawn child");
+        self.children.push(child);
+        self.children.len() - 1
+    }
+
+    /// Text a `spawn_logged` child wrote so far (`out` or `err`).
+    pub fn log(&self, name: &str, stream: &str) -> String {
+        std::fs::read_to_string(self.dir.join(format!("{name}.{stream}"))).unwrap_or_default()
+    }
+
+    /// Waits for a `spawn_logged` child to exit.
+    pub fn wait_logged(&mut self, i: usize, timeout: Duration) -> ExitStatus {
+        let start = Instant::now();
+        loop {
+            if let Some(s) = self.children[i].try_wait().expect("try_wait") {
+                return s;
+            }
+            if start.elapsed() > timeout {
+                let _ = self.children[i].kill();
+                let _ = self.children[i].wait();
+                panic!("child {i} did not exit within {timeout:?}");
+            }
+            std::thread::sleep(Duration::from_millis(5));
+        }
+    }
+
     pub fn pid(&self, i: usize) -> u32 {
         self.children[i].id()
     }

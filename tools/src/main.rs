@@ -21,6 +21,11 @@ struct Cli {
 enum Verb {
     /// Start a deployment: the supervisor and every service as separate processes.
     Run(cmd::run::RunArgs),
+    /// Ask a running deployment's supervisor: status, restart a service, stop.
+    #[command(subcommand)]
+    Ctl(cmd::ctl::CtlCmd),
+    /// Replace the predictor process of a running deployment without losing a prediction.
+    Swap(cmd::ctl::SwapArgs),
     /// Run one service in this process (what the supervisor and systemd units start).
     Service(cmd::service::ServiceCmd),
     /// Inspect and exercise live channels.
@@ -63,6 +68,8 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     match cli.verb {
         Verb::Run(a) => cmd::run::run(a),
+        Verb::Ctl(c) => cmd::report(cmd::ctl::run(c)),
+        Verb::Swap(a) => cmd::report(cmd::ctl::swap(a)),
         Verb::Service(a) => cmd::service::run(a),
         Verb::Probe(a) => cmd::report(cmd::probe::run(a)),
         Verb::Schema(a) => cmd::report(cmd::schema::run(a)),

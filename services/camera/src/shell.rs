@@ -3,7 +3,7 @@
 
 use crate::config::CameraConfig;
 use crate::source::{Chunk, open_source};
-use evcatch_runtime::{ServiceContext, ServiceError, ServiceShell};
+use evcatch_runtime::{ServiceContext, ServiceError, ServiceShell, monotonic_ns};
 use ipc_schema::channels::{Frames, TruthCh};
 use ipc_schema::{EventBatchHeader, FRAME_MAX_BYTES, FRAME_MAX_HEIGHT, FRAME_MAX_WIDTH, ServiceKind, Stamp};
 use std::time::{Duration, Instant};
@@ -19,7 +19,15 @@ impl ServiceShell for CameraShell {
     const KIND: ServiceKind = ServiceKind::Camera;
     type Config = CameraConfig;
 
-    fn run(ctx: &mut ServiceContext, config: CameraConfig) -> Result<(), ServiceError> {
+    fn run(ctx: &mut ServiceContext, mut config: CameraConfig) -> Result<(), ServiceError> {
+        // A restarted camera (generation > 0) must not send time backwards or repeat throw
+        // numbers: its data time starts at CLOCK_MONOTONIC (µs), past anything an earlier
+        // generation running at real time can have reached, its throw ids are offset by
+        // generation << 16, and a simulation draws new throws.
+        let generation = ctx.generation;
+        let base_us = if generation > 0 { (monotonic_ns() / 1000) as i64 } else { 0 };
+        let throw_base = (generation & 0xFFFF) << 16;
+        config.sim.seed = config.sim.seed.wrapping_add(generation as u64);
         let mut source = open_source(&config).map_err(|e| ServiceError::Runtime(e.to_string()))?;
         let sensor = source.sensor();
         if config.frames.enabled && (sensor.width as usize > FRAME_MAX_WIDTH || sensor.height as usize > FRAME_MAX_HEIGHT) {
@@ -53,11 +61,14 @@ impl ServiceShell for CameraShell {
             while due(next_end).is_none_or(|d| d <= Instant::now()) {
                 chunk.clear();
                 live = source.fill(next_end, &mut chunk).map_err(|e| ServiceError::Runtime(e.to_string()))?;
+                if base_us != 0 {
+                    chunk.events.iter_mut().for_each(|e| e.t_us += base_us);
+                }
                 let header = EventBatchHeader {
-                    stamp: Stamp { data_time_us: next_end, publish_time_ns: 0 },
+                    stamp: Stamp { data_time_us: next_end + base_us, publish_time_ns: 0 },
                     sequence,
-                    first_time_us: next_end - batch_us,
-                    last_time_us: next_end,
+                    first_time_us: next_end - batch_us + base_us,
+                    last_time_us: next_end + base_us,
                     dropped: source.dropped(),
                     width: sensor.width,
                     height: sensor.height,
@@ -69,15 +80,19 @@ impl ServiceShell for CameraShell {
                     counters.published += 1;
                 }
                 for t in &chunk.truth {
-                    truth.publish(*t)?;
+                    let mut t = *t;
+                    t.stamp.data_time_us += base_us;
+                    t.crossing_time_us += base_us;
+                    t.throw_id |= throw_base;
+                    truth.publish(t)?;
                     counters.published += 1;
                 }
                 for f in &chunk.frames {
                     frames.publish_in_place(|out| {
-                        out.stamp.data_time_us = (f.exposure_start_us + f.exposure_end_us) / 2;
+                        out.stamp.data_time_us = (f.exposure_start_us + f.exposure_end_us) / 2 + base_us;
                         out.sequence = frame_sequence;
-                        out.exposure_start_us = f.exposure_start_us;
-                        out.exposure_end_us = f.exposure_end_us;
+                        out.exposure_start_us = f.exposure_start_us + base_us;
+                        out.exposure_end_us = f.exposure_end_us + base_us;
                         out.width = f.width;
                         out.height = f.height;
                         out.channels = f.channels;

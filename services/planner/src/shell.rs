@@ -40,6 +40,9 @@ impl ServiceShell for PlannerShell {
         let mut commands = ctx.ipc.outbox::<Commands>()?;
         let mut robot = AxisState::at_rest(f64::NAN);
         let mut sequence = 0u64;
+        // During a predictor hot-swap both processes may answer around the hand-over; take the
+        // first answer of every track sample (the tracker numbers them in order).
+        let mut last_answered: Option<(u32, u64)> = None;
         ctx.serve(mode, &[predictions.listener(), states.listener()], |counters| {
             while let Some(s) = states.receive()? {
                 counters.received += 1;
@@ -49,6 +52,11 @@ impl ServiceShell for PlannerShell {
             }
             while let Some(p) = predictions.receive()? {
                 counters.received += 1;
+                if last_answered.is_some_and(|(traj, seq)| traj == p.trajectory_id && p.track_sequence <= seq) {
+                    counters.dropped += 1;
+                    continue;
+                }
+                last_answered = Some((p.trajectory_id, p.track_sequence));
                 if !robot.position.is_finite() {
                     // No robot state yet: nothing to plan from.
                     counters.dropped += 1;

@@ -4,6 +4,7 @@
 pub mod accuracy;
 pub mod dataset;
 pub mod endpoint;
+pub mod handover;
 pub mod lstm;
 pub mod lstm_predictor;
 pub mod model;

@@ -8,7 +8,9 @@ use crate::physics::{PhysicsConfig, PhysicsPredictor};
 use crate::sample_check::SampleCheck;
 use crate::session::{Gamma, Session};
 use evcatch_runtime::{Flow, ServiceContext, ServiceError, ServiceShell, Validate, WaitMode, monotonic_ns};
-use ipc_schema::channels::{Predictions, Track};
+use crate::handover::Handover;
+use evcatch_runtime::control::{PREDICTOR_MODEL_ENV as MODEL_ENV, SWAP_STANDBY_ENV as STANDBY_ENV};
+use ipc_schema::channels::{Predictions, SwapOrders, Track};
 use ipc_schema::{Prediction, ServiceKind, Stamp};
 use serde::Deserialize;
 use std::path::PathBuf;
@@ -21,6 +23,8 @@ pub enum PrecisionName {
     F32,
     /// f16 weights.
     F16,
+    /// int16 weights with per-row scales.
+    I16,
 }
 
 impl PrecisionName {
@@ -29,6 +33,7 @@ impl PrecisionName {
         match self {
             PrecisionName::F32 => Precision::F32,
             PrecisionName::F16 => Precision::F16,
+            PrecisionName::I16 => Precision::I16,
         }
     }
 }
@@ -41,7 +46,8 @@ pub struct PredictorConfig {
     /// ballistic baseline.
     pub model: String,
     /// Weight storage of the run-time step: `f16` (half the memory traffic; predictions within
-    /// a few hundredths of a pixel of f32) or `f32`.
+    /// a few hundredths of a pixel of f32), `i16` (as much traffic as f16, faster and closer
+    /// to f32) or `f32`.
     pub precision: PrecisionName,
     /// γ over this many predictions (default: 15 / 3 / 1 for events / 33 Hz / 10 Hz).
     pub gamma_n: Option<usize>,
@@ -53,7 +59,7 @@ pub struct PredictorConfig {
 
 impl Default for PredictorConfig {
     fn default() -> Self {
-        PredictorConfig { model: "physics".into(), precision: PrecisionName::F16, gamma_n: None, physics: PhysicsConfig::default(), wait: None }
+        PredictorConfig { model: "physics".into(), precision: PrecisionName::I16, gamma_n: None, physics: PhysicsConfig::default(), wait: None }
     }
 }
 
@@ -79,7 +85,12 @@ impl ServiceShell for PredictorShell {
     const KIND: ServiceKind = ServiceKind::Predictor;
     type Config = PredictorConfig;
 
-    fn run(ctx: &mut ServiceContext, config: PredictorConfig) -> Result<(), ServiceError> {
+    fn run(ctx: &mut ServiceContext, mut config: PredictorConfig) -> Result<(), ServiceError> {
+        // A hot-swap may replace the model of the config.
+        if let Ok(m) = std::env::var(MODEL_ENV) {
+            config.model = m;
+        }
+        let standby = std::env::var(STANDBY_ENV).is_ok_and(|v| v == "1");
         let (predictor, sampling): (Box<dyn EndPointPredictor + Send>, String) = if config.model == "physics" {
             (Box::new(PhysicsPredictor::new(config.physics)), "events".into())
         } else {
@@ -97,7 +108,15 @@ impl ServiceShell for PredictorShell {
         let mut check = SampleCheck::new();
         let generation = ctx.generation;
         let mut sequence = 0u64;
+        let orders = ctx.ipc.inbox_for::<SwapOrders>(WaitMode::BusyPoll)?;
+        let mut handover = Handover::new(generation, standby);
+        if standby {
+            tracing::info!(generation, "standby: rebuilding from the track history; publishing after the hand-over order");
+        }
         ctx.serve(mode, &[track.listener()], |counters| {
+            while let Some(o) = orders.receive()? {
+                handover.order(&o);
+            }
             while let Some(s) = track.receive()? {
                 counters.received += 1;
                 if let Err(problem) = check.check(&s) {
@@ -109,7 +128,7 @@ impl ServiceShell for PredictorShell {
                 let input = TrackInput { trajectory: s.trajectory_id, t_us: s.t_us, dt_us: s.dt_us, x_px: s.x_px as f64, y_px: s.y_px as f64 };
                 let ans = session.step(&input);
                 let compute = (monotonic_ns() - t0).min(u32::MAX as u64) as u32;
-                out.publish(Prediction {
+                let p = Prediction {
                     stamp: Stamp { data_time_us: s.t_us, publish_time_ns: 0 },
                     sequence,
                     track_sequence: s.sequence,
@@ -121,9 +140,22 @@ impl ServiceShell for PredictorShell {
                     gamma: ans.gamma as f32,
                     compute_ns: compute,
                     _pad: [0; 4],
-                })?;
+                };
+                if let Some(ready) = handover.answer(p) {
+                    out.publish(Prediction { sequence, ..ready })?;
+                    sequence += 1;
+                    counters.published += 1;
+                }
+            }
+            // Answers held in standby until the order came.
+            for ready in handover.release() {
+                out.publish(Prediction { sequence, ..ready })?;
                 sequence += 1;
                 counters.published += 1;
+            }
+            if handover.done() {
+                tracing::info!(generation, "hot-swap: handed over; exiting");
+                return Ok(Flow::Stop);
             }
             Ok(Flow::Continue)
         })?;

@@ -322,6 +322,28 @@ impl Ipc {
         DomainCleanup { dead_nodes, others_alive, segment_removed }
     }
 
+    /// Makes every shared-memory file of this domain private to its owner (mode 0600).
+    /// iceoryx2 creates its per-domain management segment world-readable and -writable
+    /// (0666) whatever the umask; the supervisor closes that after it created the domain.
+    /// Returns how many files it changed.
+    pub fn restrict_shm_permissions(config: &iceoryx2::config::Config) -> usize {
+        use std::os::unix::fs::PermissionsExt;
+        let prefix = config.global.prefix.to_string();
+        let Ok(dir) = std::fs::read_dir("/dev/shm") else { return 0 };
+        let mut changed = 0;
+        for entry in dir.flatten() {
+            if !entry.file_name().to_string_lossy().starts_with(&prefix) {
+                continue;
+            }
+            let Ok(meta) = entry.metadata() else { continue };
+            let mode = meta.permissions().mode();
+            if mode & 0o077 != 0 && std::fs::set_permissions(entry.path(), std::fs::Permissions::from_mode(mode & 0o700)).is_ok() {
+                changed += 1;
+            }
+        }
+        changed
+    }
+
     /// Removes the stale resources of every dead node of this iceoryx2 config. Returns how many
     /// dead nodes were cleaned. Reap children with `waitpid` first: an unreaped child still holds
     /// its liveness lock and looks alive.

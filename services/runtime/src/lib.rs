@@ -7,9 +7,11 @@
 
 pub mod clock;
 pub mod config;
+pub mod control;
 pub mod heartbeat;
 pub mod ipc;
 pub mod logging;
+pub mod notify;
 pub mod service;
 pub mod section;
 pub mod signals;

@@ -1,11 +1,15 @@
 //! evcatch supervisor: starts the services of a deployment as separate processes, watches their
-//! heartbeats and exits, and stops them in order.
+//! exits and heartbeats, restarts them by policy (OTP-style intensity and back-off), serves the
+//! control service (`evcatch ctl`), hot-swaps the predictor, and stops everything in order.
 //!
-//! The core (`roster`) is pure: it turns heartbeats and the clock into each service's status.
-//! The shell spawns and reaps the children. Restart policies, hot-swap and the control channel
-//! arrive with the "Supervisor" issue; today a service that dies stops the deployment loudly.
+//! The cores (`roster`, `policy`) are pure; the shell spawns, reaps and signals the children.
 
+pub mod children;
+pub mod config;
+pub mod policy;
 pub mod roster;
 pub mod shell;
+pub mod swap;
+pub mod throws;
 
 pub use roster::{Roster, ServiceStatus};

@@ -1,127 +1,188 @@
-//! The supervisor's process shell: spawn, watch, reap, stop in order.
+//! The supervisor's process shell: spawn, watch (exits, heartbeats), restart by policy, serve
+//! the control service, report throws, and stop everything in order.
 
-use crate::roster::Roster;
-use evcatch_runtime::{Flow, ServiceContext, ServiceError, ServiceShell, Validate, WaitMode, monotonic_ns};
-use ipc_schema::ServiceKind;
-use ipc_schema::channels::HealthCh;
-use serde::Deserialize;
-use std::process::{Child, Command};
+use crate::children::{Children, Slot, describe, kill, service_command, stop};
+pub use crate::config::SupervisorConfig;
+use crate::policy::{Decision, RestartTracker};
+use crate::roster::{Roster, ServiceStatus};
+use crate::throws::ThrowReport;
+use evcatch_runtime::control::ControlServer;
+use evcatch_runtime::{Flow, Ipc, ServiceContext, ServiceError, ServiceShell, monotonic_ns, signals};
+use ipc_schema::channels::{Commands, HealthCh, Outcomes};
+use ipc_schema::{ControlCommand, ControlRequest, ServiceKind};
+use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
-/// `[supervisor]`.
-#[derive(Debug, Clone, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct SupervisorConfig {
-    /// The services to start, in start order (stopped in reverse).
-    pub services: Vec<String>,
-    /// How long every service may take to report `Ready`, ms.
-    pub ready_timeout_ms: u64,
-    /// A service whose last heartbeat is older than this is reported late, ms.
-    pub heartbeat_deadline_ms: u64,
-    /// How long a service may take to exit after SIGTERM before it is killed, ms.
-    pub stop_timeout_ms: u64,
-    /// Overrides `[deployment] wait` for the supervisor.
-    pub wait: Option<WaitMode>,
-}
-
-impl Default for SupervisorConfig {
-    fn default() -> Self {
-        SupervisorConfig {
-            services: ["camera", "tracker", "predictor", "planner", "franka"].map(String::from).to_vec(),
-            ready_timeout_ms: 10_000,
-            heartbeat_deadline_ms: 1_000,
-            stop_timeout_ms: 3_000,
-            wait: None,
-        }
-    }
-}
-
-impl Validate for SupervisorConfig {
-    fn validate(&self) -> Result<(), (&'static str, String)> {
-        let mut seen = vec![];
-        for s in &self.services {
-            match ServiceKind::from_name(s) {
-                Some(ServiceKind::Supervisor) => return Err(("services", "the supervisor cannot supervise itself".into())),
-                Some(k) if seen.contains(&k) => return Err(("services", format!("`{s}` is listed twice"))),
-                Some(k) => seen.push(k),
-                None => return Err(("services", format!("unknown service `{s}` (camera, tracker, predictor, planner, franka)"))),
-            }
-        }
-        for (key, v) in [
-            ("ready_timeout_ms", self.ready_timeout_ms),
-            ("heartbeat_deadline_ms", self.heartbeat_deadline_ms),
-            ("stop_timeout_ms", self.stop_timeout_ms),
-        ] {
-            if !(1..=600_000).contains(&v) {
-                return Err((key, format!("{v} is outside 1..=600000")));
-            }
-        }
-        Ok(())
-    }
-}
+/// Environment variable: stop the deployment after this many judged throws (`evcatch run
+/// --throws N`).
+pub const STOP_AFTER_THROWS_ENV: &str = "EVCATCH_STOP_AFTER_THROWS";
 
 /// `evcatch-supervisor` / `evcatch service supervisor` / `evcatch run`.
 #[derive(Debug)]
 pub struct SupervisorShell;
 
-/// The children of this supervisor; dropping it stops and reaps them all.
-struct Children {
-    procs: Vec<(ServiceKind, Child)>,
-    stop_timeout: Duration,
+/// The supervisor's state (the hot-swap code works on it too).
+pub(crate) struct Supervisor {
+    pub(crate) config: SupervisorConfig,
+    pub(crate) config_path: Option<PathBuf>,
+    pub(crate) children: Children,
+    pub(crate) roster: Roster,
+    iceoryx2: iceoryx2::config::Config,
+    epoch: Instant,
+    pub(crate) swap: crate::swap::SwapState,
 }
 
-impl Children {
-    fn stop_all(&mut self) {
-        // Reverse start order: sinks first, so no producer outlives its readers' shutdown by much.
-        while let Some((kind, mut child)) = self.procs.pop() {
-            let pid = child.id() as libc::pid_t;
-            if matches!(child.try_wait(), Ok(Some(_))) {
+impl Supervisor {
+    fn now_ms(&self) -> u64 {
+        self.epoch.elapsed().as_millis() as u64
+    }
+
+    fn spawn(&mut self, i: usize) -> Result<(), ServiceError> {
+        let slot = &mut self.children.slots[i];
+        let child = service_command(slot.kind, slot.exec.as_deref(), self.config_path.as_deref(), slot.generation)?
+            .spawn()
+            .map_err(|e| ServiceError::Runtime(format!("cannot start {}: {e}", slot.kind)))?;
+        tracing::info!("{} started (pid {}, generation {})", slot.kind, child.id(), slot.generation);
+        self.roster.spawned(slot.kind, child.id());
+        slot.child = Some(child);
+        slot.ready = false;
+        slot.restart_at = None;
+        Ok(())
+    }
+
+    /// A child is gone (already reaped): clean its iceoryx2 leftovers and apply the policy.
+    fn went_down(&mut self, i: usize, cause: String, abnormal: bool) -> Result<(), ServiceError> {
+        let cleaned = Ipc::cleanup_dead_nodes(&self.iceoryx2);
+        let now_ms = self.now_ms();
+        let slot = &mut self.children.slots[i];
+        slot.child = None;
+        slot.ready = false;
+        slot.down_at = Some(Instant::now());
+        slot.last_cause = Some(cause.clone());
+        if std::mem::take(&mut slot.requested_exit) {
+            slot.generation += 1;
+            slot.restart_at = Some(Instant::now());
+            tracing::info!(dead_nodes_cleaned = cleaned, "{} {cause} on request: restarting now", slot.kind);
+            return Ok(());
+        }
+        match slot.tracker.exited(now_ms, abnormal) {
+            Decision::RestartAfter(ms) => {
+                slot.generation += 1;
+                slot.restarts += 1;
+                slot.restart_at = Some(Instant::now() + Duration::from_millis(ms));
+                tracing::warn!(dead_nodes_cleaned = cleaned, restart = slot.restarts, "{} {cause}: restarting in {ms} ms", slot.kind);
+                Ok(())
+            }
+            Decision::Leave => {
+                tracing::warn!("{} {cause}: its policy ({:?}) does not restart it", slot.kind, slot.tracker.policy().restart);
+                Ok(())
+            }
+            Decision::GiveUp(reason) => Err(ServiceError::Runtime(format!("{} {cause}; {reason}: giving up, stopping the deployment", slot.kind))),
+        }
+    }
+
+    /// Reaps exits, kills hung services, starts due restarts.
+    fn watch(&mut self, deadline_ns: u64) -> Result<(), ServiceError> {
+        let now_ns = monotonic_ns();
+        for i in 0..self.children.slots.len() {
+            let slot = &mut self.children.slots[i];
+            let kind = slot.kind;
+            let Some(child) = slot.child.as_mut() else { continue };
+            // During a hand-over the old predictor's exit is the swap's business.
+            if kind == ServiceKind::Predictor && self.swap.handing_over() {
                 continue;
             }
-            // SAFETY: `pid` is our own unreaped child, so it cannot have been recycled.
-            unsafe { libc::kill(pid, libc::SIGTERM) };
-            let deadline = Instant::now() + self.stop_timeout;
-            let status = loop {
-                match child.try_wait() {
-                    Ok(Some(s)) => break Some(s),
-                    Ok(None) if Instant::now() < deadline => std::thread::sleep(Duration::from_millis(5)),
-                    _ => break None,
-                }
-            };
-            match status {
-                Some(s) => tracing::info!("{kind} stopped ({s})"),
-                None => {
-                    tracing::warn!("{kind} did not stop within {:?}; killing it", self.stop_timeout);
-                    let _ = child.kill();
-                    let _ = child.wait();
+            if let Ok(Some(status)) = child.try_wait() {
+                let (cause, abnormal) = describe(&status);
+                self.went_down(i, format!("(pid {}) {cause}", child_id(&self.children.slots[i])), abnormal)?;
+                continue;
+            }
+            if slot.ready && self.roster.status(kind, now_ns, deadline_ns) == Some(ServiceStatus::Late) {
+                let pid = child.id();
+                kill(child);
+                self.went_down(i, format!("(pid {pid}) sent no heartbeat for {} ms (hung): killed", deadline_ns / 1_000_000), true)?;
+            }
+        }
+        for i in 0..self.children.slots.len() {
+            if self.children.slots[i].restart_at.is_some_and(|t| Instant::now() >= t) {
+                self.spawn(i)?;
+            }
+        }
+        Ok(())
+    }
+
+    fn status_json(&self) -> String {
+        let now_ns = monotonic_ns();
+        let deadline_ns = self.config.heartbeat_deadline_ms * 1_000_000;
+        let services: Vec<serde_json::Value> = self
+            .children
+            .slots
+            .iter()
+            .map(|s| {
+                let entry = self.roster.entries().iter().find(|e| e.kind == s.kind);
+                let last = entry.and_then(|e| e.last);
+                serde_json::json!({
+                    "service": s.kind.as_str(),
+                    "pid": s.child.as_ref().map(|c| c.id()),
+                    "generation": s.generation,
+                    "status": match (&s.child, self.roster.status(s.kind, now_ns, deadline_ns)) {
+                        (None, _) if s.restart_at.is_some() => "restarting".to_string(),
+                        (None, _) => "stopped".to_string(),
+                        (Some(_), Some(st)) => format!("{st:?}").to_lowercase(),
+                        (Some(_), None) => "starting".to_string(),
+                    },
+                    "restarts": s.restarts,
+                    "last_cause": s.last_cause,
+                    "heartbeat_age_ms": entry.filter(|e| e.last.is_some()).map(|e| now_ns.saturating_sub(e.last_ns) / 1_000_000),
+                    "received": last.map(|h| h.received),
+                    "published": last.map(|h| h.published),
+                    "dropped": last.map(|h| h.dropped),
+                    "errors": last.map(|h| h.errors),
+                })
+            })
+            .collect();
+        serde_json::json!({
+            "ok": true,
+            "services": services,
+            "swap": { "in_progress": self.swap.in_progress(), "completed": self.swap.completed, "last_result": self.swap.last_result },
+        })
+        .to_string()
+    }
+
+    fn control(&mut self, r: &ControlRequest) -> String {
+        let fail = |m: String| serde_json::json!({ "ok": false, "error": m }).to_string();
+        let Ok(cmd) = ControlCommand::try_from(r.command) else { return fail(format!("unknown command code {}", r.command)) };
+        match cmd {
+            ControlCommand::Status => self.status_json(),
+            ControlCommand::Stop => {
+                tracing::info!("stop requested over the control service");
+                signals::request_shutdown();
+                serde_json::json!({ "ok": true, "stopping": true }).to_string()
+            }
+            ControlCommand::Restart => {
+                let Ok(kind) = ServiceKind::try_from(r.service) else { return fail(format!("unknown service code {}", r.service)) };
+                let timeout = self.children.stop_timeout;
+                let Some(slot) = self.children.slot_mut(kind) else { return fail(format!("{kind} is not supervised here")) };
+                match slot.child.as_mut() {
+                    Some(child) => {
+                        tracing::info!("{kind} restart requested over the control service");
+                        slot.requested_exit = true;
+                        stop(kind, child, timeout);
+                        serde_json::json!({ "ok": true, "restarting": kind.as_str() }).to_string()
+                    }
+                    None => {
+                        slot.restart_at = Some(Instant::now());
+                        serde_json::json!({ "ok": true, "starting": kind.as_str() }).to_string()
+                    }
                 }
             }
+            ControlCommand::Swap => crate::swap::request(self, r),
         }
     }
 }
 
-impl Drop for Children {
-    fn drop(&mut self) {
-        self.stop_all();
-    }
-}
-
-/// The command that starts service `kind`: `<this exe> service <kind>` when this is the
-/// `evcatch` multi-call binary, else the sibling `evcatch-<kind>` binary.
-fn service_command(kind: ServiceKind, config: Option<&std::path::Path>, generation: u32) -> Result<Command, ServiceError> {
-    let exe = std::env::current_exe().map_err(|e| ServiceError::Runtime(format!("cannot find own executable: {e}")))?;
-    let mut cmd = if exe.file_stem().is_some_and(|n| n == "evcatch") {
-        let mut c = Command::new(&exe);
-        c.arg("service").arg(kind.as_str());
-        c
-    } else {
-        Command::new(exe.with_file_name(format!("evcatch-{kind}")))
-    };
-    if let Some(p) = config {
-        cmd.arg("--config").arg(p);
-    }
-    cmd.env(evcatch_runtime::service::GENERATION_ENV, generation.to_string());
-    Ok(cmd)
+fn child_id(s: &Slot) -> u32 {
+    s.child.as_ref().map_or(0, |c| c.id())
 }
 
 impl ServiceShell for SupervisorShell {
@@ -129,73 +190,112 @@ impl ServiceShell for SupervisorShell {
     type Config = SupervisorConfig;
 
     fn run(ctx: &mut ServiceContext, config: SupervisorConfig) -> Result<(), ServiceError> {
+        // Crash detection and restarts run on the loop's tick: keep it short.
+        ctx.deployment.tick_ms = ctx.deployment.tick_ms.min(5);
         let mode = ctx.wait_mode(config.wait);
         let health = ctx.ipc.inbox_for::<HealthCh>(mode)?;
-        let config_path = ctx.file.path().exists().then(|| ctx.file.path().to_path_buf());
-        let mut roster = Roster::new();
-        let mut children = Children { procs: vec![], stop_timeout: Duration::from_millis(config.stop_timeout_ms) };
+        let outcomes = ctx.ipc.inbox_for::<Outcomes>(mode)?;
+        let commands = ctx.ipc.inbox_for::<Commands>(mode)?;
+        let control = ControlServer::new(&ctx.ipc)?;
+        let stop_after: Option<u32> = std::env::var(STOP_AFTER_THROWS_ENV).ok().and_then(|v| v.parse().ok()).filter(|n| *n > 0);
+        let mut sup = Supervisor {
+            config_path: ctx.file.path().exists().then(|| ctx.file.path().to_path_buf()),
+            children: Children { slots: vec![], stop_timeout: Duration::from_millis(config.stop_timeout_ms) },
+            roster: Roster::new(),
+            iceoryx2: ctx.ipc.config().clone(),
+            epoch: Instant::now(),
+            config: config.clone(),
+            swap: crate::swap::SwapState::new(&ctx.ipc)?,
+        };
         for name in &config.services {
             let kind = ServiceKind::from_name(name).ok_or_else(|| ServiceError::Runtime(format!("unknown service {name}")))?;
-            let child = service_command(kind, config_path.as_deref(), 0)?
-                .spawn()
-                .map_err(|e| ServiceError::Runtime(format!("cannot start {kind}: {e}")))?;
-            tracing::info!("{kind} started (pid {})", child.id());
-            roster.spawned(kind, child.id());
-            children.procs.push((kind, child));
+            sup.children.slots.push(Slot {
+                kind,
+                child: None,
+                generation: 0,
+                tracker: RestartTracker::new(config.policy(kind)),
+                restart_at: None,
+                last_cause: None,
+                down_at: None,
+                restarts: 0,
+                ready: false,
+                requested_exit: false,
+                exec: config.exec.get(name).map(|p| ctx.file.resolve(std::path::Path::new(p))),
+            });
+            let i = sup.children.slots.len() - 1;
+            sup.spawn(i)?;
         }
+        let restricted = Ipc::restrict_shm_permissions(ctx.ipc.config());
+        tracing::debug!(files = restricted, "shared memory made private to its owner");
         let deadline_ns = config.heartbeat_deadline_ms * 1_000_000;
         let started = Instant::now();
         let mut announced = false;
-        let ctx_instance = ctx.ipc.instance().to_string();
-        let result = ctx.serve(mode, &[health.listener()], |counters| {
+        let instance = ctx.ipc.instance().to_string();
+        let mut report = ThrowReport::default();
+        let result = ctx.serve(mode, &[health.listener(), outcomes.listener()], |counters| {
             let now = monotonic_ns();
+            let mut swap_error = None;
             counters.received += health.drain(|h| {
-                if roster.heartbeat(&h, now)
+                if let Err(e) = crate::swap::on_health(&mut sup, &h) {
+                    swap_error = Some(e);
+                }
+                if sup.roster.heartbeat(&h, now)
                     && let Ok(kind) = ServiceKind::try_from(h.service)
                 {
-                    tracing::info!("{kind} ready (pid {}, generation {})", h.pid, h.generation);
+                    let now_ms = sup.now_ms();
+                    if let Some(slot) = sup.children.slot_mut(kind) {
+                        slot.ready = true;
+                        slot.tracker.ready(now_ms);
+                        match slot.down_at.take() {
+                            Some(t) => tracing::info!(
+                                "{kind} back (pid {}, generation {}) {} ms after it went down: {}",
+                                h.pid,
+                                h.generation,
+                                t.elapsed().as_millis(),
+                                slot.last_cause.as_deref().unwrap_or("")
+                            ),
+                            None => tracing::info!("{kind} ready (pid {}, generation {})", h.pid, h.generation),
+                        }
+                    }
                 }
             })?;
-            if !announced && roster.all_ready(now, deadline_ns) {
+            if let Some(e) = swap_error {
+                return Err(e);
+            }
+            counters.received += commands.drain(|c| report.command(&c))?;
+            counters.received += outcomes.drain(|o| report.outcome(&o))?;
+            if !announced && sup.roster.all_ready(now, deadline_ns) {
                 announced = true;
-                tracing::info!("deployment `{}` ready in {} ms", ctx_instance, started.elapsed().as_millis());
+                tracing::info!("deployment `{instance}` ready in {} ms", started.elapsed().as_millis());
+                evcatch_runtime::notify::ready(&format!("deployment `{instance}` ready"));
             }
             if !announced && started.elapsed() > Duration::from_millis(config.ready_timeout_ms) {
-                return Err(ServiceError::Runtime(format!(
-                    "not every service was ready within {} ms",
-                    config.ready_timeout_ms
-                )));
+                return Err(ServiceError::Runtime(format!("not every service was ready within {} ms", config.ready_timeout_ms)));
             }
-            for (kind, child) in children.procs.iter_mut() {
-                if let Ok(Some(status)) = child.try_wait() {
-                    return Err(ServiceError::Runtime(format!(
-                        "{kind} (pid {}) exited unexpectedly ({status}); stopping the deployment",
-                        child.id()
-                    )));
-                }
+            crate::swap::tick(&mut sup)?;
+            sup.watch(deadline_ns)?;
+            control.serve(|r| sup.control(r))?;
+            if stop_after.is_some_and(|n| report.judged() >= n as usize) {
+                tracing::info!("{} throws judged: stopping", report.judged());
+                return Ok(Flow::Stop);
             }
             Ok(Flow::Continue)
         });
-        children.stop_all();
-        let cleanup = evcatch_runtime::Ipc::cleanup_domain(ctx.ipc.config(), Some(ctx.ipc.node()));
+        sup.children.stop_all();
+        report.summary();
+        let cleanup = Ipc::cleanup_domain(ctx.ipc.config(), Some(ctx.ipc.node()));
         tracing::info!(
             dead_nodes = cleanup.dead_nodes,
             other_nodes_alive = cleanup.others_alive,
             segment_removed = cleanup.segment_removed,
             "shared memory cleaned"
         );
-        for e in roster.entries() {
+        for e in sup.roster.entries() {
             if let Some(h) = e.last {
-                tracing::info!(
-                    received = h.received,
-                    published = h.published,
-                    dropped = h.dropped,
-                    errors = h.errors,
-                    "{} summary",
-                    e.kind
-                );
+                tracing::info!(received = h.received, published = h.published, dropped = h.dropped, errors = h.errors, "{} summary", e.kind);
             }
         }
         result.map(|_| ())
     }
 }
+

@@ -18,6 +18,10 @@ struct Publisher {
     outbox: Outbox<Track>,
     sampling: Sampling,
     sequence: u64,
+    /// Trajectory ids are offset by the process generation (`generation << 20`): a restarted
+    /// tracker never reuses an id, so downstream services see the trajectory in flight cut
+    /// (it never ends) and a new one begin, instead of one trajectory with a jump.
+    id_base: u32,
 }
 
 impl Publisher {
@@ -26,7 +30,7 @@ impl Publisher {
         self.outbox.publish(TrackSample {
             stamp: Stamp { data_time_us: p.t_us, publish_time_ns: 0 },
             sequence: self.sequence,
-            trajectory_id: p.trajectory,
+            trajectory_id: self.id_base | (p.trajectory & 0xF_FFFF),
             sampling: self.sampling as u8,
             flags,
             _pad: [0; 2],
@@ -47,7 +51,7 @@ impl ServiceShell for TrackerShell {
 
     fn run(ctx: &mut ServiceContext, config: TrackerConfig) -> Result<(), ServiceError> {
         let mode = ctx.wait_mode(config.wait);
-        let mut publisher = Publisher { outbox: ctx.ipc.outbox::<Track>()?, sampling: config.sampling.0, sequence: 0 };
+        let mut publisher = Publisher { outbox: ctx.ipc.outbox::<Track>()?, sampling: config.sampling.0, sequence: 0, id_base: (ctx.generation & 0xFFF) << 20 };
         let mut points: Vec<TrackPoint> = Vec::with_capacity(256);
         match config.input {
             Input::Events => {

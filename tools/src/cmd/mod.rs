@@ -4,6 +4,7 @@ pub mod bench;
 pub mod calibrate;
 pub mod clean;
 pub mod config;
+pub mod ctl;
 pub mod learn;
 pub mod plot;
 pub mod probe;

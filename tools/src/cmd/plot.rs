@@ -5,8 +5,11 @@
 
 use std::path::Path;
 
+/// One line of a chart: its label, its colour and its points.
+pub type Series<'a> = (&'a str, [u8; 3], Vec<(f64, f64)>);
+
 /// Draws `series` (name, colour, points) on a log-y chart of `w`×`h` pixels and writes a PNG.
-pub fn line_chart(path: &Path, series: &[(&str, [u8; 3], Vec<(f64, f64)>)], w: usize, h: usize) -> Result<(), String> {
+pub fn line_chart(path: &Path, series: &[Series<'_>], w: usize, h: usize) -> Result<(), String> {
     let mut img = vec![255u8; w * h * 3];
     let (ml, mr, mt, mb) = (40usize, 10usize, 10usize, 30usize);
     let pts: Vec<(f64, f64)> = series.iter().flat_map(|s| s.2.iter().copied()).filter(|p| p.1 > 0.0 && p.1.is_finite()).collect();

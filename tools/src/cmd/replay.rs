@@ -28,7 +28,7 @@ pub struct ReplayArgs {
     /// events, events33hz or events10hz (default: the model's own).
     #[arg(long)]
     sampling: Option<String>,
-    /// A model (.safetensors, `M@f16`) or `physics` (default: `[predictor] model`).
+    /// A model (.safetensors, `M@f16`, `M@i16`) or `physics` (default: `[predictor] model`).
     #[arg(long)]
     model: Option<String>,
     /// A calibration.toml or a pairs CSV `pixel_y,robot_z_m` (default: RECORDING's
@@ -86,7 +86,11 @@ pub fn run(a: ReplayArgs) -> Result<(), CliError> {
         None if predictor_cfg.model == "physics" => "physics".into(),
         None => {
             let p = file.resolve(Path::new(&predictor_cfg.model)).to_string_lossy().into_owned();
-            if predictor_cfg.precision == evcatch_predictor::shell::PrecisionName::F16 { format!("{p}@f16") } else { p }
+            match predictor_cfg.precision {
+                evcatch_predictor::shell::PrecisionName::F16 => format!("{p}@f16"),
+                evcatch_predictor::shell::PrecisionName::I16 => format!("{p}@i16"),
+                evcatch_predictor::shell::PrecisionName::F32 => p,
+            }
         }
     };
     let (predictor, own_sampling) = super::learn::predictor(&model, a.interception_x)?;

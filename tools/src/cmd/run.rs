@@ -13,10 +13,21 @@ pub struct RunArgs {
     /// Stop by itself after this many seconds (default: run until Ctrl-C or SIGTERM).
     #[arg(long, value_name = "S")]
     duration: Option<f64>,
+    /// Stop after this many throws have been judged.
+    #[arg(long, value_name = "N")]
+    throws: Option<u32>,
 }
 
 /// Runs the supervisor in this process; it starts the services as child processes.
 pub fn run(a: RunArgs) -> ExitCode {
+    if let Some(n) = a.throws {
+        if n == 0 {
+            eprintln!("evcatch: error: --throws must be at least 1");
+            return ExitCode::from(2);
+        }
+        // SAFETY: set before this process starts any other thread.
+        unsafe { std::env::set_var(evcatch_supervisor::shell::STOP_AFTER_THROWS_ENV, n.to_string()) };
+    }
     if let Some(d) = a.duration {
         if !(d.is_finite() && d > 0.0) {
             eprintln!("evcatch: error: --duration must be a positive number of seconds, got {d}");

@@ -61,13 +61,13 @@ mod tests {
     #[test]
     fn reads_field_and_simulator_truth_and_refuses_bad_rows() {
         let field = "throw,t_start_us,t_cross_us,y_cross_px,x_cross_px,duration_s,speed_mps\n0,520800,1086013,179.454,290.0,0.5652,2.612\n";
-        let t = parse_truth(field).unwrap();
+        let t = parse_truth(field).expect("valid truth");
         assert_eq!(t, vec![TruthThrow { throw: 0, t_cross_us: 1_086_013, y_cross_px: 179.454, z_cross_m: None }]);
         let sim = "throw,t_start_us,t_cross_us,y_cross_px,x_cross_px,duration_s,speed_mps,z_cross_m\n3,1,2,100.5,290,0.5,2,0.61\n";
-        assert_eq!(parse_truth(sim).unwrap()[0].z_cross_m, Some(0.61));
+        assert_eq!(parse_truth(sim).expect("valid truth")[0].z_cross_m, Some(0.61));
         assert!(parse_truth("").is_err());
         assert!(parse_truth("a,b\n1,2\n").is_err());
-        assert!(parse_truth(&format!("{field}1,2,x,3,4,5,6\n")).unwrap_err().contains("line 3"));
+        assert!(parse_truth(&format!("{field}1,2,x,3,4,5,6\n")).expect_err("must be refused").contains("line 3"));
         assert!(parse_truth(&format!("{field}1,2\n")).is_err());
         assert!(parse_truth(&format!("{field}1,2,3,NaN,4,5,6\n")).is_err());
     }

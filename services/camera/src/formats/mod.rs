@@ -189,21 +189,6 @@ pub fn writer_for(
     }
 }
 
-#[cfg(test)]
-mod detect_tests {
-    use super::*;
-
-    #[test]
-    fn text_formats_are_detected_past_comments_and_non_event_lines() {
-        assert_eq!(detect(b"# events\n\n0.000100 3 4 1\n"), Some(Format::Ecd));
-        assert_eq!(detect(b"12 1612345678.5 IMUS (1 2)\n13 1612345678.6 AE (5 6)\n"), Some(Format::YarpAe));
-        assert_eq!(detect(b"7 1.25 1.5 AE (1 2 3 4)\n"), Some(Format::YarpAe));
-        assert_eq!(detect(b"#!AER-DAT4.0\r\n"), Some(Format::Aedat4));
-        assert_eq!(detect(b"hello world\n"), None);
-        assert_eq!(detect(b""), None);
-    }
-}
-
 /// Decodes `data` as `format` to the end or the first error, with a bound on the number of
 /// calls: what the fuzz targets and the random-bytes tests run. Returns the events read.
 pub fn decode_bounded(format: Format, data: &[u8]) -> usize {
@@ -219,4 +204,19 @@ pub fn decode_bounded(format: Format, data: &[u8]) -> usize {
         }
     }
     total
+}
+
+#[cfg(test)]
+mod detect_tests {
+    use super::*;
+
+    #[test]
+    fn text_formats_are_detected_past_comments_and_non_event_lines() {
+        assert_eq!(detect(b"# events\n\n0.000100 3 4 1\n"), Some(Format::Ecd));
+        assert_eq!(detect(b"12 1612345678.5 IMUS (1 2)\n13 1612345678.6 AE (5 6)\n"), Some(Format::YarpAe));
+        assert_eq!(detect(b"7 1.25 1.5 AE (1 2 3 4)\n"), Some(Format::YarpAe));
+        assert_eq!(detect(b"#!AER-DAT4.0\r\n"), Some(Format::Aedat4));
+        assert_eq!(detect(b"hello world\n"), None);
+        assert_eq!(detect(b""), None);
+    }
 }

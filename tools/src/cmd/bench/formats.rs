@@ -246,7 +246,7 @@ pub fn run(a: FormatsArgs) -> Result<(), CliError> {
         }
         return Ok(());
     }
-    println!("{:<52} {:>10} {:<12} {:<44} {:>7} {}", "benchmark", "value", "unit", "baseline", "ratio", "target");
+    println!("{:<52} {:>10} {:<12} {:<44} {:>7} target", "benchmark", "value", "unit", "baseline", "ratio");
     for r in &rows {
         println!("{:<52} {:>10.1} {:<12} {:<44} {:>7.2} {}", r.what, r.value, r.unit, r.baseline, r.ratio, r.target);
     }

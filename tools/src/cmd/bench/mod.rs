@@ -1,5 +1,6 @@
 //! `evcatch bench`: benchmarks printed side by side with a baseline, as ratios.
 
+mod chaos;
 mod formats;
 mod ipc;
 mod lstm;
@@ -21,6 +22,9 @@ pub enum BenchCmd {
     Tracker(tracker::TrackerArgs),
     /// The LSTM run-time step beside PyTorch's LSTMCell (one thread).
     Lstm(lstm::LstmArgs),
+    /// A supervised simulated deployment with a random service killed every few seconds:
+    /// throws lost per kill, crash-to-ready time, /dev/shm before and after.
+    Chaos(chaos::ChaosArgs),
     /// The echo side of `bench ipc` (started by it as a child process).
     #[command(hide = true)]
     IpcEcho(ipc::EchoArgs),
@@ -34,5 +38,6 @@ pub fn run(cmd: BenchCmd) -> Result<(), CliError> {
         BenchCmd::Formats(a) => formats::run(a),
         BenchCmd::Tracker(a) => tracker::run(a),
         BenchCmd::Lstm(a) => lstm::run(a),
+        BenchCmd::Chaos(a) => chaos::run(a),
     }
 }

@@ -22,7 +22,10 @@ pub struct TrackerArgs {
 }
 
 /// Loads every event of the recording as 1 ms batches.
-fn load(a: &TrackerArgs) -> Result<(String, Vec<Vec<Event>>, u16, u16), CliError> {
+/// A recording's name, its events in batches, and the sensor size.
+type Loaded = (String, Vec<Vec<Event>>, u16, u16);
+
+fn load(a: &TrackerArgs) -> Result<Loaded, CliError> {
     let mut src: Box<dyn EventSource> = if a.recording.exists() {
         Box::new(ReplaySource::open(&a.recording, None).map_err(|e| CliError::Other(e.to_string()))?)
     } else {

@@ -1,0 +1,194 @@
+//! Fault tests of a whole supervised deployment (`evcatch run`): every service killed with
+//! SIGKILL in turn comes back and the next throw is judged; 20 predictor hot-swaps during
+//! throws lose and duplicate no prediction; shared memory is private to its user; nothing is
+//! left behind.
+
+mod harness;
+
+use harness::Sandbox;
+use ipc_schema::channels::{Outcomes, Predictions, Track};
+use std::collections::BTreeMap;
+use std::os::unix::fs::PermissionsExt;
+use std::sync::Mutex;
+use std::time::{Duration, Instant};
+
+/// The two deployments of this file would fight for the 2 cores: one at a time.
+static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
+
+const DEPLOYMENT: &str = "[predictor]\nmodel = \"physics\"\n[planner]\nstrategy = \"closed-loop\"\n[franka]\nstate_every_ticks = 10\n[camera.sim]\nfirst_throw_s = 0.3\nseed = 21\n";
+
+fn try_ctl(sb: &Sandbox, args: &[&str]) -> Option<serde_json::Value> {
+    let out = sb.evcatch().arg("ctl").args(args).arg("--config").arg(&sb.config).output().expect("run ctl");
+    if !out.status.success() {
+        return None;
+    }
+    serde_json::from_slice(&out.stdout).ok()
+}
+
+fn ctl(sb: &Sandbox, args: &[&str]) -> serde_json::Value {
+    try_ctl(sb, args).unwrap_or_else(|| panic!("ctl {args:?} failed; supervisor log:\n{}", sb.log("run", "err")))
+}
+
+type Services = BTreeMap<String, (u64, u64, String)>;
+
+/// Service name → (pid, generation, status), if the supervisor answers.
+fn try_services(sb: &Sandbox) -> Option<Services> {
+    let v = try_ctl(sb, &["status"])?;
+    Some(
+        v["services"]
+            .as_array()?
+            .iter()
+        .map(|s| {
+            let name = s["service"].as_str().expect("name").to_string();
+            (name, (s["pid"].as_u64().unwrap_or(0), s["generation"].as_u64().unwrap_or(0), s["status"].as_str().unwrap_or("").to_string()))
+            })
+            .collect(),
+    )
+}
+
+fn services(sb: &Sandbox) -> Services {
+    try_services(sb).unwrap_or_else(|| panic!("ctl status failed; supervisor log:\n{}", sb.log("run", "err")))
+}
+
+fn wait_all_ready(sb: &Sandbox, timeout: Duration) -> Services {
+    let start = Instant::now();
+    loop {
+        if let Some(s) = try_services(sb).filter(|s| s.len() == 5 && s.values().all(|v| v.2 == "ready")) {
+            return s;
+        }
+        assert!(start.elapsed() < timeout, "deployment not ready within {timeout:?}");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
+
+fn start(sb: &mut Sandbox) -> usize {
+    let mut cmd = sb.evcatch();
+    cmd.args(["run", "--config"]).arg(&sb.config);
+    sb.spawn_logged(cmd, "run")
+}
+
+fn stop(sb: &mut Sandbox, run: usize) {
+    ctl(sb, &["stop"]);
+    let status = sb.wait_logged(run, Duration::from_secs(20));
+    assert!(status.success(), "run exit {status}; stderr:\n{}", sb.log("run", "err"));
+    // The supervisor itself cleaned up: nothing of the deployment is left before the harness
+    // does its own check.
+    assert!(sb.shm_entries().is_empty(), "left in /dev/shm after a clean stop: {:?}", sb.shm_entries());
+}
+
+#[test]
+fn every_service_killed_in_turn_comes_back_and_the_next_throw_is_judged() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let mut sb = Sandbox::new(DEPLOYMENT);
+    let run = start(&mut sb);
+    let mut before = wait_all_ready(&sb, Duration::from_secs(20));
+    // Shared memory is readable and writable by its owner only.
+    let entries = sb.shm_entries();
+    assert!(!entries.is_empty());
+    for e in &entries {
+        let mode = std::fs::metadata(format!("/dev/shm/{e}")).expect("shm entry").permissions().mode();
+        assert_eq!(mode & 0o077, 0, "{e} is accessible to others: {mode:o}");
+    }
+    let ipc = sb.ipc("test-faults");
+    let outcomes = ipc.inbox::<Outcomes>().expect("outcomes");
+    let mut next_hits = vec![];
+    for service in ["camera", "tracker", "predictor", "planner", "franka"] {
+        let (pid, generation, _) = before[service].clone();
+        // SAFETY: kill(2) with a pid the supervisor reported for its live child.
+        assert_eq!(unsafe { libc::kill(pid as libc::pid_t, libc::SIGKILL) }, 0, "kill {service}");
+        let killed = Instant::now();
+        let after = loop {
+            let s = wait_all_ready(&sb, Duration::from_secs(10));
+            if s[service].0 != pid {
+                break s;
+            }
+            assert!(killed.elapsed() < Duration::from_secs(10), "{service} not restarted");
+            std::thread::sleep(Duration::from_millis(20));
+        };
+        assert_eq!(after[service].1, generation + 1, "{service} restarted as the next generation");
+        // The next throw that crosses after the restart is judged.
+        let _ = outcomes.drain(|_| {});
+        let wait = Instant::now();
+        let verdict = loop {
+            if let Some(o) = outcomes.receive().expect("outcome") {
+                break o;
+            }
+            assert!(wait.elapsed() < Duration::from_secs(12), "no throw judged after {service} came back");
+            std::thread::sleep(Duration::from_millis(5));
+        };
+        next_hits.push((service, verdict.hit == 1, verdict.error_z_m));
+        before = after;
+    }
+    drop(outcomes);
+    drop(ipc);
+    let hits = next_hits.iter().filter(|h| h.1).count();
+    // The physics predictor with closed-loop catches ~97 % of simulated throws: allow one miss.
+    assert!(hits >= 4, "throws after each restart: {next_hits:?}");
+    let status = ctl(&sb, &["status"]);
+    for s in status["services"].as_array().expect("services") {
+        assert_eq!(s["restarts"], 1, "{s}");
+    }
+    stop(&mut sb, run);
+    sb.finish();
+}
+
+#[test]
+fn twenty_hot_swaps_during_throws_lose_and_duplicate_no_prediction() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let mut sb = Sandbox::new(DEPLOYMENT);
+    let run = start(&mut sb);
+    wait_all_ready(&sb, Duration::from_secs(20));
+    let ipc = sb.ipc("test-swaps");
+    let track = ipc.inbox::<Track>().expect("track");
+    let predictions = ipc.inbox::<Predictions>().expect("predictions");
+    let mut tracked: Vec<u64> = vec![];
+    let mut answered: BTreeMap<u64, Vec<(u32, f32)>> = BTreeMap::new();
+    let drain = |tracked: &mut Vec<u64>, answered: &mut BTreeMap<u64, Vec<(u32, f32)>>| {
+        track.drain(|s| tracked.push(s.sequence)).expect("track");
+        predictions.drain(|p| answered.entry(p.track_sequence).or_default().push((p.generation, p.y_f_px))).expect("predictions");
+    };
+    let mut generations = vec![];
+    for _ in 0..20 {
+        let mut cmd = sb.evcatch();
+        cmd.args(["swap", "predictor", "--config"]).arg(&sb.config);
+        let mut child = cmd.stdout(std::process::Stdio::null()).stderr(std::process::Stdio::piped()).spawn().expect("swap");
+        let t = Instant::now();
+        let status = loop {
+            drain(&mut tracked, &mut answered);
+            if let Some(s) = child.try_wait().expect("wait") {
+                break s;
+            }
+            assert!(t.elapsed() < Duration::from_secs(30), "swap hangs");
+            std::thread::sleep(Duration::from_millis(2));
+        };
+        assert!(status.success(), "swap failed");
+        generations.push(services(&sb)["predictor"].1);
+        // Let some samples through between swaps (throws come every 2–3 s).
+        let pause = Instant::now();
+        while pause.elapsed() < Duration::from_millis(300) {
+            drain(&mut tracked, &mut answered);
+            std::thread::sleep(Duration::from_millis(2));
+        }
+    }
+    let settle = Instant::now();
+    while settle.elapsed() < Duration::from_millis(500) {
+        drain(&mut tracked, &mut answered);
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    drop((track, predictions));
+    drop(ipc);
+    assert_eq!(generations, (1..=20).collect::<Vec<u64>>(), "one generation per swap");
+    // Every track sample seen live (after the first answer we saw) has exactly one answer.
+    let first = *answered.keys().next().expect("predictions seen");
+    let live: Vec<u64> = tracked.iter().copied().filter(|s| *s >= first).collect();
+    assert!(live.len() > 200, "enough samples during the swaps: {}", live.len());
+    let lost: Vec<u64> = live.iter().copied().filter(|s| !answered.contains_key(s)).collect();
+    let duplicated: Vec<(u64, usize)> = answered.iter().filter(|(_, v)| v.len() > 1).map(|(k, v)| (*k, v.len())).collect();
+    assert!(lost.is_empty(), "track samples without a prediction: {lost:?}");
+    assert!(duplicated.is_empty(), "track samples answered twice: {duplicated:?}");
+    // Answers came from many generations: the swaps happened while samples flowed.
+    let gens: std::collections::BTreeSet<u32> = answered.values().map(|v| v[0].0).collect();
+    assert!(gens.len() >= 3, "answers from generations {gens:?}");
+    stop(&mut sb, run);
+    sb.finish();
+}
