@@ -110,6 +110,10 @@ impl ServiceShell for PredictorShell {
         let mut sequence = 0u64;
         let orders = ctx.ipc.inbox_for::<SwapOrders>(WaitMode::BusyPoll)?;
         let mut handover = Handover::new(generation, standby);
+        // Samples published before this process started come from the track channel's
+        // history: they rebuild the state of the trajectory in flight (after a restart or in a
+        // hot-swap standby) and were answered by the predecessor already.
+        let started_ns = monotonic_ns();
         if standby {
             tracing::info!(generation, "standby: rebuilding from the track history; publishing after the hand-over order");
         }
@@ -127,6 +131,9 @@ impl ServiceShell for PredictorShell {
                 let t0 = monotonic_ns();
                 let input = TrackInput { trajectory: s.trajectory_id, t_us: s.t_us, dt_us: s.dt_us, x_px: s.x_px as f64, y_px: s.y_px as f64 };
                 let ans = session.step(&input);
+                if !standby && s.stamp.publish_time_ns < started_ns {
+                    continue;
+                }
                 let compute = (monotonic_ns() - t0).min(u32::MAX as u64) as u32;
                 let p = Prediction {
                     stamp: Stamp { data_time_us: s.t_us, publish_time_ns: 0 },

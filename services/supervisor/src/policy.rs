@@ -30,11 +30,13 @@ pub struct RestartPolicy {
     pub backoff_initial_ms: u64,
     /// Cap of the delay, ms.
     pub backoff_max_ms: u64,
+    /// A service up this long is stable again: its next restart is immediate, ms.
+    pub stable_after_ms: u64,
 }
 
 impl Default for RestartPolicy {
     fn default() -> Self {
-        RestartPolicy { restart: Restart::Permanent, intensity: 10, period_ms: 30_000, backoff_initial_ms: 50, backoff_max_ms: 2_000 }
+        RestartPolicy { restart: Restart::Permanent, intensity: 10, period_ms: 30_000, backoff_initial_ms: 50, backoff_max_ms: 2_000, stable_after_ms: 2_000 }
     }
 }
 
@@ -49,6 +51,9 @@ impl RestartPolicy {
         }
         if self.backoff_initial_ms > self.backoff_max_ms {
             return Err(("backoff_initial_ms", format!("{} exceeds backoff_max_ms {}", self.backoff_initial_ms, self.backoff_max_ms)));
+        }
+        if self.stable_after_ms > 86_400_000 {
+            return Err(("stable_after_ms", format!("{} is more than a day", self.stable_after_ms)));
         }
         if self.backoff_max_ms > 600_000 {
             return Err(("backoff_max_ms", format!("{} is more than 600000", self.backoff_max_ms)));
@@ -101,8 +106,8 @@ impl RestartTracker {
 
     /// The service exited at `now_ms`; `abnormal` for a failure (not a clean exit 0).
     pub fn exited(&mut self, now_ms: u64, abnormal: bool) -> Decision {
-        // A service that stayed up for a whole period starts a fresh back-off streak.
-        if self.up_since_ms.is_some_and(|t| now_ms.saturating_sub(t) >= self.policy.period_ms) {
+        // A service that stayed up long enough is not crash-looping: a fresh back-off streak.
+        if self.up_since_ms.is_some_and(|t| now_ms.saturating_sub(t) >= self.policy.stable_after_ms) {
             self.streak = 0;
         }
         self.up_since_ms = None;
@@ -137,7 +142,7 @@ mod tests {
     use super::*;
 
     fn policy(restart: Restart) -> RestartPolicy {
-        RestartPolicy { restart, intensity: 4, period_ms: 1_000, backoff_initial_ms: 10, backoff_max_ms: 35 }
+        RestartPolicy { restart, intensity: 4, period_ms: 1_000, backoff_initial_ms: 10, backoff_max_ms: 35, stable_after_ms: 500 }
     }
 
     #[test]
@@ -167,7 +172,7 @@ mod tests {
         t.ready(1_250);
         assert_eq!(t.exited(1_260, true), Decision::RestartAfter(35), "still a streak: up only 10 ms");
         t.ready(1_300);
-        assert_eq!(t.exited(2_400, true), Decision::RestartAfter(0), "up for a whole period: fresh streak");
+        assert_eq!(t.exited(2_400, true), Decision::RestartAfter(0), "up longer than stable_after_ms: fresh streak");
         assert!(t.recent() <= 2);
     }
 
