@@ -103,6 +103,10 @@ impl ServiceShell for PredictorShell {
         let mut session = Session::new(predictor, config.gamma_n.unwrap_or_else(|| Gamma::default_n(&sampling)));
         let model_id = session.model_id();
         let mode = ctx.wait_mode(config.wait);
+        // Samples published before this subscription existed reach it only from the track
+        // channel's history: they rebuild the state of the trajectory in flight (after a
+        // restart, or in a hot-swap standby) and were answered by the predecessor already.
+        let started_ns = monotonic_ns();
         let track = ctx.ipc.inbox_for::<Track>(mode)?;
         let mut out = ctx.ipc.outbox::<Predictions>()?;
         let mut check = SampleCheck::new();
@@ -110,10 +114,6 @@ impl ServiceShell for PredictorShell {
         let mut sequence = 0u64;
         let orders = ctx.ipc.inbox_for::<SwapOrders>(WaitMode::BusyPoll)?;
         let mut handover = Handover::new(generation, standby);
-        // Samples published before this process started come from the track channel's
-        // history: they rebuild the state of the trajectory in flight (after a restart or in a
-        // hot-swap standby) and were answered by the predecessor already.
-        let started_ns = monotonic_ns();
         if standby {
             tracing::info!(generation, "standby: rebuilding from the track history; publishing after the hand-over order");
         }
