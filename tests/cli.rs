@@ -66,3 +66,40 @@ fn bad_files_give_one_line_and_leave_no_partial_output() {
     }
     sb.finish();
 }
+
+#[test]
+fn replay_of_a_simulated_recording_reports_every_throw_as_json() {
+    let mut sb = Sandbox::new("");
+    let rec = sb.dir.join("sim.evt3");
+    let truth = sb.dir.join("sim.truth.csv");
+    let pairs = sb.dir.join("sim.calib.csv");
+    let mut sim = sb.evcatch();
+    sim.args(["simulate", "--throws", "3", "--seed", "4", "--out"]).arg(&rec).arg("--truth").arg(&truth).arg("--calibration").arg(&pairs);
+    assert!(sb.run(sim, Duration::from_secs(60)).status.success());
+    let toml = sb.dir.join("calibration.toml");
+    let mut cal = sb.evcatch();
+    cal.arg("calibrate").arg(&pairs).arg("-o").arg(&toml);
+    let done = sb.run(cal, Duration::from_secs(30));
+    assert!(done.status.success() && done.stdout.contains("chosen"), "{}", done.stderr);
+    for strategy in ["conv", "dec", "closed-loop"] {
+        let mut r = sb.evcatch();
+        r.arg("replay").arg(&rec).args(["--model", "physics", "--strategy", strategy, "--json", "--calibration"]).arg(&toml);
+        let done = sb.run(r, Duration::from_secs(60));
+        assert!(done.status.success(), "{}", done.stderr);
+        let lines: Vec<serde_json::Value> = done.stdout.lines().map(|l| serde_json::from_str(l).expect("JSON line")).collect();
+        let (summary, throws) = lines.split_last().expect("summary");
+        assert_eq!(summary["summary"], true);
+        assert_eq!(summary["throws"], 3, "{summary}");
+        let judged: Vec<&serde_json::Value> = throws.iter().filter(|t| !t["hit"].is_null()).collect();
+        assert_eq!(judged.len(), 3, "{throws:?}");
+        for t in &judged {
+            for key in ["trajectory", "t_first_us", "t_conv_us", "t_decision_us", "y_f_px", "t_f_us", "z_target_m", "t_arrive_us", "feasible", "reason"] {
+                assert!(t.get(key).is_some(), "{key} missing in {t}");
+            }
+        }
+        if strategy == "closed-loop" {
+            assert!(summary["hits"].as_u64().is_some_and(|h| h >= 2), "closed-loop with physics catches most: {summary}");
+        }
+    }
+    sb.finish();
+}

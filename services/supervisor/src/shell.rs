@@ -17,6 +17,9 @@ use std::time::{Duration, Instant};
 /// --throws N`).
 pub const STOP_AFTER_THROWS_ENV: &str = "EVCATCH_STOP_AFTER_THROWS";
 
+/// How often the supervisor removes the resources of dead nodes it did not spawn.
+const DEAD_NODE_SWEEP: Duration = Duration::from_secs(5);
+
 /// `evcatch-supervisor` / `evcatch service supervisor` / `evcatch run`.
 #[derive(Debug)]
 pub struct SupervisorShell;
@@ -231,7 +234,12 @@ impl ServiceShell for SupervisorShell {
         let started = Instant::now();
         let mut announced = false;
         let instance = ctx.ipc.instance().to_string();
+        let iceoryx2_config = ctx.ipc.config().clone();
+        let ctx_config = &iceoryx2_config;
         let mut report = ThrowReport::default();
+        // Nodes of processes that are not our children (a crashed probe, a killed tool) leave
+        // stale resources too: sweep them now and then.
+        let mut last_sweep = Instant::now();
         let result = ctx.serve(mode, &[health.listener(), outcomes.listener()], |counters| {
             let now = monotonic_ns();
             let mut swap_error = None;
@@ -274,6 +282,13 @@ impl ServiceShell for SupervisorShell {
             }
             crate::swap::tick(&mut sup)?;
             sup.watch(deadline_ns)?;
+            if last_sweep.elapsed() >= DEAD_NODE_SWEEP {
+                last_sweep = Instant::now();
+                let cleaned = Ipc::cleanup_dead_nodes(ctx_config);
+                if cleaned > 0 {
+                    tracing::info!(dead_nodes_cleaned = cleaned, "stale resources of dead nodes removed");
+                }
+            }
             control.serve(|r| sup.control(r))?;
             if stop_after.is_some_and(|n| report.judged() >= n as usize) {
                 tracing::info!("{} throws judged: stopping", report.judged());
