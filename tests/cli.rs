@@ -10,7 +10,7 @@ const VERBS: &[&[&str]] = &[
     &["run"], &["service"], &["probe", "list"], &["probe", "echo"], &["probe", "pub"], &["schema"], &["config"],
     &["clean"], &["info"], &["convert"], &["simulate"], &["track"], &["dataset"], &["train"], &["finetune"],
     &["predict"], &["accuracy"], &["bench", "ipc"], &["bench", "formats"], &["bench", "tracker"], &["bench", "lstm"],
-    &["bench", "chaos"], &["replay"], &["calibrate"], &["ctl", "status"], &["ctl", "restart"], &["ctl", "stop"], &["swap"],
+    &["bench", "chaos"], &["bench", "pipeline"], &["replay"], &["calibrate"], &["ctl", "status"], &["ctl", "restart"], &["ctl", "stop"], &["swap"],
     &["probe", "hz"], &["probe", "bw"], &["probe", "record"], &["probe", "play"],
 ];
 

@@ -4,6 +4,7 @@ mod chaos;
 mod formats;
 mod ipc;
 mod lstm;
+mod pipeline;
 mod stats;
 mod tracker;
 
@@ -22,6 +23,9 @@ pub enum BenchCmd {
     Tracker(tracker::TrackerArgs),
     /// The LSTM run-time step beside PyTorch's LSTMCell (one thread).
     Lstm(lstm::LstmArgs),
+    /// Latency per hop and end to end with every process live (busy-poll and WaitSet), and
+    /// each service's CPU and resident memory.
+    Pipeline(pipeline::PipelineArgs),
     /// A supervised simulated deployment with a random service killed every few seconds:
     /// throws lost per kill, crash-to-ready time, /dev/shm before and after.
     Chaos(chaos::ChaosArgs),
@@ -39,5 +43,6 @@ pub fn run(cmd: BenchCmd) -> Result<(), CliError> {
         BenchCmd::Tracker(a) => tracker::run(a),
         BenchCmd::Lstm(a) => lstm::run(a),
         BenchCmd::Chaos(a) => chaos::run(a),
+        BenchCmd::Pipeline(a) => pipeline::run(a),
     }
 }

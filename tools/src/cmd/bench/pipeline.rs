@@ -1,0 +1,200 @@
+//! `evcatch bench pipeline`: latency per hop and end to end with every process live, in
+//! busy-poll and WaitSet modes, and each service's CPU and resident memory during the run.
+//!
+//! Hops are measured from the publish stamps (one CLOCK_MONOTONIC for all processes): a track
+//! sample is matched to the last event batch published before it (the one that triggered it),
+//! a prediction to its track sample (`track_sequence`), a robot command to the prediction of
+//! the same data time.
+
+use super::super::CliError;
+use super::stats::summarize;
+use evcatch_runtime::control::ControlClient;
+use evcatch_runtime::{ConfigFile, DeploymentConfig, Ipc, WaitMode};
+use ipc_schema::channels::{Commands, Predictions, Track};
+use ipc_schema::{ControlCommand, ControlRequest};
+use std::collections::{BTreeMap, VecDeque};
+use std::time::{Duration, Instant};
+
+/// Options of `evcatch bench pipeline`.
+#[derive(clap::Args)]
+pub struct PipelineArgs {
+    /// Seconds of throws per mode.
+    #[arg(long, default_value_t = 20.0)]
+    seconds: f64,
+    /// Print one JSON object per mode as well.
+    #[arg(long)]
+    json: bool,
+}
+
+const SERVICES: [&str; 5] = ["camera", "tracker", "predictor", "planner", "franka"];
+
+/// Clock ticks per second of /proc's CPU times.
+fn clk_tck() -> f64 {
+    // SAFETY: sysconf has no preconditions.
+    let t = unsafe { libc::sysconf(libc::_SC_CLK_TCK) };
+    if t > 0 { t as f64 } else { 100.0 }
+}
+
+/// (CPU seconds, resident MiB) of a process.
+fn usage(pid: u64) -> Option<(f64, f64)> {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
+    let rest = stat.rsplit_once(')')?.1;
+    let f: Vec<&str> = rest.split_whitespace().collect();
+    let cpu = (f.get(11)?.parse::<f64>().ok()? + f.get(12)?.parse::<f64>().ok()?) / clk_tck();
+    let status = std::fs::read_to_string(format!("/proc/{pid}/status")).ok()?;
+    let rss_kb: f64 = status.lines().find(|l| l.starts_with("VmRSS:"))?.split_whitespace().nth(1)?.parse().ok()?;
+    Some((cpu, rss_kb / 1024.0))
+}
+
+fn pids(client: &ControlClient) -> BTreeMap<String, u64> {
+    let r = ControlRequest { command: ControlCommand::Status as u8, ..ControlRequest::default() };
+    let Some(v) = client.call(r, Duration::from_secs(2)).ok().and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok()) else {
+        return BTreeMap::new();
+    };
+    v["services"]
+        .as_array()
+        .map(|a| a.iter().filter(|s| s["status"] == "ready").filter_map(|s| Some((s["service"].as_str()?.to_string(), s["pid"].as_u64()?))).collect())
+        .unwrap_or_default()
+}
+
+/// Runs both modes and prints the tables.
+pub fn run(a: PipelineArgs) -> Result<(), CliError> {
+    if !(a.seconds.is_finite() && a.seconds >= 2.0) {
+        return Err(CliError::Usage("--seconds must be at least 2".into()));
+    }
+    println!("{:<10} {:<28} {:>7} {:>10} {:>10}", "mode", "hop", "n", "p50 µs", "p99 µs");
+    for mode in [WaitMode::BusyPoll, WaitMode::Waitset] {
+        one_mode(&a, mode)?;
+    }
+    println!("targets: track → command p50 ≤ 150 µs, p99 ≤ 1 ms");
+    Ok(())
+}
+
+fn one_mode(a: &PipelineArgs, mode: WaitMode) -> Result<(), CliError> {
+    let name = match mode {
+        WaitMode::BusyPoll => "busy-poll",
+        WaitMode::Waitset => "waitset",
+    };
+    let dir = std::env::temp_dir().join(format!("evcatch-benchpipe-{}-{name}", std::process::id()));
+    std::fs::create_dir_all(&dir).map_err(|e| CliError::Other(e.to_string()))?;
+    let config = dir.join("bench.toml");
+    let text = format!(
+        "[deployment]\ninstance = \"bp{pid}{name}\"\niceoryx2_prefix = \"evbp{pid}_\"\niceoryx2_root = \"{root}/\"\nwait = \"{name}\"\n\
+         [predictor]\nmodel = \"physics\"\n[planner]\nstrategy = \"closed-loop\"\n[franka]\nstate_every_ticks = 10\n[camera.sim]\nfirst_throw_s = 0.3\n",
+        pid = std::process::id(),
+        root = dir.join("iox2").display()
+    );
+    std::fs::write(&config, text).map_err(|e| CliError::Other(e.to_string()))?;
+    let exe = std::env::current_exe().map_err(|e| CliError::Other(e.to_string()))?;
+    let mut run = std::process::Command::new(exe)
+        .args(["run", "--config"])
+        .arg(&config)
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .map_err(|e| CliError::Other(format!("cannot start the deployment: {e}")))?;
+    let result = measure(a, &config, name);
+    // SAFETY: our own unreaped child.
+    unsafe { libc::kill(run.id() as libc::pid_t, libc::SIGTERM) };
+    let _ = run.wait();
+    let _ = std::fs::remove_dir_all(&dir);
+    result
+}
+
+fn measure(a: &PipelineArgs, config: &std::path::Path, mode: &str) -> Result<(), CliError> {
+    let file = ConfigFile::load(config)?;
+    let dep: DeploymentConfig = file.section("deployment")?;
+    let ipc = Ipc::new(&file, &dep, &format!("benchpipe-{}", std::process::id()))?;
+    let client = ControlClient::new(&ipc)?;
+    let start = Instant::now();
+    while pids(&client).len() < SERVICES.len() {
+        if start.elapsed() > Duration::from_secs(30) {
+            return Err(CliError::Other("the deployment was not ready within 30 s".into()));
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let procs = pids(&client);
+    let before: BTreeMap<String, (f64, f64)> = procs.iter().filter_map(|(k, p)| Some((k.clone(), usage(*p)?))).collect();
+    let events = ipc.events_inbox_for(WaitMode::BusyPoll)?;
+    let track = ipc.inbox_for::<Track>(WaitMode::BusyPoll)?;
+    let predictions = ipc.inbox_for::<Predictions>(WaitMode::BusyPoll)?;
+    let commands = ipc.inbox_for::<Commands>(WaitMode::BusyPoll)?;
+    let mut batches: VecDeque<(i64, i64, u64)> = VecDeque::new();
+    let mut track_pub: BTreeMap<u64, (i64, u64, u64)> = BTreeMap::new(); // seq → (t_us, publish, batch publish)
+    let mut by_time: BTreeMap<i64, (u64, u64)> = BTreeMap::new(); // t_us → (track publish, batch publish)
+    let (mut batch_track, mut track_pred, mut pred_cmd, mut track_cmd, mut batch_cmd) = (vec![], vec![], vec![], vec![], vec![]);
+    let mut pred_pub: BTreeMap<i64, u64> = BTreeMap::new();
+    let run_for = Duration::from_secs_f64(a.seconds);
+    let t0 = Instant::now();
+    while t0.elapsed() < run_for {
+        while let Some(()) = events.receive_batch(|h, _| batches.push_back((h.first_time_us, h.last_time_us, h.stamp.publish_time_ns)))? {}
+        while batches.len() > 4096 {
+            batches.pop_front();
+        }
+        while let Some(s) = track.receive()? {
+            // The batch that triggered the sample: the last one published before it.
+            let batch = batches.iter().rev().find(|b| b.2 <= s.stamp.publish_time_ns).map(|b| b.2);
+            if let Some(bp) = batch {
+                batch_track.push(s.stamp.publish_time_ns.saturating_sub(bp) as f64 * 1e-3);
+            }
+            track_pub.insert(s.sequence, (s.t_us, s.stamp.publish_time_ns, batch.unwrap_or(0)));
+            by_time.insert(s.t_us, (s.stamp.publish_time_ns, batch.unwrap_or(0)));
+        }
+        while let Some(p) = predictions.receive()? {
+            if let Some((t, tp, _)) = track_pub.get(&p.track_sequence) {
+                track_pred.push(p.stamp.publish_time_ns.saturating_sub(*tp) as f64 * 1e-3);
+                pred_pub.insert(*t, p.stamp.publish_time_ns);
+            }
+        }
+        while let Some(c) = commands.receive()? {
+            let t = c.stamp.data_time_us;
+            if let (Some(pp), Some((tp, bp))) = (pred_pub.get(&t), by_time.get(&t)) {
+                let cp = c.stamp.publish_time_ns;
+                pred_cmd.push(cp.saturating_sub(*pp) as f64 * 1e-3);
+                track_cmd.push(cp.saturating_sub(*tp) as f64 * 1e-3);
+                if *bp > 0 {
+                    batch_cmd.push(cp.saturating_sub(*bp) as f64 * 1e-3);
+                }
+            }
+        }
+        while track_pub.len() > 20_000 {
+            track_pub.pop_first();
+        }
+        while by_time.len() > 20_000 {
+            by_time.pop_first();
+        }
+        while pred_pub.len() > 20_000 {
+            pred_pub.pop_first();
+        }
+        // Hops come from the publishers' stamps, not from when this probe reads: it may sleep
+        // (and must not steal a core from the deployment).
+        std::thread::sleep(Duration::from_micros(200));
+    }
+    let after: BTreeMap<String, (f64, f64)> = procs.iter().filter_map(|(k, p)| Some((k.clone(), usage(*p)?))).collect();
+    let mut json = serde_json::Map::new();
+    for (hop, v) in [
+        ("camera batch → track", &mut batch_track),
+        ("track → prediction", &mut track_pred),
+        ("prediction → command", &mut pred_cmd),
+        ("track → command", &mut track_cmd),
+        ("camera batch → command", &mut batch_cmd),
+    ] {
+        let s = summarize(v);
+        println!("{mode:<10} {hop:<28} {:>7} {:>10.1} {:>10.1}", s.n, s.p50_ns, s.p99_ns);
+        json.insert(hop.into(), serde_json::json!({ "n": s.n, "p50_us": s.p50_ns, "p99_us": s.p99_ns }));
+    }
+    let secs = a.seconds;
+    for s in SERVICES {
+        if let (Some(b), Some(e)) = (before.get(s), after.get(s)) {
+            let cpu = 100.0 * (e.0 - b.0) / secs;
+            println!("{mode:<10} {:<28} cpu {cpu:5.1} %  rss {:6.1} MiB", format!("{s} process"), e.1);
+            json.insert(format!("{s}_cpu_percent"), serde_json::json!(cpu));
+            json.insert(format!("{s}_rss_mib"), serde_json::json!(e.1));
+        }
+    }
+    if a.json {
+        json.insert("mode".into(), serde_json::json!(mode));
+        println!("{}", serde_json::Value::Object(json));
+    }
+    Ok(())
+}
