@@ -14,6 +14,12 @@ const CASES: &[(&str, &str, &[&str])] = &[
     ("out of range", "[supervisor]\nstop_timeout_ms = 0\n", &["[supervisor] stop_timeout_ms", "outside"]),
     ("unknown service", "[supervisor]\nservices = [\"camera\", \"robot\"]\n", &["services", "unknown service `robot`"]),
     ("bad wait mode", "[planner]\nwait = \"sometimes\"\n", &["[planner]", "sometimes"]),
+    ("unknown strategy", "[planner]\nstrategy = \"later\"\n", &["[planner] strategy", "later"]),
+    ("NaN threshold", "[planner]\ngamma_star_px_s = nan\n", &["[planner] gamma_star_px_s"]),
+    ("unreachable line", "[franka.line]\nx_m = 3.0\n", &["[franka] line", "not reachable"]),
+    ("over a Franka limit", "[franka.motion]\nmax_jerk_mps3 = 9000.0\n", &["[franka] motion", "max_jerk_mps3"]),
+    ("bad restart policy", "[supervisor.restart]\nrestart = \"sometimes\"\n", &["[supervisor]", "sometimes"]),
+    ("unknown override", "[supervisor.restart_overrides.robot]\nintensity = 1\n", &["restart_overrides", "robot"]),
 ];
 
 fn assert_one_line_exit_2(sb: &mut Sandbox, args: &[&str], config: &std::path::Path, expect: &[&str], what: &str) {

@@ -96,6 +96,8 @@ impl Validate for FrankaConfig {
     fn validate(&self) -> Result<(), (&'static str, String)> {
         self.motion.validate().map_err(|(k, m)| ("motion", format!("{k}: {m}")))?;
         self.line().validate().map_err(|e| ("line", e.to_string()))?;
+        // The whole range must be reachable inside the joint limits (a millisecond of IK).
+        crate::line_path::LinePath::new(&self.line()).map_err(|e| ("line", format!("not reachable along the whole height range: {e}")))?;
         if !(1..=1000).contains(&self.state_every_ticks) {
             return Err(("state_every_ticks", format!("{} is outside 1..=1000", self.state_every_ticks)));
         }
