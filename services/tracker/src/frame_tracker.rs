@@ -62,6 +62,59 @@ pub fn segment(cfg: &FrameTrackerConfig, width: usize, height: usize, channels: 
     (n >= cfg.min_area_px).then(|| Blob { x: sx / n as f64, y: sy / n as f64, area: n })
 }
 
+/// Turns the blobs of successive frames into trajectories, as the event tracker does: a blob
+/// left of the interception column starts a trajectory, every frame with a blob adds a sample,
+/// the first sample at or past the column ends it, and `reset_us` without a blob forgets it.
+#[derive(Debug, Clone)]
+pub struct FrameTrajectories {
+    interception_x_px: f64,
+    reset_us: i64,
+    trajectory: u32,
+    last_t_us: i64,
+    tracking: bool,
+}
+
+impl FrameTrajectories {
+    /// Trajectories ending at column `interception_x_px`, dropped after `reset_us` unseen.
+    pub fn new(interception_x_px: f64, reset_us: i64) -> Self {
+        FrameTrajectories { interception_x_px, reset_us, trajectory: 0, last_t_us: 0, tracking: false }
+    }
+
+    /// Takes the segmentation of the frame at `t_us`; returns its track sample, if any.
+    pub fn push(&mut self, blob: Option<Blob>, t_us: i64) -> Option<crate::sampling::TrackPoint> {
+        match blob {
+            // A ball already past the column is leaving: no new trajectory.
+            Some(b) if !self.tracking && b.x >= self.interception_x_px => None,
+            Some(b) => {
+                let first = !self.tracking;
+                if first {
+                    self.trajectory += 1;
+                }
+                self.tracking = true;
+                let end = b.x >= self.interception_x_px;
+                let p = crate::sampling::TrackPoint {
+                    trajectory: self.trajectory,
+                    t_us,
+                    dt_us: if first { 0 } else { t_us - self.last_t_us },
+                    x: b.x,
+                    y: b.y,
+                    first,
+                    end,
+                };
+                self.last_t_us = t_us;
+                if end {
+                    self.tracking = false;
+                }
+                Some(p)
+            }
+            None => {
+                self.tracking = self.tracking && t_us - self.last_t_us < self.reset_us;
+                None
+            }
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -84,5 +137,23 @@ mod tests {
         assert!(segment(&cfg, 40, 30, 3, &frame(40, 30, &ball, [172, 102, 57])).is_none());
         assert!(segment(&cfg, 40, 30, 1, &[0; 1200]).is_none(), "grey frames have no colour");
         assert!(segment(&cfg, 40, 30, 3, &[0; 10]).is_none(), "short buffer");
+    }
+
+    #[test]
+    fn frame_blobs_become_trajectories_that_end_at_the_column() {
+        let mut t = FrameTrajectories::new(290.0, 100_000);
+        let b = |x: f64| Some(Blob { x, y: 100.0, area: 50 });
+        assert!(t.push(b(295.0), 0).is_none(), "a ball past the column starts nothing");
+        let p1 = t.push(b(100.0), 16_000).expect("first");
+        assert!(p1.first && !p1.end && p1.trajectory == 1 && p1.dt_us == 0);
+        let p2 = t.push(b(200.0), 32_000).expect("second");
+        assert_eq!((p2.dt_us, p2.first), (16_000, false));
+        let p3 = t.push(b(291.0), 48_000).expect("end");
+        assert!(p3.end);
+        let p4 = t.push(b(50.0), 64_000).expect("next throw");
+        assert_eq!(p4.trajectory, 2);
+        assert!(t.push(None, 200_000).is_none());
+        let p5 = t.push(b(60.0), 216_000).expect("after a gap");
+        assert!(p5.first && p5.trajectory == 3, "more than reset_us unseen: a new trajectory");
     }
 }

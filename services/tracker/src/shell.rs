@@ -3,7 +3,7 @@
 use crate::batch_check::BatchCheck;
 use crate::config::{Input, TrackerConfig};
 use crate::core::TrackerCore;
-use crate::frame_tracker::segment;
+use crate::frame_tracker::{FrameTrajectories, segment};
 use crate::sampling::TrackPoint;
 use evcatch_runtime::{Counters, Flow, Outbox, ServiceContext, ServiceError, ServiceShell};
 use ipc_schema::channels::{Frames, Track};
@@ -83,7 +83,7 @@ impl ServiceShell for TrackerShell {
             Input::Frames => {
                 let frames = ctx.ipc.inbox_for::<Frames>(mode)?;
                 let cfg = config.frames;
-                let (mut trajectory, mut last_t, mut tracking) = (0u32, 0i64, false);
+                let mut trajectories = FrameTrajectories::new(config.com.interception_x_px, config.com.reset_us);
                 ctx.serve(mode, &[frames.listener()], |counters| {
                     while let Some(found) = frames.receive_with(|f| {
                         let (w, h, ch) = (f.width as usize, f.height as usize, f.channels as usize);
@@ -91,32 +91,8 @@ impl ServiceShell for TrackerShell {
                     })? {
                         counters.received += 1;
                         let (blob, t) = found;
-                        match blob {
-                            // A ball already past the column is leaving: no new trajectory.
-                            Some(b) if !tracking && b.x >= config.com.interception_x_px => {}
-                            Some(b) => {
-                                let first = !tracking;
-                                if first {
-                                    trajectory += 1;
-                                }
-                                tracking = true;
-                                let end = b.x >= config.com.interception_x_px;
-                                let p = TrackPoint {
-                                    trajectory,
-                                    t_us: t,
-                                    dt_us: if first { 0 } else { t - last_t },
-                                    x: b.x,
-                                    y: b.y,
-                                    first,
-                                    end,
-                                };
-                                last_t = t;
-                                publisher.publish(&p, counters)?;
-                                if end {
-                                    tracking = false;
-                                }
-                            }
-                            None => tracking = tracking && t - last_t < config.com.reset_us,
+                        if let Some(p) = trajectories.push(blob, t) {
+                            publisher.publish(&p, counters)?;
                         }
                     }
                     Ok(Flow::Continue)
