@@ -54,6 +54,15 @@ pub fn service_command(kind: ServiceKind, exec: Option<&Path>, config: Option<&P
         cmd.arg("--config").arg(p);
     }
     cmd.env(evcatch_runtime::service::GENERATION_ENV, generation.to_string());
+    // A child must not outlive a supervisor that was killed (SIGKILL gives it no chance to
+    // stop them): the kernel sends it SIGTERM when the supervisor dies.
+    // SAFETY: prctl is async-signal-safe and touches only the child being started.
+    unsafe {
+        std::os::unix::process::CommandExt::pre_exec(&mut cmd, || {
+            libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM);
+            Ok(())
+        });
+    }
     // Children must not talk to the supervisor's systemd notify socket.
     cmd.env_remove("NOTIFY_SOCKET").env_remove("WATCHDOG_USEC").env_remove("WATCHDOG_PID");
     Ok(cmd)
