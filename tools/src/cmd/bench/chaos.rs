@@ -4,10 +4,11 @@
 
 use super::super::CliError;
 use super::stats::summarize;
+use super::supervised::status;
 use evcatch_runtime::control::ControlClient;
 use evcatch_runtime::{ConfigFile, DeploymentConfig, Ipc};
 use ipc_schema::channels::{Outcomes, TruthCh};
-use ipc_schema::{ControlCommand, ControlRequest, TRUTH_CROSSING_KNOWN};
+use ipc_schema::TRUTH_CROSSING_KNOWN;
 use rand::{Rng, SeedableRng};
 use std::collections::BTreeSet;
 use std::time::{Duration, Instant};
@@ -30,11 +31,6 @@ const SERVICES: [&str; 5] = ["camera", "tracker", "predictor", "planner", "frank
 
 fn shm_count(prefix: &str) -> usize {
     std::fs::read_dir("/dev/shm").map_or(0, |d| d.flatten().filter(|e| e.file_name().to_string_lossy().starts_with(prefix)).count())
-}
-
-fn status(client: &ControlClient) -> Option<serde_json::Value> {
-    let r = ControlRequest { command: ControlCommand::Status as u8, ..ControlRequest::default() };
-    client.call(r, Duration::from_secs(2)).ok().and_then(|t| serde_json::from_str(&t).ok())
 }
 
 fn pid_and_ready(v: &serde_json::Value, service: &str) -> Option<(u64, bool)> {

@@ -6,6 +6,7 @@ mod ipc;
 mod lstm;
 mod pipeline;
 mod stats;
+mod supervised;
 mod tracker;
 
 use super::CliError;

@@ -8,10 +8,10 @@
 
 use super::super::CliError;
 use super::stats::summarize;
+use super::supervised::{ready_pids, status};
 use evcatch_runtime::control::ControlClient;
 use evcatch_runtime::{ConfigFile, DeploymentConfig, Ipc, WaitMode};
 use ipc_schema::channels::{Commands, Predictions, Track};
-use ipc_schema::{ControlCommand, ControlRequest};
 use std::collections::{BTreeMap, VecDeque};
 use std::time::{Duration, Instant};
 
@@ -47,14 +47,7 @@ fn usage(pid: u64) -> Option<(f64, f64)> {
 }
 
 fn pids(client: &ControlClient) -> BTreeMap<String, u64> {
-    let r = ControlRequest { command: ControlCommand::Status as u8, ..ControlRequest::default() };
-    let Some(v) = client.call(r, Duration::from_secs(2)).ok().and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok()) else {
-        return BTreeMap::new();
-    };
-    v["services"]
-        .as_array()
-        .map(|a| a.iter().filter(|s| s["status"] == "ready").filter_map(|s| Some((s["service"].as_str()?.to_string(), s["pid"].as_u64()?))).collect())
-        .unwrap_or_default()
+    status(client).map(|v| ready_pids(&v)).unwrap_or_default()
 }
 
 /// Runs both modes and prints the tables.
