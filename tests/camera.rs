@@ -8,7 +8,11 @@ use ipc_schema::channels::TruthCh;
 use std::time::{Duration, Instant};
 
 /// Collects every event batch until `n_events` arrived or `timeout`; checks batch order.
-fn collect_events(sb: &Sandbox, n_events: u64, timeout: Duration) -> (u64, u64, Vec<ipc_schema::Event>) {
+fn collect_events(
+    sb: &Sandbox,
+    n_events: u64,
+    timeout: Duration,
+) -> (u64, u64, Vec<ipc_schema::Event>) {
     let ipc = sb.ipc("test-events");
     let inbox = ipc.events_inbox().expect("events inbox");
     let truth = ipc.inbox::<TruthCh>().expect("truth inbox");
@@ -37,7 +41,8 @@ fn collect_events(sb: &Sandbox, n_events: u64, timeout: Duration) -> (u64, u64, 
 
 #[test]
 fn the_simulated_camera_publishes_ordered_batches_and_truth() {
-    let mut sb = Sandbox::new("[camera]\nspeed = 4.0\n[camera.sim]\nthrows = 1\nfirst_throw_s = 0.1\n");
+    let mut sb =
+        Sandbox::new("[camera]\nspeed = 4.0\n[camera.sim]\nthrows = 1\nfirst_throw_s = 0.1\n");
     let mut cmd = sb.evcatch();
     cmd.args(["service", "camera", "--config"]).arg(&sb.config);
     let cam = sb.spawn(cmd);
@@ -45,9 +50,16 @@ fn the_simulated_camera_publishes_ordered_batches_and_truth() {
     sb.signal(cam, libc::SIGTERM);
     let done = sb.wait(cam, Duration::from_secs(10));
     assert!(done.status.success(), "{}", done.stderr);
-    assert!(events.len() >= 20_000, "{} events in {batches} batches", events.len());
+    assert!(
+        events.len() >= 20_000,
+        "{} events in {batches} batches",
+        events.len()
+    );
     assert!(truth > 100, "truth samples: {truth}");
-    assert!(events.windows(2).all(|w| w[0].t_us <= w[1].t_us), "time-ordered across batches");
+    assert!(
+        events.windows(2).all(|w| w[0].t_us <= w[1].t_us),
+        "time-ordered across batches"
+    );
     assert!(events.iter().all(|e| e.x < 304 && e.y < 240));
     sb.finish();
 }
@@ -57,7 +69,8 @@ fn a_replayed_recording_arrives_event_for_event() {
     let mut sb = Sandbox::new("");
     let rec = sb.dir.join("rec.txt");
     let mut sim = sb.evcatch();
-    sim.args(["simulate", "--throws", "1", "--seed", "5", "--out"]).arg(&rec);
+    sim.args(["simulate", "--throws", "1", "--seed", "5", "--out"])
+        .arg(&rec);
     let made = sb.run(sim, Duration::from_secs(60));
     assert!(made.status.success(), "{}", made.stderr);
     let text = std::fs::read_to_string(&rec).expect("recording");
@@ -66,7 +79,12 @@ fn a_replayed_recording_arrives_event_for_event() {
         .map(|l| {
             let f: Vec<&str> = l.split_whitespace().collect();
             let t: f64 = f[0].parse().expect("t");
-            ((t * 1e6).round() as i64, f[1].parse().expect("x"), f[2].parse().expect("y"), f[3].parse().expect("p"))
+            (
+                (t * 1e6).round() as i64,
+                f[1].parse().expect("x"),
+                f[2].parse().expect("y"),
+                f[3].parse().expect("p"),
+            )
         })
         .collect();
     let base = std::fs::read_to_string(&sb.config).expect("config");
@@ -83,7 +101,10 @@ fn a_replayed_recording_arrives_event_for_event() {
     let mut got = vec![];
     let start = Instant::now();
     while got.len() < expected.len() && start.elapsed() < Duration::from_secs(30) {
-        while let Some(()) = inbox.receive_batch(|_, ev| got.extend(ev.iter().map(|e| (e.t_us, e.x, e.y, e.polarity)))).expect("rx") {}
+        while let Some(()) = inbox
+            .receive_batch(|_, ev| got.extend(ev.iter().map(|e| (e.t_us, e.x, e.y, e.polarity))))
+            .expect("rx")
+        {}
         std::thread::sleep(Duration::from_millis(1));
     }
     sb.signal(cam, libc::SIGTERM);

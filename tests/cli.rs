@@ -7,11 +7,41 @@ use harness::Sandbox;
 use std::time::Duration;
 
 const VERBS: &[&[&str]] = &[
-    &["run"], &["service"], &["probe", "list"], &["probe", "echo"], &["probe", "pub"], &["schema"], &["config"],
-    &["clean"], &["info"], &["convert"], &["simulate"], &["track"], &["dataset"], &["train"], &["finetune"],
-    &["predict"], &["accuracy"], &["bench", "ipc"], &["bench", "formats"], &["bench", "tracker"], &["bench", "lstm"],
-    &["bench", "chaos"], &["bench", "pipeline"], &["bench", "all"], &["eval"], &["replay"], &["calibrate"], &["ctl", "status"], &["ctl", "restart"], &["ctl", "stop"], &["swap"],
-    &["probe", "hz"], &["probe", "bw"], &["probe", "record"], &["probe", "play"],
+    &["run"],
+    &["service"],
+    &["probe", "list"],
+    &["probe", "echo"],
+    &["probe", "pub"],
+    &["schema"],
+    &["config"],
+    &["clean"],
+    &["info"],
+    &["convert"],
+    &["simulate"],
+    &["track"],
+    &["dataset"],
+    &["train"],
+    &["finetune"],
+    &["predict"],
+    &["accuracy"],
+    &["bench", "ipc"],
+    &["bench", "formats"],
+    &["bench", "tracker"],
+    &["bench", "lstm"],
+    &["bench", "chaos"],
+    &["bench", "pipeline"],
+    &["bench", "all"],
+    &["eval"],
+    &["replay"],
+    &["calibrate"],
+    &["ctl", "status"],
+    &["ctl", "restart"],
+    &["ctl", "stop"],
+    &["swap"],
+    &["probe", "hz"],
+    &["probe", "bw"],
+    &["probe", "record"],
+    &["probe", "play"],
 ];
 
 #[test]
@@ -38,19 +68,76 @@ fn bad_files_give_one_line_and_leave_no_partial_output() {
     let out = sb.dir.join("out.txt");
     let cases: Vec<Vec<String>> = vec![
         vec!["info".into(), garbage.display().to_string()],
-        vec!["convert".into(), junk.display().to_string(), out.display().to_string()],
+        vec![
+            "convert".into(),
+            junk.display().to_string(),
+            out.display().to_string(),
+        ],
         vec!["track".into(), garbage.display().to_string()],
-        vec!["predict".into(), "--model".into(), bad_model.display().to_string(), track.display().to_string()],
-        vec!["predict".into(), "--model".into(), "physics".into(), track.display().to_string()],
-        vec!["simulate".into(), "--throws".into(), "0".into(), "--out".into(), out.display().to_string()],
-        vec!["replay".into(), garbage.display().to_string(), "--model".into(), "physics".into()],
-        vec!["replay".into(), junk.display().to_string(), "--model".into(), "physics".into(), "--truth".into(), track.display().to_string()],
-        vec!["replay".into(), junk.display().to_string(), "--strategy".into(), "later".into()],
-        vec!["calibrate".into(), track.display().to_string(), "-o".into(), out.display().to_string()],
-        vec!["calibrate".into(), bad_pairs.display().to_string(), "-o".into(), out.display().to_string()],
-        vec!["swap".into(), "predictor".into(), "--model".into(), sb.dir.join("missing.safetensors").display().to_string()],
+        vec![
+            "predict".into(),
+            "--model".into(),
+            bad_model.display().to_string(),
+            track.display().to_string(),
+        ],
+        vec![
+            "predict".into(),
+            "--model".into(),
+            "physics".into(),
+            track.display().to_string(),
+        ],
+        vec![
+            "simulate".into(),
+            "--throws".into(),
+            "0".into(),
+            "--out".into(),
+            out.display().to_string(),
+        ],
+        vec![
+            "replay".into(),
+            garbage.display().to_string(),
+            "--model".into(),
+            "physics".into(),
+        ],
+        vec![
+            "replay".into(),
+            junk.display().to_string(),
+            "--model".into(),
+            "physics".into(),
+            "--truth".into(),
+            track.display().to_string(),
+        ],
+        vec![
+            "replay".into(),
+            junk.display().to_string(),
+            "--strategy".into(),
+            "later".into(),
+        ],
+        vec![
+            "calibrate".into(),
+            track.display().to_string(),
+            "-o".into(),
+            out.display().to_string(),
+        ],
+        vec![
+            "calibrate".into(),
+            bad_pairs.display().to_string(),
+            "-o".into(),
+            out.display().to_string(),
+        ],
+        vec![
+            "swap".into(),
+            "predictor".into(),
+            "--model".into(),
+            sb.dir.join("missing.safetensors").display().to_string(),
+        ],
         vec!["ctl".into(), "restart".into(), "robot".into()],
-        vec!["ctl".into(), "status".into(), "--config".into(), sb.config.display().to_string()],
+        vec![
+            "ctl".into(),
+            "status".into(),
+            "--config".into(),
+            sb.config.display().to_string(),
+        ],
     ];
     for args in &cases {
         let mut c = sb.evcatch();
@@ -59,9 +146,17 @@ fn bad_files_give_one_line_and_leave_no_partial_output() {
         assert!(!done.status.success(), "{args:?} should fail");
         let lines = done.stderr_lines();
         assert_eq!(lines.len(), 1, "{args:?}: one line, got:\n{}", done.stderr);
-        assert!(lines[0].starts_with("evcatch: error:") && !done.stderr.contains("panicked"), "{args:?}: {}", done.stderr);
+        assert!(
+            lines[0].starts_with("evcatch: error:") && !done.stderr.contains("panicked"),
+            "{args:?}: {}",
+            done.stderr
+        );
         assert!(!out.exists(), "{args:?} left {}", out.display());
-        let partial: Vec<_> = std::fs::read_dir(&sb.dir).expect("dir").flatten().filter(|e| e.file_name().to_string_lossy().contains("partial")).collect();
+        let partial: Vec<_> = std::fs::read_dir(&sb.dir)
+            .expect("dir")
+            .flatten()
+            .filter(|e| e.file_name().to_string_lossy().contains("partial"))
+            .collect();
         assert!(partial.is_empty(), "{args:?} left a partial file");
     }
     sb.finish();
@@ -74,31 +169,69 @@ fn replay_of_a_simulated_recording_reports_every_throw_as_json() {
     let truth = sb.dir.join("sim.truth.csv");
     let pairs = sb.dir.join("sim.calib.csv");
     let mut sim = sb.evcatch();
-    sim.args(["simulate", "--throws", "3", "--seed", "4", "--out"]).arg(&rec).arg("--truth").arg(&truth).arg("--calibration").arg(&pairs);
+    sim.args(["simulate", "--throws", "3", "--seed", "4", "--out"])
+        .arg(&rec)
+        .arg("--truth")
+        .arg(&truth)
+        .arg("--calibration")
+        .arg(&pairs);
     assert!(sb.run(sim, Duration::from_secs(60)).status.success());
     let toml = sb.dir.join("calibration.toml");
     let mut cal = sb.evcatch();
     cal.arg("calibrate").arg(&pairs).arg("-o").arg(&toml);
     let done = sb.run(cal, Duration::from_secs(30));
-    assert!(done.status.success() && done.stdout.contains("chosen"), "{}", done.stderr);
+    assert!(
+        done.status.success() && done.stdout.contains("chosen"),
+        "{}",
+        done.stderr
+    );
     for strategy in ["conv", "dec", "closed-loop"] {
         let mut r = sb.evcatch();
-        r.arg("replay").arg(&rec).args(["--model", "physics", "--strategy", strategy, "--json", "--calibration"]).arg(&toml);
+        r.arg("replay")
+            .arg(&rec)
+            .args([
+                "--model",
+                "physics",
+                "--strategy",
+                strategy,
+                "--json",
+                "--calibration",
+            ])
+            .arg(&toml);
         let done = sb.run(r, Duration::from_secs(60));
         assert!(done.status.success(), "{}", done.stderr);
-        let lines: Vec<serde_json::Value> = done.stdout.lines().map(|l| serde_json::from_str(l).expect("JSON line")).collect();
+        let lines: Vec<serde_json::Value> = done
+            .stdout
+            .lines()
+            .map(|l| serde_json::from_str(l).expect("JSON line"))
+            .collect();
         let (summary, throws) = lines.split_last().expect("summary");
         assert_eq!(summary["summary"], true);
         assert_eq!(summary["throws"], 3, "{summary}");
-        let judged: Vec<&serde_json::Value> = throws.iter().filter(|t| !t["hit"].is_null()).collect();
+        let judged: Vec<&serde_json::Value> =
+            throws.iter().filter(|t| !t["hit"].is_null()).collect();
         assert_eq!(judged.len(), 3, "{throws:?}");
         for t in &judged {
-            for key in ["trajectory", "t_first_us", "t_conv_us", "t_decision_us", "y_f_px", "t_f_us", "z_target_m", "t_arrive_us", "feasible", "reason"] {
+            for key in [
+                "trajectory",
+                "t_first_us",
+                "t_conv_us",
+                "t_decision_us",
+                "y_f_px",
+                "t_f_us",
+                "z_target_m",
+                "t_arrive_us",
+                "feasible",
+                "reason",
+            ] {
                 assert!(t.get(key).is_some(), "{key} missing in {t}");
             }
         }
         if strategy == "closed-loop" {
-            assert!(summary["hits"].as_u64().is_some_and(|h| h >= 2), "closed-loop with physics catches most: {summary}");
+            assert!(
+                summary["hits"].as_u64().is_some_and(|h| h >= 2),
+                "closed-loop with physics catches most: {summary}"
+            );
         }
     }
     sb.finish();
@@ -110,39 +243,87 @@ fn eval_writes_the_summary_keys_the_figures_and_refuses_bad_input() {
     let out = sb.dir.join("eval");
     let models = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../models");
     let mut e = sb.evcatch();
-    e.arg("eval").arg("--out").arg(&out).args(["--throws", "4", "--seed", "7", "--models"]).arg(&models).arg("-c").arg(&sb.config);
+    e.arg("eval")
+        .arg("--out")
+        .arg(&out)
+        .args(["--throws", "4", "--seed", "7", "--models"])
+        .arg(&models)
+        .arg("-c")
+        .arg(&sb.config);
     let done = sb.run(e, Duration::from_secs(300));
     assert!(done.status.success(), "{}", done.stderr);
-    let s: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).expect("summary.json")).expect("JSON");
+    let s: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(out.join("summary.json")).expect("summary.json"),
+    )
+    .expect("JSON");
     assert_eq!(s["test_throws"], 4, "{s}");
     for k in ["events", "events33hz", "events10hz"] {
-        assert!(s["not_converged_in_time"][k].as_u64().is_some_and(|n| n <= 4), "{k}: {s}");
+        assert!(
+            s["not_converged_in_time"][k]
+                .as_u64()
+                .is_some_and(|n| n <= 4),
+            "{k}: {s}"
+        );
         for f in ["25", "50", "75", "90"] {
-            assert!(s["y_error_px_at"][k][f].as_f64().is_some_and(|v| v >= 0.0), "{k} {f}: {s}");
+            assert!(
+                s["y_error_px_at"][k][f].as_f64().is_some_and(|v| v >= 0.0),
+                "{k} {f}: {s}"
+            );
         }
     }
-    for k in ["events", "events33hz", "events10hz", "frames60hz", "frames30hz"] {
+    for k in [
+        "events",
+        "events33hz",
+        "events10hz",
+        "frames60hz",
+        "frames30hz",
+    ] {
         for st in ["conv", "dec", "closed-loop"] {
-            assert!(s["success"][k][st].as_f64().is_some_and(|r| (0.0..=1.0).contains(&r)), "{k} {st}: {s}");
-            assert!(s["by_predictor"]["lstm"]["success"][k][st].is_number(), "{k} {st}: {s}");
+            assert!(
+                s["success"][k][st]
+                    .as_f64()
+                    .is_some_and(|r| (0.0..=1.0).contains(&r)),
+                "{k} {st}: {s}"
+            );
+            assert!(
+                s["by_predictor"]["lstm"]["success"][k][st].is_number(),
+                "{k} {st}: {s}"
+            );
         }
     }
-    for f in ["fig3_y_error_sim_physics.png", "fig3_t_error_sim_lstm.png", "fig4_tconv_tdec_sim_physics.png", "fig8_success_sim_lstm.png"] {
+    for f in [
+        "fig3_y_error_sim_physics.png",
+        "fig3_t_error_sim_lstm.png",
+        "fig4_tconv_tdec_sim_physics.png",
+        "fig8_success_sim_lstm.png",
+    ] {
         let bytes = std::fs::read(out.join(f)).unwrap_or_else(|e| panic!("{f}: {e}"));
         assert_eq!(&bytes[1..4], b"PNG", "{f}");
     }
     let csv = std::fs::read_to_string(out.join("throws.csv")).expect("throws.csv");
     // 4 throws × 5 samplings × 3 strategies × 2 predictors, plus the header.
     assert_eq!(csv.lines().count(), 1 + 4 * 5 * 3 * 2);
-    assert!(std::fs::read_dir(&out).expect("out").all(|f| !f.expect("entry").file_name().to_string_lossy().ends_with(".partial")));
+    assert!(std::fs::read_dir(&out).expect("out").all(|f| {
+        !f.expect("entry")
+            .file_name()
+            .to_string_lossy()
+            .ends_with(".partial")
+    }));
     let mut bad = sb.evcatch();
-    bad.arg("eval").arg("--out").arg(sb.dir.join("e2")).args(["--throws", "2", "--models"]).arg(sb.dir.join("no-models"));
+    bad.arg("eval")
+        .arg("--out")
+        .arg(sb.dir.join("e2"))
+        .args(["--throws", "2", "--models"])
+        .arg(sb.dir.join("no-models"));
     let done = sb.run(bad, Duration::from_secs(60));
     assert_eq!(done.status.code(), Some(1), "{}", done.stderr);
     assert_eq!(done.stderr.lines().count(), 1, "{}", done.stderr);
     assert!(done.stderr.contains("no such model"), "{}", done.stderr);
     let mut zero = sb.evcatch();
-    zero.arg("eval").arg("--out").arg(sb.dir.join("e3")).args(["--throws", "0"]);
+    zero.arg("eval")
+        .arg("--out")
+        .arg(sb.dir.join("e3"))
+        .args(["--throws", "0"]);
     assert_eq!(sb.run(zero, Duration::from_secs(60)).status.code(), Some(2));
     sb.finish();
 }

@@ -8,31 +8,99 @@ use std::time::Duration;
 
 /// (what is wrong, TOML appended to the sandbox config, text the error line must contain)
 const CASES: &[(&str, &str, &[&str])] = &[
-    ("unknown key", "[tracker]\nroi_widht = 80\n", &["[tracker]", "roi_widht"]),
-    ("unknown section", "[trackr]\n", &["unknown section [trackr]"]),
-    ("wrong type", "[supervisor]\nready_timeout_ms = \"soon\"\n", &["[supervisor] ready_timeout_ms", "invalid type"]),
-    ("out of range", "[supervisor]\nstop_timeout_ms = 0\n", &["[supervisor] stop_timeout_ms", "outside"]),
-    ("unknown service", "[supervisor]\nservices = [\"camera\", \"robot\"]\n", &["services", "unknown service `robot`"]),
-    ("bad wait mode", "[planner]\nwait = \"sometimes\"\n", &["[planner]", "sometimes"]),
-    ("unknown strategy", "[planner]\nstrategy = \"later\"\n", &["[planner] strategy", "later"]),
-    ("NaN threshold", "[planner]\ngamma_star_px_s = nan\n", &["[planner] gamma_star_px_s"]),
-    ("unreachable line", "[franka.line]\nx_m = 3.0\n", &["[franka] line", "not reachable"]),
-    ("over a Franka limit", "[franka.motion]\nmax_jerk_mps3 = 9000.0\n", &["[franka] motion", "max_jerk_mps3"]),
-    ("bad restart policy", "[supervisor.restart]\nrestart = \"sometimes\"\n", &["[supervisor]", "sometimes"]),
-    ("unknown override", "[supervisor.restart_overrides.robot]\nintensity = 1\n", &["restart_overrides", "robot"]),
+    (
+        "unknown key",
+        "[tracker]\nroi_widht = 80\n",
+        &["[tracker]", "roi_widht"],
+    ),
+    (
+        "unknown section",
+        "[trackr]\n",
+        &["unknown section [trackr]"],
+    ),
+    (
+        "wrong type",
+        "[supervisor]\nready_timeout_ms = \"soon\"\n",
+        &["[supervisor] ready_timeout_ms", "invalid type"],
+    ),
+    (
+        "out of range",
+        "[supervisor]\nstop_timeout_ms = 0\n",
+        &["[supervisor] stop_timeout_ms", "outside"],
+    ),
+    (
+        "unknown service",
+        "[supervisor]\nservices = [\"camera\", \"robot\"]\n",
+        &["services", "unknown service `robot`"],
+    ),
+    (
+        "bad wait mode",
+        "[planner]\nwait = \"sometimes\"\n",
+        &["[planner]", "sometimes"],
+    ),
+    (
+        "unknown strategy",
+        "[planner]\nstrategy = \"later\"\n",
+        &["[planner] strategy", "later"],
+    ),
+    (
+        "NaN threshold",
+        "[planner]\ngamma_star_px_s = nan\n",
+        &["[planner] gamma_star_px_s"],
+    ),
+    (
+        "unreachable line",
+        "[franka.line]\nx_m = 3.0\n",
+        &["[franka] line", "not reachable"],
+    ),
+    (
+        "over a Franka limit",
+        "[franka.motion]\nmax_jerk_mps3 = 9000.0\n",
+        &["[franka] motion", "max_jerk_mps3"],
+    ),
+    (
+        "bad restart policy",
+        "[supervisor.restart]\nrestart = \"sometimes\"\n",
+        &["[supervisor]", "sometimes"],
+    ),
+    (
+        "unknown override",
+        "[supervisor.restart_overrides.robot]\nintensity = 1\n",
+        &["restart_overrides", "robot"],
+    ),
 ];
 
-fn assert_one_line_exit_2(sb: &mut Sandbox, args: &[&str], config: &std::path::Path, expect: &[&str], what: &str) {
+fn assert_one_line_exit_2(
+    sb: &mut Sandbox,
+    args: &[&str],
+    config: &std::path::Path,
+    expect: &[&str],
+    what: &str,
+) {
     let mut cmd = sb.evcatch();
     cmd.args(args).arg(config);
     let done = sb.run(cmd, Duration::from_secs(20));
-    assert_eq!(done.status.code(), Some(2), "{what}: {args:?} exit; stderr:\n{}", done.stderr);
+    assert_eq!(
+        done.status.code(),
+        Some(2),
+        "{what}: {args:?} exit; stderr:\n{}",
+        done.stderr
+    );
     let lines = done.stderr_lines();
-    assert_eq!(lines.len(), 1, "{what}: {args:?} must print exactly one line, got:\n{}", done.stderr);
+    assert_eq!(
+        lines.len(),
+        1,
+        "{what}: {args:?} must print exactly one line, got:\n{}",
+        done.stderr
+    );
     for e in expect {
         assert!(lines[0].contains(e), "{what}: `{}` lacks `{e}`", lines[0]);
     }
-    assert!(lines[0].contains(config.to_str().expect("utf-8 path")), "{what}: names the file: {}", lines[0]);
+    assert!(
+        lines[0].contains(config.to_str().expect("utf-8 path")),
+        "{what}: names the file: {}",
+        lines[0]
+    );
 }
 
 #[test]
@@ -52,22 +120,61 @@ fn a_service_started_alone_checks_its_own_section_and_the_deployment() {
     let mut sb = Sandbox::new("");
     let base = std::fs::read_to_string(&sb.config).expect("read base config");
     let p = sb.write("t.toml", &format!("{base}[tracker]\nroi_widht = 80\n"));
-    assert_one_line_exit_2(&mut sb, &["service", "tracker", "--config"], &p, &["[tracker]", "roi_widht"], "tracker key");
-    let p = sb.write("d.toml", &base.replace("heartbeat_ms = 20", "heartbeat_ms = -5"));
-    assert_one_line_exit_2(&mut sb, &["service", "predictor", "--config"], &p, &["[deployment]"], "negative heartbeat");
-    let p = sb.write("i.toml", &base.replace("instance = \"", "instance = \"bad name "));
-    assert_one_line_exit_2(&mut sb, &["service", "camera", "--config"], &p, &["[deployment] instance"], "instance");
+    assert_one_line_exit_2(
+        &mut sb,
+        &["service", "tracker", "--config"],
+        &p,
+        &["[tracker]", "roi_widht"],
+        "tracker key",
+    );
+    let p = sb.write(
+        "d.toml",
+        &base.replace("heartbeat_ms = 20", "heartbeat_ms = -5"),
+    );
+    assert_one_line_exit_2(
+        &mut sb,
+        &["service", "predictor", "--config"],
+        &p,
+        &["[deployment]"],
+        "negative heartbeat",
+    );
+    let p = sb.write(
+        "i.toml",
+        &base.replace("instance = \"", "instance = \"bad name "),
+    );
+    assert_one_line_exit_2(
+        &mut sb,
+        &["service", "camera", "--config"],
+        &p,
+        &["[deployment] instance"],
+        "instance",
+    );
     sb.finish();
 }
 
 #[test]
 fn syntax_errors_and_missing_files_name_the_place() {
     let mut sb = Sandbox::new("");
-    let p = sb.write("syntax.toml", "[deployment]\ninstance = \"x\"\nheartbeat_ms = = 3\n");
+    let p = sb.write(
+        "syntax.toml",
+        "[deployment]\ninstance = \"x\"\nheartbeat_ms = = 3\n",
+    );
     assert_one_line_exit_2(&mut sb, &["run", "--config"], &p, &["line 3"], "syntax");
     let missing = sb.dir.join("nope.toml");
-    assert_one_line_exit_2(&mut sb, &["run", "--config"], &missing, &["cannot read"], "missing");
-    assert_one_line_exit_2(&mut sb, &["service", "franka", "--config"], &missing, &["cannot read"], "missing");
+    assert_one_line_exit_2(
+        &mut sb,
+        &["run", "--config"],
+        &missing,
+        &["cannot read"],
+        "missing",
+    );
+    assert_one_line_exit_2(
+        &mut sb,
+        &["service", "franka", "--config"],
+        &missing,
+        &["cannot read"],
+        "missing",
+    );
     sb.finish();
 }
 
@@ -75,7 +182,10 @@ fn syntax_errors_and_missing_files_name_the_place() {
 fn the_shipped_config_is_valid() {
     let mut sb = Sandbox::new("");
     let mut cmd = sb.evcatch();
-    cmd.arg("config").arg(concat!(env!("CARGO_MANIFEST_DIR"), "/../deploy/evcatch.toml"));
+    cmd.arg("config").arg(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../deploy/evcatch.toml"
+    ));
     let done = sb.run(cmd, Duration::from_secs(20));
     assert!(done.status.success(), "{}", done.stderr);
     sb.finish();

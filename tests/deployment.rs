@@ -17,7 +17,10 @@ fn wait_until_ready(sb: &Sandbox, timeout: Duration) -> BTreeMap<String, u32> {
     let mut ready = BTreeMap::new();
     let start = Instant::now();
     while ready.len() < ServiceKind::ALL.len() {
-        assert!(start.elapsed() < timeout, "not every service became ready: {ready:?}");
+        assert!(
+            start.elapsed() < timeout,
+            "not every service became ready: {ready:?}"
+        );
         health
             .drain(|h| {
                 if h.state == HealthState::Ready as u8 {
@@ -42,19 +45,44 @@ fn stops_cleanly_on(signal: libc::c_int) {
     let run = start_run(&mut sb);
     let pids = wait_until_ready(&sb, Duration::from_secs(30));
     assert_eq!(pids.len(), 6, "{pids:?}");
-    assert_eq!(pids["supervisor"], sb.pid(run), "the supervisor runs inside `evcatch run`");
+    assert_eq!(
+        pids["supervisor"],
+        sb.pid(run),
+        "the supervisor runs inside `evcatch run`"
+    );
     let distinct: std::collections::BTreeSet<_> = pids.values().collect();
-    assert_eq!(distinct.len(), 6, "every service is its own process: {pids:?}");
+    assert_eq!(
+        distinct.len(),
+        6,
+        "every service is its own process: {pids:?}"
+    );
 
     sb.signal(run, signal);
     let done = sb.wait(run, Duration::from_secs(20));
-    assert!(done.status.success(), "exit {:?}; stderr:\n{}", done.status, done.stderr);
+    assert!(
+        done.status.success(),
+        "exit {:?}; stderr:\n{}",
+        done.status,
+        done.stderr
+    );
     for (name, pid) in &pids {
-        assert!(!process_exists(*pid), "{name} (pid {pid}) still runs after the stop");
+        assert!(
+            !process_exists(*pid),
+            "{name} (pid {pid}) still runs after the stop"
+        );
     }
-    assert!(sb.shm_entries().is_empty(), "the supervisor left {:?}", sb.shm_entries());
+    assert!(
+        sb.shm_entries().is_empty(),
+        "the supervisor left {:?}",
+        sb.shm_entries()
+    );
     for name in ["camera", "tracker", "predictor", "planner", "franka"] {
-        assert!(done.stderr.contains(&format!("{name} stopped (exit status: 0)")), "{name}: {}", done.stderr);
+        assert!(
+            done.stderr
+                .contains(&format!("{name} stopped (exit status: 0)")),
+            "{name}: {}",
+            done.stderr
+        );
     }
     sb.finish();
 }
@@ -79,13 +107,26 @@ fn a_service_dying_past_its_restart_intensity_stops_the_deployment_loudly_and_le
     unsafe { libc::kill(pids["tracker"] as libc::pid_t, libc::SIGKILL) };
     let done = sb.wait(run, Duration::from_secs(20));
     assert_eq!(done.status.code(), Some(1), "stderr:\n{}", done.stderr);
-    let last = done.stderr_lines().last().map(|s| s.to_string()).unwrap_or_default();
-    assert!(last.contains("tracker") && last.contains("killed by signal 9") && last.contains("giving up"), "{last}");
+    let last = done
+        .stderr_lines()
+        .last()
+        .map(|s| s.to_string())
+        .unwrap_or_default();
+    assert!(
+        last.contains("tracker")
+            && last.contains("killed by signal 9")
+            && last.contains("giving up"),
+        "{last}"
+    );
     for (name, pid) in &pids {
         assert!(!process_exists(*pid), "{name} (pid {pid}) still runs");
     }
     // The supervisor itself cleaned the dead tracker's resources and the domain segment.
-    assert!(sb.shm_entries().is_empty(), "the supervisor left {:?}", sb.shm_entries());
+    assert!(
+        sb.shm_entries().is_empty(),
+        "the supervisor left {:?}",
+        sb.shm_entries()
+    );
     sb.finish();
 }
 
@@ -93,7 +134,8 @@ fn a_service_dying_past_its_restart_intensity_stops_the_deployment_loudly_and_le
 fn run_stops_by_itself_after_duration() {
     let mut sb = Sandbox::new("");
     let mut cmd = sb.evcatch();
-    cmd.args(["run", "--duration", "1.5", "--config"]).arg(&sb.config);
+    cmd.args(["run", "--duration", "1.5", "--config"])
+        .arg(&sb.config);
     let t = Instant::now();
     let done = sb.run(cmd, Duration::from_secs(30));
     assert!(done.status.success(), "{}", done.stderr);

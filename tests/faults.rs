@@ -20,7 +20,14 @@ static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
 const DEPLOYMENT: &str = "[predictor]\nmodel = \"physics\"\n[planner]\nstrategy = \"closed-loop\"\n[franka]\nstate_every_ticks = 10\n[camera.sim]\nfirst_throw_s = 0.3\nseed = 21\n[supervisor]\nheartbeat_deadline_ms = 3000\n";
 
 fn try_ctl(sb: &Sandbox, args: &[&str]) -> Option<serde_json::Value> {
-    let out = sb.evcatch().arg("ctl").args(args).arg("--config").arg(&sb.config).output().expect("run ctl");
+    let out = sb
+        .evcatch()
+        .arg("ctl")
+        .args(args)
+        .arg("--config")
+        .arg(&sb.config)
+        .output()
+        .expect("run ctl");
     if !out.status.success() {
         return None;
     }
@@ -28,7 +35,12 @@ fn try_ctl(sb: &Sandbox, args: &[&str]) -> Option<serde_json::Value> {
 }
 
 fn ctl(sb: &Sandbox, args: &[&str]) -> serde_json::Value {
-    try_ctl(sb, args).unwrap_or_else(|| panic!("ctl {args:?} failed; supervisor log:\n{}", sb.log("run", "err")))
+    try_ctl(sb, args).unwrap_or_else(|| {
+        panic!(
+            "ctl {args:?} failed; supervisor log:\n{}",
+            sb.log("run", "err")
+        )
+    })
 }
 
 type Services = BTreeMap<String, (u64, u64, String)>;
@@ -40,25 +52,42 @@ fn try_services(sb: &Sandbox) -> Option<Services> {
         v["services"]
             .as_array()?
             .iter()
-        .map(|s| {
-            let name = s["service"].as_str().expect("name").to_string();
-            (name, (s["pid"].as_u64().unwrap_or(0), s["generation"].as_u64().unwrap_or(0), s["status"].as_str().unwrap_or("").to_string()))
+            .map(|s| {
+                let name = s["service"].as_str().expect("name").to_string();
+                (
+                    name,
+                    (
+                        s["pid"].as_u64().unwrap_or(0),
+                        s["generation"].as_u64().unwrap_or(0),
+                        s["status"].as_str().unwrap_or("").to_string(),
+                    ),
+                )
             })
             .collect(),
     )
 }
 
 fn services(sb: &Sandbox) -> Services {
-    try_services(sb).unwrap_or_else(|| panic!("ctl status failed; supervisor log:\n{}", sb.log("run", "err")))
+    try_services(sb).unwrap_or_else(|| {
+        panic!(
+            "ctl status failed; supervisor log:\n{}",
+            sb.log("run", "err")
+        )
+    })
 }
 
 fn wait_all_ready(sb: &Sandbox, timeout: Duration) -> Services {
     let start = Instant::now();
     loop {
-        if let Some(s) = try_services(sb).filter(|s| s.len() == 5 && s.values().all(|v| v.2 == "ready")) {
+        if let Some(s) =
+            try_services(sb).filter(|s| s.len() == 5 && s.values().all(|v| v.2 == "ready"))
+        {
             return s;
         }
-        assert!(start.elapsed() < timeout, "deployment not ready within {timeout:?}");
+        assert!(
+            start.elapsed() < timeout,
+            "deployment not ready within {timeout:?}"
+        );
         std::thread::sleep(Duration::from_millis(50));
     }
 }
@@ -72,10 +101,18 @@ fn start(sb: &mut Sandbox) -> usize {
 fn stop(sb: &mut Sandbox, run: usize) {
     ctl(sb, &["stop"]);
     let status = sb.wait_logged(run, Duration::from_secs(20));
-    assert!(status.success(), "run exit {status}; stderr:\n{}", sb.log("run", "err"));
+    assert!(
+        status.success(),
+        "run exit {status}; stderr:\n{}",
+        sb.log("run", "err")
+    );
     // The supervisor itself cleaned up: nothing of the deployment is left before the harness
     // does its own check.
-    assert!(sb.shm_entries().is_empty(), "left in /dev/shm after a clean stop: {:?}", sb.shm_entries());
+    assert!(
+        sb.shm_entries().is_empty(),
+        "left in /dev/shm after a clean stop: {:?}",
+        sb.shm_entries()
+    );
 }
 
 #[test]
@@ -88,7 +125,10 @@ fn every_service_killed_in_turn_comes_back_and_the_next_throw_is_judged() {
     let entries = sb.shm_entries();
     assert!(!entries.is_empty());
     for e in &entries {
-        let mode = std::fs::metadata(format!("/dev/shm/{e}")).expect("shm entry").permissions().mode();
+        let mode = std::fs::metadata(format!("/dev/shm/{e}"))
+            .expect("shm entry")
+            .permissions()
+            .mode();
         assert_eq!(mode & 0o077, 0, "{e} is accessible to others: {mode:o}");
     }
     let ipc = sb.ipc("test-faults");
@@ -97,17 +137,28 @@ fn every_service_killed_in_turn_comes_back_and_the_next_throw_is_judged() {
     for service in ["camera", "tracker", "predictor", "planner", "franka"] {
         let (pid, generation, _) = before[service].clone();
         // SAFETY: kill(2) with a pid the supervisor reported for its live child.
-        assert_eq!(unsafe { libc::kill(pid as libc::pid_t, libc::SIGKILL) }, 0, "kill {service}");
+        assert_eq!(
+            unsafe { libc::kill(pid as libc::pid_t, libc::SIGKILL) },
+            0,
+            "kill {service}"
+        );
         let killed = Instant::now();
         let after = loop {
             let s = wait_all_ready(&sb, Duration::from_secs(10));
             if s[service].0 != pid {
                 break s;
             }
-            assert!(killed.elapsed() < Duration::from_secs(10), "{service} not restarted");
+            assert!(
+                killed.elapsed() < Duration::from_secs(10),
+                "{service} not restarted"
+            );
             std::thread::sleep(Duration::from_millis(20));
         };
-        assert_eq!(after[service].1, generation + 1, "{service} restarted as the next generation");
+        assert_eq!(
+            after[service].1,
+            generation + 1,
+            "{service} restarted as the next generation"
+        );
         // The next throw thrown after the restart is judged (a throw already in the air during
         // the kill crosses within 1.2 s: its verdict is skipped).
         let _ = outcomes.drain(|_| {});
@@ -119,7 +170,10 @@ fn every_service_killed_in_turn_comes_back_and_the_next_throw_is_judged() {
                 }
                 break o;
             }
-            assert!(wait.elapsed() < Duration::from_secs(12), "no throw judged after {service} came back");
+            assert!(
+                wait.elapsed() < Duration::from_secs(12),
+                "no throw judged after {service} came back"
+            );
             std::thread::sleep(Duration::from_millis(5));
         };
         next_hits.push((service, verdict.hit == 1, verdict.error_z_m));
@@ -152,13 +206,24 @@ fn twenty_hot_swaps_during_throws_answer_every_sample_exactly_once() {
     let mut answered: BTreeMap<u64, Vec<(u32, f32)>> = BTreeMap::new();
     let drain = |tracked: &mut Vec<u64>, answered: &mut BTreeMap<u64, Vec<(u32, f32)>>| {
         track.drain(|s| tracked.push(s.sequence)).expect("track");
-        predictions.drain(|p| answered.entry(p.track_sequence).or_default().push((p.generation, p.y_f_px))).expect("predictions");
+        predictions
+            .drain(|p| {
+                answered
+                    .entry(p.track_sequence)
+                    .or_default()
+                    .push((p.generation, p.y_f_px))
+            })
+            .expect("predictions");
     };
     let mut generations = vec![];
     for _ in 0..20 {
         let mut cmd = sb.evcatch();
         cmd.args(["swap", "predictor", "--config"]).arg(&sb.config);
-        let mut child = cmd.stdout(std::process::Stdio::null()).stderr(std::process::Stdio::piped()).spawn().expect("swap");
+        let mut child = cmd
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .expect("swap");
         let t = Instant::now();
         let status = loop {
             drain(&mut tracked, &mut answered);
@@ -174,7 +239,11 @@ fn twenty_hot_swaps_during_throws_answer_every_sample_exactly_once() {
         // (the planner reads at once).
         let mut cmd = sb.evcatch();
         cmd.args(["ctl", "status", "--config"]).arg(&sb.config);
-        let mut child = cmd.stdout(std::process::Stdio::piped()).stderr(std::process::Stdio::null()).spawn().expect("ctl");
+        let mut child = cmd
+            .stdout(std::process::Stdio::piped())
+            .stderr(std::process::Stdio::null())
+            .spawn()
+            .expect("ctl");
         let t = Instant::now();
         loop {
             drain(&mut tracked, &mut answered);
@@ -186,7 +255,10 @@ fn twenty_hot_swaps_during_throws_answer_every_sample_exactly_once() {
         }
         let out = child.wait_with_output().expect("ctl output");
         let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("ctl JSON");
-        let generation = v["services"].as_array().and_then(|a| a.iter().find(|s| s["service"] == "predictor")).and_then(|s| s["generation"].as_u64());
+        let generation = v["services"]
+            .as_array()
+            .and_then(|a| a.iter().find(|s| s["service"] == "predictor"))
+            .and_then(|s| s["generation"].as_u64());
         generations.push(generation.expect("predictor generation"));
         // Let some samples through between swaps (throws come every 2–3 s).
         let pause = Instant::now();
@@ -202,28 +274,72 @@ fn twenty_hot_swaps_during_throws_answer_every_sample_exactly_once() {
     }
     drop((track, predictions));
     drop(ipc);
-    assert_eq!(generations, (1..=20).collect::<Vec<u64>>(), "one generation per swap");
+    assert_eq!(
+        generations,
+        (1..=20).collect::<Vec<u64>>(),
+        "one generation per swap"
+    );
     // Every track sample seen live (after the first answer we saw) has exactly one answer.
     let first = *answered.keys().next().expect("predictions seen");
     // The tail after the last answer read is still in flight when the test stops reading.
     let last = *answered.keys().next_back().expect("predictions seen");
-    let live: Vec<u64> = tracked.iter().copied().filter(|s| *s >= first && *s <= last).collect();
-    assert!(live.len() > 200, "enough samples during the swaps: {}", live.len());
-    let lost: Vec<u64> = live.iter().copied().filter(|s| !answered.contains_key(s)).collect();
-    let duplicated: Vec<(u64, usize)> = answered.iter().filter(|(_, v)| v.len() > 1).map(|(k, v)| (*k, v.len())).collect();
+    let live: Vec<u64> = tracked
+        .iter()
+        .copied()
+        .filter(|s| *s >= first && *s <= last)
+        .collect();
+    assert!(
+        live.len() > 200,
+        "enough samples during the swaps: {}",
+        live.len()
+    );
+    let lost: Vec<u64> = live
+        .iter()
+        .copied()
+        .filter(|s| !answered.contains_key(s))
+        .collect();
+    let duplicated: Vec<(u64, usize)> = answered
+        .iter()
+        .filter(|(_, v)| v.len() > 1)
+        .map(|(k, v)| (*k, v.len()))
+        .collect();
     let around: Vec<String> = lost
         .iter()
-        .map(|s| format!("{s}: before {:?} after {:?}", answered.get(&(s - 1)), answered.get(&(s + 1))))
+        .map(|s| {
+            format!(
+                "{s}: before {:?} after {:?}",
+                answered.get(&(s - 1)),
+                answered.get(&(s + 1))
+            )
+        })
         .collect();
-    assert!(lost.is_empty(), "track samples without a prediction: {around:?}; supervisor log:\n{}", sb.log("run", "err").lines().filter(|l| l.contains("swap") || l.contains("hand")).collect::<Vec<_>>().join("\n"));
+    assert!(
+        lost.is_empty(),
+        "track samples without a prediction: {around:?}; supervisor log:\n{}",
+        sb.log("run", "err")
+            .lines()
+            .filter(|l| l.contains("swap") || l.contains("hand"))
+            .collect::<Vec<_>>()
+            .join("\n")
+    );
     // The two-phase hand-over: the new predictor takes over from the first sample the old one
     // did not answer, so no sample is answered twice, even when an order reaches the old one late.
     assert!(
         duplicated.is_empty(),
         "{} samples answered twice, e.g. {:?} (generation, ŷ); supervisor log:\n{}",
         duplicated.len(),
-        duplicated.iter().take(5).map(|(k, _)| (*k, answered[k].clone())).collect::<Vec<_>>(),
-        sb.log("run", "err").lines().filter(|l| ["swap", "hand", "restart", "exit", "predictor"].iter().any(|w| l.contains(w))).collect::<Vec<_>>().join("\n")
+        duplicated
+            .iter()
+            .take(5)
+            .map(|(k, _)| (*k, answered[k].clone()))
+            .collect::<Vec<_>>(),
+        sb.log("run", "err")
+            .lines()
+            .filter(|l| ["swap", "hand", "restart", "exit", "predictor"]
+                .iter()
+                .any(|w| l.contains(w)))
+            .collect::<Vec<_>>()
+            .join("\n")
     );
     eprintln!("{} samples during 20 swaps, each answered once", live.len());
     // Answers came from many generations: the swaps happened while samples flowed.
@@ -239,7 +355,10 @@ fn a_replacement_that_cannot_start_leaves_the_old_predictor_running() {
     let mut sb = Sandbox::new(DEPLOYMENT);
     let run = start(&mut sb);
     let before = wait_all_ready(&sb, Duration::from_secs(20));
-    let broken = sb.write("broken-predictor.sh", "#!/bin/sh\necho 'cannot load the model' >&2\nexit 1\n");
+    let broken = sb.write(
+        "broken-predictor.sh",
+        "#!/bin/sh\necho 'cannot load the model' >&2\nexit 1\n",
+    );
     std::fs::set_permissions(&broken, std::fs::Permissions::from_mode(0o755)).expect("chmod");
     let out = sb
         .evcatch()
@@ -253,7 +372,10 @@ fn a_replacement_that_cannot_start_leaves_the_old_predictor_running() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("old one keeps running"), "{err}");
     let after = services(&sb);
-    assert_eq!(after["predictor"].0, before["predictor"].0, "the old predictor still serves");
+    assert_eq!(
+        after["predictor"].0, before["predictor"].0,
+        "the old predictor still serves"
+    );
     assert_eq!(after["predictor"].2, "ready");
     stop(&mut sb, run);
     sb.finish();

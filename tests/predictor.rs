@@ -13,11 +13,16 @@ fn one_prediction_per_track_sample_in_order() {
     let ipc = sb.ipc("test-predictions");
     let preds = ipc.inbox::<Predictions>().expect("prediction inbox");
     let mut svc = sb.evcatch();
-    svc.args(["service", "predictor", "--config"]).arg(&sb.config).env("EVCATCH_GENERATION", "4");
+    svc.args(["service", "predictor", "--config"])
+        .arg(&sb.config)
+        .env("EVCATCH_GENERATION", "4");
     let svc = sb.spawn(svc);
     // Wait for the predictor's subscription, then publish the 60-sample test pattern.
     let mut publ = sb.evcatch();
-    publ.args(["probe", "pub", "track", "-n", "60", "--rate", "500", "--config"]).arg(&sb.config);
+    publ.args([
+        "probe", "pub", "track", "-n", "60", "--rate", "500", "--config",
+    ])
+    .arg(&sb.config);
     let published = sb.run(publ, Duration::from_secs(30));
     assert!(published.status.success(), "{}", published.stderr);
     let mut got = vec![];

@@ -21,23 +21,50 @@ fn check_track_json(i: u64, j: &Value) {
     assert_eq!(f("sampling"), i % 6, "{j}");
     assert_eq!(f("flags"), i % 8, "{j}");
     assert_eq!(f("t_us"), 1_000_000 + 1_000 * i, "{j}");
-    assert_eq!(f("dt_us"), if i.is_multiple_of(10) { 0 } else { 1_000 }, "{j}");
+    assert_eq!(
+        f("dt_us"),
+        if i.is_multiple_of(10) { 0 } else { 1_000 },
+        "{j}"
+    );
     assert_eq!(f("x_px").as_f64(), Some(0.5 * i as f64), "{j}");
     assert_eq!(f("y_px").as_f64(), Some(240.0 - 0.25 * i as f64), "{j}");
     assert_eq!(j["stamp"]["data_time_us"], 1_000_000 + 1_000 * i, "{j}");
-    assert!(j["stamp"]["publish_time_ns"].as_u64().is_some_and(|t| t > 0), "{j}");
+    assert!(
+        j["stamp"]["publish_time_ns"]
+            .as_u64()
+            .is_some_and(|t| t > 0),
+        "{j}"
+    );
 }
 
 fn last_json_line(done: &Finished) -> Value {
-    let line = done.stdout.lines().last().unwrap_or_else(|| panic!("no report; stderr:\n{}", done.stderr));
+    let line = done
+        .stdout
+        .lines()
+        .last()
+        .unwrap_or_else(|| panic!("no report; stderr:\n{}", done.stderr));
     serde_json::from_str(line).expect("a JSON report line")
 }
 
 fn publish_track(sb: &mut Sandbox, n: u64, rate: u64, subscribers: usize) -> Finished {
     let mut publ = sb.evcatch();
-    publ.args(["probe", "pub", "track", "-n", &n.to_string(), "--rate", &rate.to_string()])
-        .args(["--subscribers", &subscribers.to_string(), "--wait", "60", "--config"])
-        .arg(&sb.config);
+    publ.args([
+        "probe",
+        "pub",
+        "track",
+        "-n",
+        &n.to_string(),
+        "--rate",
+        &rate.to_string(),
+    ])
+    .args([
+        "--subscribers",
+        &subscribers.to_string(),
+        "--wait",
+        "60",
+        "--config",
+    ])
+    .arg(&sb.config);
     let done = sb.run(publ, LONG);
     assert!(done.status.success(), "pub: {}", done.stderr);
     done
@@ -47,15 +74,42 @@ fn publish_track(sb: &mut Sandbox, n: u64, rate: u64, subscribers: usize) -> Fin
 fn hz_and_bw_report_the_rate_and_bandwidth_of_the_publisher() {
     let mut sb = Sandbox::new("");
     let mut hz = sb.evcatch();
-    hz.args(["probe", "hz", "track", "--count", "1000", "--json", "--timeout", "60", "--config"]).arg(&sb.config);
+    hz.args([
+        "probe",
+        "hz",
+        "track",
+        "--count",
+        "1000",
+        "--json",
+        "--timeout",
+        "60",
+        "--config",
+    ])
+    .arg(&sb.config);
     let hz = sb.spawn(hz);
     let mut bw = sb.evcatch();
-    bw.args(["probe", "bw", "track", "--count", "1000", "--json", "--timeout", "60", "--config"]).arg(&sb.config);
+    bw.args([
+        "probe",
+        "bw",
+        "track",
+        "--count",
+        "1000",
+        "--json",
+        "--timeout",
+        "60",
+        "--config",
+    ])
+    .arg(&sb.config);
     let bw = sb.spawn(bw);
     publish_track(&mut sb, 1500, 500, 2);
     let hz = sb.wait(hz, LONG);
     let bw = sb.wait(bw, LONG);
-    assert!(hz.status.success() && bw.status.success(), "hz: {}\nbw: {}", hz.stderr, bw.stderr);
+    assert!(
+        hz.status.success() && bw.status.success(),
+        "hz: {}\nbw: {}",
+        hz.stderr,
+        bw.stderr
+    );
 
     let h = last_json_line(&hz);
     assert_eq!(h["channel"], "track");
@@ -65,23 +119,48 @@ fn hz_and_bw_report_the_rate_and_bandwidth_of_the_publisher() {
     assert!((200.0..=800.0).contains(&rate), "receive rate {rate}: {h}");
     // The pattern's data time advances 1 ms per sample whatever the send rate.
     let data_rate = h["data_rate_hz"].as_f64().expect("a data rate");
-    assert!((data_rate - 1000.0).abs() < 1e-6, "data-time rate {data_rate}");
-    let (min, max) = (h["interval_min_s"].as_f64().expect("min"), h["interval_max_s"].as_f64().expect("max"));
+    assert!(
+        (data_rate - 1000.0).abs() < 1e-6,
+        "data-time rate {data_rate}"
+    );
+    let (min, max) = (
+        h["interval_min_s"].as_f64().expect("min"),
+        h["interval_max_s"].as_f64().expect("max"),
+    );
     assert!(min <= 1.0 / rate && 1.0 / rate <= max, "{h}");
-    assert!(h["interval_std_s"].as_f64().is_some_and(|s| s >= 0.0), "{h}");
+    assert!(
+        h["interval_std_s"].as_f64().is_some_and(|s| s >= 0.0),
+        "{h}"
+    );
 
     let b = last_json_line(&bw);
     let size = size_of::<TrackSample>() as f64;
     assert_eq!(b["size_mean"].as_f64(), Some(size), "{b}");
     assert_eq!(b["size_min"].as_f64(), Some(size), "{b}");
     assert_eq!(b["size_max"].as_f64(), Some(size), "{b}");
-    let (bps, brate) = (b["bytes_per_s"].as_f64().expect("bytes/s"), b["rate_hz"].as_f64().expect("rate"));
-    assert!((bps - size * brate).abs() < 1e-6 * bps, "bytes/s = size × rate: {b}");
+    let (bps, brate) = (
+        b["bytes_per_s"].as_f64().expect("bytes/s"),
+        b["rate_hz"].as_f64().expect("rate"),
+    );
+    assert!(
+        (bps - size * brate).abs() < 1e-6 * bps,
+        "bytes/s = size × rate: {b}"
+    );
     assert!((200.0 * size..=800.0 * size).contains(&bps), "{b}");
 
     // The text form has the ros2-like fields.
     let mut text = sb.evcatch();
-    text.args(["probe", "hz", "track", "--count", "20", "--timeout", "60", "--config"]).arg(&sb.config);
+    text.args([
+        "probe",
+        "hz",
+        "track",
+        "--count",
+        "20",
+        "--timeout",
+        "60",
+        "--config",
+    ])
+    .arg(&sb.config);
     let text = sb.spawn(text);
     // 3 s of samples, not 20: the publisher counts subscriber ports, and one left by the
     // hz/bw above can still be listed for a moment, letting it start before this one exists.
@@ -89,7 +168,14 @@ fn hz_and_bw_report_the_rate_and_bandwidth_of_the_publisher() {
     let text = sb.wait(text, LONG);
     assert!(text.status.success(), "{}", text.stderr);
     let line = text.stdout.lines().last().expect("a report");
-    for key in ["average rate:", "data-time rate:", "min:", "max:", "std dev:", "window: 20"] {
+    for key in [
+        "average rate:",
+        "data-time rate:",
+        "min:",
+        "max:",
+        "std dev:",
+        "window: 20",
+    ] {
         assert!(line.contains(key), "`{key}` in {line}");
     }
     sb.finish();
@@ -103,20 +189,34 @@ fn read_mcap(path: &Path) -> Vec<(String, u32, u64, u64, Value)> {
         .map(|m| {
             let m = m.expect("a valid message");
             let j: Value = serde_json::from_slice(&m.data).expect("JSON message");
-            (m.channel.topic.clone(), m.sequence, m.log_time, m.publish_time, j)
+            (
+                m.channel.topic.clone(),
+                m.sequence,
+                m.log_time,
+                m.publish_time,
+                j,
+            )
         })
         .collect()
 }
 
 fn record(sb: &mut Sandbox, args: &[&str], out: &Path) -> usize {
     let mut rec = sb.evcatch();
-    rec.args(["probe", "record"]).args(args).arg("-o").arg(out).arg("--config").arg(&sb.config);
+    rec.args(["probe", "record"])
+        .args(args)
+        .arg("-o")
+        .arg(out)
+        .arg("--config")
+        .arg(&sb.config);
     sb.spawn(rec)
 }
 
 fn no_partial_files(sb: &Sandbox) {
-    let partial: Vec<_> =
-        std::fs::read_dir(&sb.dir).expect("dir").flatten().filter(|e| e.file_name().to_string_lossy().contains("partial")).collect();
+    let partial: Vec<_> = std::fs::read_dir(&sb.dir)
+        .expect("dir")
+        .flatten()
+        .filter(|e| e.file_name().to_string_lossy().contains("partial"))
+        .collect();
     assert!(partial.is_empty(), "left a partial file: {partial:?}");
 }
 
@@ -125,42 +225,73 @@ fn record_writes_a_self_describing_mcap_of_the_published_pattern() {
     const N: u64 = 100;
     let mut sb = Sandbox::new("");
     let out = sb.dir.join("track.mcap");
-    let rec = record(&mut sb, &["track", "-n", &N.to_string(), "--duration", "60"], &out);
+    let rec = record(
+        &mut sb,
+        &["track", "-n", &N.to_string(), "--duration", "60"],
+        &out,
+    );
     publish_track(&mut sb, N, 2000, 1);
     let done = sb.wait(rec, LONG);
     assert!(done.status.success(), "{}", done.stderr);
-    assert!(done.stderr.contains(&format!("recorded {N} message(s)")), "{}", done.stderr);
+    assert!(
+        done.stderr.contains(&format!("recorded {N} message(s)")),
+        "{}",
+        done.stderr
+    );
     no_partial_files(&sb);
 
     let buf = std::fs::read(&out).expect("the recording exists");
     assert!(buf.starts_with(mcap::MAGIC) && buf.ends_with(mcap::MAGIC));
-    let summary = mcap::Summary::read(&buf).expect("a summary").expect("summary section");
+    let summary = mcap::Summary::read(&buf)
+        .expect("a summary")
+        .expect("summary section");
     assert_eq!(summary.stats.as_ref().expect("statistics").message_count, N);
     assert_eq!(summary.channels.len(), 1);
     let ch = summary.channels.values().next().expect("one channel");
     assert_eq!(ch.topic, "/track");
     assert_eq!(ch.message_encoding, "json");
     assert_eq!(ch.metadata["evcatch.type"], "evcatch::TrackSample@2");
-    assert_eq!(ch.metadata["evcatch.size"], size_of::<TrackSample>().to_string());
+    assert_eq!(
+        ch.metadata["evcatch.size"],
+        size_of::<TrackSample>().to_string()
+    );
     let schema = ch.schema.as_ref().expect("a schema");
     assert_eq!(schema.name, "evcatch::TrackSample@2");
     assert_eq!(schema.encoding, "jsonschema");
     let s: Value = serde_json::from_slice(&schema.data).expect("schema JSON");
     assert_eq!(s["type"], "object");
-    assert_eq!(s["properties"]["stamp"]["properties"]["data_time_us"]["type"], "integer");
-    assert_eq!(s["properties"]["x_px"]["type"], serde_json::json!(["number", "null"]), "floats may be null (NaN has no JSON form)");
+    assert_eq!(
+        s["properties"]["stamp"]["properties"]["data_time_us"]["type"],
+        "integer"
+    );
+    assert_eq!(
+        s["properties"]["x_px"]["type"],
+        serde_json::json!(["number", "null"]),
+        "floats may be null (NaN has no JSON form)"
+    );
     assert!(s["properties"].get("_pad").is_none());
     // The binary layout, offsets included, from the schema alone.
     let layout = &s["evcatch_layout"];
     assert_eq!(layout["size"], size_of::<TrackSample>());
     let offset = |name: &str| {
-        layout["layout"].as_array().expect("layout").iter().find(|f| f["name"] == name).map(|f| f["offset"].clone())
+        layout["layout"]
+            .as_array()
+            .expect("layout")
+            .iter()
+            .find(|f| f["name"] == name)
+            .map(|f| f["offset"].clone())
     };
     for f in TrackSample::fields().iter().filter(|f| f.name != "stamp") {
         assert_eq!(offset(f.name), Some(f.offset.into()), "{}", f.name);
     }
     assert_eq!(offset("stamp.publish_time_ns"), Some(8.into()));
-    assert!(s["description"].as_str().is_some_and(|d| d.contains("x_px:48:4:float")), "{}", s["description"]);
+    assert!(
+        s["description"]
+            .as_str()
+            .is_some_and(|d| d.contains("x_px:48:4:float")),
+        "{}",
+        s["description"]
+    );
 
     // The clocks are stated in a metadata record.
     let meta: Vec<_> = mcap::read::LinearReader::new(&buf)
@@ -170,8 +301,15 @@ fn record_writes_a_self_describing_mcap_of_the_published_pattern() {
             _ => None,
         })
         .collect();
-    let m = meta.iter().find(|m| m.name == "evcatch").expect("an `evcatch` metadata record");
-    assert!(m.metadata["log_time"].contains("CLOCK_MONOTONIC"), "{:?}", m.metadata);
+    let m = meta
+        .iter()
+        .find(|m| m.name == "evcatch")
+        .expect("an `evcatch` metadata record");
+    assert!(
+        m.metadata["log_time"].contains("CLOCK_MONOTONIC"),
+        "{:?}",
+        m.metadata
+    );
 
     let msgs = read_mcap(&out);
     assert_eq!(msgs.len() as u64, N);
@@ -180,7 +318,10 @@ fn record_writes_a_self_describing_mcap_of_the_published_pattern() {
         assert_eq!(*seq as usize, i);
         check_track_json(i as u64, j);
         assert_eq!(Some(*publish_time), j["stamp"]["publish_time_ns"].as_u64());
-        assert!(log_time >= publish_time, "received before it was published?");
+        assert!(
+            log_time >= publish_time,
+            "received before it was published?"
+        );
     }
     sb.finish();
 }
@@ -200,10 +341,24 @@ fn ctrl_c_still_finishes_a_valid_file() {
     let msgs = read_mcap(&out);
     assert_eq!(msgs.len(), 30, "{}", done.stderr);
     let buf = std::fs::read(&out).expect("file");
-    let summary = mcap::Summary::read(&buf).expect("summary").expect("summary section");
+    let summary = mcap::Summary::read(&buf)
+        .expect("summary")
+        .expect("summary section");
     // `all` declares every channel, with a schema each.
-    assert!(summary.channels.len() >= 10, "{:?}", summary.channels.values().map(|c| &c.topic).collect::<Vec<_>>());
-    assert!(summary.channels.values().all(|c| c.schema.as_ref().is_some_and(|s| s.name.starts_with("evcatch::"))));
+    assert!(
+        summary.channels.len() >= 10,
+        "{:?}",
+        summary
+            .channels
+            .values()
+            .map(|c| &c.topic)
+            .collect::<Vec<_>>()
+    );
+    assert!(summary.channels.values().all(|c| {
+        c.schema
+            .as_ref()
+            .is_some_and(|s| s.name.starts_with("evcatch::"))
+    }));
     sb.finish();
 }
 
@@ -212,7 +367,11 @@ fn play_republishes_the_recorded_samples() {
     const N: u64 = 60;
     let mut sb = Sandbox::new("");
     let out = sb.dir.join("track.mcap");
-    let rec = record(&mut sb, &["track", "-n", &N.to_string(), "--duration", "60"], &out);
+    let rec = record(
+        &mut sb,
+        &["track", "-n", &N.to_string(), "--duration", "60"],
+        &out,
+    );
     publish_track(&mut sb, N, 1000, 1);
     let done = sb.wait(rec, LONG);
     assert!(done.status.success(), "{}", done.stderr);
@@ -220,13 +379,41 @@ fn play_republishes_the_recorded_samples() {
 
     for rate in ["1", "0"] {
         let mut echo = sb.evcatch();
-        echo.args(["probe", "echo", "track", "--json", "-n", &N.to_string(), "--timeout", "60", "--config"]).arg(&sb.config);
+        echo.args([
+            "probe",
+            "echo",
+            "track",
+            "--json",
+            "-n",
+            &N.to_string(),
+            "--timeout",
+            "60",
+            "--config",
+        ])
+        .arg(&sb.config);
         let echo = sb.spawn(echo);
         let mut play = sb.evcatch();
-        play.args(["probe", "play"]).arg(&out).args(["--rate", rate, "--subscribers", "1", "--wait", "60", "--config"]).arg(&sb.config);
+        play.args(["probe", "play"])
+            .arg(&out)
+            .args([
+                "--rate",
+                rate,
+                "--subscribers",
+                "1",
+                "--wait",
+                "60",
+                "--config",
+            ])
+            .arg(&sb.config);
         let played = sb.run(play, LONG);
         assert!(played.status.success(), "play: {}", played.stderr);
-        assert!(played.stderr.contains(&format!("played {N} message(s) on track")), "{}", played.stderr);
+        assert!(
+            played
+                .stderr
+                .contains(&format!("played {N} message(s) on track")),
+            "{}",
+            played.stderr
+        );
         let echoed = sb.wait(echo, LONG);
         assert!(echoed.status.success(), "echo: {}", echoed.stderr);
         let lines: Vec<&str> = echoed.stdout.lines().collect();
@@ -251,17 +438,39 @@ fn event_batches_are_recorded_as_columns_and_played_back() {
     let out = sb.dir.join("events.mcap");
     let batch = |b: u64| -> (EventBatchHeader, Vec<Event>) {
         let events = (0..(b * 3 + 1))
-            .map(|i| Event { t_us: (b * 100 + i) as i64, x: (i * 7 % 1280) as u16, y: b as u16, polarity: (i % 2) as u8, _pad: [0; 3] })
+            .map(|i| Event {
+                t_us: (b * 100 + i) as i64,
+                x: (i * 7 % 1280) as u16,
+                y: b as u16,
+                polarity: (i % 2) as u8,
+                _pad: [0; 3],
+            })
             .collect();
-        (EventBatchHeader { sequence: b, dropped: b * 2, width: 1280, height: 720, ..Default::default() }, events)
+        (
+            EventBatchHeader {
+                sequence: b,
+                dropped: b * 2,
+                width: 1280,
+                height: 720,
+                ..Default::default()
+            },
+            events,
+        )
     };
-    let rec = record(&mut sb, &["events", "-n", &BATCHES.to_string(), "--duration", "60"], &out);
+    let rec = record(
+        &mut sb,
+        &["events", "-n", &BATCHES.to_string(), "--duration", "60"],
+        &out,
+    );
     {
         let ipc = sb.ipc("test-events");
         let mut outbox = ipc.events_outbox().expect("events outbox");
         let t = std::time::Instant::now();
         while outbox.subscriber_count() < 1 {
-            assert!(t.elapsed() < Duration::from_secs(60), "the recorder never subscribed");
+            assert!(
+                t.elapsed() < Duration::from_secs(60),
+                "the recorder never subscribed"
+            );
             std::thread::sleep(Duration::from_millis(5));
         }
         for b in 0..BATCHES {
@@ -278,11 +487,33 @@ fn event_batches_are_recorded_as_columns_and_played_back() {
         assert_eq!(topic, "/events");
         assert_eq!(j["sequence"], b);
         assert_eq!(j["count"], events.len());
-        assert_eq!(j["stamp"]["data_time_us"], events.last().expect("events").t_us);
-        let col = |k: &str| j["events"][k].as_array().expect("a column").iter().map(|v| v.as_i64().expect("int")).collect::<Vec<_>>();
-        assert_eq!(col("t_us"), events.iter().map(|e| e.t_us).collect::<Vec<_>>());
-        assert_eq!(col("x"), events.iter().map(|e| i64::from(e.x)).collect::<Vec<_>>());
-        assert_eq!(col("polarity"), events.iter().map(|e| i64::from(e.polarity)).collect::<Vec<_>>());
+        assert_eq!(
+            j["stamp"]["data_time_us"],
+            events.last().expect("events").t_us
+        );
+        let col = |k: &str| {
+            j["events"][k]
+                .as_array()
+                .expect("a column")
+                .iter()
+                .map(|v| v.as_i64().expect("int"))
+                .collect::<Vec<_>>()
+        };
+        assert_eq!(
+            col("t_us"),
+            events.iter().map(|e| e.t_us).collect::<Vec<_>>()
+        );
+        assert_eq!(
+            col("x"),
+            events.iter().map(|e| i64::from(e.x)).collect::<Vec<_>>()
+        );
+        assert_eq!(
+            col("polarity"),
+            events
+                .iter()
+                .map(|e| i64::from(e.polarity))
+                .collect::<Vec<_>>()
+        );
     }
 
     // Played back: the same headers (but the publish time) and events.
@@ -290,14 +521,20 @@ fn event_batches_are_recorded_as_columns_and_played_back() {
         let ipc = sb.ipc("test-events-in");
         let inbox = ipc.events_inbox().expect("events inbox");
         let mut play = sb.evcatch();
-        play.args(["probe", "play"]).arg(&out).args(["--rate", "1", "--subscribers", "1", "--config"]).arg(&sb.config);
+        play.args(["probe", "play"])
+            .arg(&out)
+            .args(["--rate", "1", "--subscribers", "1", "--config"])
+            .arg(&sb.config);
         // Received while the player runs: a subscriber connects to a publisher's samples while
         // that publisher is alive.
         let play = sb.spawn(play);
         let mut got = vec![];
         let t = std::time::Instant::now();
         while (got.len() as u64) < BATCHES && t.elapsed() < Duration::from_secs(60) {
-            match inbox.receive_batch(|h, e| (*h, e.to_vec())).expect("receive") {
+            match inbox
+                .receive_batch(|h, e| (*h, e.to_vec()))
+                .expect("receive")
+            {
                 Some(b) => got.push(b),
                 None => std::thread::sleep(Duration::from_micros(200)),
             }
@@ -321,11 +558,26 @@ fn event_batches_are_recorded_as_columns_and_played_back() {
 
 /// A one-channel MCAP file written here, as another tool or another build would.
 fn write_mcap(path: &Path, schema_name: &str, schema: &[u8], message: &[u8]) {
-    let mut w = mcap::Writer::new(std::io::BufWriter::new(std::fs::File::create(path).expect("create"))).expect("writer");
-    let sid = w.add_schema(schema_name, "jsonschema", schema).expect("schema");
-    let cid = w.add_channel(sid, "/track", "json", &Default::default()).expect("channel");
-    w.write_to_known_channel(&mcap::records::MessageHeader { channel_id: cid, sequence: 0, log_time: 1, publish_time: 1 }, message)
-        .expect("message");
+    let mut w = mcap::Writer::new(std::io::BufWriter::new(
+        std::fs::File::create(path).expect("create"),
+    ))
+    .expect("writer");
+    let sid = w
+        .add_schema(schema_name, "jsonschema", schema)
+        .expect("schema");
+    let cid = w
+        .add_channel(sid, "/track", "json", &Default::default())
+        .expect("channel");
+    w.write_to_known_channel(
+        &mcap::records::MessageHeader {
+            channel_id: cid,
+            sequence: 0,
+            log_time: 1,
+            publish_time: 1,
+        },
+        message,
+    )
+    .expect("message");
     w.finish().expect("finish");
 }
 
@@ -350,11 +602,21 @@ fn play_refuses_bad_recordings_with_one_line() {
     let misfit = sb.dir.join("misfit.mcap");
     let mut bad = read_mcap(&good)[0].4.clone();
     bad["x_px"] = "left".into();
-    write_mcap(&misfit, "evcatch::TrackSample@2", b"{}", bad.to_string().as_bytes());
+    write_mcap(
+        &misfit,
+        "evcatch::TrackSample@2",
+        b"{}",
+        bad.to_string().as_bytes(),
+    );
     let out_of_range = sb.dir.join("range.mcap");
     let mut bad = read_mcap(&good)[0].4.clone();
     bad["sampling"] = 300.into();
-    write_mcap(&out_of_range, "evcatch::TrackSample@2", b"{}", bad.to_string().as_bytes());
+    write_mcap(
+        &out_of_range,
+        "evcatch::TrackSample@2",
+        b"{}",
+        bad.to_string().as_bytes(),
+    );
 
     for (file, why) in [
         (&not_mcap, "not an MCAP file"),
@@ -365,12 +627,32 @@ fn play_refuses_bad_recordings_with_one_line() {
         (&out_of_range, "sampling"),
     ] {
         let mut play = sb.evcatch();
-        play.args(["probe", "play"]).arg(file).arg("--config").arg(&sb.config);
+        play.args(["probe", "play"])
+            .arg(file)
+            .arg("--config")
+            .arg(&sb.config);
         let done = sb.run(play, LONG);
-        assert_eq!(done.status.code(), Some(1), "{}: {}", file.display(), done.stderr);
+        assert_eq!(
+            done.status.code(),
+            Some(1),
+            "{}: {}",
+            file.display(),
+            done.stderr
+        );
         let lines = done.stderr_lines();
-        assert_eq!(lines.len(), 1, "{}: one line, got:\n{}", file.display(), done.stderr);
-        assert!(lines[0].starts_with("evcatch: error:") && lines[0].contains(why), "{}: {}", file.display(), lines[0]);
+        assert_eq!(
+            lines.len(),
+            1,
+            "{}: one line, got:\n{}",
+            file.display(),
+            done.stderr
+        );
+        assert!(
+            lines[0].starts_with("evcatch: error:") && lines[0].contains(why),
+            "{}: {}",
+            file.display(),
+            lines[0]
+        );
         assert!(!done.stderr.contains("panicked"));
     }
     sb.finish();

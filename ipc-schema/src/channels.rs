@@ -6,8 +6,8 @@
 //! instance keeps two deployments, or two parallel tests, apart.
 
 use crate::payloads::{
-    Event, EventBatchHeader, Frame, Health, Outcome, Ping, Prediction, RobotCommand, RobotState, SwapOrder,
-    TrackSample, Truth,
+    Event, EventBatchHeader, Frame, Health, Outcome, Ping, Prediction, RobotCommand, RobotState,
+    SwapOrder, TrackSample, Truth,
 };
 use core::fmt::Debug;
 use iceoryx2::prelude::{IceoryxSend, ZeroCopySend};
@@ -154,8 +154,13 @@ fn qos_row<C: Channel>() -> String {
     let q = C::QOS;
     format!(
         "| `{}` | {} | {} | {} | {} | {} | {} |\n",
-        C::NAME, q.history_size, q.subscriber_max_buffer_size, q.max_publishers, q.max_subscribers,
-        q.enable_safe_overflow, q.initial_max_slice_len
+        C::NAME,
+        q.history_size,
+        q.subscriber_max_buffer_size,
+        q.max_publishers,
+        q.max_subscribers,
+        q.enable_safe_overflow,
+        q.initial_max_slice_len
     )
 }
 

@@ -55,7 +55,10 @@ pub fn markdown_table<T: Layout>(type_name: &str) -> String {
         align_of::<T>()
     );
     for f in T::fields() {
-        out.push_str(&format!("| {} | {} | `{}` | `{}` |\n", f.offset, f.size, f.name, f.c_type));
+        out.push_str(&format!(
+            "| {} | {} | `{}` | `{}` |\n",
+            f.offset, f.size, f.name, f.c_type
+        ));
     }
     out
 }

@@ -11,7 +11,9 @@ pub mod layout;
 pub mod payloads;
 
 pub use channels::{Channel, Qos};
-pub use codes::{CommandKind, ControlCommand, HealthState, RobotStatus, Sampling, ServiceKind, Strategy};
+pub use codes::{
+    CommandKind, ControlCommand, HealthState, RobotStatus, Sampling, ServiceKind, Strategy,
+};
 pub use payloads::*;
 
 /// Version of the wire contract as a whole; bumped with any payload's `@N` type-name suffix.
@@ -28,6 +30,21 @@ pub fn layout_markdown() -> String {
     macro_rules! t {
         ($($ty:ty),*) => { $( out.push_str(&markdown_table::<$ty>(name(unsafe { <$ty as ZeroCopySend>::type_name() }))); out.push('\n'); )* };
     }
-    t!(Stamp, Event, EventBatchHeader, Frame, Truth, TrackSample, Prediction, RobotCommand, RobotState, Outcome, Health, Ping, SwapOrder, ControlRequest);
+    t!(
+        Stamp,
+        Event,
+        EventBatchHeader,
+        Frame,
+        Truth,
+        TrackSample,
+        Prediction,
+        RobotCommand,
+        RobotState,
+        Outcome,
+        Health,
+        Ping,
+        SwapOrder,
+        ControlRequest
+    );
     out
 }

@@ -385,7 +385,13 @@ impl ControlRequest {
 
     /// The text in `arg` (up to the first NUL), if it is UTF-8.
     pub fn arg_text(&self) -> Option<String> {
-        let bytes: Vec<u8> = self.arg.iter().flatten().copied().take_while(|b| *b != 0).collect();
+        let bytes: Vec<u8> = self
+            .arg
+            .iter()
+            .flatten()
+            .copied()
+            .take_while(|b| *b != 0)
+            .collect();
         String::from_utf8(bytes).ok()
     }
 }
@@ -404,4 +410,16 @@ macro_rules! stamped {
         fn stamp_mut(&mut self) -> &mut Stamp { &mut self.stamp }
     })* };
 }
-stamped!(Ping, SwapOrder, EventBatchHeader, Frame, Truth, TrackSample, Prediction, RobotCommand, RobotState, Outcome, Health);
+stamped!(
+    Ping,
+    SwapOrder,
+    EventBatchHeader,
+    Frame,
+    Truth,
+    TrackSample,
+    Prediction,
+    RobotCommand,
+    RobotState,
+    Outcome,
+    Health
+);

@@ -26,7 +26,17 @@ fn check<T: Layout>(size: usize, align: usize, expected: &[(&str, usize)]) {
 #[test]
 fn stamp_and_event() {
     check::<Stamp>(16, 8, &[("data_time_us", 0), ("publish_time_ns", 8)]);
-    check::<Event>(16, 8, &[("t_us", 0), ("x", 8), ("y", 10), ("polarity", 12), ("_pad", 13)]);
+    check::<Event>(
+        16,
+        8,
+        &[
+            ("t_us", 0),
+            ("x", 8),
+            ("y", 10),
+            ("polarity", 12),
+            ("_pad", 13),
+        ],
+    );
 }
 
 #[test]
@@ -200,17 +210,42 @@ fn health() {
 
 #[test]
 fn ping() {
-    check::<Ping>(64, 8, &[("stamp", 0), ("sequence", 16), ("fill", 24), ("fill2", 56)]);
+    check::<Ping>(
+        64,
+        8,
+        &[("stamp", 0), ("sequence", 16), ("fill", 24), ("fill2", 56)],
+    );
 }
 
 #[test]
 fn swap_order() {
-    check::<SwapOrder>(40, 8, &[("stamp", 0), ("old_generation", 16), ("new_generation", 20), ("handover_sequence", 24), ("phase", 32), ("_pad", 36)]);
+    check::<SwapOrder>(
+        40,
+        8,
+        &[
+            ("stamp", 0),
+            ("old_generation", 16),
+            ("new_generation", 20),
+            ("handover_sequence", 24),
+            ("phase", 32),
+            ("_pad", 36),
+        ],
+    );
 }
 
 #[test]
 fn control_request() {
-    check::<ControlRequest>(272, 8, &[("sequence", 0), ("command", 8), ("service", 9), ("_pad", 10), ("arg", 16)]);
+    check::<ControlRequest>(
+        272,
+        8,
+        &[
+            ("sequence", 0),
+            ("command", 8),
+            ("service", 9),
+            ("_pad", 10),
+            ("arg", 16),
+        ],
+    );
     let mut r = ControlRequest::default();
     assert!(r.set_arg("model=/x/y.safetensors"));
     assert_eq!(r.arg_text().as_deref(), Some("model=/x/y.safetensors"));
@@ -270,5 +305,8 @@ fn wire_enums_round_trip_and_reject_unknown() {
     }
     assert!(Sampling::try_from(200).is_err());
     assert!(ServiceKind::try_from(6).is_err());
-    assert_eq!(Strategy::from_name("closed-loop"), Some(Strategy::ClosedLoop));
+    assert_eq!(
+        Strategy::from_name("closed-loop"),
+        Some(Strategy::ClosedLoop)
+    );
 }

@@ -42,7 +42,10 @@ pub struct Finished {
 impl Finished {
     /// The non-empty stderr lines.
     pub fn stderr_lines(&self) -> Vec<&str> {
-        self.stderr.lines().filter(|l| !l.trim().is_empty()).collect()
+        self.stderr
+            .lines()
+            .filter(|l| !l.trim().is_empty())
+            .collect()
     }
 }
 
@@ -63,13 +66,20 @@ impl Sandbox {
             dir.join("iox2").display()
         );
         std::fs::write(&config, text).expect("write sandbox config");
-        Sandbox { dir, prefix, instance, config, children: vec![] }
+        Sandbox {
+            dir,
+            prefix,
+            instance,
+            config,
+            children: vec![],
+        }
     }
 
     /// A command running the `evcatch` binary under test.
     pub fn evcatch(&self) -> Command {
         let mut c = Command::new(env!("CARGO_BIN_EXE_evcatch"));
-        c.env_remove("RUST_LOG").env_remove(evcatch_runtime::service::GENERATION_ENV);
+        c.env_remove("RUST_LOG")
+            .env_remove(evcatch_runtime::service::GENERATION_ENV);
         c
     }
 
@@ -98,7 +108,12 @@ impl Sandbox {
     pub fn spawn_logged(&mut self, mut cmd: Command, name: &str) -> usize {
         let out = std::fs::File::create(self.dir.join(format!("{name}.out"))).expect("log file");
         let err = std::fs::File::create(self.dir.join(format!("{name}.err"))).expect("log file");
-        let child = cmd.stdin(Stdio::null()).stdout(out).stderr(err).spawn().expect("spawn child");
+        let child = cmd
+            .stdin(Stdio::null())
+            .stdout(out)
+            .stderr(err)
+            .spawn()
+            .expect("spawn child");
         self.children.push(child);
         self.children.len() - 1
     }
@@ -163,7 +178,11 @@ impl Sandbox {
             }
             std::thread::sleep(Duration::from_millis(5));
         };
-        Finished { status, stdout: t_out.join().unwrap_or_default(), stderr: t_err.join().unwrap_or_default() }
+        Finished {
+            status,
+            stdout: t_out.join().unwrap_or_default(),
+            stderr: t_err.join().unwrap_or_default(),
+        }
     }
 
     /// Runs `cmd` to completion (at most `timeout`).
@@ -175,7 +194,9 @@ impl Sandbox {
     /// The parsed sandbox config.
     pub fn config_file(&self) -> (ConfigFile, DeploymentConfig) {
         let file = ConfigFile::load(&self.config).expect("sandbox config parses");
-        let dep = file.section("deployment").expect("sandbox deployment section");
+        let dep = file
+            .section("deployment")
+            .expect("sandbox deployment section");
         (file, dep)
     }
 
@@ -203,7 +224,10 @@ impl Sandbox {
         self.reap_all();
         let config = self.iceoryx2_config();
         let cleanup = Ipc::cleanup_domain(&config, None);
-        assert_eq!(cleanup.others_alive, 0, "a node of this sandbox is still alive");
+        assert_eq!(
+            cleanup.others_alive, 0,
+            "a node of this sandbox is still alive"
+        );
         let left = self.shm_entries();
         assert!(left.is_empty(), "left in /dev/shm: {left:?}");
         let files = files_under(&self.dir.join("iox2"));

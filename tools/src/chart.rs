@@ -12,7 +12,14 @@ use std::path::Path;
 pub type Rgb = [u8; 3];
 
 /// Colours that stay apart on white, in legend order.
-pub const PALETTE: [Rgb; 6] = [[31, 119, 180], [214, 39, 40], [44, 160, 44], [148, 103, 189], [255, 127, 14], [127, 127, 127]];
+pub const PALETTE: [Rgb; 6] = [
+    [31, 119, 180],
+    [214, 39, 40],
+    [44, 160, 44],
+    [148, 103, 189],
+    [255, 127, 14],
+    [127, 127, 127],
+];
 
 const MARGIN_LEFT: usize = 64;
 const MARGIN_RIGHT: usize = 16;
@@ -34,25 +41,52 @@ impl Chart {
     /// A `w`×`h` white chart for data in `x` × `y` (log10 scale on y when `log_y`; then the
     /// range must be positive). Empty or inverted ranges are widened so nothing divides by 0.
     pub fn new(w: usize, h: usize, x: (f64, f64), y: (f64, f64), log_y: bool) -> Self {
-        let widen = |(a, b): (f64, f64)| if (b - a).abs() < 1e-12 || !(a.is_finite() && b.is_finite()) { (a.min(b) - 0.5, a.min(b) + 0.5) } else { (a.min(b), a.max(b)) };
-        let y = if log_y { let (a, b) = widen((y.0.max(1e-12).log10(), y.1.max(1e-12).log10())); (a, b) } else { widen(y) };
-        let (w, h) = (w.max(MARGIN_LEFT + MARGIN_RIGHT + 16), h.max(MARGIN_TOP + MARGIN_BOTTOM + 16));
-        Chart { w, h, img: vec![255; w * h * 3], x: widen(x), y, log_y, legend: vec![] }
+        let widen = |(a, b): (f64, f64)| {
+            if (b - a).abs() < 1e-12 || !(a.is_finite() && b.is_finite()) {
+                (a.min(b) - 0.5, a.min(b) + 0.5)
+            } else {
+                (a.min(b), a.max(b))
+            }
+        };
+        let y = if log_y {
+            let (a, b) = widen((y.0.max(1e-12).log10(), y.1.max(1e-12).log10()));
+            (a, b)
+        } else {
+            widen(y)
+        };
+        let (w, h) = (
+            w.max(MARGIN_LEFT + MARGIN_RIGHT + 16),
+            h.max(MARGIN_TOP + MARGIN_BOTTOM + 16),
+        );
+        Chart {
+            w,
+            h,
+            img: vec![255; w * h * 3],
+            x: widen(x),
+            y,
+            log_y,
+            legend: vec![],
+        }
     }
 
     /// Pixel column of data x.
     fn px(&self, x: f64) -> f64 {
-        MARGIN_LEFT as f64 + (x - self.x.0) / (self.x.1 - self.x.0) * (self.w - MARGIN_LEFT - MARGIN_RIGHT) as f64
+        MARGIN_LEFT as f64
+            + (x - self.x.0) / (self.x.1 - self.x.0) * (self.w - MARGIN_LEFT - MARGIN_RIGHT) as f64
     }
 
     /// Pixel row of data y.
     fn py(&self, y: f64) -> f64 {
         let v = if self.log_y { y.max(1e-12).log10() } else { y };
-        MARGIN_TOP as f64 + (self.y.1 - v) / (self.y.1 - self.y.0) * (self.h - MARGIN_TOP - MARGIN_BOTTOM) as f64
+        MARGIN_TOP as f64
+            + (self.y.1 - v) / (self.y.1 - self.y.0) * (self.h - MARGIN_TOP - MARGIN_BOTTOM) as f64
     }
 
     fn inside(&self, x: f64, y: f64) -> bool {
-        x >= MARGIN_LEFT as f64 && x <= (self.w - MARGIN_RIGHT) as f64 && y >= MARGIN_TOP as f64 && y <= (self.h - MARGIN_BOTTOM) as f64
+        x >= MARGIN_LEFT as f64
+            && x <= (self.w - MARGIN_RIGHT) as f64
+            && y >= MARGIN_TOP as f64
+            && y <= (self.h - MARGIN_BOTTOM) as f64
     }
 
     /// Blends colour `c` into pixel (x, y) with opacity `a` (0–1); outside the image: nothing.
@@ -84,12 +118,21 @@ impl Chart {
     /// the font lacks are drawn as '?'.
     pub fn text(&mut self, x: i64, y: i64, s: &str, c: Rgb, scale: i64) {
         for (k, ch) in s.chars().enumerate() {
-            let glyph = font8x8::BASIC_FONTS.get(ch).or_else(|| font8x8::GREEK_FONTS.get(ch)).or_else(|| font8x8::BASIC_FONTS.get('?')).unwrap_or([0; 8]);
+            let glyph = font8x8::BASIC_FONTS
+                .get(ch)
+                .or_else(|| font8x8::GREEK_FONTS.get(ch))
+                .or_else(|| font8x8::BASIC_FONTS.get('?'))
+                .unwrap_or([0; 8]);
             for (row, bits) in glyph.iter().enumerate() {
                 for col in 0..8 {
                     if bits >> col & 1 == 1 {
                         for (sx, sy) in (0..scale).flat_map(|a| (0..scale).map(move |b| (a, b))) {
-                            self.put(x + (k as i64 * 8 + col) * scale + sx, y + row as i64 * scale + sy, c, 1.0);
+                            self.put(
+                                x + (k as i64 * 8 + col) * scale + sx,
+                                y + row as i64 * scale + sy,
+                                c,
+                                1.0,
+                            );
                         }
                     }
                 }
@@ -101,7 +144,13 @@ impl Chart {
     pub fn labels(&mut self, title: &str, x_name: &str, y_name: &str) {
         self.text(MARGIN_LEFT as i64, 8, title, [0, 0, 0], 1);
         let xw = x_name.chars().count() as i64 * 8;
-        self.text(((self.w + MARGIN_LEFT - MARGIN_RIGHT) as i64 - xw) / 2, (self.h - 12) as i64, x_name, [0, 0, 0], 1);
+        self.text(
+            ((self.w + MARGIN_LEFT - MARGIN_RIGHT) as i64 - xw) / 2,
+            (self.h - 12) as i64,
+            x_name,
+            [0, 0, 0],
+            1,
+        );
         self.text(4, (MARGIN_TOP - 12) as i64, y_name, [0, 0, 0], 1);
     }
 
@@ -117,12 +166,27 @@ impl Chart {
     }
 
     fn axes_with(&mut self, categories: Option<&[&str]>) {
-        let (l, r, t, b) = (MARGIN_LEFT as i64, (self.w - MARGIN_RIGHT) as i64, MARGIN_TOP as i64, (self.h - MARGIN_BOTTOM) as i64);
+        let (l, r, t, b) = (
+            MARGIN_LEFT as i64,
+            (self.w - MARGIN_RIGHT) as i64,
+            MARGIN_TOP as i64,
+            (self.h - MARGIN_BOTTOM) as i64,
+        );
         for (k, name) in categories.unwrap_or(&[]).iter().enumerate() {
             let p = self.px(k as f64 + 0.5).round() as i64;
-            self.text(p - name.chars().count() as i64 * 4, b + 6, name, [60, 60, 60], 1);
+            self.text(
+                p - name.chars().count() as i64 * 4,
+                b + 6,
+                name,
+                [60, 60, 60],
+                1,
+            );
         }
-        let xs = if categories.is_some() { vec![] } else { ticks(self.x.0, self.x.1) };
+        let xs = if categories.is_some() {
+            vec![]
+        } else {
+            ticks(self.x.0, self.x.1)
+        };
         for x in xs {
             let p = self.px(x).round() as i64;
             for y in (t..b).step_by(3) {
@@ -131,7 +195,13 @@ impl Chart {
             let s = tick_label(x);
             self.text(p - s.len() as i64 * 4, b + 6, &s, [60, 60, 60], 1);
         }
-        let ys: Vec<f64> = if self.log_y { ((self.y.0.floor() as i32)..=(self.y.1.ceil() as i32)).map(|d| 10f64.powi(d)).collect() } else { ticks(self.y.0, self.y.1) };
+        let ys: Vec<f64> = if self.log_y {
+            ((self.y.0.floor() as i32)..=(self.y.1.ceil() as i32))
+                .map(|d| 10f64.powi(d))
+                .collect()
+        } else {
+            ticks(self.y.0, self.y.1)
+        };
         for y in ys {
             let p = self.py(y).round() as i64;
             if p < t || p > b {
@@ -154,9 +224,13 @@ impl Chart {
     /// A polyline through data points (non-finite points break it).
     pub fn line(&mut self, pts: &[(f64, f64)], c: Rgb) {
         for w in pts.windows(2) {
-            let ok = |p: (f64, f64)| p.0.is_finite() && p.1.is_finite() && (!self.log_y || p.1 > 0.0);
+            let ok =
+                |p: (f64, f64)| p.0.is_finite() && p.1.is_finite() && (!self.log_y || p.1 > 0.0);
             if ok(w[0]) && ok(w[1]) {
-                let (a, b) = ((self.px(w[0].0), self.py(w[0].1)), (self.px(w[1].0), self.py(w[1].1)));
+                let (a, b) = (
+                    (self.px(w[0].0), self.py(w[0].1)),
+                    (self.px(w[1].0), self.py(w[1].1)),
+                );
                 self.segment(a, b, c);
             }
         }
@@ -165,15 +239,26 @@ impl Chart {
     /// A translucent band between `lo` and `hi` over x: `(x, lo, hi)` in x order.
     pub fn band(&mut self, pts: &[(f64, f64, f64)], c: Rgb) {
         for w in pts.windows(2) {
-            let (x0, x1) = (self.px(w[0].0).round() as i64, self.px(w[1].0).round() as i64);
+            let (x0, x1) = (
+                self.px(w[0].0).round() as i64,
+                self.px(w[1].0).round() as i64,
+            );
             for x in x0..x1.max(x0 + 1) {
-                let f = if x1 > x0 { (x - x0) as f64 / (x1 - x0) as f64 } else { 0.0 };
+                let f = if x1 > x0 {
+                    (x - x0) as f64 / (x1 - x0) as f64
+                } else {
+                    0.0
+                };
                 let lo = w[0].1 + f * (w[1].1 - w[0].1);
                 let hi = w[0].2 + f * (w[1].2 - w[0].2);
                 if !(lo.is_finite() && hi.is_finite()) {
                     continue;
                 }
-                let (a, b) = (self.py(hi).max(MARGIN_TOP as f64) as i64, self.py(lo.max(if self.log_y { 1e-12 } else { f64::MIN })).min((self.h - MARGIN_BOTTOM) as f64) as i64);
+                let (a, b) = (
+                    self.py(hi).max(MARGIN_TOP as f64) as i64,
+                    self.py(lo.max(if self.log_y { 1e-12 } else { f64::MIN }))
+                        .min((self.h - MARGIN_BOTTOM) as f64) as i64,
+                );
                 for y in a..=b {
                     if self.inside(x as f64, y as f64) {
                         self.put(x, y, c, 0.18);
@@ -198,7 +283,11 @@ impl Chart {
     /// A bar over data x in [x0, x1] from the axis (or 1 on a log axis) to `y`, with its value
     /// written above it.
     pub fn bar(&mut self, x0: f64, x1: f64, y: f64, c: Rgb, label: &str) {
-        let base = if self.log_y { 10f64.powf(self.y.0) } else { self.y.0.max(0.0) };
+        let base = if self.log_y {
+            10f64.powf(self.y.0)
+        } else {
+            self.y.0.max(0.0)
+        };
         let (a, b) = (self.px(x0).round() as i64, self.px(x1).round() as i64);
         let (top, bottom) = (self.py(y).round() as i64, self.py(base).round() as i64);
         for x in a..b {
@@ -219,8 +308,18 @@ impl Chart {
 
     /// Draws the legend and writes the PNG (through a `.partial` file and a rename).
     pub fn save(mut self, path: &Path) -> Result<(), String> {
-        let width = self.legend.iter().map(|(n, _)| n.chars().count()).max().unwrap_or(0) as i64 * 8 + 22;
-        let (x, mut y) = ((self.w - MARGIN_RIGHT) as i64 - width - 4, MARGIN_TOP as i64 + 4);
+        let width = self
+            .legend
+            .iter()
+            .map(|(n, _)| n.chars().count())
+            .max()
+            .unwrap_or(0) as i64
+            * 8
+            + 22;
+        let (x, mut y) = (
+            (self.w - MARGIN_RIGHT) as i64 - width - 4,
+            MARGIN_TOP as i64 + 4,
+        );
         for (name, c) in std::mem::take(&mut self.legend) {
             for dx in 0..12 {
                 for dy in 0..8 {
@@ -250,7 +349,11 @@ pub fn ticks(a: f64, b: f64) -> Vec<f64> {
     }
     let raw = span / 5.0;
     let mag = 10f64.powf(raw.log10().floor());
-    let step = [1.0, 2.0, 5.0, 10.0].into_iter().map(|m| m * mag).find(|s| *s >= raw).unwrap_or(10.0 * mag);
+    let step = [1.0, 2.0, 5.0, 10.0]
+        .into_iter()
+        .map(|m| m * mag)
+        .find(|s| *s >= raw)
+        .unwrap_or(10.0 * mag);
     // A hair of slack: 1.2 / 0.2 is 5.999… in floating point, and 1.2 is a tick of [0.3, 1.2].
     let first = (a / step - 1e-9).ceil() as i64;
     let last = (b / step + 1e-9).floor() as i64;
@@ -280,7 +383,12 @@ mod tests {
         assert_eq!(ticks(0.0, 100.0), vec![0.0, 20.0, 40.0, 60.0, 80.0, 100.0]);
         let t = ticks(0.3, 1.2);
         assert_eq!(t.len(), 5, "{t:?}");
-        assert!(t.iter().zip([0.4, 0.6, 0.8, 1.0, 1.2]).all(|(a, b)| (a - b).abs() < 1e-12), "{t:?}");
+        assert!(
+            t.iter()
+                .zip([0.4, 0.6, 0.8, 1.0, 1.2])
+                .all(|(a, b)| (a - b).abs() < 1e-12),
+            "{t:?}"
+        );
         assert!(ticks(5.0, 5.0).is_empty());
         assert_eq!(tick_label(40.0), "40");
         assert_eq!(tick_label(0.25), "0.25");
@@ -299,7 +407,9 @@ mod tests {
         c.line(&[(0.0, 2.0), (10.0, 2.0)], PALETTE[1]);
         c.legend("a", PALETTE[1]);
         c.save(&path).expect("written");
-        let dec = png::Decoder::new(std::io::BufReader::new(std::fs::File::open(&path).expect("exists")));
+        let dec = png::Decoder::new(std::io::BufReader::new(
+            std::fs::File::open(&path).expect("exists"),
+        ));
         let mut r = dec.read_info().expect("a PNG");
         let mut buf = vec![0; r.output_buffer_size().expect("size")];
         let info = r.next_frame(&mut buf).expect("pixels");

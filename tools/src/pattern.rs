@@ -8,7 +8,10 @@ use ipc_schema::{Prediction, Stamp, TrackSample};
 /// Track sample number `i` of the pattern.
 pub fn track(i: u64) -> TrackSample {
     TrackSample {
-        stamp: Stamp { data_time_us: 1_000_000 + 1_000 * i as i64, publish_time_ns: 0 },
+        stamp: Stamp {
+            data_time_us: 1_000_000 + 1_000 * i as i64,
+            publish_time_ns: 0,
+        },
         sequence: i,
         trajectory_id: (i / 10) as u32 + 1,
         sampling: (i % 6) as u8,
@@ -24,7 +27,10 @@ pub fn track(i: u64) -> TrackSample {
 /// Prediction number `i` of the pattern.
 pub fn prediction(i: u64) -> Prediction {
     Prediction {
-        stamp: Stamp { data_time_us: 2_000_000 + 500 * i as i64, publish_time_ns: 0 },
+        stamp: Stamp {
+            data_time_us: 2_000_000 + 500 * i as i64,
+            publish_time_ns: 0,
+        },
         sequence: i,
         track_sequence: i + 100,
         trajectory_id: (i / 10) as u32 + 1,

@@ -66,10 +66,19 @@ impl Default for CameraConfig {
 impl Validate for CameraConfig {
     fn validate(&self) -> Result<(), (&'static str, String)> {
         if !(10..=1_000_000).contains(&self.batch_us) {
-            return Err(("batch_us", format!("{} is outside 10..=1000000", self.batch_us)));
+            return Err((
+                "batch_us",
+                format!("{} is outside 10..=1000000", self.batch_us),
+            ));
         }
         if !(self.speed.is_finite() && (0.0..=1000.0).contains(&self.speed)) {
-            return Err(("speed", format!("{} is outside 0..=1000 (0 = as fast as possible)", self.speed)));
+            return Err((
+                "speed",
+                format!(
+                    "{} is outside 0..=1000 (0 = as fast as possible)",
+                    self.speed
+                ),
+            ));
         }
         // Nested keys are reported with their path; `Validate` wants a static key, so the
         // message carries the dotted path.
@@ -80,12 +89,18 @@ impl Validate for CameraConfig {
             return Err(("frames", format!("{k}: {m}")));
         }
         if self.source == Source::Replay && self.replay.file.is_none() {
-            return Err(("replay", "source = \"replay\" needs [camera.replay] file".into()));
+            return Err((
+                "replay",
+                "source = \"replay\" needs [camera.replay] file".into(),
+            ));
         }
         if let Some([w, h]) = self.replay.sensor
             && (w == 0 || h == 0 || w > 1280 || h > 720)
         {
-            return Err(("replay", format!("sensor [{w}, {h}] is outside 1..=1280 × 1..=720")));
+            return Err((
+                "replay",
+                format!("sensor [{w}, {h}] is outside 1..=1280 × 1..=720"),
+            ));
         }
         Ok(())
     }

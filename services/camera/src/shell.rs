@@ -5,7 +5,9 @@ use crate::config::CameraConfig;
 use crate::source::{Chunk, open_source};
 use evcatch_runtime::{ServiceContext, ServiceError, ServiceShell, monotonic_ns};
 use ipc_schema::channels::{Frames, TruthCh};
-use ipc_schema::{EventBatchHeader, FRAME_MAX_BYTES, FRAME_MAX_HEIGHT, FRAME_MAX_WIDTH, ServiceKind, Stamp};
+use ipc_schema::{
+    EventBatchHeader, FRAME_MAX_BYTES, FRAME_MAX_HEIGHT, FRAME_MAX_WIDTH, ServiceKind, Stamp,
+};
 use std::time::{Duration, Instant};
 
 /// Most events in one shared-memory sample; a denser batch is split.
@@ -25,12 +27,19 @@ impl ServiceShell for CameraShell {
         // generation running at real time can have reached, its throw ids are offset by
         // generation << 16, and a simulation draws new throws.
         let generation = ctx.generation;
-        let base_us = if generation > 0 { (monotonic_ns() / 1000) as i64 } else { 0 };
+        let base_us = if generation > 0 {
+            (monotonic_ns() / 1000) as i64
+        } else {
+            0
+        };
         let throw_base = (generation & 0xFFFF) << 16;
         config.sim.seed = config.sim.seed.wrapping_add(generation as u64);
         let mut source = open_source(&config).map_err(|e| ServiceError::Runtime(e.to_string()))?;
         let sensor = source.sensor();
-        if config.frames.enabled && (sensor.width as usize > FRAME_MAX_WIDTH || sensor.height as usize > FRAME_MAX_HEIGHT) {
+        if config.frames.enabled
+            && (sensor.width as usize > FRAME_MAX_WIDTH
+                || sensor.height as usize > FRAME_MAX_HEIGHT)
+        {
             return Err(ServiceError::Runtime(format!(
                 "frames of {}×{} exceed the frame channel's {FRAME_MAX_WIDTH}×{FRAME_MAX_HEIGHT}",
                 sensor.width, sensor.height
@@ -39,7 +48,9 @@ impl ServiceShell for CameraShell {
         let mut events = ctx.ipc.events_outbox()?;
         let mut truth = ctx.ipc.outbox::<TruthCh>()?;
         let mut frames = ctx.ipc.outbox::<Frames>()?;
-        let t0 = source.start_us().map_err(|e| ServiceError::Runtime(e.to_string()))?;
+        let t0 = source
+            .start_us()
+            .map_err(|e| ServiceError::Runtime(e.to_string()))?;
         let wall0 = Instant::now();
         let batch_us = config.batch_us;
         let mut next_end = t0 + batch_us;
@@ -54,18 +65,24 @@ impl ServiceShell for CameraShell {
             }
             // Data time the wall clock has reached (speed 0: everything, one batch per call).
             let due = |end: i64| -> Option<Instant> {
-                (config.speed > 0.0)
-                    .then(|| wall0 + Duration::from_secs_f64((end - t0) as f64 * 1e-6 / config.speed))
+                (config.speed > 0.0).then(|| {
+                    wall0 + Duration::from_secs_f64((end - t0) as f64 * 1e-6 / config.speed)
+                })
             };
             let mut batches = 0;
             while due(next_end).is_none_or(|d| d <= Instant::now()) {
                 chunk.clear();
-                live = source.fill(next_end, &mut chunk).map_err(|e| ServiceError::Runtime(e.to_string()))?;
+                live = source
+                    .fill(next_end, &mut chunk)
+                    .map_err(|e| ServiceError::Runtime(e.to_string()))?;
                 if base_us != 0 {
                     chunk.events.iter_mut().for_each(|e| e.t_us += base_us);
                 }
                 let header = EventBatchHeader {
-                    stamp: Stamp { data_time_us: next_end + base_us, publish_time_ns: 0 },
+                    stamp: Stamp {
+                        data_time_us: next_end + base_us,
+                        publish_time_ns: 0,
+                    },
                     sequence,
                     first_time_us: next_end - batch_us + base_us,
                     last_time_us: next_end + base_us,
@@ -74,7 +91,11 @@ impl ServiceShell for CameraShell {
                     height: sensor.height,
                     count: 0,
                 };
-                for part in chunk.events.chunks(MAX_EVENTS_PER_SAMPLE).chain(chunk.events.is_empty().then_some(&[][..])) {
+                for part in chunk
+                    .events
+                    .chunks(MAX_EVENTS_PER_SAMPLE)
+                    .chain(chunk.events.is_empty().then_some(&[][..]))
+                {
                     events.publish_batch(EventBatchHeader { sequence, ..header }, part)?;
                     sequence += 1;
                     counters.published += 1;
@@ -89,7 +110,8 @@ impl ServiceShell for CameraShell {
                 }
                 for f in &chunk.frames {
                     frames.publish_in_place(|out| {
-                        out.stamp.data_time_us = (f.exposure_start_us + f.exposure_end_us) / 2 + base_us;
+                        out.stamp.data_time_us =
+                            (f.exposure_start_us + f.exposure_end_us) / 2 + base_us;
                         out.sequence = frame_sequence;
                         out.exposure_start_us = f.exposure_start_us + base_us;
                         out.exposure_end_us = f.exposure_end_us + base_us;
@@ -106,7 +128,10 @@ impl ServiceShell for CameraShell {
                 next_end += batch_us;
                 batches += 1;
                 if !live {
-                    tracing::info!(batches = sequence, "source ended; camera idle until stopped");
+                    tracing::info!(
+                        batches = sequence,
+                        "source ended; camera idle until stopped"
+                    );
                     return Ok(None);
                 }
                 if config.speed == 0.0 && batches >= 64 {

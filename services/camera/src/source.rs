@@ -75,7 +75,10 @@ impl SimSource {
     /// The simulator of `cfg` (frames per `cfg.frames`).
     pub fn new(cfg: &CameraConfig) -> Result<Self, SourceError> {
         let frames = cfg.frames.enabled.then_some(cfg.frames);
-        Ok(SimSource { sim: Simulator::new(&cfg.sim, frames)?, end_us: None })
+        Ok(SimSource {
+            sim: Simulator::new(&cfg.sim, frames)?,
+            end_us: None,
+        })
     }
 
     /// The throws finished so far.
@@ -92,7 +95,10 @@ impl SimSource {
 impl EventSource for SimSource {
     fn sensor(&self) -> SensorSize {
         let c = self.sim.camera().config();
-        SensorSize { width: c.width, height: c.height }
+        SensorSize {
+            width: c.width,
+            height: c.height,
+        }
     }
 
     fn start_us(&mut self) -> Result<i64, SourceError> {
@@ -105,7 +111,8 @@ impl EventSource for SimSource {
             None => t_end_us,
         };
         if end > self.sim.now_us() {
-            self.sim.advance(end, &mut chunk.events, &mut chunk.truth, &mut chunk.frames)?;
+            self.sim
+                .advance(end, &mut chunk.events, &mut chunk.truth, &mut chunk.frames)?;
         }
         if self.end_us.is_none() && self.sim.all_throws_done() {
             self.end_us = Some(self.sim.now_us() + SIM_TAIL_US);
@@ -136,7 +143,10 @@ pub struct ReplaySource {
 
 impl std::fmt::Debug for ReplaySource {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("ReplaySource").field("path", &self.path).field("sensor", &self.sensor).finish_non_exhaustive()
+        f.debug_struct("ReplaySource")
+            .field("path", &self.path)
+            .field("sensor", &self.sensor)
+            .finish_non_exhaustive()
     }
 }
 
@@ -144,7 +154,10 @@ impl ReplaySource {
     /// Opens `path`; `sensor` overrides (or supplies, for header-less formats) the sensor size.
     pub fn open(path: &Path, sensor: Option<SensorSize>) -> Result<Self, SourceError> {
         let name = path.display().to_string();
-        let reader = open_reader(path).map_err(|error| SourceError::Format { path: name.clone(), error })?;
+        let reader = open_reader(path).map_err(|error| SourceError::Format {
+            path: name.clone(),
+            error,
+        })?;
         let sensor = sensor.or(reader.sensor()).ok_or_else(|| {
             SourceError::Config(format!(
                 "{name}: the {} format declares no sensor size; give one ([camera.replay] sensor = [W, H] or --sensor WxH)",
@@ -182,7 +195,10 @@ impl ReplaySource {
             let n = self
                 .reader
                 .read_events(&mut self.pending, READ_BLOCK)
-                .map_err(|error| SourceError::Format { path: self.path.clone(), error })?;
+                .map_err(|error| SourceError::Format {
+                    path: self.path.clone(),
+                    error,
+                })?;
             if n == 0 {
                 self.ended = true;
             }
@@ -205,7 +221,9 @@ impl EventSource for ReplaySource {
     fn fill(&mut self, t_end_us: i64, chunk: &mut Chunk) -> Result<bool, SourceError> {
         loop {
             self.refill()?;
-            let Some(e) = self.pending.get(self.next) else { return Ok(false) };
+            let Some(e) = self.pending.get(self.next) else {
+                return Ok(false);
+            };
             if e.t_us >= t_end_us {
                 return Ok(true);
             }
@@ -242,7 +260,15 @@ impl Repeating {
     /// Opens `path` for endless replay.
     pub fn open(path: &Path, sensor: Option<SensorSize>) -> Result<Self, SourceError> {
         let inner = ReplaySource::open(path, sensor)?;
-        Ok(Repeating { path: path.to_owned(), sensor, inner, offset_us: 0, last_us: 0, dropped_before: 0, events_this_pass: 0 })
+        Ok(Repeating {
+            path: path.to_owned(),
+            sensor,
+            inner,
+            offset_us: 0,
+            last_us: 0,
+            dropped_before: 0,
+            events_this_pass: 0,
+        })
     }
 }
 
@@ -287,8 +313,15 @@ pub fn open_source(cfg: &CameraConfig) -> Result<Box<dyn EventSource>, SourceErr
     match cfg.source {
         Source::Sim => Ok(Box::new(SimSource::new(cfg)?)),
         Source::Replay => {
-            let file = cfg.replay.file.as_ref().ok_or_else(|| SourceError::Config("[camera.replay] file is not set".into()))?;
-            let sensor = cfg.replay.sensor.map(|[w, h]| SensorSize { width: w, height: h });
+            let file = cfg
+                .replay
+                .file
+                .as_ref()
+                .ok_or_else(|| SourceError::Config("[camera.replay] file is not set".into()))?;
+            let sensor = cfg.replay.sensor.map(|[w, h]| SensorSize {
+                width: w,
+                height: h,
+            });
             if cfg.replay.repeat {
                 Ok(Box::new(Repeating::open(file, sensor)?))
             } else {

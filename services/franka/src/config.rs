@@ -30,7 +30,11 @@ pub struct LineConfig {
 impl Default for LineConfig {
     fn default() -> Self {
         let l = default_line();
-        LineConfig { x_m: l.x_m, y_m: l.y_m, table_z_m: l.table_z_m }
+        LineConfig {
+            x_m: l.x_m,
+            y_m: l.y_m,
+            table_z_m: l.table_z_m,
+        }
     }
 }
 
@@ -44,7 +48,9 @@ pub struct FciConfig {
 
 impl Default for FciConfig {
     fn default() -> Self {
-        FciConfig { robot_ip: "172.16.0.2".into() }
+        FciConfig {
+            robot_ip: "172.16.0.2".into(),
+        }
     }
 }
 
@@ -94,15 +100,30 @@ impl FrankaConfig {
 
 impl Validate for FrankaConfig {
     fn validate(&self) -> Result<(), (&'static str, String)> {
-        self.motion.validate().map_err(|(k, m)| ("motion", format!("{k}: {m}")))?;
-        self.line().validate().map_err(|e| ("line", e.to_string()))?;
+        self.motion
+            .validate()
+            .map_err(|(k, m)| ("motion", format!("{k}: {m}")))?;
+        self.line()
+            .validate()
+            .map_err(|e| ("line", e.to_string()))?;
         // The whole range must be reachable inside the joint limits (a millisecond of IK).
-        crate::line_path::LinePath::new(&self.line()).map_err(|e| ("line", format!("not reachable along the whole height range: {e}")))?;
+        crate::line_path::LinePath::new(&self.line()).map_err(|e| {
+            (
+                "line",
+                format!("not reachable along the whole height range: {e}"),
+            )
+        })?;
         if !(1..=1000).contains(&self.state_every_ticks) {
-            return Err(("state_every_ticks", format!("{} is outside 1..=1000", self.state_every_ticks)));
+            return Err((
+                "state_every_ticks",
+                format!("{} is outside 1..=1000", self.state_every_ticks),
+            ));
         }
         if self.backend == Backend::Fci && !cfg!(feature = "fci") {
-            return Err(("backend", "`fci` needs a build with `--features fci` (evcatch-franka)".into()));
+            return Err((
+                "backend",
+                "`fci` needs a build with `--features fci` (evcatch-franka)".into(),
+            ));
         }
         Ok(())
     }

@@ -30,9 +30,14 @@ pub fn run(ctx: &mut ServiceContext, config: &FrankaConfig) -> Result<(), Servic
     use ipc_schema::channels::{Commands, RobotStates};
     use ipc_schema::{HealthState, RobotState, Stamp};
 
-    let fail = |what: &str, e: franka::exception::FrankaException| ServiceError::Runtime(format!("fci {}: {what}: {e}", config.fci.robot_ip));
-    let mut robot = Robot::new(config.fci.robot_ip.as_str(), None, None).map_err(|e| fail("connect", e))?;
-    robot.set_default_behavior().map_err(|e| fail("default behaviour", e))?;
+    let fail = |what: &str, e: franka::exception::FrankaException| {
+        ServiceError::Runtime(format!("fci {}: {what}: {e}", config.fci.robot_ip))
+    };
+    let mut robot =
+        Robot::new(config.fci.robot_ip.as_str(), None, None).map_err(|e| fail("connect", e))?;
+    robot
+        .set_default_behavior()
+        .map_err(|e| fail("default behaviour", e))?;
     let start = robot.read_once().map_err(|e| fail("read state", e))?;
     let line = config.line();
     let (x, y, z) = (start.O_T_EE[12], start.O_T_EE[13], start.O_T_EE[14]);
@@ -44,8 +49,12 @@ pub fn run(ctx: &mut ServiceContext, config: &FrankaConfig) -> Result<(), Servic
             line.x_m, line.y_m
         )));
     }
-    let motion = crate::motion::MotionConfig { home_height_m: height, ..config.motion };
-    let mut reference = SimPanda::new(&line, &motion, 0).map_err(|e| ServiceError::Runtime(e.to_string()))?;
+    let motion = crate::motion::MotionConfig {
+        home_height_m: height,
+        ..config.motion
+    };
+    let mut reference =
+        SimPanda::new(&line, &motion, 0).map_err(|e| ServiceError::Runtime(e.to_string()))?;
     let mode = ctx.wait_mode(config.wait);
     let commands = ctx.ipc.inbox_for::<Commands>(mode)?;
     let mut states = ctx.ipc.outbox::<RobotStates>()?;
@@ -84,7 +93,10 @@ pub fn run(ctx: &mut ServiceContext, config: &FrankaConfig) -> Result<(), Servic
         out.O_T_EE[14] = line.table_z_m + tick.axis.position;
         let now = clock.now_us().unwrap_or(tick.t_us);
         let published = states.publish(RobotState {
-            stamp: Stamp { data_time_us: now, publish_time_ns: 0 },
+            stamp: Stamp {
+                data_time_us: now,
+                publish_time_ns: 0,
+            },
             sequence,
             q: state.q,
             dq: state.dq,
@@ -103,8 +115,14 @@ pub fn run(ctx: &mut ServiceContext, config: &FrankaConfig) -> Result<(), Servic
         if let Err(e) = heartbeat.beat_if_due(HealthState::Ready, counters) {
             failure = Some(e.into());
         }
-        if signals::shutdown_requested() || failure.is_some() { out.motion_finished() } else { out }
+        if signals::shutdown_requested() || failure.is_some() {
+            out.motion_finished()
+        } else {
+            out
+        }
     };
-    robot.control_cartesian_pose(callback, None, None, None).map_err(|e| fail("control loop", e))?;
+    robot
+        .control_cartesian_pose(callback, None, None, None)
+        .map_err(|e| fail("control loop", e))?;
     failure.map_or(Ok(()), Err)
 }

@@ -59,27 +59,56 @@ impl MotionConfig {
                 return Err((k, format!("{v} must be a positive number")));
             }
         }
-        let limits = [("max_velocity_mps", self.max_velocity_mps, 1.7), ("max_acceleration_mps2", self.max_acceleration_mps2, 13.0), ("max_jerk_mps3", self.max_jerk_mps3, 6500.0)];
+        let limits = [
+            ("max_velocity_mps", self.max_velocity_mps, 1.7),
+            ("max_acceleration_mps2", self.max_acceleration_mps2, 13.0),
+            ("max_jerk_mps3", self.max_jerk_mps3, 6500.0),
+        ];
         for (k, v, franka) in limits {
             if v > franka {
-                return Err((k, format!("{v} exceeds the Panda's Cartesian limit {franka}")));
+                return Err((
+                    k,
+                    format!("{v} exceeds the Panda's Cartesian limit {franka}"),
+                ));
             }
         }
-        if !(self.height_min_m.is_finite() && self.height_max_m.is_finite() && self.height_min_m < self.height_max_m) {
-            return Err(("height_max_m", format!("range {}–{} m is empty or not finite", self.height_min_m, self.height_max_m)));
+        if !(self.height_min_m.is_finite()
+            && self.height_max_m.is_finite()
+            && self.height_min_m < self.height_max_m)
+        {
+            return Err((
+                "height_max_m",
+                format!(
+                    "range {}–{} m is empty or not finite",
+                    self.height_min_m, self.height_max_m
+                ),
+            ));
         }
         if !(self.home_height_m >= self.height_min_m && self.home_height_m <= self.height_max_m) {
-            return Err(("home_height_m", format!("{} m is outside {}–{} m", self.home_height_m, self.height_min_m, self.height_max_m)));
+            return Err((
+                "home_height_m",
+                format!(
+                    "{} m is outside {}–{} m",
+                    self.home_height_m, self.height_min_m, self.height_max_m
+                ),
+            ));
         }
         if !(self.return_home_after_s.is_finite() && self.return_home_after_s >= 0.0) {
-            return Err(("return_home_after_s", format!("{} must be ≥ 0", self.return_home_after_s)));
+            return Err((
+                "return_home_after_s",
+                format!("{} must be ≥ 0", self.return_home_after_s),
+            ));
         }
         Ok(())
     }
 
     /// The bounds along the line.
     pub fn limits(&self) -> AxisLimits {
-        AxisLimits { velocity: self.max_velocity_mps, acceleration: self.max_acceleration_mps2, jerk: self.max_jerk_mps3 }
+        AxisLimits {
+            velocity: self.max_velocity_mps,
+            acceleration: self.max_acceleration_mps2,
+            jerk: self.max_jerk_mps3,
+        }
     }
 }
 
@@ -131,17 +160,29 @@ impl MotionModel {
     /// (from rest; a gripper still moving gets the jerk-limited profile of the same duration
     /// instead, since a quintic cannot start in motion); `dec` and `closed-loop` move
     /// time-optimally.
-    pub fn profile(&self, strategy: Strategy, from: &AxisState, to: f64) -> Result<Profile, ProfileError> {
+    pub fn profile(
+        &self,
+        strategy: Strategy,
+        from: &AxisState,
+        to: f64,
+    ) -> Result<Profile, ProfileError> {
         match strategy {
             Strategy::Conv => {
                 let q = self.quintic(from.position, to)?;
                 if from.velocity.abs() < 1e-6 && from.acceleration.abs() < 1e-6 {
                     Ok(Profile::Quintic(q))
                 } else {
-                    Ok(Profile::JerkLimited(JerkLimited::plan(*from, to, &self.limits, Some(q.duration()))?))
+                    Ok(Profile::JerkLimited(JerkLimited::plan(
+                        *from,
+                        to,
+                        &self.limits,
+                        Some(q.duration()),
+                    )?))
                 }
             }
-            Strategy::Dec | Strategy::ClosedLoop => Ok(Profile::JerkLimited(self.fastest(from, to)?)),
+            Strategy::Dec | Strategy::ClosedLoop => {
+                Ok(Profile::JerkLimited(self.fastest(from, to)?))
+            }
         }
     }
 }
@@ -167,7 +208,10 @@ impl MotionRequest {
     /// The wire form.
     pub fn to_payload(&self, sequence: u64) -> RobotCommand {
         RobotCommand {
-            stamp: Stamp { data_time_us: self.start_time_us, publish_time_ns: 0 },
+            stamp: Stamp {
+                data_time_us: self.start_time_us,
+                publish_time_ns: 0,
+            },
             sequence,
             trajectory_id: self.trajectory,
             strategy: self.strategy as u8,
@@ -186,7 +230,14 @@ impl MotionRequest {
         if !c.target_z_m.is_finite() {
             return Err(format!("target height {} is not finite", c.target_z_m));
         }
-        Ok(MotionRequest { kind, strategy, trajectory: c.trajectory_id, target_z_m: c.target_z_m, start_time_us: c.start_time_us, arrival_time_us: c.arrival_time_us })
+        Ok(MotionRequest {
+            kind,
+            strategy,
+            trajectory: c.trajectory_id,
+            target_z_m: c.target_z_m,
+            start_time_us: c.start_time_us,
+            arrival_time_us: c.arrival_time_us,
+        })
     }
 }
 
@@ -197,10 +248,22 @@ mod tests {
     #[test]
     fn the_seed_quintic_takes_1_1_s_for_60_cm_and_less_for_shorter_moves() {
         let m = MotionModel::new(MotionConfig::default(), MotionConfig::default().limits());
-        assert!((m.quintic(0.025, 0.625).expect("valid in this test").duration() - 1.1).abs() < 1e-12);
-        assert!((m.quintic(0.3, 0.45).expect("valid in this test").duration() - 0.55).abs() < 1e-12);
+        assert!(
+            (m.quintic(0.025, 0.625)
+                .expect("valid in this test")
+                .duration()
+                - 1.1)
+                .abs()
+                < 1e-12
+        );
+        assert!(
+            (m.quintic(0.3, 0.45).expect("valid in this test").duration() - 0.55).abs() < 1e-12
+        );
         // The time-optimal profile is much faster than the seed's quintic over 60 cm.
-        let fast = m.fastest(&AxisState::at_rest(0.025), 0.625).expect("valid in this test").duration();
+        let fast = m
+            .fastest(&AxisState::at_rest(0.025), 0.625)
+            .expect("valid in this test")
+            .duration();
         assert!(fast < 0.6, "{fast}");
     }
 
@@ -208,22 +271,54 @@ mod tests {
     fn conv_moves_with_the_quintic_from_rest_and_the_others_time_optimally() {
         let m = MotionModel::new(MotionConfig::default(), MotionConfig::default().limits());
         let rest = AxisState::at_rest(0.325);
-        assert!(matches!(m.profile(Strategy::Conv, &rest, 0.1).expect("valid in this test"), Profile::Quintic(_)));
-        assert!(matches!(m.profile(Strategy::Dec, &rest, 0.1).expect("valid in this test"), Profile::JerkLimited(_)));
-        let moving = AxisState { position: 0.3, velocity: 0.2, acceleration: 0.0 };
-        let p = m.profile(Strategy::Conv, &moving, 0.1).expect("valid in this test");
+        assert!(matches!(
+            m.profile(Strategy::Conv, &rest, 0.1)
+                .expect("valid in this test"),
+            Profile::Quintic(_)
+        ));
+        assert!(matches!(
+            m.profile(Strategy::Dec, &rest, 0.1)
+                .expect("valid in this test"),
+            Profile::JerkLimited(_)
+        ));
+        let moving = AxisState {
+            position: 0.3,
+            velocity: 0.2,
+            acceleration: 0.0,
+        };
+        let p = m
+            .profile(Strategy::Conv, &moving, 0.1)
+            .expect("valid in this test");
         assert!(matches!(p, Profile::JerkLimited(_)));
         assert!((p.target() - 0.1).abs() < 1e-9);
     }
 
     #[test]
     fn config_errors_name_the_key() {
-        let bad = MotionConfig { max_velocity_mps: 2.0, ..MotionConfig::default() };
-        assert_eq!(bad.validate().expect_err("must be refused").0, "max_velocity_mps");
-        let bad = MotionConfig { home_height_m: 0.9, ..MotionConfig::default() };
-        assert_eq!(bad.validate().expect_err("must be refused").0, "home_height_m");
-        let bad = MotionConfig { quintic_60cm_s: f64::NAN, ..MotionConfig::default() };
-        assert_eq!(bad.validate().expect_err("must be refused").0, "quintic_60cm_s");
+        let bad = MotionConfig {
+            max_velocity_mps: 2.0,
+            ..MotionConfig::default()
+        };
+        assert_eq!(
+            bad.validate().expect_err("must be refused").0,
+            "max_velocity_mps"
+        );
+        let bad = MotionConfig {
+            home_height_m: 0.9,
+            ..MotionConfig::default()
+        };
+        assert_eq!(
+            bad.validate().expect_err("must be refused").0,
+            "home_height_m"
+        );
+        let bad = MotionConfig {
+            quintic_60cm_s: f64::NAN,
+            ..MotionConfig::default()
+        };
+        assert_eq!(
+            bad.validate().expect_err("must be refused").0,
+            "quintic_60cm_s"
+        );
         assert!(MotionConfig::default().validate().is_ok());
     }
 }

@@ -20,7 +20,11 @@ pub struct AxisState {
 impl AxisState {
     /// At rest at `position`.
     pub fn at_rest(position: f64) -> Self {
-        AxisState { position, velocity: 0.0, acceleration: 0.0 }
+        AxisState {
+            position,
+            velocity: 0.0,
+            acceleration: 0.0,
+        }
     }
 
     fn is_finite(&self) -> bool {
@@ -44,7 +48,11 @@ pub struct AxisSample {
 impl AxisSample {
     /// The state part of the sample.
     pub fn state(&self) -> AxisState {
-        AxisState { position: self.position, velocity: self.velocity, acceleration: self.acceleration }
+        AxisState {
+            position: self.position,
+            velocity: self.velocity,
+            acceleration: self.acceleration,
+        }
     }
 }
 
@@ -62,11 +70,17 @@ pub struct AxisLimits {
 impl AxisLimits {
     /// The limits scaled by `k` (velocity k, acceleration k², jerk k³: a time scaling by 1/k).
     pub fn time_scaled(&self, k: f64) -> AxisLimits {
-        AxisLimits { velocity: self.velocity * k, acceleration: self.acceleration * k * k, jerk: self.jerk * k * k * k }
+        AxisLimits {
+            velocity: self.velocity * k,
+            acceleration: self.acceleration * k * k,
+            jerk: self.jerk * k * k * k,
+        }
     }
 
     fn is_valid(&self) -> bool {
-        [self.velocity, self.acceleration, self.jerk].iter().all(|v| v.is_finite() && *v > 0.0)
+        [self.velocity, self.acceleration, self.jerk]
+            .iter()
+            .all(|v| v.is_finite() && *v > 0.0)
     }
 }
 
@@ -106,15 +120,23 @@ impl Quintic {
             return Err(ProfileError::NonFinite("quintic"));
         }
         if duration <= 0.0 {
-            return Err(ProfileError::Invalid(format!("quintic duration {duration} s is not positive")));
+            return Err(ProfileError::Invalid(format!(
+                "quintic duration {duration} s is not positive"
+            )));
         }
-        Ok(Quintic { start: from, distance: to - from, duration })
+        Ok(Quintic {
+            start: from,
+            distance: to - from,
+            duration,
+        })
     }
 
     /// The shortest quintic from `from` to `to` whose peaks stay within `limits`.
     pub fn shortest(from: f64, to: f64, limits: &AxisLimits) -> Result<Self, ProfileError> {
         if !limits.is_valid() {
-            return Err(ProfileError::Invalid(format!("limits {limits:?} are not all positive")));
+            return Err(ProfileError::Invalid(format!(
+                "limits {limits:?} are not all positive"
+            )));
         }
         let d = (to - from).abs();
         let t = (QUINTIC_PEAK_VELOCITY * d / limits.velocity)
@@ -152,7 +174,11 @@ impl Quintic {
             position: self.start + d * s,
             velocity: d * ds / big_t,
             acceleration: d * dds / (big_t * big_t),
-            jerk: if inside { d * ddds / (big_t * big_t * big_t) } else { 0.0 },
+            jerk: if inside {
+                d * ddds / (big_t * big_t * big_t)
+            } else {
+                0.0
+            },
         }
     }
 }
@@ -167,12 +193,19 @@ pub struct JerkLimited {
 impl JerkLimited {
     /// Plans from `from` to rest at `target` within `limits`; with `min_duration`, the motion is
     /// slowed (synchronised) to take at least that long.
-    pub fn plan(from: AxisState, target: f64, limits: &AxisLimits, min_duration: Option<f64>) -> Result<Self, ProfileError> {
+    pub fn plan(
+        from: AxisState,
+        target: f64,
+        limits: &AxisLimits,
+        min_duration: Option<f64>,
+    ) -> Result<Self, ProfileError> {
         if !from.is_finite() || !target.is_finite() {
             return Err(ProfileError::NonFinite("jerk-limited state or target"));
         }
         if !limits.is_valid() {
-            return Err(ProfileError::Invalid(format!("limits {limits:?} are not all positive")));
+            return Err(ProfileError::Invalid(format!(
+                "limits {limits:?} are not all positive"
+            )));
         }
         if let Some(d) = min_duration
             && !d.is_finite()
@@ -192,7 +225,8 @@ impl JerkLimited {
         input.minimum_duration = min_duration.filter(|d| *d > 0.0);
         let mut otg = Ruckig::<1, ThrowErrorHandler>::new(None, 1e-3);
         let mut trajectory = Trajectory::<1>::new(None);
-        otg.calculate(&input, &mut trajectory).map_err(|e| ProfileError::Generator(e.to_string()))?;
+        otg.calculate(&input, &mut trajectory)
+            .map_err(|e| ProfileError::Generator(e.to_string()))?;
         Ok(JerkLimited { trajectory, target })
     }
 
@@ -204,15 +238,30 @@ impl JerkLimited {
     /// The profile at `t` seconds from its start (at rest on the target after the end).
     pub fn sample(&self, t: f64) -> AxisSample {
         if t >= self.duration() {
-            return AxisSample { position: self.target, ..AxisSample::default() };
+            return AxisSample {
+                position: self.target,
+                ..AxisSample::default()
+            };
         }
         let mut p = rsruckig::prelude::DataArrayOrVec::<f64, 1>::new(None, 0.0);
         let mut v = p.clone();
         let mut a = p.clone();
         let mut j = p.clone();
         let mut section = None;
-        self.trajectory.at_time(t.max(0.0), &mut Some(&mut p), &mut Some(&mut v), &mut Some(&mut a), &mut Some(&mut j), &mut section);
-        AxisSample { position: p[0], velocity: v[0], acceleration: a[0], jerk: j[0] }
+        self.trajectory.at_time(
+            t.max(0.0),
+            &mut Some(&mut p),
+            &mut Some(&mut v),
+            &mut Some(&mut a),
+            &mut Some(&mut j),
+            &mut section,
+        );
+        AxisSample {
+            position: p[0],
+            velocity: v[0],
+            acceleration: a[0],
+            jerk: j[0],
+        }
     }
 }
 
@@ -240,7 +289,10 @@ impl Profile {
     /// The state at `t` seconds from the start.
     pub fn sample(&self, t: f64) -> AxisSample {
         match self {
-            Profile::Hold(p) => AxisSample { position: *p, ..AxisSample::default() },
+            Profile::Hold(p) => AxisSample {
+                position: *p,
+                ..AxisSample::default()
+            },
             Profile::Quintic(q) => q.sample(t),
             Profile::JerkLimited(j) => j.sample(t),
         }
@@ -256,15 +308,26 @@ impl Profile {
 mod tests {
     use super::*;
 
-    const PANDA_LINE: AxisLimits = AxisLimits { velocity: 1.7, acceleration: 13.0, jerk: 6500.0 };
+    const PANDA_LINE: AxisLimits = AxisLimits {
+        velocity: 1.7,
+        acceleration: 13.0,
+        jerk: 6500.0,
+    };
 
     #[test]
     fn quintic_meets_its_boundary_conditions_and_closed_form_peaks() {
         let q = Quintic::rest_to_rest(0.025, 0.625, 1.1).expect("valid in this test");
         let s0 = q.sample(0.0);
         let s1 = q.sample(1.1);
-        assert_eq!((s0.position, s0.velocity, s0.acceleration), (0.025, 0.0, 0.0));
-        assert!((s1.position - 0.625).abs() < 1e-12 && s1.velocity.abs() < 1e-12 && s1.acceleration.abs() < 1e-12);
+        assert_eq!(
+            (s0.position, s0.velocity, s0.acceleration),
+            (0.025, 0.0, 0.0)
+        );
+        assert!(
+            (s1.position - 0.625).abs() < 1e-12
+                && s1.velocity.abs() < 1e-12
+                && s1.acceleration.abs() < 1e-12
+        );
         // Midpoint: half way, peak velocity 15/8 · d / T.
         let mid = q.sample(0.55);
         assert!((mid.position - 0.325).abs() < 1e-12);
@@ -278,7 +341,9 @@ mod tests {
             assert!(((c.acceleration - a.acceleration) / (2.0 * h) - b.jerk).abs() < 1e-4);
         }
         // The sampled peaks equal the closed form.
-        let peak_a = (0..=11000).map(|i| q.sample(i as f64 * 1e-4).acceleration.abs()).fold(0.0, f64::max);
+        let peak_a = (0..=11000)
+            .map(|i| q.sample(i as f64 * 1e-4).acceleration.abs())
+            .fold(0.0, f64::max);
         assert!((peak_a - q.peaks().acceleration).abs() < 1e-4);
     }
 
@@ -293,25 +358,40 @@ mod tests {
 
     #[test]
     fn jerk_limited_reaches_the_target_within_limits_from_a_moving_state() {
-        let from = AxisState { position: 0.3, velocity: -0.8, acceleration: 2.0 };
+        let from = AxisState {
+            position: 0.3,
+            velocity: -0.8,
+            acceleration: 2.0,
+        };
         let j = JerkLimited::plan(from, 0.55, &PANDA_LINE, None).expect("valid in this test");
         let start = j.sample(0.0);
         assert!((start.position - 0.3).abs() < 1e-9 && (start.velocity + 0.8).abs() < 1e-9);
         let n = (j.duration() / 1e-4) as usize;
         for i in 0..=n {
             let s = j.sample(i as f64 * 1e-4);
-            assert!(s.velocity.abs() <= 1.7 + 1e-9 && s.acceleration.abs() <= 13.0 + 1e-9 && s.jerk.abs() <= 6500.0 + 1e-6);
+            assert!(
+                s.velocity.abs() <= 1.7 + 1e-9
+                    && s.acceleration.abs() <= 13.0 + 1e-9
+                    && s.jerk.abs() <= 6500.0 + 1e-6
+            );
         }
         let end = j.sample(j.duration());
         assert!((end.position - 0.55).abs() < 1e-9 && end.velocity.abs() < 1e-9);
         // Time-optimal: faster than the shortest quintic over the same distance from rest.
-        let rest = JerkLimited::plan(AxisState::at_rest(0.0), 0.6, &PANDA_LINE, None).expect("valid in this test");
-        assert!(rest.duration() < Quintic::shortest(0.0, 0.6, &PANDA_LINE).expect("valid in this test").duration());
+        let rest = JerkLimited::plan(AxisState::at_rest(0.0), 0.6, &PANDA_LINE, None)
+            .expect("valid in this test");
+        assert!(
+            rest.duration()
+                < Quintic::shortest(0.0, 0.6, &PANDA_LINE)
+                    .expect("valid in this test")
+                    .duration()
+        );
     }
 
     #[test]
     fn jerk_limited_honours_a_minimum_duration() {
-        let j = JerkLimited::plan(AxisState::at_rest(0.1), 0.4, &PANDA_LINE, Some(0.9)).expect("valid in this test");
+        let j = JerkLimited::plan(AxisState::at_rest(0.1), 0.4, &PANDA_LINE, Some(0.9))
+            .expect("valid in this test");
         assert!((j.duration() - 0.9).abs() < 1e-9);
         assert!((j.sample(0.9).position - 0.4).abs() < 1e-9);
     }
@@ -320,8 +400,13 @@ mod tests {
     fn bad_inputs_are_errors() {
         assert!(Quintic::rest_to_rest(0.0, f64::NAN, 1.0).is_err());
         assert!(Quintic::rest_to_rest(0.0, 0.1, 0.0).is_err());
-        assert!(JerkLimited::plan(AxisState::at_rest(f64::INFINITY), 0.1, &PANDA_LINE, None).is_err());
-        let zero = AxisLimits { velocity: 0.0, ..PANDA_LINE };
+        assert!(
+            JerkLimited::plan(AxisState::at_rest(f64::INFINITY), 0.1, &PANDA_LINE, None).is_err()
+        );
+        let zero = AxisLimits {
+            velocity: 0.0,
+            ..PANDA_LINE
+        };
         assert!(JerkLimited::plan(AxisState::at_rest(0.0), 0.1, &zero, None).is_err());
         assert!(Quintic::shortest(0.0, 0.1, &zero).is_err());
     }

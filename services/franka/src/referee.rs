@@ -56,7 +56,10 @@ impl Referee {
 
     /// Announces a crossing (repeats of a known throw are ignored; non-finite ones dropped).
     pub fn expect(&mut self, c: Crossing) {
-        if !c.ball_z_m.is_finite() || self.judged.contains(&c.throw_id) || self.pending.iter().any(|p| p.throw_id == c.throw_id) {
+        if !c.ball_z_m.is_finite()
+            || self.judged.contains(&c.throw_id)
+            || self.pending.iter().any(|p| p.throw_id == c.throw_id)
+        {
             return;
         }
         self.pending.push(c);
@@ -68,7 +71,11 @@ impl Referee {
             return;
         }
         self.history.push_back((t_us, gripper_z_m, trajectory));
-        while self.history.front().is_some_and(|(t, _, _)| *t < t_us - HISTORY_US) {
+        while self
+            .history
+            .front()
+            .is_some_and(|(t, _, _)| *t < t_us - HISTORY_US)
+        {
             self.history.pop_front();
         }
     }
@@ -76,7 +83,11 @@ impl Referee {
     fn gripper_at(&self, t_us: i64) -> Option<(f64, u32)> {
         let i = self.history.partition_point(|(t, _, _)| *t < t_us);
         if i == 0 || i >= self.history.len() {
-            return self.history.get(i).filter(|(t, _, _)| *t == t_us).map(|(_, z, tr)| (*z, *tr));
+            return self
+                .history
+                .get(i)
+                .filter(|(t, _, _)| *t == t_us)
+                .map(|(_, z, tr)| (*z, *tr));
         }
         let (t0, z0, _) = self.history[i - 1];
         let (t1, z1, tr) = self.history[i];
@@ -86,7 +97,9 @@ impl Referee {
 
     /// Judges every crossing whose time the gripper history has passed.
     pub fn verdicts(&mut self) -> Vec<Verdict> {
-        let Some(&(latest, _, _)) = self.history.back() else { return vec![] };
+        let Some(&(latest, _, _)) = self.history.back() else {
+            return vec![];
+        };
         let mut out = vec![];
         let mut i = 0;
         while i < self.pending.len() {
@@ -99,7 +112,15 @@ impl Referee {
             self.judged.push(c.throw_id);
             if let Some((z, trajectory)) = self.gripper_at(c.t_us) {
                 let error = z - c.ball_z_m;
-                out.push(Verdict { throw_id: c.throw_id, t_us: c.t_us, hit: error.abs() <= HIT_TOLERANCE_M, error_z_m: error, ball_z_m: c.ball_z_m, gripper_z_m: z, trajectory });
+                out.push(Verdict {
+                    throw_id: c.throw_id,
+                    t_us: c.t_us,
+                    hit: error.abs() <= HIT_TOLERANCE_M,
+                    error_z_m: error,
+                    ball_z_m: c.ball_z_m,
+                    gripper_z_m: z,
+                    trajectory,
+                });
             }
         }
         if self.judged.len() > 1024 {
@@ -117,9 +138,21 @@ mod tests {
     #[test]
     fn hit_within_three_and_a_half_centimetres_at_the_crossing_time() {
         let mut r = Referee::new();
-        r.expect(Crossing { throw_id: 0, t_us: 10_500, ball_z_m: 0.30 });
-        r.expect(Crossing { throw_id: 1, t_us: 20_000, ball_z_m: 0.30 });
-        r.expect(Crossing { throw_id: 0, t_us: 10_500, ball_z_m: 0.30 });
+        r.expect(Crossing {
+            throw_id: 0,
+            t_us: 10_500,
+            ball_z_m: 0.30,
+        });
+        r.expect(Crossing {
+            throw_id: 1,
+            t_us: 20_000,
+            ball_z_m: 0.30,
+        });
+        r.expect(Crossing {
+            throw_id: 0,
+            t_us: 10_500,
+            ball_z_m: 0.30,
+        });
         // Gripper rises 1 cm per ms from 0.2 m at t = 0.
         for k in 0..=15 {
             r.record(k * 1000, 0.2 + 0.01 * k as f64, 4);
@@ -141,9 +174,21 @@ mod tests {
     #[test]
     fn just_inside_the_budget_hits_just_outside_misses_and_nan_is_ignored() {
         let mut r = Referee::new();
-        r.expect(Crossing { throw_id: 5, t_us: 0, ball_z_m: 0.466 });
-        r.expect(Crossing { throw_id: 6, t_us: 0, ball_z_m: 0.534 + 0.002 });
-        r.expect(Crossing { throw_id: 7, t_us: 0, ball_z_m: f64::NAN });
+        r.expect(Crossing {
+            throw_id: 5,
+            t_us: 0,
+            ball_z_m: 0.466,
+        });
+        r.expect(Crossing {
+            throw_id: 6,
+            t_us: 0,
+            ball_z_m: 0.534 + 0.002,
+        });
+        r.expect(Crossing {
+            throw_id: 7,
+            t_us: 0,
+            ball_z_m: f64::NAN,
+        });
         r.record(0, 0.5, 0);
         let v = r.verdicts();
         assert_eq!(v.len(), 2);

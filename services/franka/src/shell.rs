@@ -16,7 +16,10 @@ pub struct FrankaShell;
 
 fn state_payload(t: &Tick, sequence: u64) -> RobotState {
     RobotState {
-        stamp: Stamp { data_time_us: t.t_us, publish_time_ns: 0 },
+        stamp: Stamp {
+            data_time_us: t.t_us,
+            publish_time_ns: 0,
+        },
         sequence,
         q: t.q,
         dq: t.dq,
@@ -42,7 +45,8 @@ impl ServiceShell for FrankaShell {
         let truth = ctx.ipc.inbox_for::<TruthCh>(mode)?;
         let mut states = ctx.ipc.outbox::<RobotStates>()?;
         let mut outcomes = ctx.ipc.outbox::<Outcomes>()?;
-        let mut robot = SimPanda::new(&config.line(), &config.motion, 0).map_err(|e| ServiceError::Runtime(e.to_string()))?;
+        let mut robot = SimPanda::new(&config.line(), &config.motion, 0)
+            .map_err(|e| ServiceError::Runtime(e.to_string()))?;
         let mut clock = SensorClock::new();
         let mut referee = Referee::new();
         let mut started = false;

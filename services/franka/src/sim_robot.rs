@@ -45,7 +45,10 @@ pub enum SimError {
 
 /// The capability of a gripper line: the motion model with limits tightened until the
 /// hardest full-range moves fit every joint limit (what the planner and the driver share).
-pub fn capability(line: &VerticalLine, motion: &MotionConfig) -> Result<(MotionModel, LinePath), SimError> {
+pub fn capability(
+    line: &VerticalLine,
+    motion: &MotionConfig,
+) -> Result<(MotionModel, LinePath), SimError> {
     motion.validate().map_err(|(k, m)| SimError::Config(k, m))?;
     let path = LinePath::new(line)?;
     let limits = path.joint_safe_limits(&motion.limits(), &JointLimits::PANDA, JOINT_HEADROOM);
@@ -106,7 +109,8 @@ impl SimPanda {
         let ik = LineIk::new(*line, DEFAULT_REFERENCE)?;
         let home = motion.home_height_m;
         let q = ik.solve(home, &path.joints(home))?;
-        let monitor = JointMonitor::new(&JointLimits::PANDA, TICK_US as f64 * 1e-6).map_err(|v| SimError::Config("tick", v.to_string()))?;
+        let monitor = JointMonitor::new(&JointLimits::PANDA, TICK_US as f64 * 1e-6)
+            .map_err(|v| SimError::Config("tick", v.to_string()))?;
         let mut robot = SimPanda {
             model,
             path,
@@ -116,7 +120,10 @@ impl SimPanda {
             t_us,
             q,
             dq: [0.0; 7],
-            axis: AxisSample { position: home, ..AxisSample::default() },
+            axis: AxisSample {
+                position: home,
+                ..AxisSample::default()
+            },
             motion: None,
             pending: None,
             status: RobotStatus::Idle,
@@ -159,14 +166,25 @@ impl SimPanda {
 
     /// The current tick's state.
     pub fn tick_state(&self) -> Tick {
-        Tick { t_us: self.t_us, q: self.q, dq: self.dq, axis: self.axis, status: self.status, limit_flags: self.flags, trajectory: self.trajectory }
+        Tick {
+            t_us: self.t_us,
+            q: self.q,
+            dq: self.dq,
+            axis: self.axis,
+            status: self.status,
+            limit_flags: self.flags,
+            trajectory: self.trajectory,
+        }
     }
 
     /// Takes a command. A command timed in the future waits for its start; otherwise the
     /// motion is planned from the current state, checked against every limit and started.
     pub fn command(&mut self, r: &MotionRequest) -> Result<(), Refusal> {
         if !r.target_z_m.is_finite() {
-            return Err(Refusal::Invalid(format!("target {} is not finite", r.target_z_m)));
+            return Err(Refusal::Invalid(format!(
+                "target {} is not finite",
+                r.target_z_m
+            )));
         }
         if r.start_time_us > self.t_us + TICK_US && r.kind == CommandKind::Move {
             self.pending = Some(*r);
@@ -179,14 +197,27 @@ impl SimPanda {
         let from = self.axis();
         let profile = match r.kind {
             CommandKind::Move | CommandKind::Retarget => {
-                let (lo, hi) = (self.model.config().height_min_m, self.model.config().height_max_m);
+                let (lo, hi) = (
+                    self.model.config().height_min_m,
+                    self.model.config().height_max_m,
+                );
                 if !(lo..=hi).contains(&r.target_z_m) {
-                    return Err(Refusal::Invalid(format!("target {:.3} m is outside the gripper's range {lo}–{hi} m", r.target_z_m)));
+                    return Err(Refusal::Invalid(format!(
+                        "target {:.3} m is outside the gripper's range {lo}–{hi} m",
+                        r.target_z_m
+                    )));
                 }
-                let strategy = if r.kind == CommandKind::Retarget { Strategy::ClosedLoop } else { r.strategy };
+                let strategy = if r.kind == CommandKind::Retarget {
+                    Strategy::ClosedLoop
+                } else {
+                    r.strategy
+                };
                 self.model.profile(strategy, &from, r.target_z_m)?
             }
-            CommandKind::Home => self.model.profile(Strategy::Conv, &from, self.model.config().home_height_m)?,
+            CommandKind::Home => {
+                self.model
+                    .profile(Strategy::Conv, &from, self.model.config().home_height_m)?
+            }
             CommandKind::Abort => {
                 // Brake to a stop: the time-optimal motion to where a full-acceleration stop
                 // would end.
@@ -196,17 +227,30 @@ impl SimPanda {
             }
         };
         let scaled = scale_joint_limits(&self.limits, 1.0);
-        self.path.check(&profile, TICK_US as f64 * 1e-6, &scaled).map_err(Refusal::Limit)?;
+        self.path
+            .check(&profile, TICK_US as f64 * 1e-6, &scaled)
+            .map_err(Refusal::Limit)?;
         let home_after_us = match r.kind {
-            CommandKind::Move | CommandKind::Retarget => {
-                Some(self.t_us + (profile.duration() * 1e6) as i64 + (self.model.config().return_home_after_s * 1e6) as i64)
-            }
+            CommandKind::Move | CommandKind::Retarget => Some(
+                self.t_us
+                    + (profile.duration() * 1e6) as i64
+                    + (self.model.config().return_home_after_s * 1e6) as i64,
+            ),
             _ => None,
         };
         self.pending = None;
         self.flags = 0;
-        self.trajectory = if matches!(r.kind, CommandKind::Home) { 0 } else { r.trajectory };
-        self.motion = Some(Active { profile, start_us: self.t_us, trajectory: self.trajectory, home_after_us });
+        self.trajectory = if matches!(r.kind, CommandKind::Home) {
+            0
+        } else {
+            r.trajectory
+        };
+        self.motion = Some(Active {
+            profile,
+            start_us: self.t_us,
+            trajectory: self.trajectory,
+            home_after_us,
+        });
         self.status = RobotStatus::Moving;
         Ok(())
     }
@@ -245,9 +289,16 @@ impl SimPanda {
                 }
             }
             if done {
-                self.axis = AxisSample { position: s.position, ..AxisSample::default() };
+                self.axis = AxisSample {
+                    position: s.position,
+                    ..AxisSample::default()
+                };
                 self.dq = [0.0; 7];
-                self.status = if self.flags != 0 { RobotStatus::Error } else { RobotStatus::Idle };
+                self.status = if self.flags != 0 {
+                    RobotStatus::Error
+                } else {
+                    RobotStatus::Idle
+                };
                 self.motion = None;
                 self.trajectory = trajectory;
                 if let Some(at) = home_after {
@@ -297,38 +348,74 @@ mod tests {
     }
 
     fn request(kind: CommandKind, strategy: Strategy, z: f64, start: i64) -> MotionRequest {
-        MotionRequest { kind, strategy, trajectory: 3, target_z_m: z, start_time_us: start, arrival_time_us: start }
+        MotionRequest {
+            kind,
+            strategy,
+            trajectory: 3,
+            target_z_m: z,
+            start_time_us: start,
+            arrival_time_us: start,
+        }
     }
 
     #[test]
     fn a_move_reaches_its_target_in_the_planned_time_then_goes_home() {
         let mut r = robot();
-        r.command(&request(CommandKind::Move, Strategy::Conv, 0.6, 0)).expect("valid in this test");
-        let planned = r.model().quintic(0.325, 0.6).expect("valid in this test").duration();
+        r.command(&request(CommandKind::Move, Strategy::Conv, 0.6, 0))
+            .expect("valid in this test");
+        let planned = r
+            .model()
+            .quintic(0.325, 0.6)
+            .expect("valid in this test")
+            .duration();
         let mut arrived = None;
         r.advance_to(3_000_000, |t| {
-            if arrived.is_none() && t.status == RobotStatus::Idle && (t.axis.position - 0.6).abs() < 1e-9 {
+            if arrived.is_none()
+                && t.status == RobotStatus::Idle
+                && (t.axis.position - 0.6).abs() < 1e-9
+            {
                 arrived = Some(t.t_us);
             }
         });
         let arrived = arrived.expect("arrived");
-        assert!((arrived as f64 * 1e-6 - planned).abs() <= 1e-3, "{arrived} vs {planned}");
-        assert_eq!(r.tick_state().limit_flags, 0, "no limit tripped by the executed joints");
+        assert!(
+            (arrived as f64 * 1e-6 - planned).abs() <= 1e-3,
+            "{arrived} vs {planned}"
+        );
+        assert_eq!(
+            r.tick_state().limit_flags,
+            0,
+            "no limit tripped by the executed joints"
+        );
         // Back home after the hold.
         assert!((r.axis().position - 0.325).abs() < 1e-9);
         // The gripper really is at the height: forward kinematics of the joints.
-        let z = crate::kinematics::tcp(&r.tick_state().q).translation.vector.z - default_line().table_z_m;
+        let z = crate::kinematics::tcp(&r.tick_state().q)
+            .translation
+            .vector
+            .z
+            - default_line().table_z_m;
         assert!((z - 0.325).abs() < 1e-6);
     }
 
     #[test]
     fn closed_loop_retargets_from_the_moving_state_without_breaking_limits() {
-        let stay = MotionConfig { return_home_after_s: 5.0, ..MotionConfig::default() };
+        let stay = MotionConfig {
+            return_home_after_s: 5.0,
+            ..MotionConfig::default()
+        };
         let mut r = SimPanda::new(&default_line(), &stay, 0).expect("valid in this test");
-        r.command(&request(CommandKind::Move, Strategy::ClosedLoop, 0.05, 0)).expect("valid in this test");
+        r.command(&request(CommandKind::Move, Strategy::ClosedLoop, 0.05, 0))
+            .expect("valid in this test");
         r.advance_to(80_000, |_| {});
         assert!(r.axis().velocity < -0.1, "moving down");
-        r.command(&request(CommandKind::Retarget, Strategy::ClosedLoop, 0.6, 80_000)).expect("valid in this test");
+        r.command(&request(
+            CommandKind::Retarget,
+            Strategy::ClosedLoop,
+            0.6,
+            80_000,
+        ))
+        .expect("valid in this test");
         let mut max_flags = 0;
         r.advance_to(2_000_000, |t| max_flags |= t.limit_flags);
         assert_eq!(max_flags, 0);
@@ -338,15 +425,26 @@ mod tests {
     #[test]
     fn out_of_range_and_too_fast_commands_are_refused_before_moving() {
         let mut r = robot();
-        let e = r.command(&request(CommandKind::Move, Strategy::Dec, 0.9, 0)).expect_err("must be refused");
+        let e = r
+            .command(&request(CommandKind::Move, Strategy::Dec, 0.9, 0))
+            .expect_err("must be refused");
         assert!(e.to_string().contains("outside"), "{e}");
-        assert!(r.command(&request(CommandKind::Move, Strategy::Dec, f64::NAN, 0)).is_err());
+        assert!(
+            r.command(&request(CommandKind::Move, Strategy::Dec, f64::NAN, 0))
+                .is_err()
+        );
         assert_eq!(r.tick_state().status, RobotStatus::Idle);
         // A motion model allowed far more than the joints can do: the joint check refuses it.
         let mut fast = robot();
-        let reckless = crate::profile::AxisLimits { velocity: 20.0, acceleration: 1e4, jerk: 1e7 };
+        let reckless = crate::profile::AxisLimits {
+            velocity: 20.0,
+            acceleration: 1e4,
+            jerk: 1e7,
+        };
         fast.model = MotionModel::new(MotionConfig::default(), reckless);
-        let e = fast.command(&request(CommandKind::Move, Strategy::Dec, 0.05, 0)).expect_err("must be refused");
+        let e = fast
+            .command(&request(CommandKind::Move, Strategy::Dec, 0.05, 0))
+            .expect_err("must be refused");
         assert!(matches!(e, Refusal::Limit(_)), "{e}");
         assert_eq!(fast.tick_state().status, RobotStatus::Idle, "nothing moved");
         fast.advance_to(50_000, |_| {});
@@ -356,7 +454,8 @@ mod tests {
     #[test]
     fn a_future_move_waits_for_its_start() {
         let mut r = robot();
-        r.command(&request(CommandKind::Move, Strategy::Dec, 0.5, 100_000)).expect("valid in this test");
+        r.command(&request(CommandKind::Move, Strategy::Dec, 0.5, 100_000))
+            .expect("valid in this test");
         r.advance_to(99_000, |_| {});
         assert_eq!(r.tick_state().status, RobotStatus::Idle);
         r.advance_to(101_000, |_| {});

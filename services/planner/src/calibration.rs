@@ -166,10 +166,16 @@ impl fmt::Display for CalibrationModel {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match *self {
             CalibrationModel::Quadratic { a, b, c } => {
-                write!(f, "quadratic z = a·y² + b·y + c, a = {a:.6e}, b = {b:.6e}, c = {c:.6}")
+                write!(
+                    f,
+                    "quadratic z = a·y² + b·y + c, a = {a:.6e}, b = {b:.6e}, c = {c:.6}"
+                )
             }
             CalibrationModel::Homography { p, q, r } => {
-                write!(f, "homography z = (p·y + q)/(r·y + 1), p = {p:.6e}, q = {q:.6}, r = {r:.6e}")
+                write!(
+                    f,
+                    "homography z = (p·y + q)/(r·y + 1), p = {p:.6e}, q = {q:.6}, r = {r:.6e}"
+                )
             }
         }
     }
@@ -269,7 +275,9 @@ pub enum CalibrationError {
         message: String,
     },
     /// Neither model could be fitted.
-    #[error("calibration {origin}: no model fits: quadratic: {quadratic}; homography: {homography}")]
+    #[error(
+        "calibration {origin}: no model fits: quadratic: {quadratic}; homography: {homography}"
+    )]
     NoModel {
         /// The file, or `pairs` for an in-memory slice.
         origin: String,
@@ -293,15 +301,25 @@ pub enum CalibrationError {
 
 /// Reads a pairs CSV (see the module doc) and checks it can determine a model.
 pub fn read_pairs_csv(path: &Path) -> Result<Vec<Pair>, CalibrationError> {
-    let text =
-        std::fs::read_to_string(path).map_err(|source| CalibrationError::Read { path: path.to_path_buf(), source })?;
+    let text = std::fs::read_to_string(path).map_err(|source| CalibrationError::Read {
+        path: path.to_path_buf(),
+        source,
+    })?;
     parse_pairs_csv(&text, &path.display().to_string())
 }
 
 /// Parses pairs CSV text; `origin` names it in errors (a path, `<stdin>`, …).
 pub fn parse_pairs_csv(text: &str, origin: &str) -> Result<Vec<Pair>, CalibrationError> {
-    let csv_err = |line: usize, message: String| CalibrationError::Csv { origin: origin.to_owned(), line, message };
-    let mut lines = text.lines().enumerate().map(|(i, l)| (i + 1, clean_line(l))).filter(|(_, l)| !skippable(l));
+    let csv_err = |line: usize, message: String| CalibrationError::Csv {
+        origin: origin.to_owned(),
+        line,
+        message,
+    };
+    let mut lines = text
+        .lines()
+        .enumerate()
+        .map(|(i, l)| (i + 1, clean_line(l)))
+        .filter(|(_, l)| !skippable(l));
     let Some((header_line, header)) = lines.next() else {
         return Err(CalibrationError::Data {
             origin: origin.to_owned(),
@@ -309,7 +327,13 @@ pub fn parse_pairs_csv(text: &str, origin: &str) -> Result<Vec<Pair>, Calibratio
         });
     };
     if !is_csv_header(header) {
-        return Err(csv_err(header_line, format!("expected the header `{CSV_HEADER}`, found `{}`", excerpt(header))));
+        return Err(csv_err(
+            header_line,
+            format!(
+                "expected the header `{CSV_HEADER}`, found `{}`",
+                excerpt(header)
+            ),
+        ));
     }
     let mut pairs = Vec::new();
     for (line, row) in lines {
@@ -317,15 +341,30 @@ pub fn parse_pairs_csv(text: &str, origin: &str) -> Result<Vec<Pair>, Calibratio
         if fields.len() != 2 {
             return Err(csv_err(
                 line,
-                format!("expected 2 fields `{CSV_HEADER}`, found {}: `{}`", fields.len(), excerpt(row)),
+                format!(
+                    "expected 2 fields `{CSV_HEADER}`, found {}: `{}`",
+                    fields.len(),
+                    excerpt(row)
+                ),
             ));
         }
         let number = |name: &str, field: &str| -> Result<f64, CalibrationError> {
-            let v: f64 =
-                field.parse().map_err(|_| csv_err(line, format!("{name} `{}` is not a number", excerpt(field))))?;
-            if v.is_finite() { Ok(v) } else { Err(csv_err(line, format!("{name} `{field}` is not a finite number"))) }
+            let v: f64 = field.parse().map_err(|_| {
+                csv_err(line, format!("{name} `{}` is not a number", excerpt(field)))
+            })?;
+            if v.is_finite() {
+                Ok(v)
+            } else {
+                Err(csv_err(
+                    line,
+                    format!("{name} `{field}` is not a finite number"),
+                ))
+            }
         };
-        pairs.push(Pair { pixel_y: number("pixel_y", fields[0])?, robot_z_m: number("robot_z_m", fields[1])? });
+        pairs.push(Pair {
+            pixel_y: number("pixel_y", fields[0])?,
+            robot_z_m: number("robot_z_m", fields[1])?,
+        });
     }
     check_pairs(&pairs, origin)?;
     Ok(pairs)
@@ -342,32 +381,55 @@ fn skippable(line: &str) -> bool {
 
 fn is_csv_header(line: &str) -> bool {
     let mut fields = line.split(',').map(str::trim);
-    fields.next() == Some("pixel_y") && fields.next() == Some("robot_z_m") && fields.next().is_none()
+    fields.next() == Some("pixel_y")
+        && fields.next() == Some("robot_z_m")
+        && fields.next().is_none()
 }
 
 /// A bounded piece of user text, so one absurd line cannot flood the message.
 fn excerpt(s: &str) -> String {
     const MAX: usize = 60;
-    if s.chars().count() <= MAX { s.to_owned() } else { format!("{}…", s.chars().take(MAX).collect::<String>()) }
+    if s.chars().count() <= MAX {
+        s.to_owned()
+    } else {
+        format!("{}…", s.chars().take(MAX).collect::<String>())
+    }
 }
 
 /// The checks every public entry point applies before fitting.
 fn check_pairs(pairs: &[Pair], origin: &str) -> Result<(), CalibrationError> {
-    let data_err = |message: String| CalibrationError::Data { origin: origin.to_owned(), message };
-    if let Some((i, p)) = pairs.iter().enumerate().find(|(_, p)| !p.pixel_y.is_finite() || !p.robot_z_m.is_finite()) {
-        return Err(data_err(format!("pair {i} ({}, {}) is not finite", p.pixel_y, p.robot_z_m)));
+    let data_err = |message: String| CalibrationError::Data {
+        origin: origin.to_owned(),
+        message,
+    };
+    if let Some((i, p)) = pairs
+        .iter()
+        .enumerate()
+        .find(|(_, p)| !p.pixel_y.is_finite() || !p.robot_z_m.is_finite())
+    {
+        return Err(data_err(format!(
+            "pair {i} ({}, {}) is not finite",
+            p.pixel_y, p.robot_z_m
+        )));
     }
     if pairs.len() < MIN_PAIRS {
-        return Err(data_err(format!("need at least {MIN_PAIRS} pairs, found {}", pairs.len())));
+        return Err(data_err(format!(
+            "need at least {MIN_PAIRS} pairs, found {}",
+            pairs.len()
+        )));
     }
     let rows = count_distinct(pairs.iter().map(|p| p.pixel_y), 0.0);
     if rows < MIN_DISTINCT {
-        return Err(data_err(format!("need at least {MIN_DISTINCT} distinct pixel rows, found {rows}")));
+        return Err(data_err(format!(
+            "need at least {MIN_DISTINCT} distinct pixel rows, found {rows}"
+        )));
     }
     // With two heights only, the third coefficient would be fitted to pixel noise.
     let heights = count_distinct(pairs.iter().map(|p| p.robot_z_m), SAME_HEIGHT_M);
     if heights < MIN_DISTINCT {
-        return Err(data_err(format!("need at least {MIN_DISTINCT} distinct robot heights, found {heights}")));
+        return Err(data_err(format!(
+            "need at least {MIN_DISTINCT} distinct robot heights, found {heights}"
+        )));
     }
     Ok(())
 }
@@ -414,7 +476,12 @@ fn evaluate(model: CalibrationModel, pairs: &[Pair]) -> Fit {
         sse += e * e;
         max_abs = max_abs.max(e.abs());
     }
-    Fit { model, rms_m: (sse / pairs.len() as f64).sqrt(), max_abs_m: max_abs, n: pairs.len() }
+    Fit {
+        model,
+        rms_m: (sse / pairs.len() as f64).sqrt(),
+        max_abs_m: max_abs,
+        n: pairs.len(),
+    }
 }
 
 /// Fits without the public checks, so cross-validation folds (which may hold only two heights)
@@ -422,7 +489,9 @@ fn evaluate(model: CalibrationModel, pairs: &[Pair]) -> Fit {
 fn fit_model(kind: ModelKind, pairs: &[Pair]) -> Result<CalibrationModel, String> {
     let rows = count_distinct(pairs.iter().map(|p| p.pixel_y), 0.0);
     if rows < MIN_DISTINCT {
-        return Err(format!("need at least {MIN_DISTINCT} distinct pixel rows, found {rows}"));
+        return Err(format!(
+            "need at least {MIN_DISTINCT} distinct pixel rows, found {rows}"
+        ));
     }
     let scale = Scale::of(pairs);
     match kind {
@@ -441,9 +510,19 @@ struct Scale {
 
 impl Scale {
     fn of(pairs: &[Pair]) -> Scale {
-        let lo = pairs.iter().map(|p| p.pixel_y).fold(f64::INFINITY, f64::min);
-        let hi = pairs.iter().map(|p| p.pixel_y).fold(f64::NEG_INFINITY, f64::max);
-        Scale { centre: 0.5 * (lo + hi), half: 0.5 * (hi - lo), range: [lo, hi] }
+        let lo = pairs
+            .iter()
+            .map(|p| p.pixel_y)
+            .fold(f64::INFINITY, f64::min);
+        let hi = pairs
+            .iter()
+            .map(|p| p.pixel_y)
+            .fold(f64::NEG_INFINITY, f64::max);
+        Scale {
+            centre: 0.5 * (lo + hi),
+            half: 0.5 * (hi - lo),
+            range: [lo, hi],
+        }
     }
 
     fn u(&self, y: f64) -> f64 {
@@ -464,7 +543,11 @@ fn least_squares(a: DMatrix<f64>, b: &DVector<f64>) -> Result<DVector<f64>, Stri
         return Err("the pairs do not determine 3 coefficients (rank-deficient design)".to_owned());
     }
     let x = svd.solve(b, 0.0).map_err(str::to_owned)?;
-    if x.iter().all(|v| v.is_finite()) { Ok(x) } else { Err("the solution is not finite".to_owned()) }
+    if x.iter().all(|v| v.is_finite()) {
+        Ok(x)
+    } else {
+        Err("the solution is not finite".to_owned())
+    }
 }
 
 fn fit_quadratic_model(pairs: &[Pair], s: &Scale) -> Result<CalibrationModel, String> {
@@ -503,7 +586,10 @@ impl ScaledHomography {
     }
 
     fn sse(&self, us: &[f64], pairs: &[Pair]) -> f64 {
-        us.iter().zip(pairs).map(|(&u, p)| (p.robot_z_m - self.eval(u)).powi(2)).sum()
+        us.iter()
+            .zip(pairs)
+            .map(|(&u, p)| (p.robot_z_m - self.eval(u)).powi(2))
+            .sum()
     }
 }
 
@@ -552,15 +638,26 @@ fn fit_homography_model(pairs: &[Pair], s: &Scale) -> Result<CalibrationModel, S
     let (m, hw) = (s.centre, s.half);
     let d0 = 1.0 - rr * m / hw;
     if d0.abs() < 1e-9 {
-        return Err("the pole sits at pixel row 0, which the form (p·y + q)/(r·y + 1) cannot express".to_owned());
+        return Err(
+            "the pole sits at pixel row 0, which the form (p·y + q)/(r·y + 1) cannot express"
+                .to_owned(),
+        );
     }
-    let model = CalibrationModel::Homography { p: pp / hw / d0, q: (qq - pp * m / hw) / d0, r: rr / hw / d0 };
+    let model = CalibrationModel::Homography {
+        p: pp / hw / d0,
+        q: (qq - pp * m / hw) / d0,
+        r: rr / hw / d0,
+    };
     check_pole(&model, s.range)?;
     Ok(model)
 }
 
 /// Minimises the true residual `z − model(u)` from `start` (Levenberg–Marquardt).
-fn levenberg_marquardt(start: ScaledHomography, us: &[f64], pairs: &[Pair]) -> Result<ScaledHomography, String> {
+fn levenberg_marquardt(
+    start: ScaledHomography,
+    us: &[f64],
+    pairs: &[Pair],
+) -> Result<ScaledHomography, String> {
     const MAX_ITER: usize = 200;
     let n = pairs.len();
     let mut h = start;
@@ -595,7 +692,8 @@ fn levenberg_marquardt(start: ScaledHomography, us: &[f64], pairs: &[Pair]) -> R
             let cand_cost = cand.sse(us, pairs);
             if cand_cost.is_finite() && cand_cost <= cost {
                 let gain = cost - cand_cost;
-                let small_step = step.norm() <= 1e-12 * (1.0 + DVector::from_row_slice(&h.0).norm());
+                let small_step =
+                    step.norm() <= 1e-12 * (1.0 + DVector::from_row_slice(&h.0).norm());
                 h = cand;
                 cost = cand_cost;
                 lambda = (lambda * 0.1).max(1e-12);
@@ -648,21 +746,35 @@ fn fit_best_named(pairs: &[Pair], origin: &str) -> Result<Calibration, Calibrati
     let mut failures: Vec<(ModelKind, String)> = Vec::new();
     for kind in [ModelKind::Quadratic, ModelKind::Homography] {
         match fit_model(kind, pairs) {
-            Ok(model) => {
-                candidates.push(Candidate { fit: evaluate(model, pairs), cv: cross_validate(kind, pairs, &groups) })
-            }
+            Ok(model) => candidates.push(Candidate {
+                fit: evaluate(model, pairs),
+                cv: cross_validate(kind, pairs, &groups),
+            }),
             Err(e) => failures.push((kind, e)),
         }
     }
 
-    let with_cv: Vec<(usize, f64)> =
-        candidates.iter().enumerate().filter_map(|(i, c)| c.cv.as_ref().ok().map(|&cv| (i, cv))).collect();
+    let with_cv: Vec<(usize, f64)> = candidates
+        .iter()
+        .enumerate()
+        .filter_map(|(i, c)| c.cv.as_ref().ok().map(|&cv| (i, cv)))
+        .collect();
     // Ties go to the later candidate, the homography: it is the physically motivated model.
-    let pick_min =
-        |items: &[(usize, f64)]| items.iter().copied().reduce(|best, x| if x.1 <= best.1 { x } else { best });
+    let pick_min = |items: &[(usize, f64)]| {
+        items
+            .iter()
+            .copied()
+            .reduce(|best, x| if x.1 <= best.1 { x } else { best })
+    };
     let (chosen, reason) = match (candidates.len(), pick_min(&with_cv)) {
         (0, _) => {
-            let why = |k: ModelKind| failures.iter().find(|f| f.0 == k).map(|f| f.1.clone()).unwrap_or_default();
+            let why = |k: ModelKind| {
+                failures
+                    .iter()
+                    .find(|f| f.0 == k)
+                    .map(|f| f.1.clone())
+                    .unwrap_or_default()
+            };
             return Err(CalibrationError::NoModel {
                 origin: origin.to_owned(),
                 quadratic: why(ModelKind::Quadratic),
@@ -670,9 +782,14 @@ fn fit_best_named(pairs: &[Pair], origin: &str) -> Result<Calibration, Calibrati
             });
         }
         (1, _) => {
-            let (kind, why) =
-                failures.first().map(|(k, w)| (k.name(), w.as_str())).unwrap_or(("other model", "unknown"));
-            (0, format!("the only model that could be fitted ({kind} failed: {why})"))
+            let (kind, why) = failures
+                .first()
+                .map(|(k, w)| (k.name(), w.as_str()))
+                .unwrap_or(("other model", "unknown"));
+            (
+                0,
+                format!("the only model that could be fitted ({kind} failed: {why})"),
+            )
         }
         (_, Some((i, cv))) if with_cv.len() == candidates.len() => {
             let others: Vec<String> = with_cv
@@ -680,23 +797,55 @@ fn fit_best_named(pairs: &[Pair], origin: &str) -> Result<Calibration, Calibrati
                 .filter(|&&(j, _)| j != i)
                 .map(|&(j, c)| format!("{:.4} mm for {}", c * 1e3, candidates[j].fit.model.name()))
                 .collect();
-            let runner_up = with_cv.iter().filter(|&&(j, _)| j != i).map(|&(_, c)| c).fold(f64::INFINITY, f64::min);
+            let runner_up = with_cv
+                .iter()
+                .filter(|&&(j, _)| j != i)
+                .map(|&(_, c)| c)
+                .fold(f64::INFINITY, f64::min);
             // On near-linear data both models collapse to almost the same curve; say so, lest
             // the choice be read as evidence about the optics.
-            let close = if runner_up - cv <= NEAR_TIE * cv { "; a near tie, both models fit equally well" } else { "" };
-            (i, format!("lower {scheme} cross-validated error ({:.4} mm vs {}){close}", cv * 1e3, others.join(", ")))
+            let close = if runner_up - cv <= NEAR_TIE * cv {
+                "; a near tie, both models fit equally well"
+            } else {
+                ""
+            };
+            (
+                i,
+                format!(
+                    "lower {scheme} cross-validated error ({:.4} mm vs {}){close}",
+                    cv * 1e3,
+                    others.join(", ")
+                ),
+            )
         }
         (_, Some((i, _))) => {
             let why: Vec<String> = candidates
                 .iter()
-                .filter_map(|c| c.cv.as_ref().err().map(|e| format!("{}: {e}", c.fit.model.name())))
+                .filter_map(|c| {
+                    c.cv.as_ref()
+                        .err()
+                        .map(|e| format!("{}: {e}", c.fit.model.name()))
+                })
                 .collect();
-            (i, format!("the only model with a {scheme} cross-validated error ({})", why.join("; ")))
+            (
+                i,
+                format!(
+                    "the only model with a {scheme} cross-validated error ({})",
+                    why.join("; ")
+                ),
+            )
         }
         (_, None) => {
-            let items: Vec<(usize, f64)> = candidates.iter().enumerate().map(|(i, c)| (i, c.fit.rms_m)).collect();
+            let items: Vec<(usize, f64)> = candidates
+                .iter()
+                .enumerate()
+                .map(|(i, c)| (i, c.fit.rms_m))
+                .collect();
             let i = pick_min(&items).map_or(0, |x| x.0);
-            (i, format!("lowest in-sample RMS; {scheme} cross-validation failed for every model"))
+            (
+                i,
+                format!("lowest in-sample RMS; {scheme} cross-validation failed for every model"),
+            )
         }
     };
 
@@ -742,14 +891,30 @@ fn cross_validate(kind: ModelKind, pairs: &[Pair], groups: &[Vec<usize>]) -> Res
     let mut sse = 0.0;
     for g in groups {
         g.iter().for_each(|&i| held_out[i] = true);
-        let train: Vec<Pair> = pairs.iter().zip(&held_out).filter(|(_, h)| !**h).map(|(p, _)| *p).collect();
-        let model = fit_model(kind, &train)
-            .map_err(|e| format!("fold without z = {} m: {e}", g.first().map_or(f64::NAN, |&i| pairs[i].robot_z_m)))?;
-        sse += g.iter().map(|&i| (pairs[i].robot_z_m - model.height_m(pairs[i].pixel_y)).powi(2)).sum::<f64>();
+        let train: Vec<Pair> = pairs
+            .iter()
+            .zip(&held_out)
+            .filter(|(_, h)| !**h)
+            .map(|(p, _)| *p)
+            .collect();
+        let model = fit_model(kind, &train).map_err(|e| {
+            format!(
+                "fold without z = {} m: {e}",
+                g.first().map_or(f64::NAN, |&i| pairs[i].robot_z_m)
+            )
+        })?;
+        sse += g
+            .iter()
+            .map(|&i| (pairs[i].robot_z_m - model.height_m(pairs[i].pixel_y)).powi(2))
+            .sum::<f64>();
         g.iter().for_each(|&i| held_out[i] = false);
     }
     let cv = (sse / pairs.len() as f64).sqrt();
-    if cv.is_finite() { Ok(cv) } else { Err("a fold's model has a pole at held-out rows".to_owned()) }
+    if cv.is_finite() {
+        Ok(cv)
+    } else {
+        Err("a fold's model has a pole at held-out rows".to_owned())
+    }
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -792,38 +957,70 @@ type Keys = [(&'static str, Option<f64>); 3];
 
 impl ModelSection {
     fn of(model: &CalibrationModel) -> ModelSection {
-        let mut s = ModelSection { name: model.kind(), a: None, b: None, c: None, p: None, q: None, r: None };
+        let mut s = ModelSection {
+            name: model.kind(),
+            a: None,
+            b: None,
+            c: None,
+            p: None,
+            q: None,
+            r: None,
+        };
         match *model {
-            CalibrationModel::Quadratic { a, b, c } => (s.a, s.b, s.c) = (Some(a), Some(b), Some(c)),
-            CalibrationModel::Homography { p, q, r } => (s.p, s.q, s.r) = (Some(p), Some(q), Some(r)),
+            CalibrationModel::Quadratic { a, b, c } => {
+                (s.a, s.b, s.c) = (Some(a), Some(b), Some(c))
+            }
+            CalibrationModel::Homography { p, q, r } => {
+                (s.p, s.q, s.r) = (Some(p), Some(q), Some(r))
+            }
         }
         s
     }
 
     fn model(&self) -> Result<CalibrationModel, String> {
         let (own, other): (Keys, Keys) = match self.name {
-            ModelKind::Quadratic => {
-                ([("a", self.a), ("b", self.b), ("c", self.c)], [("p", self.p), ("q", self.q), ("r", self.r)])
-            }
-            ModelKind::Homography => {
-                ([("p", self.p), ("q", self.q), ("r", self.r)], [("a", self.a), ("b", self.b), ("c", self.c)])
-            }
+            ModelKind::Quadratic => (
+                [("a", self.a), ("b", self.b), ("c", self.c)],
+                [("p", self.p), ("q", self.q), ("r", self.r)],
+            ),
+            ModelKind::Homography => (
+                [("p", self.p), ("q", self.q), ("r", self.r)],
+                [("a", self.a), ("b", self.b), ("c", self.c)],
+            ),
         };
         let keys = own.map(|(k, _)| k).join(", ");
         if let Some((k, _)) = other.iter().find(|(_, v)| v.is_some()) {
-            return Err(format!("`model.{k}` does not belong to a {} model (its keys are {keys})", self.name));
+            return Err(format!(
+                "`model.{k}` does not belong to a {} model (its keys are {keys})",
+                self.name
+            ));
         }
         let mut v = [0.0; 3];
         for (slot, (k, x)) in v.iter_mut().zip(own) {
             *slot = match x {
-                None => return Err(format!("`model.{k}` is missing (a {} model needs {keys})", self.name)),
-                Some(x) if !x.is_finite() => return Err(format!("`model.{k}` = {x} is not a finite number")),
+                None => {
+                    return Err(format!(
+                        "`model.{k}` is missing (a {} model needs {keys})",
+                        self.name
+                    ));
+                }
+                Some(x) if !x.is_finite() => {
+                    return Err(format!("`model.{k}` = {x} is not a finite number"));
+                }
                 Some(x) => x,
             };
         }
         Ok(match self.name {
-            ModelKind::Quadratic => CalibrationModel::Quadratic { a: v[0], b: v[1], c: v[2] },
-            ModelKind::Homography => CalibrationModel::Homography { p: v[0], q: v[1], r: v[2] },
+            ModelKind::Quadratic => CalibrationModel::Quadratic {
+                a: v[0],
+                b: v[1],
+                c: v[2],
+            },
+            ModelKind::Homography => CalibrationModel::Homography {
+                p: v[0],
+                q: v[1],
+                r: v[2],
+            },
         })
     }
 }
@@ -853,19 +1050,29 @@ impl Calibration {
         };
         // The file holds only strings, numbers and arrays of tables, which TOML can always
         // express; the fallback keeps the signature infallible without a panic path.
-        let body = toml::to_string(&file).unwrap_or_else(|e| format!("# cannot serialise the calibration: {e}\n"));
+        let body = toml::to_string(&file)
+            .unwrap_or_else(|e| format!("# cannot serialise the calibration: {e}\n"));
         format!("# evcatch pixel→height calibration (evcatch_planner::calibration)\n{body}")
     }
 
     /// Parses and checks a calibration TOML; `origin` names it in errors.
     pub fn from_toml_str(text: &str, origin: &str) -> Result<Calibration, CalibrationError> {
-        let toml_err = |message: String| CalibrationError::Toml { origin: origin.to_owned(), message };
+        let toml_err = |message: String| CalibrationError::Toml {
+            origin: origin.to_owned(),
+            message,
+        };
         let file: CalibrationFile = toml::from_str(text).map_err(|e| {
             let message = e.message().trim().to_owned();
             match e.span() {
                 Some(span) => {
                     // Counted on bytes, so a span inside a multi-byte character cannot panic.
-                    let line = text.as_bytes().iter().take(span.start).filter(|&&b| b == b'\n').count() + 1;
+                    let line = text
+                        .as_bytes()
+                        .iter()
+                        .take(span.start)
+                        .filter(|&&b| b == b'\n')
+                        .count()
+                        + 1;
                     toml_err(format!("line {line}: {message}"))
                 }
                 None => toml_err(message),
@@ -879,15 +1086,22 @@ impl Calibration {
         }
         let [lo, hi] = file.valid_pixel_range;
         if !(lo.is_finite() && hi.is_finite() && lo < hi) {
-            return Err(toml_err(format!("`valid_pixel_range` = [{lo}, {hi}] must be two finite rows, low < high")));
+            return Err(toml_err(format!(
+                "`valid_pixel_range` = [{lo}, {hi}] must be two finite rows, low < high"
+            )));
         }
         let model = file.model.model().map_err(toml_err)?;
-        check_pole(&model, file.valid_pixel_range).map_err(|e| toml_err(format!("`model`: {e}")))?;
+        check_pole(&model, file.valid_pixel_range)
+            .map_err(|e| toml_err(format!("`model`: {e}")))?;
         for (i, f) in file.fits.iter().enumerate() {
-            let bad =
-                |key: &str, v: f64| toml_err(format!("`fits[{i}].{key}` = {v} must be a finite, non-negative number"));
-            for (key, v) in
-                [("rms_m", f.rms_m), ("max_abs_m", f.max_abs_m)].into_iter().chain(f.cv_rms_m.map(|v| ("cv_rms_m", v)))
+            let bad = |key: &str, v: f64| {
+                toml_err(format!(
+                    "`fits[{i}].{key}` = {v} must be a finite, non-negative number"
+                ))
+            };
+            for (key, v) in [("rms_m", f.rms_m), ("max_abs_m", f.max_abs_m)]
+                .into_iter()
+                .chain(f.cv_rms_m.map(|v| ("cv_rms_m", v)))
             {
                 if !(v.is_finite() && v >= 0.0) {
                     return Err(bad(key, v));
@@ -897,7 +1111,10 @@ impl Calibration {
                 return Err(toml_err(format!("`fits[{i}].n` must be at least 1")));
             }
             if file.fits[..i].iter().any(|g| g.model == f.model) {
-                return Err(toml_err(format!("`fits[{i}]`: model {} is reported twice", f.model)));
+                return Err(toml_err(format!(
+                    "`fits[{i}]`: model {} is reported twice",
+                    f.model
+                )));
             }
         }
         Ok(Calibration {
@@ -912,17 +1129,23 @@ impl Calibration {
     /// Loads a calibration TOML, or a pairs CSV which is then fitted with [`fit_best`]. The kind
     /// is told by content; the `.csv` extension only decides for a file that looks like neither.
     pub fn load(path: &Path) -> Result<Calibration, CalibrationError> {
-        let text = std::fs::read_to_string(path)
-            .map_err(|source| CalibrationError::Read { path: path.to_path_buf(), source })?;
+        let text = std::fs::read_to_string(path).map_err(|source| CalibrationError::Read {
+            path: path.to_path_buf(),
+            source,
+        })?;
         let origin = path.display().to_string();
         let Some(first) = text.lines().map(clean_line).find(|l| !l.is_empty()) else {
             return Err(CalibrationError::Data {
                 origin,
-                message: format!("the file is empty (expected a calibration TOML or a `{CSV_HEADER}` CSV)"),
+                message: format!(
+                    "the file is empty (expected a calibration TOML or a `{CSV_HEADER}` CSV)"
+                ),
             });
         };
         let toml_like = first.starts_with('[') || first.starts_with('#') || first.contains('=');
-        let csv_ext = path.extension().is_some_and(|e| e.eq_ignore_ascii_case("csv"));
+        let csv_ext = path
+            .extension()
+            .is_some_and(|e| e.eq_ignore_ascii_case("csv"));
         // A CSV with a wrong header should be told about its header, not about TOML syntax.
         if is_csv_header(first) || (!toml_like && (csv_ext || first.contains(','))) {
             let pairs = parse_pairs_csv(&text, &origin)?;
@@ -941,17 +1164,27 @@ impl Calibration {
         let [lo, hi] = self.valid_pixel_range;
         out.push_str(&format!(
             "pixel→height calibration{}: {}pixel rows {lo:.1}–{hi:.1}\n",
-            if self.source.is_empty() { String::new() } else { format!(" from {}", self.source) },
+            if self.source.is_empty() {
+                String::new()
+            } else {
+                format!(" from {}", self.source)
+            },
             n.map_or(String::new(), |n| format!("{n} pairs, ")),
         ));
         for f in &self.fits {
-            let cv = f.cv_rms_m.map_or("n/a".to_owned(), |v| format!("{:.3} mm", v * 1e3));
+            let cv = f
+                .cv_rms_m
+                .map_or("n/a".to_owned(), |v| format!("{:.3} mm", v * 1e3));
             out.push_str(&format!(
                 "  {:<10}  rms {:.3} mm  cv {cv}  max {:.3} mm{}\n",
                 f.model.name(),
                 f.rms_m * 1e3,
                 f.max_abs_m * 1e3,
-                if f.model == self.model.kind() { "  <- chosen" } else { "" },
+                if f.model == self.model.kind() {
+                    "  <- chosen"
+                } else {
+                    ""
+                },
             ));
         }
         out.push_str(&format!("chosen: {}\n", self.model));
@@ -1028,20 +1261,37 @@ mod tests {
     /// A wide-angle camera 25 cm from the line, pitched 45° down: heights 0.03–0.60 m span rows
     /// 211–34, and the best quadratic misses the perspective curve by ~10 mm RMS.
     fn steep_camera() -> Pinhole {
-        Pinhole { f: 200.0, cy: 120.0, h: 0.7, d: 0.25, tilt: 45f64.to_radians() }
+        Pinhole {
+            f: 200.0,
+            cy: 120.0,
+            h: 0.7,
+            d: 0.25,
+            tilt: 45f64.to_radians(),
+        }
     }
 
     fn heights(levels: usize) -> Vec<f64> {
-        (0..levels).map(|i| 0.03 + 0.57 * i as f64 / (levels - 1) as f64).collect()
+        (0..levels)
+            .map(|i| 0.03 + 0.57 * i as f64 / (levels - 1) as f64)
+            .collect()
     }
 
     /// Field-like pairs: exact robot heights, `reps` noisy acquisitions of the row each.
-    fn pinhole_pairs(cam: &Pinhole, levels: usize, reps: usize, sigma_px: f64, seed: u64) -> Vec<Pair> {
+    fn pinhole_pairs(
+        cam: &Pinhole,
+        levels: usize,
+        reps: usize,
+        sigma_px: f64,
+        seed: u64,
+    ) -> Vec<Pair> {
         let mut noise = Noise(seed);
         let mut pairs = Vec::new();
         for z in heights(levels) {
             for _ in 0..reps {
-                pairs.push(Pair { pixel_y: cam.row(z) + sigma_px * noise.gauss(), robot_z_m: z });
+                pairs.push(Pair {
+                    pixel_y: cam.row(z) + sigma_px * noise.gauss(),
+                    robot_z_m: z,
+                });
             }
         }
         pairs
@@ -1061,9 +1311,18 @@ mod tests {
         let model = CalibrationModel::Homography { p, q, r };
         for z in heights(12) {
             let y = cam.row(z);
-            assert!((0.0..240.0).contains(&y), "row {y} for z {z} is off the sensor");
-            assert!((cam.cast(y) - z).abs() < 1e-12, "cast/row disagree at z = {z}");
-            assert!((model.height_m(y) - z).abs() < 1e-12, "derived p, q, r disagree at z = {z}");
+            assert!(
+                (0.0..240.0).contains(&y),
+                "row {y} for z {z} is off the sensor"
+            );
+            assert!(
+                (cam.cast(y) - z).abs() < 1e-12,
+                "cast/row disagree at z = {z}"
+            );
+            assert!(
+                (model.height_m(y) - z).abs() < 1e-12,
+                "derived p, q, r disagree at z = {z}"
+            );
         }
     }
 
@@ -1077,19 +1336,32 @@ mod tests {
         for i in 0..30 {
             let y = 100.0 + 120.0 * i as f64 / 29.0;
             for _ in 0..4 {
-                pairs.push(Pair { pixel_y: y, robot_z_m: a * y * y + b * y + c + sigma * noise.gauss() });
+                pairs.push(Pair {
+                    pixel_y: y,
+                    robot_z_m: a * y * y + b * y + c + sigma * noise.gauss(),
+                });
             }
         }
         let fit = fit_quadratic(&pairs).expect("quadratic fits");
         let [fa, fb, fc] = coefficients(&fit.model);
         // Theory for 120 pairs uniform in u ∈ [−1, 1]: sd(a) ≈ σ/(h²·√(n·4/45)) ≈ 1% of |a|.
-        assert!((fa - a).abs() < 0.05 * a.abs(), "a = {fa:e}, expected {a:e}");
-        assert!(fit.rms_m > 0.8 * sigma && fit.rms_m < 1.2 * sigma, "rms {} vs noise {sigma}", fit.rms_m);
+        assert!(
+            (fa - a).abs() < 0.05 * a.abs(),
+            "a = {fa:e}, expected {a:e}"
+        );
+        assert!(
+            fit.rms_m > 0.8 * sigma && fit.rms_m < 1.2 * sigma,
+            "rms {} vs noise {sigma}",
+            fit.rms_m
+        );
         for i in 0..=24 {
             let y = 100.0 + 5.0 * i as f64;
             let err = fit.model.height_m(y) - (a * y * y + b * y + c);
             // Prediction sd is σ·√(3/n)·(≤1.6) ≈ 0.13 mm; 0.4 mm is ~3 sd.
-            assert!(err.abs() < 0.4e-3, "prediction at row {y} off by {err:e} (b = {fb:e}, c = {fc})");
+            assert!(
+                err.abs() < 0.4e-3,
+                "prediction at row {y} off by {err:e} (b = {fb:e}, c = {fc})"
+            );
         }
     }
 
@@ -1101,25 +1373,45 @@ mod tests {
         let pairs = pinhole_pairs(&cam, 12, 10, sigma_px, 42);
         let fit = fit_homography(&pairs).expect("homography fits");
         let [fp, fq, fr] = coefficients(&fit.model);
-        assert!((fr - r).abs() < 0.05 * r.abs(), "r = {fr:e}, expected {r:e}");
-        assert!((fp - p).abs() < 0.05 * p.abs(), "p = {fp:e}, expected {p:e}");
+        assert!(
+            (fr - r).abs() < 0.05 * r.abs(),
+            "r = {fr:e}, expected {r:e}"
+        );
+        assert!(
+            (fp - p).abs() < 0.05 * p.abs(),
+            "p = {fp:e}, expected {p:e}"
+        );
         assert!((fq - q).abs() < 0.05 * q.abs(), "q = {fq}, expected {q}");
         for z in heights(23) {
             let y = cam.row(z);
             let err = fit.model.height_m(y) - z;
-            assert!(err.abs() < 1e-3, "prediction at row {y:.1} (z = {z}) off by {err:e}");
+            assert!(
+                err.abs() < 1e-3,
+                "prediction at row {y:.1} (z = {z}) off by {err:e}"
+            );
         }
         // A least-squares optimum of the true residual: no small coefficient change lowers it
         // (the algebraic start alone would not pass this).
-        let sse =
-            |m: &CalibrationModel| pairs.iter().map(|p| (p.robot_z_m - m.height_m(p.pixel_y)).powi(2)).sum::<f64>();
+        let sse = |m: &CalibrationModel| {
+            pairs
+                .iter()
+                .map(|p| (p.robot_z_m - m.height_m(p.pixel_y)).powi(2))
+                .sum::<f64>()
+        };
         let best = sse(&fit.model);
         for k in 0..3 {
             for sign in [-1.0, 1.0] {
                 let mut c = [fp, fq, fr];
                 c[k] *= 1.0 + sign * 1e-4;
-                let moved = sse(&CalibrationModel::Homography { p: c[0], q: c[1], r: c[2] });
-                assert!(moved >= best * (1.0 - 1e-9), "coefficient {k} {sign:+} lowers the cost: {moved} < {best}");
+                let moved = sse(&CalibrationModel::Homography {
+                    p: c[0],
+                    q: c[1],
+                    r: c[2],
+                });
+                assert!(
+                    moved >= best * (1.0 - 1e-9),
+                    "coefficient {k} {sign:+} lowers the cost: {moved} < {best}"
+                );
             }
         }
         // The residual is pixel noise seen through the local slope dz/dy.
@@ -1130,16 +1422,38 @@ mod tests {
         .sum::<f64>()
             / 12.0;
         let expected = sigma_px * slope_rms.sqrt();
-        assert!(fit.rms_m > 0.8 * expected && fit.rms_m < 1.2 * expected, "rms {} vs {expected}", fit.rms_m);
+        assert!(
+            fit.rms_m > 0.8 * expected && fit.rms_m < 1.2 * expected,
+            "rms {} vs {expected}",
+            fit.rms_m
+        );
 
         let cal = fit_best(&pairs).expect("fit_best");
         println!("{}", cal.summary());
         assert_eq!(cal.model.kind(), ModelKind::Homography, "{}", cal.summary());
-        let q_cv = cal.fits.iter().find(|f| f.model == ModelKind::Quadratic).and_then(|f| f.cv_rms_m);
-        let h_cv = cal.fits.iter().find(|f| f.model == ModelKind::Homography).and_then(|f| f.cv_rms_m);
-        let (Some(q_cv), Some(h_cv)) = (q_cv, h_cv) else { panic!("both models need a CV error: {}", cal.summary()) };
-        assert!(q_cv > 2.0 * h_cv, "the perspective curve should defeat the quadratic: {}", cal.summary());
-        assert!(cal.reason.contains("leave-one-height-out (12 folds)"), "{}", cal.reason);
+        let q_cv = cal
+            .fits
+            .iter()
+            .find(|f| f.model == ModelKind::Quadratic)
+            .and_then(|f| f.cv_rms_m);
+        let h_cv = cal
+            .fits
+            .iter()
+            .find(|f| f.model == ModelKind::Homography)
+            .and_then(|f| f.cv_rms_m);
+        let (Some(q_cv), Some(h_cv)) = (q_cv, h_cv) else {
+            panic!("both models need a CV error: {}", cal.summary())
+        };
+        assert!(
+            q_cv > 2.0 * h_cv,
+            "the perspective curve should defeat the quadratic: {}",
+            cal.summary()
+        );
+        assert!(
+            cal.reason.contains("leave-one-height-out (12 folds)"),
+            "{}",
+            cal.reason
+        );
     }
 
     #[test]
@@ -1151,7 +1465,10 @@ mod tests {
             .map(|i| {
                 let y = 100.0 + 120.0 * (i / 4) as f64 / 29.0;
                 let z = -2e-5 * (y - 160.0).powi(2) - 0.0045 * (y - 160.0) + 0.3;
-                Pair { pixel_y: y, robot_z_m: z + 0.5e-3 * noise.gauss() }
+                Pair {
+                    pixel_y: y,
+                    robot_z_m: z + 0.5e-3 * noise.gauss(),
+                }
             })
             .collect();
         let cal = fit_best(&pairs).expect("fit_best");
@@ -1173,10 +1490,16 @@ mod tests {
         // z = 0.01/(y − 130): the pole at row 130 splits the data.
         let pairs: Vec<Pair> = [100.0, 110.0, 120.0, 140.0, 160.0, 180.0, 200.0]
             .iter()
-            .map(|&y: &f64| Pair { pixel_y: y, robot_z_m: 0.01 / (y - 130.0) })
+            .map(|&y: &f64| Pair {
+                pixel_y: y,
+                robot_z_m: 0.01 / (y - 130.0),
+            })
             .collect();
         let err = fit_homography(&pairs).expect_err("pole inside the range");
-        assert!(err.to_string().contains("changes sign at pixel row 130.00"), "{err}");
+        assert!(
+            err.to_string().contains("changes sign at pixel row 130.00"),
+            "{err}"
+        );
         // fit_best still returns the quadratic, saying why.
         let cal = fit_best(&pairs).expect("quadratic remains");
         assert_eq!(cal.model.kind(), ModelKind::Quadratic);
@@ -1185,8 +1508,15 @@ mod tests {
 
     #[test]
     fn field_sessions_calibrate_within_5_mm() {
-        let dir = Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../../../shared/field/recordings"));
-        let dir = if dir.is_dir() { dir.to_path_buf() } else { PathBuf::from("/work/shared/field/recordings") };
+        let dir = Path::new(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../../../shared/field/recordings"
+        ));
+        let dir = if dir.is_dir() {
+            dir.to_path_buf()
+        } else {
+            PathBuf::from("/work/shared/field/recordings")
+        };
         let Ok(entries) = std::fs::read_dir(&dir) else {
             println!("skipped: no field recordings at {}", dir.display());
             return;
@@ -1208,17 +1538,26 @@ mod tests {
         for file in &files {
             let cal = Calibration::load(file).expect("field calibration loads");
             let cell = |k: ModelKind| {
-                let f = cal.fits.iter().find(|f| f.model == k).expect("both models fitted");
+                let f = cal
+                    .fits
+                    .iter()
+                    .find(|f| f.model == k)
+                    .expect("both models fitted");
                 assert!(f.rms_m < 5e-3, "{}: {k} rms {} m", file.display(), f.rms_m);
                 format!(
                     "{:.3} / {} / {:.3}",
                     f.rms_m * 1e3,
-                    f.cv_rms_m.map_or("n/a".to_owned(), |v| format!("{:.3}", v * 1e3)),
+                    f.cv_rms_m
+                        .map_or("n/a".to_owned(), |v| format!("{:.3}", v * 1e3)),
                     f.max_abs_m * 1e3
                 )
             };
             let name = file.file_name().and_then(|n| n.to_str()).unwrap_or("?");
-            let tie = if cal.reason.contains("near tie") { " (near tie)" } else { "" };
+            let tie = if cal.reason.contains("near tie") {
+                " (near tie)"
+            } else {
+                ""
+            };
             let session = name.strip_suffix(".calib.csv").unwrap_or(name);
             println!(
                 "{session:<12} {:<27} {:<28} {}{tie}",
@@ -1246,7 +1585,13 @@ mod tests {
         let text = "\u{feff}pixel_y, robot_z_m\r\n200,0.1\r\n\r\n180,0.2\r\n# a comment\r\n160,0.3\r\n140 , 0.4\r\n";
         let pairs = parse_pairs_csv(text, "t.csv").expect("parses");
         assert_eq!(pairs.len(), 4);
-        assert_eq!(pairs[3], Pair { pixel_y: 140.0, robot_z_m: 0.4 });
+        assert_eq!(
+            pairs[3],
+            Pair {
+                pixel_y: 140.0,
+                robot_z_m: 0.4
+            }
+        );
         assert_eq!(parse_pairs_csv(GOOD, "t.csv").expect("parses").len(), 4);
     }
 
@@ -1257,27 +1602,59 @@ mod tests {
         assert!(parse_err("200,0.1\n180,0.2\n").contains("line 1: expected the header"));
         assert!(parse_err("y,z\n200,0.1\n").contains("expected the header"));
         let nan = parse_err("pixel_y,robot_z_m\n200,0.1\n180,NaN\n160,0.3\n140,0.4\n");
-        assert!(nan.contains("t.csv: line 3: robot_z_m `NaN` is not a finite number"), "{nan}");
-        assert!(parse_err("pixel_y,robot_z_m\ninf,0.1\n180,0.2\n160,0.3\n140,0.4\n").contains("line 2: pixel_y `inf`"));
-        assert!(parse_err("pixel_y,robot_z_m\n200,0.1\n180\n160,0.3\n140,0.4\n").contains("line 3: expected 2 fields"));
+        assert!(
+            nan.contains("t.csv: line 3: robot_z_m `NaN` is not a finite number"),
+            "{nan}"
+        );
+        assert!(
+            parse_err("pixel_y,robot_z_m\ninf,0.1\n180,0.2\n160,0.3\n140,0.4\n")
+                .contains("line 2: pixel_y `inf`")
+        );
+        assert!(
+            parse_err("pixel_y,robot_z_m\n200,0.1\n180\n160,0.3\n140,0.4\n")
+                .contains("line 3: expected 2 fields")
+        );
         assert!(parse_err("pixel_y,robot_z_m\n200,0.1,7\n").contains("line 2: expected 2 fields"));
-        assert!(parse_err("pixel_y,robot_z_m\n200,abc\n").contains("robot_z_m `abc` is not a number"));
-        assert!(parse_err("pixel_y,robot_z_m\n200,0.1\n180,0.2\n160,0.3\n").contains("at least 4 pairs, found 3"));
+        assert!(
+            parse_err("pixel_y,robot_z_m\n200,abc\n").contains("robot_z_m `abc` is not a number")
+        );
+        assert!(
+            parse_err("pixel_y,robot_z_m\n200,0.1\n180,0.2\n160,0.3\n")
+                .contains("at least 4 pairs, found 3")
+        );
         assert!(parse_err("pixel_y,robot_z_m\n").contains("at least 4 pairs, found 0"));
         let same_row = parse_err("pixel_y,robot_z_m\n200,0.1\n200,0.2\n200,0.3\n200,0.4\n");
-        assert!(same_row.contains("3 distinct pixel rows, found 1"), "{same_row}");
+        assert!(
+            same_row.contains("3 distinct pixel rows, found 1"),
+            "{same_row}"
+        );
         let two_rows = parse_err("pixel_y,robot_z_m\n200,0.1\n200,0.2\n180,0.3\n180,0.4\n");
         assert!(two_rows.contains("found 2"), "{two_rows}");
         let same_z = parse_err("pixel_y,robot_z_m\n200,0.1\n190,0.1\n180,0.1\n170,0.1\n");
-        assert!(same_z.contains("3 distinct robot heights, found 1"), "{same_z}");
+        assert!(
+            same_z.contains("3 distinct robot heights, found 1"),
+            "{same_z}"
+        );
     }
 
     #[test]
     fn fit_functions_check_slices() {
-        let nan = [Pair { pixel_y: f64::NAN, robot_z_m: 0.1 }; 5];
+        let nan = [Pair {
+            pixel_y: f64::NAN,
+            robot_z_m: 0.1,
+        }; 5];
         assert!(fit_quadratic(&nan).is_err_and(|e| e.to_string().contains("not finite")));
         assert!(fit_homography(&[]).is_err_and(|e| e.to_string().contains("at least 4 pairs")));
-        let flat = [Pair { pixel_y: 100.0, robot_z_m: 0.1 }, Pair { pixel_y: 100.0, robot_z_m: 0.2 }];
+        let flat = [
+            Pair {
+                pixel_y: 100.0,
+                robot_z_m: 0.1,
+            },
+            Pair {
+                pixel_y: 100.0,
+                robot_z_m: 0.2,
+            },
+        ];
         assert!(fit_best(&[flat[0], flat[1], flat[0], flat[1]]).is_err());
     }
 
@@ -1293,16 +1670,29 @@ mod tests {
         let text = cal.to_toml();
         let back = Calibration::from_toml_str(&text, "mem").expect("reads its own output");
         assert_eq!(back, cal, "{text}");
-        assert!(text.contains("format = \"evcatch-calibration/1\""), "{text}");
+        assert!(
+            text.contains("format = \"evcatch-calibration/1\""),
+            "{text}"
+        );
         assert!(text.contains("name = \"homography\""), "{text}");
-        assert!(text.contains("[[fits]]") && text.contains("cv_rms_m"), "{text}");
+        assert!(
+            text.contains("[[fits]]") && text.contains("cv_rms_m"),
+            "{text}"
+        );
     }
 
     #[test]
     fn minimal_hand_written_toml_is_accepted() {
         let text = "format = \"evcatch-calibration/1\"\nvalid_pixel_range = [100, 220]\n\n[model]\nname = \"quadratic\"\na = 0\nb = -0.005\nc = 1.1\n";
         let cal = Calibration::from_toml_str(text, "mem").expect("minimal file");
-        assert_eq!(cal.model, CalibrationModel::Quadratic { a: 0.0, b: -0.005, c: 1.1 });
+        assert_eq!(
+            cal.model,
+            CalibrationModel::Quadratic {
+                a: 0.0,
+                b: -0.005,
+                c: 1.1
+            }
+        );
         assert!((cal.height_m(200.0) - 0.1).abs() < 1e-12);
         assert!(cal.fits.is_empty() && cal.in_range(150.0) && !cal.in_range(99.0));
     }
@@ -1317,10 +1707,15 @@ mod tests {
             .take_while(|l| *l != "//! ```")
             .map(|l| format!("{}\n", l.trim_start_matches("//!").trim_start()))
             .collect();
-        let cal = Calibration::from_toml_str(&example, "module doc").expect("the documented example parses");
+        let cal = Calibration::from_toml_str(&example, "module doc")
+            .expect("the documented example parses");
         assert_eq!(cal.model.name(), "homography");
         assert_eq!(cal.fits.len(), 2);
-        assert!((cal.height_m(219.0) - 0.03).abs() < 5e-3, "{}", cal.height_m(219.0));
+        assert!(
+            (cal.height_m(219.0) - 0.03).abs() < 5e-3,
+            "{}",
+            cal.height_m(219.0)
+        );
     }
 
     fn toml_err(text: &str) -> String {
@@ -1334,24 +1729,39 @@ mod tests {
     fn bad_toml_is_an_error() {
         let good = sample_calibration().to_toml();
         let unknown = toml_err(&good.replace("[model]\n", "[model]\ncolour = \"red\"\n"));
-        assert!(unknown.contains("unknown field `colour`") && unknown.contains("line "), "{unknown}");
+        assert!(
+            unknown.contains("unknown field `colour`") && unknown.contains("line "),
+            "{unknown}"
+        );
         assert!(toml_err(&format!("extra = 1\n{good}")).contains("unknown field `extra`"));
         let nan = toml_err(&good.replace("\np = ", "\np = nan\nx_p = "));
         assert!(nan.contains("unknown field `x_p`"), "{nan}");
-        let h =
-            "format = \"evcatch-calibration/1\"\nvalid_pixel_range = [100.0, 220.0]\n[model]\nname = \"homography\"\n";
+        let h = "format = \"evcatch-calibration/1\"\nvalid_pixel_range = [100.0, 220.0]\n[model]\nname = \"homography\"\n";
         assert!(
-            toml_err(&format!("{h}p = nan\nq = 1.0\nr = 0.0\n")).contains("`model.p` = NaN is not a finite number")
+            toml_err(&format!("{h}p = nan\nq = 1.0\nr = 0.0\n"))
+                .contains("`model.p` = NaN is not a finite number")
         );
         assert!(toml_err(&format!("{h}p = 1.0\nq = 1.0\n")).contains("`model.r` is missing"));
-        assert!(toml_err(&format!("{h}p = 1.0\nq = 1.0\nr = 0.0\na = 1.0\n")).contains("`model.a` does not belong"));
-        assert!(toml_err(&format!("{h}p = 1.0\nq = 1.0\nr = -0.00625\n")).contains("changes sign at pixel row 160"));
+        assert!(
+            toml_err(&format!("{h}p = 1.0\nq = 1.0\nr = 0.0\na = 1.0\n"))
+                .contains("`model.a` does not belong")
+        );
+        assert!(
+            toml_err(&format!("{h}p = 1.0\nq = 1.0\nr = -0.00625\n"))
+                .contains("changes sign at pixel row 160")
+        );
         let cubic = toml_err(&good.replace("name = \"homography\"", "name = \"cubic\""));
         assert!(cubic.contains("unknown variant `cubic`"), "{cubic}");
         let fits = toml_err(&good.replacen("model = \"quadratic\"", "model = \"linear\"", 1));
         assert!(fits.contains("unknown variant `linear`"), "{fits}");
-        assert!(toml_err(&good.replacen("rms_m = ", "rms_m = -1.0\nx = ", 1)).contains("unknown field `x`"));
-        assert!(toml_err(&good.replace("evcatch-calibration/1", "evcatch-calibration/9")).contains("not supported"));
+        assert!(
+            toml_err(&good.replacen("rms_m = ", "rms_m = -1.0\nx = ", 1))
+                .contains("unknown field `x`")
+        );
+        assert!(
+            toml_err(&good.replace("evcatch-calibration/1", "evcatch-calibration/9"))
+                .contains("not supported")
+        );
         assert!(
             toml_err(&good.replace("valid_pixel_range = [", "valid_pixel_range = [300.0, "))
                 .contains("valid_pixel_range")
@@ -1365,11 +1775,16 @@ mod tests {
 
     #[test]
     fn load_decides_by_content() {
-        let dir = std::env::temp_dir().join(format!("evcatch-calibration-test-{}", std::process::id()));
+        let dir =
+            std::env::temp_dir().join(format!("evcatch-calibration-test-{}", std::process::id()));
         std::fs::create_dir_all(&dir).expect("temp dir");
         let pairs = pinhole_pairs(&steep_camera(), 8, 3, 0.3, 5);
         let csv: String = std::iter::once(CSV_HEADER.to_owned())
-            .chain(pairs.iter().map(|p| format!("{},{}", p.pixel_y, p.robot_z_m)))
+            .chain(
+                pairs
+                    .iter()
+                    .map(|p| format!("{},{}", p.pixel_y, p.robot_z_m)),
+            )
             .collect::<Vec<_>>()
             .join("\n");
         // A CSV under a neutral name is still a CSV.
@@ -1389,7 +1804,10 @@ mod tests {
         let empty = dir.join("empty.toml");
         std::fs::write(&empty, "").expect("write");
         assert!(Calibration::load(&empty).is_err_and(|e| e.to_string().contains("empty")));
-        assert!(Calibration::load(&dir.join("absent.toml")).is_err_and(|e| e.to_string().contains("cannot read")));
+        assert!(
+            Calibration::load(&dir.join("absent.toml"))
+                .is_err_and(|e| e.to_string().contains("cannot read"))
+        );
         let _ = std::fs::remove_dir_all(&dir);
     }
 }

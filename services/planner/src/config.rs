@@ -46,7 +46,12 @@ impl Default for PlannerConfig {
 impl PlannerConfig {
     /// The decision rules.
     pub fn decision(&self) -> DecisionConfig {
-        DecisionConfig { strategy: self.strategy, gamma_star_px_s: self.gamma_star_px_s, margin_s: self.margin_s, retarget_threshold_m: self.retarget_threshold_m }
+        DecisionConfig {
+            strategy: self.strategy,
+            gamma_star_px_s: self.gamma_star_px_s,
+            margin_s: self.margin_s,
+            retarget_threshold_m: self.retarget_threshold_m,
+        }
     }
 }
 
@@ -64,12 +69,24 @@ impl Validate for PlannerConfig {
 pub fn sim_calibration(camera: &Camera, column_px: f64) -> Result<Calibration, CalibrationError> {
     let pairs: Vec<Pair> = calibration_pairs(camera, column_px, &lab_heights(), 10, 0.3, 7)
         .into_iter()
-        .map(|p| Pair { pixel_y: p.pixel_y, robot_z_m: p.robot_z_m })
+        .map(|p| Pair {
+            pixel_y: p.pixel_y,
+            robot_z_m: p.robot_z_m,
+        })
         .collect();
     fit_best(&pairs)
 }
 
 /// Loads `source` (`sim`, or a file resolved by `resolve`).
-pub fn load_calibration(source: &str, camera: &Camera, column_px: f64, resolve: impl Fn(&Path) -> std::path::PathBuf) -> Result<Calibration, CalibrationError> {
-    if source == "sim" { sim_calibration(camera, column_px) } else { Calibration::load(&resolve(Path::new(source))) }
+pub fn load_calibration(
+    source: &str,
+    camera: &Camera,
+    column_px: f64,
+    resolve: impl Fn(&Path) -> std::path::PathBuf,
+) -> Result<Calibration, CalibrationError> {
+    if source == "sim" {
+        sim_calibration(camera, column_px)
+    } else {
+        Calibration::load(&resolve(Path::new(source)))
+    }
 }

@@ -14,7 +14,11 @@ pub struct Gamma {
 impl Gamma {
     /// γ over the last `n` changes (the seed: 15 for events, 3 at 33 Hz, 1 at 10 Hz).
     pub fn new(n: usize) -> Self {
-        Gamma { n: n.max(1), rates: VecDeque::with_capacity(n.max(1) + 1), last: None }
+        Gamma {
+            n: n.max(1),
+            rates: VecDeque::with_capacity(n.max(1) + 1),
+            last: None,
+        }
     }
 
     /// The seed's N for a sampling name (`events`, `events33hz`, `events10hz`; frames as events).
@@ -51,7 +55,11 @@ impl Gamma {
             }
         }
         self.last = Some((t_us, y_f));
-        if self.rates.len() < self.n { f64::NAN } else { self.rates.iter().sum::<f64>() / self.n as f64 }
+        if self.rates.len() < self.n {
+            f64::NAN
+        } else {
+            self.rates.iter().sum::<f64>() / self.n as f64
+        }
     }
 }
 
@@ -69,7 +77,11 @@ pub struct ConvergenceTest {
 impl ConvergenceTest {
     /// Converged when γ < `gamma_star` (px/s).
     pub fn new(gamma_star: f64) -> Self {
-        ConvergenceTest { gamma_star, t_conv_us: None, last_gamma: f64::NAN }
+        ConvergenceTest {
+            gamma_star,
+            t_conv_us: None,
+            last_gamma: f64::NAN,
+        }
     }
 
     /// Forgets the trajectory.

@@ -42,7 +42,12 @@ pub struct DecisionConfig {
 
 impl Default for DecisionConfig {
     fn default() -> Self {
-        DecisionConfig { strategy: Strategy::Dec, gamma_star_px_s: 40.0, margin_s: 0.02, retarget_threshold_m: 0.002 }
+        DecisionConfig {
+            strategy: Strategy::Dec,
+            gamma_star_px_s: 40.0,
+            margin_s: 0.02,
+            retarget_threshold_m: 0.002,
+        }
     }
 }
 
@@ -50,13 +55,22 @@ impl DecisionConfig {
     /// Returns `(key, problem)` for the first bad value.
     pub fn validate(&self) -> Result<(), (&'static str, String)> {
         if !(self.gamma_star_px_s.is_finite() && self.gamma_star_px_s > 0.0) {
-            return Err(("gamma_star_px_s", format!("{} must be a positive number", self.gamma_star_px_s)));
+            return Err((
+                "gamma_star_px_s",
+                format!("{} must be a positive number", self.gamma_star_px_s),
+            ));
         }
         if !(self.margin_s.is_finite() && (0.0..=1.0).contains(&self.margin_s)) {
-            return Err(("margin_s", format!("{} must be within 0–1 s", self.margin_s)));
+            return Err((
+                "margin_s",
+                format!("{} must be within 0–1 s", self.margin_s),
+            ));
         }
         if !(self.retarget_threshold_m.is_finite() && self.retarget_threshold_m >= 0.0) {
-            return Err(("retarget_threshold_m", format!("{} must be ≥ 0", self.retarget_threshold_m)));
+            return Err((
+                "retarget_threshold_m",
+                format!("{} must be ≥ 0", self.retarget_threshold_m),
+            ));
         }
         Ok(())
     }
@@ -70,7 +84,9 @@ pub mod strategy_name {
     /// Parses `conv`, `dec` or `closed-loop`.
     pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Strategy, D::Error> {
         let s = String::deserialize(d)?;
-        Strategy::from_name(&s).ok_or_else(|| serde::de::Error::custom(format!("unknown strategy {s:?} (conv, dec, closed-loop)")))
+        Strategy::from_name(&s).ok_or_else(|| {
+            serde::de::Error::custom(format!("unknown strategy {s:?} (conv, dec, closed-loop)"))
+        })
     }
 }
 
@@ -146,7 +162,14 @@ impl Planner {
     /// A planner deciding with `config`, moving with `model`, mapping rows to heights with
     /// `calibration`.
     pub fn new(config: DecisionConfig, model: MotionModel, calibration: CalibrationModel) -> Self {
-        Planner { config, model, calibration, convergence: ConvergenceTest::new(config.gamma_star_px_s), throw: None, finished: vec![] }
+        Planner {
+            config,
+            model,
+            calibration,
+            convergence: ConvergenceTest::new(config.gamma_star_px_s),
+            throw: None,
+            finished: vec![],
+        }
     }
 
     /// The strategy.
@@ -159,7 +182,11 @@ impl Planner {
         if !(p.y_f_px.is_finite()) {
             return None;
         }
-        if self.throw.as_ref().is_none_or(|t| t.report.trajectory != p.trajectory) {
+        if self
+            .throw
+            .as_ref()
+            .is_none_or(|t| t.report.trajectory != p.trajectory)
+        {
             self.finish();
             self.convergence.reset();
             self.throw = Some(Throw {
@@ -197,13 +224,21 @@ impl Planner {
         // within REACH_TOLERANCE_M of the target at t̂_F. The time-optimal move creeps over its
         // last centimetre (~90 ms at this robot's deceleration), so it may start that much later.
         let latest_start = |model: &MotionModel, margin: f64| -> Option<i64> {
-            let t_reach = time_within(&Profile::JerkLimited(model.fastest(robot, target).ok()?), target, REACH_TOLERANCE_M);
+            let t_reach = time_within(
+                &Profile::JerkLimited(model.fastest(robot, target).ok()?),
+                target,
+                REACH_TOLERANCE_M,
+            );
             Some(p.t_f_us - ((t_reach + margin) * 1e6).round() as i64)
         };
         // A prediction without γ comes before the predictor has seen N samples: nothing says
         // yet whether it is settling, and the first ones (two or three points of a parabola)
         // can put the crossing in the past. It cannot set the latest start.
-        let t_dec = if throw.committed || !p.gamma.is_finite() { None } else { latest_start(&self.model, self.config.margin_s) };
+        let t_dec = if throw.committed || !p.gamma.is_finite() {
+            None
+        } else {
+            latest_start(&self.model, self.config.margin_s)
+        };
         if t_dec.is_some() {
             throw.report.t_dec_us = t_dec;
         }
@@ -243,13 +278,27 @@ impl Planner {
         r.commands += 1;
         r.feasible = inside && short_m <= REACH_TOLERANCE_M;
         r.reason = if !inside {
-            format!("target {:.3} m outside the gripper's range (clamped)", self.calibration.height_m(p.y_f_px))
+            format!(
+                "target {:.3} m outside the gripper's range (clamped)",
+                self.calibration.height_m(p.y_f_px)
+            )
         } else if short_m > REACH_TOLERANCE_M {
-            format!("{:.1} cm short of the target at the predicted crossing (arrives {:.1} ms late)", short_m * 100.0, (arrival - p.t_f_us) as f64 * 1e-3)
+            format!(
+                "{:.1} cm short of the target at the predicted crossing (arrives {:.1} ms late)",
+                short_m * 100.0,
+                (arrival - p.t_f_us) as f64 * 1e-3
+            )
         } else {
             String::new()
         };
-        Some(Command { kind, strategy, trajectory: p.trajectory, target_z_m: target, start_time_us: p.t_us, arrival_time_us: arrival })
+        Some(Command {
+            kind,
+            strategy,
+            trajectory: p.trajectory,
+            target_z_m: target,
+            start_time_us: p.t_us,
+            arrival_time_us: arrival,
+        })
     }
 
     /// Closes the throw in progress (its report joins `take_finished`).
@@ -308,11 +357,19 @@ mod tests {
 
     /// Rows map to heights as z = (222 − y) / 200 (the sim camera's scale, level).
     fn calib() -> CalibrationModel {
-        CalibrationModel::Quadratic { a: 0.0, b: -1.0 / 200.0, c: 222.0 / 200.0 }
+        CalibrationModel::Quadratic {
+            a: 0.0,
+            b: -1.0 / 200.0,
+            c: 222.0 / 200.0,
+        }
     }
 
     fn planner(strategy: Strategy) -> Planner {
-        let cfg = DecisionConfig { strategy, gamma_star_px_s: 50.0, ..DecisionConfig::default() };
+        let cfg = DecisionConfig {
+            strategy,
+            gamma_star_px_s: 50.0,
+            ..DecisionConfig::default()
+        };
         let mc = MotionConfig::default();
         Planner::new(cfg, MotionModel::new(mc, mc.limits()), calib())
     }
@@ -324,15 +381,28 @@ mod tests {
             .map(|i| {
                 let t = i as i64 * 10_000;
                 let y = 142.0 + 60.0 * (-(i as f64) / 8.0).exp();
-                let gamma = if i < 2 { f64::NAN } else { 60.0 * (-(i as f64) / 8.0).exp() / 8.0 * 100.0 };
-                PredictionIn { trajectory: traj, t_us: t, y_f_px: y, t_f_us: 800_000, gamma }
+                let gamma = if i < 2 {
+                    f64::NAN
+                } else {
+                    60.0 * (-(i as f64) / 8.0).exp() / 8.0 * 100.0
+                };
+                PredictionIn {
+                    trajectory: traj,
+                    t_us: t,
+                    y_f_px: y,
+                    t_f_us: 800_000,
+                    gamma,
+                }
             })
             .collect()
     }
 
     fn run(p: &mut Planner, preds: &[PredictionIn]) -> Vec<Command> {
         let home = AxisState::at_rest(0.325);
-        preds.iter().filter_map(|x| p.on_prediction(x, &home)).collect()
+        preds
+            .iter()
+            .filter_map(|x| p.on_prediction(x, &home))
+            .collect()
     }
 
     #[test]
@@ -361,14 +431,27 @@ mod tests {
         // a_max, so its last centimetre takes √(2 · 0.01 / a_max) (jerk ramps of 2 ms aside).
         let mc = MotionConfig::default();
         let m = MotionModel::new(mc, mc.limits());
-        let profile = m.fastest(&AxisState::at_rest(0.325), c.target_z_m).expect("valid in this test");
+        let profile = m
+            .fastest(&AxisState::at_rest(0.325), c.target_z_m)
+            .expect("valid in this test");
         let last_cm = (2.0 * REACH_TOLERANCE_M / mc.max_acceleration_mps2).sqrt();
         let t_dec = 800_000.0 - (profile.duration() - last_cm + 0.02) * 1e6;
         let start = c.start_time_us as f64;
-        assert!(start <= t_dec + 5_000.0 && start > t_dec - 25_000.0, "{c:?} t_dec {t_dec}");
-        let at_crossing = profile.sample((800_000 - c.start_time_us) as f64 * 1e-6).position;
-        assert!((at_crossing - c.target_z_m).abs() <= REACH_TOLERANCE_M, "within 1 cm at the crossing: {at_crossing}");
-        assert!(c.arrival_time_us > 800_000 - 25_000, "it starts later than a full arrival by t_F would allow");
+        assert!(
+            start <= t_dec + 5_000.0 && start > t_dec - 25_000.0,
+            "{c:?} t_dec {t_dec}"
+        );
+        let at_crossing = profile
+            .sample((800_000 - c.start_time_us) as f64 * 1e-6)
+            .position;
+        assert!(
+            (at_crossing - c.target_z_m).abs() <= REACH_TOLERANCE_M,
+            "within 1 cm at the crossing: {at_crossing}"
+        );
+        assert!(
+            c.arrival_time_us > 800_000 - 25_000,
+            "it starts later than a full arrival by t_F would allow"
+        );
     }
 
     #[test]
@@ -377,12 +460,43 @@ mod tests {
         // make dec or closed-loop commit, and no t̂_dec is reported from it.
         for strategy in [Strategy::Dec, Strategy::ClosedLoop] {
             let mut p = planner(strategy);
-            let early = PredictionIn { trajectory: 1, t_us: 0, y_f_px: 30.0, t_f_us: 5_000, gamma: f64::NAN };
-            assert!(run(&mut p, &[early, PredictionIn { t_us: 1_000, ..early }]).is_empty(), "{strategy:?}");
+            let early = PredictionIn {
+                trajectory: 1,
+                t_us: 0,
+                y_f_px: 30.0,
+                t_f_us: 5_000,
+                gamma: f64::NAN,
+            };
+            assert!(
+                run(
+                    &mut p,
+                    &[
+                        early,
+                        PredictionIn {
+                            t_us: 1_000,
+                            ..early
+                        }
+                    ]
+                )
+                .is_empty(),
+                "{strategy:?}"
+            );
             assert_eq!(p.current().and_then(|r| r.t_dec_us), None);
-            let judged = PredictionIn { t_us: 2_000, gamma: 1e4, ..early };
-            assert_eq!(run(&mut p, &[judged]).len(), 1, "{strategy:?} commits once γ exists and t̂_dec has passed");
-            assert!(p.current().and_then(|r| r.t_dec_us).is_some_and(|t| t < 2_000));
+            let judged = PredictionIn {
+                t_us: 2_000,
+                gamma: 1e4,
+                ..early
+            };
+            assert_eq!(
+                run(&mut p, &[judged]).len(),
+                1,
+                "{strategy:?} commits once γ exists and t̂_dec has passed"
+            );
+            assert!(
+                p.current()
+                    .and_then(|r| r.t_dec_us)
+                    .is_some_and(|t| t < 2_000)
+            );
         }
     }
 
@@ -423,6 +537,9 @@ mod tests {
         }
         let cmds = run(&mut p, &preds);
         assert_eq!(cmds[0].target_z_m, MotionConfig::default().height_max_m);
-        assert!(p.current().is_some_and(|r| !r.feasible && r.reason.contains("outside")));
+        assert!(
+            p.current()
+                .is_some_and(|r| !r.feasible && r.reason.contains("outside"))
+        );
     }
 }

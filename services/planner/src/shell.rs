@@ -18,14 +18,26 @@ pub struct PlannerShell;
 
 /// Builds the planner of a deployment — its `[planner]`, the robot's capability from `[franka]`
 /// and, for `calibration = "sim"`, the camera of `[camera.sim]` — and returns its calibration.
-pub fn planner_for(file: &evcatch_runtime::ConfigFile, config: &PlannerConfig) -> Result<(Planner, Calibration), ServiceError> {
+pub fn planner_for(
+    file: &evcatch_runtime::ConfigFile,
+    config: &PlannerConfig,
+) -> Result<(Planner, Calibration), ServiceError> {
     let franka: FrankaConfig = file.section("franka")?;
     let camera: CameraConfig = file.section("camera")?;
-    let (model, _) = capability(&franka.line(), &franka.motion).map_err(|e| ServiceError::Runtime(e.to_string()))?;
-    let calibration = load_calibration(&config.calibration, &Camera::new(camera.sim.lens), camera.sim.interception_x_px, |p| file.resolve(p))
-        .map_err(|e| ServiceError::Runtime(format!("[planner] calibration: {e}")))?;
+    let (model, _) = capability(&franka.line(), &franka.motion)
+        .map_err(|e| ServiceError::Runtime(e.to_string()))?;
+    let calibration = load_calibration(
+        &config.calibration,
+        &Camera::new(camera.sim.lens),
+        camera.sim.interception_x_px,
+        |p| file.resolve(p),
+    )
+    .map_err(|e| ServiceError::Runtime(format!("[planner] calibration: {e}")))?;
     tracing::info!(model = calibration.model.name(), strategy = %config.strategy, "calibration loaded");
-    Ok((Planner::new(config.decision(), model, calibration.model), calibration))
+    Ok((
+        Planner::new(config.decision(), model, calibration.model),
+        calibration,
+    ))
 }
 
 impl ServiceShell for PlannerShell {

@@ -21,7 +21,11 @@ pub struct Accuracy {
 /// Runs `predictor` over every trajectory (reset before each) and measures.
 pub fn measure(predictor: &mut dyn EndPointPredictor, items: &[Labelled]) -> Accuracy {
     let c = curve(predictor, items, &AT);
-    Accuracy { trajectories: c.trajectories, y_error_px: [0, 1, 2, 3].map(|j| c.points[j].y_mean_px), t_error_ms: [0, 1, 2, 3].map(|j| c.points[j].t_mean_ms) }
+    Accuracy {
+        trajectories: c.trajectories,
+        y_error_px: [0, 1, 2, 3].map(|j| c.points[j].y_mean_px),
+        t_error_ms: [0, 1, 2, 3].map(|j| c.points[j].t_mean_ms),
+    }
 }
 
 /// Error statistics at one fraction of the trajectories.
@@ -51,7 +55,11 @@ pub struct Curve {
 /// Runs `predictor` over every trajectory (reset before each) and takes the absolute errors
 /// when `fractions` of its samples have been seen: sample ⌈f·n⌉ (1-based), so 100 % is the
 /// last sample before the crossing. Mean and (population) standard deviation over trajectories.
-pub fn curve(predictor: &mut dyn EndPointPredictor, items: &[Labelled], fractions: &[f64]) -> Curve {
+pub fn curve(
+    predictor: &mut dyn EndPointPredictor,
+    items: &[Labelled],
+    fractions: &[f64],
+) -> Curve {
     let mut ey: Vec<Vec<f64>> = vec![vec![]; fractions.len()];
     let mut et: Vec<Vec<f64>> = vec![vec![]; fractions.len()];
     let mut n = 0;
@@ -84,17 +92,29 @@ pub fn curve(predictor: &mut dyn EndPointPredictor, items: &[Labelled], fraction
             return (f64::NAN, f64::NAN);
         }
         let m = v.iter().sum::<f64>() / v.len() as f64;
-        (m, (v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / v.len() as f64).sqrt())
+        (
+            m,
+            (v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / v.len() as f64).sqrt(),
+        )
     };
     let points = fractions
         .iter()
         .enumerate()
         .map(|(j, &fraction)| {
             let ((y_mean_px, y_std_px), (t_mean_ms, t_std_ms)) = (stats(&ey[j]), stats(&et[j]));
-            CurvePoint { fraction, y_mean_px, y_std_px, t_mean_ms, t_std_ms }
+            CurvePoint {
+                fraction,
+                y_mean_px,
+                y_std_px,
+                t_mean_ms,
+                t_std_ms,
+            }
         })
         .collect();
-    Curve { trajectories: n, points }
+    Curve {
+        trajectories: n,
+        points,
+    }
 }
 
 #[cfg(test)]
@@ -107,7 +127,10 @@ mod tests {
     impl EndPointPredictor for Current {
         fn reset(&mut self) {}
         fn step(&mut self, s: &TrackInput) -> EndPoint {
-            EndPoint { y_f_px: s.y_px, t_f_us: s.t_us }
+            EndPoint {
+                y_f_px: s.y_px,
+                t_f_us: s.t_us,
+            }
         }
         fn model_id(&self) -> u64 {
             0
@@ -116,9 +139,21 @@ mod tests {
 
     #[test]
     fn errors_are_taken_at_the_fraction_of_each_trajectory() {
-        let samples: Vec<TrackInput> =
-            (0..4).map(|k| TrackInput { trajectory: 1, t_us: k * 1000, dt_us: 1000, x_px: 0.0, y_px: k as f64 }).collect();
-        let l = Labelled { trajectory: 1, samples, y_f_px: 3.0, t_f_us: 4000 };
+        let samples: Vec<TrackInput> = (0..4)
+            .map(|k| TrackInput {
+                trajectory: 1,
+                t_us: k * 1000,
+                dt_us: 1000,
+                x_px: 0.0,
+                y_px: k as f64,
+            })
+            .collect();
+        let l = Labelled {
+            trajectory: 1,
+            samples,
+            y_f_px: 3.0,
+            t_f_us: 4000,
+        };
         let a = measure(&mut Current, &[l]);
         // 25 % → sample 0 (y 0), 50 % → 1, 75 % → 2, 90 % → 3.
         assert_eq!(a.y_error_px, [3.0, 2.0, 1.0, 0.0]);
@@ -131,7 +166,15 @@ mod tests {
         // the errors are 2 and 6 → mean 4, population std 2.
         let mk = |id: u32, y_f: f64| Labelled {
             trajectory: id,
-            samples: (0..10).map(|k| TrackInput { trajectory: id, t_us: k * 1000, dt_us: 1000, x_px: k as f64, y_px: 0.0 }).collect(),
+            samples: (0..10)
+                .map(|k| TrackInput {
+                    trajectory: id,
+                    t_us: k * 1000,
+                    dt_us: 1000,
+                    x_px: k as f64,
+                    y_px: 0.0,
+                })
+                .collect(),
             y_f_px: y_f,
             t_f_us: 9000,
         };
@@ -139,7 +182,18 @@ mod tests {
         assert_eq!(c.trajectories, 2);
         assert_eq!((c.points[0].y_mean_px, c.points[0].y_std_px), (4.0, 2.0));
         // 10 % → first sample (t 0, 9 ms early); 100 % → last (t 9 ms, exact).
-        assert_eq!((c.points[0].t_mean_ms, c.points[1].t_mean_ms, c.points[1].t_std_ms), (9.0, 0.0, 0.0));
-        assert!(curve(&mut Current, &[], &[0.5]).points[0].y_mean_px.is_nan());
+        assert_eq!(
+            (
+                c.points[0].t_mean_ms,
+                c.points[1].t_mean_ms,
+                c.points[1].t_std_ms
+            ),
+            (9.0, 0.0, 0.0)
+        );
+        assert!(
+            curve(&mut Current, &[], &[0.5]).points[0]
+                .y_mean_px
+                .is_nan()
+        );
     }
 }

@@ -35,10 +35,15 @@ pub struct Labelled {
 /// Where the full-rate track `full` (one trajectory, time-ordered) crosses column `x_col`,
 /// interpolated linearly between the two updates around it.
 pub fn crossing(full: &[TrackPoint], x_col: f64) -> Option<(f64, i64)> {
-    full.windows(2).find(|w| w[0].x < x_col && w[1].x >= x_col).map(|w| {
-        let f = (x_col - w[0].x) / (w[1].x - w[0].x);
-        (w[0].y + f * (w[1].y - w[0].y), w[0].t_us + (f * (w[1].t_us - w[0].t_us) as f64).round() as i64)
-    })
+    full.windows(2)
+        .find(|w| w[0].x < x_col && w[1].x >= x_col)
+        .map(|w| {
+            let f = (x_col - w[0].x) / (w[1].x - w[0].x);
+            (
+                w[0].y + f * (w[1].y - w[0].y),
+                w[0].t_us + (f * (w[1].t_us - w[0].t_us) as f64).round() as i64,
+            )
+        })
 }
 
 /// Runs the tracker once over `events`, producing the full-rate track and every requested
@@ -61,7 +66,10 @@ impl MultiTracker {
             pre: Prefilter::new(cfg.prefilter, width, height),
             com: ComTracker::new(cfg.com),
             full: Sampler::new(Sampling::Full, 0.0),
-            samplers: samplings.iter().map(|&s| Sampler::new(s, cfg.com.delta_px)).collect(),
+            samplers: samplings
+                .iter()
+                .map(|&s| Sampler::new(s, cfg.com.delta_px))
+                .collect(),
             full_points: vec![],
             points: vec![vec![]; samplings.len()],
         }
@@ -74,7 +82,12 @@ impl MultiTracker {
             if active && !self.pre.keep(e) {
                 continue;
             }
-            let (full, samplers, fp, pts) = (&mut self.full, &mut self.samplers, &mut self.full_points, &mut self.points);
+            let (full, samplers, fp, pts) = (
+                &mut self.full,
+                &mut self.samplers,
+                &mut self.full_points,
+                &mut self.points,
+            );
             self.com.push(e, &mut |c| {
                 full.push(c, e.t_us, &mut |p| fp.push(p));
                 for (s, out) in samplers.iter_mut().zip(pts.iter_mut()) {
@@ -95,7 +108,10 @@ impl MultiTracker {
         for p in &self.full_points {
             full.entry(p.trajectory).or_default().push(*p);
         }
-        let labels: BTreeMap<u32, (f64, i64)> = full.iter().filter_map(|(t, pts)| Some((*t, crossing(pts, x_col)?))).collect();
+        let labels: BTreeMap<u32, (f64, i64)> = full
+            .iter()
+            .filter_map(|(t, pts)| Some((*t, crossing(pts, x_col)?)))
+            .collect();
         self.points
             .iter()
             .map(|pts| {
@@ -106,14 +122,25 @@ impl MultiTracker {
                     {
                         let v = by.entry(p.trajectory).or_default();
                         let dt = v.last().map_or(0, |l: &TrackInput| p.t_us - l.t_us);
-                        v.push(TrackInput { trajectory: p.trajectory, t_us: p.t_us, dt_us: dt, x_px: p.x, y_px: p.y });
+                        v.push(TrackInput {
+                            trajectory: p.trajectory,
+                            t_us: p.t_us,
+                            dt_us: dt,
+                            x_px: p.x,
+                            y_px: p.y,
+                        });
                     }
                 }
                 by.into_iter()
                     .filter(|(_, v)| v.len() >= 3)
                     .map(|(t, samples)| {
                         let (y_f_px, t_f_us) = labels[&t];
-                        Labelled { trajectory: t, samples, y_f_px, t_f_us }
+                        Labelled {
+                            trajectory: t,
+                            samples,
+                            y_f_px,
+                            t_f_us,
+                        }
                     })
                     .collect()
             })
@@ -130,7 +157,13 @@ pub const UNIT_THROWS: u32 = 25;
 /// of the dataset made with `seed`: (unit seed, throws in the unit).
 pub fn split_units(seed: u64, split: u64, throws: u32) -> Vec<(u64, u32)> {
     (0..throws.div_ceil(UNIT_THROWS))
-        .map(|k| (seed.wrapping_mul(1_000_003).wrapping_add(split * 100_003 + k as u64), UNIT_THROWS.min(throws - k * UNIT_THROWS)))
+        .map(|k| {
+            (
+                seed.wrapping_mul(1_000_003)
+                    .wrapping_add(split * 100_003 + k as u64),
+                UNIT_THROWS.min(throws - k * UNIT_THROWS),
+            )
+        })
         .collect()
 }
 
@@ -185,7 +218,11 @@ pub fn write_csv(out: &mut impl Write, items: &[Labelled]) -> std::io::Result<()
     writeln!(out, "{HEADER}")?;
     for l in items {
         for s in &l.samples {
-            writeln!(out, "{},{},{},{:.3},{:.3},{:.3},{}", l.trajectory, s.t_us, s.dt_us, s.x_px, s.y_px, l.y_f_px, l.t_f_us)?;
+            writeln!(
+                out,
+                "{},{},{},{:.3},{:.3},{:.3},{}",
+                l.trajectory, s.t_us, s.dt_us, s.x_px, s.y_px, l.y_f_px, l.t_f_us
+            )?;
         }
     }
     Ok(())
@@ -196,14 +233,23 @@ pub fn read_csv(path: &Path) -> Result<Vec<Labelled>, String> {
     let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
     let mut lines = text.lines().enumerate();
     if lines.next().map(|(_, h)| h.trim()) != Some(HEADER) {
-        return Err(format!("{}: expected the header `{HEADER}`", path.display()));
+        return Err(format!(
+            "{}: expected the header `{HEADER}`",
+            path.display()
+        ));
     }
     let mut out: Vec<Labelled> = vec![];
     for (i, line) in lines {
         if line.trim().is_empty() {
             continue;
         }
-        let bad = || format!("{}: line {}: `{line}` does not match `{HEADER}`", path.display(), i + 1);
+        let bad = || {
+            format!(
+                "{}: line {}: `{line}` does not match `{HEADER}`",
+                path.display(),
+                i + 1
+            )
+        };
         let f: Vec<&str> = line.split(',').collect();
         if f.len() != 7 {
             return Err(bad());
@@ -220,10 +266,21 @@ pub fn read_csv(path: &Path) -> Result<Vec<Labelled>, String> {
         if !(x.is_finite() && y.is_finite() && yf.is_finite()) || dt < 0 {
             return Err(bad());
         }
-        let s = TrackInput { trajectory: traj, t_us: t, dt_us: dt, x_px: x, y_px: y };
+        let s = TrackInput {
+            trajectory: traj,
+            t_us: t,
+            dt_us: dt,
+            x_px: x,
+            y_px: y,
+        };
         match out.last_mut() {
             Some(l) if l.trajectory == traj => l.samples.push(s),
-            _ => out.push(Labelled { trajectory: traj, samples: vec![s], y_f_px: yf, t_f_us: tf }),
+            _ => out.push(Labelled {
+                trajectory: traj,
+                samples: vec![s],
+                y_f_px: yf,
+                t_f_us: tf,
+            }),
         }
     }
     Ok(out)
@@ -234,12 +291,24 @@ mod tests {
     use super::*;
 
     fn tp(t_us: i64, x: f64, y: f64) -> TrackPoint {
-        TrackPoint { trajectory: 1, t_us, dt_us: 0, x, y, first: false, end: false }
+        TrackPoint {
+            trajectory: 1,
+            t_us,
+            dt_us: 0,
+            x,
+            y,
+            first: false,
+            end: false,
+        }
     }
 
     #[test]
     fn the_label_is_the_interpolated_full_rate_crossing() {
-        let full = [tp(0, 280.0, 100.0), tp(1000, 288.0, 110.0), tp(2000, 292.0, 120.0)];
+        let full = [
+            tp(0, 280.0, 100.0),
+            tp(1000, 288.0, 110.0),
+            tp(2000, 292.0, 120.0),
+        ];
         assert_eq!(crossing(&full, 290.0), Some((115.0, 1500)));
         assert_eq!(crossing(&full[..2], 290.0), None);
     }
@@ -267,8 +336,18 @@ mod tests {
         let truth = src.records().to_vec();
         assert_eq!(sets[0].len(), 3, "every throw labelled");
         for (l, r) in sets[0].iter().zip(&truth) {
-            assert!((l.y_f_px - r.y_cross_px).abs() < 1.5, "label row {} vs truth {}", l.y_f_px, r.y_cross_px);
-            assert!((l.t_f_us - r.t_cross_us).abs() < 3_000, "label time {} vs truth {}", l.t_f_us, r.t_cross_us);
+            assert!(
+                (l.y_f_px - r.y_cross_px).abs() < 1.5,
+                "label row {} vs truth {}",
+                l.y_f_px,
+                r.y_cross_px
+            );
+            assert!(
+                (l.t_f_us - r.t_cross_us).abs() < 3_000,
+                "label time {} vs truth {}",
+                l.t_f_us,
+                r.t_cross_us
+            );
         }
         // At 10 Hz the last sample is well before the crossing; the label is not that sample.
         for l in &sets[1] {

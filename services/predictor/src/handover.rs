@@ -48,7 +48,11 @@ impl Handover {
     pub fn new(generation: u32, standby: bool) -> Self {
         Handover {
             generation,
-            role: if standby { Role::Standby } else { Role::Serving(0) },
+            role: if standby {
+                Role::Standby
+            } else {
+                Role::Serving(0)
+            },
             held: VecDeque::new(),
             released: vec![],
             last_answered: None,
@@ -66,7 +70,10 @@ impl Handover {
     /// Takes a prediction seen on the channel (only older generations' answers count).
     pub fn observe(&mut self, p: &Prediction) {
         if self.waiting() && p.generation < self.generation {
-            self.old_last = Some(self.old_last.map_or(p.track_sequence, |l| l.max(p.track_sequence)));
+            self.old_last = Some(
+                self.old_last
+                    .map_or(p.track_sequence, |l| l.max(p.track_sequence)),
+            );
         }
     }
 
@@ -79,15 +86,25 @@ impl Handover {
     pub fn order(&mut self, o: &SwapOrder) {
         let h = o.handover_sequence;
         match (self.role, o.phase) {
-            (Role::Standby, SWAP_PHASE_HAND_OVER) if o.new_generation == self.generation => self.role = Role::TakingOver(h),
-            (Role::Standby | Role::TakingOver(_), SWAP_PHASE_RETIRED) if o.new_generation == self.generation => {
+            (Role::Standby, SWAP_PHASE_HAND_OVER) if o.new_generation == self.generation => {
+                self.role = Role::TakingOver(h)
+            }
+            (Role::Standby | Role::TakingOver(_), SWAP_PHASE_RETIRED)
+                if o.new_generation == self.generation =>
+            {
                 // H is the supervisor's view of the track; the old one may have answered past
                 // it before this one watched (a stale view) or after (a late order).
-                let from = self.old_last.map_or(h, |l| h.max(l + 1)).max(self.history_end);
-                self.released.extend(self.held.drain(..).filter(|p| p.track_sequence >= from));
+                let from = self
+                    .old_last
+                    .map_or(h, |l| h.max(l + 1))
+                    .max(self.history_end);
+                self.released
+                    .extend(self.held.drain(..).filter(|p| p.track_sequence >= from));
                 self.role = Role::Serving(from);
             }
-            (Role::Serving(from), SWAP_PHASE_HAND_OVER) if o.old_generation == self.generation && o.new_generation > self.generation => {
+            (Role::Serving(from), SWAP_PHASE_HAND_OVER)
+                if o.old_generation == self.generation && o.new_generation > self.generation =>
+            {
                 self.role = Role::Retiring(from, h);
                 // Everything before H already answered (or nothing was ever seen): done now.
                 if self.last_answered.is_none_or(|l| l + 1 >= h) {
@@ -139,19 +156,34 @@ mod tests {
     use super::*;
 
     fn p(seq: u64) -> Prediction {
-        Prediction { track_sequence: seq, ..Prediction::default() }
+        Prediction {
+            track_sequence: seq,
+            ..Prediction::default()
+        }
     }
 
     fn order(old: u32, new: u32, h: u64) -> SwapOrder {
-        SwapOrder { old_generation: old, new_generation: new, handover_sequence: h, phase: SWAP_PHASE_HAND_OVER, ..SwapOrder::default() }
+        SwapOrder {
+            old_generation: old,
+            new_generation: new,
+            handover_sequence: h,
+            phase: SWAP_PHASE_HAND_OVER,
+            ..SwapOrder::default()
+        }
     }
 
     fn retired(old: u32, new: u32, h: u64) -> SwapOrder {
-        SwapOrder { phase: SWAP_PHASE_RETIRED, ..order(old, new, h) }
+        SwapOrder {
+            phase: SWAP_PHASE_RETIRED,
+            ..order(old, new, h)
+        }
     }
 
     fn gen_p(generation: u32, seq: u64) -> Prediction {
-        Prediction { generation, ..p(seq) }
+        Prediction {
+            generation,
+            ..p(seq)
+        }
     }
 
     #[test]
@@ -183,7 +215,11 @@ mod tests {
         for seq in 20..25 {
             step(&mut old, &mut new, seq, &mut published);
         }
-        assert_eq!(published, (0..25).collect::<Vec<_>>(), "in order, each once");
+        assert_eq!(
+            published,
+            (0..25).collect::<Vec<_>>(),
+            "in order, each once"
+        );
     }
 
     #[test]
@@ -196,7 +232,10 @@ mod tests {
             let x = old.answer(gen_p(2, seq)).expect("serving");
             new.observe(&x);
             published.push(x.track_sequence);
-            assert!(new.answer(gen_p(3, seq)).is_none(), "held until the old one exits");
+            assert!(
+                new.answer(gen_p(3, seq)).is_none(),
+                "held until the old one exits"
+            );
         }
         old.order(&order(2, 3, 105));
         assert!(old.answer(gen_p(2, 108)).is_none() && old.done());
@@ -204,7 +243,11 @@ mod tests {
         new.order(&retired(2, 3, 105));
         published.extend(new.release().iter().map(|x| x.track_sequence));
         published.extend(new.answer(gen_p(3, 109)).map(|x| x.track_sequence));
-        assert_eq!(published, (100..110).collect::<Vec<_>>(), "108 and 109 from the new one, nothing twice");
+        assert_eq!(
+            published,
+            (100..110).collect::<Vec<_>>(),
+            "108 and 109 from the new one, nothing twice"
+        );
     }
 
     #[test]
@@ -249,7 +292,11 @@ mod tests {
         new.order(&order(2, 3, 105));
         new.order(&retired(2, 3, 105));
         let r: Vec<u64> = new.release().iter().map(|x| x.track_sequence).collect();
-        assert_eq!(r, (105..110).collect::<Vec<_>>(), "no old answer seen: H bounds what was answered");
+        assert_eq!(
+            r,
+            (105..110).collect::<Vec<_>>(),
+            "no old answer seen: H bounds what was answered"
+        );
         assert!(new.answer(p(110)).is_some());
     }
 

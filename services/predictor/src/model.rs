@@ -46,7 +46,14 @@ pub struct Normalisation {
 
 impl Default for Normalisation {
     fn default() -> Self {
-        Normalisation { x_scale: 304.0, y_scale: 240.0, dt_scale_us: 100_000.0, out_y_scale: 240.0, out_t_scale_us: 1e6, residual_y: true }
+        Normalisation {
+            x_scale: 304.0,
+            y_scale: 240.0,
+            dt_scale_us: 100_000.0,
+            out_y_scale: 240.0,
+            out_t_scale_us: 1e6,
+            residual_y: true,
+        }
     }
 }
 
@@ -54,14 +61,25 @@ impl Normalisation {
     /// The model input of one sample.
     #[inline]
     pub fn encode(&self, s: &TrackInput) -> [f32; 3] {
-        [(s.x_px / self.x_scale) as f32, (s.y_px / self.y_scale) as f32, (s.dt_us as f64 / self.dt_scale_us) as f32]
+        [
+            (s.x_px / self.x_scale) as f32,
+            (s.y_px / self.y_scale) as f32,
+            (s.dt_us as f64 / self.dt_scale_us) as f32,
+        ]
     }
 
     /// The training target for sample `s` of a trajectory crossing at (`y_f`, `t_f`).
     #[inline]
     pub fn target(&self, s: &TrackInput, y_f_px: f64, t_f_us: i64) -> [f32; 2] {
-        let y = if self.residual_y { y_f_px - s.y_px } else { y_f_px };
-        [(y / self.out_y_scale) as f32, ((t_f_us - s.t_us) as f64 / self.out_t_scale_us) as f32]
+        let y = if self.residual_y {
+            y_f_px - s.y_px
+        } else {
+            y_f_px
+        };
+        [
+            (y / self.out_y_scale) as f32,
+            ((t_f_us - s.t_us) as f64 / self.out_t_scale_us) as f32,
+        ]
     }
 
     /// The end point a model output means for sample `s`.
@@ -72,7 +90,10 @@ impl Normalisation {
             y += s.y_px;
         }
         let tau = out.get(1).copied().unwrap_or(0.0) as f64 * self.out_t_scale_us;
-        EndPoint { y_f_px: y, t_f_us: s.t_us + tau.round() as i64 }
+        EndPoint {
+            y_f_px: y,
+            t_f_us: s.t_us + tau.round() as i64,
+        }
     }
 }
 
@@ -108,19 +129,33 @@ pub struct ModelError {
     pub message: String,
 }
 
-const NAMES: [&str; 6] =
-    ["lstm.weight_ih_l0", "lstm.weight_hh_l0", "lstm.bias_ih_l0", "lstm.bias_hh_l0", "head.weight", "head.bias"];
+const NAMES: [&str; 6] = [
+    "lstm.weight_ih_l0",
+    "lstm.weight_hh_l0",
+    "lstm.bias_ih_l0",
+    "lstm.bias_hh_l0",
+    "head.weight",
+    "head.bias",
+];
 
 fn f32s(bytes: &[u8]) -> Vec<f32> {
-    bytes.chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect()
+    bytes
+        .chunks_exact(4)
+        .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+        .collect()
 }
 
 impl Model {
     /// Parses a model from the bytes of a safetensors file (`path` names it in errors).
     pub fn from_bytes(path: &str, bytes: &[u8]) -> Result<Self, ModelError> {
-        let err = |m: String| ModelError { path: path.to_string(), message: m };
-        let (_, header) = SafeTensors::read_metadata(bytes).map_err(|e| err(format!("not a safetensors file: {e}")))?;
-        let st = SafeTensors::deserialize(bytes).map_err(|e| err(format!("not a safetensors file: {e}")))?;
+        let err = |m: String| ModelError {
+            path: path.to_string(),
+            message: m,
+        };
+        let (_, header) = SafeTensors::read_metadata(bytes)
+            .map_err(|e| err(format!("not a safetensors file: {e}")))?;
+        let st = SafeTensors::deserialize(bytes)
+            .map_err(|e| err(format!("not a safetensors file: {e}")))?;
         let meta: HashMap<String, String> = header.metadata().clone().unwrap_or_default();
         match meta.get("format").map(String::as_str) {
             Some(FORMAT) => {}
@@ -129,15 +164,22 @@ impl Model {
         }
         let mut tensors = Vec::with_capacity(6);
         for name in NAMES {
-            let t = st.tensor(name).map_err(|_| err(format!("tensor `{name}` is missing")))?;
+            let t = st
+                .tensor(name)
+                .map_err(|_| err(format!("tensor `{name}` is missing")))?;
             if t.dtype() != Dtype::F32 {
-                return Err(err(format!("tensor `{name}` is {:?}, expected F32", t.dtype())));
+                return Err(err(format!(
+                    "tensor `{name}` is {:?}, expected F32",
+                    t.dtype()
+                )));
             }
             tensors.push((t.shape().to_vec(), f32s(t.data())));
         }
         let (ih, hh) = (&tensors[0].0, &tensors[1].0);
         if ih.len() != 2 || hh.len() != 2 || ih[0] % 4 != 0 {
-            return Err(err(format!("lstm.weight_ih_l0 {ih:?} / weight_hh_l0 {hh:?} are not [4H, I] / [4H, H]")));
+            return Err(err(format!(
+                "lstm.weight_ih_l0 {ih:?} / weight_hh_l0 {hh:?} are not [4H, I] / [4H, H]"
+            )));
         }
         let (hidden, input) = (ih[0] / 4, ih[1]);
         let output = tensors[4].0.first().copied().unwrap_or(0);
@@ -151,11 +193,15 @@ impl Model {
         ];
         for ((name, (shape, _)), w) in NAMES.iter().zip(&tensors).zip(&want) {
             if shape != w {
-                return Err(err(format!("tensor `{name}` has shape {shape:?}, expected {w:?}")));
+                return Err(err(format!(
+                    "tensor `{name}` has shape {shape:?}, expected {w:?}"
+                )));
             }
         }
         if input != 3 || output != 2 {
-            return Err(err(format!("the model maps {input} inputs to {output} outputs; evcatch needs 3 → 2")));
+            return Err(err(format!(
+                "the model maps {input} inputs to {output} outputs; evcatch needs 3 → 2"
+            )));
         }
         let mut it = tensors.into_iter().map(|(_, v)| v);
         let mut next = || it.next().unwrap_or_default();
@@ -172,7 +218,8 @@ impl Model {
         };
         weights.check().map_err(err)?;
         let normalisation: Normalisation = match meta.get("normalisation") {
-            Some(j) => serde_json::from_str(j).map_err(|e| err(format!("metadata `normalisation`: {e}")))?,
+            Some(j) => serde_json::from_str(j)
+                .map_err(|e| err(format!("metadata `normalisation`: {e}")))?,
             None => return Err(err("no `normalisation` metadata".into())),
         };
         for (k, v) in [
@@ -186,20 +233,37 @@ impl Model {
                 return Err(err(format!("normalisation {k} = {v} must be positive")));
             }
         }
-        let sampling = meta.get("sampling").cloned().ok_or_else(|| err("no `sampling` metadata".into()))?;
+        let sampling = meta
+            .get("sampling")
+            .cloned()
+            .ok_or_else(|| err("no `sampling` metadata".into()))?;
         let interception_x_px = meta
             .get("interception_x_px")
             .and_then(|v| v.parse::<f64>().ok())
             .filter(|v| v.is_finite())
             .ok_or_else(|| err("no valid `interception_x_px` metadata".into()))?;
-        let manifest = meta.get("manifest").and_then(|m| serde_json::from_str(m).ok()).unwrap_or(serde_json::Value::Null);
-        Ok(Model { weights, meta: ModelMeta { sampling, interception_x_px, normalisation, manifest } })
+        let manifest = meta
+            .get("manifest")
+            .and_then(|m| serde_json::from_str(m).ok())
+            .unwrap_or(serde_json::Value::Null);
+        Ok(Model {
+            weights,
+            meta: ModelMeta {
+                sampling,
+                interception_x_px,
+                normalisation,
+                manifest,
+            },
+        })
     }
 
     /// Loads a model file.
     pub fn load(path: &Path) -> Result<Self, ModelError> {
         let name = path.display().to_string();
-        let bytes = std::fs::read(path).map_err(|e| ModelError { path: name.clone(), message: format!("cannot read: {e}") })?;
+        let bytes = std::fs::read(path).map_err(|e| ModelError {
+            path: name.clone(),
+            message: format!("cannot read: {e}"),
+        })?;
         Self::from_bytes(&name, &bytes)
     }
 
@@ -207,17 +271,37 @@ impl Model {
     pub fn to_bytes(&self) -> Result<Vec<u8>, String> {
         let w = &self.weights;
         let (h, i, o) = (w.hidden, w.input, w.output);
-        let shapes: [Vec<usize>; 6] = [vec![4 * h, i], vec![4 * h, h], vec![4 * h], vec![4 * h], vec![o, h], vec![o]];
-        let bytes: Vec<Vec<u8>> = w.params().iter().map(|t| t.iter().flat_map(|v| v.to_le_bytes()).collect()).collect();
+        let shapes: [Vec<usize>; 6] = [
+            vec![4 * h, i],
+            vec![4 * h, h],
+            vec![4 * h],
+            vec![4 * h],
+            vec![o, h],
+            vec![o],
+        ];
+        let bytes: Vec<Vec<u8>> = w
+            .params()
+            .iter()
+            .map(|t| t.iter().flat_map(|v| v.to_le_bytes()).collect())
+            .collect();
         let mut views = Vec::with_capacity(6);
         for ((name, shape), b) in NAMES.iter().zip(shapes).zip(&bytes) {
-            views.push((name.to_string(), TensorView::new(Dtype::F32, shape, b).map_err(|e| e.to_string())?));
+            views.push((
+                name.to_string(),
+                TensorView::new(Dtype::F32, shape, b).map_err(|e| e.to_string())?,
+            ));
         }
         let mut meta = HashMap::new();
         meta.insert("format".to_string(), FORMAT.to_string());
         meta.insert("sampling".to_string(), self.meta.sampling.clone());
-        meta.insert("interception_x_px".to_string(), self.meta.interception_x_px.to_string());
-        meta.insert("normalisation".to_string(), serde_json::to_string(&self.meta.normalisation).map_err(|e| e.to_string())?);
+        meta.insert(
+            "interception_x_px".to_string(),
+            self.meta.interception_x_px.to_string(),
+        );
+        meta.insert(
+            "normalisation".to_string(),
+            serde_json::to_string(&self.meta.normalisation).map_err(|e| e.to_string())?,
+        );
         meta.insert("manifest".to_string(), self.meta.manifest.to_string());
         safetensors::serialize(views, Some(meta)).map_err(|e| e.to_string())
     }
@@ -225,10 +309,15 @@ impl Model {
     /// Writes the model (to a temporary file renamed into place: never half-written).
     pub fn save(&self, path: &Path) -> Result<(), ModelError> {
         let name = path.display().to_string();
-        let err = |m: String| ModelError { path: name.clone(), message: m };
+        let err = |m: String| ModelError {
+            path: name.clone(),
+            message: m,
+        };
         let bytes = self.to_bytes().map_err(err)?;
         let tmp = path.with_extension("safetensors.partial");
-        std::fs::write(&tmp, bytes).and_then(|_| std::fs::rename(&tmp, path)).map_err(|e| err(format!("cannot write: {e}")))
+        std::fs::write(&tmp, bytes)
+            .and_then(|_| std::fs::rename(&tmp, path))
+            .map_err(|e| err(format!("cannot write: {e}")))
     }
 
     /// The model id published with every prediction.
@@ -272,28 +361,58 @@ mod tests {
         let mut w = model();
         w.weights = LstmWeights::init(3, 6, 3, 1);
         let e = Model::from_bytes("m", &w.to_bytes().expect("serialises")).expect_err("3 outputs");
-        assert!(e.to_string().contains("3 → 2") || e.to_string().contains("outputs"), "{e}");
+        assert!(
+            e.to_string().contains("3 → 2") || e.to_string().contains("outputs"),
+            "{e}"
+        );
         // NaN weights.
         let mut w = model();
         w.weights.weight_hh[3] = f32::NAN;
         let e = Model::from_bytes("m", &w.to_bytes().expect("serialises")).expect_err("NaN");
         assert!(e.to_string().contains("NaN"), "{e}");
         // Missing metadata.
-        let raw = safetensors::serialize(Vec::<(String, TensorView)>::new(), None).expect("empty file");
-        assert!(Model::from_bytes("m", &raw).expect_err("no format").to_string().contains("format"));
+        let raw =
+            safetensors::serialize(Vec::<(String, TensorView)>::new(), None).expect("empty file");
+        assert!(
+            Model::from_bytes("m", &raw)
+                .expect_err("no format")
+                .to_string()
+                .contains("format")
+        );
     }
 
     #[test]
     fn encoding_round_trips_the_end_point() {
-        let n = Normalisation { residual_y: false, ..Default::default() };
-        let s = TrackInput { trajectory: 1, t_us: 1_000_000, dt_us: 50_000, x_px: 152.0, y_px: 60.0 };
+        let n = Normalisation {
+            residual_y: false,
+            ..Default::default()
+        };
+        let s = TrackInput {
+            trajectory: 1,
+            t_us: 1_000_000,
+            dt_us: 50_000,
+            x_px: 152.0,
+            y_px: 60.0,
+        };
         let t = n.target(&s, 180.0, 1_250_000);
         assert_eq!(t, [0.75, 0.25]);
-        assert_eq!(n.decode(&t, &s), EndPoint { y_f_px: 180.0, t_f_us: 1_250_000 });
+        assert_eq!(
+            n.decode(&t, &s),
+            EndPoint {
+                y_f_px: 180.0,
+                t_f_us: 1_250_000
+            }
+        );
         assert_eq!(n.encode(&s), [0.5, 0.25, 0.5]);
         let r = Normalisation::default();
         let t = r.target(&s, 180.0, 1_250_000);
         assert_eq!(t, [0.5, 0.25], "120 rows still to go");
-        assert_eq!(r.decode(&t, &s), EndPoint { y_f_px: 180.0, t_f_us: 1_250_000 });
+        assert_eq!(
+            r.decode(&t, &s),
+            EndPoint {
+                y_f_px: 180.0,
+                t_f_us: 1_250_000
+            }
+        );
     }
 }

@@ -133,13 +133,28 @@ impl PhysicsConfig {
             ("interception_x_px", self.interception_x_px, -1e4, 1e4),
             ("gravity_px_s2", self.gravity_px_s2, 1.0, 1e5),
             ("gravity_sigma_px_s2", self.gravity_sigma_px_s2, 1e-3, 1e5),
-            ("gravity_fit_min_span_s", self.gravity_fit_min_span_s, 0.0, 100.0),
-            ("horizontal_accel_sigma_px_s2", self.horizontal_accel_sigma_px_s2, 1e-3, 1e5),
+            (
+                "gravity_fit_min_span_s",
+                self.gravity_fit_min_span_s,
+                0.0,
+                100.0,
+            ),
+            (
+                "horizontal_accel_sigma_px_s2",
+                self.horizontal_accel_sigma_px_s2,
+                1e-3,
+                1e5,
+            ),
             ("horizontal_memory_s", self.horizontal_memory_s, 0.0, 100.0),
             ("restitution", self.restitution, 0.0, 1.0),
             ("restitution_sigma", self.restitution_sigma, 1e-4, 10.0),
             ("tangential_loss", self.tangential_loss, 0.0, 0.99),
-            ("tangential_loss_sigma", self.tangential_loss_sigma, 1e-4, 10.0),
+            (
+                "tangential_loss_sigma",
+                self.tangential_loss_sigma,
+                1e-4,
+                10.0,
+            ),
             ("bounce_row_px", self.bounce_row_px, -1e4, 1e4),
             ("bounce_row_sigma_px", self.bounce_row_sigma_px, 1e-3, 1e4),
             ("bounce_window_px", self.bounce_window_px, 0.0, 1e4),
@@ -153,10 +168,16 @@ impl PhysicsConfig {
             }
         }
         if !(1..=MAX_FIT_ARCS).contains(&self.fit_arcs) {
-            return Err(("fit_arcs", format!("{} is outside 1..={MAX_FIT_ARCS}", self.fit_arcs)));
+            return Err((
+                "fit_arcs",
+                format!("{} is outside 1..={MAX_FIT_ARCS}", self.fit_arcs),
+            ));
         }
         if !(16..=1_000_000).contains(&self.max_samples) {
-            return Err(("max_samples", format!("{} is outside 16..=1000000", self.max_samples)));
+            return Err((
+                "max_samples",
+                format!("{} is outside 16..=1000000", self.max_samples),
+            ));
         }
         Ok(())
     }
@@ -195,7 +216,10 @@ impl Moments {
     }
 
     fn decay(&mut self, f: f64) {
-        self.tw.iter_mut().chain(self.xw.iter_mut()).for_each(|v| *v *= f);
+        self.tw
+            .iter_mut()
+            .chain(self.xw.iter_mut())
+            .for_each(|v| *v *= f);
     }
 
     fn count(&self) -> f64 {
@@ -258,7 +282,11 @@ struct Normal {
 
 impl Normal {
     fn new(n: usize) -> Self {
-        Normal { n, a: [[0.0; MAXP]; MAXP], r: [0.0; MAXP] }
+        Normal {
+            n,
+            a: [[0.0; MAXP]; MAXP],
+            r: [0.0; MAXP],
+        }
     }
 
     /// Adds the samples of one arc. `basis[p]` is parameter p's basis function there, as a
@@ -399,13 +427,22 @@ impl PhysicsPredictor {
     /// silence cannot underflow the sums to zero.
     fn x_decay(&self, dt: f64) -> f64 {
         let m = self.cfg.horizontal_memory_s;
-        if m > 0.0 { (-dt.max(0.0) / m).exp().max(1e-30) } else { 1.0 }
+        if m > 0.0 {
+            (-dt.max(0.0) / m).exp().max(1e-30)
+        } else {
+            1.0
+        }
     }
 
     fn arc_moments(&self, from: usize, end: usize) -> Moments {
         let mut m = Moments::default();
         for s in &self.samples[from..end] {
-            m.add((s.t_us - self.t0_us) as f64 * 1e-6, s.x, s.y, self.x_weight(s.t_us));
+            m.add(
+                (s.t_us - self.t0_us) as f64 * 1e-6,
+                s.x,
+                s.y,
+                self.x_weight(s.t_us),
+            );
         }
         m
     }
@@ -415,7 +452,9 @@ impl PhysicsPredictor {
     }
 
     fn arc_end(&self, arc: usize) -> usize {
-        self.arcs.get(arc + 1).map_or(self.samples.len(), |a| a.start)
+        self.arcs
+            .get(arc + 1)
+            .map_or(self.samples.len(), |a| a.start)
     }
 
     /// Drops the older half of the history and re-bases the clock, so memory stays bounded
@@ -484,7 +523,11 @@ impl PhysicsPredictor {
             basis[off + 2 * j] = [1.0, 0.0, 0.0];
             basis[off + 2 * j + 1] = [0.0, 1.0, 0.0];
             let m = &a.m;
-            let z = [m.y[0] - 0.5 * g0 * m.t[2], m.y[1] - 0.5 * g0 * m.t[3], m.y[2] - 0.5 * g0 * m.t[4]];
+            let z = [
+                m.y[0] - 0.5 * g0 * m.t[2],
+                m.y[1] - 0.5 * g0 * m.t[3],
+                m.y[2] - 0.5 * g0 * m.t[4],
+            ];
             ne.add_arc(&basis, &m.t, &z);
             if let Some(b) = a.bounce {
                 let tb = b.t_b;
@@ -512,7 +555,11 @@ impl PhysicsPredictor {
         let dg = if fit_g { th_y[0] } else { 0.0 };
         let g_fit = g0 + dg;
         let last_j = k_arcs - 1;
-        let y = [th_y[off + 2 * last_j], th_y[off + 2 * last_j + 1], 0.5 * g_fit];
+        let y = [
+            th_y[off + 2 * last_j],
+            th_y[off + 2 * last_j + 1],
+            0.5 * g_fit,
+        ];
 
         // Horizontal: θ = [x0, v, a?, d_1, ...]; ramps d_k (t − t_k) for bounces in the window.
         let fit_a = c.fit_horizontal_accel;
@@ -551,7 +598,11 @@ impl PhysicsPredictor {
             }
         }
         if fit_a {
-            ne.add_prior(&[(2, 1.0)], 0.0, (sig / c.horizontal_accel_sigma_px_s2).powi(2));
+            ne.add_prior(
+                &[(2, 1.0)],
+                0.0,
+                (sig / c.horizontal_accel_sigma_px_s2).powi(2),
+            );
         }
         let th_x = ne.solve()?;
         let ax = if fit_a { th_x[2] } else { 0.0 };
@@ -569,12 +620,19 @@ impl PhysicsPredictor {
     }
 
     fn arc_t0(&self, arc: usize) -> f64 {
-        self.arcs.get(arc).and_then(|a| self.samples.get(a.start)).map_or(0.0, |s| self.ts(s))
+        self.arcs
+            .get(arc)
+            .and_then(|a| self.samples.get(a.start))
+            .map_or(0.0, |s| self.ts(s))
     }
 
     /// Looks for a bounce at the current peak after the newest sample `i` was added.
     fn detect_bounce(&mut self, i: usize) {
-        let (h, window, noise) = (self.cfg.bounce_hysteresis_px, self.cfg.bounce_window_px, self.cfg.noise_px);
+        let (h, window, noise) = (
+            self.cfg.bounce_hysteresis_px,
+            self.cfg.bounce_window_px,
+            self.cfg.noise_px,
+        );
         let (Some(ya), Some(yp), Some(yi)) = (
             self.samples.get(self.apex).map(|s| s.y),
             self.samples.get(self.peak).map(|s| s.y),
@@ -600,7 +658,11 @@ impl PhysicsPredictor {
         let ts_p = self.ts(&self.samples[p]);
         let post = poly(&old.y, ts_p) > yp + 2.0 * noise;
         let new_start = if post { p } else { p + 1 };
-        let (lo, hi) = if post { (self.ts(&self.samples[p - 1]), ts_p) } else { (ts_p, self.ts(&self.samples[p + 1])) };
+        let (lo, hi) = if post {
+            (self.ts(&self.samples[p - 1]), ts_p)
+        } else {
+            (ts_p, self.ts(&self.samples[p + 1]))
+        };
         self.rebuild_moments(cur, new_start);
         let old = self.fit().unwrap_or(old);
         // Bounce time: where the incoming parabola meets the bounce row, within the samples
@@ -608,8 +670,16 @@ impl PhysicsPredictor {
         let row = self.row;
         let (a2, a1, a0) = (old.y[2], old.y[1], old.y[0] - row);
         let disc = a1 * a1 - 4.0 * a2 * a0;
-        let t_b = if a2 > 0.0 && disc >= 0.0 { (-a1 + disc.sqrt()) / (2.0 * a2) } else { ts_p };
-        let t_b = if t_b.is_finite() { t_b.clamp(lo, hi) } else { ts_p };
+        let t_b = if a2 > 0.0 && disc >= 0.0 {
+            (-a1 + disc.sqrt()) / (2.0 * a2)
+        } else {
+            ts_p
+        };
+        let t_b = if t_b.is_finite() {
+            t_b.clamp(lo, hi)
+        } else {
+            ts_p
+        };
         let vy = dpoly(&old.y, t_b);
         let bounce = BounceInfo {
             t_b,
@@ -621,7 +691,11 @@ impl PhysicsPredictor {
             learned: false,
         };
         let m = self.arc_moments(new_start, self.samples.len());
-        self.arcs.push(Arc { start: new_start, m, bounce: Some(bounce) });
+        self.arcs.push(Arc {
+            start: new_start,
+            m,
+            bounce: Some(bounce),
+        });
         // Restart the apex/peak search inside the new arc.
         self.apex = new_start;
         self.peak = new_start;
@@ -646,7 +720,9 @@ impl PhysicsPredictor {
             return;
         }
         let cur = self.arcs.len() - 1;
-        let Some(b) = self.arcs[cur].bounce else { return };
+        let Some(b) = self.arcs[cur].bounce else {
+            return;
+        };
         if b.learned || self.arcs[cur].m.count() < LEARN_MIN_SAMPLES as f64 {
             return;
         }
@@ -657,7 +733,11 @@ impl PhysicsPredictor {
         if let Some(bb) = self.arcs[cur].bounce.as_mut() {
             bb.learned = true;
         }
-        let d = [fit.y[0] - b.old_y[0], fit.y[1] - b.old_y[1], fit.y[2] - b.old_y[2]];
+        let d = [
+            fit.y[0] - b.old_y[0],
+            fit.y[1] - b.old_y[1],
+            fit.y[2] - b.old_y[2],
+        ];
         let t_x = if d[2].abs() < 1e-9 {
             -d[0] / d[1]
         } else {
@@ -667,13 +747,19 @@ impl PhysicsPredictor {
             }
             let r1 = (-d[1] + disc.sqrt()) / (2.0 * d[2]);
             let r2 = (-d[1] - disc.sqrt()) / (2.0 * d[2]);
-            if (r1 - b.t_b).abs() < (r2 - b.t_b).abs() { r1 } else { r2 }
+            if (r1 - b.t_b).abs() < (r2 - b.t_b).abs() {
+                r1
+            } else {
+                r2
+            }
         };
         if !(t_x.is_finite() && (t_x - b.t_b).abs() < 0.02) {
             return;
         }
         let row_obs = poly(&b.old_y, t_x);
-        if !(row_obs.is_finite() && (row_obs - self.cfg.bounce_row_px).abs() <= self.cfg.bounce_window_px) {
+        if !(row_obs.is_finite()
+            && (row_obs - self.cfg.bounce_row_px).abs() <= self.cfg.bounce_window_px)
+        {
             return;
         }
         self.row_count = (self.row_count + 1.0).min(LEARN_MAX_COUNT);
@@ -683,8 +769,15 @@ impl PhysicsPredictor {
     /// The prediction before any fit is possible: straight on at the default speed.
     fn default_prediction(&self, s: &Sample) -> EndPoint {
         let dx = self.cfg.interception_x_px - s.x;
-        let dt = if dx > 0.0 { (dx / self.cfg.default_vx_px_s).min(self.cfg.max_horizon_s) } else { 0.0 };
-        EndPoint { y_f_px: s.y, t_f_us: s.t_us.saturating_add(secs_to_us(dt)) }
+        let dt = if dx > 0.0 {
+            (dx / self.cfg.default_vx_px_s).min(self.cfg.max_horizon_s)
+        } else {
+            0.0
+        };
+        EndPoint {
+            y_f_px: s.y,
+            t_f_us: s.t_us.saturating_add(secs_to_us(dt)),
+        }
     }
 
     /// Flies the fitted state at the newest sample forward to the interception column.
@@ -702,9 +795,16 @@ impl PhysicsPredictor {
         if x >= xc {
             // Already across (the track may end a little past the column): step back along
             // the current arc.
-            let tau = if vx > MIN_VX_PX_S { ((xc - x) / vx).max(-0.1) } else { 0.0 };
+            let tau = if vx > MIN_VX_PX_S {
+                ((xc - x) / vx).max(-0.1)
+            } else {
+                0.0
+            };
             let yf = (y + vy * tau + 0.5 * g * tau * tau).min(row.max(y));
-            return EndPoint { y_f_px: yf, t_f_us: s.t_us.saturating_add(secs_to_us(tau)) };
+            return EndPoint {
+                y_f_px: yf,
+                t_f_us: s.t_us.saturating_add(secs_to_us(tau)),
+            };
         }
         let mut t = 0.0;
         let mut rolling = false;
@@ -716,10 +816,21 @@ impl PhysicsPredictor {
                 break;
             }
             let tau_x = time_to_reach(xc - x, vx, ax).unwrap_or(f64::INFINITY);
-            let tau_b = if rolling { f64::INFINITY } else { time_to_row(row - y, vy, g) };
+            let tau_b = if rolling {
+                f64::INFINITY
+            } else {
+                time_to_row(row - y, vy, g)
+            };
             if tau_x <= tau_b && tau_x <= left {
-                let yf = if rolling { row } else { y + vy * tau_x + 0.5 * g * tau_x * tau_x };
-                return EndPoint { y_f_px: yf, t_f_us: s.t_us.saturating_add(secs_to_us(t + tau_x)) };
+                let yf = if rolling {
+                    row
+                } else {
+                    y + vy * tau_x + 0.5 * g * tau_x * tau_x
+                };
+                return EndPoint {
+                    y_f_px: yf,
+                    t_f_us: s.t_us.saturating_add(secs_to_us(t + tau_x)),
+                };
             }
             if tau_b > left {
                 break;
@@ -737,7 +848,10 @@ impl PhysicsPredictor {
         }
         // Never arrives within the horizon: report where the ball is at the horizon's end.
         let yf = if y.is_finite() { y.min(row) } else { s.y };
-        EndPoint { y_f_px: yf, t_f_us: s.t_us.saturating_add(secs_to_us(c.max_horizon_s)) }
+        EndPoint {
+            y_f_px: yf,
+            t_f_us: s.t_us.saturating_add(secs_to_us(c.max_horizon_s)),
+        }
     }
 }
 
@@ -748,7 +862,11 @@ fn vec_h(h: &[(usize, f64)]) -> Vec<(usize, f64)> {
 }
 
 fn secs_to_us(s: f64) -> i64 {
-    if s.is_finite() { (s * 1e6).round().clamp(-1e15, 1e15) as i64 } else { 0 }
+    if s.is_finite() {
+        (s * 1e6).round().clamp(-1e15, 1e15) as i64
+    } else {
+        0
+    }
 }
 
 /// First τ ≥ 0 with vx·τ + ½·ax·τ² = dx (dx > 0), or `None` if the ball stops short.
@@ -795,7 +913,10 @@ impl EndPointPredictor for PhysicsPredictor {
             self.reset();
         }
         let fallback = |me: &Self| {
-            me.last.unwrap_or(EndPoint { y_f_px: if s.y_px.is_finite() { s.y_px } else { me.row }, t_f_us: s.t_us })
+            me.last.unwrap_or(EndPoint {
+                y_f_px: if s.y_px.is_finite() { s.y_px } else { me.row },
+                t_f_us: s.t_us,
+            })
         };
         if !(s.x_px.is_finite() && s.y_px.is_finite()) {
             return fallback(self);
@@ -807,15 +928,27 @@ impl EndPointPredictor for PhysicsPredictor {
         if self.samples.len() >= self.cfg.max_samples.max(16) {
             self.compact();
         }
-        let smp = Sample { t_us: s.t_us, x: s.x_px, y: s.y_px };
+        let smp = Sample {
+            t_us: s.t_us,
+            x: s.x_px,
+            y: s.y_px,
+        };
         if self.samples.is_empty() {
             self.t0_us = s.t_us;
             self.arcs.clear();
-            self.arcs.push(Arc { start: 0, m: Moments::default(), bounce: None });
+            self.arcs.push(Arc {
+                start: 0,
+                m: Moments::default(),
+                bounce: None,
+            });
             self.apex = 0;
             self.peak = 0;
         }
-        let f = self.x_decay(self.samples.last().map_or(0.0, |l| (smp.t_us - l.t_us) as f64 * 1e-6));
+        let f = self.x_decay(
+            self.samples
+                .last()
+                .map_or(0.0, |l| (smp.t_us - l.t_us) as f64 * 1e-6),
+        );
         self.arcs.iter_mut().for_each(|a| a.m.decay(f));
         self.samples.push(smp);
         let i = self.samples.len() - 1;
@@ -832,7 +965,11 @@ impl EndPointPredictor for PhysicsPredictor {
             }
             None => self.default_prediction(&smp),
         };
-        let ep = if ep.y_f_px.is_finite() { ep } else { self.default_prediction(&smp) };
+        let ep = if ep.y_f_px.is_finite() {
+            ep
+        } else {
+            self.default_prediction(&smp)
+        };
         self.last = Some(ep);
         ep
     }
@@ -873,7 +1010,13 @@ mod tests {
     impl Throw {
         /// The analytic arcs: start state of each arc, in order.
         fn arcs(&self) -> Vec<State> {
-            let mut out = vec![State { t: 0.0, x: self.x0, y: self.y0, vx: self.vx, vy: self.vy }];
+            let mut out = vec![State {
+                t: 0.0,
+                x: self.x0,
+                y: self.y0,
+                vx: self.vx,
+                vy: self.vy,
+            }];
             for &e in &self.e {
                 let s = *out.last().unwrap();
                 let tau = (-s.vy + (s.vy * s.vy + 2.0 * self.g * (self.row - s.y)).sqrt()) / self.g;
@@ -891,9 +1034,17 @@ mod tests {
 
         fn at(&self, t: f64) -> (f64, f64) {
             let arcs = self.arcs();
-            let s = arcs.iter().rev().find(|a| a.t <= t).copied().unwrap_or(arcs[0]);
+            let s = arcs
+                .iter()
+                .rev()
+                .find(|a| a.t <= t)
+                .copied()
+                .unwrap_or(arcs[0]);
             let tau = t - s.t;
-            (s.x + s.vx * tau, s.y + s.vy * tau + 0.5 * self.g * tau * tau)
+            (
+                s.x + s.vx * tau,
+                s.y + s.vy * tau + 0.5 * self.g * tau * tau,
+            )
         }
 
         /// Time (s) and row where the centre crosses column `xc`.
@@ -930,7 +1081,10 @@ mod tests {
         fn periodic(&self, dt: f64, xc: f64) -> Vec<(f64, f64, f64)> {
             let (t_end, _) = self.crossing(xc);
             let n = (t_end / dt) as usize;
-            (0..=n).map(|k| k as f64 * dt).map(|t| (t, self.at(t).0, self.at(t).1)).collect()
+            (0..=n)
+                .map(|k| k as f64 * dt)
+                .map(|t| (t, self.at(t).0, self.at(t).1))
+                .collect()
         }
     }
 
@@ -938,7 +1092,10 @@ mod tests {
     struct Lcg(u64);
     impl Lcg {
         fn uniform(&mut self, a: f64) -> f64 {
-            self.0 = self.0.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            self.0 = self
+                .0
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
             ((self.0 >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0) * a
         }
     }
@@ -947,7 +1104,13 @@ mod tests {
 
     fn input(traj: u32, t_s: f64, prev: Option<i64>, x: f64, y: f64) -> TrackInput {
         let t_us = T0_US + (t_s * 1e6).round() as i64;
-        TrackInput { trajectory: traj, t_us, dt_us: prev.map_or(0, |p| t_us - p), x_px: x, y_px: y }
+        TrackInput {
+            trajectory: traj,
+            t_us,
+            dt_us: prev.map_or(0, |p| t_us - p),
+            x_px: x,
+            y_px: y,
+        }
     }
 
     /// Feeds the samples, returning every prediction.
@@ -965,11 +1128,23 @@ mod tests {
 
     fn one_bounce() -> Throw {
         // Launched up from row 100; bounces at ≈ 0.29 s near x 180; crosses x 290 rising.
-        Throw { x0: 0.0, y0: 100.0, vx: 600.0, vy: -150.0, g: 1962.0, row: 217.0, e: vec![0.8], loss: 0.1 }
+        Throw {
+            x0: 0.0,
+            y0: 100.0,
+            vx: 600.0,
+            vy: -150.0,
+            g: 1962.0,
+            row: 217.0,
+            e: vec![0.8],
+            loss: 0.1,
+        }
     }
 
     fn errors(ep: &EndPoint, truth: (f64, f64)) -> (f64, f64) {
-        ((ep.y_f_px - truth.1).abs(), ((ep.t_f_us - T0_US) as f64 * 1e-6 - truth.0).abs())
+        (
+            (ep.y_f_px - truth.1).abs(),
+            ((ep.t_f_us - T0_US) as f64 * 1e-6 - truth.0).abs(),
+        )
     }
 
     #[test]
@@ -982,15 +1157,32 @@ mod tests {
         assert_eq!(p.bounces(), 1);
         // From 30 ms after the bounce on, the arc in flight determines the answer.
         let t_b = th.arcs()[1].t;
-        for (k, ep) in eps.iter().enumerate().filter(|(k, _)| samples[*k].0 > t_b + 0.03) {
+        for (k, ep) in eps
+            .iter()
+            .enumerate()
+            .filter(|(k, _)| samples[*k].0 > t_b + 0.03)
+        {
             let (ey, et) = errors(ep, truth);
-            assert!(ey < 1.0 && et < 2e-3, "sample {k}: y error {ey:.3} px, t error {:.3} ms", et * 1e3);
+            assert!(
+                ey < 1.0 && et < 2e-3,
+                "sample {k}: y error {ey:.3} px, t error {:.3} ms",
+                et * 1e3
+            );
         }
         // Before the bounce the prediction rests on the bounce model, still close here
         // because the priors are near the truth.
-        let before = eps.iter().zip(&samples).rfind(|(_, s)| s.0 < t_b - 0.02).unwrap().0;
+        let before = eps
+            .iter()
+            .zip(&samples)
+            .rfind(|(_, s)| s.0 < t_b - 0.02)
+            .unwrap()
+            .0;
         let (ey, et) = errors(before, truth);
-        assert!(ey < 15.0 && et < 5e-3, "before the bounce: {ey:.2} px, {:.2} ms", et * 1e3);
+        assert!(
+            ey < 15.0 && et < 5e-3,
+            "before the bounce: {ey:.2} px, {:.2} ms",
+            et * 1e3
+        );
     }
 
     #[test]
@@ -1008,7 +1200,10 @@ mod tests {
         let n = eps.len();
         let err_at = |f: f64| errors(&eps[((f * n as f64) as usize).min(n - 1)], truth);
         let (e25, e50, e75, e90) = (err_at(0.25), err_at(0.5), err_at(0.75), err_at(0.9));
-        println!("noisy one bounce: y err 25/50/75/90 % = {:.2} {:.2} {:.2} {:.2} px", e25.0, e50.0, e75.0, e90.0);
+        println!(
+            "noisy one bounce: y err 25/50/75/90 % = {:.2} {:.2} {:.2} {:.2} px",
+            e25.0, e50.0, e75.0, e90.0
+        );
         assert!(e75.0 < 3.0 && e75.1 < 3e-3, "at 75 %: {:?}", e75);
         assert!(e90.0 < 2.0, "at 90 %: {:?}", e90);
         // Errors shrink as the trajectory progresses (mean over quarters, robust to noise).
@@ -1017,20 +1212,40 @@ mod tests {
             r.iter().map(|e| errors(e, truth).0).sum::<f64>() / r.len() as f64
         };
         let (q1, q4) = (q(0.0, 0.25), q(0.75, 1.0));
-        assert!(q4 < q1 && q4 < 2.0, "first quarter {q1:.2} px, last quarter {q4:.2} px");
+        assert!(
+            q4 < q1 && q4 < 2.0,
+            "first quarter {q1:.2} px, last quarter {q4:.2} px"
+        );
     }
 
     #[test]
     fn physics_two_bounces() {
         // A slow, low throw that bounces twice before the column.
-        let th = Throw { x0: 0.0, y0: 150.0, vx: 400.0, vy: 0.0, g: 1962.0, row: 217.0, e: vec![0.7, 0.7], loss: 0.06 };
+        let th = Throw {
+            x0: 0.0,
+            y0: 150.0,
+            vx: 400.0,
+            vy: 0.0,
+            g: 1962.0,
+            row: 217.0,
+            e: vec![0.7, 0.7],
+            loss: 0.06,
+        };
         let arcs = th.arcs();
         let truth = th.crossing(290.0);
-        assert!(arcs[2].x < 290.0 && truth.1 < 217.0, "the test throw must bounce twice, not three times, first");
-        for (name, samples) in [("spatial", th.spatial(2.0, 290.0)), ("33 Hz", th.periodic(1.0 / 33.0, 290.0))] {
+        assert!(
+            arcs[2].x < 290.0 && truth.1 < 217.0,
+            "the test throw must bounce twice, not three times, first"
+        );
+        for (name, samples) in [
+            ("spatial", th.spatial(2.0, 290.0)),
+            ("33 Hz", th.periodic(1.0 / 33.0, 290.0)),
+        ] {
             let mut noise = Lcg(3);
-            let samples: Vec<_> =
-                samples.into_iter().map(|(t, x, y)| (t, x + noise.uniform(0.5), y + noise.uniform(0.5))).collect();
+            let samples: Vec<_> = samples
+                .into_iter()
+                .map(|(t, x, y)| (t, x + noise.uniform(0.5), y + noise.uniform(0.5)))
+                .collect();
             let mut p = PhysicsPredictor::new(PhysicsConfig::default());
             let eps = run(&mut p, &samples);
             let k = samples.iter().position(|s| s.0 > arcs[2].t + 0.05).unwrap();
@@ -1041,7 +1256,11 @@ mod tests {
                 et * 1e3
             );
             assert_eq!(p.bounces(), 2, "{name}");
-            assert!(ey < 3.0 && et < 4e-3, "{name}: {ey:.2} px, {:.2} ms", et * 1e3);
+            assert!(
+                ey < 3.0 && et < 4e-3,
+                "{name}: {ey:.2} px, {:.2} ms",
+                et * 1e3
+            );
         }
     }
 
@@ -1050,19 +1269,61 @@ mod tests {
         let finite = |e: EndPoint| e.y_f_px.is_finite();
         let mut p = PhysicsPredictor::new(PhysicsConfig::default());
         // NaN / inf before anything valid.
-        assert!(finite(p.step(&TrackInput { trajectory: 1, t_us: 0, dt_us: 0, x_px: f64::NAN, y_px: 1.0 })));
-        assert!(finite(p.step(&TrackInput { trajectory: 1, t_us: 0, dt_us: 0, x_px: 1.0, y_px: f64::INFINITY })));
+        assert!(finite(p.step(&TrackInput {
+            trajectory: 1,
+            t_us: 0,
+            dt_us: 0,
+            x_px: f64::NAN,
+            y_px: 1.0
+        })));
+        assert!(finite(p.step(&TrackInput {
+            trajectory: 1,
+            t_us: 0,
+            dt_us: 0,
+            x_px: 1.0,
+            y_px: f64::INFINITY
+        })));
         // A single sample: straight on at the default speed.
-        let e = p.step(&TrackInput { trajectory: 1, t_us: 1000, dt_us: 0, x_px: 50.0, y_px: 100.0 });
+        let e = p.step(&TrackInput {
+            trajectory: 1,
+            t_us: 1000,
+            dt_us: 0,
+            x_px: 50.0,
+            y_px: 100.0,
+        });
         assert_eq!(e.y_f_px, 100.0);
         assert_eq!(e.t_f_us, 1000 + (240.0 / 600.0 * 1e6) as i64);
         // Time going backwards and NaN are skipped: the previous prediction comes back.
-        assert_eq!(p.step(&TrackInput { trajectory: 1, t_us: 500, dt_us: -500, x_px: 60.0, y_px: 100.0 }), e);
-        assert_eq!(p.step(&TrackInput { trajectory: 1, t_us: 2000, dt_us: 0, x_px: f64::NAN, y_px: 100.0 }), e);
+        assert_eq!(
+            p.step(&TrackInput {
+                trajectory: 1,
+                t_us: 500,
+                dt_us: -500,
+                x_px: 60.0,
+                y_px: 100.0
+            }),
+            e
+        );
+        assert_eq!(
+            p.step(&TrackInput {
+                trajectory: 1,
+                t_us: 2000,
+                dt_us: 0,
+                x_px: f64::NAN,
+                y_px: 100.0
+            }),
+            e
+        );
         // All samples at the same time: zero span, no fit, no panic.
         let mut p = PhysicsPredictor::new(PhysicsConfig::default());
         for k in 0..50 {
-            let e = p.step(&TrackInput { trajectory: 2, t_us: 7, dt_us: 0, x_px: k as f64, y_px: 200.0 + k as f64 });
+            let e = p.step(&TrackInput {
+                trajectory: 2,
+                t_us: 7,
+                dt_us: 0,
+                x_px: k as f64,
+                y_px: 200.0 + k as f64,
+            });
             assert!(finite(e) && (7..=7 + 5_000_000).contains(&e.t_f_us));
         }
         // Garbage of every kind, mixed with valid but wild values.
@@ -1077,14 +1338,29 @@ mod tests {
                 2 => -1e9,
                 _ => r.uniform(400.0),
             };
-            let e = p.step(&TrackInput { trajectory: 3, t_us: t, dt_us: 0, x_px: r.uniform(300.0) + 150.0, y_px: v });
+            let e = p.step(&TrackInput {
+                trajectory: 3,
+                t_us: t,
+                dt_us: 0,
+                x_px: r.uniform(300.0) + 150.0,
+                y_px: v,
+            });
             assert!(finite(e), "step {k}");
         }
         // A ball moving left never arrives: the horizon caps the answer.
         let mut p = PhysicsPredictor::new(PhysicsConfig::default());
-        let mut e = EndPoint { y_f_px: 0.0, t_f_us: 0 };
+        let mut e = EndPoint {
+            y_f_px: 0.0,
+            t_f_us: 0,
+        };
         for k in 0..20 {
-            e = p.step(&TrackInput { trajectory: 4, t_us: k * 3000, dt_us: 3000, x_px: 100.0 - k as f64, y_px: 100.0 });
+            e = p.step(&TrackInput {
+                trajectory: 4,
+                t_us: k * 3000,
+                dt_us: 3000,
+                x_px: 100.0 - k as f64,
+                y_px: 100.0,
+            });
         }
         assert!(finite(e) && e.t_f_us <= 19 * 3000 + 5_000_000);
     }
@@ -1101,12 +1377,22 @@ mod tests {
             let t = k as f64 * 1e-3;
             let phase = (t % 0.4) - 0.2;
             let y = 217.0 - 40.0 + 0.5 * 1962.0 * phase * phase + r.uniform(0.7);
-            let e = p.step(&TrackInput { trajectory: 9, t_us: k * 1000, dt_us: 1000, x_px: 10.0 + t, y_px: y });
+            let e = p.step(&TrackInput {
+                trajectory: 9,
+                t_us: k * 1000,
+                dt_us: 1000,
+                x_px: 10.0 + t,
+                y_px: y,
+            });
             assert!(e.y_f_px.is_finite());
             assert!(p.samples.len() <= cap && p.samples.capacity() <= cap.next_power_of_two());
         }
         assert!(p.arcs.len() < 100, "{} arcs", p.arcs.len());
-        assert!(started.elapsed().as_secs_f64() < 20.0, "took {:?}", started.elapsed());
+        assert!(
+            started.elapsed().as_secs_f64() < 20.0,
+            "took {:?}",
+            started.elapsed()
+        );
     }
 
     #[test]
@@ -1115,11 +1401,20 @@ mod tests {
         let c: PhysicsConfig = serde_json::from_str(r#"{"restitution": 0.8}"#).unwrap();
         assert_eq!(c.restitution, 0.8);
         assert!(serde_json::from_str::<PhysicsConfig>(r#"{"restitutoin": 0.8}"#).is_err());
-        let bad = PhysicsConfig { fit_arcs: 9, ..PhysicsConfig::default() };
+        let bad = PhysicsConfig {
+            fit_arcs: 9,
+            ..PhysicsConfig::default()
+        };
         assert_eq!(bad.validate().unwrap_err().0, "fit_arcs");
-        let bad = PhysicsConfig { noise_px: f64::NAN, ..PhysicsConfig::default() };
+        let bad = PhysicsConfig {
+            noise_px: f64::NAN,
+            ..PhysicsConfig::default()
+        };
         assert_eq!(bad.validate().unwrap_err().0, "noise_px");
-        assert_eq!(PhysicsPredictor::new(PhysicsConfig::default()).model_id(), 0);
+        assert_eq!(
+            PhysicsPredictor::new(PhysicsConfig::default()).model_id(),
+            0
+        );
     }
 
     /// One throw of a field recording: samples and its true crossing.
@@ -1142,14 +1437,21 @@ mod tests {
 
     /// Sessions of throws from `field-NN.{track,truth}.csv`, or `None` if the folder is missing.
     fn field_sessions() -> Option<Vec<Vec<FieldThrow>>> {
-        let dir = std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../../../shared/field/recordings"));
+        let dir = std::path::Path::new(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../../../shared/field/recordings"
+        ));
         if !dir.is_dir() {
             return None;
         }
         let mut sessions = Vec::new();
         for n in 0..100 {
-            let Some(track) = read_csv(&dir.join(format!("field-{n:02}.track.csv"))) else { continue };
-            let Some(truth) = read_csv(&dir.join(format!("field-{n:02}.truth.csv"))) else { continue };
+            let Some(track) = read_csv(&dir.join(format!("field-{n:02}.track.csv"))) else {
+                continue;
+            };
+            let Some(truth) = read_csv(&dir.join(format!("field-{n:02}.truth.csv"))) else {
+                continue;
+            };
             let throws = truth
                 .iter()
                 .filter(|r| r.len() >= 4)
@@ -1192,10 +1494,16 @@ mod tests {
                         kept.push(s);
                     }
                 }
-                let th = FieldThrow { samples: kept, t_cross_us: th.t_cross_us, y_cross: th.y_cross };
+                let th = FieldThrow {
+                    samples: kept,
+                    t_cross_us: th.t_cross_us,
+                    y_cross: th.y_cross,
+                };
                 let len = th.samples.len();
-                let at: Vec<usize> =
-                    FRACTIONS.iter().map(|f| ((f * len as f64).ceil() as usize).clamp(1, len) - 1).collect();
+                let at: Vec<usize> = FRACTIONS
+                    .iter()
+                    .map(|f| ((f * len as f64).ceil() as usize).clamp(1, len) - 1)
+                    .collect();
                 let mut prev = None;
                 for (k, &(t, x, y)) in th.samples.iter().enumerate() {
                     let (x, y) = (x + r.uniform(noise_px), y + r.uniform(noise_px));
@@ -1230,11 +1538,21 @@ mod tests {
         let (ey, et, n) = field_errors(&sessions, &PhysicsConfig::default(), 0.0, 0);
         println!("field, {n} throws: mean |y_F − y_cross| px, |t_F − t_cross| ms");
         for (j, f) in FRACTIONS.iter().enumerate() {
-            println!("  at {:>2.0} %: {:6.2} px {:7.2} ms", f * 100.0, ey[j], et[j]);
+            println!(
+                "  at {:>2.0} %: {:6.2} px {:7.2} ms",
+                f * 100.0,
+                ey[j],
+                et[j]
+            );
         }
         assert!(n > 0);
         assert!(ey.iter().chain(&et).all(|v| v.is_finite()));
-        assert!(ey[3] < 10.0 && et[3] < 20.0, "at 90 %: {:.2} px, {:.2} ms", ey[3], et[3]);
+        assert!(
+            ey[3] < 10.0 && et[3] < 20.0,
+            "at 90 %: {:.2} px, {:.2} ms",
+            ey[3],
+            et[3]
+        );
     }
 
     /// The measurements behind the defaults: `cargo test -p evcatch-predictor physics_ablation
@@ -1249,26 +1567,90 @@ mod tests {
         let d = PhysicsConfig::default();
         let variants: Vec<(&str, PhysicsConfig)> = vec![
             ("default", d.clone()),
-            ("fixed gravity", PhysicsConfig { fit_gravity: false, ..d.clone() }),
-            ("equal x weights", PhysicsConfig { horizontal_memory_s: 0.0, ..d.clone() }),
-            ("x memory 0.03 s", PhysicsConfig { horizontal_memory_s: 0.03, ..d.clone() }),
-            ("x memory 0.1 s", PhysicsConfig { horizontal_memory_s: 0.1, ..d.clone() }),
+            (
+                "fixed gravity",
+                PhysicsConfig {
+                    fit_gravity: false,
+                    ..d.clone()
+                },
+            ),
+            (
+                "equal x weights",
+                PhysicsConfig {
+                    horizontal_memory_s: 0.0,
+                    ..d.clone()
+                },
+            ),
+            (
+                "x memory 0.03 s",
+                PhysicsConfig {
+                    horizontal_memory_s: 0.03,
+                    ..d.clone()
+                },
+            ),
+            (
+                "x memory 0.1 s",
+                PhysicsConfig {
+                    horizontal_memory_s: 0.1,
+                    ..d.clone()
+                },
+            ),
             (
                 "x accel, sigma 30",
-                PhysicsConfig { fit_horizontal_accel: true, horizontal_accel_sigma_px_s2: 30.0, ..d.clone() },
+                PhysicsConfig {
+                    fit_horizontal_accel: true,
+                    horizontal_accel_sigma_px_s2: 30.0,
+                    ..d.clone()
+                },
             ),
-            ("x accel, sigma 200", PhysicsConfig { fit_horizontal_accel: true, ..d.clone() }),
+            (
+                "x accel, sigma 200",
+                PhysicsConfig {
+                    fit_horizontal_accel: true,
+                    ..d.clone()
+                },
+            ),
             (
                 "x accel, equal weights",
-                PhysicsConfig { fit_horizontal_accel: true, horizontal_memory_s: 0.0, ..d.clone() },
+                PhysicsConfig {
+                    fit_horizontal_accel: true,
+                    horizontal_memory_s: 0.0,
+                    ..d.clone()
+                },
             ),
-            ("fit_arcs 1", PhysicsConfig { fit_arcs: 1, ..d.clone() }),
-            ("fit_arcs 2", PhysicsConfig { fit_arcs: 2, ..d.clone() }),
-            ("no row learning", PhysicsConfig { learn_bounce_row: false, ..d.clone() }),
-            ("tangential loss 0.05", PhysicsConfig { tangential_loss: 0.05, ..d.clone() }),
+            (
+                "fit_arcs 1",
+                PhysicsConfig {
+                    fit_arcs: 1,
+                    ..d.clone()
+                },
+            ),
+            (
+                "fit_arcs 2",
+                PhysicsConfig {
+                    fit_arcs: 2,
+                    ..d.clone()
+                },
+            ),
+            (
+                "no row learning",
+                PhysicsConfig {
+                    learn_bounce_row: false,
+                    ..d.clone()
+                },
+            ),
+            (
+                "tangential loss 0.05",
+                PhysicsConfig {
+                    tangential_loss: 0.05,
+                    ..d.clone()
+                },
+            ),
         ];
         for (noise, period) in [(0.0, 0), (0.7, 0), (0.7, 30_000)] {
-            println!("field tracks + uniform ±{noise} px noise, period {period} µs: y px at 25/50/75/90 % | t ms");
+            println!(
+                "field tracks + uniform ±{noise} px noise, period {period} µs: y px at 25/50/75/90 % | t ms"
+            );
             for (name, cfg) in &variants {
                 let (ey, et, _) = field_errors(&sessions, cfg, noise, period);
                 println!(

@@ -32,7 +32,8 @@ impl SampleCheck {
         if !s.x_px.is_finite() || !s.y_px.is_finite() {
             return Err(SampleProblem::NotFinite);
         }
-        let sampling = Sampling::try_from(s.sampling).map_err(|_| SampleProblem::UnknownSampling(s.sampling))?;
+        let sampling = Sampling::try_from(s.sampling)
+            .map_err(|_| SampleProblem::UnknownSampling(s.sampling))?;
         if s.dt_us < 0 {
             return Err(SampleProblem::NegativeDt);
         }
@@ -52,15 +53,28 @@ mod tests {
     use super::*;
 
     fn sample(traj: u32, t_us: i64, x: f32) -> TrackSample {
-        TrackSample { trajectory_id: traj, t_us, x_px: x, y_px: 10.0, sampling: 1, ..Default::default() }
+        TrackSample {
+            trajectory_id: traj,
+            t_us,
+            x_px: x,
+            y_px: 10.0,
+            sampling: 1,
+            ..Default::default()
+        }
     }
 
     #[test]
     fn rejects_nan_unknown_codes_and_time_going_backwards() {
         let mut c = SampleCheck::new();
         assert_eq!(c.check(&sample(1, 100, 5.0)), Ok(Sampling::Events));
-        assert_eq!(c.check(&sample(1, 50, 5.0)), Err(SampleProblem::TimeBackwards));
-        assert_eq!(c.check(&sample(1, 150, f32::NAN)), Err(SampleProblem::NotFinite));
+        assert_eq!(
+            c.check(&sample(1, 50, 5.0)),
+            Err(SampleProblem::TimeBackwards)
+        );
+        assert_eq!(
+            c.check(&sample(1, 150, f32::NAN)),
+            Err(SampleProblem::NotFinite)
+        );
         let mut bad = sample(1, 200, 1.0);
         bad.sampling = 99;
         assert_eq!(c.check(&bad), Err(SampleProblem::UnknownSampling(99)));

@@ -31,7 +31,10 @@ pub struct Session {
 
 impl std::fmt::Debug for Session {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("Session").field("trajectory", &self.trajectory).field("history", &self.history.len()).finish()
+        f.debug_struct("Session")
+            .field("trajectory", &self.trajectory)
+            .field("history", &self.history.len())
+            .finish()
     }
 }
 
@@ -41,7 +44,13 @@ const HISTORY_CAP: usize = 8_192;
 impl Session {
     /// A session around `predictor` with γ over the last `gamma_n` predictions.
     pub fn new(predictor: Box<dyn EndPointPredictor + Send>, gamma_n: usize) -> Self {
-        Session { predictor, gamma: Gamma::new(gamma_n), trajectory: None, last_t_us: i64::MIN, history: Vec::with_capacity(HISTORY_CAP) }
+        Session {
+            predictor,
+            gamma: Gamma::new(gamma_n),
+            trajectory: None,
+            last_t_us: i64::MIN,
+            history: Vec::with_capacity(HISTORY_CAP),
+        }
     }
 
     /// The model id.
@@ -102,7 +111,10 @@ mod tests {
         }
         fn step(&mut self, s: &TrackInput) -> EndPoint {
             self.0 += 1;
-            EndPoint { y_f_px: self.0 as f64, t_f_us: s.t_us }
+            EndPoint {
+                y_f_px: self.0 as f64,
+                t_f_us: s.t_us,
+            }
         }
         fn model_id(&self) -> u64 {
             7
@@ -110,7 +122,13 @@ mod tests {
     }
 
     fn s(traj: u32, t_us: i64) -> TrackInput {
-        TrackInput { trajectory: traj, t_us, dt_us: 1000, x_px: 0.0, y_px: 0.0 }
+        TrackInput {
+            trajectory: traj,
+            t_us,
+            dt_us: 1000,
+            x_px: 0.0,
+            y_px: 0.0,
+        }
     }
 
     #[test]
@@ -121,7 +139,11 @@ mod tests {
         assert_eq!(ss.step(&s(2, 2000)).end.y_f_px, 1.0, "new trajectory");
         assert_eq!(ss.step(&s(2, 2_003_000)).end.y_f_px, 1.0, "silence > 2 s");
         assert_eq!(ss.history().len(), 1);
-        assert_eq!(ss.history()[0].dt_us, 0, "the first sample after a reset has dt = 0");
+        assert_eq!(
+            ss.history()[0].dt_us,
+            0,
+            "the first sample after a reset has dt = 0"
+        );
     }
 
     #[test]

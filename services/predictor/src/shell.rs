@@ -1,15 +1,17 @@
 //! The predictor's process shell: one prediction for every valid track sample.
 
 use crate::endpoint::{EndPointPredictor, TrackInput};
+use crate::handover::Handover;
 use crate::lstm::cell::Precision;
 use crate::lstm_predictor::LstmPredictor;
 use crate::model::Model;
 use crate::physics::{PhysicsConfig, PhysicsPredictor};
 use crate::sample_check::SampleCheck;
 use crate::session::{Gamma, Session};
-use evcatch_runtime::{Flow, ServiceContext, ServiceError, ServiceShell, Validate, WaitMode, monotonic_ns};
-use crate::handover::Handover;
 use evcatch_runtime::control::{PREDICTOR_MODEL_ENV as MODEL_ENV, SWAP_STANDBY_ENV as STANDBY_ENV};
+use evcatch_runtime::{
+    Flow, ServiceContext, ServiceError, ServiceShell, Validate, WaitMode, monotonic_ns,
+};
 use ipc_schema::channels::{Predictions, SwapOrders, Track};
 use ipc_schema::{Prediction, ServiceKind, Stamp};
 use serde::Deserialize;
@@ -59,7 +61,13 @@ pub struct PredictorConfig {
 
 impl Default for PredictorConfig {
     fn default() -> Self {
-        PredictorConfig { model: "physics".into(), precision: PrecisionName::I16, gamma_n: None, physics: PhysicsConfig::default(), wait: None }
+        PredictorConfig {
+            model: "physics".into(),
+            precision: PrecisionName::I16,
+            gamma_n: None,
+            physics: PhysicsConfig::default(),
+            wait: None,
+        }
     }
 }
 
@@ -73,13 +81,18 @@ impl Validate for PredictorConfig {
         {
             return Err(("gamma_n", format!("{n} is outside 1..=1000")));
         }
-        self.physics.validate().map_err(|(k, m)| ("physics", format!("{k}: {m}")))
+        self.physics
+            .validate()
+            .map_err(|(k, m)| ("physics", format!("{k}: {m}")))
     }
 }
 
 /// Lets `handover` see every answer on the prediction channel (a standby's watch; also its
 /// own once serving, so that the queue and its wake-ups are consumed).
-fn watch_old(watch: &Option<evcatch_runtime::Inbox<Predictions>>, handover: &mut Handover) -> Result<(), ServiceError> {
+fn watch_old(
+    watch: &Option<evcatch_runtime::Inbox<Predictions>>,
+    handover: &mut Handover,
+) -> Result<(), ServiceError> {
     if let Some(w) = watch {
         while let Some(p) = w.receive()? {
             handover.observe(&p);
@@ -105,16 +118,32 @@ impl ServiceShell for PredictorShell {
             config.model = m;
         }
         let standby = std::env::var(STANDBY_ENV).is_ok_and(|v| v == "1");
-        let (predictor, sampling): (Box<dyn EndPointPredictor + Send>, String) = if config.model == "physics" {
-            (Box::new(PhysicsPredictor::new(config.physics)), "events".into())
+        let (predictor, sampling): (Box<dyn EndPointPredictor + Send>, String) = if config.model
+            == "physics"
+        {
+            (
+                Box::new(PhysicsPredictor::new(config.physics)),
+                "events".into(),
+            )
         } else {
             let path: PathBuf = ctx.file.resolve(std::path::Path::new(&config.model));
             let m = Model::load(&path).map_err(|e| ServiceError::Runtime(e.to_string()))?;
             let s = m.meta.sampling.clone();
             tracing::info!(model = %path.display(), sampling = %s, hidden = m.weights.hidden, id = format!("{:016x}", m.id()), "model loaded");
-            (Box::new(LstmPredictor::with_precision(m, config.precision.precision())), s)
+            (
+                Box::new(LstmPredictor::with_precision(
+                    m,
+                    config.precision.precision(),
+                )),
+                s,
+            )
         };
-        let mut session = Session::new(predictor, config.gamma_n.unwrap_or_else(|| Gamma::default_n(&sampling)));
+        let mut session = Session::new(
+            predictor,
+            config
+                .gamma_n
+                .unwrap_or_else(|| Gamma::default_n(&sampling)),
+        );
         let model_id = session.model_id();
         let mode = ctx.wait_mode(config.wait);
         // Samples published before this subscription existed reach it only from the track
@@ -123,7 +152,11 @@ impl ServiceShell for PredictorShell {
         // A standby watches which samples the running predictor answers, so that it takes over
         // from the first one the old predictor did not answer (see `handover`). It subscribes
         // before the track: every sample the old one answered after `started_ns` is watched.
-        let watch = if standby { Some(ctx.ipc.inbox_for::<Predictions>(mode)?) } else { None };
+        let watch = if standby {
+            Some(ctx.ipc.inbox_for::<Predictions>(mode)?)
+        } else {
+            None
+        };
         let started_ns = monotonic_ns();
         let track = ctx.ipc.inbox_for::<Track>(mode)?;
         let mut out = ctx.ipc.outbox::<Predictions>()?;
@@ -134,7 +167,10 @@ impl ServiceShell for PredictorShell {
         let mut handover = Handover::new(generation, standby);
         let mut retired_at: Option<std::time::Instant> = None;
         if standby {
-            tracing::info!(generation, "standby: rebuilding from the track history; publishing after the hand-over orders");
+            tracing::info!(
+                generation,
+                "standby: rebuilding from the track history; publishing after the hand-over orders"
+            );
         }
         // The standby wakes on the old predictor's answers too, so it has read them all before
         // that process exits (its samples go with it).
@@ -166,7 +202,13 @@ impl ServiceShell for PredictorShell {
                     continue;
                 }
                 let t0 = monotonic_ns();
-                let input = TrackInput { trajectory: s.trajectory_id, t_us: s.t_us, dt_us: s.dt_us, x_px: s.x_px as f64, y_px: s.y_px as f64 };
+                let input = TrackInput {
+                    trajectory: s.trajectory_id,
+                    t_us: s.t_us,
+                    dt_us: s.dt_us,
+                    x_px: s.x_px as f64,
+                    y_px: s.y_px as f64,
+                };
                 let ans = session.step(&input);
                 if s.stamp.publish_time_ns < started_ns {
                     if !standby {
@@ -176,7 +218,10 @@ impl ServiceShell for PredictorShell {
                 }
                 let compute = (monotonic_ns() - t0).min(u32::MAX as u64) as u32;
                 let p = Prediction {
-                    stamp: Stamp { data_time_us: s.t_us, publish_time_ns: 0 },
+                    stamp: Stamp {
+                        data_time_us: s.t_us,
+                        publish_time_ns: 0,
+                    },
                     sequence,
                     track_sequence: s.sequence,
                     trajectory_id: s.trajectory_id,

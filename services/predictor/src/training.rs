@@ -32,7 +32,16 @@ pub struct TrainConfig {
 
 impl Default for TrainConfig {
     fn default() -> Self {
-        TrainConfig { hidden: 350, epochs: 20, batch: 32, lr: 0.01, lr_decay: 0.85, clip: 1.0, seed: 1, threads: 2 }
+        TrainConfig {
+            hidden: 350,
+            epochs: 20,
+            batch: 32,
+            lr: 0.01,
+            lr_decay: 0.85,
+            clip: 1.0,
+            seed: 1,
+            threads: 2,
+        }
     }
 }
 
@@ -56,14 +65,18 @@ pub fn sequences(items: &[Labelled], norm: &Normalisation) -> Vec<Sequence> {
     items
         .iter()
         .map(|l| {
-            let mut s = Sequence { inputs: Vec::with_capacity(3 * l.samples.len()), targets: Vec::with_capacity(2 * l.samples.len()) };
+            let mut s = Sequence {
+                inputs: Vec::with_capacity(3 * l.samples.len()),
+                targets: Vec::with_capacity(2 * l.samples.len()),
+            };
             for (k, p) in l.samples.iter().enumerate() {
                 let mut p = *p;
                 if k == 0 {
                     p.dt_us = 0;
                 }
                 s.inputs.extend_from_slice(&norm.encode(&p));
-                s.targets.extend_from_slice(&norm.target(&p, l.y_f_px, l.t_f_us));
+                s.targets
+                    .extend_from_slice(&norm.target(&p, l.y_f_px, l.t_f_us));
             }
             s
         })
@@ -78,8 +91,15 @@ fn buckets(seqs: &[Sequence], size: usize) -> Vec<Vec<usize>> {
 }
 
 /// Loss and gradient of one batch, the batch split across `threads` threads.
-fn batch_grad(w: &LstmWeights, seqs: &[&Sequence], threads: usize, caches: &mut [Cache]) -> (f64, LstmWeights, usize) {
-    let parts: Vec<&[&Sequence]> = seqs.chunks(seqs.len().div_ceil(threads.max(1)).max(1)).collect();
+fn batch_grad(
+    w: &LstmWeights,
+    seqs: &[&Sequence],
+    threads: usize,
+    caches: &mut [Cache],
+) -> (f64, LstmWeights, usize) {
+    let parts: Vec<&[&Sequence]> = seqs
+        .chunks(seqs.len().div_ceil(threads.max(1)).max(1))
+        .collect();
     let results: Vec<(f64, LstmWeights, usize)> = std::thread::scope(|s| {
         let handles: Vec<_> = parts
             .iter()
@@ -94,7 +114,14 @@ fn batch_grad(w: &LstmWeights, seqs: &[&Sequence], threads: usize, caches: &mut 
                 })
             })
             .collect();
-        handles.into_iter().map(|h| h.join().unwrap_or_else(|_| (f64::NAN, LstmWeights::zeros(w.input, w.hidden, w.output), 0))).collect()
+        handles
+            .into_iter()
+            .map(|h| {
+                h.join().unwrap_or_else(|_| {
+                    (f64::NAN, LstmWeights::zeros(w.input, w.hidden, w.output), 0)
+                })
+            })
+            .collect()
     });
     // Each part's gradient is of its own mean; weight them back into the mean of the batch.
     let total: usize = results.iter().map(|r| r.2).sum();
@@ -155,7 +182,13 @@ pub fn train(
             n += valid;
         }
         let val_loss = evaluate(&w, val, cfg.batch);
-        let r = EpochReport { epoch, train_loss: sum / n.max(1) as f64, val_loss, lr: adam.lr, seconds: start.elapsed().as_secs_f64() };
+        let r = EpochReport {
+            epoch,
+            train_loss: sum / n.max(1) as f64,
+            val_loss,
+            lr: adam.lr,
+            seconds: start.elapsed().as_secs_f64(),
+        };
         if val_loss < best.0 {
             best = (val_loss, w.clone());
         }
@@ -176,7 +209,9 @@ mod tests {
     fn lines(n: usize, seed: u64) -> Vec<Labelled> {
         let mut s = seed;
         let mut r = || {
-            s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            s = s
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
             (s >> 11) as f64 / (1u64 << 53) as f64
         };
         (0..n)
@@ -185,10 +220,21 @@ mod tests {
                 let samples: Vec<TrackInput> = (0..20)
                     .map(|j| {
                         let x = 10.0 + 12.0 * j as f64;
-                        TrackInput { trajectory: k as u32, t_us: (x / v * 1e6) as i64, dt_us: if j == 0 { 0 } else { (12.0 / v * 1e6) as i64 }, x_px: x, y_px: y0 + slope * x }
+                        TrackInput {
+                            trajectory: k as u32,
+                            t_us: (x / v * 1e6) as i64,
+                            dt_us: if j == 0 { 0 } else { (12.0 / v * 1e6) as i64 },
+                            x_px: x,
+                            y_px: y0 + slope * x,
+                        }
                     })
                     .collect();
-                Labelled { trajectory: k as u32, samples, y_f_px: y0 + slope * 290.0, t_f_us: (290.0 / v * 1e6) as i64 }
+                Labelled {
+                    trajectory: k as u32,
+                    samples,
+                    y_f_px: y0 + slope * 290.0,
+                    t_f_us: (290.0 / v * 1e6) as i64,
+                }
             })
             .collect()
     }
@@ -196,15 +242,33 @@ mod tests {
     #[test]
     fn training_learns_a_simple_end_point_and_keeps_the_best_epoch() {
         let norm = Normalisation::default();
-        let (tr, va) = (sequences(&lines(96, 1), &norm), sequences(&lines(32, 2), &norm));
-        let cfg = TrainConfig { hidden: 16, epochs: 15, batch: 16, lr: 0.01, lr_decay: 0.9, clip: 1.0, seed: 3, threads: 2 };
+        let (tr, va) = (
+            sequences(&lines(96, 1), &norm),
+            sequences(&lines(32, 2), &norm),
+        );
+        let cfg = TrainConfig {
+            hidden: 16,
+            epochs: 15,
+            batch: 16,
+            lr: 0.01,
+            lr_decay: 0.9,
+            clip: 1.0,
+            seed: 3,
+            threads: 2,
+        };
         let before = evaluate(&LstmWeights::init(3, 16, 2, 3), &va, 16);
         let (w, reports) = train(&tr, &va, &cfg, None, |_| {});
         let after = evaluate(&w, &va, 16);
         assert_eq!(reports.len(), 15);
         assert!(after < before * 0.2, "validation loss {before} → {after}");
-        let best = reports.iter().map(|r| r.val_loss).fold(f64::INFINITY, f64::min);
-        assert!((after - best).abs() < 1e-9, "the best epoch's weights are returned");
+        let best = reports
+            .iter()
+            .map(|r| r.val_loss)
+            .fold(f64::INFINITY, f64::min);
+        assert!(
+            (after - best).abs() < 1e-9,
+            "the best epoch's weights are returned"
+        );
     }
 
     #[test]

@@ -7,18 +7,29 @@ use evcatch_predictor::lstm::cell::LstmStep;
 use evcatch_predictor::lstm::train::{Batch, Cache, Sequence, backward, forward};
 use safetensors::SafeTensors;
 
-const FIXTURE: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures/lstm_small.safetensors");
+const FIXTURE: &str = concat!(
+    env!("CARGO_MANIFEST_DIR"),
+    "/tests/fixtures/lstm_small.safetensors"
+);
 const TOL: f32 = 1e-5;
 
 fn f32s(st: &SafeTensors, name: &str) -> Vec<f32> {
-    let t = st.tensor(name).unwrap_or_else(|_| panic!("fixture lacks {name}"));
-    t.data().chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect()
+    let t = st
+        .tensor(name)
+        .unwrap_or_else(|_| panic!("fixture lacks {name}"));
+    t.data()
+        .chunks_exact(4)
+        .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+        .collect()
 }
 
 fn close(what: &str, got: &[f32], want: &[f32]) {
     assert_eq!(got.len(), want.len(), "{what}: length");
     for (k, (g, w)) in got.iter().zip(want).enumerate() {
-        assert!((g - w).abs() <= TOL * (1.0 + w.abs()), "{what}[{k}]: rust {g}, pytorch {w}");
+        assert!(
+            (g - w).abs() <= TOL * (1.0 + w.abs()),
+            "{what}[{k}]: rust {g}, pytorch {w}"
+        );
     }
 }
 
@@ -62,18 +73,50 @@ fn forward_loss_states_and_gradients_match_pytorch() {
     let pred = f32s(&st, "pred");
     for b in 0..b_n {
         for t in 0..lengths[b] {
-            close(&format!("pred[{b},{t}]"), cache.output(t, b, b_n, o), &pred[(b * t_n + t) * o..(b * t_n + t + 1) * o]);
+            close(
+                &format!("pred[{b},{t}]"),
+                cache.output(t, b, b_n, o),
+                &pred[(b * t_n + t) * o..(b * t_n + t + 1) * o],
+            );
         }
-        close(&format!("h_final[{b}]"), cache.hidden(lengths[b] - 1, b, b_n, h), &f32s(&st, "h_final")[b * h..(b + 1) * h]);
-        close(&format!("c_final[{b}]"), cache.cell_state(lengths[b] - 1, b, b_n, h), &f32s(&st, "c_final")[b * h..(b + 1) * h]);
+        close(
+            &format!("h_final[{b}]"),
+            cache.hidden(lengths[b] - 1, b, b_n, h),
+            &f32s(&st, "h_final")[b * h..(b + 1) * h],
+        );
+        close(
+            &format!("c_final[{b}]"),
+            cache.cell_state(lengths[b] - 1, b, b_n, h),
+            &f32s(&st, "c_final")[b * h..(b + 1) * h],
+        );
     }
     let mut g = LstmWeights::zeros(i, h, o);
     backward(&w, &batch, &cache, &mut g);
-    close("grad weight_ih", &g.weight_ih, &f32s(&st, "grad.lstm.weight_ih_l0"));
-    close("grad weight_hh", &g.weight_hh, &f32s(&st, "grad.lstm.weight_hh_l0"));
-    close("grad bias_ih", &g.bias_ih, &f32s(&st, "grad.lstm.bias_ih_l0"));
-    close("grad bias_hh", &g.bias_hh, &f32s(&st, "grad.lstm.bias_hh_l0"));
-    close("grad head.weight", &g.head_weight, &f32s(&st, "grad.head.weight"));
+    close(
+        "grad weight_ih",
+        &g.weight_ih,
+        &f32s(&st, "grad.lstm.weight_ih_l0"),
+    );
+    close(
+        "grad weight_hh",
+        &g.weight_hh,
+        &f32s(&st, "grad.lstm.weight_hh_l0"),
+    );
+    close(
+        "grad bias_ih",
+        &g.bias_ih,
+        &f32s(&st, "grad.lstm.bias_ih_l0"),
+    );
+    close(
+        "grad bias_hh",
+        &g.bias_hh,
+        &f32s(&st, "grad.lstm.bias_hh_l0"),
+    );
+    close(
+        "grad head.weight",
+        &g.head_weight,
+        &f32s(&st, "grad.head.weight"),
+    );
     close("grad head.bias", &g.head_bias, &f32s(&st, "grad.head.bias"));
 
     // The run-time step from a given state.

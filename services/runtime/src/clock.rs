@@ -3,7 +3,10 @@
 /// CLOCK_MONOTONIC in nanoseconds: the same clock in every process on the machine (Python's
 /// `time.monotonic_ns()` reads it too), so a consumer can subtract a publisher's stamp.
 pub fn monotonic_ns() -> u64 {
-    let mut ts = libc::timespec { tv_sec: 0, tv_nsec: 0 };
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
     // SAFETY: `ts` is a valid, writable timespec; CLOCK_MONOTONIC always exists on Linux.
     unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
     ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
@@ -32,13 +35,19 @@ impl SensorClock {
             return false;
         }
         let offset = stamp.data_time_us - (stamp.publish_time_ns / 1000) as i64;
-        let jumped = self.offset_us.is_some_and(|o| (o - offset).abs() > 1_000_000);
+        let jumped = self
+            .offset_us
+            .is_some_and(|o| (o - offset).abs() > 1_000_000);
         // Follow the largest offset (a sample published late after its data time gives a
         // smaller one), but let it sink slowly (50 µs per sample) so a sensor clock running a
         // little slow is followed too.
         self.offset_us = Some(match self.offset_us {
             Some(o) if !jumped => {
-                if offset > o { offset } else { o - (o - offset).min(50) }
+                if offset > o {
+                    offset
+                } else {
+                    o - (o - offset).min(50)
+                }
             }
             _ => offset,
         });

@@ -77,23 +77,37 @@ pub struct ConfigFile {
 impl ConfigFile {
     /// Reads and parses `path`.
     pub fn load(path: &Path) -> Result<Self, ConfigError> {
-        let text = std::fs::read_to_string(path)
-            .map_err(|source| ConfigError::Read { path: path.to_owned(), source })?;
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
+            path: path.to_owned(),
+            source,
+        })?;
         Self::parse(path, &text)
     }
 
     /// Parses `text` as if read from `path`.
     pub fn parse(path: &Path, text: &str) -> Result<Self, ConfigError> {
-        let table: toml::Table = text.parse().map_err(|e: toml::de::Error| ConfigError::Syntax {
+        let table: toml::Table =
+            text.parse()
+                .map_err(|e: toml::de::Error| ConfigError::Syntax {
+                    path: path.to_owned(),
+                    message: format!(
+                        "{}: {}",
+                        location(text, e.span()),
+                        e.message().trim().replace('\n', "; ")
+                    ),
+                })?;
+        Ok(ConfigFile {
             path: path.to_owned(),
-            message: format!("{}: {}", location(text, e.span()), e.message().trim().replace('\n', "; ")),
-        })?;
-        Ok(ConfigFile { path: path.to_owned(), table })
+            table,
+        })
     }
 
     /// The configuration with every default (no file).
     pub fn defaults() -> Self {
-        ConfigFile { path: PathBuf::from("<defaults>"), table: toml::Table::new() }
+        ConfigFile {
+            path: PathBuf::from("<defaults>"),
+            table: toml::Table::new(),
+        }
     }
 
     /// The file this came from.
@@ -117,13 +131,16 @@ impl ConfigFile {
     }
 
     /// Parses and validates section `name` (defaults when absent).
-    pub fn section<T: DeserializeOwned + Default + Validate>(&self, name: &str) -> Result<T, ConfigError> {
+    pub fn section<T: DeserializeOwned + Default + Validate>(
+        &self,
+        name: &str,
+    ) -> Result<T, ConfigError> {
         let value: T = match self.table.get(name) {
             None => T::default(),
             // serde_path_to_error names the offending key even for type errors, which the
             // plain `toml::Value` deserializer does not.
-            Some(toml::Value::Table(t)) => serde_path_to_error::deserialize(toml::Value::Table(t.clone()))
-                .map_err(|e| {
+            Some(toml::Value::Table(t)) => {
+                serde_path_to_error::deserialize(toml::Value::Table(t.clone())).map_err(|e| {
                     let path = e.path().to_string();
                     let inner = e.into_inner();
                     let message = inner.message().trim().to_string();
@@ -136,7 +153,8 @@ impl ConfigFile {
                             format!("{path}: {message}")
                         },
                     }
-                })?,
+                })?
+            }
             Some(_) => {
                 return Err(ConfigError::Section {
                     path: self.path.clone(),
@@ -145,12 +163,14 @@ impl ConfigFile {
                 });
             }
         };
-        value.validate().map_err(|(key, message)| ConfigError::Value {
-            path: self.path.clone(),
-            section: name.to_string(),
-            key: key.to_string(),
-            message,
-        })?;
+        value
+            .validate()
+            .map_err(|(key, message)| ConfigError::Value {
+                path: self.path.clone(),
+                section: name.to_string(),
+                key: key.to_string(),
+                message,
+            })?;
         Ok(value)
     }
 
@@ -234,24 +254,40 @@ impl Validate for DeploymentConfig {
         let ok_name = |s: &str| {
             !s.is_empty()
                 && s.len() <= 48
-                && s.chars().all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-')
+                && s.chars()
+                    .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-')
         };
         if !ok_name(&self.instance) {
-            return Err(("instance", format!("`{}` must be 1–48 characters of A–Z a–z 0–9 _ -", self.instance)));
+            return Err((
+                "instance",
+                format!(
+                    "`{}` must be 1–48 characters of A–Z a–z 0–9 _ -",
+                    self.instance
+                ),
+            ));
         }
         if let Some(p) = &self.iceoryx2_prefix
             && (!ok_name(p) || p.len() > 32)
         {
-            return Err(("iceoryx2_prefix", format!("`{p}` must be 1–32 characters of A–Z a–z 0–9 _ -")));
+            return Err((
+                "iceoryx2_prefix",
+                format!("`{p}` must be 1–32 characters of A–Z a–z 0–9 _ -"),
+            ));
         }
         if !(1..=60_000).contains(&self.heartbeat_ms) {
-            return Err(("heartbeat_ms", format!("{} is outside 1..=60000", self.heartbeat_ms)));
+            return Err((
+                "heartbeat_ms",
+                format!("{} is outside 1..=60000", self.heartbeat_ms),
+            ));
         }
         if !(1..=1_000).contains(&self.tick_ms) {
             return Err(("tick_ms", format!("{} is outside 1..=1000", self.tick_ms)));
         }
         if tracing_subscriber::EnvFilter::try_new(&self.log).is_err() {
-            return Err(("log", format!("`{}` is not a log filter (try info, debug, warn)", self.log)));
+            return Err((
+                "log",
+                format!("`{}` is not a log filter (try info, debug, warn)", self.log),
+            ));
         }
         Ok(())
     }

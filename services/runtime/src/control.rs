@@ -15,11 +15,20 @@ pub const CONTROL: &str = "control";
 /// Largest response, bytes.
 const MAX_RESPONSE: usize = 64 * 1024;
 
-type Factory = iceoryx2::service::port_factory::request_response::PortFactory<Svc, ControlRequest, (), [u8], ()>;
+type Factory = iceoryx2::service::port_factory::request_response::PortFactory<
+    Svc,
+    ControlRequest,
+    (),
+    [u8],
+    (),
+>;
 
 fn factory(ipc: &Ipc) -> Result<(String, Factory), IpcError> {
     let full = service_name(ipc.instance(), CONTROL);
-    let err = |what: String| IpcError::Channel { channel: full.clone(), what };
+    let err = |what: String| IpcError::Channel {
+        channel: full.clone(),
+        what,
+    };
     let sn = ServiceName::new(&full).map_err(|e| err(format!("bad name: {e:?}")))?;
     let f = ipc
         .node()
@@ -41,7 +50,9 @@ pub struct ControlServer {
 
 impl std::fmt::Debug for ControlServer {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("ControlServer").field("name", &self.name).finish()
+        f.debug_struct("ControlServer")
+            .field("name", &self.name)
+            .finish()
     }
 }
 
@@ -53,19 +64,38 @@ impl ControlServer {
             .server_builder()
             .initial_max_slice_len(MAX_RESPONSE)
             .create()
-            .map_err(|e| IpcError::Channel { channel: name.clone(), what: format!("server: {e:?}") })?;
-        Ok(ControlServer { server, name, _factory: f })
+            .map_err(|e| IpcError::Channel {
+                channel: name.clone(),
+                what: format!("server: {e:?}"),
+            })?;
+        Ok(ControlServer {
+            server,
+            name,
+            _factory: f,
+        })
     }
 
     /// Answers every pending request with `handle`'s JSON.
-    pub fn serve(&self, mut handle: impl FnMut(&ControlRequest) -> String) -> Result<usize, IpcError> {
+    pub fn serve(
+        &self,
+        mut handle: impl FnMut(&ControlRequest) -> String,
+    ) -> Result<usize, IpcError> {
         let mut n = 0;
-        let err = |what: String| IpcError::Channel { channel: self.name.clone(), what };
-        while let Some(active) = self.server.receive().map_err(|e| err(format!("receive: {e:?}")))? {
+        let err = |what: String| IpcError::Channel {
+            channel: self.name.clone(),
+            what,
+        };
+        while let Some(active) = self
+            .server
+            .receive()
+            .map_err(|e| err(format!("receive: {e:?}")))?
+        {
             let text = handle(&active);
             let bytes = text.as_bytes();
             let len = bytes.len().min(MAX_RESPONSE);
-            let response = active.loan_slice_uninit(len).map_err(|e| err(format!("loan: {e:?}")))?;
+            let response = active
+                .loan_slice_uninit(len)
+                .map_err(|e| err(format!("loan: {e:?}")))?;
             let response = response.write_from_slice(&bytes[..len]);
             response.send().map_err(|e| err(format!("send: {e:?}")))?;
             n += 1;
@@ -83,7 +113,9 @@ pub struct ControlClient {
 
 impl std::fmt::Debug for ControlClient {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("ControlClient").field("name", &self.name).finish()
+        f.debug_struct("ControlClient")
+            .field("name", &self.name)
+            .finish()
     }
 }
 
@@ -91,13 +123,23 @@ impl ControlClient {
     /// Opens the deployment's control service.
     pub fn new(ipc: &Ipc) -> Result<Self, IpcError> {
         let (name, f) = factory(ipc)?;
-        let client = f.client_builder().create().map_err(|e| IpcError::Channel { channel: name.clone(), what: format!("client: {e:?}") })?;
-        Ok(ControlClient { client, name, _factory: f })
+        let client = f.client_builder().create().map_err(|e| IpcError::Channel {
+            channel: name.clone(),
+            what: format!("client: {e:?}"),
+        })?;
+        Ok(ControlClient {
+            client,
+            name,
+            _factory: f,
+        })
     }
 
     /// Sends `request` and waits up to `timeout` for the JSON answer.
     pub fn call(&self, request: ControlRequest, timeout: Duration) -> Result<String, IpcError> {
-        let err = |what: String| IpcError::Channel { channel: self.name.clone(), what };
+        let err = |what: String| IpcError::Channel {
+            channel: self.name.clone(),
+            what,
+        };
         let deadline = Instant::now() + timeout;
         // The server may not be connected yet right after start: retry until the deadline.
         let pending = loop {
@@ -108,11 +150,17 @@ impl ControlClient {
             }
         };
         loop {
-            if let Some(r) = pending.receive().map_err(|e| err(format!("receive: {e:?}")))? {
-                return String::from_utf8(r.payload().to_vec()).map_err(|_| err("response is not UTF-8".into()));
+            if let Some(r) = pending
+                .receive()
+                .map_err(|e| err(format!("receive: {e:?}")))?
+            {
+                return String::from_utf8(r.payload().to_vec())
+                    .map_err(|_| err("response is not UTF-8".into()));
             }
             if Instant::now() >= deadline {
-                return Err(err(format!("no answer within {timeout:?} (is the supervisor running?)")));
+                return Err(err(format!(
+                    "no answer within {timeout:?} (is the supervisor running?)"
+                )));
             }
             std::thread::sleep(Duration::from_millis(1));
         }

@@ -32,7 +32,12 @@ pub struct Heartbeat {
 
 impl Heartbeat {
     /// A heartbeat for `kind` at `period`; the first beat is due at once.
-    pub fn new(outbox: Outbox<HealthCh>, kind: ServiceKind, generation: u32, period: Duration) -> Self {
+    pub fn new(
+        outbox: Outbox<HealthCh>,
+        kind: ServiceKind,
+        generation: u32,
+        period: Duration,
+    ) -> Self {
         Heartbeat {
             outbox,
             kind,
@@ -49,7 +54,10 @@ impl Heartbeat {
         let now = monotonic_ns();
         self.next_due_ns = now + self.period_ns;
         self.outbox.publish(Health {
-            stamp: ipc_schema::Stamp { data_time_us: (now / 1000) as i64, publish_time_ns: 0 },
+            stamp: ipc_schema::Stamp {
+                data_time_us: (now / 1000) as i64,
+                publish_time_ns: 0,
+            },
             pid: std::process::id(),
             generation: self.generation,
             service: self.kind as u8,

@@ -16,9 +16,9 @@ use iceoryx2::prelude::*;
 use iceoryx2::service::builder::publish_subscribe::{
     PublishSubscribeOpenError, PublishSubscribeOpenOrCreateError,
 };
+use iceoryx2_bb_elementary_traits::type_name::TypeName;
 use ipc_schema::channels::{Channel, Events, service_name};
 use ipc_schema::{Event, EventBatchHeader, Stamped};
-use iceoryx2_bb_elementary_traits::type_name::TypeName;
 use std::mem::MaybeUninit;
 
 /// The service type of every evcatch port: inter-process, single-threaded ports.
@@ -72,7 +72,9 @@ pub struct Ipc {
 
 impl std::fmt::Debug for Ipc {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("Ipc").field("instance", &self.instance).finish_non_exhaustive()
+        f.debug_struct("Ipc")
+            .field("instance", &self.instance)
+            .finish_non_exhaustive()
     }
 }
 
@@ -88,15 +90,19 @@ impl Drop for Ipc {
 
 /// Builds the iceoryx2 config of a deployment: the configured iceoryx2 file (or defaults),
 /// then the prefix and root overrides.
-pub fn iceoryx2_config(file: &ConfigFile, dep: &DeploymentConfig) -> Result<iceoryx2::config::Config, IpcError> {
+pub fn iceoryx2_config(
+    file: &ConfigFile,
+    dep: &DeploymentConfig,
+) -> Result<iceoryx2::config::Config, IpcError> {
     let mut config = match &dep.iceoryx2_config {
         Some(p) => {
             let path = file.resolve(p);
             let text = path.to_string_lossy().to_string();
             let fp = FilePath::new(text.as_bytes())
                 .map_err(|e| IpcError::Setup(format!("iceoryx2_config `{text}`: {e:?}")))?;
-            iceoryx2::config::Config::from_file(&fp)
-                .map_err(|e| IpcError::Setup(format!("cannot load iceoryx2 config `{text}`: {e}")))?
+            iceoryx2::config::Config::from_file(&fp).map_err(|e| {
+                IpcError::Setup(format!("cannot load iceoryx2 config `{text}`: {e}"))
+            })?
         }
         None => iceoryx2::config::Config::default(),
     };
@@ -118,7 +124,11 @@ pub fn iceoryx2_config(file: &ConfigFile, dep: &DeploymentConfig) -> Result<iceo
 
 impl Ipc {
     /// Creates the node `node_name` for the deployment described by `file`/`dep`.
-    pub fn new(file: &ConfigFile, dep: &DeploymentConfig, node_name: &str) -> Result<Self, IpcError> {
+    pub fn new(
+        file: &ConfigFile,
+        dep: &DeploymentConfig,
+        node_name: &str,
+    ) -> Result<Self, IpcError> {
         let config = iceoryx2_config(file, dep)?;
         let name = NodeName::new(node_name)
             .map_err(|e| IpcError::Setup(format!("node name `{node_name}`: {e:?}")))?;
@@ -128,7 +138,11 @@ impl Ipc {
             .signal_handling_mode(SignalHandlingMode::Disabled)
             .create::<Svc>()
             .map_err(|e| IpcError::Setup(format!("cannot create node `{node_name}`: {e:?}")))?;
-        Ok(Ipc { node: std::mem::ManuallyDrop::new(node), instance: dep.instance.clone(), config })
+        Ok(Ipc {
+            node: std::mem::ManuallyDrop::new(node),
+            instance: dep.instance.clone(),
+            config,
+        })
     }
 
     /// The underlying node.
@@ -153,14 +167,18 @@ impl Ipc {
 
     fn service_name<C: Channel>(&self) -> Result<(String, ServiceName), IpcError> {
         let full = self.name_of::<C>();
-        let sn = ServiceName::new(&full)
-            .map_err(|e| IpcError::Channel { channel: full.clone(), what: format!("bad name: {e:?}") })?;
+        let sn = ServiceName::new(&full).map_err(|e| IpcError::Channel {
+            channel: full.clone(),
+            what: format!("bad name: {e:?}"),
+        })?;
         Ok((full, sn))
     }
 
     fn pubsub<C: Channel>(
         &self,
-        open: impl FnOnce(PubSubBuilder<C>) -> Result<PubSubFactory<C>, PublishSubscribeOpenOrCreateError>,
+        open: impl FnOnce(
+            PubSubBuilder<C>,
+        ) -> Result<PubSubFactory<C>, PublishSubscribeOpenOrCreateError>,
     ) -> Result<(String, PubSubFactory<C>), IpcError> {
         let (full, sn) = self.service_name::<C>()?;
         let q = C::QOS;
@@ -184,12 +202,17 @@ impl Ipc {
                 // SAFETY: reading a type name has no precondition (the trait is unsafe to implement).
                 ours: unsafe { <C::Payload as TypeName>::type_name() }.to_string(),
             },
-            other => IpcError::Channel { channel: full.clone(), what: format!("{other:?}") },
+            other => IpcError::Channel {
+                channel: full.clone(),
+                what: format!("{other:?}"),
+            },
         })?;
         Ok((full, service))
     }
 
-    fn event<C: Channel>(&self) -> Result<iceoryx2::service::port_factory::event::PortFactory<Svc>, IpcError> {
+    fn event<C: Channel>(
+        &self,
+    ) -> Result<iceoryx2::service::port_factory::event::PortFactory<Svc>, IpcError> {
         let (full, sn) = self.service_name::<C>()?;
         self.node
             .service_builder(&sn)
@@ -198,7 +221,10 @@ impl Ipc {
             .max_notifiers(C::QOS.max_publishers + 8)
             .max_listeners(C::QOS.max_subscribers + 4)
             .open_or_create()
-            .map_err(|e| IpcError::Channel { channel: full, what: format!("event service: {e:?}") })
+            .map_err(|e| IpcError::Channel {
+                channel: full,
+                what: format!("event service: {e:?}"),
+            })
     }
 
     /// A publisher on single-struct channel `C` (creating the channel if this process is first).
@@ -211,7 +237,10 @@ impl Ipc {
             .publisher_builder()
             .max_loaned_samples(C::QOS.publisher_max_loaned_samples)
             .create()
-            .map_err(|e| IpcError::Channel { channel: full.clone(), what: format!("publisher: {e:?}") })?;
+            .map_err(|e| IpcError::Channel {
+                channel: full.clone(),
+                what: format!("publisher: {e:?}"),
+            })?;
         self.finish_outbox::<C>(full, service, publisher)
     }
 
@@ -224,7 +253,10 @@ impl Ipc {
             .initial_max_slice_len(Events::QOS.initial_max_slice_len)
             .allocation_strategy(AllocationStrategy::PowerOfTwo)
             .create()
-            .map_err(|e| IpcError::Channel { channel: full.clone(), what: format!("publisher: {e:?}") })?;
+            .map_err(|e| IpcError::Channel {
+                channel: full.clone(),
+                what: format!("publisher: {e:?}"),
+            })?;
         self.finish_outbox::<Events>(full, service, publisher)
     }
 
@@ -238,8 +270,17 @@ impl Ipc {
             .event::<C>()?
             .notifier_builder()
             .create()
-            .map_err(|e| IpcError::Channel { channel: full.clone(), what: format!("notifier: {e:?}") })?;
-        Ok(Outbox { service, publisher, notifier, channel: full, published: 0 })
+            .map_err(|e| IpcError::Channel {
+                channel: full.clone(),
+                what: format!("notifier: {e:?}"),
+            })?;
+        Ok(Outbox {
+            service,
+            publisher,
+            notifier,
+            channel: full,
+            published: 0,
+        })
     }
 
     /// A subscriber on single-struct channel `C` with the listener that wakes a WaitSet.
@@ -260,7 +301,10 @@ impl Ipc {
         let subscriber = service
             .subscriber_builder()
             .create()
-            .map_err(|e| IpcError::Channel { channel: full.clone(), what: format!("subscriber: {e:?}") })?;
+            .map_err(|e| IpcError::Channel {
+                channel: full.clone(),
+                what: format!("subscriber: {e:?}"),
+            })?;
         self.finish_inbox::<C>(full, subscriber, mode)
     }
 
@@ -275,7 +319,10 @@ impl Ipc {
         let subscriber = service
             .subscriber_builder()
             .create()
-            .map_err(|e| IpcError::Channel { channel: full.clone(), what: format!("subscriber: {e:?}") })?;
+            .map_err(|e| IpcError::Channel {
+                channel: full.clone(),
+                what: format!("subscriber: {e:?}"),
+            })?;
         self.finish_inbox::<Events>(full, subscriber, mode)
     }
 
@@ -287,21 +334,29 @@ impl Ipc {
     ) -> Result<Inbox<C>, IpcError> {
         let listener = match mode {
             WaitMode::BusyPoll => None,
-            WaitMode::Waitset => Some(
-                self.event::<C>()?
-                    .listener_builder()
-                    .create()
-                    .map_err(|e| IpcError::Channel { channel: full.clone(), what: format!("listener: {e:?}") })?,
-            ),
+            WaitMode::Waitset => Some(self.event::<C>()?.listener_builder().create().map_err(
+                |e| IpcError::Channel {
+                    channel: full.clone(),
+                    what: format!("listener: {e:?}"),
+                },
+            )?),
         };
-        Ok(Inbox { subscriber, listener, channel: full, received: Default::default() })
+        Ok(Inbox {
+            subscriber,
+            listener,
+            channel: full,
+            received: Default::default(),
+        })
     }
 
     /// Cleans a whole iceoryx2 domain (prefix + root) once a deployment has stopped: the stale
     /// resources of dead nodes, then — only if no other live node uses the domain — iceoryx2's
     /// persistent per-domain node-counter segment, which otherwise stays in /dev/shm forever.
     /// `own` is the caller's node, which does not count as another user.
-    pub fn cleanup_domain(config: &iceoryx2::config::Config, own: Option<&Node<Svc>>) -> DomainCleanup {
+    pub fn cleanup_domain(
+        config: &iceoryx2::config::Config,
+        own: Option<&Node<Svc>>,
+    ) -> DomainCleanup {
         let dead_nodes = Self::cleanup_dead_nodes(config);
         let own_id = own.map(|n| *n.id());
         let mut others_alive = 0;
@@ -317,9 +372,15 @@ impl Ipc {
         if others_alive == 0 {
             // SAFETY: no other live node uses this domain (checked just above); the segment only
             // hands out node ids when a node is created, and is recreated by the next one.
-            segment_removed = unsafe { iceoryx2::testing::remove_global_mgmt_segment::<Svc>(config) }.unwrap_or(false);
+            segment_removed =
+                unsafe { iceoryx2::testing::remove_global_mgmt_segment::<Svc>(config) }
+                    .unwrap_or(false);
         }
-        DomainCleanup { dead_nodes, others_alive, segment_removed }
+        DomainCleanup {
+            dead_nodes,
+            others_alive,
+            segment_removed,
+        }
     }
 
     /// Makes every shared-memory file of this domain private to its owner (mode 0600).
@@ -329,7 +390,9 @@ impl Ipc {
     pub fn restrict_shm_permissions(config: &iceoryx2::config::Config) -> usize {
         use std::os::unix::fs::PermissionsExt;
         let prefix = config.global.prefix.to_string();
-        let Ok(dir) = std::fs::read_dir("/dev/shm") else { return 0 };
+        let Ok(dir) = std::fs::read_dir("/dev/shm") else {
+            return 0;
+        };
         let mut changed = 0;
         for entry in dir.flatten() {
             if !entry.file_name().to_string_lossy().starts_with(&prefix) {
@@ -337,7 +400,13 @@ impl Ipc {
             }
             let Ok(meta) = entry.metadata() else { continue };
             let mode = meta.permissions().mode();
-            if mode & 0o077 != 0 && std::fs::set_permissions(entry.path(), std::fs::Permissions::from_mode(mode & 0o700)).is_ok() {
+            if mode & 0o077 != 0
+                && std::fs::set_permissions(
+                    entry.path(),
+                    std::fs::Permissions::from_mode(mode & 0o700),
+                )
+                .is_ok()
+            {
                 changed += 1;
             }
         }
@@ -383,7 +452,10 @@ pub struct Outbox<C: Channel> {
 
 impl<C: Channel> std::fmt::Debug for Outbox<C> {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("Outbox").field("channel", &self.channel).field("published", &self.published).finish()
+        f.debug_struct("Outbox")
+            .field("channel", &self.channel)
+            .field("published", &self.published)
+            .finish()
     }
 }
 
@@ -404,7 +476,10 @@ impl<C: Channel> Outbox<C> {
     }
 
     fn err(&self, what: impl std::fmt::Debug) -> IpcError {
-        IpcError::Channel { channel: self.channel.clone(), what: format!("{what:?}") }
+        IpcError::Channel {
+            channel: self.channel.clone(),
+            what: format!("{what:?}"),
+        }
     }
 
     fn notify(&mut self) -> Result<(), IpcError> {
@@ -452,8 +527,15 @@ where
 
 impl Outbox<Events> {
     /// Sends one batch: `header` (its `count`, times and publish stamp are filled from `events`).
-    pub fn publish_batch(&mut self, mut header: EventBatchHeader, events: &[Event]) -> Result<(), IpcError> {
-        let mut sample = self.publisher.loan_slice_uninit(events.len()).map_err(|e| self.err(e))?;
+    pub fn publish_batch(
+        &mut self,
+        mut header: EventBatchHeader,
+        events: &[Event],
+    ) -> Result<(), IpcError> {
+        let mut sample = self
+            .publisher
+            .loan_slice_uninit(events.len())
+            .map_err(|e| self.err(e))?;
         header.count = events.len() as u32;
         if let (Some(first), Some(last)) = (events.first(), events.last()) {
             header.first_time_us = first.t_us;
@@ -478,7 +560,10 @@ pub struct Inbox<C: Channel> {
 
 impl<C: Channel> std::fmt::Debug for Inbox<C> {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("Inbox").field("channel", &self.channel).field("received", &self.received.get()).finish()
+        f.debug_struct("Inbox")
+            .field("channel", &self.channel)
+            .field("received", &self.received.get())
+            .finish()
     }
 }
 
@@ -506,7 +591,10 @@ impl<C: Channel> Inbox<C> {
     }
 
     fn err(&self, what: impl std::fmt::Debug) -> IpcError {
-        IpcError::Channel { channel: self.channel.clone(), what: format!("{what:?}") }
+        IpcError::Channel {
+            channel: self.channel.clone(),
+            what: format!("{what:?}"),
+        }
     }
 }
 
@@ -549,7 +637,10 @@ where
 
 impl Inbox<Events> {
     /// Calls `f(header, events)` on the next queued batch, in place.
-    pub fn receive_batch<R>(&self, f: impl FnOnce(&EventBatchHeader, &[Event]) -> R) -> Result<Option<R>, IpcError> {
+    pub fn receive_batch<R>(
+        &self,
+        f: impl FnOnce(&EventBatchHeader, &[Event]) -> R,
+    ) -> Result<Option<R>, IpcError> {
         match self.subscriber.receive().map_err(|e| self.err(e))? {
             Some(sample) => {
                 self.received.set(self.received.get() + 1);

@@ -12,8 +12,8 @@ pub mod heartbeat;
 pub mod ipc;
 pub mod logging;
 pub mod notify;
-pub mod service;
 pub mod section;
+pub mod service;
 pub mod signals;
 pub mod wait_loop;
 
@@ -21,9 +21,9 @@ pub use clock::monotonic_ns;
 pub use config::{ConfigError, ConfigFile, DeploymentConfig, Validate, WaitMode};
 pub use heartbeat::{Counters, Heartbeat};
 pub use ipc::{Inbox, Ipc, IpcError, Outbox};
+pub use section::ShellSection;
 pub use service::{ServiceArgs, ServiceContext, ServiceError, ServiceShell, service_main};
 pub use wait_loop::{Flow, LoopExit};
-pub use section::ShellSection;
 
 #[cfg(test)]
 mod config_tests;

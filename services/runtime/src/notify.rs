@@ -56,19 +56,29 @@ const SEND_TIMEOUT: Duration = Duration::from_millis(20);
 pub fn parse_address(value: &OsStr) -> Result<SocketAddr, String> {
     let bytes = value.as_bytes();
     match bytes.first() {
-        Some(b'/') => SocketAddr::from_pathname(value).map_err(|e| format!("{}: {e}", value.display())),
+        Some(b'/') => {
+            SocketAddr::from_pathname(value).map_err(|e| format!("{}: {e}", value.display()))
+        }
         Some(b'@') if bytes.len() > 1 => {
             use std::os::linux::net::SocketAddrExt;
-            SocketAddr::from_abstract_name(&bytes[1..]).map_err(|e| format!("{}: {e}", value.display()))
+            SocketAddr::from_abstract_name(&bytes[1..])
+                .map_err(|e| format!("{}: {e}", value.display()))
         }
         // systemd ≥ 254 may also pass `vsock:…` (to a VM's host); nothing here runs in one.
-        _ => Err(format!("`{}` is neither an absolute path nor an @abstract name", value.display())),
+        _ => Err(format!(
+            "`{}` is neither an absolute path nor an @abstract name",
+            value.display()
+        )),
     }
 }
 
 /// The watchdog timeout for process `pid`, from `$WATCHDOG_USEC` and `$WATCHDOG_PID` (None:
 /// not set, not a positive number, or meant for another process).
-pub fn watchdog_timeout(usec: Option<&OsStr>, watchdog_pid: Option<&OsStr>, pid: u32) -> Option<Duration> {
+pub fn watchdog_timeout(
+    usec: Option<&OsStr>,
+    watchdog_pid: Option<&OsStr>,
+    pid: u32,
+) -> Option<Duration> {
     let usec: u64 = usec?.to_str()?.parse().ok().filter(|&u| u > 0)?;
     if let Some(p) = watchdog_pid
         && p.to_str().and_then(|s| s.parse::<u32>().ok()) != Some(pid)
@@ -104,7 +114,8 @@ impl Notifier {
     /// systemd enforces (None: send no `WATCHDOG=1`).
     pub fn new(address: &OsStr, watchdog: Option<Duration>) -> Result<Notifier, String> {
         let parsed = parse_address(address)?;
-        let socket = UnixDatagram::unbound().map_err(|e| format!("cannot create a unix datagram socket: {e}"))?;
+        let socket = UnixDatagram::unbound()
+            .map_err(|e| format!("cannot create a unix datagram socket: {e}"))?;
         // A stall here would stall the service loop; std's sockets are close-on-exec already.
         let _ = socket.set_write_timeout(Some(SEND_TIMEOUT));
         Ok(Notifier {
@@ -171,7 +182,8 @@ impl Notifier {
     pub fn ready(&self, status: &str) {
         if !self.ready.swap(true, Ordering::SeqCst) {
             self.send(&format!("READY=1\nSTATUS={}", one_line(status)));
-            self.next_status_ns.store(monotonic_ns() + STATUS_EVERY_NS, Ordering::SeqCst);
+            self.next_status_ns
+                .store(monotonic_ns() + STATUS_EVERY_NS, Ordering::SeqCst);
         }
     }
 
@@ -209,11 +221,16 @@ impl Notifier {
         let now = monotonic_ns();
         let status_due = now >= self.next_status_ns.load(Ordering::SeqCst);
         if status_due {
-            self.next_status_ns.store(now + STATUS_EVERY_NS, Ordering::SeqCst);
+            self.next_status_ns
+                .store(now + STATUS_EVERY_NS, Ordering::SeqCst);
         }
         // Before READY the supervisor's heartbeats say `Ready` (its own loop runs) while systemd
         // still waits for the deployment: show "starting" until then.
-        let shown = if self.is_ready() { state } else { HealthState::Starting };
+        let shown = if self.is_ready() {
+            state
+        } else {
+            HealthState::Starting
+        };
         let message = match (ping, status_due) {
             (true, true) => format!("WATCHDOG=1\nSTATUS={}", status_line(shown, counters)),
             (true, false) => "WATCHDOG=1".to_string(),
@@ -291,7 +308,8 @@ mod tests {
     use std::path::PathBuf;
 
     fn scratch(name: &str) -> PathBuf {
-        let dir = std::env::temp_dir().join(format!("evcatch-notify-{}-{name}", std::process::id()));
+        let dir =
+            std::env::temp_dir().join(format!("evcatch-notify-{}-{name}", std::process::id()));
         let _ = std::fs::remove_dir_all(&dir);
         std::fs::create_dir_all(&dir).expect("create a scratch dir");
         dir
@@ -299,7 +317,8 @@ mod tests {
 
     /// Every datagram waiting on `rx` (none left after a short wait).
     fn drain(rx: &UnixDatagram) -> Vec<String> {
-        rx.set_read_timeout(Some(Duration::from_millis(100))).expect("set a read timeout");
+        rx.set_read_timeout(Some(Duration::from_millis(100)))
+            .expect("set a read timeout");
         let mut out = vec![];
         let mut buf = [0u8; 4096];
         while let Ok(n) = rx.recv(&mut buf) {
@@ -309,7 +328,12 @@ mod tests {
     }
 
     fn counters() -> Counters {
-        Counters { received: 1234, published: 1230, dropped: 4, errors: 0 }
+        Counters {
+            received: 1234,
+            published: 1230,
+            dropped: 4,
+            errors: 0,
+        }
     }
 
     /// The life of a tracker as systemd sees it, on an already bound receiver.
@@ -318,18 +342,33 @@ mod tests {
         let c = counters();
         n.beat(ServiceKind::Tracker, HealthState::Starting, &c);
         let starting = drain(rx);
-        assert!(starting.iter().all(|m| !m.contains("READY=1") && !m.contains("WATCHDOG=1")), "{starting:?}");
+        assert!(
+            starting
+                .iter()
+                .all(|m| !m.contains("READY=1") && !m.contains("WATCHDOG=1")),
+            "{starting:?}"
+        );
         n.beat(ServiceKind::Tracker, HealthState::Ready, &c);
-        assert_eq!(drain(rx), ["READY=1\nSTATUS=ready: 1234 received, 1230 published, 4 dropped, 0 errors"]);
+        assert_eq!(
+            drain(rx),
+            ["READY=1\nSTATUS=ready: 1234 received, 1230 published, 4 dropped, 0 errors"]
+        );
         n.beat(ServiceKind::Tracker, HealthState::Ready, &c);
         n.beat(ServiceKind::Tracker, HealthState::Ready, &c);
-        assert_eq!(drain(rx), ["WATCHDOG=1", "WATCHDOG=1"], "a ping per heartbeat, status at most once a second");
+        assert_eq!(
+            drain(rx),
+            ["WATCHDOG=1", "WATCHDOG=1"],
+            "a ping per heartbeat, status at most once a second"
+        );
         n.ready("again");
         assert!(drain(rx).is_empty(), "READY=1 is sent once");
         n.beat(ServiceKind::Tracker, HealthState::Stopping, &c);
         n.beat(ServiceKind::Tracker, HealthState::Ready, &c);
         n.stopping("again");
-        assert_eq!(drain(rx), ["STOPPING=1\nSTATUS=stopping: 1234 received, 1230 published, 4 dropped, 0 errors"]);
+        assert_eq!(
+            drain(rx),
+            ["STOPPING=1\nSTATUS=stopping: 1234 received, 1230 published, 4 dropped, 0 errors"]
+        );
     }
 
     #[test]
@@ -360,10 +399,16 @@ mod tests {
         n.beat(ServiceKind::Supervisor, HealthState::Ready, &c);
         n.beat(ServiceKind::Supervisor, HealthState::Ready, &c);
         let before = drain(&rx);
-        assert!(before.iter().all(|m| m.starts_with("STATUS=starting")), "{before:?}");
+        assert!(
+            before.iter().all(|m| m.starts_with("STATUS=starting")),
+            "{before:?}"
+        );
         n.ready("deployment `evcatch` ready");
         n.beat(ServiceKind::Supervisor, HealthState::Ready, &c);
-        assert_eq!(drain(&rx), ["READY=1\nSTATUS=deployment `evcatch` ready", "WATCHDOG=1"]);
+        assert_eq!(
+            drain(&rx),
+            ["READY=1\nSTATUS=deployment `evcatch` ready", "WATCHDOG=1"]
+        );
         let _ = std::fs::remove_dir_all(&dir);
     }
 
@@ -386,7 +431,11 @@ mod tests {
     #[test]
     fn a_missing_socket_never_fails_the_caller() {
         let dir = scratch("missing");
-        let n = Notifier::new(dir.join("nobody.sock").as_os_str(), Some(Duration::from_secs(1))).expect("notifier");
+        let n = Notifier::new(
+            dir.join("nobody.sock").as_os_str(),
+            Some(Duration::from_secs(1)),
+        )
+        .expect("notifier");
         assert!(!n.send("READY=1"));
         n.ready("ready");
         n.beat(ServiceKind::Tracker, HealthState::Ready, &counters());
@@ -398,21 +447,40 @@ mod tests {
     fn addresses_are_paths_or_abstract_names() {
         use std::os::linux::net::SocketAddrExt;
         let p = parse_address(OsStr::new("/run/systemd/notify")).expect("path");
-        assert_eq!(p.as_pathname(), Some(std::path::Path::new("/run/systemd/notify")));
+        assert_eq!(
+            p.as_pathname(),
+            Some(std::path::Path::new("/run/systemd/notify"))
+        );
         let a = parse_address(OsStr::new("@/org/freedesktop/systemd1/notify/1")).expect("abstract");
-        assert_eq!(a.as_abstract_name(), Some(b"/org/freedesktop/systemd1/notify/1".as_slice()));
+        assert_eq!(
+            a.as_abstract_name(),
+            Some(b"/org/freedesktop/systemd1/notify/1".as_slice())
+        );
         for bad in ["", "@", "relative.sock", "vsock:2:1234"] {
             assert!(parse_address(OsStr::new(bad)).is_err(), "{bad:?} accepted");
         }
-        assert!(parse_address(OsStr::from_bytes(b"/a\0b")).is_err(), "NUL in a path");
+        assert!(
+            parse_address(OsStr::from_bytes(b"/a\0b")).is_err(),
+            "NUL in a path"
+        );
     }
 
     #[test]
     fn the_watchdog_is_for_this_process_only() {
         let s = |v: &'static str| Some(OsStr::new(v));
-        assert_eq!(watchdog_timeout(s("2000000"), None, 7), Some(Duration::from_secs(2)));
-        assert_eq!(watchdog_timeout(s("2000000"), s("7"), 7), Some(Duration::from_secs(2)));
-        assert_eq!(watchdog_timeout(s("2000000"), s("8"), 7), None, "another process's watchdog");
+        assert_eq!(
+            watchdog_timeout(s("2000000"), None, 7),
+            Some(Duration::from_secs(2))
+        );
+        assert_eq!(
+            watchdog_timeout(s("2000000"), s("7"), 7),
+            Some(Duration::from_secs(2))
+        );
+        assert_eq!(
+            watchdog_timeout(s("2000000"), s("8"), 7),
+            None,
+            "another process's watchdog"
+        );
         assert_eq!(watchdog_timeout(s("0"), None, 7), None);
         assert_eq!(watchdog_timeout(s("soon"), None, 7), None);
         assert_eq!(watchdog_timeout(None, s("7"), 7), None);

@@ -100,12 +100,15 @@ impl ServiceContext {
         listeners: &[Option<&iceoryx2::port::listener::Listener<crate::ipc::Svc>>],
         mut drain: impl FnMut(&mut Counters) -> Result<crate::Flow, ServiceError>,
     ) -> Result<crate::LoopExit, ServiceError> {
-        let tick = self.tick().min(Duration::from_millis(self.deployment.heartbeat_ms));
+        let tick = self
+            .tick()
+            .min(Duration::from_millis(self.deployment.heartbeat_ms));
         self.heartbeat.beat(HealthState::Ready, &self.counters)?;
         tracing::info!(?mode, inputs = listeners.len(), "{} ready", self.kind);
         let exit = crate::wait_loop::run(listeners, mode, tick, || {
             let flow = drain(&mut self.counters)?;
-            self.heartbeat.beat_if_due(HealthState::Ready, &self.counters)?;
+            self.heartbeat
+                .beat_if_due(HealthState::Ready, &self.counters)?;
             Ok(flow)
         });
         // Shutdown begins here (the supervisor still has to stop its children).
@@ -122,10 +125,13 @@ impl ServiceContext {
     ) -> Result<(), ServiceError> {
         self.heartbeat.beat(HealthState::Ready, &self.counters)?;
         tracing::info!("{} ready", self.kind);
-        let tick = self.tick().min(Duration::from_millis(self.deployment.heartbeat_ms));
+        let tick = self
+            .tick()
+            .min(Duration::from_millis(self.deployment.heartbeat_ms));
         while !signals::shutdown_requested() {
             let next = body(&mut self.counters)?;
-            self.heartbeat.beat_if_due(HealthState::Ready, &self.counters)?;
+            self.heartbeat
+                .beat_if_due(HealthState::Ready, &self.counters)?;
             let now = std::time::Instant::now();
             let wake = next.unwrap_or(now + tick).min(now + tick);
             if let Some(d) = wake.checked_duration_since(now) {
@@ -138,7 +144,9 @@ impl ServiceContext {
 
     /// Beats the heartbeat if due, as `Ready`.
     pub fn beat_if_due(&mut self) -> Result<(), ServiceError> {
-        Ok(self.heartbeat.beat_if_due(HealthState::Ready, &self.counters)?)
+        Ok(self
+            .heartbeat
+            .beat_if_due(HealthState::Ready, &self.counters)?)
     }
 }
 
@@ -185,7 +193,12 @@ fn run_service<S: ServiceShell>(args: &ServiceArgs) -> Result<(), ServiceError> 
     let node_name = format!("{}-{}", S::KIND, std::process::id());
     let ipc = Ipc::new(&file, &deployment, &node_name)?;
     let health = ipc.outbox::<HealthCh>()?;
-    let heartbeat = Heartbeat::new(health, S::KIND, args.generation, Duration::from_millis(deployment.heartbeat_ms));
+    let heartbeat = Heartbeat::new(
+        health,
+        S::KIND,
+        args.generation,
+        Duration::from_millis(deployment.heartbeat_ms),
+    );
     crate::notify::check_heartbeat_period(Duration::from_millis(deployment.heartbeat_ms));
     let mut ctx = ServiceContext {
         kind: S::KIND,
@@ -197,7 +210,13 @@ fn run_service<S: ServiceShell>(args: &ServiceArgs) -> Result<(), ServiceError> 
         generation: args.generation,
     };
     ctx.heartbeat.beat(HealthState::Starting, &ctx.counters)?;
-    tracing::info!(instance = ctx.ipc.instance(), generation = ctx.generation, pid = std::process::id(), "{} starting", S::KIND);
+    tracing::info!(
+        instance = ctx.ipc.instance(),
+        generation = ctx.generation,
+        pid = std::process::id(),
+        "{} starting",
+        S::KIND
+    );
     let result = S::run(&mut ctx, config);
     let _ = ctx.heartbeat.beat(HealthState::Stopping, &ctx.counters);
     match &result {

@@ -70,9 +70,9 @@ pub fn run<E: From<String>>(
             let mut guards = Vec::with_capacity(listeners.len());
             for l in &listeners {
                 guards.push(
-                    waitset
-                        .attach_notification(*l)
-                        .map_err(|e| E::from(format!("cannot attach listener to WaitSet: {e:?}")))?,
+                    waitset.attach_notification(*l).map_err(|e| {
+                        E::from(format!("cannot attach listener to WaitSet: {e:?}"))
+                    })?,
                 );
             }
             loop {

@@ -36,11 +36,17 @@ pub struct Slot {
 
 /// The command that starts `kind`: `exec --config FILE`, or `<this exe> service <kind>` when
 /// this is the `evcatch` multi-call binary, else the sibling `evcatch-<kind>` binary.
-pub fn service_command(kind: ServiceKind, exec: Option<&Path>, config: Option<&Path>, generation: u32) -> Result<Command, ServiceError> {
+pub fn service_command(
+    kind: ServiceKind,
+    exec: Option<&Path>,
+    config: Option<&Path>,
+    generation: u32,
+) -> Result<Command, ServiceError> {
     let mut cmd = match exec {
         Some(e) => Command::new(e),
         None => {
-            let exe = std::env::current_exe().map_err(|e| ServiceError::Runtime(format!("cannot find own executable: {e}")))?;
+            let exe = std::env::current_exe()
+                .map_err(|e| ServiceError::Runtime(format!("cannot find own executable: {e}")))?;
             if exe.file_stem().is_some_and(|n| n == "evcatch") {
                 let mut c = Command::new(&exe);
                 c.arg("service").arg(kind.as_str());
@@ -53,7 +59,10 @@ pub fn service_command(kind: ServiceKind, exec: Option<&Path>, config: Option<&P
     if let Some(p) = config {
         cmd.arg("--config").arg(p);
     }
-    cmd.env(evcatch_runtime::service::GENERATION_ENV, generation.to_string());
+    cmd.env(
+        evcatch_runtime::service::GENERATION_ENV,
+        generation.to_string(),
+    );
     // A child must not outlive a supervisor that was killed (SIGKILL gives it no chance to
     // stop them): the kernel sends it SIGTERM when the supervisor dies.
     // SAFETY: prctl is async-signal-safe and touches only the child being started.
@@ -64,7 +73,9 @@ pub fn service_command(kind: ServiceKind, exec: Option<&Path>, config: Option<&P
         });
     }
     // Children must not talk to the supervisor's systemd notify socket.
-    cmd.env_remove("NOTIFY_SOCKET").env_remove("WATCHDOG_USEC").env_remove("WATCHDOG_PID");
+    cmd.env_remove("NOTIFY_SOCKET")
+        .env_remove("WATCHDOG_USEC")
+        .env_remove("WATCHDOG_PID");
     Ok(cmd)
 }
 

@@ -34,7 +34,9 @@ pub struct SupervisorConfig {
 impl Default for SupervisorConfig {
     fn default() -> Self {
         SupervisorConfig {
-            services: ["camera", "tracker", "predictor", "planner", "franka"].map(String::from).to_vec(),
+            services: ["camera", "tracker", "predictor", "planner", "franka"]
+                .map(String::from)
+                .to_vec(),
             ready_timeout_ms: 10_000,
             heartbeat_deadline_ms: 1_000,
             stop_timeout_ms: 3_000,
@@ -50,7 +52,10 @@ impl Default for SupervisorConfig {
 impl SupervisorConfig {
     /// The policy of `kind`.
     pub fn policy(&self, kind: ServiceKind) -> RestartPolicy {
-        self.restart_overrides.get(kind.as_str()).copied().unwrap_or(self.restart)
+        self.restart_overrides
+            .get(kind.as_str())
+            .copied()
+            .unwrap_or(self.restart)
     }
 }
 
@@ -58,7 +63,9 @@ fn known_service(s: &str) -> Result<ServiceKind, String> {
     match ServiceKind::from_name(s) {
         Some(ServiceKind::Supervisor) => Err("the supervisor cannot supervise itself".into()),
         Some(k) => Ok(k),
-        None => Err(format!("unknown service `{s}` (camera, tracker, predictor, planner, franka)")),
+        None => Err(format!(
+            "unknown service `{s}` (camera, tracker, predictor, planner, franka)"
+        )),
     }
 }
 
@@ -82,10 +89,13 @@ impl Validate for SupervisorConfig {
                 return Err((key, format!("{v} is outside 1..=600000")));
             }
         }
-        self.restart.validate().map_err(|(k, m)| ("restart", format!("{k}: {m}")))?;
+        self.restart
+            .validate()
+            .map_err(|(k, m)| ("restart", format!("{k}: {m}")))?;
         for (name, p) in &self.restart_overrides {
             known_service(name).map_err(|m| ("restart_overrides", m))?;
-            p.validate().map_err(|(k, m)| ("restart_overrides", format!("{name}.{k}: {m}")))?;
+            p.validate()
+                .map_err(|(k, m)| ("restart_overrides", format!("{name}.{k}: {m}")))?;
         }
         for (name, path) in &self.exec {
             known_service(name).map_err(|m| ("exec", m))?;

@@ -36,7 +36,14 @@ pub struct RestartPolicy {
 
 impl Default for RestartPolicy {
     fn default() -> Self {
-        RestartPolicy { restart: Restart::Permanent, intensity: 10, period_ms: 30_000, backoff_initial_ms: 50, backoff_max_ms: 2_000, stable_after_ms: 2_000 }
+        RestartPolicy {
+            restart: Restart::Permanent,
+            intensity: 10,
+            period_ms: 30_000,
+            backoff_initial_ms: 50,
+            backoff_max_ms: 2_000,
+            stable_after_ms: 2_000,
+        }
     }
 }
 
@@ -44,19 +51,37 @@ impl RestartPolicy {
     /// Returns `(key, problem)` for the first bad value.
     pub fn validate(&self) -> Result<(), (&'static str, String)> {
         if self.intensity > 10_000 {
-            return Err(("intensity", format!("{} is more than 10000", self.intensity)));
+            return Err((
+                "intensity",
+                format!("{} is more than 10000", self.intensity),
+            ));
         }
         if !(1..=86_400_000).contains(&self.period_ms) {
-            return Err(("period_ms", format!("{} is outside 1..=86400000", self.period_ms)));
+            return Err((
+                "period_ms",
+                format!("{} is outside 1..=86400000", self.period_ms),
+            ));
         }
         if self.backoff_initial_ms > self.backoff_max_ms {
-            return Err(("backoff_initial_ms", format!("{} exceeds backoff_max_ms {}", self.backoff_initial_ms, self.backoff_max_ms)));
+            return Err((
+                "backoff_initial_ms",
+                format!(
+                    "{} exceeds backoff_max_ms {}",
+                    self.backoff_initial_ms, self.backoff_max_ms
+                ),
+            ));
         }
         if self.stable_after_ms > 86_400_000 {
-            return Err(("stable_after_ms", format!("{} is more than a day", self.stable_after_ms)));
+            return Err((
+                "stable_after_ms",
+                format!("{} is more than a day", self.stable_after_ms),
+            ));
         }
         if self.backoff_max_ms > 600_000 {
-            return Err(("backoff_max_ms", format!("{} is more than 600000", self.backoff_max_ms)));
+            return Err((
+                "backoff_max_ms",
+                format!("{} is more than 600000", self.backoff_max_ms),
+            ));
         }
         Ok(())
     }
@@ -86,7 +111,12 @@ pub struct RestartTracker {
 impl RestartTracker {
     /// A service that has not restarted yet.
     pub fn new(policy: RestartPolicy) -> Self {
-        RestartTracker { policy, restarts_ms: VecDeque::new(), streak: 0, up_since_ms: None }
+        RestartTracker {
+            policy,
+            restarts_ms: VecDeque::new(),
+            streak: 0,
+            up_since_ms: None,
+        }
     }
 
     /// The policy.
@@ -107,7 +137,10 @@ impl RestartTracker {
     /// The service exited at `now_ms`; `abnormal` for a failure (not a clean exit 0).
     pub fn exited(&mut self, now_ms: u64, abnormal: bool) -> Decision {
         // A service that stayed up long enough is not crash-looping: a fresh back-off streak.
-        if self.up_since_ms.is_some_and(|t| now_ms.saturating_sub(t) >= self.policy.stable_after_ms) {
+        if self
+            .up_since_ms
+            .is_some_and(|t| now_ms.saturating_sub(t) >= self.policy.stable_after_ms)
+        {
             self.streak = 0;
         }
         self.up_since_ms = None;
@@ -116,7 +149,11 @@ impl RestartTracker {
             Restart::Transient if !abnormal => return Decision::Leave,
             _ => {}
         }
-        while self.restarts_ms.front().is_some_and(|t| now_ms.saturating_sub(*t) >= self.policy.period_ms) {
+        while self
+            .restarts_ms
+            .front()
+            .is_some_and(|t| now_ms.saturating_sub(*t) >= self.policy.period_ms)
+        {
             self.restarts_ms.pop_front();
         }
         if self.restarts_ms.len() as u32 >= self.policy.intensity {
@@ -130,7 +167,11 @@ impl RestartTracker {
         self.restarts_ms.push_back(now_ms);
         let delay = match self.streak {
             0 => 0,
-            n => self.policy.backoff_initial_ms.saturating_mul(1u64 << (n - 1).min(32)).min(self.policy.backoff_max_ms),
+            n => self
+                .policy
+                .backoff_initial_ms
+                .saturating_mul(1u64 << (n - 1).min(32))
+                .min(self.policy.backoff_max_ms),
         };
         self.streak += 1;
         Decision::RestartAfter(delay)
@@ -142,14 +183,29 @@ mod tests {
     use super::*;
 
     fn policy(restart: Restart) -> RestartPolicy {
-        RestartPolicy { restart, intensity: 4, period_ms: 1_000, backoff_initial_ms: 10, backoff_max_ms: 35, stable_after_ms: 500 }
+        RestartPolicy {
+            restart,
+            intensity: 4,
+            period_ms: 1_000,
+            backoff_initial_ms: 10,
+            backoff_max_ms: 35,
+            stable_after_ms: 500,
+        }
     }
 
     #[test]
     fn first_restart_is_immediate_then_backoff_doubles_up_to_the_cap() {
         let mut t = RestartTracker::new(policy(Restart::Permanent));
         let delays: Vec<Decision> = (0..4).map(|i| t.exited(i * 10, true)).collect();
-        assert_eq!(delays, vec![Decision::RestartAfter(0), Decision::RestartAfter(10), Decision::RestartAfter(20), Decision::RestartAfter(35)]);
+        assert_eq!(
+            delays,
+            vec![
+                Decision::RestartAfter(0),
+                Decision::RestartAfter(10),
+                Decision::RestartAfter(20),
+                Decision::RestartAfter(35)
+            ]
+        );
     }
 
     #[test]
@@ -159,7 +215,10 @@ mod tests {
             assert!(matches!(t.exited(i * 100, true), Decision::RestartAfter(_)));
         }
         let d = t.exited(450, true);
-        assert!(matches!(&d, Decision::GiveUp(r) if r.contains("5 restarts within 1000 ms")), "{d:?}");
+        assert!(
+            matches!(&d, Decision::GiveUp(r) if r.contains("5 restarts within 1000 ms")),
+            "{d:?}"
+        );
     }
 
     #[test]
@@ -170,9 +229,17 @@ mod tests {
         }
         // 1.2 s later the first restarts have left the window.
         t.ready(1_250);
-        assert_eq!(t.exited(1_260, true), Decision::RestartAfter(35), "still a streak: up only 10 ms");
+        assert_eq!(
+            t.exited(1_260, true),
+            Decision::RestartAfter(35),
+            "still a streak: up only 10 ms"
+        );
         t.ready(1_300);
-        assert_eq!(t.exited(2_400, true), Decision::RestartAfter(0), "up longer than stable_after_ms: fresh streak");
+        assert_eq!(
+            t.exited(2_400, true),
+            Decision::RestartAfter(0),
+            "up longer than stable_after_ms: fresh streak"
+        );
         assert!(t.recent() <= 2);
     }
 
@@ -187,9 +254,16 @@ mod tests {
 
     #[test]
     fn bad_policies_name_their_key() {
-        let p = RestartPolicy { backoff_initial_ms: 10, backoff_max_ms: 5, ..RestartPolicy::default() };
+        let p = RestartPolicy {
+            backoff_initial_ms: 10,
+            backoff_max_ms: 5,
+            ..RestartPolicy::default()
+        };
         assert_eq!(p.validate().expect_err("refused").0, "backoff_initial_ms");
-        let p = RestartPolicy { period_ms: 0, ..RestartPolicy::default() };
+        let p = RestartPolicy {
+            period_ms: 0,
+            ..RestartPolicy::default()
+        };
         assert_eq!(p.validate().expect_err("refused").0, "period_ms");
     }
 }

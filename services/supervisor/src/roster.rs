@@ -43,15 +43,26 @@ impl Roster {
     /// Registers (or re-registers) `kind` as process `pid`; older heartbeats are forgotten.
     pub fn spawned(&mut self, kind: ServiceKind, pid: u32) {
         self.entries.retain(|e| e.kind != kind);
-        self.entries.push(Entry { kind, pid, last: None, last_ns: 0 });
+        self.entries.push(Entry {
+            kind,
+            pid,
+            last: None,
+            last_ns: 0,
+        });
     }
 
     /// Takes a heartbeat; heartbeats of processes the roster did not spawn are ignored
     /// (a probe, a second deployment's stray, a replaced process). Returns true when it made
     /// the service `Ready` for the first time.
     pub fn heartbeat(&mut self, h: &Health, now_ns: u64) -> bool {
-        let Ok(kind) = ServiceKind::try_from(h.service) else { return false };
-        let Some(e) = self.entries.iter_mut().find(|e| e.kind == kind && e.pid == h.pid) else {
+        let Ok(kind) = ServiceKind::try_from(h.service) else {
+            return false;
+        };
+        let Some(e) = self
+            .entries
+            .iter_mut()
+            .find(|e| e.kind == kind && e.pid == h.pid)
+        else {
             return false;
         };
         let was_ready = e.last.is_some_and(|l| l.state == HealthState::Ready as u8);
@@ -61,7 +72,12 @@ impl Roster {
     }
 
     /// The status of `kind` at `now_ns` with heartbeat deadline `deadline_ns`.
-    pub fn status(&self, kind: ServiceKind, now_ns: u64, deadline_ns: u64) -> Option<ServiceStatus> {
+    pub fn status(
+        &self,
+        kind: ServiceKind,
+        now_ns: u64,
+        deadline_ns: u64,
+    ) -> Option<ServiceStatus> {
         let e = self.entries.iter().find(|e| e.kind == kind)?;
         Some(match e.last {
             None => ServiceStatus::Starting,
@@ -75,7 +91,10 @@ impl Roster {
     /// True when every registered service is `Ready`.
     pub fn all_ready(&self, now_ns: u64, deadline_ns: u64) -> bool {
         !self.entries.is_empty()
-            && self.entries.iter().all(|e| self.status(e.kind, now_ns, deadline_ns) == Some(ServiceStatus::Ready))
+            && self
+                .entries
+                .iter()
+                .all(|e| self.status(e.kind, now_ns, deadline_ns) == Some(ServiceStatus::Ready))
     }
 
     /// Every entry, in spawn order.
@@ -89,20 +108,40 @@ mod tests {
     use super::*;
 
     fn beat(kind: ServiceKind, pid: u32, state: HealthState) -> Health {
-        Health { service: kind as u8, pid, state: state as u8, ..Default::default() }
+        Health {
+            service: kind as u8,
+            pid,
+            state: state as u8,
+            ..Default::default()
+        }
     }
 
     #[test]
     fn a_service_is_ready_after_its_ready_beat_and_late_after_the_deadline() {
         let mut r = Roster::new();
         r.spawned(ServiceKind::Tracker, 10);
-        assert_eq!(r.status(ServiceKind::Tracker, 0, 100), Some(ServiceStatus::Starting));
+        assert_eq!(
+            r.status(ServiceKind::Tracker, 0, 100),
+            Some(ServiceStatus::Starting)
+        );
         assert!(!r.heartbeat(&beat(ServiceKind::Tracker, 10, HealthState::Starting), 5));
-        assert_eq!(r.status(ServiceKind::Tracker, 5, 100), Some(ServiceStatus::Starting));
+        assert_eq!(
+            r.status(ServiceKind::Tracker, 5, 100),
+            Some(ServiceStatus::Starting)
+        );
         assert!(r.heartbeat(&beat(ServiceKind::Tracker, 10, HealthState::Ready), 10));
-        assert!(!r.heartbeat(&beat(ServiceKind::Tracker, 10, HealthState::Ready), 20), "ready only once");
-        assert_eq!(r.status(ServiceKind::Tracker, 120, 100), Some(ServiceStatus::Ready));
-        assert_eq!(r.status(ServiceKind::Tracker, 121, 100), Some(ServiceStatus::Late));
+        assert!(
+            !r.heartbeat(&beat(ServiceKind::Tracker, 10, HealthState::Ready), 20),
+            "ready only once"
+        );
+        assert_eq!(
+            r.status(ServiceKind::Tracker, 120, 100),
+            Some(ServiceStatus::Ready)
+        );
+        assert_eq!(
+            r.status(ServiceKind::Tracker, 121, 100),
+            Some(ServiceStatus::Late)
+        );
         assert!(r.all_ready(50, 100));
     }
 
@@ -111,8 +150,17 @@ mod tests {
         let mut r = Roster::new();
         r.spawned(ServiceKind::Predictor, 7);
         assert!(!r.heartbeat(&beat(ServiceKind::Predictor, 8, HealthState::Ready), 1));
-        assert!(!r.heartbeat(&Health { service: 200, ..Default::default() }, 1));
-        assert_eq!(r.status(ServiceKind::Predictor, 1, 100), Some(ServiceStatus::Starting));
+        assert!(!r.heartbeat(
+            &Health {
+                service: 200,
+                ..Default::default()
+            },
+            1
+        ));
+        assert_eq!(
+            r.status(ServiceKind::Predictor, 1, 100),
+            Some(ServiceStatus::Starting)
+        );
         // A respawn forgets the old process.
         r.spawned(ServiceKind::Predictor, 9);
         assert!(r.heartbeat(&beat(ServiceKind::Predictor, 9, HealthState::Ready), 2));

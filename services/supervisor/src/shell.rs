@@ -7,7 +7,9 @@ use crate::policy::{Decision, RestartTracker};
 use crate::roster::{Roster, ServiceStatus};
 use crate::throws::ThrowReport;
 use evcatch_runtime::control::ControlServer;
-use evcatch_runtime::{Flow, Ipc, ServiceContext, ServiceError, ServiceShell, monotonic_ns, signals};
+use evcatch_runtime::{
+    Flow, Ipc, ServiceContext, ServiceError, ServiceShell, monotonic_ns, signals,
+};
 use ipc_schema::channels::{Commands, HealthCh, Outcomes};
 use ipc_schema::{ControlCommand, ControlRequest, ServiceKind};
 use std::path::PathBuf;
@@ -42,10 +44,20 @@ impl Supervisor {
 
     fn spawn(&mut self, i: usize) -> Result<(), ServiceError> {
         let slot = &mut self.children.slots[i];
-        let child = service_command(slot.kind, slot.exec.as_deref(), self.config_path.as_deref(), slot.generation)?
-            .spawn()
-            .map_err(|e| ServiceError::Runtime(format!("cannot start {}: {e}", slot.kind)))?;
-        tracing::info!("{} started (pid {}, generation {})", slot.kind, child.id(), slot.generation);
+        let child = service_command(
+            slot.kind,
+            slot.exec.as_deref(),
+            self.config_path.as_deref(),
+            slot.generation,
+        )?
+        .spawn()
+        .map_err(|e| ServiceError::Runtime(format!("cannot start {}: {e}", slot.kind)))?;
+        tracing::info!(
+            "{} started (pid {}, generation {})",
+            slot.kind,
+            child.id(),
+            slot.generation
+        );
         self.roster.spawned(slot.kind, child.id());
         slot.child = Some(child);
         slot.ready = false;
@@ -65,7 +77,11 @@ impl Supervisor {
         if std::mem::take(&mut slot.requested_exit) {
             slot.generation += 1;
             slot.restart_at = Some(Instant::now());
-            tracing::info!(dead_nodes_cleaned = cleaned, "{} {cause} on request: restarting now", slot.kind);
+            tracing::info!(
+                dead_nodes_cleaned = cleaned,
+                "{} {cause} on request: restarting now",
+                slot.kind
+            );
             return Ok(());
         }
         match slot.tracker.exited(now_ms, abnormal) {
@@ -73,14 +89,26 @@ impl Supervisor {
                 slot.generation += 1;
                 slot.restarts += 1;
                 slot.restart_at = Some(Instant::now() + Duration::from_millis(ms));
-                tracing::warn!(dead_nodes_cleaned = cleaned, restart = slot.restarts, "{} {cause}: restarting in {ms} ms", slot.kind);
+                tracing::warn!(
+                    dead_nodes_cleaned = cleaned,
+                    restart = slot.restarts,
+                    "{} {cause}: restarting in {ms} ms",
+                    slot.kind
+                );
                 Ok(())
             }
             Decision::Leave => {
-                tracing::warn!("{} {cause}: its policy ({:?}) does not restart it", slot.kind, slot.tracker.policy().restart);
+                tracing::warn!(
+                    "{} {cause}: its policy ({:?}) does not restart it",
+                    slot.kind,
+                    slot.tracker.policy().restart
+                );
                 Ok(())
             }
-            Decision::GiveUp(reason) => Err(ServiceError::Runtime(format!("{} {cause}; {reason}: giving up, stopping the deployment", slot.kind))),
+            Decision::GiveUp(reason) => Err(ServiceError::Runtime(format!(
+                "{} {cause}; {reason}: giving up, stopping the deployment",
+                slot.kind
+            ))),
         }
     }
 
@@ -90,24 +118,42 @@ impl Supervisor {
         for i in 0..self.children.slots.len() {
             let slot = &mut self.children.slots[i];
             let kind = slot.kind;
-            let Some(child) = slot.child.as_mut() else { continue };
+            let Some(child) = slot.child.as_mut() else {
+                continue;
+            };
             // During a hand-over the old predictor's exit is the swap's business.
             if kind == ServiceKind::Predictor && self.swap.handing_over() {
                 continue;
             }
             if let Ok(Some(status)) = child.try_wait() {
                 let (cause, abnormal) = describe(&status);
-                self.went_down(i, format!("(pid {}) {cause}", child_id(&self.children.slots[i])), abnormal)?;
+                self.went_down(
+                    i,
+                    format!("(pid {}) {cause}", child_id(&self.children.slots[i])),
+                    abnormal,
+                )?;
                 continue;
             }
-            if slot.ready && self.roster.status(kind, now_ns, deadline_ns) == Some(ServiceStatus::Late) {
+            if slot.ready
+                && self.roster.status(kind, now_ns, deadline_ns) == Some(ServiceStatus::Late)
+            {
                 let pid = child.id();
                 kill(child);
-                self.went_down(i, format!("(pid {pid}) sent no heartbeat for {} ms (hung): killed", deadline_ns / 1_000_000), true)?;
+                self.went_down(
+                    i,
+                    format!(
+                        "(pid {pid}) sent no heartbeat for {} ms (hung): killed",
+                        deadline_ns / 1_000_000
+                    ),
+                    true,
+                )?;
             }
         }
         for i in 0..self.children.slots.len() {
-            if self.children.slots[i].restart_at.is_some_and(|t| Instant::now() >= t) {
+            if self.children.slots[i]
+                .restart_at
+                .is_some_and(|t| Instant::now() >= t)
+            {
                 self.spawn(i)?;
             }
         }
@@ -154,7 +200,9 @@ impl Supervisor {
 
     fn control(&mut self, r: &ControlRequest) -> String {
         let fail = |m: String| serde_json::json!({ "ok": false, "error": m }).to_string();
-        let Ok(cmd) = ControlCommand::try_from(r.command) else { return fail(format!("unknown command code {}", r.command)) };
+        let Ok(cmd) = ControlCommand::try_from(r.command) else {
+            return fail(format!("unknown command code {}", r.command));
+        };
         match cmd {
             ControlCommand::Status => self.status_json(),
             ControlCommand::Stop => {
@@ -163,9 +211,13 @@ impl Supervisor {
                 serde_json::json!({ "ok": true, "stopping": true }).to_string()
             }
             ControlCommand::Restart => {
-                let Ok(kind) = ServiceKind::try_from(r.service) else { return fail(format!("unknown service code {}", r.service)) };
+                let Ok(kind) = ServiceKind::try_from(r.service) else {
+                    return fail(format!("unknown service code {}", r.service));
+                };
                 let timeout = self.children.stop_timeout;
-                let Some(slot) = self.children.slot_mut(kind) else { return fail(format!("{kind} is not supervised here")) };
+                let Some(slot) = self.children.slot_mut(kind) else {
+                    return fail(format!("{kind} is not supervised here"));
+                };
                 match slot.child.as_mut() {
                     Some(child) => {
                         tracing::info!("{kind} restart requested over the control service");
@@ -200,10 +252,20 @@ impl ServiceShell for SupervisorShell {
         let outcomes = ctx.ipc.inbox_for::<Outcomes>(mode)?;
         let commands = ctx.ipc.inbox_for::<Commands>(mode)?;
         let control = ControlServer::new(&ctx.ipc)?;
-        let stop_after: Option<u32> = std::env::var(STOP_AFTER_THROWS_ENV).ok().and_then(|v| v.parse().ok()).filter(|n| *n > 0);
+        let stop_after: Option<u32> = std::env::var(STOP_AFTER_THROWS_ENV)
+            .ok()
+            .and_then(|v| v.parse().ok())
+            .filter(|n| *n > 0);
         let mut sup = Supervisor {
-            config_path: ctx.file.path().exists().then(|| ctx.file.path().to_path_buf()),
-            children: Children { slots: vec![], stop_timeout: Duration::from_millis(config.stop_timeout_ms) },
+            config_path: ctx
+                .file
+                .path()
+                .exists()
+                .then(|| ctx.file.path().to_path_buf()),
+            children: Children {
+                slots: vec![],
+                stop_timeout: Duration::from_millis(config.stop_timeout_ms),
+            },
             roster: Roster::new(),
             iceoryx2: ctx.ipc.config().clone(),
             epoch: Instant::now(),
@@ -211,7 +273,8 @@ impl ServiceShell for SupervisorShell {
             swap: crate::swap::SwapState::new(&ctx.ipc)?,
         };
         for name in &config.services {
-            let kind = ServiceKind::from_name(name).ok_or_else(|| ServiceError::Runtime(format!("unknown service {name}")))?;
+            let kind = ServiceKind::from_name(name)
+                .ok_or_else(|| ServiceError::Runtime(format!("unknown service {name}")))?;
             sup.children.slots.push(Slot {
                 kind,
                 child: None,
@@ -223,13 +286,19 @@ impl ServiceShell for SupervisorShell {
                 restarts: 0,
                 ready: false,
                 requested_exit: false,
-                exec: config.exec.get(name).map(|p| ctx.file.resolve(std::path::Path::new(p))),
+                exec: config
+                    .exec
+                    .get(name)
+                    .map(|p| ctx.file.resolve(std::path::Path::new(p))),
             });
             let i = sup.children.slots.len() - 1;
             sup.spawn(i)?;
         }
         let restricted = Ipc::restrict_shm_permissions(ctx.ipc.config());
-        tracing::debug!(files = restricted, "shared memory made private to its owner");
+        tracing::debug!(
+            files = restricted,
+            "shared memory made private to its owner"
+        );
         let deadline_ns = config.heartbeat_deadline_ms * 1_000_000;
         let started = Instant::now();
         let mut announced = false;
@@ -307,10 +376,16 @@ impl ServiceShell for SupervisorShell {
         );
         for e in sup.roster.entries() {
             if let Some(h) = e.last {
-                tracing::info!(received = h.received, published = h.published, dropped = h.dropped, errors = h.errors, "{} summary", e.kind);
+                tracing::info!(
+                    received = h.received,
+                    published = h.published,
+                    dropped = h.dropped,
+                    errors = h.errors,
+                    "{} summary",
+                    e.kind
+                );
             }
         }
         result.map(|_| ())
     }
 }
-

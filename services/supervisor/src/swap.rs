@@ -20,7 +20,10 @@ use crate::children::{service_command, stop};
 use crate::shell::Supervisor;
 use evcatch_runtime::{Inbox, Ipc, IpcError, Outbox, ServiceError, WaitMode};
 use ipc_schema::channels::{SwapOrders, Track};
-use ipc_schema::{ControlRequest, Health, HealthState, SWAP_PHASE_HAND_OVER, SWAP_PHASE_RETIRED, ServiceKind, Stamp, SwapOrder};
+use ipc_schema::{
+    ControlRequest, Health, HealthState, SWAP_PHASE_HAND_OVER, SWAP_PHASE_RETIRED, ServiceKind,
+    Stamp, SwapOrder,
+};
 use std::process::Child;
 use std::time::{Duration, Instant};
 
@@ -54,7 +57,10 @@ pub struct SwapState {
 
 impl std::fmt::Debug for SwapState {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("SwapState").field("pending", &self.pending).field("last_result", &self.last_result).finish()
+        f.debug_struct("SwapState")
+            .field("pending", &self.pending)
+            .field("last_result", &self.last_result)
+            .finish()
     }
 }
 
@@ -91,30 +97,57 @@ fn json(ok: bool, fields: serde_json::Value) -> String {
 /// `ctl swap predictor [model=…] [exec=…]`: starts the standby predictor.
 pub(crate) fn request(sup: &mut Supervisor, r: &ControlRequest) -> String {
     if ServiceKind::try_from(r.service) != Ok(ServiceKind::Predictor) {
-        return json(false, serde_json::json!({ "error": "only the predictor can be hot-swapped" }));
+        return json(
+            false,
+            serde_json::json!({ "error": "only the predictor can be hot-swapped" }),
+        );
     }
     if sup.swap.pending.is_some() {
-        return json(false, serde_json::json!({ "error": "a swap is already in progress" }));
+        return json(
+            false,
+            serde_json::json!({ "error": "a swap is already in progress" }),
+        );
     }
-    let Some(text) = r.arg_text() else { return json(false, serde_json::json!({ "error": "argument is not UTF-8" })) };
+    let Some(text) = r.arg_text() else {
+        return json(
+            false,
+            serde_json::json!({ "error": "argument is not UTF-8" }),
+        );
+    };
     let (mut model, mut exec) = (None, None);
     for line in text.lines().filter(|l| !l.trim().is_empty()) {
         match line.split_once('=') {
             Some(("model", v)) => model = Some(v.to_string()),
             Some(("exec", v)) => exec = Some(std::path::PathBuf::from(v)),
-            _ => return json(false, serde_json::json!({ "error": format!("bad argument `{line}` (model=PATH, exec=PATH)") })),
+            _ => {
+                return json(
+                    false,
+                    serde_json::json!({ "error": format!("bad argument `{line}` (model=PATH, exec=PATH)") }),
+                );
+            }
         }
     }
     let config_path = sup.config_path.clone();
     let Some(slot) = sup.children.slot_mut(ServiceKind::Predictor) else {
-        return json(false, serde_json::json!({ "error": "no predictor is supervised here" }));
+        return json(
+            false,
+            serde_json::json!({ "error": "no predictor is supervised here" }),
+        );
     };
     if slot.child.is_none() || !slot.ready {
-        return json(false, serde_json::json!({ "error": "the predictor is not running and ready" }));
+        return json(
+            false,
+            serde_json::json!({ "error": "the predictor is not running and ready" }),
+        );
     }
     let generation = slot.generation + 1;
     let exec = exec.or_else(|| slot.exec.clone());
-    let mut cmd = match service_command(ServiceKind::Predictor, exec.as_deref(), config_path.as_deref(), generation) {
+    let mut cmd = match service_command(
+        ServiceKind::Predictor,
+        exec.as_deref(),
+        config_path.as_deref(),
+        generation,
+    ) {
         Ok(c) => c,
         Err(e) => return json(false, serde_json::json!({ "error": e.to_string() })),
     };
@@ -126,33 +159,70 @@ pub(crate) fn request(sup: &mut Supervisor, r: &ControlRequest) -> String {
         Ok(child) => {
             tracing::info!(generation, model = ?model, "swap: predictor (pid {}) starting in standby", child.id());
             let deadline = Instant::now() + Duration::from_millis(sup.config.swap_timeout_ms);
-            sup.swap.pending = Some(Pending { child, generation, deadline, handover: None, started: Instant::now() });
-            json(true, serde_json::json!({ "swap": "started", "generation": generation }))
+            sup.swap.pending = Some(Pending {
+                child,
+                generation,
+                deadline,
+                handover: None,
+                started: Instant::now(),
+            });
+            json(
+                true,
+                serde_json::json!({ "swap": "started", "generation": generation }),
+            )
         }
-        Err(e) => json(false, serde_json::json!({ "error": format!("cannot start the new predictor: {e}") })),
+        Err(e) => json(
+            false,
+            serde_json::json!({ "error": format!("cannot start the new predictor: {e}") }),
+        ),
     }
 }
 
 /// One of the two orders of a hot-swap.
-fn order(old_generation: u32, new_generation: u32, handover_sequence: u64, phase: u32) -> SwapOrder {
-    SwapOrder { stamp: Stamp::default(), old_generation, new_generation, handover_sequence, phase, _pad: [0; 4] }
+fn order(
+    old_generation: u32,
+    new_generation: u32,
+    handover_sequence: u64,
+    phase: u32,
+) -> SwapOrder {
+    SwapOrder {
+        stamp: Stamp::default(),
+        old_generation,
+        new_generation,
+        handover_sequence,
+        phase,
+        _pad: [0; 4],
+    }
 }
 
 /// Every heartbeat: the standby predictor's `Ready` triggers the hand-over order.
 pub(crate) fn on_health(sup: &mut Supervisor, h: &Health) -> Result<(), ServiceError> {
-    let Some(p) = sup.swap.pending.as_mut() else { return Ok(()) };
+    let Some(p) = sup.swap.pending.as_mut() else {
+        return Ok(());
+    };
     if p.handover.is_some() || h.pid != p.child.id() || h.state != HealthState::Ready as u8 {
         return Ok(());
     }
-    let old = sup.children.slot_mut(ServiceKind::Predictor).map_or(0, |s| s.generation);
+    let old = sup
+        .children
+        .slot_mut(ServiceKind::Predictor)
+        .map_or(0, |s| s.generation);
     let handover = match sup.swap.last_track {
         Some((seq, at)) if at.elapsed() < IN_FLIGHT => seq + AHEAD,
         Some((seq, _)) => seq + 1,
         None => 0,
     };
-    sup.swap.orders.publish(order(old, p.generation, handover, SWAP_PHASE_HAND_OVER))?;
+    sup.swap
+        .orders
+        .publish(order(old, p.generation, handover, SWAP_PHASE_HAND_OVER))?;
     p.handover = Some(handover);
-    tracing::info!(old, new = p.generation, handover, "swap: standby ready after {} ms; hand-over ordered", p.started.elapsed().as_millis());
+    tracing::info!(
+        old,
+        new = p.generation,
+        handover,
+        "swap: standby ready after {} ms; hand-over ordered",
+        p.started.elapsed().as_millis()
+    );
     Ok(())
 }
 
@@ -161,7 +231,9 @@ pub(crate) fn tick(sup: &mut Supervisor) -> Result<(), ServiceError> {
     while let Some(s) = sup.swap.track.receive()? {
         sup.swap.last_track = Some((s.sequence, Instant::now()));
     }
-    let Some(p) = sup.swap.pending.as_mut() else { return Ok(()) };
+    let Some(p) = sup.swap.pending.as_mut() else {
+        return Ok(());
+    };
     if let Ok(Some(status)) = p.child.try_wait() {
         let msg = format!("failed: the new predictor exited ({status}); the old one keeps running");
         tracing::error!("swap {msg}");
@@ -172,15 +244,24 @@ pub(crate) fn tick(sup: &mut Supervisor) -> Result<(), ServiceError> {
     match p.handover {
         None if Instant::now() > p.deadline => {
             let mut p = sup.swap.pending.take().expect("checked above");
-            stop(ServiceKind::Predictor, &mut p.child, Duration::from_millis(500));
-            let msg = format!("failed: the new predictor was not ready within {} ms; the old one keeps running", sup.config.swap_timeout_ms);
+            stop(
+                ServiceKind::Predictor,
+                &mut p.child,
+                Duration::from_millis(500),
+            );
+            let msg = format!(
+                "failed: the new predictor was not ready within {} ms; the old one keeps running",
+                sup.config.swap_timeout_ms
+            );
             tracing::error!("swap {msg}");
             sup.swap.last_result = Some(msg);
         }
         None => {}
         Some(handover) => {
             let stop_timeout = sup.children.stop_timeout;
-            let Some(slot) = sup.children.slot_mut(ServiceKind::Predictor) else { return Ok(()) };
+            let Some(slot) = sup.children.slot_mut(ServiceKind::Predictor) else {
+                return Ok(());
+            };
             let old_done = match slot.child.as_mut() {
                 Some(c) => matches!(c.try_wait(), Ok(Some(_))),
                 None => true,
@@ -195,7 +276,12 @@ pub(crate) fn tick(sup: &mut Supervisor) -> Result<(), ServiceError> {
             }
             let old_generation = slot.generation;
             let p = sup.swap.pending.take().expect("checked above");
-            sup.swap.orders.publish(order(old_generation, p.generation, handover, SWAP_PHASE_RETIRED))?;
+            sup.swap.orders.publish(order(
+                old_generation,
+                p.generation,
+                handover,
+                SWAP_PHASE_RETIRED,
+            ))?;
             let took = p.started.elapsed().as_millis();
             slot.generation = p.generation;
             slot.ready = true;
@@ -204,7 +290,10 @@ pub(crate) fn tick(sup: &mut Supervisor) -> Result<(), ServiceError> {
             slot.child = Some(p.child);
             sup.roster.spawned(ServiceKind::Predictor, pid);
             sup.swap.completed += 1;
-            let msg = format!("done: generation {} (pid {pid}) answers from track sample {handover}, {took} ms after the request", slot.generation);
+            let msg = format!(
+                "done: generation {} (pid {pid}) answers from track sample {handover}, {took} ms after the request",
+                slot.generation
+            );
             tracing::info!("swap {msg}");
             sup.swap.last_result = Some(msg);
         }

@@ -14,8 +14,14 @@ pub struct ThrowReport {
 impl ThrowReport {
     /// Takes a robot command.
     pub fn command(&mut self, c: &RobotCommand) {
-        if matches!(CommandKind::try_from(c.kind), Ok(CommandKind::Move | CommandKind::Retarget)) {
-            let e = self.commands.entry(c.trajectory_id).or_insert((c.start_time_us, c.arrival_time_us));
+        if matches!(
+            CommandKind::try_from(c.kind),
+            Ok(CommandKind::Move | CommandKind::Retarget)
+        ) {
+            let e = self
+                .commands
+                .entry(c.trajectory_id)
+                .or_insert((c.start_time_us, c.arrival_time_us));
             e.1 = c.arrival_time_us;
         }
         while self.commands.len() > 64 {
@@ -28,7 +34,10 @@ impl ThrowReport {
         let plan = self.commands.get(&o.trajectory_id).copied();
         let t = o.stamp.data_time_us;
         let (decision, margin) = match plan {
-            Some((start, arrive)) => (format!("{:6.1} ms", (t - start) as f64 * 1e-3), format!("{:+6.1} ms", (t - arrive) as f64 * 1e-3)),
+            Some((start, arrive)) => (
+                format!("{:6.1} ms", (t - start) as f64 * 1e-3),
+                format!("{:+6.1} ms", (t - arrive) as f64 * 1e-3),
+            ),
             None => ("     - ".into(), "     - ".into()),
         };
         println!(
@@ -55,6 +64,10 @@ impl ThrowReport {
         }
         let hits = self.judged.iter().filter(|o| o.hit == 1).count();
         let mean = self.judged.iter().map(|o| o.error_z_m.abs()).sum::<f64>() / n as f64;
-        println!("{n} throws: {hits} hits ({:.1} %), mean |error| {:.1} cm", 100.0 * hits as f64 / n as f64, mean * 100.0);
+        println!(
+            "{n} throws: {hits} hits ({:.1} %), mean |error| {:.1} cm",
+            100.0 * hits as f64 / n as f64,
+            mean * 100.0
+        );
     }
 }

@@ -36,7 +36,12 @@ impl BatchCheck {
     }
 
     /// Checks one batch; calls `keep` for every usable event, in order.
-    pub fn check(&mut self, header: &EventBatchHeader, events: &[Event], mut keep: impl FnMut(&Event)) -> BatchVerdict {
+    pub fn check(
+        &mut self,
+        header: &EventBatchHeader,
+        events: &[Event],
+        mut keep: impl FnMut(&Event),
+    ) -> BatchVerdict {
         let mut v = BatchVerdict::default();
         if let Some(last) = self.last_sequence {
             v.lost_batches = header.sequence.saturating_sub(last + 1);
@@ -71,17 +76,35 @@ mod tests {
     use super::*;
 
     fn ev(t_us: i64, x: u16, y: u16) -> Event {
-        Event { t_us, x, y, polarity: 1, _pad: [0; 3] }
+        Event {
+            t_us,
+            x,
+            y,
+            polarity: 1,
+            _pad: [0; 3],
+        }
     }
 
     fn header(sequence: u64, count: usize) -> EventBatchHeader {
-        EventBatchHeader { sequence, width: 304, height: 240, count: count as u32, ..Default::default() }
+        EventBatchHeader {
+            sequence,
+            width: 304,
+            height: 240,
+            count: count as u32,
+            ..Default::default()
+        }
     }
 
     #[test]
     fn counts_out_of_sensor_and_backwards_events() {
         let mut c = BatchCheck::new();
-        let events = [ev(10, 0, 0), ev(11, 304, 5), ev(12, 5, 240), ev(9, 1, 1), ev(12, 303, 239)];
+        let events = [
+            ev(10, 0, 0),
+            ev(11, 304, 5),
+            ev(12, 5, 240),
+            ev(9, 1, 1),
+            ev(12, 303, 239),
+        ];
         let mut kept = vec![];
         let v = c.check(&header(0, events.len()), &events, |e| kept.push(e.t_us));
         assert_eq!((v.valid, v.out_of_range, v.backwards), (2, 2, 1));

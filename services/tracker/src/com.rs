@@ -33,7 +33,14 @@ pub struct ComConfig {
 
 impl Default for ComConfig {
     fn default() -> Self {
-        ComConfig { n_events: 300, roi_px: 80.0, k: 1.036, delta_px: 2.0, reset_us: 1_000_000, interception_x_px: 290.0 }
+        ComConfig {
+            n_events: 300,
+            roi_px: 80.0,
+            k: 1.036,
+            delta_px: 2.0,
+            reset_us: 1_000_000,
+            interception_x_px: 290.0,
+        }
     }
 }
 
@@ -41,7 +48,10 @@ impl ComConfig {
     /// Returns `(key, problem)` for the first invalid value.
     pub fn validate(&self) -> Result<(), (&'static str, String)> {
         if !(10..=100_000).contains(&self.n_events) {
-            return Err(("n_events", format!("{} is outside 10..=100000", self.n_events)));
+            return Err((
+                "n_events",
+                format!("{} is outside 10..=100000", self.n_events),
+            ));
         }
         for (k, v, lo, hi) in [
             ("roi_px", self.roi_px, 4.0, 2000.0),
@@ -54,7 +64,10 @@ impl ComConfig {
             }
         }
         if !(1_000..=60_000_000).contains(&self.reset_us) {
-            return Err(("reset_us", format!("{} is outside 1000..=60000000", self.reset_us)));
+            return Err((
+                "reset_us",
+                format!("{} is outside 1000..=60000000", self.reset_us),
+            ));
         }
         Ok(())
     }
@@ -91,7 +104,9 @@ enum State {
     Detecting,
     Tracking,
     /// Crossed the interception column: ignore the ball until it leaves.
-    Finished { since_us: i64 },
+    Finished {
+        since_us: i64,
+    },
 }
 
 /// The tracker.
@@ -148,7 +163,8 @@ impl ComTracker {
                 // The crossed ball leaves the view within tens of ms; start detecting again
                 // once the ROI has been quiet or a reset time has passed.
                 let (x, y) = (e.x as f64, e.y as f64);
-                let inside = (x - self.centre.0).abs() < self.cfg.roi_px / 2.0 && (y - self.centre.1).abs() < self.cfg.roi_px / 2.0;
+                let inside = (x - self.centre.0).abs() < self.cfg.roi_px / 2.0
+                    && (y - self.centre.1).abs() < self.cfg.roi_px / 2.0;
                 if inside {
                     self.last_move_us = e.t_us;
                 }
@@ -174,9 +190,14 @@ impl ComTracker {
             return;
         }
         let n = self.batch.len() as f64;
-        let (mx, my) = self.batch.iter().fold((0.0, 0.0), |a, p| (a.0 + p.0, a.1 + p.1));
+        let (mx, my) = self
+            .batch
+            .iter()
+            .fold((0.0, 0.0), |a, p| (a.0 + p.0, a.1 + p.1));
         let (mx, my) = (mx / n, my / n);
-        let (vx, vy) = self.batch.iter().fold((0.0, 0.0), |a, p| (a.0 + (p.0 - mx).powi(2), a.1 + (p.1 - my).powi(2)));
+        let (vx, vy) = self.batch.iter().fold((0.0, 0.0), |a, p| {
+            (a.0 + (p.0 - mx).powi(2), a.1 + (p.1 - my).powi(2))
+        });
         let sigma = (vx / n).sqrt().max((vy / n).sqrt());
         let compact = self.cfg.k * sigma < self.cfg.roi_px / 2.0;
         // A compact blob beyond the interception column is a ball that already crossed.
@@ -229,7 +250,9 @@ impl ComTracker {
         let t_mean = (self.sum.2 / self.queue.len() as i128) as i64;
         // "Nothing output for reset_us" = the centre did not move Δ: a blob that stays put
         // (a flickering light, a hot cluster) is released instead of holding the tracker.
-        if (self.centre.0 - self.anchor.0).hypot(self.centre.1 - self.anchor.1) > self.cfg.delta_px.max(0.5) {
+        if (self.centre.0 - self.anchor.0).hypot(self.centre.1 - self.anchor.1)
+            > self.cfg.delta_px.max(0.5)
+        {
             self.anchor = self.centre;
             self.last_move_us = e.t_us;
         }
@@ -242,7 +265,13 @@ impl ComTracker {
         } else {
             Mark::Along
         };
-        out(Centre { trajectory: self.trajectory, t_us: t_mean, x: self.centre.0, y: self.centre.1, mark });
+        out(Centre {
+            trajectory: self.trajectory,
+            t_us: t_mean,
+            x: self.centre.0,
+            y: self.centre.1,
+            mark,
+        });
     }
 }
 
@@ -251,7 +280,13 @@ mod tests {
     use super::*;
 
     fn ev(t_us: i64, x: u16, y: u16) -> Event {
-        Event { t_us, x, y, polarity: 1, _pad: [0; 3] }
+        Event {
+            t_us,
+            x,
+            y,
+            polarity: 1,
+            _pad: [0; 3],
+        }
     }
 
     /// Events of a disc of radius `r` centred at (cx, cy): one event per pixel of its rim.
@@ -259,22 +294,39 @@ mod tests {
         (0..32)
             .map(|k| {
                 let a = k as f64 / 32.0 * std::f64::consts::TAU;
-                ev(t_us + k, (cx + r * a.cos()) as u16, (cy + r * a.sin()) as u16)
+                ev(
+                    t_us + k,
+                    (cx + r * a.cos()) as u16,
+                    (cy + r * a.sin()) as u16,
+                )
             })
             .collect()
     }
 
     #[test]
     fn scattered_noise_is_not_detected_and_a_compact_blob_is() {
-        let cfg = ComConfig { n_events: 64, ..Default::default() };
+        let cfg = ComConfig {
+            n_events: 64,
+            ..Default::default()
+        };
         let mut t = ComTracker::new(cfg);
         let mut got = vec![];
         let mut state = 12345u64;
         for i in 0..640 {
             state = state.wrapping_mul(6364136223846793005).wrapping_add(1);
-            t.push(&ev(i, ((state >> 33) % 304) as u16, ((state >> 17) % 240) as u16), &mut |c| got.push(c));
+            t.push(
+                &ev(
+                    i,
+                    ((state >> 33) % 304) as u16,
+                    ((state >> 17) % 240) as u16,
+                ),
+                &mut |c| got.push(c),
+            );
         }
-        assert!(!t.is_tracking() && got.is_empty(), "uniform noise has σ ≈ 88 px: k·σ > 40");
+        assert!(
+            !t.is_tracking() && got.is_empty(),
+            "uniform noise has σ ≈ 88 px: k·σ > 40"
+        );
         for k in 0..4 {
             for e in rim(1000 + k * 100, 100.0, 120.0, 5.0) {
                 t.push(&e, &mut |c| got.push(c));
@@ -283,12 +335,19 @@ mod tests {
         assert!(t.is_tracking());
         assert!(!got.is_empty() && got[0].mark == Mark::First && got[0].trajectory == 1);
         let last = got.last().expect("updates");
-        assert!((last.x - 100.5).abs() < 1.0 && (last.y - 120.5).abs() < 1.0, "{last:?}");
+        assert!(
+            (last.x - 100.5).abs() < 1.0 && (last.y - 120.5).abs() < 1.0,
+            "{last:?}"
+        );
     }
 
     #[test]
     fn follows_a_moving_blob_ends_at_the_column_and_is_lost_after_silence() {
-        let cfg = ComConfig { n_events: 64, interception_x_px: 200.0, ..Default::default() };
+        let cfg = ComConfig {
+            n_events: 64,
+            interception_x_px: 200.0,
+            ..Default::default()
+        };
         let mut t = ComTracker::new(cfg);
         let mut got = vec![];
         // A blob moving right at 1 px per 1000 µs from x = 100.
@@ -298,19 +357,33 @@ mod tests {
                 t.push(&e, &mut |c| got.push(c));
             }
         }
-        let end = got.iter().position(|c| c.mark == Mark::End).expect("crossed the column");
+        let end = got
+            .iter()
+            .position(|c| c.mark == Mark::End)
+            .expect("crossed the column");
         assert!(got[end].x >= 200.0 && got[end - 1].x < 200.0);
         // Positions are stamped with the mean time of their events: the centroid describes
         // where the blob was then (x ≈ 100.5 + t/1000), not where it is now.
         for c in &got[10..end] {
             let expect = 100.5 + c.t_us as f64 / 1000.0;
-            assert!((c.x - expect).abs() < 1.0, "{} vs {expect} at {}", c.x, c.t_us);
+            assert!(
+                (c.x - expect).abs() < 1.0,
+                "{} vs {expect} at {}",
+                c.x,
+                c.t_us
+            );
         }
         // After the end no more updates for that ball.
         assert_eq!(got.len(), end + 1);
         // Silence longer than reset_us: back to detection.
-        let mut t = ComTracker::new(ComConfig { n_events: 64, ..Default::default() });
-        for e in rim(0, 50.0, 50.0, 4.0).iter().chain(rim(100, 50.0, 50.0, 4.0).iter()) {
+        let mut t = ComTracker::new(ComConfig {
+            n_events: 64,
+            ..Default::default()
+        });
+        for e in rim(0, 50.0, 50.0, 4.0)
+            .iter()
+            .chain(rim(100, 50.0, 50.0, 4.0).iter())
+        {
             t.push(e, &mut |_| {});
         }
         assert!(t.is_tracking());

@@ -65,12 +65,21 @@ impl Default for TrackerConfig {
 
 impl Validate for TrackerConfig {
     fn validate(&self) -> Result<(), (&'static str, String)> {
-        self.com.validate().map_err(|(k, m)| ("com", format!("{k}: {m}")))?;
-        self.prefilter.validate().map_err(|(k, m)| ("prefilter", format!("{k}: {m}")))?;
-        self.frames.validate().map_err(|(k, m)| ("frames", format!("{k}: {m}")))?;
+        self.com
+            .validate()
+            .map_err(|(k, m)| ("com", format!("{k}: {m}")))?;
+        self.prefilter
+            .validate()
+            .map_err(|(k, m)| ("prefilter", format!("{k}: {m}")))?;
+        self.frames
+            .validate()
+            .map_err(|(k, m)| ("frames", format!("{k}: {m}")))?;
         let frame_mode = matches!(self.sampling.0, Sampling::Frames60Hz | Sampling::Frames30Hz);
         if frame_mode != (self.input == Input::Frames) {
-            return Err(("sampling", "frames60hz/frames30hz go with input = \"frames\", the others with events".into()));
+            return Err((
+                "sampling",
+                "frames60hz/frames30hz go with input = \"frames\", the others with events".into(),
+            ));
         }
         Ok(())
     }

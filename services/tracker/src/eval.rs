@@ -21,13 +21,18 @@ impl RefTrack {
             return None;
         }
         let a = self.points[i - 1];
-        let Some(&b) = self.points.get(i) else { return Some((a.1, a.2)) };
+        let Some(&b) = self.points.get(i) else {
+            return Some((a.1, a.2));
+        };
         let f = (t_us - a.0) as f64 / (b.0 - a.0).max(1) as f64;
         Some((a.1 + f * (b.1 - a.1), a.2 + f * (b.2 - a.2)))
     }
 
     fn span(&self) -> (i64, i64) {
-        (self.points.first().map_or(0, |p| p.0), self.points.last().map_or(0, |p| p.0))
+        (
+            self.points.first().map_or(0, |p| p.0),
+            self.points.last().map_or(0, |p| p.0),
+        )
     }
 }
 
@@ -50,7 +55,10 @@ pub fn parse_reference(text: &str) -> Result<Vec<RefTrack>, String> {
         }
         let throw = f[0].parse::<u32>().map_err(|_| bad())?;
         let t = f[1].parse::<i64>().map_err(|_| bad())?;
-        let (x, y) = (f[2].parse::<f64>().map_err(|_| bad())?, f[3].parse::<f64>().map_err(|_| bad())?);
+        let (x, y) = (
+            f[2].parse::<f64>().map_err(|_| bad())?,
+            f[3].parse::<f64>().map_err(|_| bad())?,
+        );
         if !(x.is_finite() && y.is_finite()) {
             return Err(bad());
         }
@@ -114,15 +122,27 @@ pub fn evaluate(points: &[TrackPoint], refs: &[RefTrack]) -> TrackEval {
             _ => spurious += 1,
         }
     }
-    let missed = refs.iter().filter(|r| !matched.contains_key(&r.throw)).map(|r| r.throw).collect();
-    let split = matched.iter().filter(|(_, k)| **k > 1).map(|(t, _)| *t).collect();
+    let missed = refs
+        .iter()
+        .filter(|r| !matched.contains_key(&r.throw))
+        .map(|r| r.throw)
+        .collect();
+    let split = matched
+        .iter()
+        .filter(|(_, k)| **k > 1)
+        .map(|(t, _)| *t)
+        .collect();
     TrackEval {
         throws: refs.len(),
         detected_once: matched.values().filter(|k| **k == 1).count(),
         missed,
         split,
         spurious,
-        rmse_px: if n > 0 { (sq / n as f64).sqrt() } else { f64::NAN },
+        rmse_px: if n > 0 {
+            (sq / n as f64).sqrt()
+        } else {
+            f64::NAN
+        },
         samples: n,
     }
 }
@@ -132,13 +152,28 @@ mod tests {
     use super::*;
 
     fn tp(traj: u32, t_us: i64, x: f64, y: f64) -> TrackPoint {
-        TrackPoint { trajectory: traj, t_us, dt_us: 0, x, y, first: false, end: false }
+        TrackPoint {
+            trajectory: traj,
+            t_us,
+            dt_us: 0,
+            x,
+            y,
+            first: false,
+            end: false,
+        }
     }
 
     #[test]
     fn matches_by_time_and_measures_rmse_against_interpolated_reference() {
-        let refs = parse_reference("throw,t_us,x_px,y_px\n0,0,0,0\n0,100,10,0\n1,1000,0,0\n1,1100,0,10\n").expect("parses");
-        let pts = vec![tp(1, 50, 5.0, 3.0), tp(1, 100, 10.0, 4.0), tp(2, 500, 0.0, 0.0), tp(3, 1050, 0.0, 5.0)];
+        let refs =
+            parse_reference("throw,t_us,x_px,y_px\n0,0,0,0\n0,100,10,0\n1,1000,0,0\n1,1100,0,10\n")
+                .expect("parses");
+        let pts = vec![
+            tp(1, 50, 5.0, 3.0),
+            tp(1, 100, 10.0, 4.0),
+            tp(2, 500, 0.0, 0.0),
+            tp(3, 1050, 0.0, 5.0),
+        ];
         let e = evaluate(&pts, &refs);
         assert_eq!((e.throws, e.detected_once, e.spurious), (2, 2, 1));
         assert!(e.missed.is_empty() && e.split.is_empty());

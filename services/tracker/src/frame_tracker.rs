@@ -18,7 +18,10 @@ pub struct FrameTrackerConfig {
 
 impl Default for FrameTrackerConfig {
     fn default() -> Self {
-        FrameTrackerConfig { min_red_margin: 90, min_area_px: 12 }
+        FrameTrackerConfig {
+            min_red_margin: 90,
+            min_area_px: 12,
+        }
     }
 }
 
@@ -26,7 +29,10 @@ impl FrameTrackerConfig {
     /// Returns `(key, problem)` for the first invalid value.
     pub fn validate(&self) -> Result<(), (&'static str, String)> {
         if self.min_area_px == 0 || self.min_area_px > 100_000 {
-            return Err(("min_area_px", format!("{} is outside 1..=100000", self.min_area_px)));
+            return Err((
+                "min_area_px",
+                format!("{} is outside 1..=100000", self.min_area_px),
+            ));
         }
         Ok(())
     }
@@ -45,7 +51,13 @@ pub struct Blob {
 
 /// Segments one RGB frame (`channels` = 3, row-major); grey frames carry no colour and give
 /// None.
-pub fn segment(cfg: &FrameTrackerConfig, width: usize, height: usize, channels: usize, data: &[u8]) -> Option<Blob> {
+pub fn segment(
+    cfg: &FrameTrackerConfig,
+    width: usize,
+    height: usize,
+    channels: usize,
+    data: &[u8],
+) -> Option<Blob> {
     if channels != 3 || data.len() < width * height * 3 {
         return None;
     }
@@ -59,7 +71,11 @@ pub fn segment(cfg: &FrameTrackerConfig, width: usize, height: usize, channels: 
             n += 1;
         }
     }
-    (n >= cfg.min_area_px).then(|| Blob { x: sx / n as f64, y: sy / n as f64, area: n })
+    (n >= cfg.min_area_px).then(|| Blob {
+        x: sx / n as f64,
+        y: sy / n as f64,
+        area: n,
+    })
 }
 
 /// Turns the blobs of successive frames into trajectories, as the event tracker does: a blob
@@ -77,7 +93,13 @@ pub struct FrameTrajectories {
 impl FrameTrajectories {
     /// Trajectories ending at column `interception_x_px`, dropped after `reset_us` unseen.
     pub fn new(interception_x_px: f64, reset_us: i64) -> Self {
-        FrameTrajectories { interception_x_px, reset_us, trajectory: 0, last_t_us: 0, tracking: false }
+        FrameTrajectories {
+            interception_x_px,
+            reset_us,
+            trajectory: 0,
+            last_t_us: 0,
+            tracking: false,
+        }
     }
 
     /// Takes the segmentation of the frame at `t_us`; returns its track sample, if any.
@@ -129,21 +151,35 @@ mod tests {
 
     #[test]
     fn a_saturated_ball_is_found_at_its_centroid_and_a_faded_one_is_not() {
-        let ball: Vec<(usize, usize)> = (10..14).flat_map(|y| (20..24).map(move |x| (x, y))).collect();
+        let ball: Vec<(usize, usize)> = (10..14)
+            .flat_map(|y| (20..24).map(move |x| (x, y)))
+            .collect();
         let cfg = FrameTrackerConfig::default();
         let b = segment(&cfg, 40, 30, 3, &frame(40, 30, &ball, [255, 115, 25])).expect("found");
         assert_eq!((b.x, b.y, b.area), (22.0, 12.0, 16));
         // Half-covered by blur: colour mixed 50/50 with the grey background.
         assert!(segment(&cfg, 40, 30, 3, &frame(40, 30, &ball, [172, 102, 57])).is_none());
-        assert!(segment(&cfg, 40, 30, 1, &[0; 1200]).is_none(), "grey frames have no colour");
+        assert!(
+            segment(&cfg, 40, 30, 1, &[0; 1200]).is_none(),
+            "grey frames have no colour"
+        );
         assert!(segment(&cfg, 40, 30, 3, &[0; 10]).is_none(), "short buffer");
     }
 
     #[test]
     fn frame_blobs_become_trajectories_that_end_at_the_column() {
         let mut t = FrameTrajectories::new(290.0, 100_000);
-        let b = |x: f64| Some(Blob { x, y: 100.0, area: 50 });
-        assert!(t.push(b(295.0), 0).is_none(), "a ball past the column starts nothing");
+        let b = |x: f64| {
+            Some(Blob {
+                x,
+                y: 100.0,
+                area: 50,
+            })
+        };
+        assert!(
+            t.push(b(295.0), 0).is_none(),
+            "a ball past the column starts nothing"
+        );
         let p1 = t.push(b(100.0), 16_000).expect("first");
         assert!(p1.first && !p1.end && p1.trajectory == 1 && p1.dt_us == 0);
         let p2 = t.push(b(200.0), 32_000).expect("second");
@@ -154,6 +190,9 @@ mod tests {
         assert_eq!(p4.trajectory, 2);
         assert!(t.push(None, 200_000).is_none());
         let p5 = t.push(b(60.0), 216_000).expect("after a gap");
-        assert!(p5.first && p5.trajectory == 3, "more than reset_us unseen: a new trajectory");
+        assert!(
+            p5.first && p5.trajectory == 3,
+            "more than reset_us unseen: a new trajectory"
+        );
     }
 }

@@ -19,7 +19,10 @@ pub struct PrefilterConfig {
 impl PrefilterConfig {
     /// Returns `(key, problem)` for the first invalid value.
     pub fn validate(&self) -> Result<(), (&'static str, String)> {
-        for (k, v) in [("refractory_us", self.refractory_us), ("correlation_us", self.correlation_us)] {
+        for (k, v) in [
+            ("refractory_us", self.refractory_us),
+            ("correlation_us", self.correlation_us),
+        ] {
             if !(0..=10_000_000).contains(&v) {
                 return Err((k, format!("{v} is outside 0..=10000000")));
             }
@@ -84,7 +87,9 @@ impl Prefilter {
             let mut support = false;
             'n: for yy in y0..=y1 {
                 for xx in x0..=x1 {
-                    if (xx, yy) != (x, y) && e.t_us - self.last_any[yy * self.width + xx] < self.cfg.correlation_us {
+                    if (xx, yy) != (x, y)
+                        && e.t_us - self.last_any[yy * self.width + xx] < self.cfg.correlation_us
+                    {
                         support = true;
                         break 'n;
                     }
@@ -102,12 +107,25 @@ mod tests {
     use super::*;
 
     fn ev(t_us: i64, x: u16, y: u16, p: u8) -> Event {
-        Event { t_us, x, y, polarity: p, _pad: [0; 3] }
+        Event {
+            t_us,
+            x,
+            y,
+            polarity: p,
+            _pad: [0; 3],
+        }
     }
 
     #[test]
     fn refractory_drops_repeats_of_one_pixel_and_polarity_only() {
-        let mut f = Prefilter::new(PrefilterConfig { refractory_us: 50_000, correlation_us: 0 }, 10, 10);
+        let mut f = Prefilter::new(
+            PrefilterConfig {
+                refractory_us: 50_000,
+                correlation_us: 0,
+            },
+            10,
+            10,
+        );
         assert!(f.keep(&ev(0, 1, 1, 1)));
         assert!(!f.keep(&ev(10_000, 1, 1, 1)));
         assert!(f.keep(&ev(10_000, 1, 1, 0)), "other polarity");
@@ -118,10 +136,23 @@ mod tests {
 
     #[test]
     fn correlation_keeps_events_with_a_recent_neighbour() {
-        let mut f = Prefilter::new(PrefilterConfig { refractory_us: 0, correlation_us: 50_000 }, 10, 10);
+        let mut f = Prefilter::new(
+            PrefilterConfig {
+                refractory_us: 0,
+                correlation_us: 50_000,
+            },
+            10,
+            10,
+        );
         assert!(!f.keep(&ev(0, 5, 5, 1)), "isolated");
-        assert!(f.keep(&ev(1_000, 6, 6, 1)), "diagonal neighbour fired 1 ms ago");
+        assert!(
+            f.keep(&ev(1_000, 6, 6, 1)),
+            "diagonal neighbour fired 1 ms ago"
+        );
         assert!(!f.keep(&ev(200_000, 0, 0, 1)), "neighbours too old");
-        assert!(f.keep(&ev(200_001, 0, 1, 0)), "corner pixel with a neighbour");
+        assert!(
+            f.keep(&ev(200_001, 0, 1, 0)),
+            "corner pixel with a neighbour"
+        );
     }
 }

@@ -46,7 +46,16 @@ impl Sampler {
             Sampling::Events10Hz => 100_000,
             _ => 0,
         };
-        Sampler { mode, delta_px, period_us, trajectory: 0, last_out: None, latest: None, latest_sent: true, next_tick_us: 0 }
+        Sampler {
+            mode,
+            delta_px,
+            period_us,
+            trajectory: 0,
+            last_out: None,
+            latest: None,
+            latest_sent: true,
+            next_tick_us: 0,
+        }
     }
 
     /// The sampling mode.
@@ -56,10 +65,22 @@ impl Sampler {
 
     fn emit(&mut self, c: &Centre, end: bool, out: &mut impl FnMut(TrackPoint)) {
         let first = self.last_out.is_none() || c.trajectory != self.trajectory;
-        let dt = if first { 0 } else { self.last_out.map_or(0, |l| (c.t_us - l.0).max(0)) };
+        let dt = if first {
+            0
+        } else {
+            self.last_out.map_or(0, |l| (c.t_us - l.0).max(0))
+        };
         self.trajectory = c.trajectory;
         self.last_out = Some((c.t_us, c.x, c.y));
-        out(TrackPoint { trajectory: c.trajectory, t_us: c.t_us, dt_us: dt, x: c.x, y: c.y, first, end });
+        out(TrackPoint {
+            trajectory: c.trajectory,
+            t_us: c.t_us,
+            dt_us: dt,
+            x: c.x,
+            y: c.y,
+            first,
+            end,
+        });
     }
 
     /// Takes one centre update; `now_us` is the time of the event that caused it.
@@ -71,7 +92,9 @@ impl Sampler {
         }
         match self.mode {
             Sampling::Events => {
-                let moved = self.last_out.is_none_or(|l| (c.x - l.1).hypot(c.y - l.2) > self.delta_px);
+                let moved = self
+                    .last_out
+                    .is_none_or(|l| (c.x - l.1).hypot(c.y - l.2) > self.delta_px);
                 if moved || c.mark == Mark::End {
                     self.emit(&c, c.mark == Mark::End, out);
                 }
@@ -109,7 +132,13 @@ mod tests {
     use super::*;
 
     fn c(traj: u32, t_us: i64, x: f64, mark: Mark) -> Centre {
-        Centre { trajectory: traj, t_us, x, y: 10.0, mark }
+        Centre {
+            trajectory: traj,
+            t_us,
+            x,
+            y: 10.0,
+            mark,
+        }
     }
 
     #[test]
@@ -118,7 +147,11 @@ mod tests {
         let mut got = vec![];
         s.push(c(1, 0, 0.0, Mark::First), 0, &mut |p| got.push(p));
         for i in 1..=50 {
-            s.push(c(1, i * 100, i as f64 * 0.25, Mark::Along), i * 100, &mut |p| got.push(p));
+            s.push(
+                c(1, i * 100, i as f64 * 0.25, Mark::Along),
+                i * 100,
+                &mut |p| got.push(p),
+            );
         }
         s.push(c(1, 5_100, 12.6, Mark::End), 5_100, &mut |p| got.push(p));
         let xs: Vec<f64> = got.iter().map(|p| p.x).collect();
@@ -134,13 +167,20 @@ mod tests {
         s.push(c(1, 0, 0.0, Mark::First), 0, &mut |p| got.push(p));
         for i in 1..=350 {
             // updates every ms
-            s.push(c(1, i * 1000, i as f64, Mark::Along), i * 1000, &mut |p| got.push(p));
+            s.push(c(1, i * 1000, i as f64, Mark::Along), i * 1000, &mut |p| {
+                got.push(p)
+            });
         }
         let t: Vec<i64> = got.iter().map(|p| p.t_us).collect();
         // First sample, then at every 100 ms tick the latest update before it.
         assert_eq!(t, vec![0, 99_000, 199_000, 299_000]);
         // A new trajectory starts its own ticks.
-        s.push(c(2, 400_000, 5.0, Mark::First), 400_000, &mut |p| got.push(p));
-        assert!(got.last().is_some_and(|p| p.first && p.trajectory == 2 && p.dt_us == 0));
+        s.push(c(2, 400_000, 5.0, Mark::First), 400_000, &mut |p| {
+            got.push(p)
+        });
+        assert!(
+            got.last()
+                .is_some_and(|p| p.first && p.trajectory == 2 && p.dt_us == 0)
+        );
     }
 }

@@ -28,7 +28,10 @@ impl Publisher {
     fn publish(&mut self, p: &TrackPoint, counters: &mut Counters) -> Result<(), ServiceError> {
         let flags = if p.first { TRACK_FIRST } else { 0 } | if p.end { TRACK_END } else { 0 };
         self.outbox.publish(TrackSample {
-            stamp: Stamp { data_time_us: p.t_us, publish_time_ns: 0 },
+            stamp: Stamp {
+                data_time_us: p.t_us,
+                publish_time_ns: 0,
+            },
             sequence: self.sequence,
             trajectory_id: self.id_base | (p.trajectory & 0xF_FFFF),
             sampling: self.sampling as u8,
@@ -51,7 +54,12 @@ impl ServiceShell for TrackerShell {
 
     fn run(ctx: &mut ServiceContext, config: TrackerConfig) -> Result<(), ServiceError> {
         let mode = ctx.wait_mode(config.wait);
-        let mut publisher = Publisher { outbox: ctx.ipc.outbox::<Track>()?, sampling: config.sampling.0, sequence: 0, id_base: (ctx.generation & 0xFFF) << 20 };
+        let mut publisher = Publisher {
+            outbox: ctx.ipc.outbox::<Track>()?,
+            sampling: config.sampling.0,
+            sequence: 0,
+            id_base: (ctx.generation & 0xFFF) << 20,
+        };
         let mut points: Vec<TrackPoint> = Vec::with_capacity(256);
         match config.input {
             Input::Events => {
@@ -65,7 +73,9 @@ impl ServiceShell for TrackerShell {
                         let got = events.receive_batch(|h, ev| {
                             let v = check.check(h, ev, |e| kept.push(*e));
                             // The sensor size comes with the stream; the core is built for it.
-                            let c = core.get_or_insert_with(|| TrackerCore::new(&config, h.width, h.height));
+                            let c = core.get_or_insert_with(|| {
+                                TrackerCore::new(&config, h.width, h.height)
+                            });
                             c.push_events(&kept, &mut |p| points.push(p));
                             c.advance(h.last_time_us, &mut |p| points.push(p));
                             v
@@ -83,7 +93,8 @@ impl ServiceShell for TrackerShell {
             Input::Frames => {
                 let frames = ctx.ipc.inbox_for::<Frames>(mode)?;
                 let cfg = config.frames;
-                let mut trajectories = FrameTrajectories::new(config.com.interception_x_px, config.com.reset_us);
+                let mut trajectories =
+                    FrameTrajectories::new(config.com.interception_x_px, config.com.reset_us);
                 ctx.serve(mode, &[frames.listener()], |counters| {
                     while let Some(found) = frames.receive_with(|f| {
                         let (w, h, ch) = (f.width as usize, f.height as usize, f.channels as usize);

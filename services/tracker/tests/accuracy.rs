@@ -9,9 +9,16 @@ use evcatch_tracker::{TrackPoint, TrackerConfig, TrackerCore};
 use ipc_schema::Event;
 use std::path::Path;
 
-const FIELD: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../../shared/field/recordings");
+const FIELD: &str = concat!(
+    env!("CARGO_MANIFEST_DIR"),
+    "/../../../shared/field/recordings"
+);
 
-fn track(src: &mut dyn EventSource, cfg: &TrackerConfig, mut edit: impl FnMut(&mut Vec<Event>)) -> Vec<TrackPoint> {
+fn track(
+    src: &mut dyn EventSource,
+    cfg: &TrackerConfig,
+    mut edit: impl FnMut(&mut Vec<Event>),
+) -> Vec<TrackPoint> {
     let s = src.sensor();
     let mut core = TrackerCore::new(cfg, s.width, s.height);
     let (mut points, mut chunk) = (vec![], Chunk::default());
@@ -40,12 +47,22 @@ fn every_field_throw_is_tracked_once_within_1_5_px() {
     let cfg = TrackerConfig::default();
     for i in 0..10 {
         let rec = dir.join(format!("field-{i:02}.aedat4"));
-        let refs = parse_reference(&std::fs::read_to_string(dir.join(format!("field-{i:02}.track.csv"))).expect("reference"))
-            .expect("parses");
+        let refs = parse_reference(
+            &std::fs::read_to_string(dir.join(format!("field-{i:02}.track.csv")))
+                .expect("reference"),
+        )
+        .expect("parses");
         let mut src = ReplaySource::open(&rec, None).expect("opens");
         let e = evaluate(&track(&mut src, &cfg, |_| {}), &refs);
-        eprintln!("field-{i:02}: {}/{} once, {} spurious, RMSE {:.3} px", e.detected_once, e.throws, e.spurious, e.rmse_px);
-        assert_eq!(e.detected_once, e.throws, "field-{i:02}: missed {:?}, split {:?}", e.missed, e.split);
+        eprintln!(
+            "field-{i:02}: {}/{} once, {} spurious, RMSE {:.3} px",
+            e.detected_once, e.throws, e.spurious, e.rmse_px
+        );
+        assert_eq!(
+            e.detected_once, e.throws,
+            "field-{i:02}: missed {:?}, split {:?}",
+            e.missed, e.split
+        );
         assert_eq!(e.spurious, 0, "field-{i:02}");
         assert!(e.rmse_px <= 1.5, "field-{i:02}: RMSE {}", e.rmse_px);
     }
@@ -64,12 +81,19 @@ fn simulated(cfg: CameraConfig) -> (SimSource, Vec<RefTrack>) {
         let more = src.fill(t, &mut chunk).expect("fill");
         for tr in &chunk.truth {
             // The reference ends at the crossing, like the lab's.
-            if tr.stamp.data_time_us > tr.crossing_time_us || tr.flags & ipc_schema::TRUTH_IN_VIEW == 0 {
+            if tr.stamp.data_time_us > tr.crossing_time_us
+                || tr.flags & ipc_schema::TRUTH_IN_VIEW == 0
+            {
                 continue;
             }
             match refs.iter_mut().find(|r| r.throw == tr.throw_id) {
-                Some(r) => r.points.push((tr.stamp.data_time_us, tr.x_px as f64, tr.y_px as f64)),
-                None => refs.push(RefTrack { throw: tr.throw_id, points: vec![(tr.stamp.data_time_us, tr.x_px as f64, tr.y_px as f64)] }),
+                Some(r) => r
+                    .points
+                    .push((tr.stamp.data_time_us, tr.x_px as f64, tr.y_px as f64)),
+                None => refs.push(RefTrack {
+                    throw: tr.throw_id,
+                    points: vec![(tr.stamp.data_time_us, tr.x_px as f64, tr.y_px as f64)],
+                }),
             }
         }
         if !more {
@@ -91,39 +115,76 @@ fn hot_pixels_heavy_background_activity_and_a_second_blob_do_not_derail_it() {
     // Noise at twice the ball's event rate is what the correlation pre-filter is for: without
     // it no batch of 300 events is compact enough to detect the ball.
     let cfg = TrackerConfig {
-        prefilter: evcatch_tracker::prefilter::PrefilterConfig { refractory_us: 0, correlation_us: 5_000 },
+        prefilter: evcatch_tracker::prefilter::PrefilterConfig {
+            refractory_us: 0,
+            correlation_us: 5_000,
+        },
         ..Default::default()
     };
     // A second blob crossing the top of the image while each ball flies (from 100 ms after the
     // throw starts), 8 px wide, as dense as the ball.
-    let spans: Vec<(i64, i64)> = refs.iter().map(|r| (r.points[0].0 + 100_000, r.points.last().map_or(0, |p| p.0))).collect();
+    let spans: Vec<(i64, i64)> = refs
+        .iter()
+        .map(|r| (r.points[0].0 + 100_000, r.points.last().map_or(0, |p| p.0)))
+        .collect();
     let mut k = 0u64;
     let points = track(&mut src, &cfg, |evs| {
-        let (Some(t0), Some(t1)) = (evs.first().map(|e| e.t_us), evs.last().map(|e| e.t_us)) else { return };
-        let Some(&(a, b)) = spans.iter().find(|(a, b)| t0 < *b && t1 > *a) else { return };
+        let (Some(t0), Some(t1)) = (evs.first().map(|e| e.t_us), evs.last().map(|e| e.t_us)) else {
+            return;
+        };
+        let Some(&(a, b)) = spans.iter().find(|(a, b)| t0 < *b && t1 > *a) else {
+            return;
+        };
         let mut t = t0.max(a);
         while t < t1.min(b) {
             k += 1;
             let ang = k as f64 * 0.61;
             let cx = 20.0 + (t - a) as f64 * 3e-4; // 300 px/s to the right
             let (x, y) = (cx + 4.0 * ang.cos(), 14.0 + 4.0 * ang.sin());
-            evs.push(Event { t_us: t, x: x.max(0.0) as u16, y: y as u16, polarity: (k % 2) as u8, _pad: [0; 3] });
+            evs.push(Event {
+                t_us: t,
+                x: x.max(0.0) as u16,
+                y: y as u16,
+                polarity: (k % 2) as u8,
+                _pad: [0; 3],
+            });
             t += 25; // 40 k ev/s
         }
         evs.sort_by_key(|e| e.t_us);
     });
     let e = evaluate(&points, &refs);
-    eprintln!("noisy sim: {}/{} once, {} spurious, RMSE {:.3} px", e.detected_once, e.throws, e.spurious, e.rmse_px);
-    assert_eq!(e.detected_once, e.throws, "missed {:?}, split {:?}", e.missed, e.split);
+    eprintln!(
+        "noisy sim: {}/{} once, {} spurious, RMSE {:.3} px",
+        e.detected_once, e.throws, e.spurious, e.rmse_px
+    );
+    assert_eq!(
+        e.detected_once, e.throws,
+        "missed {:?}, split {:?}",
+        e.missed, e.split
+    );
     assert!(e.rmse_px <= 1.5, "RMSE {}", e.rmse_px);
     // The distractor may be tracked as its own (spurious) trajectory, but never inside a throw.
 }
 
 #[test]
 fn events_outside_the_sensor_are_ignored_without_harm() {
-    let cfg = TrackerConfig { prefilter: evcatch_tracker::prefilter::PrefilterConfig { refractory_us: 1, correlation_us: 0 }, ..Default::default() };
+    let cfg = TrackerConfig {
+        prefilter: evcatch_tracker::prefilter::PrefilterConfig {
+            refractory_us: 1,
+            correlation_us: 0,
+        },
+        ..Default::default()
+    };
     let mut core = TrackerCore::new(&cfg, 304, 240);
-    let evs: Vec<Event> = (0..5000).map(|i| Event { t_us: i, x: 60_000, y: 65_535, polarity: 1, _pad: [0; 3] }).collect();
+    let evs: Vec<Event> = (0..5000)
+        .map(|i| Event {
+            t_us: i,
+            x: 60_000,
+            y: 65_535,
+            polarity: 1,
+            _pad: [0; 3],
+        })
+        .collect();
     let mut n = 0;
     core.push_events(&evs, &mut |_| n += 1);
     assert_eq!(n, 0);
@@ -156,7 +217,13 @@ fn the_frame_baseline_works_at_60_hz_and_fails_honestly_under_30_hz_blur() {
             for f in &chunk.frames {
                 let mid = (f.exposure_start_us + f.exposure_end_us) / 2;
                 // Frames whose mid-exposure has the ball well inside the image.
-                let Some(tr) = truth.iter().rev().find(|tr| (tr.stamp.data_time_us - mid).abs() <= 500) else { continue };
+                let Some(tr) = truth
+                    .iter()
+                    .rev()
+                    .find(|tr| (tr.stamp.data_time_us - mid).abs() <= 500)
+                else {
+                    continue;
+                };
                 if !(10.0..290.0).contains(&tr.x_px) {
                     continue;
                 }
@@ -178,5 +245,8 @@ fn the_frame_baseline_works_at_60_hz_and_fails_honestly_under_30_hz_blur() {
     eprintln!("frames: 60 Hz {f60}/{n60} segmented (max error {e60:.1} px), 30 Hz {f30}/{n30}");
     assert!(n60 > 50 && f60 * 10 >= n60 * 8, "60 Hz: {f60}/{n60}");
     assert!(e60 < 4.0, "a segmented ball is where the truth says: {e60}");
-    assert!(f30 * 2 < n30, "30 Hz blur must break segmentation: {f30}/{n30}");
+    assert!(
+        f30 * 2 < n30,
+        "30 Hz blur must break segmentation: {f30}/{n30}"
+    );
 }

@@ -18,7 +18,8 @@ pub struct CalibrateArgs {
 /// Fits, reports both models' residuals, and writes the chosen one.
 pub fn run(a: CalibrateArgs) -> Result<(), CliError> {
     let pairs = read_pairs_csv(&a.pairs).map_err(|e| CliError::Other(e.to_string()))?;
-    let cal = fit_best(&pairs).map_err(|e| CliError::Other(format!("{}: {e}", a.pairs.display())))?;
+    let cal =
+        fit_best(&pairs).map_err(|e| CliError::Other(format!("{}: {e}", a.pairs.display())))?;
     println!("{}", cal.summary());
     if let Some(out) = &a.out {
         super::write_atomic(out, cal.to_toml().as_bytes())?;

@@ -19,7 +19,11 @@ pub fn run(a: CleanArgs) -> Result<(), CliError> {
         "cleaned {} dead node(s); {} live node(s) of other processes; domain segment {}",
         c.dead_nodes,
         c.others_alive,
-        if c.segment_removed { "removed" } else { "kept (in use)" }
+        if c.segment_removed {
+            "removed"
+        } else {
+            "kept (in use)"
+        }
     );
     Ok(())
 }

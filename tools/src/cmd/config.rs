@@ -12,7 +12,15 @@ pub struct ConfigArgs {
 }
 
 /// The sections a deployment config may have.
-pub const SECTIONS: &[&str] = &["deployment", "camera", "tracker", "predictor", "planner", "franka", "supervisor"];
+pub const SECTIONS: &[&str] = &[
+    "deployment",
+    "camera",
+    "tracker",
+    "predictor",
+    "planner",
+    "franka",
+    "supervisor",
+];
 
 /// Checks every section the way the services will parse it.
 pub fn check(file: &ConfigFile) -> Result<(), CliError> {

@@ -53,25 +53,45 @@ pub struct SwapArgs {
 
 const ANSWER: Duration = Duration::from_secs(5);
 
-fn request(command: ControlCommand, service: Option<&str>, arg: &str) -> Result<ControlRequest, CliError> {
-    let mut r = ControlRequest { command: command as u8, ..ControlRequest::default() };
+fn request(
+    command: ControlCommand,
+    service: Option<&str>,
+    arg: &str,
+) -> Result<ControlRequest, CliError> {
+    let mut r = ControlRequest {
+        command: command as u8,
+        ..ControlRequest::default()
+    };
     if let Some(s) = service {
         let k = ServiceKind::from_name(s)
             .filter(|k| *k != ServiceKind::Supervisor)
-            .ok_or_else(|| CliError::Usage(format!("unknown service `{s}` (camera, tracker, predictor, planner, franka)")))?;
+            .ok_or_else(|| {
+                CliError::Usage(format!(
+                    "unknown service `{s}` (camera, tracker, predictor, planner, franka)"
+                ))
+            })?;
         r.service = k as u8;
     }
     if !r.set_arg(arg) {
-        return Err(CliError::Usage(format!("argument longer than {} bytes", ipc_schema::CONTROL_ARG_BYTES)));
+        return Err(CliError::Usage(format!(
+            "argument longer than {} bytes",
+            ipc_schema::CONTROL_ARG_BYTES
+        )));
     }
     Ok(r)
 }
 
 fn call(client: &ControlClient, r: ControlRequest) -> Result<serde_json::Value, CliError> {
     let text = client.call(r, ANSWER)?;
-    let v: serde_json::Value = serde_json::from_str(&text).map_err(|e| CliError::Other(format!("bad answer from the supervisor: {e}")))?;
+    let v: serde_json::Value = serde_json::from_str(&text)
+        .map_err(|e| CliError::Other(format!("bad answer from the supervisor: {e}")))?;
     if v["ok"] != serde_json::Value::Bool(true) {
-        return Err(CliError::Other(v["error"].as_str().unwrap_or("the supervisor refused").to_string()));
+        return Err(CliError::Other(
+            v["error"]
+                .as_str()
+                .unwrap_or("the supervisor refused")
+                .to_string(),
+        ));
     }
     Ok(v)
 }
@@ -80,7 +100,10 @@ fn call(client: &ControlClient, r: ControlRequest) -> Result<serde_json::Value, 
 pub fn run(cmd: CtlCmd) -> Result<(), CliError> {
     let (config, r) = match cmd {
         CtlCmd::Status { config } => (config, request(ControlCommand::Status, None, "")?),
-        CtlCmd::Restart { service, config } => (config, request(ControlCommand::Restart, Some(&service), "")?),
+        CtlCmd::Restart { service, config } => (
+            config,
+            request(ControlCommand::Restart, Some(&service), "")?,
+        ),
         CtlCmd::Stop { config } => (config, request(ControlCommand::Stop, None, "")?),
     };
     let ipc = tool_ipc(config, "ctl")?;
@@ -95,14 +118,20 @@ pub fn run(cmd: CtlCmd) -> Result<(), CliError> {
 /// Asks for a hot-swap and waits until it is done or failed.
 pub fn swap(a: SwapArgs) -> Result<(), CliError> {
     if a.service != "predictor" {
-        return Err(CliError::Usage("only the predictor can be hot-swapped".into()));
+        return Err(CliError::Usage(
+            "only the predictor can be hot-swapped".into(),
+        ));
     }
     let mut arg = String::new();
     for (k, p) in [("model", &a.model), ("exec", &a.exec)] {
         if let Some(p) = p {
-            let abs = std::path::absolute(p).map_err(|e| CliError::Other(format!("{}: {e}", p.display())))?;
+            let abs = std::path::absolute(p)
+                .map_err(|e| CliError::Other(format!("{}: {e}", p.display())))?;
             if !abs.exists() {
-                return Err(CliError::Usage(format!("--{k} {}: no such file", p.display())));
+                return Err(CliError::Usage(format!(
+                    "--{k} {}: no such file",
+                    p.display()
+                )));
             }
             arg.push_str(&format!("{k}={}\n", abs.display()));
         }
@@ -111,8 +140,14 @@ pub fn swap(a: SwapArgs) -> Result<(), CliError> {
     let client = ControlClient::new(&ipc)?;
     let before = call(&client, request(ControlCommand::Status, None, "")?)?;
     let completed = before["swap"]["completed"].as_u64().unwrap_or(0);
-    let started = call(&client, request(ControlCommand::Swap, Some("predictor"), &arg)?)?;
-    eprintln!("swap: new predictor generation {} starting", started["generation"]);
+    let started = call(
+        &client,
+        request(ControlCommand::Swap, Some("predictor"), &arg)?,
+    )?;
+    eprintln!(
+        "swap: new predictor generation {} starting",
+        started["generation"]
+    );
     let deadline = Instant::now() + Duration::from_secs_f64(a.timeout.max(0.1));
     loop {
         std::thread::sleep(Duration::from_millis(20));
@@ -127,7 +162,10 @@ pub fn swap(a: SwapArgs) -> Result<(), CliError> {
             return Err(CliError::Other(format!("swap {result}")));
         }
         if Instant::now() > deadline {
-            return Err(CliError::Other(format!("swap still in progress after {} s", a.timeout)));
+            return Err(CliError::Other(format!(
+                "swap still in progress after {} s",
+                a.timeout
+            )));
         }
     }
 }

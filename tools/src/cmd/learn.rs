@@ -3,7 +3,9 @@
 use super::CliError;
 use evcatch_camera::CameraConfig;
 use evcatch_camera::source::{Chunk, EventSource, ReplaySource};
-use evcatch_predictor::dataset::{Labelled, MultiTracker, read_csv, simulate, split_units, write_csv};
+use evcatch_predictor::dataset::{
+    Labelled, MultiTracker, read_csv, simulate, split_units, write_csv,
+};
 use evcatch_predictor::endpoint::{EndPointPredictor, TrackInput};
 use evcatch_predictor::lstm_predictor::LstmPredictor;
 use evcatch_predictor::model::{Model, ModelMeta, Normalisation};
@@ -21,10 +23,14 @@ fn other(e: impl std::fmt::Display) -> CliError {
 }
 
 fn sampling(s: &str) -> Result<Sampling, CliError> {
-    let m = SamplingName::try_from(s.to_string()).map_err(CliError::Usage)?.0;
+    let m = SamplingName::try_from(s.to_string())
+        .map_err(CliError::Usage)?
+        .0;
     match m {
         Sampling::Events | Sampling::Events33Hz | Sampling::Events10Hz => Ok(m),
-        _ => Err(CliError::Usage(format!("the predictor is trained for events, events33hz or events10hz, not `{s}`"))),
+        _ => Err(CliError::Usage(format!(
+            "the predictor is trained for events, events33hz or events10hz, not `{s}`"
+        ))),
     }
 }
 
@@ -69,11 +75,17 @@ fn configs(path: &Option<PathBuf>) -> Result<(CameraConfig, TrackerConfig), CliE
 /// Simulates and labels the three splits.
 pub fn dataset(a: DatasetArgs) -> Result<(), CliError> {
     let (cam, trk) = configs(&a.config)?;
-    let threads = a.threads.unwrap_or_else(|| std::thread::available_parallelism().map_or(2, |n| n.get())).max(1);
+    let threads = a
+        .threads
+        .unwrap_or_else(|| std::thread::available_parallelism().map_or(2, |n| n.get()))
+        .max(1);
     std::fs::create_dir_all(&a.out).map_err(|e| other(format!("{}: {e}", a.out.display())))?;
     let start = std::time::Instant::now();
     let mut manifest = serde_json::json!({ "seed": a.seed, "samplings": SAMPLINGS.map(|s| s.as_str()), "splits": {} });
-    for (split_idx, (name, n)) in [("train", a.train), ("val", a.val), ("test", a.test)].into_iter().enumerate() {
+    for (split_idx, (name, n)) in [("train", a.train), ("val", a.val), ("test", a.test)]
+        .into_iter()
+        .enumerate()
+    {
         let units = split_units(a.seed, split_idx as u64, n);
         let chunks = units.len();
         let next = AtomicUsize::new(0);
@@ -91,7 +103,10 @@ pub fn dataset(a: DatasetArgs) -> Result<(), CliError> {
                         let (seed, throws) = units[k];
                         let r = simulate(&cam, &trk, &SAMPLINGS, seed, throws, |d| {
                             let t = done.fetch_add(d, Ordering::SeqCst) + d;
-                            eprint!("\rdataset: {name} {t}/{n} throws ({:.0} s)   ", start.elapsed().as_secs_f64());
+                            eprint!(
+                                "\rdataset: {name} {t}/{n} throws ({:.0} s)   ",
+                                start.elapsed().as_secs_f64()
+                            );
                         });
                         if let Ok(mut slot) = results[k].lock() {
                             *slot = Some(r);
@@ -102,10 +117,14 @@ pub fn dataset(a: DatasetArgs) -> Result<(), CliError> {
         });
         eprintln!();
         let split_dir = a.out.join(name);
-        std::fs::create_dir_all(&split_dir).map_err(|e| other(format!("{}: {e}", split_dir.display())))?;
+        std::fs::create_dir_all(&split_dir)
+            .map_err(|e| other(format!("{}: {e}", split_dir.display())))?;
         let mut per_sampling: Vec<Vec<Labelled>> = vec![vec![]; SAMPLINGS.len()];
         for (k, slot) in results.into_iter().enumerate() {
-            let r = slot.into_inner().map_err(|_| other("a worker panicked"))?.ok_or_else(|| other("a work unit did not run"))?;
+            let r = slot
+                .into_inner()
+                .map_err(|_| other("a worker panicked"))?
+                .ok_or_else(|| other("a work unit did not run"))?;
             for (si, mut items) in r.map_err(other)?.into_iter().enumerate() {
                 for l in &mut items {
                     l.trajectory += k as u32 * 10_000; // unique ids across work units
@@ -120,9 +139,12 @@ pub fn dataset(a: DatasetArgs) -> Result<(), CliError> {
         for (s, items) in SAMPLINGS.iter().zip(&per_sampling) {
             let path = split_dir.join(format!("{}.csv", s.as_str()));
             let tmp = path.with_extension("csv.partial");
-            let f = std::fs::File::create(&tmp).map_err(|e| other(format!("{}: {e}", tmp.display())))?;
+            let f = std::fs::File::create(&tmp)
+                .map_err(|e| other(format!("{}: {e}", tmp.display())))?;
             let mut w = std::io::BufWriter::new(f);
-            write_csv(&mut w, items).and_then(|_| w.flush()).map_err(|e| other(format!("{}: {e}", tmp.display())))?;
+            write_csv(&mut w, items)
+                .and_then(|_| w.flush())
+                .map_err(|e| other(format!("{}: {e}", tmp.display())))?;
             drop(w);
             std::fs::rename(&tmp, &path).map_err(|e| other(format!("{}: {e}", path.display())))?;
             counts.insert(s.as_str().into(), serde_json::json!({"trajectories": items.len(), "samples": items.iter().map(|l| l.samples.len()).sum::<usize>()}));
@@ -130,8 +152,16 @@ pub fn dataset(a: DatasetArgs) -> Result<(), CliError> {
         manifest["splits"][name] = serde_json::json!({ "throws": n, "per_sampling": counts });
     }
     manifest["seconds"] = serde_json::json!(start.elapsed().as_secs_f64());
-    std::fs::write(a.out.join("manifest.json"), serde_json::to_string_pretty(&manifest).map_err(other)?).map_err(other)?;
-    eprintln!("dataset: done in {:.0} s → {}", start.elapsed().as_secs_f64(), a.out.display());
+    std::fs::write(
+        a.out.join("manifest.json"),
+        serde_json::to_string_pretty(&manifest).map_err(other)?,
+    )
+    .map_err(other)?;
+    eprintln!(
+        "dataset: done in {:.0} s → {}",
+        start.elapsed().as_secs_f64(),
+        a.out.display()
+    );
     Ok(())
 }
 
@@ -184,8 +214,11 @@ fn check_train_args(epochs: usize, lr: f64, decay: f64) -> Result<(), CliError> 
     if epochs == 0 {
         return Err(CliError::Usage("--epochs must be at least 1".into()));
     }
-    if !(lr.is_finite() && lr > 0.0 && lr < 1.0 && decay.is_finite() && decay > 0.0 && decay <= 1.0) {
-        return Err(CliError::Usage("--lr must be in (0, 1) and --lr-decay in (0, 1]".into()));
+    if !(lr.is_finite() && lr > 0.0 && lr < 1.0 && decay.is_finite() && decay > 0.0 && decay <= 1.0)
+    {
+        return Err(CliError::Usage(
+            "--lr must be in (0, 1) and --lr-decay in (0, 1]".into(),
+        ));
     }
     Ok(())
 }
@@ -194,12 +227,29 @@ fn write_curve(out: &Path, reports: &[EpochReport]) -> Result<(), CliError> {
     let csv = out.with_extension("loss.csv");
     let mut text = String::from("epoch,train_loss,val_loss,lr,seconds\n");
     for r in reports {
-        text.push_str(&format!("{},{:.6e},{:.6e},{:.6e},{:.2}\n", r.epoch, r.train_loss, r.val_loss, r.lr, r.seconds));
+        text.push_str(&format!(
+            "{},{:.6e},{:.6e},{:.6e},{:.2}\n",
+            r.epoch, r.train_loss, r.val_loss, r.lr, r.seconds
+        ));
     }
     std::fs::write(&csv, text).map_err(|e| other(format!("{}: {e}", csv.display())))?;
     let series = [
-        ("train", [31, 119, 180], reports.iter().map(|r| (r.epoch as f64, r.train_loss)).collect()),
-        ("validation", [255, 127, 14], reports.iter().map(|r| (r.epoch as f64, r.val_loss)).collect()),
+        (
+            "train",
+            [31, 119, 180],
+            reports
+                .iter()
+                .map(|r| (r.epoch as f64, r.train_loss))
+                .collect(),
+        ),
+        (
+            "validation",
+            [255, 127, 14],
+            reports
+                .iter()
+                .map(|r| (r.epoch as f64, r.val_loss))
+                .collect(),
+        ),
     ];
     super::plot::line_chart(&out.with_extension("loss.png"), &series, 480, 300).map_err(other)
 }
@@ -216,14 +266,28 @@ fn fit(
     let norm = meta.normalisation;
     let (tr, va) = (sequences(train_set, &norm), sequences(val_set, &norm));
     if tr.is_empty() || va.is_empty() {
-        return Err(CliError::Other(format!("{what}: no training or validation trajectories")));
+        return Err(CliError::Other(format!(
+            "{what}: no training or validation trajectories"
+        )));
     }
-    eprintln!("{what}: {} training / {} validation trajectories, hidden {}, {} epochs", tr.len(), va.len(), cfg.hidden, cfg.epochs);
+    eprintln!(
+        "{what}: {} training / {} validation trajectories, hidden {}, {} epochs",
+        tr.len(),
+        va.len(),
+        cfg.hidden,
+        cfg.epochs
+    );
     let start = std::time::Instant::now();
     let (w, reports) = train(&tr, &va, cfg, init.map(|m| m.weights), |r| {
-        eprintln!("{what}: epoch {:>3}  train {:.3e}  val {:.3e}  lr {:.2e}  {:.1} s", r.epoch, r.train_loss, r.val_loss, r.lr, r.seconds);
+        eprintln!(
+            "{what}: epoch {:>3}  train {:.3e}  val {:.3e}  lr {:.2e}  {:.1} s",
+            r.epoch, r.train_loss, r.val_loss, r.lr, r.seconds
+        );
     });
-    let best = reports.iter().map(|r| r.val_loss).fold(f64::INFINITY, f64::min);
+    let best = reports
+        .iter()
+        .map(|r| r.val_loss)
+        .fold(f64::INFINITY, f64::min);
     let mut meta = meta;
     meta.manifest["train_seconds"] = serde_json::json!(start.elapsed().as_secs_f64());
     meta.manifest["best_val_loss"] = serde_json::json!(best);
@@ -232,7 +296,11 @@ fn fit(
     let model = Model { weights: w, meta };
     model.save(out).map_err(other)?;
     write_curve(out, &reports)?;
-    eprintln!("{what}: best validation loss {best:.4e} → {} ({:.0} s)", out.display(), start.elapsed().as_secs_f64());
+    eprintln!(
+        "{what}: best validation loss {best:.4e} → {} ({:.0} s)",
+        out.display(),
+        start.elapsed().as_secs_f64()
+    );
     Ok(())
 }
 
@@ -240,12 +308,22 @@ fn fit(
 pub fn train_cmd(a: TrainArgs) -> Result<(), CliError> {
     check_train_args(a.epochs, a.lr, a.lr_decay)?;
     let s = sampling(&a.sampling)?;
-    let mut tr = read_csv(&a.data.join("train").join(format!("{}.csv", s.as_str()))).map_err(other)?;
+    let mut tr =
+        read_csv(&a.data.join("train").join(format!("{}.csv", s.as_str()))).map_err(other)?;
     let va = read_csv(&a.data.join("val").join(format!("{}.csv", s.as_str()))).map_err(other)?;
     if a.limit > 0 {
         tr.truncate(a.limit);
     }
-    let cfg = TrainConfig { hidden: a.hidden, epochs: a.epochs, batch: a.batch, lr: a.lr, lr_decay: a.lr_decay, clip: 1.0, seed: a.seed, threads: a.threads };
+    let cfg = TrainConfig {
+        hidden: a.hidden,
+        epochs: a.epochs,
+        batch: a.batch,
+        lr: a.lr,
+        lr_decay: a.lr_decay,
+        clip: 1.0,
+        seed: a.seed,
+        threads: a.threads,
+    };
     let ds_manifest: serde_json::Value = std::fs::read_to_string(a.data.join("manifest.json"))
         .ok()
         .and_then(|t| serde_json::from_str(&t).ok())
@@ -253,14 +331,18 @@ pub fn train_cmd(a: TrainArgs) -> Result<(), CliError> {
     let mut normalisation = Normalisation::default();
     if let Some(v) = a.input_scale_px {
         if !(v.is_finite() && v > 0.0) {
-            return Err(CliError::Usage(format!("--input-scale-px {v} must be positive")));
+            return Err(CliError::Usage(format!(
+                "--input-scale-px {v} must be positive"
+            )));
         }
         normalisation.x_scale = v;
         normalisation.y_scale = v;
     }
     if let Some(v) = a.dt_scale_us {
         if !(v.is_finite() && v > 0.0) {
-            return Err(CliError::Usage(format!("--dt-scale-us {v} must be positive")));
+            return Err(CliError::Usage(format!(
+                "--dt-scale-us {v} must be positive"
+            )));
         }
         normalisation.dt_scale_us = v;
     }
@@ -309,7 +391,11 @@ pub struct FinetuneArgs {
 }
 
 /// Labels the trajectories of recordings with the tracker (model's sampling).
-pub fn label_recordings(paths: &[PathBuf], s: Sampling, x_col: f64) -> Result<Vec<Labelled>, CliError> {
+pub fn label_recordings(
+    paths: &[PathBuf],
+    s: Sampling,
+    x_col: f64,
+) -> Result<Vec<Labelled>, CliError> {
     let mut trk = TrackerConfig::default();
     trk.com.interception_x_px = x_col;
     let mut all = vec![];
@@ -331,7 +417,11 @@ pub fn label_recordings(paths: &[PathBuf], s: Sampling, x_col: f64) -> Result<Ve
         for l in &mut items {
             l.trajectory += k as u32 * 10_000;
         }
-        eprintln!("finetune: {}: {} labelled trajectories", p.display(), items.len());
+        eprintln!(
+            "finetune: {}: {} labelled trajectories",
+            p.display(),
+            items.len()
+        );
         all.extend(items);
     }
     Ok(all)
@@ -343,12 +433,25 @@ fn label_tracks(paths: &[PathBuf], x_col: f64) -> Result<Vec<Labelled>, CliError
         for (traj, pts) in read_track_csv(p)? {
             let full: Vec<evcatch_tracker::TrackPoint> = pts
                 .iter()
-                .map(|s| evcatch_tracker::TrackPoint { trajectory: traj, t_us: s.t_us, dt_us: s.dt_us, x: s.x_px, y: s.y_px, first: false, end: false })
+                .map(|s| evcatch_tracker::TrackPoint {
+                    trajectory: traj,
+                    t_us: s.t_us,
+                    dt_us: s.dt_us,
+                    x: s.x_px,
+                    y: s.y_px,
+                    first: false,
+                    end: false,
+                })
                 .collect();
             if let Some((y_f, t_f)) = evcatch_predictor::dataset::crossing(&full, x_col) {
                 let samples: Vec<TrackInput> = pts.into_iter().filter(|s| s.t_us < t_f).collect();
                 if samples.len() >= 3 {
-                    all.push(Labelled { trajectory: traj + k as u32 * 10_000, samples, y_f_px: y_f, t_f_us: t_f });
+                    all.push(Labelled {
+                        trajectory: traj + k as u32 * 10_000,
+                        samples,
+                        y_f_px: y_f,
+                        t_f_us: t_f,
+                    });
                 }
             }
         }
@@ -360,18 +463,37 @@ fn label_tracks(paths: &[PathBuf], x_col: f64) -> Result<Vec<Labelled>, CliError
 pub fn finetune(a: FinetuneArgs) -> Result<(), CliError> {
     check_train_args(a.epochs, a.lr, a.lr_decay)?;
     if a.recordings.is_empty() == a.tracks.is_empty() {
-        return Err(CliError::Usage("give recordings or --tracks, not both, not neither".into()));
+        return Err(CliError::Usage(
+            "give recordings or --tracks, not both, not neither".into(),
+        ));
     }
     let base = Model::load(&a.model).map_err(other)?;
     let s = sampling(&base.meta.sampling)?;
     let x_col = a.interception_x.unwrap_or(base.meta.interception_x_px);
-    let items = if a.tracks.is_empty() { label_recordings(&a.recordings, s, x_col)? } else { label_tracks(&a.tracks, x_col)? };
+    let items = if a.tracks.is_empty() {
+        label_recordings(&a.recordings, s, x_col)?
+    } else {
+        label_tracks(&a.tracks, x_col)?
+    };
     let every = a.val_every.max(2);
     let (mut tr, mut va) = (vec![], vec![]);
     for (i, l) in items.into_iter().enumerate() {
-        if i % every == every - 1 { va.push(l) } else { tr.push(l) }
+        if i % every == every - 1 {
+            va.push(l)
+        } else {
+            tr.push(l)
+        }
     }
-    let cfg = TrainConfig { hidden: base.weights.hidden, epochs: a.epochs, batch: 16, lr: a.lr, lr_decay: a.lr_decay, clip: 1.0, seed: 1, threads: a.threads };
+    let cfg = TrainConfig {
+        hidden: base.weights.hidden,
+        epochs: a.epochs,
+        batch: 16,
+        lr: a.lr,
+        lr_decay: a.lr_decay,
+        clip: 1.0,
+        seed: 1,
+        threads: a.threads,
+    };
     let mut meta = base.meta.clone();
     meta.interception_x_px = x_col;
     meta.manifest = serde_json::json!({ "kind": "finetune", "base_model": a.model.display().to_string(), "base_manifest": base.meta.manifest,
@@ -384,23 +506,38 @@ pub fn finetune(a: FinetuneArgs) -> Result<(), CliError> {
 pub fn read_track_csv(p: &Path) -> Result<Vec<(u32, Vec<TrackInput>)>, CliError> {
     let text = std::fs::read_to_string(p).map_err(|e| other(format!("{}: {e}", p.display())))?;
     let mut lines = text.lines().enumerate();
-    let header = lines.next().map(|(_, h)| h.trim().to_string()).unwrap_or_default();
+    let header = lines
+        .next()
+        .map(|(_, h)| h.trim().to_string())
+        .unwrap_or_default();
     if !header.starts_with("trajectory,t_us,x_px,y_px") {
-        return Err(other(format!("{}: expected the header `trajectory,t_us,x_px,y_px`", p.display())));
+        return Err(other(format!(
+            "{}: expected the header `trajectory,t_us,x_px,y_px`",
+            p.display()
+        )));
     }
     let mut out: Vec<(u32, Vec<TrackInput>)> = vec![];
     for (i, line) in lines {
         if line.trim().is_empty() {
             continue;
         }
-        let bad = || other(format!("{}: line {}: `{line}` is not trajectory,t_us,x_px,y_px", p.display(), i + 1));
+        let bad = || {
+            other(format!(
+                "{}: line {}: `{line}` is not trajectory,t_us,x_px,y_px",
+                p.display(),
+                i + 1
+            ))
+        };
         let f: Vec<&str> = line.split(',').map(str::trim).collect();
         if f.len() < 4 {
             return Err(bad());
         }
         let traj: u32 = f[0].parse().map_err(|_| bad())?;
         let t: i64 = f[1].parse().map_err(|_| bad())?;
-        let (x, y): (f64, f64) = (f[2].parse().map_err(|_| bad())?, f[3].parse().map_err(|_| bad())?);
+        let (x, y): (f64, f64) = (
+            f[2].parse().map_err(|_| bad())?,
+            f[3].parse().map_err(|_| bad())?,
+        );
         if !(x.is_finite() && y.is_finite()) {
             return Err(bad());
         }
@@ -408,11 +545,30 @@ pub fn read_track_csv(p: &Path) -> Result<Vec<(u32, Vec<TrackInput>)>, CliError>
             Some((tr, v)) if *tr == traj => {
                 let dt = v.last().map_or(0, |l| t - l.t_us);
                 if dt < 0 {
-                    return Err(other(format!("{}: line {}: time goes backwards in trajectory {traj}", p.display(), i + 1)));
+                    return Err(other(format!(
+                        "{}: line {}: time goes backwards in trajectory {traj}",
+                        p.display(),
+                        i + 1
+                    )));
                 }
-                v.push(TrackInput { trajectory: traj, t_us: t, dt_us: dt, x_px: x, y_px: y });
+                v.push(TrackInput {
+                    trajectory: traj,
+                    t_us: t,
+                    dt_us: dt,
+                    x_px: x,
+                    y_px: y,
+                });
             }
-            _ => out.push((traj, vec![TrackInput { trajectory: traj, t_us: t, dt_us: 0, x_px: x, y_px: y }])),
+            _ => out.push((
+                traj,
+                vec![TrackInput {
+                    trajectory: traj,
+                    t_us: t,
+                    dt_us: 0,
+                    x_px: x,
+                    y_px: y,
+                }],
+            )),
         }
     }
     Ok(out)
@@ -439,7 +595,10 @@ pub struct PredictArgs {
 
 /// Builds the predictor named by `--model` (`name@f16` stores the weights in half precision,
 /// `name@i16` as int16).
-pub fn predictor(model: &str, interception_x: Option<f64>) -> Result<(Box<dyn EndPointPredictor + Send>, String), CliError> {
+pub fn predictor(
+    model: &str,
+    interception_x: Option<f64>,
+) -> Result<(Box<dyn EndPointPredictor + Send>, String), CliError> {
     let (model, precision) = match (model.strip_suffix("@f16"), model.strip_suffix("@i16")) {
         (Some(m), _) => (m, evcatch_predictor::lstm::cell::Precision::F16),
         (_, Some(m)) => (m, evcatch_predictor::lstm::cell::Precision::I16),
@@ -450,8 +609,12 @@ pub fn predictor(model: &str, interception_x: Option<f64>) -> Result<(Box<dyn En
         if let Some(x) = interception_x {
             cfg.interception_x_px = x;
         }
-        cfg.validate().map_err(|(k, m)| CliError::Usage(format!("physics {k}: {m}")))?;
-        return Ok((Box::new(evcatch_predictor::physics::PhysicsPredictor::new(cfg)), "events".into()));
+        cfg.validate()
+            .map_err(|(k, m)| CliError::Usage(format!("physics {k}: {m}")))?;
+        return Ok((
+            Box::new(evcatch_predictor::physics::PhysicsPredictor::new(cfg)),
+            "events".into(),
+        ));
     }
     let m = Model::load(Path::new(model)).map_err(other)?;
     if let Some(x) = interception_x
@@ -474,14 +637,23 @@ pub fn predict(a: PredictArgs) -> Result<(), CliError> {
     for (_, samples) in read_track_csv(&a.track)? {
         for s in samples {
             let ans = session.step(&s);
-            let g = if ans.gamma.is_finite() { format!("{:.3}", ans.gamma) } else { String::new() };
-            text.push_str(&format!("{},{},{:.3},{:.3},{:.3},{},{}\n", s.trajectory, s.t_us, s.x_px, s.y_px, ans.end.y_f_px, ans.end.t_f_us, g));
+            let g = if ans.gamma.is_finite() {
+                format!("{:.3}", ans.gamma)
+            } else {
+                String::new()
+            };
+            text.push_str(&format!(
+                "{},{},{:.3},{:.3},{:.3},{},{}\n",
+                s.trajectory, s.t_us, s.x_px, s.y_px, ans.end.y_f_px, ans.end.t_f_us, g
+            ));
         }
     }
     match &a.out {
         Some(path) => {
             let tmp = path.with_extension("csv.partial");
-            std::fs::write(&tmp, &text).and_then(|_| std::fs::rename(&tmp, path)).map_err(|e| other(format!("{}: {e}", path.display())))
+            std::fs::write(&tmp, &text)
+                .and_then(|_| std::fs::rename(&tmp, path))
+                .map_err(|e| other(format!("{}: {e}", path.display())))
         }
         None => std::io::stdout().write_all(text.as_bytes()).map_err(other),
     }
@@ -510,11 +682,17 @@ pub fn accuracy(a: AccuracyArgs) -> Result<(), CliError> {
     if a.data.is_empty() {
         return Err(CliError::Usage("give a dataset CSV or recordings".into()));
     }
-    println!("{:<44} {:>6} | mean |ŷ_F − y_F| px at 25/50/75/90 % | mean |t̂_F − t_F| ms at 25/50/75/90 %", "model", "n");
+    println!(
+        "{:<44} {:>6} | mean |ŷ_F − y_F| px at 25/50/75/90 % | mean |t̂_F − t_F| ms at 25/50/75/90 %",
+        "model", "n"
+    );
     for m in &a.model {
         let (mut p, own) = predictor(m, None)?;
         let s = sampling(a.sampling.as_deref().unwrap_or(&own))?;
-        let csv = a.data.iter().all(|d| d.extension().is_some_and(|e| e == "csv"));
+        let csv = a
+            .data
+            .iter()
+            .all(|d| d.extension().is_some_and(|e| e == "csv"));
         let items = if csv {
             let mut all = vec![];
             for d in &a.data {
@@ -526,10 +704,24 @@ pub fn accuracy(a: AccuracyArgs) -> Result<(), CliError> {
         };
         let acc = evcatch_predictor::accuracy::measure(p.as_mut(), &items);
         if a.json {
-            println!("{}", serde_json::json!({"model": m, "sampling": s.as_str(), "accuracy": acc}));
+            println!(
+                "{}",
+                serde_json::json!({"model": m, "sampling": s.as_str(), "accuracy": acc})
+            );
         } else {
-            let f = |v: [f64; 4]| v.iter().map(|x| format!("{x:6.1}")).collect::<Vec<_>>().join(" ");
-            println!("{:<44} {:>6} | {} | {}", m, acc.trajectories, f(acc.y_error_px), f(acc.t_error_ms));
+            let f = |v: [f64; 4]| {
+                v.iter()
+                    .map(|x| format!("{x:6.1}"))
+                    .collect::<Vec<_>>()
+                    .join(" ")
+            };
+            println!(
+                "{:<44} {:>6} | {} | {}",
+                m,
+                acc.trajectories,
+                f(acc.y_error_px),
+                f(acc.t_error_ms)
+            );
         }
     }
     Ok(())

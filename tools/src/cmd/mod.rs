@@ -59,12 +59,22 @@ pub fn default_config(explicit: Option<std::path::PathBuf>) -> Option<std::path:
 }
 
 /// Opens an IPC node for a CLI tool on the deployment in `config`.
-pub fn tool_ipc(config: Option<std::path::PathBuf>, role: &str) -> Result<evcatch_runtime::Ipc, CliError> {
-    let args = evcatch_runtime::ServiceArgs { config: default_config(config), generation: 0 };
+pub fn tool_ipc(
+    config: Option<std::path::PathBuf>,
+    role: &str,
+) -> Result<evcatch_runtime::Ipc, CliError> {
+    let args = evcatch_runtime::ServiceArgs {
+        config: default_config(config),
+        generation: 0,
+    };
     let (file, dep) = evcatch_runtime::service::load_config(&args)?;
     evcatch_runtime::logging::init("warn", role);
     evcatch_runtime::signals::install().map_err(CliError::Other)?;
-    Ok(evcatch_runtime::Ipc::new(&file, &dep, &format!("{role}-{}", std::process::id()))?)
+    Ok(evcatch_runtime::Ipc::new(
+        &file,
+        &dep,
+        &format!("{role}-{}", std::process::id()),
+    )?)
 }
 
 /// Writes `bytes` to `path` through `path.partial` and a rename: a failure never leaves a
@@ -73,8 +83,10 @@ pub fn write_atomic(path: &std::path::Path, bytes: &[u8]) -> Result<(), CliError
     let mut tmp = path.as_os_str().to_owned();
     tmp.push(".partial");
     let tmp = std::path::PathBuf::from(tmp);
-    std::fs::write(&tmp, bytes).and_then(|_| std::fs::rename(&tmp, path)).map_err(|e| {
-        let _ = std::fs::remove_file(&tmp);
-        CliError::Other(format!("{}: {e}", path.display()))
-    })
+    std::fs::write(&tmp, bytes)
+        .and_then(|_| std::fs::rename(&tmp, path))
+        .map_err(|e| {
+            let _ = std::fs::remove_file(&tmp);
+            CliError::Other(format!("{}: {e}", path.display()))
+        })
 }

@@ -12,11 +12,18 @@ const WINDOW_US: i64 = 50_000;
 
 /// Parses `WIDTHxHEIGHT`.
 pub fn parse_sensor(s: &str) -> Result<SensorSize, CliError> {
-    let (w, h) = s.split_once(['x', 'X']).ok_or_else(|| CliError::Usage(format!("--sensor `{s}` must be WIDTHxHEIGHT")))?;
+    let (w, h) = s
+        .split_once(['x', 'X'])
+        .ok_or_else(|| CliError::Usage(format!("--sensor `{s}` must be WIDTHxHEIGHT")))?;
     let (w, h) = (w.trim().parse::<u16>(), h.trim().parse::<u16>());
     match (w, h) {
-        (Ok(w), Ok(h)) if (1..=1280).contains(&w) && (1..=720).contains(&h) => Ok(SensorSize { width: w, height: h }),
-        _ => Err(CliError::Usage(format!("--sensor `{s}` must be WIDTHxHEIGHT within 1280x720"))),
+        (Ok(w), Ok(h)) if (1..=1280).contains(&w) && (1..=720).contains(&h) => Ok(SensorSize {
+            width: w,
+            height: h,
+        }),
+        _ => Err(CliError::Usage(format!(
+            "--sensor `{s}` must be WIDTHxHEIGHT within 1280x720"
+        ))),
     }
 }
 
@@ -43,9 +50,17 @@ pub fn info(a: InfoArgs) -> Result<(), CliError> {
     // A header-less format (ECD, YARP) is summarised against the largest sensor we support.
     let (mut src, declared) = match ReplaySource::open(&a.file, sensor) {
         Ok(s) => (s, true),
-        Err(evcatch_camera::source::SourceError::Config(_)) => {
-            (ReplaySource::open(&a.file, Some(SensorSize { width: 1280, height: 720 })).map_err(source_err)?, false)
-        }
+        Err(evcatch_camera::source::SourceError::Config(_)) => (
+            ReplaySource::open(
+                &a.file,
+                Some(SensorSize {
+                    width: 1280,
+                    height: 720,
+                }),
+            )
+            .map_err(source_err)?,
+            false,
+        ),
         Err(e) => return Err(source_err(e)),
     };
     let start = src.start_us().map_err(source_err)?;
@@ -77,7 +92,11 @@ pub fn info(a: InfoArgs) -> Result<(), CliError> {
     }
     let first = first.unwrap_or(start);
     let duration_s = (last - first) as f64 * 1e-6;
-    let mean = if duration_s > 0.0 { count as f64 / duration_s } else { 0.0 };
+    let mean = if duration_s > 0.0 {
+        count as f64 / duration_s
+    } else {
+        0.0
+    };
     let s = src.sensor();
     let j = serde_json::json!({
         "file": a.file.display().to_string(),
@@ -96,11 +115,20 @@ pub fn info(a: InfoArgs) -> Result<(), CliError> {
         if declared {
             println!("sensor    {}x{}", s.width, s.height);
         } else {
-            println!("sensor    not declared by the format (checked against 1280x720; give --sensor WxH)");
+            println!(
+                "sensor    not declared by the format (checked against 1280x720; give --sensor WxH)"
+            );
         }
-        println!("events    {count} ({on} ON), {} dropped (outside the sensor or out of time order)", src.dropped());
+        println!(
+            "events    {count} ({on} ON), {} dropped (outside the sensor or out of time order)",
+            src.dropped()
+        );
         println!("time      {first} .. {last} µs ({duration_s:.3} s)");
-        println!("rate      mean {:.0} ev/s, peak {:.0} ev/s (1 ms window)", mean, peak_per_ms as f64 * 1e3);
+        println!(
+            "rate      mean {:.0} ev/s, peak {:.0} ev/s (1 ms window)",
+            mean,
+            peak_per_ms as f64 * 1e3
+        );
     }
     Ok(())
 }
@@ -117,12 +145,21 @@ impl AtomicFile {
         let mut tmp = path.as_os_str().to_owned();
         tmp.push(".partial");
         let tmp = PathBuf::from(tmp);
-        let f = std::fs::File::create(&tmp).map_err(|e| CliError::Other(format!("{}: {e}", tmp.display())))?;
-        Ok((AtomicFile { tmp, path: path.to_owned(), done: false }, f))
+        let f = std::fs::File::create(&tmp)
+            .map_err(|e| CliError::Other(format!("{}: {e}", tmp.display())))?;
+        Ok((
+            AtomicFile {
+                tmp,
+                path: path.to_owned(),
+                done: false,
+            },
+            f,
+        ))
     }
 
     fn commit(mut self) -> Result<(), CliError> {
-        std::fs::rename(&self.tmp, &self.path).map_err(|e| CliError::Other(format!("{}: {e}", self.path.display())))?;
+        std::fs::rename(&self.tmp, &self.path)
+            .map_err(|e| CliError::Other(format!("{}: {e}", self.path.display())))?;
         self.done = true;
         Ok(())
     }
@@ -136,13 +173,23 @@ impl Drop for AtomicFile {
     }
 }
 
-fn open_writer(path: &Path, sensor: SensorSize) -> Result<(AtomicFile, Box<dyn EventWriter>), CliError> {
+fn open_writer(
+    path: &Path,
+    sensor: SensorSize,
+) -> Result<(AtomicFile, Box<dyn EventWriter>), CliError> {
     let format = format_from_extension(path).ok_or_else(|| {
-        CliError::Usage(format!("{}: unknown output extension (use .txt/.ecd, .raw/.evt2 or .evt3)", path.display()))
+        CliError::Usage(format!(
+            "{}: unknown output extension (use .txt/.ecd, .raw/.evt2 or .evt3)",
+            path.display()
+        ))
     })?;
     let (atomic, file) = AtomicFile::create(path)?;
-    let w = writer_for(format, Box::new(std::io::BufWriter::with_capacity(1 << 20, file)), sensor)
-        .map_err(|e| CliError::Other(format!("{}: {e}", path.display())))?;
+    let w = writer_for(
+        format,
+        Box::new(std::io::BufWriter::with_capacity(1 << 20, file)),
+        sensor,
+    )
+    .map_err(|e| CliError::Other(format!("{}: {e}", path.display())))?;
     Ok((atomic, w))
 }
 
@@ -169,16 +216,22 @@ pub fn convert(a: ConvertArgs) -> Result<(), CliError> {
     loop {
         chunk.clear();
         let more = src.fill(t + WINDOW_US, &mut chunk).map_err(source_err)?;
-        w.write_events(&chunk.events).map_err(|e| CliError::Other(format!("{}: {e}", a.output.display())))?;
+        w.write_events(&chunk.events)
+            .map_err(|e| CliError::Other(format!("{}: {e}", a.output.display())))?;
         count += chunk.events.len() as u64;
         t += WINDOW_US;
         if !more {
             break;
         }
     }
-    w.finish().map_err(|e| CliError::Other(format!("{}: {e}", a.output.display())))?;
+    w.finish()
+        .map_err(|e| CliError::Other(format!("{}: {e}", a.output.display())))?;
     atomic.commit()?;
-    eprintln!("{count} events written to {} ({} dropped)", a.output.display(), src.dropped());
+    eprintln!(
+        "{count} events written to {} ({} dropped)",
+        a.output.display(),
+        src.dropped()
+    );
     Ok(())
 }
 
@@ -208,7 +261,8 @@ pub struct SimulateArgs {
 
 /// Header of a truth CSV: the field recordings' columns, plus the ball's height at the
 /// crossing (which only a simulation knows).
-pub const TRUTH_HEADER: &str = "throw,t_start_us,t_cross_us,y_cross_px,x_cross_px,duration_s,speed_mps,z_cross_m";
+pub const TRUTH_HEADER: &str =
+    "throw,t_start_us,t_cross_us,y_cross_px,x_cross_px,duration_s,speed_mps,z_cross_m";
 
 /// Simulates throws into a recording and its truth.
 pub fn simulate(a: SimulateArgs) -> Result<(), CliError> {
@@ -233,18 +287,24 @@ pub fn simulate(a: SimulateArgs) -> Result<(), CliError> {
     loop {
         chunk.clear();
         let more = src.fill(t + WINDOW_US, &mut chunk).map_err(source_err)?;
-        w.write_events(&chunk.events).map_err(|e| CliError::Other(format!("{}: {e}", a.out.display())))?;
+        w.write_events(&chunk.events)
+            .map_err(|e| CliError::Other(format!("{}: {e}", a.out.display())))?;
         t += WINDOW_US;
         let done = src.records().len();
         if done > reported {
             reported = done;
-            eprintln!("simulate: throw {done}/{} ({:.1} s simulated)", a.throws, t as f64 * 1e-6);
+            eprintln!(
+                "simulate: throw {done}/{} ({:.1} s simulated)",
+                a.throws,
+                t as f64 * 1e-6
+            );
         }
         if !more {
             break;
         }
     }
-    w.finish().map_err(|e| CliError::Other(format!("{}: {e}", a.out.display())))?;
+    w.finish()
+        .map_err(|e| CliError::Other(format!("{}: {e}", a.out.display())))?;
     if let Some(path) = &a.truth {
         let (tatomic, file) = AtomicFile::create(path)?;
         let mut out = std::io::BufWriter::new(file);
@@ -254,7 +314,14 @@ pub fn simulate(a: SimulateArgs) -> Result<(), CliError> {
             writeln!(
                 out,
                 "{},{},{},{:.3},{:.1},{:.4},{:.3},{:.4}",
-                r.throw, r.t_start_us, r.t_cross_us, r.y_cross_px, r.x_cross_px, r.duration_s, r.speed_mps, r.z_cross_m
+                r.throw,
+                r.t_start_us,
+                r.t_cross_us,
+                r.y_cross_px,
+                r.x_cross_px,
+                r.duration_s,
+                r.speed_mps,
+                r.z_cross_m
             )
             .map_err(io)?;
         }

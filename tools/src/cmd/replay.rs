@@ -54,7 +54,10 @@ pub struct ReplayArgs {
 
 /// `dir/field-00.aedat4` → `dir/field-00<suffix>`.
 fn beside(recording: &Path, suffix: &str) -> PathBuf {
-    let stem = recording.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+    let stem = recording
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_default();
     recording.with_file_name(format!("{stem}{suffix}"))
 }
 
@@ -69,23 +72,36 @@ pub fn run(a: ReplayArgs) -> Result<(), CliError> {
     let franka: FrankaConfig = file.section("franka")?;
     let predictor_cfg: PredictorConfig = file.section("predictor")?;
     if let Some(s) = &a.strategy {
-        planner_cfg.strategy = Strategy::from_name(s).ok_or_else(|| CliError::Usage(format!("unknown strategy {s:?} (conv, dec, closed-loop)")))?;
+        planner_cfg.strategy = Strategy::from_name(s).ok_or_else(|| {
+            CliError::Usage(format!("unknown strategy {s:?} (conv, dec, closed-loop)"))
+        })?;
     }
     if let Some(x) = a.interception_x {
         if !(x.is_finite() && x > 0.0) {
-            return Err(CliError::Usage(format!("--interception-x {x} must be a positive column")));
+            return Err(CliError::Usage(format!(
+                "--interception-x {x} must be a positive column"
+            )));
         }
         tracker.com.interception_x_px = x;
     }
-    let calibration = a.calibration.clone().or_else(|| Some(beside(&a.recording, ".calib.csv")).filter(|p| p.exists()));
+    let calibration = a
+        .calibration
+        .clone()
+        .or_else(|| Some(beside(&a.recording, ".calib.csv")).filter(|p| p.exists()));
     if let Some(c) = &calibration {
-        planner_cfg.calibration = std::path::absolute(c).map_err(|e| CliError::Other(format!("{}: {e}", c.display())))?.to_string_lossy().into_owned();
+        planner_cfg.calibration = std::path::absolute(c)
+            .map_err(|e| CliError::Other(format!("{}: {e}", c.display())))?
+            .to_string_lossy()
+            .into_owned();
     }
     let model = match &a.model {
         Some(m) => m.clone(),
         None if predictor_cfg.model == "physics" => "physics".into(),
         None => {
-            let p = file.resolve(Path::new(&predictor_cfg.model)).to_string_lossy().into_owned();
+            let p = file
+                .resolve(Path::new(&predictor_cfg.model))
+                .to_string_lossy()
+                .into_owned();
             match predictor_cfg.precision {
                 evcatch_predictor::shell::PrecisionName::F16 => format!("{p}@f16"),
                 evcatch_predictor::shell::PrecisionName::I16 => format!("{p}@i16"),
@@ -94,13 +110,25 @@ pub fn run(a: ReplayArgs) -> Result<(), CliError> {
         }
     };
     let (predictor, own_sampling) = super::learn::predictor(&model, a.interception_x)?;
-    let sampling_name = a.sampling.clone().unwrap_or(if model == "physics" { tracker.sampling.0.as_str().to_string() } else { own_sampling });
+    let sampling_name = a.sampling.clone().unwrap_or(if model == "physics" {
+        tracker.sampling.0.as_str().to_string()
+    } else {
+        own_sampling
+    });
     let sampling = SamplingName::try_from(sampling_name.clone()).map_err(CliError::Usage)?;
-    if !matches!(sampling.0, Sampling::Events | Sampling::Events33Hz | Sampling::Events10Hz | Sampling::Full) {
-        return Err(CliError::Usage(format!("replay tracks events: sampling `{sampling_name}` needs frames")));
+    if !matches!(
+        sampling.0,
+        Sampling::Events | Sampling::Events33Hz | Sampling::Events10Hz | Sampling::Full
+    ) {
+        return Err(CliError::Usage(format!(
+            "replay tracks events: sampling `{sampling_name}` needs frames"
+        )));
     }
     tracker.sampling = sampling;
-    let truth_path = a.truth.clone().or_else(|| Some(beside(&a.recording, ".truth.csv")).filter(|p| p.exists()));
+    let truth_path = a
+        .truth
+        .clone()
+        .or_else(|| Some(beside(&a.recording, ".truth.csv")).filter(|p| p.exists()));
     let truth = match &truth_path {
         Some(p) => read_truth(p).map_err(CliError::Other)?,
         None => vec![],
@@ -109,27 +137,58 @@ pub fn run(a: ReplayArgs) -> Result<(), CliError> {
         Some(s) => Some(super::recording::parse_sensor(s)?),
         None => None,
     };
-    let mut src = ReplaySource::open(&a.recording, sensor).map_err(|e| CliError::Other(e.to_string()))?;
+    let mut src =
+        ReplaySource::open(&a.recording, sensor).map_err(|e| CliError::Other(e.to_string()))?;
     let size = src.sensor();
-    let (planner, calibration) = planner_for(&file, &planner_cfg).map_err(|e| CliError::Other(e.to_string()))?;
-    let robot = SimPanda::new(&franka.line(), &franka.motion, 0).map_err(|e| CliError::Other(e.to_string()))?;
+    let (planner, calibration) =
+        planner_for(&file, &planner_cfg).map_err(|e| CliError::Other(e.to_string()))?;
+    let robot = SimPanda::new(&franka.line(), &franka.motion, 0)
+        .map_err(|e| CliError::Other(e.to_string()))?;
     let chain = Chain {
-        front: crate::pipeline::replay::FrontEnd::Events(Box::new(evcatch_tracker::TrackerCore::new(&tracker, size.width, size.height))),
+        front: crate::pipeline::replay::FrontEnd::Events(Box::new(
+            evcatch_tracker::TrackerCore::new(&tracker, size.width, size.height),
+        )),
         session: Session::new(predictor, Gamma::default_n(&sampling_name)),
         planner,
         robot,
         calibration: calibration.model,
     };
     let started = std::time::Instant::now();
-    let outcome = chain.run(&mut src, &truth).map_err(|e| CliError::Other(format!("{}: {e}", a.recording.display())))?;
-    print(&a, &outcome, &model, &sampling_name, planner_cfg.strategy, !truth.is_empty(), started.elapsed().as_secs_f64())
+    let outcome = chain
+        .run(&mut src, &truth)
+        .map_err(|e| CliError::Other(format!("{}: {e}", a.recording.display())))?;
+    print(
+        &a,
+        &outcome,
+        &model,
+        &sampling_name,
+        planner_cfg.strategy,
+        !truth.is_empty(),
+        started.elapsed().as_secs_f64(),
+    )
 }
 
-fn print(a: &ReplayArgs, o: &ReplayOutcome, model: &str, sampling: &str, strategy: Strategy, has_truth: bool, wall_s: f64) -> Result<(), CliError> {
+fn print(
+    a: &ReplayArgs,
+    o: &ReplayOutcome,
+    model: &str,
+    sampling: &str,
+    strategy: Strategy,
+    has_truth: bool,
+    wall_s: f64,
+) -> Result<(), CliError> {
     let judged: Vec<bool> = o.throws.iter().filter_map(|t| t.hit).collect();
     let hits = judged.iter().filter(|h| **h).count();
-    let converged = o.throws.iter().filter(|t| t.plan.as_ref().is_some_and(|p| p.t_conv_us.is_some())).count();
-    let feasible = o.throws.iter().filter(|t| t.plan.as_ref().is_some_and(|p| p.feasible)).count();
+    let converged = o
+        .throws
+        .iter()
+        .filter(|t| t.plan.as_ref().is_some_and(|p| p.t_conv_us.is_some()))
+        .count();
+    let feasible = o
+        .throws
+        .iter()
+        .filter(|t| t.plan.as_ref().is_some_and(|p| p.feasible))
+        .count();
     let summary = serde_json::json!({
         "summary": true,
         "recording": a.recording.display().to_string(),
@@ -148,12 +207,18 @@ fn print(a: &ReplayArgs, o: &ReplayOutcome, model: &str, sampling: &str, strateg
     });
     if a.json {
         for t in &o.throws {
-            println!("{}", serde_json::to_string(t).map_err(|e| CliError::Other(e.to_string()))?);
+            println!(
+                "{}",
+                serde_json::to_string(t).map_err(|e| CliError::Other(e.to_string()))?
+            );
         }
         println!("{summary}");
         return Ok(());
     }
-    println!("{:>5} {:>5} {:>9} {:>9} {:>8} {:>7} {:>9} {:>5} {:>8}  reason", "throw", "traj", "t_conv", "t_dec", "y_f px", "z m", "arrive", "hit", "err cm");
+    println!(
+        "{:>5} {:>5} {:>9} {:>9} {:>8} {:>7} {:>9} {:>5} {:>8}  reason",
+        "throw", "traj", "t_conv", "t_dec", "y_f px", "z m", "arrive", "hit", "err cm"
+    );
     let ms = |v: Option<i64>| v.map_or("-".to_string(), |t| format!("{:.1}", t as f64 * 1e-3));
     for t in &o.throws {
         let p = t.plan.as_ref();
@@ -163,11 +228,14 @@ fn print(a: &ReplayArgs, o: &ReplayOutcome, model: &str, sampling: &str, strateg
             p.map_or("-".into(), |p| p.trajectory.to_string()),
             ms(p.and_then(|p| p.t_conv_us)),
             ms(p.and_then(|p| p.t_decision_us)),
-            p.and_then(|p| p.y_f_px).map_or("-".into(), |v| format!("{v:.1}")),
-            p.and_then(|p| p.z_target_m).map_or("-".into(), |v| format!("{v:.3}")),
+            p.and_then(|p| p.y_f_px)
+                .map_or("-".into(), |v| format!("{v:.1}")),
+            p.and_then(|p| p.z_target_m)
+                .map_or("-".into(), |v| format!("{v:.3}")),
             ms(p.and_then(|p| p.t_arrive_us)),
             t.hit.map_or("-", |h| if h { "hit" } else { "miss" }),
-            t.error_z_m.map_or("-".into(), |e| format!("{:+.1}", e * 100.0)),
+            t.error_z_m
+                .map_or("-".into(), |e| format!("{:+.1}", e * 100.0)),
             p.map_or("not tracked", |p| p.reason.as_str()),
         );
     }

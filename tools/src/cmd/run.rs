@@ -26,7 +26,12 @@ pub fn run(a: RunArgs) -> ExitCode {
             return ExitCode::from(2);
         }
         // SAFETY: set before this process starts any other thread.
-        unsafe { std::env::set_var(evcatch_supervisor::shell::STOP_AFTER_THROWS_ENV, n.to_string()) };
+        unsafe {
+            std::env::set_var(
+                evcatch_supervisor::shell::STOP_AFTER_THROWS_ENV,
+                n.to_string(),
+            )
+        };
     }
     if let Some(d) = a.duration {
         if !(d.is_finite() && d > 0.0) {
@@ -38,7 +43,10 @@ pub fn run(a: RunArgs) -> ExitCode {
             evcatch_runtime::signals::request_shutdown();
         });
     }
-    let args = ServiceArgs { config: super::default_config(a.config), generation: 0 };
+    let args = ServiceArgs {
+        config: super::default_config(a.config),
+        generation: 0,
+    };
     // Every section is checked before any process starts: a typo fails here, not in a child.
     if let Err(e) = evcatch_runtime::service::load_config(&args)
         .map_err(super::CliError::from)

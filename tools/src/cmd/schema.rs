@@ -28,11 +28,11 @@ fn generated() -> String {
 /// Prints the schema.
 pub fn run(a: SchemaArgs) -> Result<(), CliError> {
     if let Some(path) = a.write {
-        let text = std::fs::read_to_string(&path).map_err(|e| CliError::Other(format!("{}: {e}", path.display())))?;
-        let head = text
-            .split_once(MARKER)
-            .map(|(h, _)| h)
-            .ok_or_else(|| CliError::Usage(format!("{} has no marker line `{MARKER}`", path.display())))?;
+        let text = std::fs::read_to_string(&path)
+            .map_err(|e| CliError::Other(format!("{}: {e}", path.display())))?;
+        let head = text.split_once(MARKER).map(|(h, _)| h).ok_or_else(|| {
+            CliError::Usage(format!("{} has no marker line `{MARKER}`", path.display()))
+        })?;
         let tmp = path.with_extension("md.tmp");
         std::fs::write(&tmp, format!("{head}{MARKER}\n\n{}", generated()))
             .and_then(|_| std::fs::rename(&tmp, &path))

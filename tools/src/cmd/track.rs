@@ -42,7 +42,9 @@ pub fn run(a: TrackArgs) -> Result<(), CliError> {
     if let Some(s) = &a.sampling {
         let mode = SamplingName::try_from(s.clone()).map_err(CliError::Usage)?;
         if matches!(mode.0, Sampling::Frames30Hz | Sampling::Frames60Hz) {
-            return Err(CliError::Usage("frame samplings need frames; recordings hold events".into()));
+            return Err(CliError::Usage(
+                "frame samplings need frames; recordings hold events".into(),
+            ));
         }
         cfg.sampling = mode;
     }
@@ -52,12 +54,16 @@ pub fn run(a: TrackArgs) -> Result<(), CliError> {
     };
     let reference = match &a.reference {
         Some(p) => Some(
-            parse_reference(&std::fs::read_to_string(p).map_err(|e| CliError::Other(format!("{}: {e}", p.display())))?)
-                .map_err(|e| CliError::Other(format!("{}: {e}", p.display())))?,
+            parse_reference(
+                &std::fs::read_to_string(p)
+                    .map_err(|e| CliError::Other(format!("{}: {e}", p.display())))?,
+            )
+            .map_err(|e| CliError::Other(format!("{}: {e}", p.display())))?,
         ),
         None => None,
     };
-    let mut src = ReplaySource::open(&a.recording, sensor).map_err(|e| CliError::Other(e.to_string()))?;
+    let mut src =
+        ReplaySource::open(&a.recording, sensor).map_err(|e| CliError::Other(e.to_string()))?;
     let SensorSize { width, height } = src.sensor();
     let mut core = TrackerCore::new(&cfg, width, height);
     let mut points = vec![];
@@ -66,7 +72,9 @@ pub fn run(a: TrackArgs) -> Result<(), CliError> {
     loop {
         chunk.clear();
         t += 10_000;
-        let more = src.fill(t, &mut chunk).map_err(|e| CliError::Other(e.to_string()))?;
+        let more = src
+            .fill(t, &mut chunk)
+            .map_err(|e| CliError::Other(e.to_string()))?;
         core.push_events(&chunk.events, &mut |p| points.push(p));
         core.advance(t, &mut |p| points.push(p));
         if !more {
@@ -75,7 +83,10 @@ pub fn run(a: TrackArgs) -> Result<(), CliError> {
     }
     let mut text = String::from("trajectory,t_us,x_px,y_px\n");
     for p in &points {
-        text.push_str(&format!("{},{},{:.3},{:.3}\n", p.trajectory, p.t_us, p.x, p.y));
+        text.push_str(&format!(
+            "{},{},{:.3},{:.3}\n",
+            p.trajectory, p.t_us, p.x, p.y
+        ));
     }
     match &a.out {
         Some(path) => {
@@ -84,7 +95,9 @@ pub fn run(a: TrackArgs) -> Result<(), CliError> {
                 .and_then(|_| std::fs::rename(&tmp, path))
                 .map_err(|e| CliError::Other(format!("{}: {e}", path.display())))?;
         }
-        None => std::io::stdout().write_all(text.as_bytes()).map_err(|e| CliError::Other(e.to_string()))?,
+        None => std::io::stdout()
+            .write_all(text.as_bytes())
+            .map_err(|e| CliError::Other(e.to_string()))?,
     }
     if let Some(refs) = reference {
         let e = evaluate(&points, &refs);

@@ -90,7 +90,11 @@ pub struct RunningChain {
 
 impl Chain {
     /// Runs `source` to its end (and 2 s more for the robot and referee).
-    pub fn run(self, source: &mut dyn EventSource, truth: &[TruthThrow]) -> Result<ReplayOutcome, String> {
+    pub fn run(
+        self,
+        source: &mut dyn EventSource,
+        truth: &[TruthThrow],
+    ) -> Result<ReplayOutcome, String> {
         let t0 = source.start_us().map_err(|e| e.to_string())?;
         let mut running = self.start(t0);
         for t in truth {
@@ -120,8 +124,14 @@ impl RunningChain {
     /// already expected is ignored.
     pub fn expect(&mut self, t: &TruthThrow) {
         if self.expected.insert(t.throw) {
-            let z = t.z_cross_m.unwrap_or_else(|| self.chain.calibration.height_m(t.y_cross_px));
-            self.referee.expect(Crossing { throw_id: t.throw, t_us: t.t_cross_us, ball_z_m: z });
+            let z = t
+                .z_cross_m
+                .unwrap_or_else(|| self.chain.calibration.height_m(t.y_cross_px));
+            self.referee.expect(Crossing {
+                throw_id: t.throw,
+                t_us: t.t_cross_us,
+                ball_z_m: z,
+            });
         }
     }
 
@@ -136,7 +146,13 @@ impl RunningChain {
             }
             FrontEnd::Frames(cfg, trajectories) => {
                 for f in &chunk.frames {
-                    let blob = segment(cfg, f.width as usize, f.height as usize, f.channels as usize, &f.data);
+                    let blob = segment(
+                        cfg,
+                        f.width as usize,
+                        f.height as usize,
+                        f.channels as usize,
+                        &f.data,
+                    );
                     // Stamped mid-exposure (what the centroid describes, as the camera
                     // publishes it); usable only once the exposure has ended.
                     let mid = (f.exposure_start_us + f.exposure_end_us) / 2;
@@ -156,17 +172,31 @@ impl RunningChain {
 
     fn advance_robot(&mut self, t_us: i64) {
         let referee = &mut self.referee;
-        self.chain.robot.advance_to(t_us, |tick| referee.record(tick.t_us, tick.axis.position, tick.trajectory));
+        self.chain.robot.advance_to(t_us, |tick| {
+            referee.record(tick.t_us, tick.axis.position, tick.trajectory)
+        });
         self.verdicts.extend(self.referee.verdicts());
     }
 
     fn step(&mut self, p: &TrackPoint, available_us: i64) {
         self.advance_robot(available_us.max(self.t_us));
         let c = &mut self.chain;
-        let input = TrackInput { trajectory: p.trajectory, t_us: p.t_us, dt_us: p.dt_us, x_px: p.x, y_px: p.y };
+        let input = TrackInput {
+            trajectory: p.trajectory,
+            t_us: p.t_us,
+            dt_us: p.dt_us,
+            x_px: p.x,
+            y_px: p.y,
+        };
         let ans = c.session.step(&input);
         self.out.samples += 1;
-        let pred = PredictionIn { trajectory: p.trajectory, t_us: p.t_us, y_f_px: ans.end.y_f_px, t_f_us: ans.end.t_f_us, gamma: ans.gamma };
+        let pred = PredictionIn {
+            trajectory: p.trajectory,
+            t_us: p.t_us,
+            y_f_px: ans.end.y_f_px,
+            t_f_us: ans.end.t_f_us,
+            gamma: ans.gamma,
+        };
         if let Some(cmd) = c.planner.on_prediction(&pred, &c.robot.axis())
             && c.robot.command(&cmd).is_err()
         {
@@ -190,7 +220,11 @@ impl RunningChain {
 
 /// Reads `source` from `t0_us` to its end in windows of `WINDOW_US`, handing each window's
 /// chunk and end time to `f`.
-pub fn for_each_window(source: &mut dyn EventSource, t0_us: i64, mut f: impl FnMut(&Chunk, i64)) -> Result<(), String> {
+pub fn for_each_window(
+    source: &mut dyn EventSource,
+    t0_us: i64,
+    mut f: impl FnMut(&Chunk, i64),
+) -> Result<(), String> {
     let mut chunk = Chunk::default();
     let mut t = t0_us;
     loop {
@@ -213,7 +247,11 @@ fn pair(reports: Vec<ThrowReport>, truth: &[TruthThrow], verdicts: &[Verdict]) -
         let candidate = reports
             .iter()
             .enumerate()
-            .filter(|(i, r)| !used[*i] && r.t_first_us <= t.t_cross_us && r.t_first_us >= t.t_cross_us - 1_500_000)
+            .filter(|(i, r)| {
+                !used[*i]
+                    && r.t_first_us <= t.t_cross_us
+                    && r.t_first_us >= t.t_cross_us - 1_500_000
+            })
             .min_by_key(|(_, r)| r.t_first_us)
             .map(|(i, _)| i);
         let v = verdicts.iter().find(|v| v.throw_id == t.throw);
@@ -235,7 +273,17 @@ fn pair(reports: Vec<ThrowReport>, truth: &[TruthThrow], verdicts: &[Verdict]) -
     }
     for (i, r) in reports.into_iter().enumerate() {
         if !used[i] {
-            rows.push((r.t_first_us, ThrowResult { plan: Some(r), throw: None, t_cross_us: None, hit: None, error_z_m: None, ball_z_m: None }));
+            rows.push((
+                r.t_first_us,
+                ThrowResult {
+                    plan: Some(r),
+                    throw: None,
+                    t_cross_us: None,
+                    hit: None,
+                    error_z_m: None,
+                    ball_z_m: None,
+                },
+            ));
         }
     }
     rows.sort_by_key(|(t, _)| *t);

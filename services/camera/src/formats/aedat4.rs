@@ -114,7 +114,12 @@ fn read_up_to(input: &mut dyn Read, buf: &mut [u8], offset: u64) -> Result<usize
 
 /// Reads `len` bytes into `buf` (cleared first). The buffer grows only as bytes arrive, so a
 /// truncated file that claims a large packet costs no more memory than it holds.
-fn read_exact_into(input: &mut dyn Read, buf: &mut Vec<u8>, len: usize, offset: u64) -> Result<usize, FormatError> {
+fn read_exact_into(
+    input: &mut dyn Read,
+    buf: &mut Vec<u8>,
+    len: usize,
+    offset: u64,
+) -> Result<usize, FormatError> {
     buf.clear();
     buf.reserve(len.min(1 << 20));
     input
@@ -193,7 +198,8 @@ impl Aedat4Reader {
             }
             p => Some(p as u64),
         };
-        let info = parse_streams(io.info_node).map_err(|m| err(FormatErrorKind::BadHeader, 18, &m))?;
+        let info =
+            parse_streams(io.info_node).map_err(|m| err(FormatErrorKind::BadHeader, 18, &m))?;
         let (event_stream, sensor) = info
             .iter()
             .filter(|s| s.type_id == "EVTS")
@@ -207,10 +213,13 @@ impl Aedat4Reader {
                 )
             })?;
         let zstd = match compression {
-            Compression::Zstd => Some(
-                zstd_safe::DCtx::try_create()
-                    .ok_or_else(|| err(FormatErrorKind::Io, 18, "cannot create a zstd decompression context"))?,
-            ),
+            Compression::Zstd => Some(zstd_safe::DCtx::try_create().ok_or_else(|| {
+                err(
+                    FormatErrorKind::Io,
+                    18,
+                    "cannot create a zstd decompression context",
+                )
+            })?),
             _ => None,
         };
         Ok(Aedat4Reader {
@@ -286,8 +295,11 @@ impl Aedat4Reader {
             }
             if stream != self.event_stream {
                 // Skipped bytes still pass through a fixed buffer: no allocation per packet.
-                let skipped = std::io::copy(&mut (&mut *self.input).take(size as u64), &mut std::io::sink())
-                    .map_err(|e| FormatError::io(self.pos, &e))?;
+                let skipped = std::io::copy(
+                    &mut (&mut *self.input).take(size as u64),
+                    &mut std::io::sink(),
+                )
+                .map_err(|e| FormatError::io(self.pos, &e))?;
                 self.pos += skipped;
                 if (skipped as usize) < size {
                     return Err(err(
@@ -307,10 +319,20 @@ impl Aedat4Reader {
                     &format!("file ends inside the {size}-byte packet at byte {start}"),
                 ));
             }
-            self.decompress()
-                .map_err(|m| err(FormatErrorKind::Corrupt, start, &format!("event packet: {m}")))?;
-            let (at, count) = event_elements(&self.packet)
-                .map_err(|m| err(FormatErrorKind::Corrupt, start, &format!("event packet: {m}")))?;
+            self.decompress().map_err(|m| {
+                err(
+                    FormatErrorKind::Corrupt,
+                    start,
+                    &format!("event packet: {m}"),
+                )
+            })?;
+            let (at, count) = event_elements(&self.packet).map_err(|m| {
+                err(
+                    FormatErrorKind::Corrupt,
+                    start,
+                    &format!("event packet: {m}"),
+                )
+            })?;
             self.ev_at = at;
             self.ev_end = at + count * EVENT_BYTES;
             if count > 0 {
@@ -348,7 +370,11 @@ impl Aedat4Reader {
 
 /// Decompresses a packet of one or more zstd frames with a reused context, capped at
 /// `MAX_PACKET_BYTES` so a hostile frame cannot make the reader allocate without bound.
-fn zstd_decompress(dctx: &mut zstd_safe::DCtx<'static>, src: &[u8], dst: &mut Vec<u8>) -> Result<(), String> {
+fn zstd_decompress(
+    dctx: &mut zstd_safe::DCtx<'static>,
+    src: &[u8],
+    dst: &mut Vec<u8>,
+) -> Result<(), String> {
     dctx.reset(zstd_safe::ResetDirective::SessionOnly)
         .map_err(|c| format!("zstd: {}", zstd_safe::get_error_name(c)))?;
     dst.clear();
@@ -397,13 +423,19 @@ struct Table<'a> {
 }
 
 fn u16_at(b: &[u8], at: usize) -> Option<u16> {
-    Some(u16::from_le_bytes(b.get(at..at.checked_add(2)?)?.try_into().ok()?))
+    Some(u16::from_le_bytes(
+        b.get(at..at.checked_add(2)?)?.try_into().ok()?,
+    ))
 }
 fn u32_at(b: &[u8], at: usize) -> Option<u32> {
-    Some(u32::from_le_bytes(b.get(at..at.checked_add(4)?)?.try_into().ok()?))
+    Some(u32::from_le_bytes(
+        b.get(at..at.checked_add(4)?)?.try_into().ok()?,
+    ))
 }
 fn i64_at(b: &[u8], at: usize) -> Option<i64> {
-    Some(i64::from_le_bytes(b.get(at..at.checked_add(8)?)?.try_into().ok()?))
+    Some(i64::from_le_bytes(
+        b.get(at..at.checked_add(8)?)?.try_into().ok()?,
+    ))
 }
 
 impl<'a> Table<'a> {
@@ -461,9 +493,14 @@ fn parse_io_header(buf: &[u8]) -> Result<IoHeader<'_>, &'static str> {
         Some(at) => i64_at(buf, at).ok_or(BAD)?,
         None => -1,
     };
-    let s = t.indirect(2).ok_or(BAD)?.ok_or("IOHeader has no infoNode")?;
+    let s = t
+        .indirect(2)
+        .ok_or(BAD)?
+        .ok_or("IOHeader has no infoNode")?;
     let len = u32_at(buf, s).ok_or(BAD)? as usize;
-    let bytes = buf.get(s + 4..(s + 4).checked_add(len).ok_or(BAD)?).ok_or(BAD)?;
+    let bytes = buf
+        .get(s + 4..(s + 4).checked_add(len).ok_or(BAD)?)
+        .ok_or(BAD)?;
     let info_node = std::str::from_utf8(bytes).map_err(|_| "IOHeader infoNode is not UTF-8")?;
     Ok(IoHeader {
         compression,
@@ -586,7 +623,10 @@ struct Element {
 
 impl Element {
     fn attr(&self, key: &str) -> Option<&str> {
-        self.attrs.iter().find(|(k, _)| k == key).map(|(_, v)| v.as_str())
+        self.attrs
+            .iter()
+            .find(|(k, _)| k == key)
+            .map(|(_, v)| v.as_str())
     }
 }
 
@@ -624,15 +664,23 @@ fn parse_streams(xml: &str) -> Result<Vec<StreamInfo>, String> {
         if streams.iter().any(|o| o.id == id) {
             return Err(format!("stream {id} is declared twice"));
         }
-        let type_id = attr_text(s, "typeIdentifier").ok_or(format!("stream {id} has no typeIdentifier"))?;
+        let type_id =
+            attr_text(s, "typeIdentifier").ok_or(format!("stream {id} has no typeIdentifier"))?;
         let sensor = child(s, "node", "name", "info")
             .and_then(|i| elems.get(i))
             .and_then(|info| {
                 let w: u16 = attr_text(info, "sizeX")?.parse().ok()?;
                 let h: u16 = attr_text(info, "sizeY")?.parse().ok()?;
-                (w > 0 && h > 0).then_some(SensorSize { width: w, height: h })
+                (w > 0 && h > 0).then_some(SensorSize {
+                    width: w,
+                    height: h,
+                })
             });
-        streams.push(StreamInfo { id, type_id, sensor });
+        streams.push(StreamInfo {
+            id,
+            type_id,
+            sensor,
+        });
     }
     Ok(streams)
 }

@@ -24,9 +24,16 @@ pub fn reader(input: Box<dyn Read>) -> Result<Box<dyn EventReader>, FormatError>
 
 /// A streaming ECD writer. `sensor` is accepted for symmetry with the other writers but not
 /// written: ECD has nowhere to put it.
-pub fn writer(output: Box<dyn Write>, sensor: SensorSize) -> Result<Box<dyn EventWriter>, FormatError> {
+pub fn writer(
+    output: Box<dyn Write>,
+    sensor: SensorSize,
+) -> Result<Box<dyn EventWriter>, FormatError> {
     let _ = sensor;
-    Ok(Box::new(EcdWriter { out: output, buf: Vec::with_capacity(OUT_BLOCK + 64), flushed: 0 }))
+    Ok(Box::new(EcdWriter {
+        out: output,
+        buf: Vec::with_capacity(OUT_BLOCK + 64),
+        flushed: 0,
+    }))
 }
 
 /// Streaming ECD reader state: one block buffer, reused for the whole file.
@@ -95,7 +102,11 @@ impl EcdReader {
                     return Err(FormatError::new(
                         FormatErrorKind::Corrupt,
                         self.base,
-                        &format!("line {}: longer than {} bytes, not ECD text", self.line_no + 1, MAX_LINE),
+                        &format!(
+                            "line {}: longer than {} bytes, not ECD text",
+                            self.line_no + 1,
+                            MAX_LINE
+                        ),
                     ));
                 }
                 let len = (self.buf.len() * 2).min(MAX_LINE);
@@ -106,7 +117,10 @@ impl EcdReader {
                 Ok(0) => self.eof = true,
                 // A reader claiming more than it was given is broken; don't index past the block.
                 Ok(n) => self.filled = (old + n).min(self.buf.len()),
-                Err(e) if e.kind() == std::io::ErrorKind::Interrupted && interrupts < MAX_INTERRUPTS => {
+                Err(e)
+                    if e.kind() == std::io::ErrorKind::Interrupted
+                        && interrupts < MAX_INTERRUPTS =>
+                {
                     interrupts += 1;
                     continue;
                 }
@@ -130,17 +144,30 @@ impl EcdReader {
             LineError::EndedEarly(at) => {
                 // Only a last line without '\n' can have been cut by the end of the input.
                 if self.eof && at >= self.complete {
-                    (FormatErrorKind::Truncated, "input ends inside the line (expected `t x y p`)")
+                    (
+                        FormatErrorKind::Truncated,
+                        "input ends inside the line (expected `t x y p`)",
+                    )
                 } else {
-                    (FormatErrorKind::Corrupt, "too few fields (expected `t x y p`)")
+                    (
+                        FormatErrorKind::Corrupt,
+                        "too few fields (expected `t x y p`)",
+                    )
                 }
             }
             LineError::Negative => (FormatErrorKind::Corrupt, "negative time"),
             LineError::Polarity => (FormatErrorKind::Corrupt, "polarity is not 0 or 1"),
             LineError::Coordinate => (FormatErrorKind::Corrupt, "coordinate does not fit 16 bits"),
-            LineError::TimeRange => (FormatErrorKind::Corrupt, "time does not fit 64-bit microseconds"),
+            LineError::TimeRange => (
+                FormatErrorKind::Corrupt,
+                "time does not fit 64-bit microseconds",
+            ),
         };
-        FormatError::new(kind, self.base + start as u64, &format!("line {line}: {what}"))
+        FormatError::new(
+            kind,
+            self.base + start as u64,
+            &format!("line {line}: {what}"),
+        )
     }
 }
 
@@ -281,7 +308,10 @@ fn parse_line(b: &[u8], start: usize) -> Result<(Option<Event>, usize), LineErro
     }
     match b[i] {
         b'#' => {
-            let end = b[i..].iter().position(|&c| c == b'\n').map_or(b.len(), |k| i + k + 1);
+            let end = b[i..]
+                .iter()
+                .position(|&c| c == b'\n')
+                .map_or(b.len(), |k| i + k + 1);
             return Ok((None, end));
         }
         b'-' => return Err(LineError::Negative),
@@ -302,7 +332,10 @@ fn parse_line(b: &[u8], start: usize) -> Result<(Option<Event>, usize), LineErro
     if digits > 12 {
         secs = 0;
         for &c in &b[int_start..i] {
-            secs = secs.checked_mul(10).and_then(|s| s.checked_add((c - b'0') as u64)).ok_or(LineError::TimeRange)?;
+            secs = secs
+                .checked_mul(10)
+                .and_then(|s| s.checked_add((c - b'0') as u64))
+                .ok_or(LineError::TimeRange)?;
         }
     }
     let mut frac: u64 = 0;
@@ -322,7 +355,9 @@ fn parse_line(b: &[u8], start: usize) -> Result<(Option<Event>, usize), LineErro
         frac_digits = i - frac_start;
     }
     if digits + frac_digits == 0 {
-        return Err(LineError::Malformed("time is not a decimal number of seconds"));
+        return Err(LineError::Malformed(
+            "time is not a decimal number of seconds",
+        ));
     }
     if frac_digits < 6 {
         frac *= POW10[6 - frac_digits];
@@ -356,7 +391,13 @@ fn parse_line(b: &[u8], start: usize) -> Result<(Option<Event>, usize), LineErro
             LineError::Malformed("unexpected text after the polarity")
         });
     }
-    let ev = Event { t_us, x: x as u16, y: y as u16, polarity: p as u8, _pad: [0; 3] };
+    let ev = Event {
+        t_us,
+        x: x as u16,
+        y: y as u16,
+        polarity: p as u8,
+        _pad: [0; 3],
+    };
     Ok((Some(ev), past_line_end(b, i)))
 }
 
@@ -373,7 +414,9 @@ struct EcdWriter {
 
 impl EcdWriter {
     fn flush_block(&mut self) -> Result<(), FormatError> {
-        self.out.write_all(&self.buf).map_err(|e| FormatError::io(self.flushed, &e))?;
+        self.out
+            .write_all(&self.buf)
+            .map_err(|e| FormatError::io(self.flushed, &e))?;
         self.flushed += self.buf.len() as u64;
         self.buf.clear();
         Ok(())
@@ -404,14 +447,20 @@ impl EventWriter for EcdWriter {
                 return Err(FormatError::new(
                     FormatErrorKind::Corrupt,
                     self.flushed + self.buf.len() as u64,
-                    &format!("event {k} of the batch has a negative time ({} µs); ECD times are ≥ 0", e.t_us),
+                    &format!(
+                        "event {k} of the batch has a negative time ({} µs); ECD times are ≥ 0",
+                        e.t_us
+                    ),
                 ));
             }
             if e.polarity > 1 {
                 return Err(FormatError::new(
                     FormatErrorKind::Corrupt,
                     self.flushed + self.buf.len() as u64,
-                    &format!("event {k} of the batch has polarity {}; ECD polarity is 0 or 1", e.polarity),
+                    &format!(
+                        "event {k} of the batch has polarity {}; ECD polarity is 0 or 1",
+                        e.polarity
+                    ),
                 ));
             }
             let t = e.t_us as u64;
@@ -440,7 +489,9 @@ impl EventWriter for EcdWriter {
 
     fn finish(mut self: Box<Self>) -> Result<(), FormatError> {
         self.flush_block()?;
-        self.out.flush().map_err(|e| FormatError::io(self.flushed, &e))
+        self.out
+            .flush()
+            .map_err(|e| FormatError::io(self.flushed, &e))
     }
 }
 
@@ -455,7 +506,13 @@ mod tests {
     use std::rc::Rc;
 
     fn ev(t_us: i64, x: u16, y: u16, p: u8) -> Event {
-        Event { t_us, x, y, polarity: p, _pad: [0; 3] }
+        Event {
+            t_us,
+            x,
+            y,
+            polarity: p,
+            _pad: [0; 3],
+        }
     }
 
     fn read_all_max(data: &[u8], max: usize) -> Result<Vec<Event>, FormatError> {
@@ -510,7 +567,13 @@ mod tests {
 
     fn write_all(events: &[Event]) -> Result<Vec<u8>, FormatError> {
         let sink = Shared::default();
-        let mut w = writer(Box::new(sink.clone()), SensorSize { width: 240, height: 180 })?;
+        let mut w = writer(
+            Box::new(sink.clone()),
+            SensorSize {
+                width: 240,
+                height: 180,
+            },
+        )?;
         w.write_events(events)?;
         w.finish()?;
         let v = sink.0.borrow().clone();
@@ -521,7 +584,14 @@ mod tests {
     fn reads_exact_events_from_hand_written_lines() {
         let text = b"0.003811000 96 133 0\n0.003820001 127 171 1\n12 0 65535 1\n";
         let evs = read_all(text).unwrap();
-        assert_eq!(evs, vec![ev(3811, 96, 133, 0), ev(3820, 127, 171, 1), ev(12_000_000, 0, 65535, 1)]);
+        assert_eq!(
+            evs,
+            vec![
+                ev(3811, 96, 133, 0),
+                ev(3820, 127, 171, 1),
+                ev(12_000_000, 0, 65535, 1)
+            ]
+        );
         let r = reader(Box::new(Cursor::new(text.to_vec()))).unwrap();
         assert_eq!(r.sensor(), None);
         assert_eq!(r.format(), Format::Ecd);
@@ -549,19 +619,29 @@ mod tests {
     #[test]
     fn spaces_tabs_and_crlf_are_accepted() {
         let text = b"  0.000001 1 2 1  \r\n\t0.000002\t3  4\t0\t\r\n0.000003 5 6 1\r\n";
-        assert_eq!(read_all(text).unwrap(), vec![ev(1, 1, 2, 1), ev(2, 3, 4, 0), ev(3, 5, 6, 1)]);
+        assert_eq!(
+            read_all(text).unwrap(),
+            vec![ev(1, 1, 2, 1), ev(2, 3, 4, 0), ev(3, 5, 6, 1)]
+        );
     }
 
     #[test]
     fn blank_and_comment_lines_are_skipped() {
-        let text = b"# ECD events\n\n   \n\r\n0.5 1 2 1\n# 1 2 3 4\n  # indented comment\n0.6 3 4 0";
-        assert_eq!(read_all(text).unwrap(), vec![ev(500_000, 1, 2, 1), ev(600_000, 3, 4, 0)]);
+        let text =
+            b"# ECD events\n\n   \n\r\n0.5 1 2 1\n# 1 2 3 4\n  # indented comment\n0.6 3 4 0";
+        assert_eq!(
+            read_all(text).unwrap(),
+            vec![ev(500_000, 1, 2, 1), ev(600_000, 3, 4, 0)]
+        );
     }
 
     #[test]
     fn final_line_without_newline_is_read() {
         assert_eq!(read_all(b"1 2 3 1").unwrap(), vec![ev(1_000_000, 2, 3, 1)]);
-        assert_eq!(read_all(b"1 2 3 1\r").unwrap(), vec![ev(1_000_000, 2, 3, 1)]);
+        assert_eq!(
+            read_all(b"1 2 3 1\r").unwrap(),
+            vec![ev(1_000_000, 2, 3, 1)]
+        );
         assert_eq!(read_all(b"").unwrap(), vec![]);
     }
 
@@ -588,7 +668,12 @@ mod tests {
             (b"0.1  \n", 0),
         ] {
             let e = read_all(bad).unwrap_err();
-            assert_eq!(e.kind, FormatErrorKind::Corrupt, "{:?}", String::from_utf8_lossy(bad));
+            assert_eq!(
+                e.kind,
+                FormatErrorKind::Corrupt,
+                "{:?}",
+                String::from_utf8_lossy(bad)
+            );
             assert_eq!(e.offset, offset, "{:?}", String::from_utf8_lossy(bad));
         }
     }
@@ -625,8 +710,23 @@ mod tests {
         let mut text = Vec::new();
         let mut expect = Vec::new();
         for k in 0..100u16 {
-            text.extend_from_slice(format!("{}.{:06} {} {} {}\n", k / 10, k as u32 * 777, k, k + 1, k % 2).as_bytes());
-            expect.push(ev((k / 10) as i64 * 1_000_000 + k as i64 * 777, k, k + 1, (k % 2) as u8));
+            text.extend_from_slice(
+                format!(
+                    "{}.{:06} {} {} {}\n",
+                    k / 10,
+                    k as u32 * 777,
+                    k,
+                    k + 1,
+                    k % 2
+                )
+                .as_bytes(),
+            );
+            expect.push(ev(
+                (k / 10) as i64 * 1_000_000 + k as i64 * 777,
+                k,
+                k + 1,
+                (k % 2) as u8,
+            ));
             if k % 7 == 0 {
                 text.extend_from_slice(b"# comment\n\n");
             }
@@ -635,7 +735,12 @@ mod tests {
             assert_eq!(read_all_max(&text, max).unwrap(), expect, "max {max}");
         }
         for chunk in [1, 2, 5, 64] {
-            let mut r = reader(Box::new(Trickle { data: text.clone(), pos: 0, chunk })).unwrap();
+            let mut r = reader(Box::new(Trickle {
+                data: text.clone(),
+                pos: 0,
+                chunk,
+            }))
+            .unwrap();
             let mut out = Vec::new();
             while r.read_events(&mut out, 3).unwrap() > 0 {}
             assert_eq!(out, expect, "chunk {chunk}");
@@ -648,7 +753,10 @@ mod tests {
         let mut text = b"0.1 1 2 1\n#".to_vec();
         text.extend(std::iter::repeat_n(b'x', BLOCK * 2 + 17));
         text.extend_from_slice(b"\n0.2 3 4 0\n");
-        assert_eq!(read_all(&text).unwrap(), vec![ev(100_000, 1, 2, 1), ev(200_000, 3, 4, 0)]);
+        assert_eq!(
+            read_all(&text).unwrap(),
+            vec![ev(100_000, 1, 2, 1), ev(200_000, 3, 4, 0)]
+        );
         // Beyond MAX_LINE a "line" is refused instead of buffered.
         let huge = vec![b'7'; MAX_LINE + 10];
         assert_eq!(read_all(&huge).unwrap_err().kind, FormatErrorKind::Corrupt);
@@ -668,8 +776,13 @@ mod tests {
 
     #[test]
     fn writer_prints_six_decimals_exactly() {
-        let text = write_all(&[ev(1_234_567, 1, 2, 1), ev(0, 0, 0, 0), ev(5, 65535, 7, 0), ev(1_234_567_123_456, 3, 4, 1)])
-            .unwrap();
+        let text = write_all(&[
+            ev(1_234_567, 1, 2, 1),
+            ev(0, 0, 0, 0),
+            ev(5, 65535, 7, 0),
+            ev(1_234_567_123_456, 3, 4, 1),
+        ])
+        .unwrap();
         assert_eq!(
             String::from_utf8(text).unwrap(),
             "1.234567 1 2 1\n0.000000 0 0 0\n0.000005 65535 7 0\n1234567.123456 3 4 1\n"
@@ -678,8 +791,14 @@ mod tests {
 
     #[test]
     fn writer_refuses_negative_times_and_bad_polarity() {
-        assert_eq!(write_all(&[ev(-1, 0, 0, 0)]).unwrap_err().kind, FormatErrorKind::Corrupt);
-        assert_eq!(write_all(&[ev(1, 0, 0, 2)]).unwrap_err().kind, FormatErrorKind::Corrupt);
+        assert_eq!(
+            write_all(&[ev(-1, 0, 0, 0)]).unwrap_err().kind,
+            FormatErrorKind::Corrupt
+        );
+        assert_eq!(
+            write_all(&[ev(1, 0, 0, 2)]).unwrap_err().kind,
+            FormatErrorKind::Corrupt
+        );
     }
 
     #[test]
@@ -693,14 +812,23 @@ mod tests {
             })
             .collect();
         let text = write_all(&events).unwrap();
-        assert_eq!(super::super::detect(&text[..text.len().min(4096)]), Some(Format::Ecd));
+        assert_eq!(
+            super::super::detect(&text[..text.len().min(4096)]),
+            Some(Format::Ecd)
+        );
         assert_eq!(read_all_max(&text, 333).unwrap(), events);
     }
 
     #[test]
     fn detect_recognises_ecd() {
-        assert_eq!(super::super::detect(b"0.003811000 96 133 0\n0.003820001 127 171 1\n"), Some(Format::Ecd));
-        assert_eq!(super::super::detect(b"1.234567 1 2 1\r\n"), Some(Format::Ecd));
+        assert_eq!(
+            super::super::detect(b"0.003811000 96 133 0\n0.003820001 127 171 1\n"),
+            Some(Format::Ecd)
+        );
+        assert_eq!(
+            super::super::detect(b"1.234567 1 2 1\r\n"),
+            Some(Format::Ecd)
+        );
     }
 
     #[test]
@@ -714,7 +842,11 @@ mod tests {
                 data.extend_from_slice(b"0.5 1 2 1\n0.6 3 4 0\n");
             }
             for _ in 0..len {
-                let b = if k % 2 == 0 { alphabet[rng.random_range(0..alphabet.len())] } else { rng.random() };
+                let b = if k % 2 == 0 {
+                    alphabet[rng.random_range(0..alphabet.len())]
+                } else {
+                    rng.random()
+                };
                 data.push(b);
             }
             let mut r = reader(Box::new(Cursor::new(data.clone()))).unwrap();
@@ -744,7 +876,12 @@ mod tests {
         let events: Vec<Event> = (0..n)
             .map(|_| {
                 t += rng.random_range(0..3);
-                ev(t, rng.random_range(0..1280), rng.random_range(0..720), rng.random_range(0..2))
+                ev(
+                    t,
+                    rng.random_range(0..1280),
+                    rng.random_range(0..720),
+                    rng.random_range(0..2),
+                )
             })
             .collect();
         let start = std::time::Instant::now();
@@ -766,7 +903,10 @@ mod tests {
         let rt = start.elapsed().as_secs_f64();
         // Shared machines are often loaded; the thread's CPU time shows the parser's own speed.
         if let (Some(a), Some(b)) = (cpu0, thread_cpu_ns()) {
-            println!("ECD read: {:.1} Mev/s of thread CPU time", n as f64 / ((b - a) as f64 / 1e9) / 1e6);
+            println!(
+                "ECD read: {:.1} Mev/s of thread CPU time",
+                n as f64 / ((b - a) as f64 / 1e9) / 1e6
+            );
         }
         assert_eq!(out, events);
         println!(

@@ -32,7 +32,11 @@ pub struct FormatError {
 impl FormatError {
     /// A new error.
     pub fn new(kind: FormatErrorKind, offset: u64, message: &str) -> Self {
-        FormatError { kind, offset, message: message.to_string() }
+        FormatError {
+            kind,
+            offset,
+            message: message.to_string(),
+        }
     }
 
     /// An I/O error at `offset`.

@@ -26,15 +26,29 @@ const LOOP_THRESHOLD_US: i64 = 10_000;
 /// A streaming EVT 2.0 reader over `input`; the header is read here.
 pub fn reader(input: Box<dyn Read>) -> Result<Box<dyn EventReader>, FormatError> {
     let (input, header) = evt_header::open(input, Declared::Evt2)?;
-    Ok(Box::new(Evt2Reader { input, sensor: header.sensor, time_high: 0, loops: 0, failed: None }))
+    Ok(Box::new(Evt2Reader {
+        input,
+        sensor: header.sensor,
+        time_high: 0,
+        loops: 0,
+        failed: None,
+    }))
 }
 
 /// A streaming EVT 2.0 writer for a sensor of `sensor` pixels (at most 2048×2048).
-pub fn writer(output: Box<dyn Write>, sensor: SensorSize) -> Result<Box<dyn EventWriter>, FormatError> {
+pub fn writer(
+    output: Box<dyn Write>,
+    sensor: SensorSize,
+) -> Result<Box<dyn EventWriter>, FormatError> {
     evt_header::check_sensor(sensor)?;
     let mut out = BlockOutput::new(output);
     evt_header::write_header(&mut out.buf, "2.0", "EVT2", sensor);
-    Ok(Box::new(Evt2Writer { out, sensor, last_t: 0, time_high: None }))
+    Ok(Box::new(Evt2Writer {
+        out,
+        sensor,
+        last_t: 0,
+        time_high: None,
+    }))
 }
 
 struct Evt2Reader {
@@ -71,7 +85,9 @@ impl Evt2Reader {
                 }),
                 TIME_HIGH => {
                     let high = ((w & 0x0fff_ffff) as i64) << 6;
-                    if high < self.time_high && self.time_high - high >= TIME_RANGE - 64 - LOOP_THRESHOLD_US {
+                    if high < self.time_high
+                        && self.time_high - high >= TIME_RANGE - 64 - LOOP_THRESHOLD_US
+                    {
                         self.loops += TIME_RANGE;
                     }
                     self.time_high = high;
@@ -152,11 +168,19 @@ struct Evt2Writer {
 
 impl EventWriter for Evt2Writer {
     fn write_events(&mut self, events: &[Event]) -> Result<(), FormatError> {
-        evt_header::check_batch(events, self.sensor, self.last_t, TIME_RANGE, self.out.offset())?;
+        evt_header::check_batch(
+            events,
+            self.sensor,
+            self.last_t,
+            TIME_RANGE,
+            self.out.offset(),
+        )?;
         for e in events {
             let high = (e.t_us >> 6) as u32;
             if self.time_high != Some(high) {
-                self.out.buf.extend_from_slice(&((TIME_HIGH << 28) | high).to_le_bytes());
+                self.out
+                    .buf
+                    .extend_from_slice(&((TIME_HIGH << 28) | high).to_le_bytes());
                 self.time_high = Some(high);
             }
             let w = (u32::from(e.polarity) << 28)
@@ -187,7 +211,13 @@ mod tests {
     const HEADER: &[u8] = b"% evt 2.0\n% format EVT2;height=480;width=640\n% end\n";
 
     fn ev(t_us: i64, x: u16, y: u16, polarity: u8) -> Event {
-        Event { t_us, x, y, polarity, _pad: [0; 3] }
+        Event {
+            t_us,
+            x,
+            y,
+            polarity,
+            _pad: [0; 3],
+        }
     }
 
     fn cd(p: u32, t_low: u32, x: u32, y: u32) -> u32 {
@@ -224,7 +254,10 @@ mod tests {
     struct Shared(Arc<Mutex<Vec<u8>>>);
     impl Write for Shared {
         fn write(&mut self, b: &[u8]) -> std::io::Result<usize> {
-            self.0.lock().map_err(|_| std::io::Error::other("poisoned"))?.extend_from_slice(b);
+            self.0
+                .lock()
+                .map_err(|_| std::io::Error::other("poisoned"))?
+                .extend_from_slice(b);
             Ok(b.len())
         }
         fn flush(&mut self) -> std::io::Result<()> {
@@ -255,18 +288,35 @@ mod tests {
             cd(CD_ON, 1, 0, 0),
         ];
         let mut r = open(file(&words));
-        assert_eq!(r.sensor(), Some(SensorSize { width: 640, height: 480 }));
+        assert_eq!(
+            r.sensor(),
+            Some(SensorSize {
+                width: 640,
+                height: 480
+            })
+        );
         assert_eq!(r.format(), Format::Evt2);
         let (events, end) = read_all(r.as_mut(), 100);
         end.expect("clean");
         let top = ((1i64 << 28) - 1) << 6;
-        assert_eq!(events, vec![ev(323, 100, 200, 1), ev(383, 2047, 2047, 0), ev(top + 1, 0, 0, 1)]);
+        assert_eq!(
+            events,
+            vec![
+                ev(323, 100, 200, 1),
+                ev(383, 2047, 2047, 0),
+                ev(top + 1, 0, 0, 1)
+            ]
+        );
         assert_eq!(r.bytes_read(), (HEADER.len() + 4 * words.len()) as u64);
     }
 
     #[test]
     fn events_before_the_first_time_high_use_high_zero() {
-        let mut r = open(file(&[cd(CD_ON, 7, 1, 2), (TIME_HIGH << 28) | 1, cd(CD_OFF, 0, 3, 4)]));
+        let mut r = open(file(&[
+            cd(CD_ON, 7, 1, 2),
+            (TIME_HIGH << 28) | 1,
+            cd(CD_OFF, 0, 3, 4),
+        ]));
         let (events, end) = read_all(r.as_mut(), 10);
         end.expect("clean");
         assert_eq!(events, vec![ev(7, 1, 2, 1), ev(64, 3, 4, 0)]);
@@ -274,12 +324,22 @@ mod tests {
 
     #[test]
     fn time_loop_after_2_pow_34_stays_monotonic() {
-        let words = [(TIME_HIGH << 28) | 0x0fff_ffff, cd(CD_ON, 60, 1, 1), TIME_HIGH << 28, cd(CD_ON, 2, 1, 1)];
+        let words = [
+            (TIME_HIGH << 28) | 0x0fff_ffff,
+            cd(CD_ON, 60, 1, 1),
+            TIME_HIGH << 28,
+            cd(CD_ON, 2, 1, 1),
+        ];
         let (events, _) = read_all(open(file(&words)).as_mut(), 10);
         assert_eq!(events[1].t_us, TIME_RANGE + 2);
         assert!(events[1].t_us > events[0].t_us);
         // A small step back is not a loop.
-        let words = [(TIME_HIGH << 28) | 100, cd(CD_ON, 0, 1, 1), (TIME_HIGH << 28) | 99, cd(CD_ON, 0, 1, 1)];
+        let words = [
+            (TIME_HIGH << 28) | 100,
+            cd(CD_ON, 0, 1, 1),
+            (TIME_HIGH << 28) | 99,
+            cd(CD_ON, 0, 1, 1),
+        ];
         let (events, _) = read_all(open(file(&words)).as_mut(), 10);
         assert_eq!(events[1].t_us, 99 << 6);
     }
@@ -289,11 +349,18 @@ mod tests {
         for ty in [2u32, 3, 4, 5, 6, 7, 9, 0xB, 0xC, 0xD] {
             let mut r = open(file(&[cd(CD_ON, 0, 1, 1), ty << 28, cd(CD_ON, 0, 1, 1)]));
             let mut out = Vec::new();
-            assert_eq!(r.read_events(&mut out, 10), Ok(1), "the event before the bad word comes first");
+            assert_eq!(
+                r.read_events(&mut out, 10),
+                Ok(1),
+                "the event before the bad word comes first"
+            );
             let err = r.read_events(&mut out, 10).expect_err("corrupt");
             assert_eq!(err.kind, FormatErrorKind::Corrupt, "type {ty:#x}");
             assert_eq!(err.offset, HEADER.len() as u64 + 4);
-            assert_eq!(r.read_events(&mut out, 10).expect_err("sticky").offset, err.offset);
+            assert_eq!(
+                r.read_events(&mut out, 10).expect_err("sticky").offset,
+                err.offset
+            );
         }
     }
 
@@ -304,7 +371,10 @@ mod tests {
         let (events, end) = read_all(open(bytes).as_mut(), 10);
         assert_eq!(events.len(), 1);
         let err = end.expect_err("truncated");
-        assert_eq!((err.kind, err.offset), (FormatErrorKind::Truncated, HEADER.len() as u64 + 4));
+        assert_eq!(
+            (err.kind, err.offset),
+            (FormatErrorKind::Truncated, HEADER.len() as u64 + 4)
+        );
     }
 
     #[test]
@@ -330,7 +400,9 @@ mod tests {
 
     #[test]
     fn header_declaring_another_encoding_is_refused() {
-        let err = reader(Box::new(Cursor::new(b"% evt 3.0\n".to_vec()))).err().expect("refused");
+        let err = reader(Box::new(Cursor::new(b"% evt 3.0\n".to_vec())))
+            .err()
+            .expect("refused");
         assert_eq!(err.kind, FormatErrorKind::BadHeader);
     }
 
@@ -343,24 +415,44 @@ mod tests {
         assert_eq!(read_all(r.as_mut(), 10).0.len(), 1);
     }
 
-    fn random_events(rng: &mut rand_pcg::Pcg64, n: usize, sensor: SensorSize, t_step: i64) -> Vec<Event> {
+    fn random_events(
+        rng: &mut rand_pcg::Pcg64,
+        n: usize,
+        sensor: SensorSize,
+        t_step: i64,
+    ) -> Vec<Event> {
         let mut t = rng.random_range(0..1000);
         (0..n)
             .map(|_| {
                 t += rng.random_range(0..=t_step);
-                ev(t, rng.random_range(0..sensor.width), rng.random_range(0..sensor.height), rng.random_range(0..=1))
+                ev(
+                    t,
+                    rng.random_range(0..sensor.width),
+                    rng.random_range(0..sensor.height),
+                    rng.random_range(0..=1),
+                )
             })
             .collect()
     }
 
     #[test]
     fn write_read_round_trip() {
-        let sensor = SensorSize { width: 1280, height: 720 };
+        let sensor = SensorSize {
+            width: 1280,
+            height: 720,
+        };
         let mut rng = rand_pcg::Pcg64::seed_from_u64(7);
         let mut events = random_events(&mut rng, 3000, sensor, 200);
         // Jump close to the end of the 34-bit range.
         let jump = TIME_RANGE - 10_000 - events[2999].t_us;
-        events.extend(random_events(&mut rng, 1000, sensor, 5).into_iter().map(|e| Event { t_us: e.t_us + jump, ..e }));
+        events.extend(
+            random_events(&mut rng, 1000, sensor, 5)
+                .into_iter()
+                .map(|e| Event {
+                    t_us: e.t_us + jump,
+                    ..e
+                }),
+        );
         let (a, b) = events.split_at(1234);
         let bytes = encode(sensor, &[a, b, &[]]);
         assert_eq!(super::super::detect(&bytes), Some(Format::Evt2));
@@ -373,20 +465,44 @@ mod tests {
 
     #[test]
     fn writer_refuses_bad_events_and_stays_usable() {
-        let sensor = SensorSize { width: 10, height: 5 };
+        let sensor = SensorSize {
+            width: 10,
+            height: 5,
+        };
         let sink = Shared::default();
         let mut w = writer(Box::new(sink.clone()), sensor).expect("writer");
         w.write_events(&[ev(100, 1, 1, 1)]).expect("ok");
-        for bad in [ev(100, 10, 0, 1), ev(100, 0, 5, 1), ev(100, 0, 0, 2), ev(99, 0, 0, 1), ev(TIME_RANGE, 0, 0, 1)] {
-            let err = w.write_events(&[ev(100, 2, 2, 0), bad]).expect_err("refused");
+        for bad in [
+            ev(100, 10, 0, 1),
+            ev(100, 0, 5, 1),
+            ev(100, 0, 0, 2),
+            ev(99, 0, 0, 1),
+            ev(TIME_RANGE, 0, 0, 1),
+        ] {
+            let err = w
+                .write_events(&[ev(100, 2, 2, 0), bad])
+                .expect_err("refused");
             assert_eq!(err.kind, FormatErrorKind::Corrupt, "{bad:?}");
         }
         w.write_events(&[ev(101, 9, 4, 0)]).expect("still usable");
         w.finish().expect("finish");
         let bytes = sink.0.lock().expect("lock").clone();
         let (decoded, _) = read_all(open(bytes).as_mut(), 10);
-        assert_eq!(decoded, vec![ev(100, 1, 1, 1), ev(101, 9, 4, 0)], "refused batches wrote nothing");
-        assert!(writer(Box::new(Shared::default()), SensorSize { width: 4096, height: 10 }).is_err());
+        assert_eq!(
+            decoded,
+            vec![ev(100, 1, 1, 1), ev(101, 9, 4, 0)],
+            "refused batches wrote nothing"
+        );
+        assert!(
+            writer(
+                Box::new(Shared::default()),
+                SensorSize {
+                    width: 4096,
+                    height: 10
+                }
+            )
+            .is_err()
+        );
     }
 
     #[test]
@@ -397,7 +513,9 @@ mod tests {
             let noise: Vec<u8> = (0..len).map(|_| rng.random::<u8>()).collect();
             let max = rng.random_range(1..64);
             for bytes in [[HEADER, &noise].concat(), noise.clone()] {
-                let Ok(mut r) = reader(Box::new(Cursor::new(bytes.clone()))) else { continue };
+                let Ok(mut r) = reader(Box::new(Cursor::new(bytes.clone()))) else {
+                    continue;
+                };
                 let mut out = Vec::new();
                 let mut calls = 0;
                 while let Ok(n) = r.read_events(&mut out, max) {
@@ -417,7 +535,10 @@ mod tests {
     #[test]
     #[ignore = "throughput check: run with --release --ignored --nocapture"]
     fn throughput_evt2() {
-        let sensor = SensorSize { width: 1280, height: 720 };
+        let sensor = SensorSize {
+            width: 1280,
+            height: 720,
+        };
         let n = 20_000_000;
         let mut rng = rand_pcg::Pcg64::seed_from_u64(3);
         let sink = Shared::default();
@@ -453,12 +574,16 @@ mod tests {
                     k => count += k,
                 }
                 for e in &out {
-                    check = check.wrapping_add(e.t_us ^ i64::from(e.x) << 20 ^ i64::from(e.y) << 40);
+                    check =
+                        check.wrapping_add(e.t_us ^ i64::from(e.x) << 20 ^ i64::from(e.y) << 40);
                 }
             }
             best = best.min(start.elapsed().as_secs_f64());
             assert_eq!((count, check), (n, sum));
         }
-        println!("EVT2 decode: {:.1} Mev/s, best of 3 ({mb:.0} MB in {best:.3} s)", n as f64 / best / 1e6);
+        println!(
+            "EVT2 decode: {:.1} Mev/s, best of 3 ({mb:.0} MB in {best:.3} s)",
+            n as f64 / best / 1e6
+        );
     }
 }

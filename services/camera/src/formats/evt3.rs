@@ -40,16 +40,33 @@ const WRITE_TIME_LIMIT: i64 = 1 << 40;
 /// A streaming EVT 3.0 reader over `input`; the header is read here.
 pub fn reader(input: Box<dyn Read>) -> Result<Box<dyn EventReader>, FormatError> {
     let (input, header) = evt_header::open(input, Declared::Evt3)?;
-    Ok(Box::new(Evt3Reader { input, sensor: header.sensor, s: State::default(), failed: None }))
+    Ok(Box::new(Evt3Reader {
+        input,
+        sensor: header.sensor,
+        s: State::default(),
+        failed: None,
+    }))
 }
 
 /// A streaming EVT 3.0 writer for a sensor of `sensor` pixels (at most 2048×2048), for times
 /// below 2^40 µs.
-pub fn writer(output: Box<dyn Write>, sensor: SensorSize) -> Result<Box<dyn EventWriter>, FormatError> {
+pub fn writer(
+    output: Box<dyn Write>,
+    sensor: SensorSize,
+) -> Result<Box<dyn EventWriter>, FormatError> {
     evt_header::check_sensor(sensor)?;
     let mut out = BlockOutput::new(output);
     evt_header::write_header(&mut out.buf, "3.0", "EVT3", sensor);
-    Ok(Box::new(Evt3Writer { out, sensor, last_t: 0, high: 0, high_sent: false, low: 0, y: None, base: None }))
+    Ok(Box::new(Evt3Writer {
+        out,
+        sensor,
+        last_t: 0,
+        high: 0,
+        high_sent: false,
+        low: 0,
+        y: None,
+        base: None,
+    }))
 }
 
 /// The decoder state the words update; copied into a local for the hot loop.
@@ -81,7 +98,13 @@ impl State {
             let i = mask.trailing_zeros() as u16;
             mask &= mask - 1;
             room -= 1;
-            out.push(Event { t_us: self.t, x: base.wrapping_add(i), y: self.y, polarity: self.base_pol, _pad: [0; 3] });
+            out.push(Event {
+                t_us: self.t,
+                x: base.wrapping_add(i),
+                y: self.y,
+                polarity: self.base_pol,
+                _pad: [0; 3],
+            });
         }
         self.pending_mask = mask;
         self.pending_base = base;
@@ -118,7 +141,13 @@ impl Evt3Reader {
                 ADDR_X => {
                     if s.y_valid {
                         let polarity = ((w >> 11) & 1) as u8;
-                        out.push(Event { t_us: s.t, x: w & 0x7ff, y: s.y, polarity, _pad: [0; 3] });
+                        out.push(Event {
+                            t_us: s.t,
+                            x: w & 0x7ff,
+                            y: s.y,
+                            polarity,
+                            _pad: [0; 3],
+                        });
                     }
                 }
                 VECT_BASE_X => {
@@ -244,7 +273,9 @@ struct Evt3Writer {
 impl Evt3Writer {
     #[inline]
     fn word(&mut self, ty: u16, payload: u16) {
-        self.out.buf.extend_from_slice(&((ty << 12) | payload).to_le_bytes());
+        self.out
+            .buf
+            .extend_from_slice(&((ty << 12) | payload).to_le_bytes());
     }
 
     fn put_time_high(&mut self, high: i64) {
@@ -286,7 +317,12 @@ impl Evt3Writer {
             let base = match self.base {
                 Some((b, bp)) if bp == p && b <= x && x < b + 12 => b,
                 _ => {
-                    let near = run.get(k..).unwrap_or(&[]).iter().take_while(|e| e.x < x + 12).count();
+                    let near = run
+                        .get(k..)
+                        .unwrap_or(&[])
+                        .iter()
+                        .take_while(|e| e.x < x + 12)
+                        .count();
                     if near < 2 {
                         self.word(ADDR_X, u16::from(p) << 11 | x);
                         k += 1;
@@ -301,7 +337,11 @@ impl Evt3Writer {
                 mask |= 1 << (e.x - base);
                 k += 1;
             }
-            let (ty, span) = if mask < 0x100 { (VECT_8, 8) } else { (VECT_12, 12) };
+            let (ty, span) = if mask < 0x100 {
+                (VECT_8, 8)
+            } else {
+                (VECT_12, 12)
+            };
             self.word(ty, mask);
             self.base = Some((base + span, p));
         }
@@ -310,10 +350,18 @@ impl Evt3Writer {
 
 impl EventWriter for Evt3Writer {
     fn write_events(&mut self, events: &[Event]) -> Result<(), FormatError> {
-        evt_header::check_batch(events, self.sensor, self.last_t, WRITE_TIME_LIMIT, self.out.offset())?;
+        evt_header::check_batch(
+            events,
+            self.sensor,
+            self.last_t,
+            WRITE_TIME_LIMIT,
+            self.out.offset(),
+        )?;
         let mut rest = events;
         while let Some(first) = rest.first() {
-            let same = |a: &Event, b: &Event| a.t_us == b.t_us && a.y == b.y && a.polarity == b.polarity && b.x > a.x;
+            let same = |a: &Event, b: &Event| {
+                a.t_us == b.t_us && a.y == b.y && a.polarity == b.polarity && b.x > a.x
+            };
             let len = 1 + rest.windows(2).take_while(|w| same(&w[0], &w[1])).count();
             let (run, tail) = rest.split_at(len.min(rest.len()));
             self.set_time(first.t_us);
@@ -343,10 +391,17 @@ mod tests {
     use std::io::Cursor;
     use std::sync::{Arc, Mutex};
 
-    const HEADER: &[u8] = b"% evt 3.0\n% format EVT3;height=720;width=1280\n% geometry 1280x720\n% end\n";
+    const HEADER: &[u8] =
+        b"% evt 3.0\n% format EVT3;height=720;width=1280\n% geometry 1280x720\n% end\n";
 
     fn ev(t_us: i64, x: u16, y: u16, polarity: u8) -> Event {
-        Event { t_us, x, y, polarity, _pad: [0; 3] }
+        Event {
+            t_us,
+            x,
+            y,
+            polarity,
+            _pad: [0; 3],
+        }
     }
 
     fn w(ty: u16, payload: u16) -> u16 {
@@ -387,7 +442,10 @@ mod tests {
     struct Shared(Arc<Mutex<Vec<u8>>>);
     impl Write for Shared {
         fn write(&mut self, b: &[u8]) -> std::io::Result<usize> {
-            self.0.lock().map_err(|_| std::io::Error::other("poisoned"))?.extend_from_slice(b);
+            self.0
+                .lock()
+                .map_err(|_| std::io::Error::other("poisoned"))?
+                .extend_from_slice(b);
             Ok(b.len())
         }
         fn flush(&mut self) -> std::io::Result<()> {
@@ -407,7 +465,9 @@ mod tests {
 
     fn word_types(bytes: &[u8]) -> Vec<u16> {
         let data = bytes.get(HEADER.len()..).expect("header");
-        data.chunks_exact(2).map(|c| u16::from_le_bytes([c[0], c[1]]) >> 12).collect()
+        data.chunks_exact(2)
+            .map(|c| u16::from_le_bytes([c[0], c[1]]) >> 12)
+            .collect()
     }
 
     #[test]
@@ -452,7 +512,13 @@ mod tests {
 
     #[test]
     fn events_before_the_first_row_are_dropped() {
-        let events = decode(&[w(ADDR_X, 3), w(VECT_BASE_X, 0), w(VECT_12, 0xfff), w(ADDR_Y, 2), w(ADDR_X, 4)]);
+        let events = decode(&[
+            w(ADDR_X, 3),
+            w(VECT_BASE_X, 0),
+            w(VECT_12, 0xfff),
+            w(ADDR_Y, 2),
+            w(ADDR_X, 4),
+        ]);
         assert_eq!(events, vec![ev(0, 4, 2, 0)]);
     }
 
@@ -499,9 +565,17 @@ mod tests {
         for ty in [0x1, 0x9] {
             let mut r = open(file(&[w(ADDR_Y, 0), w(ADDR_X, 1), w(ty, 0), w(ADDR_X, 2)]));
             let mut out = Vec::new();
-            assert_eq!(r.read_events(&mut out, 10), Ok(1), "the event before the bad word comes first");
+            assert_eq!(
+                r.read_events(&mut out, 10),
+                Ok(1),
+                "the event before the bad word comes first"
+            );
             let err = r.read_events(&mut out, 10).expect_err("corrupt");
-            assert_eq!((err.kind, err.offset), (FormatErrorKind::Corrupt, HEADER.len() as u64 + 4), "type {ty:#x}");
+            assert_eq!(
+                (err.kind, err.offset),
+                (FormatErrorKind::Corrupt, HEADER.len() as u64 + 4),
+                "type {ty:#x}"
+            );
             assert!(r.read_events(&mut out, 10).is_err(), "sticky");
         }
     }
@@ -513,7 +587,10 @@ mod tests {
         let (events, end) = read_all(open(bytes).as_mut(), 10);
         assert_eq!(events.len(), 1);
         let err = end.expect_err("truncated");
-        assert_eq!((err.kind, err.offset), (FormatErrorKind::Truncated, HEADER.len() as u64 + 4));
+        assert_eq!(
+            (err.kind, err.offset),
+            (FormatErrorKind::Truncated, HEADER.len() as u64 + 4)
+        );
     }
 
     #[test]
@@ -557,11 +634,23 @@ mod tests {
                 self.0.read(&mut b[..n])
             }
         }
-        let words =
-            [w(ADDR_Y, 3), w(TIME_HIGH, 7), w(VECT_BASE_X, 40), w(VECT_12, 0x0f0), w(TIME_LOW, 1), w(ADDR_X, 2)];
+        let words = [
+            w(ADDR_Y, 3),
+            w(TIME_HIGH, 7),
+            w(VECT_BASE_X, 40),
+            w(VECT_12, 0x0f0),
+            w(TIME_LOW, 1),
+            w(ADDR_X, 2),
+        ];
         let expected = decode(&words);
         let mut r = reader(Box::new(Trickle(Cursor::new(file(&words))))).expect("reader");
-        assert_eq!(r.sensor(), Some(SensorSize { width: 1280, height: 720 }));
+        assert_eq!(
+            r.sensor(),
+            Some(SensorSize {
+                width: 1280,
+                height: 720
+            })
+        );
         let (events, end) = read_all(r.as_mut(), 3);
         end.expect("clean");
         assert_eq!(events, expected);
@@ -569,7 +658,9 @@ mod tests {
 
     #[test]
     fn header_declaring_another_encoding_is_refused_and_no_size_is_none() {
-        let err = reader(Box::new(Cursor::new(b"% evt 2.0\n".to_vec()))).err().expect("refused");
+        let err = reader(Box::new(Cursor::new(b"% evt 2.0\n".to_vec())))
+            .err()
+            .expect("refused");
         assert_eq!(err.kind, FormatErrorKind::BadHeader);
         let r = reader(Box::new(Cursor::new(b"% evt 3.0\n% end\n".to_vec()))).expect("reader");
         assert_eq!(r.sensor(), None);
@@ -577,12 +668,23 @@ mod tests {
 
     #[test]
     fn writer_uses_vectors_for_row_bursts() {
-        let sensor = SensorSize { width: 1280, height: 720 };
+        let sensor = SensorSize {
+            width: 1280,
+            height: 720,
+        };
         let burst: Vec<Event> = (200..232).map(|x| ev(5000, x, 17, 1)).collect();
         let bytes = encode(sensor, &[&burst]);
         assert_eq!(
             word_types(&bytes),
-            vec![TIME_HIGH, TIME_LOW, ADDR_Y, VECT_BASE_X, VECT_12, VECT_12, VECT_8],
+            vec![
+                TIME_HIGH,
+                TIME_LOW,
+                ADDR_Y,
+                VECT_BASE_X,
+                VECT_12,
+                VECT_12,
+                VECT_8
+            ],
             "32 pixels in 7 words"
         );
         assert_eq!(read_all(open(bytes).as_mut(), 1000).0, burst);
@@ -597,7 +699,11 @@ mod tests {
                 1..=4 => t += rng.random_range(0..50),
                 _ => {}
             }
-            y = if rng.random_range(0..4) == 0 { rng.random_range(0..sensor.height) } else { y };
+            y = if rng.random_range(0..4) == 0 {
+                rng.random_range(0..sensor.height)
+            } else {
+                y
+            };
             let p = rng.random_range(0..=1);
             if rng.random_range(0..3) == 0 {
                 // A row burst, with gaps, as cameras produce.
@@ -618,7 +724,10 @@ mod tests {
 
     #[test]
     fn write_read_round_trip_past_the_time_wrap() {
-        let sensor = SensorSize { width: 1280, height: 720 };
+        let sensor = SensorSize {
+            width: 1280,
+            height: 720,
+        };
         let mut rng = rand_pcg::Pcg64::seed_from_u64(5);
         let mut events = random_events(&mut rng, 5000, sensor);
         let last = events.last().map_or(0, |e| e.t_us);
@@ -626,7 +735,10 @@ mod tests {
         // A gap of hours, and events repeated at the same place and time.
         events.push(ev(last + 3 * 3_600_000_000, 3, 3, 0));
         events.push(ev(last + 3 * 3_600_000_000, 3, 3, 0));
-        let bytes = encode(sensor, &[&events[..1000], &events[1000..1001], &events[1001..]]);
+        let bytes = encode(
+            sensor,
+            &[&events[..1000], &events[1000..1001], &events[1001..]],
+        );
         assert_eq!(super::super::detect(&bytes), Some(Format::Evt3));
         assert!(word_types(&bytes).contains(&VECT_12));
         assert_eq!(open(bytes.clone()).sensor(), Some(sensor));
@@ -639,7 +751,10 @@ mod tests {
 
     #[test]
     fn a_first_event_after_the_first_wrap_gets_its_epoch() {
-        let sensor = SensorSize { width: 10, height: 10 };
+        let sensor = SensorSize {
+            width: 10,
+            height: 10,
+        };
         let events = [ev(5 * WRAP + 7, 1, 1, 1), ev(40 * WRAP, 2, 2, 0)];
         let bytes = encode(sensor, &[&events]);
         assert_eq!(read_all(open(bytes).as_mut(), 10).0, events);
@@ -647,22 +762,44 @@ mod tests {
 
     #[test]
     fn writer_refuses_bad_events_and_stays_usable() {
-        let sensor = SensorSize { width: 10, height: 5 };
+        let sensor = SensorSize {
+            width: 10,
+            height: 5,
+        };
         let sink = Shared::default();
         let mut wr = writer(Box::new(sink.clone()), sensor).expect("writer");
         wr.write_events(&[ev(100, 1, 1, 1)]).expect("ok");
-        for bad in
-            [ev(100, 10, 0, 1), ev(100, 0, 5, 1), ev(100, 0, 0, 2), ev(99, 0, 0, 1), ev(WRITE_TIME_LIMIT, 0, 0, 0)]
-        {
-            let err = wr.write_events(&[ev(100, 2, 2, 0), bad]).expect_err("refused");
+        for bad in [
+            ev(100, 10, 0, 1),
+            ev(100, 0, 5, 1),
+            ev(100, 0, 0, 2),
+            ev(99, 0, 0, 1),
+            ev(WRITE_TIME_LIMIT, 0, 0, 0),
+        ] {
+            let err = wr
+                .write_events(&[ev(100, 2, 2, 0), bad])
+                .expect_err("refused");
             assert_eq!(err.kind, FormatErrorKind::Corrupt, "{bad:?}");
         }
         wr.write_events(&[ev(101, 9, 4, 0)]).expect("still usable");
         wr.finish().expect("finish");
         let bytes = sink.0.lock().expect("lock").clone();
         let (decoded, _) = read_all(open(bytes).as_mut(), 10);
-        assert_eq!(decoded, vec![ev(100, 1, 1, 1), ev(101, 9, 4, 0)], "refused batches wrote nothing");
-        assert!(writer(Box::new(Shared::default()), SensorSize { width: 10, height: 2049 }).is_err());
+        assert_eq!(
+            decoded,
+            vec![ev(100, 1, 1, 1), ev(101, 9, 4, 0)],
+            "refused batches wrote nothing"
+        );
+        assert!(
+            writer(
+                Box::new(Shared::default()),
+                SensorSize {
+                    width: 10,
+                    height: 2049
+                }
+            )
+            .is_err()
+        );
     }
 
     #[test]
@@ -673,7 +810,9 @@ mod tests {
             let noise: Vec<u8> = (0..len).map(|_| rng.random::<u8>()).collect();
             let max = rng.random_range(1..64);
             for bytes in [[HEADER, &noise].concat(), noise.clone()] {
-                let Ok(mut r) = reader(Box::new(Cursor::new(bytes.clone()))) else { continue };
+                let Ok(mut r) = reader(Box::new(Cursor::new(bytes.clone()))) else {
+                    continue;
+                };
                 let mut out = Vec::new();
                 let mut calls = 0;
                 while let Ok(n) = r.read_events(&mut out, max) {
@@ -693,7 +832,10 @@ mod tests {
     #[test]
     #[ignore = "throughput check: run with --release --ignored --nocapture"]
     fn throughput_evt3() {
-        let sensor = SensorSize { width: 1280, height: 720 };
+        let sensor = SensorSize {
+            width: 1280,
+            height: 720,
+        };
         let n = 20_000_000;
         let mut rng = rand_pcg::Pcg64::seed_from_u64(3);
         let sink = Shared::default();
@@ -706,7 +848,11 @@ mod tests {
             x = (x + rng.random_range(-3..=3)).clamp(0, 1200);
             y = (y + rng.random_range(-2..=2)).clamp(0, 719);
             let p = rng.random_range(0..=1);
-            let burst = if rng.random_range(0..3) == 0 { rng.random_range(2..24) } else { 1 };
+            let burst = if rng.random_range(0..3) == 0 {
+                rng.random_range(2..24)
+            } else {
+                1
+            };
             for i in 0..burst {
                 let e = ev(t, (x + 2 * i) as u16, y as u16, p);
                 sum = sum.wrapping_add(e.t_us ^ i64::from(e.x) << 20 ^ i64::from(e.y) << 40);
@@ -735,7 +881,8 @@ mod tests {
                     k => count += k,
                 }
                 for e in &out {
-                    check = check.wrapping_add(e.t_us ^ i64::from(e.x) << 20 ^ i64::from(e.y) << 40);
+                    check =
+                        check.wrapping_add(e.t_us ^ i64::from(e.x) << 20 ^ i64::from(e.y) << 40);
                 }
             }
             best = best.min(start.elapsed().as_secs_f64());

@@ -47,7 +47,13 @@ pub struct BlockInput {
 impl BlockInput {
     /// Wraps `input`; nothing is read yet.
     pub fn new(input: Box<dyn Read>) -> Self {
-        BlockInput { input, buf: vec![0; BLOCK], start: 0, end: 0, base: 0 }
+        BlockInput {
+            input,
+            buf: vec![0; BLOCK],
+            start: 0,
+            end: 0,
+            base: 0,
+        }
     }
 
     /// The buffered bytes not consumed yet.
@@ -77,7 +83,9 @@ impl BlockInput {
             self.end -= self.start;
             self.start = 0;
         }
-        let Some(free) = self.buf.get_mut(self.end..) else { return Ok(0) };
+        let Some(free) = self.buf.get_mut(self.end..) else {
+            return Ok(0);
+        };
         if free.is_empty() {
             return Ok(0);
         }
@@ -117,7 +125,11 @@ pub fn deliver_then_fail(
 ) -> Result<usize, FormatError> {
     result.or_else(|e| {
         *failed = Some(e.clone());
-        if delivered == 0 { Err(e) } else { Ok(delivered) }
+        if delivered == 0 {
+            Err(e)
+        } else {
+            Ok(delivered)
+        }
     })
 }
 
@@ -176,7 +188,11 @@ pub struct BlockOutput {
 impl BlockOutput {
     /// Wraps `output`; nothing is written until a block is full or `finish` is called.
     pub fn new(output: Box<dyn Write>) -> Self {
-        BlockOutput { output, buf: Vec::with_capacity(BLOCK + 256), written: 0 }
+        BlockOutput {
+            output,
+            buf: Vec::with_capacity(BLOCK + 256),
+            written: 0,
+        }
     }
 
     /// Output offset of the next byte (writer errors name this position).
@@ -187,11 +203,17 @@ impl BlockOutput {
     /// Hands the buffer over once it holds a block.
     #[inline]
     pub fn flush_if_full(&mut self) -> Result<(), FormatError> {
-        if self.buf.len() >= BLOCK { self.flush_buf() } else { Ok(()) }
+        if self.buf.len() >= BLOCK {
+            self.flush_buf()
+        } else {
+            Ok(())
+        }
     }
 
     fn flush_buf(&mut self) -> Result<(), FormatError> {
-        self.output.write_all(&self.buf).map_err(|e| FormatError::io(self.written, &e))?;
+        self.output
+            .write_all(&self.buf)
+            .map_err(|e| FormatError::io(self.written, &e))?;
         self.written += self.buf.len() as u64;
         self.buf.clear();
         Ok(())
@@ -200,7 +222,9 @@ impl BlockOutput {
     /// Writes everything and flushes the underlying writer.
     pub fn finish(&mut self) -> Result<(), FormatError> {
         self.flush_buf()?;
-        self.output.flush().map_err(|e| FormatError::io(self.written, &e))
+        self.output
+            .flush()
+            .map_err(|e| FormatError::io(self.written, &e))
     }
 }
 
@@ -216,18 +240,31 @@ pub fn check_batch(
 ) -> Result<(), FormatError> {
     for (i, e) in events.iter().enumerate() {
         let why = if e.x >= sensor.width || e.y >= sensor.height {
-            format!("({}, {}) is outside the {}×{} sensor", e.x, e.y, sensor.width, sensor.height)
+            format!(
+                "({}, {}) is outside the {}×{} sensor",
+                e.x, e.y, sensor.width, sensor.height
+            )
         } else if e.polarity > 1 {
             format!("polarity {} is not 0 or 1", e.polarity)
         } else if e.t_us < last_t {
-            format!("time {} µs goes back from {last_t} µs (times start at 0)", e.t_us)
+            format!(
+                "time {} µs goes back from {last_t} µs (times start at 0)",
+                e.t_us
+            )
         } else if e.t_us >= time_limit {
-            format!("time {} µs is past the format's range ({time_limit} µs)", e.t_us)
+            format!(
+                "time {} µs is past the format's range ({time_limit} µs)",
+                e.t_us
+            )
         } else {
             last_t = e.t_us;
             continue;
         };
-        return Err(FormatError::new(FormatErrorKind::Corrupt, offset, &format!("event {i} of the batch: {why}")));
+        return Err(FormatError::new(
+            FormatErrorKind::Corrupt,
+            offset,
+            &format!("event {i} of the batch: {why}"),
+        ));
     }
     Ok(())
 }
@@ -235,7 +272,11 @@ pub fn check_batch(
 /// Refuses sensors whose addresses do not fit the 11-bit x/y fields of EVT 2.0 and 3.0.
 pub fn check_sensor(sensor: SensorSize) -> Result<(), FormatError> {
     if sensor.width > 2048 || sensor.height > 2048 {
-        return Err(FormatError::new(FormatErrorKind::Unsupported, 0, "EVT 2.0/3.0 address at most 2048×2048 pixels"));
+        return Err(FormatError::new(
+            FormatErrorKind::Unsupported,
+            0,
+            "EVT 2.0/3.0 address at most 2048×2048 pixels",
+        ));
     }
     Ok(())
 }
@@ -271,7 +312,11 @@ impl Fields {
             Some((k, v)) => (k, v.trim()),
             None => (line, ""),
         };
-        let number = |v: &str| v.trim().parse::<u16>().map_err(|_| bad(offset, &format!("bad size in header: {line}")));
+        let number = |v: &str| {
+            v.trim()
+                .parse::<u16>()
+                .map_err(|_| bad(offset, &format!("bad size in header: {line}")))
+        };
         match key {
             "end" => return Ok(true),
             "evt" => {
@@ -284,7 +329,13 @@ impl Fields {
             }
             "format" => {
                 let mut parts = value.split(';');
-                let declared = match parts.next().unwrap_or("").trim().to_ascii_uppercase().as_str() {
+                let declared = match parts
+                    .next()
+                    .unwrap_or("")
+                    .trim()
+                    .to_ascii_uppercase()
+                    .as_str()
+                {
                     "EVT2" => Declared::Evt2,
                     "EVT3" => Declared::Evt3,
                     _ => Declared::Other,
@@ -303,7 +354,9 @@ impl Fields {
                 }
             }
             "geometry" => {
-                let (w, h) = value.split_once('x').ok_or_else(|| bad(offset, &format!("bad geometry: {line}")))?;
+                let (w, h) = value
+                    .split_once('x')
+                    .ok_or_else(|| bad(offset, &format!("bad geometry: {line}")))?;
                 self.geometry = Some((number(w)?, number(h)?));
             }
             "width" => self.width = Some(number(value)?),
@@ -329,7 +382,10 @@ impl Fields {
             _ => None,
         };
         let mut size = None;
-        for candidate in [self.format_size, self.geometry, keys].into_iter().flatten() {
+        for candidate in [self.format_size, self.geometry, keys]
+            .into_iter()
+            .flatten()
+        {
             match size {
                 Some(s) if s != candidate => {
                     return Err(bad(offset, "header gives two different sensor sizes"));
@@ -337,17 +393,28 @@ impl Fields {
                 _ => size = Some(candidate),
             }
         }
-        let sensor = size.filter(|&(w, h)| w > 0 && h > 0).map(|(width, height)| SensorSize { width, height });
-        Ok(RawHeader { sensor, declared: self.declared })
+        let sensor = size
+            .filter(|&(w, h)| w > 0 && h > 0)
+            .map(|(width, height)| SensorSize { width, height });
+        Ok(RawHeader {
+            sensor,
+            declared: self.declared,
+        })
     }
 }
 
 /// Opens `input` as `expected`: reads the header and refuses one that declares another encoding.
-pub fn open(input: Box<dyn Read>, expected: Declared) -> Result<(BlockInput, RawHeader), FormatError> {
+pub fn open(
+    input: Box<dyn Read>,
+    expected: Declared,
+) -> Result<(BlockInput, RawHeader), FormatError> {
     let mut input = BlockInput::new(input);
     let header = read_header(&mut input)?;
     match header.declared {
-        Some(d) if d != expected => Err(bad(0, &format!("header declares {d:?} data, not {expected:?}"))),
+        Some(d) if d != expected => Err(bad(
+            0,
+            &format!("header declares {d:?} data, not {expected:?}"),
+        )),
         _ => Ok((input, header)),
     }
 }
@@ -367,7 +434,13 @@ mod tests {
     fn format_style_gives_size_and_encoding() {
         let text = b"% date 2023-03-29 16:37:46\n% evt 3.0\n% format EVT3;height=720;width=1280\n% end\n\x01\x02";
         let (h, off, rest) = parse(text).expect("header");
-        assert_eq!(h.sensor, Some(SensorSize { width: 1280, height: 720 }));
+        assert_eq!(
+            h.sensor,
+            Some(SensorSize {
+                width: 1280,
+                height: 720
+            })
+        );
         assert_eq!(h.declared, Some(Declared::Evt3));
         assert_eq!(off, text.len() as u64 - 2);
         assert_eq!(rest, vec![1, 2]);
@@ -376,10 +449,22 @@ mod tests {
     #[test]
     fn geometry_style_and_width_height_keys() {
         let (h, _, _) = parse(b"% evt 2.0\n% geometry 640x480\n% end\n").expect("header");
-        assert_eq!(h.sensor, Some(SensorSize { width: 640, height: 480 }));
+        assert_eq!(
+            h.sensor,
+            Some(SensorSize {
+                width: 640,
+                height: 480
+            })
+        );
         assert_eq!(h.declared, Some(Declared::Evt2));
         let (h, _, _) = parse(b"% width 304\n% height 240\n").expect("header");
-        assert_eq!(h.sensor, Some(SensorSize { width: 304, height: 240 }));
+        assert_eq!(
+            h.sensor,
+            Some(SensorSize {
+                width: 304,
+                height: 240
+            })
+        );
     }
 
     #[test]
@@ -396,7 +481,13 @@ mod tests {
     fn header_ends_at_first_line_not_starting_with_percent_space() {
         // 0x25 0x22 is a data word whose first byte happens to be '%'.
         let (h, off, rest) = parse(b"% geometry 2x3\n%\"rest").expect("header");
-        assert_eq!(h.sensor, Some(SensorSize { width: 2, height: 3 }));
+        assert_eq!(
+            h.sensor,
+            Some(SensorSize {
+                width: 2,
+                height: 3
+            })
+        );
         assert_eq!(off, 15);
         assert_eq!(rest, b"%\"rest".to_vec());
         let (_, off, _) = parse(b"% evt 3.0\n% end\n% not header").expect("header");
@@ -407,9 +498,18 @@ mod tests {
     fn malformed_or_conflicting_headers_are_bad() {
         let kind = |b: &[u8]| parse(b).map(|_| ()).map_err(|e| e.kind);
         assert_eq!(kind(b"% geometry 12by3\n"), Err(FormatErrorKind::BadHeader));
-        assert_eq!(kind(b"% format EVT3;width=99999;height=1\n"), Err(FormatErrorKind::BadHeader));
-        assert_eq!(kind(b"% format EVT3;width=10;height=10\n% geometry 20x10\n"), Err(FormatErrorKind::BadHeader));
-        assert_eq!(kind(b"% evt 2.0\n% format EVT3\n"), Err(FormatErrorKind::BadHeader));
+        assert_eq!(
+            kind(b"% format EVT3;width=99999;height=1\n"),
+            Err(FormatErrorKind::BadHeader)
+        );
+        assert_eq!(
+            kind(b"% format EVT3;width=10;height=10\n% geometry 20x10\n"),
+            Err(FormatErrorKind::BadHeader)
+        );
+        assert_eq!(
+            kind(b"% evt 2.0\n% format EVT3\n"),
+            Err(FormatErrorKind::BadHeader)
+        );
         let mut long = b"% ".to_vec();
         long.extend(std::iter::repeat_n(b'a', BLOCK + 10));
         assert_eq!(kind(&long), Err(FormatErrorKind::BadHeader));
@@ -434,8 +534,9 @@ mod tests {
         ];
         let mut rng = rand_pcg::Pcg64::seed_from_u64(1);
         for _ in 0..500 {
-            let bytes: Vec<u8> =
-                (0..rng.random_range(0..30)).flat_map(|_| pieces[rng.random_range(0..pieces.len())].to_vec()).collect();
+            let bytes: Vec<u8> = (0..rng.random_range(0..30))
+                .flat_map(|_| pieces[rng.random_range(0..pieces.len())].to_vec())
+                .collect();
             if let Ok((_, off, rest)) = parse(&bytes) {
                 assert_eq!(off as usize + rest.len(), bytes.len());
             }
@@ -445,9 +546,23 @@ mod tests {
     #[test]
     fn written_header_parses_back() {
         let mut out = Vec::new();
-        write_header(&mut out, "3.0", "EVT3", SensorSize { width: 1280, height: 720 });
+        write_header(
+            &mut out,
+            "3.0",
+            "EVT3",
+            SensorSize {
+                width: 1280,
+                height: 720,
+            },
+        );
         let (h, off, _) = parse(&out).expect("header");
-        assert_eq!(h.sensor, Some(SensorSize { width: 1280, height: 720 }));
+        assert_eq!(
+            h.sensor,
+            Some(SensorSize {
+                width: 1280,
+                height: 720
+            })
+        );
         assert_eq!(h.declared, Some(Declared::Evt3));
         assert_eq!(off, out.len() as u64);
     }

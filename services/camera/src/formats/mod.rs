@@ -99,7 +99,11 @@ pub fn detect(head: &[u8]) -> Option<Format> {
     }
     // Text formats: look at the first lines that are neither blank nor comments.
     let text = String::from_utf8_lossy(&head[..head.len().min(4096)]);
-    if let Some(line) = text.lines().map(str::trim).find(|l| !l.is_empty() && !l.starts_with('#')) {
+    if let Some(line) = text
+        .lines()
+        .map(str::trim)
+        .find(|l| !l.is_empty() && !l.starts_with('#'))
+    {
         let words: Vec<&str> = line.split_whitespace().collect();
         // YARP datalog: "<seq> <time> [<time>] TAG (…)" — a counter, one or two stamps, a tag.
         if words.len() >= 4
@@ -107,8 +111,15 @@ pub fn detect(head: &[u8]) -> Option<Format> {
             && words[1].parse::<f64>().is_ok()
             && line.contains('(')
         {
-            let tag_at = if words[2].parse::<f64>().is_ok() { 3 } else { 2 };
-            if words.get(tag_at).is_some_and(|w| w.chars().all(|c| c.is_ascii_uppercase() || c.is_ascii_digit())) {
+            let tag_at = if words[2].parse::<f64>().is_ok() {
+                3
+            } else {
+                2
+            };
+            if words.get(tag_at).is_some_and(|w| {
+                w.chars()
+                    .all(|c| c.is_ascii_uppercase() || c.is_ascii_digit())
+            }) {
                 return Some(Format::YarpAe);
             }
         }
@@ -152,7 +163,11 @@ pub fn open_reader(path: &Path) -> Result<Box<dyn EventReader>, FormatError> {
     }
     head.truncate(n);
     let format = detect(&head).ok_or_else(|| {
-        FormatError::new(FormatErrorKind::UnknownFormat, 0, "not AEDAT4, EVT 2.0/3.0, ECD text or a YARP AE log")
+        FormatError::new(
+            FormatErrorKind::UnknownFormat,
+            0,
+            "not AEDAT4, EVT 2.0/3.0, ECD text or a YARP AE log",
+        )
     })?;
     let file = std::fs::File::open(path).map_err(|e| FormatError::io(0, &e))?;
     let input = std::io::BufReader::with_capacity(1 << 16, file);
@@ -160,7 +175,10 @@ pub fn open_reader(path: &Path) -> Result<Box<dyn EventReader>, FormatError> {
 }
 
 /// A reader of `format` over any byte stream.
-pub fn reader_for(format: Format, input: Box<dyn Read>) -> Result<Box<dyn EventReader>, FormatError> {
+pub fn reader_for(
+    format: Format,
+    input: Box<dyn Read>,
+) -> Result<Box<dyn EventReader>, FormatError> {
     match format {
         Format::Aedat4 => aedat4::reader(input),
         Format::Evt2 => evt2::reader(input),
@@ -184,7 +202,10 @@ pub fn writer_for(
         other => Err(FormatError::new(
             FormatErrorKind::Unsupported,
             0,
-            &format!("writing {} is not supported (write ecd, evt2, evt3 or yarp)", other.name()),
+            &format!(
+                "writing {} is not supported (write ecd, evt2, evt3 or yarp)",
+                other.name()
+            ),
         )),
     }
 }
@@ -193,7 +214,9 @@ pub fn writer_for(
 /// calls: what the fuzz targets and the random-bytes tests run. Returns the events read.
 pub fn decode_bounded(format: Format, data: &[u8]) -> usize {
     let input: Box<dyn Read> = Box::new(std::io::Cursor::new(data.to_vec()));
-    let Ok(mut r) = reader_for(format, input) else { return 0 };
+    let Ok(mut r) = reader_for(format, input) else {
+        return 0;
+    };
     let (mut out, mut total) = (Vec::new(), 0);
     // Every call makes progress, ends or fails: more calls than bytes would be a hang.
     for _ in 0..(data.len() + 2) {
@@ -213,7 +236,10 @@ mod detect_tests {
     #[test]
     fn text_formats_are_detected_past_comments_and_non_event_lines() {
         assert_eq!(detect(b"# events\n\n0.000100 3 4 1\n"), Some(Format::Ecd));
-        assert_eq!(detect(b"12 1612345678.5 IMUS (1 2)\n13 1612345678.6 AE (5 6)\n"), Some(Format::YarpAe));
+        assert_eq!(
+            detect(b"12 1612345678.5 IMUS (1 2)\n13 1612345678.6 AE (5 6)\n"),
+            Some(Format::YarpAe)
+        );
         assert_eq!(detect(b"7 1.25 1.5 AE (1 2 3 4)\n"), Some(Format::YarpAe));
         assert_eq!(detect(b"#!AER-DAT4.0\r\n"), Some(Format::Aedat4));
         assert_eq!(detect(b"hello world\n"), None);

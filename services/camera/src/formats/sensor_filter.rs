@@ -38,9 +38,24 @@ mod tests {
 
     #[test]
     fn drops_and_counts_events_outside_the_sensor() {
-        let mut f = SensorFilter::new(SensorSize { width: 304, height: 240 });
-        let e = |x, y, p| Event { t_us: 0, x, y, polarity: p, _pad: [0; 3] };
-        let mut v = vec![e(0, 0, 1), e(304, 0, 0), e(303, 239, 0), e(0, 240, 1), e(1, 1, 7)];
+        let mut f = SensorFilter::new(SensorSize {
+            width: 304,
+            height: 240,
+        });
+        let e = |x, y, p| Event {
+            t_us: 0,
+            x,
+            y,
+            polarity: p,
+            _pad: [0; 3],
+        };
+        let mut v = vec![
+            e(0, 0, 1),
+            e(304, 0, 0),
+            e(303, 239, 0),
+            e(0, 240, 1),
+            e(1, 1, 7),
+        ];
         assert_eq!(f.apply(&mut v), 3);
         assert_eq!(v.len(), 2);
         assert_eq!(f.dropped(), 3);

@@ -52,8 +52,15 @@ pub fn reader(input: Box<dyn Read>) -> Result<Box<dyn EventReader>, FormatError>
 /// A streaming YARP `AE` reader keeping only `channel` (0 = left, 1 = right camera). Stereo
 /// logs interleave both cameras in one time base; evcatch consumes one sensor at a time, and
 /// mixing them would put two images on one pixel grid.
-pub fn reader_channel(input: Box<dyn Read>, channel: u8) -> Result<Box<dyn EventReader>, FormatError> {
-    Ok(Box::new(YarpAeReader::with_options(input, channel, DEFAULT_TICK_NS)?))
+pub fn reader_channel(
+    input: Box<dyn Read>,
+    channel: u8,
+) -> Result<Box<dyn EventReader>, FormatError> {
+    Ok(Box::new(YarpAeReader::with_options(
+        input,
+        channel,
+        DEFAULT_TICK_NS,
+    )?))
 }
 
 /// A streaming YARP `AE` writer: channel 0, 80 ns ticks, at most `EVENTS_PER_BOTTLE` events per
@@ -61,9 +68,18 @@ pub fn reader_channel(input: Box<dyn Read>, channel: u8) -> Result<Box<dyn Event
 /// the first event's time in seconds (the recording's time base, not a wall clock). Times are
 /// stored modulo the 30-bit counter (85.9 s), so readers see the first event's time modulo
 /// that, and consecutive events must be less than 42.9 s apart for the wrap to be recoverable.
-pub fn writer(output: Box<dyn Write>, sensor: SensorSize) -> Result<Box<dyn EventWriter>, FormatError> {
+pub fn writer(
+    output: Box<dyn Write>,
+    sensor: SensorSize,
+) -> Result<Box<dyn EventWriter>, FormatError> {
     let _ = sensor;
-    Ok(Box::new(YarpAeWriter { out: output, buf: Vec::new(), flushed: 0, seq: 0, last_ticks: None }))
+    Ok(Box::new(YarpAeWriter {
+        out: output,
+        buf: Vec::new(),
+        flushed: 0,
+        seq: 0,
+        last_ticks: None,
+    }))
 }
 
 /// Where the reader is within the current line.
@@ -108,7 +124,11 @@ pub struct YarpAeReader {
 
 impl YarpAeReader {
     /// A reader keeping `channel` (0 or 1), with timestamp ticks of `tick_ns` nanoseconds.
-    pub fn with_options(input: Box<dyn Read>, channel: u8, tick_ns: u32) -> Result<Self, FormatError> {
+    pub fn with_options(
+        input: Box<dyn Read>,
+        channel: u8,
+        tick_ns: u32,
+    ) -> Result<Self, FormatError> {
         if channel > 1 {
             return Err(FormatError::new(
                 FormatErrorKind::Unsupported,
@@ -117,7 +137,11 @@ impl YarpAeReader {
             ));
         }
         if tick_ns == 0 {
-            return Err(FormatError::new(FormatErrorKind::Unsupported, 0, "YARP AE tick length must be > 0 ns"));
+            return Err(FormatError::new(
+                FormatErrorKind::Unsupported,
+                0,
+                "YARP AE tick length must be > 0 ns",
+            ));
         }
         Ok(YarpAeReader {
             input: BufReader::with_capacity(1 << 16, input),
@@ -157,7 +181,11 @@ impl YarpAeReader {
     }
 
     fn error(&self, kind: FormatErrorKind, at: usize, what: &str) -> FormatError {
-        FormatError::new(kind, self.line_start + at as u64, &format!("line {}: {what}", self.line_no))
+        FormatError::new(
+            kind,
+            self.line_start + at as u64,
+            &format!("line {}: {what}", self.line_no),
+        )
     }
 
     /// Reads the next line into `line`; `Ok(false)` at end of input.
@@ -175,7 +203,11 @@ impl YarpAeReader {
         self.line_no += 1;
         self.has_newline = self.line.last() == Some(&b'\n');
         if !self.has_newline && self.line.len() as u64 >= MAX_LINE {
-            return Err(self.error(FormatErrorKind::Corrupt, 0, &format!("longer than {MAX_LINE} bytes")));
+            return Err(self.error(
+                FormatErrorKind::Corrupt,
+                0,
+                &format!("longer than {MAX_LINE} bytes"),
+            ));
         }
         self.content_end = self.line.len() - self.has_newline as usize;
         Ok(true)
@@ -283,9 +315,17 @@ impl YarpAeReader {
     fn not_a_section(&mut self, at: usize) -> Result<(), FormatError> {
         if self.saw_ae {
             if !self.has_newline && at >= self.content_end {
-                return Err(self.error(FormatErrorKind::Truncated, at, "input ends inside the bottle"));
+                return Err(self.error(
+                    FormatErrorKind::Truncated,
+                    at,
+                    "input ends inside the bottle",
+                ));
             }
-            return Err(self.error(FormatErrorKind::Corrupt, at, "unexpected text in the AE bottle line"));
+            return Err(self.error(
+                FormatErrorKind::Corrupt,
+                at,
+                "unexpected text in the AE bottle line",
+            ));
         }
         self.skipped_lines += 1;
         self.state = State::Idle;
@@ -293,7 +333,12 @@ impl YarpAeReader {
     }
 
     /// Decodes words of the `AE` list at `cur` until `max` events are in `out` or the list ends.
-    fn decode_ae(&mut self, out: &mut Vec<Event>, max: usize, n: &mut usize) -> Result<(), FormatError> {
+    fn decode_ae(
+        &mut self,
+        out: &mut Vec<Event>,
+        max: usize,
+        n: &mut usize,
+    ) -> Result<(), FormatError> {
         let end = self.content_end;
         while *n < max {
             let i = skip_ws(&self.line[..end], self.cur);
@@ -301,7 +346,10 @@ impl YarpAeReader {
                 let (kind, what) = if self.has_newline {
                     (FormatErrorKind::Corrupt, "AE bottle is not closed by ')'")
                 } else {
-                    (FormatErrorKind::Truncated, "input ends inside the AE bottle")
+                    (
+                        FormatErrorKind::Truncated,
+                        "input ends inside the AE bottle",
+                    )
                 };
                 return Err(self.error(kind, i, what));
             }
@@ -366,7 +414,9 @@ impl YarpAeReader {
             return None;
         }
         let ns = self.ticks as i128 * self.tick_ns as i128;
-        let t_us = ns.div_euclid(1000).clamp(i64::MIN as i128, i64::MAX as i128) as i64;
+        let t_us = ns
+            .div_euclid(1000)
+            .clamp(i64::MIN as i128, i64::MAX as i128) as i64;
         Some(Event {
             t_us,
             x: ((addr >> 1) & 0x7FF) as u16,
@@ -376,7 +426,12 @@ impl YarpAeReader {
         })
     }
 
-    fn step(&mut self, out: &mut Vec<Event>, max: usize, n: &mut usize) -> Result<bool, FormatError> {
+    fn step(
+        &mut self,
+        out: &mut Vec<Event>,
+        max: usize,
+        n: &mut usize,
+    ) -> Result<bool, FormatError> {
         match self.state {
             State::Idle => {
                 if !self.next_line()? {
@@ -419,7 +474,12 @@ impl EventReader for YarpAeReader {
     }
 
     fn bytes_read(&self) -> u64 {
-        self.line_start + if self.state == State::Idle { self.line.len() } else { self.cur } as u64
+        self.line_start
+            + if self.state == State::Idle {
+                self.line.len()
+            } else {
+                self.cur
+            } as u64
     }
 }
 
@@ -481,7 +541,11 @@ struct YarpAeWriter {
 
 impl YarpAeWriter {
     fn refuse(&self, k: usize, what: &str) -> FormatError {
-        FormatError::new(FormatErrorKind::Corrupt, self.flushed, &format!("event {k} of the batch: {what}"))
+        FormatError::new(
+            FormatErrorKind::Corrupt,
+            self.flushed,
+            &format!("event {k} of the batch: {what}"),
+        )
     }
 }
 
@@ -494,7 +558,13 @@ impl EventWriter for YarpAeWriter {
             if t0 < 0 {
                 return Err(self.refuse(c * EVENTS_PER_BOTTLE, "negative time"));
             }
-            let _ = write!(line, "{} {}.{:06} AE (", self.seq, t0 / 1_000_000, t0 % 1_000_000);
+            let _ = write!(
+                line,
+                "{} {}.{:06} AE (",
+                self.seq,
+                t0 / 1_000_000,
+                t0 % 1_000_000
+            );
             let mut last = self.last_ticks;
             for (j, e) in chunk.iter().enumerate() {
                 let k = c * EVENTS_PER_BOTTLE + j;
@@ -502,7 +572,10 @@ impl EventWriter for YarpAeWriter {
                     return Err(self.refuse(k, "negative time"));
                 }
                 if e.polarity > 1 || e.x > 0x7FF || e.y > 0x3FF {
-                    return Err(self.refuse(k, "polarity > 1, x > 2047 or y > 1023 do not fit the AE word"));
+                    return Err(self.refuse(
+                        k,
+                        "polarity > 1, x > 2047 or y > 1023 do not fit the AE word",
+                    ));
                 }
                 // Ceiling, so that the reader's floor of ticks × 80 ns gives the same µs back.
                 let ns = e.t_us as i128 * 1000;
@@ -524,7 +597,9 @@ impl EventWriter for YarpAeWriter {
             self.seq += 1;
             self.buf.extend_from_slice(line.as_bytes());
             if self.buf.len() >= 1 << 16 {
-                self.out.write_all(&self.buf).map_err(|e| FormatError::io(self.flushed, &e))?;
+                self.out
+                    .write_all(&self.buf)
+                    .map_err(|e| FormatError::io(self.flushed, &e))?;
                 self.flushed += self.buf.len() as u64;
                 self.buf.clear();
             }
@@ -533,9 +608,13 @@ impl EventWriter for YarpAeWriter {
     }
 
     fn finish(mut self: Box<Self>) -> Result<(), FormatError> {
-        self.out.write_all(&self.buf).map_err(|e| FormatError::io(self.flushed, &e))?;
+        self.out
+            .write_all(&self.buf)
+            .map_err(|e| FormatError::io(self.flushed, &e))?;
         self.flushed += self.buf.len() as u64;
-        self.out.flush().map_err(|e| FormatError::io(self.flushed, &e))
+        self.out
+            .flush()
+            .map_err(|e| FormatError::io(self.flushed, &e))
     }
 }
 
@@ -550,11 +629,22 @@ mod tests {
     use std::rc::Rc;
 
     fn ev(t_us: i64, x: u16, y: u16, p: u8) -> Event {
-        Event { t_us, x, y, polarity: p, _pad: [0; 3] }
+        Event {
+            t_us,
+            x,
+            y,
+            polarity: p,
+            _pad: [0; 3],
+        }
     }
 
     fn open(data: &[u8], channel: u8) -> YarpAeReader {
-        YarpAeReader::with_options(Box::new(Cursor::new(data.to_vec())), channel, DEFAULT_TICK_NS).unwrap()
+        YarpAeReader::with_options(
+            Box::new(Cursor::new(data.to_vec())),
+            channel,
+            DEFAULT_TICK_NS,
+        )
+        .unwrap()
     }
 
     fn drain(r: &mut dyn EventReader, max: usize) -> Result<Vec<Event>, FormatError> {
@@ -582,10 +672,20 @@ mod tests {
         let evs = read_all(text).unwrap();
         assert_eq!(
             evs,
-            vec![ev(0, 0, 0, 1), ev(0, 1, 0, 0), ev(0, 2047, 0, 0), ev(0, 0, 1, 0), ev(0, 0, 1023, 0), ev(0, 303, 239, 1)]
+            vec![
+                ev(0, 0, 0, 1),
+                ev(0, 1, 0, 0),
+                ev(0, 2047, 0, 0),
+                ev(0, 0, 1, 0),
+                ev(0, 0, 1023, 0),
+                ev(0, 303, 239, 1)
+            ]
         );
         let mut r = open(text, 1);
-        assert_eq!(drain(&mut r, 100).unwrap(), vec![ev(0, 0, 0, 0), ev(0, 0, 0, 1)]);
+        assert_eq!(
+            drain(&mut r, 100).unwrap(),
+            vec![ev(0, 0, 0, 0), ev(0, 0, 0, 1)]
+        );
         assert_eq!(r.other_channel_events(), 6);
         assert_eq!(r.sensor(), None);
         assert_eq!(r.format(), Format::YarpAe);
@@ -597,8 +697,13 @@ mod tests {
         let text = b"0 0.5 AE (12 0 13 0 12500 0)\n";
         let t: Vec<i64> = read_all(text).unwrap().iter().map(|e| e.t_us).collect();
         assert_eq!(t, vec![0, 1, 1000]);
-        assert_eq!(read_all(b"0 0.5 AE (1073741823 0)\n").unwrap()[0].t_us, 85_899_345);
-        let mut r = YarpAeReader::with_options(Box::new(Cursor::new(b"0 0 AE (7 0)\n".to_vec())), 0, 1000).unwrap();
+        assert_eq!(
+            read_all(b"0 0.5 AE (1073741823 0)\n").unwrap()[0].t_us,
+            85_899_345
+        );
+        let mut r =
+            YarpAeReader::with_options(Box::new(Cursor::new(b"0 0 AE (7 0)\n".to_vec())), 0, 1000)
+                .unwrap();
         assert_eq!(drain(&mut r, 10).unwrap()[0].t_us, 7);
     }
 
@@ -625,11 +730,29 @@ mod tests {
     #[test]
     fn selects_one_channel() {
         let text = b"1 0.1 AE (100 2 200 4194306 300 6 400 4194310)\n";
-        let left = drain(reader(Box::new(Cursor::new(text.to_vec()))).unwrap().as_mut(), 10).unwrap();
+        let left = drain(
+            reader(Box::new(Cursor::new(text.to_vec())))
+                .unwrap()
+                .as_mut(),
+            10,
+        )
+        .unwrap();
         assert_eq!(left, vec![ev(8, 1, 0, 0), ev(24, 3, 0, 0)]);
-        let right = drain(reader_channel(Box::new(Cursor::new(text.to_vec())), 1).unwrap().as_mut(), 10).unwrap();
+        let right = drain(
+            reader_channel(Box::new(Cursor::new(text.to_vec())), 1)
+                .unwrap()
+                .as_mut(),
+            10,
+        )
+        .unwrap();
         assert_eq!(right, vec![ev(16, 1, 0, 0), ev(32, 3, 0, 0)]);
-        assert_eq!(reader_channel(Box::new(Cursor::new(Vec::new())), 2).err().unwrap().kind, FormatErrorKind::Unsupported);
+        assert_eq!(
+            reader_channel(Box::new(Cursor::new(Vec::new())), 2)
+                .err()
+                .unwrap()
+                .kind,
+            FormatErrorKind::Unsupported
+        );
     }
 
     #[test]
@@ -639,7 +762,10 @@ mod tests {
             hello\n3 0.3 FLOW (1 2 3 4) AE (20 4)\n4 0.4 AE (30 6) SKE (1 (2 3))\n5 0.5 0.51 AE (40 8)\n";
         let mut r = open(text, 0);
         let evs = drain(&mut r, 100).unwrap();
-        assert_eq!(evs.iter().map(|e| e.x).collect::<Vec<_>>(), vec![1, 2, 3, 4]);
+        assert_eq!(
+            evs.iter().map(|e| e.x).collect::<Vec<_>>(),
+            vec![1, 2, 3, 4]
+        );
         assert_eq!(r.skipped_lines(), 4);
         assert_eq!(r.bytes_read(), text.len() as u64);
     }
@@ -672,8 +798,20 @@ mod tests {
         ];
         for (bad, offset) in cases {
             let e = read_all(bad).unwrap_err();
-            assert_eq!(e.kind, FormatErrorKind::Corrupt, "{:?}: {}", String::from_utf8_lossy(bad), e);
-            assert_eq!(e.offset, offset, "{:?}: {}", String::from_utf8_lossy(bad), e);
+            assert_eq!(
+                e.kind,
+                FormatErrorKind::Corrupt,
+                "{:?}: {}",
+                String::from_utf8_lossy(bad),
+                e
+            );
+            assert_eq!(
+                e.offset,
+                offset,
+                "{:?}: {}",
+                String::from_utf8_lossy(bad),
+                e
+            );
         }
         let mut r = open(b"0 0 AE (1 2)\n1 0 AE (1 x2)\n", 0);
         let mut out = Vec::new();
@@ -688,7 +826,10 @@ mod tests {
         let e = read_all(b"0 0 AE (1 2)\n1 0 AE (3 4 5").unwrap_err();
         assert_eq!(e.kind, FormatErrorKind::Truncated);
         assert_eq!(e.offset, 26);
-        assert_eq!(read_all(b"0 0 AE (3 4 ").unwrap_err().kind, FormatErrorKind::Truncated);
+        assert_eq!(
+            read_all(b"0 0 AE (3 4 ").unwrap_err().kind,
+            FormatErrorKind::Truncated
+        );
     }
 
     #[test]
@@ -708,11 +849,18 @@ mod tests {
                 let ts = 1_073_741_000u32.wrapping_add((line * 17 + k) * 125) & TS_MASK;
                 words.push(format!("{ts} {}", (k << 1) | (line & 1)));
             }
-            text.extend_from_slice(format!("{line} 0.{line} AE ({})\n", words.join(" ")).as_bytes());
+            text.extend_from_slice(
+                format!("{line} 0.{line} AE ({})\n", words.join(" ")).as_bytes(),
+            );
         }
         for line in 0..5i64 {
             for k in 0..17i64 {
-                expect.push(ev((1_073_741_000 + (line * 17 + k) * 125) * 80 / 1000, k as u16, 0, (line & 1) as u8));
+                expect.push(ev(
+                    (1_073_741_000 + (line * 17 + k) * 125) * 80 / 1000,
+                    k as u16,
+                    0,
+                    (line & 1) as u8,
+                ));
             }
         }
         for max in [1, 2, 5, 16, 17, 18, 1000] {
@@ -724,8 +872,14 @@ mod tests {
 
     #[test]
     fn detect_recognises_yarp() {
-        assert_eq!(super::super::detect(b"0 1571751370.660680 AE (-2140812352 15133 -2140811609 13118)\n"), Some(Format::YarpAe));
-        assert_eq!(super::super::detect(b"12 0.000000 AE (1 2)\n"), Some(Format::YarpAe));
+        assert_eq!(
+            super::super::detect(b"0 1571751370.660680 AE (-2140812352 15133 -2140811609 13118)\n"),
+            Some(Format::YarpAe)
+        );
+        assert_eq!(
+            super::super::detect(b"12 0.000000 AE (1 2)\n"),
+            Some(Format::YarpAe)
+        );
     }
 
     #[derive(Clone, Default)]
@@ -748,11 +902,23 @@ mod tests {
         let events: Vec<Event> = (0..3000)
             .map(|_| {
                 t += rng.random_range(0..200_000);
-                ev(t, rng.random_range(0..2048), rng.random_range(0..1024), rng.random_range(0..2))
+                ev(
+                    t,
+                    rng.random_range(0..2048),
+                    rng.random_range(0..1024),
+                    rng.random_range(0..2),
+                )
             })
             .collect();
         let sink = Shared::default();
-        let mut w = writer(Box::new(sink.clone()), SensorSize { width: 304, height: 240 }).unwrap();
+        let mut w = writer(
+            Box::new(sink.clone()),
+            SensorSize {
+                width: 304,
+                height: 240,
+            },
+        )
+        .unwrap();
         w.write_events(&events[..1234]).unwrap();
         w.write_events(&events[1234..]).unwrap();
         w.finish().unwrap();
@@ -761,10 +927,20 @@ mod tests {
         assert_eq!(drain(&mut open(&text, 0), 77).unwrap(), events);
 
         let sink = Shared::default();
-        let mut w = writer(Box::new(sink), SensorSize { width: 304, height: 240 }).unwrap();
+        let mut w = writer(
+            Box::new(sink),
+            SensorSize {
+                width: 304,
+                height: 240,
+            },
+        )
+        .unwrap();
         assert!(w.write_events(&[ev(-1, 0, 0, 0)]).is_err());
         assert!(w.write_events(&[ev(0, 2048, 0, 0)]).is_err());
-        assert!(w.write_events(&[ev(0, 0, 0, 0), ev(50_000_000, 0, 0, 0)]).is_err());
+        assert!(
+            w.write_events(&[ev(0, 0, 0, 0), ev(50_000_000, 0, 0, 0)])
+                .is_err()
+        );
     }
 
     #[test]
@@ -778,7 +954,11 @@ mod tests {
                 data.extend_from_slice(b"0 0.1 AE (1 2 3 4)\n1 0.2 AE (5 6");
             }
             for _ in 0..len {
-                let b = if k % 2 == 0 { alphabet[rng.random_range(0..alphabet.len())] } else { rng.random() };
+                let b = if k % 2 == 0 {
+                    alphabet[rng.random_range(0..alphabet.len())]
+                } else {
+                    rng.random()
+                };
                 data.push(b);
             }
             let mut r = open(&data, (k % 2) as u8);

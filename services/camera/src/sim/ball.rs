@@ -20,7 +20,11 @@ pub struct BallPhysics {
 impl Default for BallPhysics {
     fn default() -> Self {
         // A 2.5 cm-radius, 40 g ball: k = ½·1.2·0.47·π·0.025² / 0.04 ≈ 0.0138 1/m.
-        BallPhysics { radius_m: 0.025, gravity: 9.81, drag_per_m: 0.0138 }
+        BallPhysics {
+            radius_m: 0.025,
+            gravity: 9.81,
+            drag_per_m: 0.0138,
+        }
     }
 }
 
@@ -63,7 +67,10 @@ impl BallPhysics {
 
     fn accel(&self, s: &BallState) -> (f64, f64) {
         let speed = (s.vx * s.vx + s.vz * s.vz).sqrt();
-        (-self.drag_per_m * speed * s.vx, -self.gravity - self.drag_per_m * speed * s.vz)
+        (
+            -self.drag_per_m * speed * s.vx,
+            -self.gravity - self.drag_per_m * speed * s.vz,
+        )
     }
 
     /// One RK4 step of free flight (no bounce handling).
@@ -121,8 +128,16 @@ mod tests {
 
     #[test]
     fn without_drag_flight_is_the_closed_form_parabola() {
-        let p = BallPhysics { drag_per_m: 0.0, ..Default::default() };
-        let s0 = BallState { x: 0.0, z: 1.0, vx: 2.0, vz: 3.0 };
+        let p = BallPhysics {
+            drag_per_m: 0.0,
+            ..Default::default()
+        };
+        let s0 = BallState {
+            x: 0.0,
+            z: 1.0,
+            vx: 2.0,
+            vz: 3.0,
+        };
         let mut s = s0;
         let dt = 1e-3;
         for _ in 0..300 {
@@ -137,8 +152,17 @@ mod tests {
     #[test]
     fn drag_matches_the_closed_form_horizontal_decay() {
         // With gravity off and vz = 0: dv/dt = −k v² → v(t) = v0 / (1 + k v0 t).
-        let p = BallPhysics { gravity: 0.0, drag_per_m: 0.5, ..Default::default() };
-        let mut s = BallState { x: 0.0, z: 1.0, vx: 4.0, vz: 0.0 };
+        let p = BallPhysics {
+            gravity: 0.0,
+            drag_per_m: 0.5,
+            ..Default::default()
+        };
+        let mut s = BallState {
+            x: 0.0,
+            z: 1.0,
+            vx: 4.0,
+            vz: 0.0,
+        };
         for _ in 0..1000 {
             s = p.rk4(&s, 1e-3);
         }
@@ -150,10 +174,21 @@ mod tests {
 
     #[test]
     fn a_bounce_reflects_and_scales_the_velocity_at_the_contact_height() {
-        let p = BallPhysics { drag_per_m: 0.0, ..Default::default() };
-        let b = Bounce { restitution: 0.8, tangential_loss: 0.1 };
+        let p = BallPhysics {
+            drag_per_m: 0.0,
+            ..Default::default()
+        };
+        let b = Bounce {
+            restitution: 0.8,
+            tangential_loss: 0.1,
+        };
         // Dropped from rest at 0.5 m: contact speed sqrt(2 g h) with h = 0.5 − r.
-        let mut s = BallState { x: 0.0, z: 0.5, vx: 1.0, vz: 0.0 };
+        let mut s = BallState {
+            x: 0.0,
+            z: 0.5,
+            vx: 1.0,
+            vz: 0.0,
+        };
         let mut bounced_at = None;
         for i in 0..1000 {
             let (n, b_) = p.step(&s, 1e-3, b);

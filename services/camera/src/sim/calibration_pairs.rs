@@ -25,23 +25,41 @@ fn line_x(camera: &Camera, column_px: f64, z: f64) -> Option<f64> {
     }
     for _ in 0..80 {
         let mid = 0.5 * (lo + hi);
-        if u(mid)?.signum() == ulo.signum() { lo = mid } else { hi = mid }
+        if u(mid)?.signum() == ulo.signum() {
+            lo = mid
+        } else {
+            hi = mid
+        }
     }
     Some(0.5 * (lo + hi))
 }
 
 /// `per_height` acquisitions at each of `heights` (m), with Gaussian row noise of `noise_px`
 /// standard deviation, seeded. Heights the camera cannot see are skipped.
-pub fn calibration_pairs(camera: &Camera, column_px: f64, heights: &[f64], per_height: usize, noise_px: f64, seed: u64) -> Vec<CalibrationPair> {
+pub fn calibration_pairs(
+    camera: &Camera,
+    column_px: f64,
+    heights: &[f64],
+    per_height: usize,
+    noise_px: f64,
+    seed: u64,
+) -> Vec<CalibrationPair> {
     let mut rng = rand_pcg::Pcg64::seed_from_u64(seed);
     let noise = Normal::new(0.0, noise_px.max(0.0)).ok();
     let mut out = Vec::with_capacity(heights.len() * per_height);
     for &z in heights {
-        let Some(x) = line_x(camera, column_px, z) else { continue };
-        let Some((_, v, _)) = camera.project([x, 0.0, z]) else { continue };
+        let Some(x) = line_x(camera, column_px, z) else {
+            continue;
+        };
+        let Some((_, v, _)) = camera.project([x, 0.0, z]) else {
+            continue;
+        };
         for _ in 0..per_height {
             let n = noise.map_or(0.0, |d| d.sample(&mut rng));
-            out.push(CalibrationPair { pixel_y: v + n, robot_z_m: z });
+            out.push(CalibrationPair {
+                pixel_y: v + n,
+                robot_z_m: z,
+            });
         }
     }
     out
@@ -68,6 +86,10 @@ mod tests {
         assert!((pairs[1].pixel_y - 122.0).abs() < 3.0, "{pairs:?}");
         let noisy = calibration_pairs(&cam, 290.0, &lab_heights(), 10, 0.5, 7);
         assert_eq!(noisy.len(), 80);
-        assert_eq!(noisy, calibration_pairs(&cam, 290.0, &lab_heights(), 10, 0.5, 7), "seeded");
+        assert_eq!(
+            noisy,
+            calibration_pairs(&cam, 290.0, &lab_heights(), 10, 0.5, 7),
+            "seeded"
+        );
     }
 }

@@ -108,12 +108,32 @@ impl Camera {
     pub fn new(cfg: CameraConfig) -> Self {
         // Base orientation: camera X = world x, camera Y = −world z, camera Z = world y.
         let base = [[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]];
-        let (r, p, y) = (cfg.roll_deg.to_radians(), cfg.pitch_deg.to_radians(), cfg.yaw_deg.to_radians());
-        let roll = [[r.cos(), -r.sin(), 0.0], [r.sin(), r.cos(), 0.0], [0.0, 0.0, 1.0]];
-        let pitch = [[1.0, 0.0, 0.0], [0.0, p.cos(), -p.sin()], [0.0, p.sin(), p.cos()]];
-        let yaw = [[y.cos(), 0.0, y.sin()], [0.0, 1.0, 0.0], [-y.sin(), 0.0, y.cos()]];
+        let (r, p, y) = (
+            cfg.roll_deg.to_radians(),
+            cfg.pitch_deg.to_radians(),
+            cfg.yaw_deg.to_radians(),
+        );
+        let roll = [
+            [r.cos(), -r.sin(), 0.0],
+            [r.sin(), r.cos(), 0.0],
+            [0.0, 0.0, 1.0],
+        ];
+        let pitch = [
+            [1.0, 0.0, 0.0],
+            [0.0, p.cos(), -p.sin()],
+            [0.0, p.sin(), p.cos()],
+        ];
+        let yaw = [
+            [y.cos(), 0.0, y.sin()],
+            [0.0, 1.0, 0.0],
+            [-y.sin(), 0.0, y.cos()],
+        ];
         let rot = mat_mul(roll, mat_mul(pitch, mat_mul(yaw, base)));
-        Camera { cfg, rot, centre: [cfg.axis_x_m, -cfg.distance_m, cfg.axis_z_m] }
+        Camera {
+            cfg,
+            rot,
+            centre: [cfg.axis_x_m, -cfg.distance_m, cfg.axis_z_m],
+        }
     }
 
     /// The configuration.
@@ -124,8 +144,16 @@ impl Camera {
     /// Projects a world point; returns `(u, v, depth)` with u, v in pixels (pixel centres at
     /// integer + 0.5) or None behind the camera.
     pub fn project(&self, p: [f64; 3]) -> Option<(f64, f64, f64)> {
-        let d = [p[0] - self.centre[0], p[1] - self.centre[1], p[2] - self.centre[2]];
-        let c: Vec<f64> = self.rot.iter().map(|row| row[0] * d[0] + row[1] * d[1] + row[2] * d[2]).collect();
+        let d = [
+            p[0] - self.centre[0],
+            p[1] - self.centre[1],
+            p[2] - self.centre[2],
+        ];
+        let c: Vec<f64> = self
+            .rot
+            .iter()
+            .map(|row| row[0] * d[0] + row[1] * d[1] + row[2] * d[2])
+            .collect();
         if c[2] <= 1e-6 {
             return None;
         }
@@ -153,7 +181,10 @@ mod tests {
         let cam = Camera::new(CameraConfig::default());
         // 200 px per metre, table on row 222, interception column 290 at x = 1.45 m.
         let (u, v, _) = cam.project([1.45, 0.0, 0.0]).expect("in front");
-        assert!((u - 290.0).abs() < 1e-9 && (v - 222.0).abs() < 1e-9, "{u} {v}");
+        assert!(
+            (u - 290.0).abs() < 1e-9 && (v - 222.0).abs() < 1e-9,
+            "{u} {v}"
+        );
         let (u2, v2, _) = cam.project([1.55, 0.0, 0.5]).expect("in front");
         assert!((u2 - u - 20.0).abs() < 1e-9 && (v - v2 - 100.0).abs() < 1e-9);
         let (_, _, r) = cam.project_ball(1.0, 0.2, 0.025).expect("in front");
@@ -162,14 +193,26 @@ mod tests {
 
     #[test]
     fn roll_rotates_about_the_image_centre_and_distortion_is_radial() {
-        let cfg = CameraConfig { roll_deg: 90.0, ..Default::default() };
+        let cfg = CameraConfig {
+            roll_deg: 90.0,
+            ..Default::default()
+        };
         let cam = Camera::new(cfg);
         // A point 0.1 m right of the axis lands 20 px below (or above) the centre.
         let (u, v, _) = cam.project([0.86, 0.0, 0.51]).expect("in front");
-        assert!((u - 152.0).abs() < 1e-6 && ((v - 120.0).abs() - 20.0).abs() < 1e-6, "{u} {v}");
-        let d = Camera::new(CameraConfig { k1: 0.1, ..Default::default() });
+        assert!(
+            (u - 152.0).abs() < 1e-6 && ((v - 120.0).abs() - 20.0).abs() < 1e-6,
+            "{u} {v}"
+        );
+        let d = Camera::new(CameraConfig {
+            k1: 0.1,
+            ..Default::default()
+        });
         let (u, v, _) = d.project([0.76, 0.0, 0.51]).expect("in front");
-        assert!((u - 152.0).abs() < 1e-9 && (v - 120.0).abs() < 1e-9, "centre is fixed");
+        assert!(
+            (u - 152.0).abs() < 1e-9 && (v - 120.0).abs() < 1e-9,
+            "centre is fixed"
+        );
         let (u, _, _) = d.project([1.26, 0.0, 0.51]).expect("in front");
         let xn: f64 = 0.5 / 1.3;
         assert!((u - (152.0 + 260.0 * xn * (1.0 + 0.1 * xn * xn))).abs() < 1e-9);

@@ -74,13 +74,22 @@ impl EsimConfig {
             }
         }
         if !(0..=100_000).contains(&self.refractory_us) {
-            return Err(("refractory_us", format!("{} is outside 0..=100000", self.refractory_us)));
+            return Err((
+                "refractory_us",
+                format!("{} is outside 0..=100000", self.refractory_us),
+            ));
         }
         if !(10..=100_000).contains(&self.max_step_us) {
-            return Err(("max_step_us", format!("{} is outside 10..=100000", self.max_step_us)));
+            return Err((
+                "max_step_us",
+                format!("{} is outside 10..=100000", self.max_step_us),
+            ));
         }
         if self.hot_pixels > 10_000 {
-            return Err(("hot_pixels", format!("{} is more than 10000", self.hot_pixels)));
+            return Err((
+                "hot_pixels",
+                format!("{} is more than 10000", self.hot_pixels),
+            ));
         }
         Ok(())
     }
@@ -213,7 +222,12 @@ impl EventSensor {
             let this = (d.u - r, d.u + r, d.v - r, d.v + r);
             bb = Some(match bb {
                 None => this,
-                Some(o) => (o.0.min(this.0), o.1.max(this.1), o.2.min(this.2), o.3.max(this.3)),
+                Some(o) => (
+                    o.0.min(this.0),
+                    o.1.max(this.1),
+                    o.2.min(this.2),
+                    o.3.max(this.3),
+                ),
             });
         }
         let (xa, xb, ya, yb) = bb?;
@@ -224,18 +238,37 @@ impl EventSensor {
     }
 
     #[allow(clippy::too_many_arguments)]
-    fn pixel(&mut self, x: usize, y: usize, l0: f64, l1: f64, t0_us: i64, dt: f64, evs: &mut Vec<Event>) {
+    fn pixel(
+        &mut self,
+        x: usize,
+        y: usize,
+        l0: f64,
+        l1: f64,
+        t0_us: i64,
+        dt: f64,
+        evs: &mut Vec<Event>,
+    ) {
         let i = y * self.width + x;
         let mut reference = self.reference[i] as f64;
         let (c_on, c_off) = (self.c_on[i] as f64, self.c_off[i] as f64);
         let slope = l1 - l0;
         let mut emit = |level: f64, polarity: u8, last: &mut i64| {
             // The time at which the linearly interpolated log intensity crossed `level`.
-            let f = if slope.abs() > 1e-12 { ((level - l0) / slope).clamp(0.0, 1.0) } else { 1.0 };
+            let f = if slope.abs() > 1e-12 {
+                ((level - l0) / slope).clamp(0.0, 1.0)
+            } else {
+                1.0
+            };
             let t = t0_us + (f * dt).round() as i64;
             if t - *last >= self.cfg.refractory_us {
                 *last = t;
-                evs.push(Event { t_us: t, x: x as u16, y: y as u16, polarity, _pad: [0; 3] });
+                evs.push(Event {
+                    t_us: t,
+                    x: x as u16,
+                    y: y as u16,
+                    polarity,
+                    _pad: [0; 3],
+                });
             }
         };
         let mut last = self.last_us[i];
@@ -266,18 +299,33 @@ impl EventSensor {
                 Poisson::new(lambda).map_or(0, |p| p.sample(rng) as u64)
             }
         };
-        let n_bg = poisson(self.cfg.background_rate_hz * (self.width * self.height) as f64 * dt_s, rng);
+        let n_bg = poisson(
+            self.cfg.background_rate_hz * (self.width * self.height) as f64 * dt_s,
+            rng,
+        );
         for _ in 0..n_bg {
             let x = rng.random_range(0..self.width) as u16;
             let y = rng.random_range(0..self.height) as u16;
             let t = rng.random_range(t0_us..t1_us);
-            evs.push(Event { t_us: t, x, y, polarity: rng.random_range(0..2), _pad: [0; 3] });
+            evs.push(Event {
+                t_us: t,
+                x,
+                y,
+                polarity: rng.random_range(0..2),
+                _pad: [0; 3],
+            });
         }
         for k in 0..self.hot.len() {
             let (x, y) = self.hot[k];
             for _ in 0..poisson(self.cfg.hot_pixel_rate_hz * dt_s, rng) {
                 let t = rng.random_range(t0_us..t1_us);
-                evs.push(Event { t_us: t, x, y, polarity: 1, _pad: [0; 3] });
+                evs.push(Event {
+                    t_us: t,
+                    x,
+                    y,
+                    polarity: 1,
+                    _pad: [0; 3],
+                });
             }
         }
     }
@@ -289,14 +337,24 @@ mod tests {
     use rand::SeedableRng;
 
     fn quiet() -> EsimConfig {
-        EsimConfig { contrast_sigma: 0.0, background_rate_hz: 0.0, hot_pixels: 0, refractory_us: 0, ..Default::default() }
+        EsimConfig {
+            contrast_sigma: 0.0,
+            background_rate_hz: 0.0,
+            hot_pixels: 0,
+            refractory_us: 0,
+            ..Default::default()
+        }
     }
 
     #[test]
     fn a_static_scene_without_noise_produces_no_events() {
         let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(1);
         let mut s = EventSensor::new(quiet(), 64, 48, &mut rng);
-        let d = Disc { u: 20.0, v: 20.0, r: 5.0 };
+        let d = Disc {
+            u: 20.0,
+            v: 20.0,
+            r: 5.0,
+        };
         let mut out = vec![];
         s.step(0, 1000, Some(d), Some(d), &mut rng, &mut out);
         let first = out.len();
@@ -315,7 +373,11 @@ mod tests {
         let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(2);
         let mut s = EventSensor::new(cfg, 8, 8, &mut rng);
         let mut out = vec![];
-        let big = Disc { u: 4.0, v: 4.0, r: 20.0 };
+        let big = Disc {
+            u: 4.0,
+            v: 4.0,
+            r: 20.0,
+        };
         s.step(0, 1000, None, Some(big), &mut rng, &mut out);
         let ramp = (cfg.ball_intensity / cfg.background_intensity).ln();
         let n = (ramp / cfg.contrast_on).floor() as usize;
@@ -329,20 +391,43 @@ mod tests {
         // Going back produces as many OFF events.
         out.clear();
         s.step(1000, 2000, Some(big), None, &mut rng, &mut out);
-        assert_eq!(out.iter().filter(|e| e.x == 3 && e.y == 3 && e.polarity == 0).count(), n);
+        assert_eq!(
+            out.iter()
+                .filter(|e| e.x == 3 && e.y == 3 && e.polarity == 0)
+                .count(),
+            n
+        );
         assert!(out.windows(2).all(|w| w[0].t_us <= w[1].t_us), "sorted");
     }
 
     #[test]
     fn refractory_period_suppresses_bursts_and_noise_rate_is_as_configured() {
-        let cfg = EsimConfig { refractory_us: 10_000, ..quiet() };
+        let cfg = EsimConfig {
+            refractory_us: 10_000,
+            ..quiet()
+        };
         let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(3);
         let mut s = EventSensor::new(cfg, 8, 8, &mut rng);
         let mut out = vec![];
-        s.step(0, 1000, None, Some(Disc { u: 4.0, v: 4.0, r: 20.0 }), &mut rng, &mut out);
+        s.step(
+            0,
+            1000,
+            None,
+            Some(Disc {
+                u: 4.0,
+                v: 4.0,
+                r: 20.0,
+            }),
+            &mut rng,
+            &mut out,
+        );
         assert_eq!(out.iter().filter(|e| e.x == 3 && e.y == 3).count(), 1);
 
-        let cfg = EsimConfig { background_rate_hz: 10.0, hot_pixels: 0, ..quiet() };
+        let cfg = EsimConfig {
+            background_rate_hz: 10.0,
+            hot_pixels: 0,
+            ..quiet()
+        };
         let mut s = EventSensor::new(cfg, 100, 100, &mut rng);
         let mut out = vec![];
         for k in 0..100 {

@@ -57,20 +57,34 @@ impl SimConfig {
     /// Returns `(key, problem)` for the first invalid value; keys are dotted
     /// (`sensor.contrast_on`).
     pub fn validate(&self) -> Result<(), (String, String)> {
-        let nest = |p: &str, r: Result<(), (&'static str, String)>| r.map_err(|(k, m)| (format!("{p}.{k}"), m));
+        let nest = |p: &str, r: Result<(), (&'static str, String)>| {
+            r.map_err(|(k, m)| (format!("{p}.{k}"), m))
+        };
         nest("lens", self.lens.validate())?;
         nest("sensor", self.sensor.validate())?;
         nest("ball", self.ball.validate())?;
         nest("distribution", self.distribution.validate())?;
         let w = self.lens.width as f64;
-        if !(self.interception_x_px.is_finite() && self.interception_x_px > 0.0 && self.interception_x_px < w) {
-            return Err(("interception_x_px".into(), format!("{} is outside the sensor (0, {w})", self.interception_x_px)));
+        if !(self.interception_x_px.is_finite()
+            && self.interception_x_px > 0.0
+            && self.interception_x_px < w)
+        {
+            return Err((
+                "interception_x_px".into(),
+                format!("{} is outside the sensor (0, {w})", self.interception_x_px),
+            ));
         }
         if !(100..=1_000_000).contains(&self.truth_period_us) {
-            return Err(("truth_period_us".into(), format!("{} is outside 100..=1000000", self.truth_period_us)));
+            return Err((
+                "truth_period_us".into(),
+                format!("{} is outside 100..=1000000", self.truth_period_us),
+            ));
         }
         if !(self.first_throw_s.is_finite() && (0.0..=3600.0).contains(&self.first_throw_s)) {
-            return Err(("first_throw_s".into(), format!("{} is outside 0..=3600", self.first_throw_s)));
+            return Err((
+                "first_throw_s".into(),
+                format!("{} is outside 0..=3600", self.first_throw_s),
+            ));
         }
         Ok(())
     }
@@ -106,7 +120,9 @@ pub enum SimError {
     #[error("[camera.sim] {0}: {1}")]
     Config(String, String),
     /// The distribution's acceptance ranges admit (almost) no throw.
-    #[error("no throw satisfies the distribution's ranges after {0} draws; widen [camera.sim.distribution]")]
+    #[error(
+        "no throw satisfies the distribution's ranges after {0} draws; widen [camera.sim.distribution]"
+    )]
     NoThrow(u32),
 }
 
@@ -134,7 +150,8 @@ impl Simulator {
     pub fn new(cfg: &SimConfig, frames: Option<FrameConfig>) -> Result<Self, SimError> {
         cfg.validate().map_err(|(k, m)| SimError::Config(k, m))?;
         if let Some(f) = &frames {
-            f.validate().map_err(|(k, m)| SimError::Config(format!("frames.{k}"), m))?;
+            f.validate()
+                .map_err(|(k, m)| SimError::Config(format!("frames.{k}"), m))?;
         }
         let mut sensor_rng = Pcg64Mcg::seed_from_u64(cfg.seed ^ 0x5EED_5E45_0000_0001);
         let sensor = EventSensor::new(cfg.sensor, cfg.lens.width, cfg.lens.height, &mut sensor_rng);
@@ -222,7 +239,11 @@ impl Simulator {
             bounces: t.bounces_before_crossing,
         });
         let g = self.cfg.distribution.gap_s;
-        let gap = if g[0] == g[1] { g[0] } else { self.throw_rng.random_range(g[0]..g[1]) };
+        let gap = if g[0] == g[1] {
+            g[0]
+        } else {
+            self.throw_rng.random_range(g[0]..g[1])
+        };
         self.next_start_us = t.t_end_us() + (gap * 1e6) as i64;
         self.current = None;
     }
@@ -254,7 +275,10 @@ impl Simulator {
         let h = self.cfg.lens.height as f64;
         let in_view = (0.0..w).contains(&u) && (0.0..h).contains(&v);
         Some(Truth {
-            stamp: Stamp { data_time_us: t_us, publish_time_ns: 0 },
+            stamp: Stamp {
+                data_time_us: t_us,
+                publish_time_ns: 0,
+            },
             throw_id: throw.id,
             flags: TRUTH_CROSSING_KNOWN | if in_view { TRUTH_IN_VIEW } else { 0 },
             x_px: u as f32,
@@ -281,7 +305,8 @@ impl Simulator {
             self.start_throw_if_due()?;
             let t1 = self.step_end(t_end_us);
             let (d0, d1) = (self.disc_at(self.t_us), self.disc_at(t1));
-            self.sensor.step(self.t_us, t1, d0, d1, &mut self.sensor_rng, events);
+            self.sensor
+                .step(self.t_us, t1, d0, d1, &mut self.sensor_rng, events);
             if let Some(throw) = &self.current {
                 while self.next_truth_us <= t1 && self.next_truth_us <= throw.t_end_us() {
                     if self.next_truth_us > self.t_us || self.next_truth_us == throw.t_start_us {
@@ -296,8 +321,17 @@ impl Simulator {
                     let t0 = self.next_frame_us;
                     let exposure = ((period as f64) * fc.exposure_fraction) as i64;
                     let (w, h) = (self.cfg.lens.width, self.cfg.lens.height);
-                    let mut rng = std::mem::replace(&mut self.frame_rng, Pcg64Mcg::seed_from_u64(0));
-                    frames.push(render(&fc, w, h, t0, t0 + exposure, |t| self.disc_at(t), &mut rng));
+                    let mut rng =
+                        std::mem::replace(&mut self.frame_rng, Pcg64Mcg::seed_from_u64(0));
+                    frames.push(render(
+                        &fc,
+                        w,
+                        h,
+                        t0,
+                        t0 + exposure,
+                        |t| self.disc_at(t),
+                        &mut rng,
+                    ));
                     self.frame_rng = rng;
                     self.next_frame_us += period;
                 }
@@ -319,28 +353,41 @@ mod tests {
         let mut t = 0;
         while t < until_us {
             t += 1_000;
-            sim.advance(t, &mut ev, &mut tr, &mut fr).expect("simulates");
+            sim.advance(t, &mut ev, &mut tr, &mut fr)
+                .expect("simulates");
         }
         (ev, tr, sim.records().to_vec())
     }
 
     #[test]
     fn the_same_seed_gives_the_same_events_and_throws_are_independent_of_the_sensor() {
-        let cfg = SimConfig { throws: 2, ..Default::default() };
+        let cfg = SimConfig {
+            throws: 2,
+            ..Default::default()
+        };
         let (e1, t1, r1) = run(&cfg, 4_000_000);
         let (e2, _, r2) = run(&cfg, 4_000_000);
         assert_eq!(e1.len(), e2.len());
         assert!(e1 == e2);
         assert_eq!(r1, r2);
         assert!(!t1.is_empty());
-        let quieter = SimConfig { sensor: EsimConfig { background_rate_hz: 0.0, ..Default::default() }, ..cfg.clone() };
+        let quieter = SimConfig {
+            sensor: EsimConfig {
+                background_rate_hz: 0.0,
+                ..Default::default()
+            },
+            ..cfg.clone()
+        };
         let (_, _, r3) = run(&quieter, 4_000_000);
         assert_eq!(r1, r3, "same throws whatever the sensor noise");
     }
 
     #[test]
     fn events_are_time_ordered_inside_the_sensor_and_follow_the_ball() {
-        let cfg = SimConfig { throws: 1, ..Default::default() };
+        let cfg = SimConfig {
+            throws: 1,
+            ..Default::default()
+        };
         let (ev, truth, rec) = run(&cfg, 3_000_000);
         assert_eq!(rec.len(), 1);
         assert!(ev.windows(2).all(|w| w[0].t_us <= w[1].t_us));
@@ -348,10 +395,20 @@ mod tests {
         // Events during the flight cluster around the true ball position.
         let r = rec[0];
         let mid = (r.t_start_us + r.t_cross_us) / 2;
-        let tr = truth.iter().min_by_key(|t| (t.stamp.data_time_us - mid).abs()).expect("truth");
+        let tr = truth
+            .iter()
+            .min_by_key(|t| (t.stamp.data_time_us - mid).abs())
+            .expect("truth");
         let near: Vec<&Event> = ev.iter().filter(|e| (e.t_us - mid).abs() < 2_000).collect();
-        let close = near.iter().filter(|e| (e.x as f32 - tr.x_px).hypot(e.y as f32 - tr.y_px) < 10.0).count();
-        assert!(close * 10 > near.len() * 8, "{close} of {} events near the ball", near.len());
+        let close = near
+            .iter()
+            .filter(|e| (e.x as f32 - tr.x_px).hypot(e.y as f32 - tr.y_px) < 10.0)
+            .count();
+        assert!(
+            close * 10 > near.len() * 8,
+            "{close} of {} events near the ball",
+            near.len()
+        );
         // Truth crossing equals the record.
         assert!(truth.iter().all(|t| t.crossing_time_us == r.t_cross_us));
     }

@@ -68,7 +68,10 @@ impl ThrowDistribution {
             }
         }
         if self.speed_x_mps[0] <= 0.0 {
-            return Err(("speed_x_mps", "the ball must move towards the robot (> 0)".into()));
+            return Err((
+                "speed_x_mps",
+                "the ball must move towards the robot (> 0)".into(),
+            ));
         }
         if !(0.0..=1.0).contains(&self.restitution[0]) || self.restitution[1] > 1.0 {
             return Err(("restitution", "must lie in [0, 1]".into()));
@@ -80,7 +83,10 @@ impl ThrowDistribution {
             return Err(("bounces", format!("{:?} must be lo ≤ hi ≤ 4", self.bounces)));
         }
         if self.duration_s[1] > 5.0 || self.gap_s[0] < 0.0 {
-            return Err(("duration_s", "durations above 5 s or negative gaps are not supported".into()));
+            return Err((
+                "duration_s",
+                "durations above 5 s or negative gaps are not supported".into(),
+            ));
         }
         Ok(())
     }
@@ -153,16 +159,34 @@ pub fn draw_throw(
     t_start_us: i64,
     tries: u32,
 ) -> Option<Throw> {
-    let u = |r: [f64; 2], rng: &mut dyn rand::RngCore| if r[0] == r[1] { r[0] } else { rng.random_range(r[0]..r[1]) };
+    let u = |r: [f64; 2], rng: &mut dyn rand::RngCore| {
+        if r[0] == r[1] {
+            r[0]
+        } else {
+            rng.random_range(r[0]..r[1])
+        }
+    };
     for _ in 0..tries {
         let z0 = u(dist.start_height_m, rng);
         let vx = u(dist.speed_x_mps, rng);
         let vz = u(dist.speed_z_mps, rng);
         let bounces: Vec<Bounce> = (0..6)
-            .map(|_| Bounce { restitution: u(dist.restitution, rng), tangential_loss: u(dist.tangential_loss, rng) })
+            .map(|_| Bounce {
+                restitution: u(dist.restitution, rng),
+                tangential_loss: u(dist.tangential_loss, rng),
+            })
             .collect();
-        if let Some(t) = simulate(physics, camera, z0, vx, vz, &bounces, interception_u, id, t_start_us)
-            && (dist.bounces[0]..=dist.bounces[1]).contains(&t.bounces_before_crossing)
+        if let Some(t) = simulate(
+            physics,
+            camera,
+            z0,
+            vx,
+            vz,
+            &bounces,
+            interception_u,
+            id,
+            t_start_us,
+        ) && (dist.bounces[0]..=dist.bounces[1]).contains(&t.bounces_before_crossing)
             && (dist.end_height_m[0]..=dist.end_height_m[1]).contains(&t.z_cross_m)
             && (dist.duration_s[0]..=dist.duration_s[1]).contains(&t.time_to_cross_s())
         {
@@ -190,14 +214,22 @@ fn simulate(
     // Start where the ball's right edge touches the image's left edge.
     let (u0, _, rp0) = camera.project_ball(0.0, z0, r)?;
     let x0 = (-rp0 - u0) / camera.config().focal_px * camera.config().distance_m;
-    let mut s = BallState { x: x0, z: z0.max(r), vx, vz };
+    let mut s = BallState {
+        x: x0,
+        z: z0.max(r),
+        vx,
+        vz,
+    };
     let mut path = vec![(s.x, s.z)];
     let mut n_bounce = 0usize;
     let mut cross: Option<(f64, f64, f64, f64, u32)> = None; // (t, v, z, speed, bounces)
     let mut prev_u = camera.project_ball(s.x, s.z, r)?.0;
     let max_steps = (5.0 / TRAJECTORY_STEP_S) as usize;
     for step in 1..=max_steps {
-        let b = bounces.get(n_bounce).copied().unwrap_or(Bounce { restitution: 0.5, tangential_loss: 0.2 });
+        let b = bounces.get(n_bounce).copied().unwrap_or(Bounce {
+            restitution: 0.5,
+            tangential_loss: 0.2,
+        });
         let (next, bounced) = physics.step(&s, TRAJECTORY_STEP_S, b);
         if bounced {
             n_bounce += 1;
@@ -252,13 +284,19 @@ mod tests {
         let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(7);
         let mut first = None;
         for id in 0..40 {
-            let t = draw_throw(&mut rng, &dist, &phys, &cam, 290.0, id, 0, 10_000).expect("a throw");
+            let t =
+                draw_throw(&mut rng, &dist, &phys, &cam, 290.0, id, 0, 10_000).expect("a throw");
             let d = t.time_to_cross_s();
             assert!((0.4..=1.2).contains(&d), "duration {d}");
             assert!((1..=2).contains(&t.bounces_before_crossing));
             assert!((0.03..=0.625).contains(&t.z_cross_m));
             // The crossing row is the projection of the crossing height (level camera).
-            assert!((t.y_cross_px - (222.0 - 200.0 * t.z_cross_m)).abs() < 0.05, "{} {}", t.y_cross_px, t.z_cross_m);
+            assert!(
+                (t.y_cross_px - (222.0 - 200.0 * t.z_cross_m)).abs() < 0.05,
+                "{} {}",
+                t.y_cross_px,
+                t.z_cross_m
+            );
             first.get_or_insert(t.t_cross_us);
         }
         let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(7);
@@ -279,7 +317,9 @@ mod tests {
             z_cross_m: 0.0,
             speed_cross_mps: 0.0,
         };
-        let near = |a: Option<(f64, f64)>, b: (f64, f64)| a.is_some_and(|a| (a.0 - b.0).abs() < 1e-9 && (a.1 - b.1).abs() < 1e-9);
+        let near = |a: Option<(f64, f64)>, b: (f64, f64)| {
+            a.is_some_and(|a| (a.0 - b.0).abs() < 1e-9 && (a.1 - b.1).abs() < 1e-9)
+        };
         assert!(near(t.position(1000 + 50), (0.5, 1.5)));
         assert!(near(t.position(1000 + 200), (2.0, 2.0)));
         assert_eq!(t.position(999), None);

@@ -22,7 +22,10 @@ pub fn exp(x: f32) -> f32 {
     let t = x * std::f32::consts::LOG2_E + ROUND_MAGIC;
     let n = t - ROUND_MAGIC;
     let r = x - n * 0.693_145_75 - n * 1.428_606_8e-6;
-    let p = 1.0 + r * (1.0 + r * (0.5 + r * (1.0 / 6.0 + r * (1.0 / 24.0 + r * (1.0 / 120.0 + r * (1.0 / 720.0))))));
+    let p = 1.0
+        + r * (1.0
+            + r * (0.5
+                + r * (1.0 / 6.0 + r * (1.0 / 24.0 + r * (1.0 / 120.0 + r * (1.0 / 720.0))))));
     let e = (t.to_bits() as i32).wrapping_sub(ROUND_MAGIC_BITS) + 127;
     f32::from_bits((e as u32) << 23) * p
 }
@@ -203,13 +206,19 @@ impl LstmStep {
 
     /// As `new`, storing W_hh in `precision`, with the fastest kernel this CPU runs.
     pub fn with_precision(w: &LstmWeights, precision: Precision) -> Self {
-        Self::build(w, precision, Isa::best(precision), Isa::best(Precision::F32))
+        Self::build(
+            w,
+            precision,
+            Isa::best(precision),
+            Isa::best(Precision::F32),
+        )
     }
 
     /// As `with_precision` with the kernels of `isa` (matrix and cell), or `None` when this CPU
     /// cannot run them — for tests and benchmarks that compare kernels.
     pub fn with_kernel(w: &LstmWeights, precision: Precision, isa: Isa) -> Option<Self> {
-        isa.runs(precision).then(|| Self::build(w, precision, isa, isa))
+        isa.runs(precision)
+            .then(|| Self::build(w, precision, isa, isa))
     }
 
     fn build(w: &LstmWeights, precision: Precision, isa: Isa, cell_isa: Isa) -> Self {
@@ -268,7 +277,13 @@ impl LstmStep {
 
     /// One step: consumes input `x` (len I), updates the state, returns the head's outputs.
     pub fn step(&mut self, x: &[f32]) -> &[f32] {
-        self.w.matvec(self.isa, &x[..self.input], &self.h, &mut self.scratch, &mut self.z);
+        self.w.matvec(
+            self.isa,
+            &x[..self.input],
+            &self.h,
+            &mut self.scratch,
+            &mut self.z,
+        );
         Finish {
             z: &mut self.z[..4 * self.hidden],
             c: &mut self.c,
@@ -302,7 +317,10 @@ mod tests {
             let t = (tanh(x) as f64 - (x as f64).tanh()).abs();
             worst = (worst.0.max(e), worst.1.max(s), worst.2.max(t));
         }
-        assert!(worst.0 < 5e-7 && worst.1 < 3e-7 && worst.2 < 5e-7, "{worst:?}");
+        assert!(
+            worst.0 < 5e-7 && worst.1 < 3e-7 && worst.2 < 5e-7,
+            "{worst:?}"
+        );
         assert!(exp(-200.0) >= 0.0 && exp(200.0).is_finite());
         assert_eq!(sigmoid(0.0), 0.5);
     }
@@ -320,7 +338,9 @@ mod tests {
     }
 
     fn lcg(s: &mut u64) -> f32 {
-        *s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        *s = s
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
         ((*s >> 40) as f32 / (1u64 << 24) as f32) * 2.0 - 1.0
     }
 
@@ -333,13 +353,31 @@ mod tests {
         let hw: Vec<f32> = (0..o * h).map(|_| lcg(&mut s)).collect();
         let hb = [0.25f32, -0.5];
         let run = |isa: Isa| {
-            let (mut z, mut c, mut hh, mut t, mut out) = (z0.clone(), c0.clone(), vec![0f32; h], vec![0f32; h], vec![0f32; o]);
-            Finish { z: &mut z, c: &mut c, h: &mut hh, tanh_c: &mut t, head_w: &hw, head_b: &hb, out: &mut out }.run(isa);
+            let (mut z, mut c, mut hh, mut t, mut out) = (
+                z0.clone(),
+                c0.clone(),
+                vec![0f32; h],
+                vec![0f32; h],
+                vec![0f32; o],
+            );
+            Finish {
+                z: &mut z,
+                c: &mut c,
+                h: &mut hh,
+                tanh_c: &mut t,
+                head_w: &hw,
+                head_b: &hb,
+                out: &mut out,
+            }
+            .run(isa);
             (z, c, hh, t, out)
         };
         let reference = run(Isa::Portable);
         for isa in Isa::available(Precision::F32) {
-            assert!(run(isa) == reference, "{isa:?} differs from the portable cell");
+            assert!(
+                run(isa) == reference,
+                "{isa:?} differs from the portable cell"
+            );
         }
     }
 
@@ -361,10 +399,23 @@ mod tests {
             for r in 0..rows {
                 let row = &w.weight_hh[r * hidden..(r + 1) * hidden];
                 exact[r] = (w.bias_ih[r] + w.bias_hh[r]) as f64
-                    + (0..3).map(|k| w.weight_ih[r * 3 + k] as f64 * x[k] as f64).sum::<f64>()
-                    + row.iter().zip(&h).map(|(a, b)| *a as f64 * *b as f64).sum::<f64>();
-                mag[r] = 1.0 + (0..3).map(|k| (w.weight_ih[r * 3 + k] * x[k]).abs() as f64).sum::<f64>()
-                    + row.iter().zip(&h).map(|(a, b)| (a * b).abs() as f64).sum::<f64>();
+                    + (0..3)
+                        .map(|k| w.weight_ih[r * 3 + k] as f64 * x[k] as f64)
+                        .sum::<f64>()
+                    + row
+                        .iter()
+                        .zip(&h)
+                        .map(|(a, b)| *a as f64 * *b as f64)
+                        .sum::<f64>();
+                mag[r] = 1.0
+                    + (0..3)
+                        .map(|k| (w.weight_ih[r * 3 + k] * x[k]).abs() as f64)
+                        .sum::<f64>()
+                    + row
+                        .iter()
+                        .zip(&h)
+                        .map(|(a, b)| (a * b).abs() as f64)
+                        .sum::<f64>();
             }
             for precision in Precision::ALL {
                 let p = Packed::new(&w, precision);
@@ -379,11 +430,23 @@ mod tests {
                         Precision::I16 => {
                             let s_r = row.iter().fold(0f32, |m, v| m.max(v.abs())) as f64 / 32767.0;
                             1e-5 * mag[r]
-                                + row.iter().zip(&h).map(|(a, b)| s_r / 2.0 * b.abs() as f64 + a.abs() as f64 / (2.0 * 32767.0)).sum::<f64>()
+                                + row
+                                    .iter()
+                                    .zip(&h)
+                                    .map(|(a, b)| {
+                                        s_r / 2.0 * b.abs() as f64
+                                            + a.abs() as f64 / (2.0 * 32767.0)
+                                    })
+                                    .sum::<f64>()
                         }
                     };
                     let err = (reference[r] as f64 - exact[r]).abs();
-                    assert!(err <= bound, "{precision:?} H={hidden} row {r}: {} vs exact {}, bound {bound}", reference[r], exact[r]);
+                    assert!(
+                        err <= bound,
+                        "{precision:?} H={hidden} row {r}: {} vs exact {}, bound {bound}",
+                        reference[r],
+                        exact[r]
+                    );
                 }
                 for isa in Isa::available(precision) {
                     let mut z = vec![f32::NAN; p.z_len()];
@@ -407,12 +470,17 @@ mod tests {
     #[test]
     fn steps_agree_across_kernels_and_stay_close_to_f32() {
         let w = weights(37, 5);
-        let mut reference = LstmStep::with_kernel(&w, Precision::F32, Isa::Portable).expect("portable runs");
+        let mut reference =
+            LstmStep::with_kernel(&w, Precision::F32, Isa::Portable).expect("portable runs");
         let mut steps: Vec<(LstmStep, LstmStep)> = Vec::new();
         for precision in Precision::ALL {
             for isa in Isa::available(precision) {
-                let portable = LstmStep::with_kernel(&w, precision, Isa::Portable).expect("portable runs");
-                steps.push((LstmStep::with_kernel(&w, precision, isa).expect("available"), portable));
+                let portable =
+                    LstmStep::with_kernel(&w, precision, Isa::Portable).expect("portable runs");
+                steps.push((
+                    LstmStep::with_kernel(&w, precision, isa).expect("available"),
+                    portable,
+                ));
             }
         }
         let mut worst = [0f32; 3];
@@ -423,13 +491,20 @@ mod tests {
                 let (a, b) = (fast.step(&x).to_vec(), portable.step(&x).to_vec());
                 let p = fast.precision();
                 for ((a, b), r) in a.iter().zip(&b).zip(&want) {
-                    assert!((a - b).abs() < 1e-4, "{p:?} {:?} kernel {a} vs portable {b}", fast.kernel());
+                    assert!(
+                        (a - b).abs() < 1e-4,
+                        "{p:?} {:?} kernel {a} vs portable {b}",
+                        fast.kernel()
+                    );
                     let i = Precision::ALL.iter().position(|q| *q == p).expect("listed");
                     worst[i] = worst[i].max((a - r).abs());
                 }
             }
         }
-        assert!(worst[0] < 1e-5 && worst[1] < 2e-3 && worst[2] < 5e-4, "worst |Δ| vs f32 (f32, f16, i16): {worst:?}");
+        assert!(
+            worst[0] < 1e-5 && worst[1] < 2e-3 && worst[2] < 5e-4,
+            "worst |Δ| vs f32 (f32, f16, i16): {worst:?}"
+        );
     }
 
     /// Counts the allocations of the current thread (tests run on threads of their own).
@@ -454,7 +529,12 @@ mod tests {
             unsafe { std::alloc::System.dealloc(ptr, layout) }
         }
 
-        unsafe fn realloc(&self, ptr: *mut u8, layout: std::alloc::Layout, new_size: usize) -> *mut u8 {
+        unsafe fn realloc(
+            &self,
+            ptr: *mut u8,
+            layout: std::alloc::Layout,
+            new_size: usize,
+        ) -> *mut u8 {
             let _ = ALLOCATIONS.try_with(|n| n.set(n.get() + 1));
             // SAFETY: forwarded unchanged; the caller upholds `realloc`'s contract.
             unsafe { std::alloc::System.realloc(ptr, layout, new_size) }
@@ -474,7 +554,11 @@ mod tests {
                 for k in 0..20 {
                     std::hint::black_box(step.step(&[k as f32 * 0.1, 0.5, 0.2]));
                 }
-                assert_eq!(ALLOCATIONS.with(|n| n.get()), before, "{precision:?} {isa:?} allocated");
+                assert_eq!(
+                    ALLOCATIONS.with(|n| n.get()),
+                    before,
+                    "{precision:?} {isa:?} allocated"
+                );
             }
         }
     }
@@ -489,10 +573,19 @@ mod tests {
         assert_eq!((a.h(), a.c()), (&h[..], &c[..]));
         let first = a.step(&[0.1, 0.2, 0.3]).to_vec();
         a.set_state(&h, &c);
-        assert_eq!(a.step(&[0.1, 0.2, 0.3]), &first[..], "deterministic from a given state");
+        assert_eq!(
+            a.step(&[0.1, 0.2, 0.3]),
+            &first[..],
+            "deterministic from a given state"
+        );
         a.reset();
         assert!(a.h().iter().chain(a.c()).all(|v| *v == 0.0));
         assert_eq!((a.outputs(), a.precision()), (2, Precision::I16));
-        assert_eq!(Isa::best(Precision::F32), *Isa::available(Precision::F32).first().expect("portable at least"));
+        assert_eq!(
+            Isa::best(Precision::F32),
+            *Isa::available(Precision::F32)
+                .first()
+                .expect("portable at least")
+        );
     }
 }

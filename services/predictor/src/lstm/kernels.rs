@@ -54,12 +54,18 @@ pub enum Isa {
 impl Isa {
     /// The kernels this CPU can run for `precision`, fastest first (the last is `Portable`).
     pub fn available(precision: Precision) -> Vec<Isa> {
-        [Isa::Avx512, Isa::Avx2, Isa::Portable].into_iter().filter(|isa| isa.runs(precision)).collect()
+        [Isa::Avx512, Isa::Avx2, Isa::Portable]
+            .into_iter()
+            .filter(|isa| isa.runs(precision))
+            .collect()
     }
 
     /// The fastest kernel this CPU can run for `precision`.
     pub fn best(precision: Precision) -> Isa {
-        [Isa::Avx512, Isa::Avx2].into_iter().find(|isa| isa.runs(precision)).unwrap_or(Isa::Portable)
+        [Isa::Avx512, Isa::Avx2]
+            .into_iter()
+            .find(|isa| isa.runs(precision))
+            .unwrap_or(Isa::Portable)
     }
 
     /// Whether this CPU has what the `precision` kernel of this family needs (runtime
@@ -172,7 +178,11 @@ impl Packed {
         let (input, hidden) = (w.input, w.hidden);
         let rows = 4 * hidden;
         let groups = rows.div_ceil(GROUP);
-        let cols = if precision == Precision::I16 { hidden.div_ceil(2) * 2 } else { hidden };
+        let cols = if precision == Precision::I16 {
+            hidden.div_ceil(2) * 2
+        } else {
+            hidden
+        };
         let fields = input + 2;
         let mut head = vec![0f32; groups * BLOCKS * fields * ROWS];
         for r in 0..rows {
@@ -185,7 +195,9 @@ impl Packed {
         }
         let elem = if precision == Precision::F32 { 4 } else { 2 };
         let mut lines = Lines::zeroed(groups * GROUP * cols * elem);
-        let float_at = |r: usize, j: usize| (((r / GROUP) * cols + j) * BLOCKS + (r % GROUP) / ROWS) * ROWS + r % ROWS;
+        let float_at = |r: usize, j: usize| {
+            (((r / GROUP) * cols + j) * BLOCKS + (r % GROUP) / ROWS) * ROWS + r % ROWS
+        };
         match precision {
             Precision::F32 => {
                 let v = lines.view_mut::<f32>();
@@ -199,7 +211,8 @@ impl Packed {
                 let v = lines.view_mut::<u16>();
                 for r in 0..rows {
                     for j in 0..hidden {
-                        v[float_at(r, j)] = half::f16::from_f32(w.weight_hh[r * hidden + j]).to_bits();
+                        v[float_at(r, j)] =
+                            half::f16::from_f32(w.weight_hh[r * hidden + j]).to_bits();
                     }
                 }
             }
@@ -217,7 +230,15 @@ impl Packed {
                 }
             }
         }
-        Packed { precision, input, hidden, cols, groups, w: lines, head }
+        Packed {
+            precision,
+            input,
+            hidden,
+            cols,
+            groups,
+            w: lines,
+            head,
+        }
     }
 
     /// The weight precision.
@@ -232,7 +253,13 @@ impl Packed {
 
     /// Scratch sized for this matrix (empty for the float precisions).
     pub fn scratch(&self) -> Scratch {
-        if self.precision == Precision::I16 { Scratch { pairs: vec![0; self.cols] } } else { Scratch::default() }
+        if self.precision == Precision::I16 {
+            Scratch {
+                pairs: vec![0; self.cols],
+            }
+        } else {
+            Scratch::default()
+        }
     }
 
     /// z = W_hh·h + W_ih·x + b for input `x` (len I) and state `h` (len H), with the `isa`
@@ -242,15 +269,26 @@ impl Packed {
     /// If a slice is too short, `scratch` is not this matrix's, or this CPU cannot run `isa`
     /// (checked once per call: a cached detection, a few loads).
     pub fn matvec(&self, isa: Isa, x: &[f32], h: &[f32], scratch: &mut Scratch, z: &mut [f32]) {
-        assert!(x.len() >= self.input && h.len() >= self.hidden && z.len() >= self.z_len(), "matvec: slice too short");
+        assert!(
+            x.len() >= self.input && h.len() >= self.hidden && z.len() >= self.z_len(),
+            "matvec: slice too short"
+        );
         if self.precision == Precision::I16 {
             assert!(scratch.pairs.len() >= self.cols, "matvec: foreign scratch");
         }
-        assert!(isa.runs(self.precision), "matvec: this CPU cannot run the {} kernel", isa.name());
+        assert!(
+            isa.runs(self.precision),
+            "matvec: this CPU cannot run the {} kernel",
+            isa.name()
+        );
         let h = &h[..self.hidden];
         match (isa, self.precision) {
-            (Isa::Portable, Precision::F32) => self.float_portable(self.w.view::<f32>(), |v| v, x, h, z),
-            (Isa::Portable, Precision::F16) => self.float_portable(self.w.view::<u16>(), f16_to_f32, x, h, z),
+            (Isa::Portable, Precision::F32) => {
+                self.float_portable(self.w.view::<f32>(), |v| v, x, h, z)
+            }
+            (Isa::Portable, Precision::F16) => {
+                self.float_portable(self.w.view::<u16>(), f16_to_f32, x, h, z)
+            }
             (Isa::Portable, Precision::I16) => self.i16_portable(x, h, &mut scratch.pairs, z),
             #[cfg(target_arch = "x86_64")]
             // SAFETY: `isa.runs` confirmed AVX2, FMA and F16C; the lengths were checked above.
@@ -260,7 +298,9 @@ impl Packed {
             (Isa::Avx2, Precision::F16) => unsafe { x86::float_avx2::<true>(self, x, h, z) },
             #[cfg(target_arch = "x86_64")]
             // SAFETY: as above.
-            (Isa::Avx2, Precision::I16) => unsafe { x86::i16_avx2(self, x, h, &mut scratch.pairs, z) },
+            (Isa::Avx2, Precision::I16) => unsafe {
+                x86::i16_avx2(self, x, h, &mut scratch.pairs, z)
+            },
             #[cfg(target_arch = "x86_64")]
             // SAFETY: `isa.runs` confirmed AVX-512 F/BW/DQ/VL (and AVX2, FMA, F16C); lengths checked.
             (Isa::Avx512, Precision::F32) => unsafe { x86::float_avx512::<false>(self, x, h, z) },
@@ -269,7 +309,9 @@ impl Packed {
             (Isa::Avx512, Precision::F16) => unsafe { x86::float_avx512::<true>(self, x, h, z) },
             #[cfg(target_arch = "x86_64")]
             // SAFETY: as above, and `isa.runs` confirmed AVX-512 VNNI for int16.
-            (Isa::Avx512, Precision::I16) => unsafe { x86::i16_avx512(self, x, h, &mut scratch.pairs, z) },
+            (Isa::Avx512, Precision::I16) => unsafe {
+                x86::i16_avx512(self, x, h, &mut scratch.pairs, z)
+            },
             #[cfg(not(target_arch = "x86_64"))]
             _ => unreachable!("only the portable kernel runs on this architecture"),
         }
@@ -297,7 +339,14 @@ impl Packed {
     }
 
     /// Two blocks at a time: 32 accumulators fit the 16 SSE2 or 32 NEON registers.
-    fn float_portable<T: Plain>(&self, w: &[T], to_f32: impl Fn(T) -> f32, x: &[f32], h: &[f32], z: &mut [f32]) {
+    fn float_portable<T: Plain>(
+        &self,
+        w: &[T],
+        to_f32: impl Fn(T) -> f32,
+        x: &[f32],
+        h: &[f32],
+        z: &mut [f32],
+    ) {
         let per_group = self.cols * BLOCKS;
         let (lanes, _) = w.as_chunks::<ROWS>();
         for g in 0..self.groups {
@@ -360,7 +409,11 @@ fn f16_to_f32(v: u16) -> f32 {
     // Normal and subnormal halves: the exponent field moved into f32's place and rebiased by
     // a multiplication with 2^112 (exact: a power of two, into the normal range).
     let finite = f32::from_bits(em << 13) * f32::from_bits(0x7780_0000);
-    let bits = if em >= 0x7C00 { (em << 13) | 0x7F80_0000 } else { finite.to_bits() };
+    let bits = if em >= 0x7C00 {
+        (em << 13) | 0x7F80_0000
+    } else {
+        finite.to_bits()
+    };
     f32::from_bits(bits | sign)
 }
 
@@ -372,13 +425,20 @@ fn quantise_row(row: &[f32]) -> (f32, impl Iterator<Item = i16> + '_) {
     let mut qmax = 32767.0f32;
     let s = loop {
         let s = if max > 0.0 { max / qmax } else { 1.0 };
-        let l1: i64 = row.iter().map(|x| (x / s).round().clamp(-qmax, qmax).abs() as i64).sum();
+        let l1: i64 = row
+            .iter()
+            .map(|x| (x / s).round().clamp(-qmax, qmax).abs() as i64)
+            .sum();
         if l1 * 255 <= i32::MAX as i64 || qmax < 2.0 {
             break s;
         }
         qmax = (qmax / 2.0).floor();
     };
-    (s, row.iter().map(move |x| (x / s).round().clamp(-qmax, qmax) as i16))
+    (
+        s,
+        row.iter()
+            .map(move |x| (x / s).round().clamp(-qmax, qmax) as i16),
+    )
 }
 
 /// h_q = round(h · 32767/m) = 256·hi + lo with m = max_j |h_j| (a scale per step: h rarely
@@ -389,10 +449,21 @@ fn quantise_row(row: &[f32]) -> (f32, impl Iterator<Item = i16> + '_) {
 #[inline(always)]
 fn quantise_pairs(h: &[f32], cols: usize, pairs: &mut [u32]) -> f32 {
     let m = h.iter().fold(0f32, |m, v| m.max(v.abs()));
-    let (scale, unit) = if m > 0.0 && m.is_finite() { (H_SCALE / m, m / H_SCALE) } else { (0.0, 0.0) };
-    let q = |v: f32| ((v * scale).clamp(-H_SCALE, H_SCALE) + ROUND_MAGIC).to_bits() as i32 - ROUND_MAGIC_BITS;
+    let (scale, unit) = if m > 0.0 && m.is_finite() {
+        (H_SCALE / m, m / H_SCALE)
+    } else {
+        (0.0, 0.0)
+    };
+    let q = |v: f32| {
+        ((v * scale).clamp(-H_SCALE, H_SCALE) + ROUND_MAGIC).to_bits() as i32 - ROUND_MAGIC_BITS
+    };
     // (high parts, low parts) of columns a (low half) and b (high half).
-    let pack = |a: i32, b: i32| ((((a >> 8) as u32) & 0xFFFF) | (((b >> 8) as u32) << 16), ((a & 0xFF) as u32) | (((b & 0xFF) as u32) << 16));
+    let pack = |a: i32, b: i32| {
+        (
+            (((a >> 8) as u32) & 0xFFFF) | (((b >> 8) as u32) << 16),
+            ((a & 0xFF) as u32) | (((b & 0xFF) as u32) << 16),
+        )
+    };
     let n = cols / 2;
     let (hi, lo) = pairs[..2 * n].split_at_mut(n);
     let (two, one) = h.as_chunks::<2>();
@@ -423,9 +494,18 @@ mod x86 {
     /// # Safety
     /// AVX-512 F/BW/DQ/VL, AVX2, FMA and F16C present; `x`, `h`, `z` as `matvec` checks.
     #[target_feature(enable = "avx512f,avx512bw,avx512dq,avx512vl,avx2,fma,f16c")]
-    pub(super) unsafe fn float_avx512<const HALF: bool>(p: &Packed, x: &[f32], h: &[f32], z: &mut [f32]) {
+    pub(super) unsafe fn float_avx512<const HALF: bool>(
+        p: &Packed,
+        x: &[f32],
+        h: &[f32],
+        z: &mut [f32],
+    ) {
         let (cols, fields, esz) = (p.cols, p.input + 2, if HALF { 2 } else { 4 });
-        let wp: *const u8 = if HALF { p.w.view::<u16>().as_ptr().cast() } else { p.w.view::<f32>().as_ptr().cast() };
+        let wp: *const u8 = if HALF {
+            p.w.view::<u16>().as_ptr().cast()
+        } else {
+            p.w.view::<f32>().as_ptr().cast()
+        };
         let hp = h.as_ptr();
         // SAFETY (whole block): the weights hold groups·cols·64 elements, laid out as the
         // offsets below assume (column j of group g at (g·cols + j)·64 elements, block b at
@@ -435,7 +515,11 @@ mod x86 {
         // a multiple of 32). The features are enabled here and detected by the caller.
         unsafe {
             let load = |at: *const u8| -> __m512 {
-                if HALF { _mm512_cvtph_ps(_mm256_load_si256(at.cast())) } else { _mm512_load_ps(at.cast()) }
+                if HALF {
+                    _mm512_cvtph_ps(_mm256_load_si256(at.cast()))
+                } else {
+                    _mm512_load_ps(at.cast())
+                }
             };
             for g in 0..p.groups {
                 let mut a0 = [_mm512_setzero_ps(); BLOCKS];
@@ -444,7 +528,11 @@ mod x86 {
                     let hd = p.head.as_ptr().add((g * BLOCKS + b) * fields * ROWS);
                     let mut v = _mm512_loadu_ps(hd);
                     for k in 0..p.input {
-                        v = _mm512_fmadd_ps(_mm512_loadu_ps(hd.add((1 + k) * ROWS)), _mm512_set1_ps(*x.get_unchecked(k)), v);
+                        v = _mm512_fmadd_ps(
+                            _mm512_loadu_ps(hd.add((1 + k) * ROWS)),
+                            _mm512_set1_ps(*x.get_unchecked(k)),
+                            v,
+                        );
                     }
                     *a = v;
                 }
@@ -470,7 +558,10 @@ mod x86 {
                     }
                 }
                 for b in 0..BLOCKS {
-                    _mm512_storeu_ps(z.as_mut_ptr().add((g * BLOCKS + b) * ROWS), _mm512_add_ps(a0[b], a1[b]));
+                    _mm512_storeu_ps(
+                        z.as_mut_ptr().add((g * BLOCKS + b) * ROWS),
+                        _mm512_add_ps(a0[b], a1[b]),
+                    );
                 }
             }
         }
@@ -482,7 +573,13 @@ mod x86 {
     /// # Safety
     /// AVX-512 F/BW/DQ/VL/VNNI, AVX2, FMA and F16C present; slices as `matvec` checks.
     #[target_feature(enable = "avx512f,avx512bw,avx512dq,avx512vl,avx512vnni,avx2,fma,f16c")]
-    pub(super) unsafe fn i16_avx512(p: &Packed, x: &[f32], h: &[f32], pairs: &mut [u32], z: &mut [f32]) {
+    pub(super) unsafe fn i16_avx512(
+        p: &Packed,
+        x: &[f32],
+        h: &[f32],
+        pairs: &mut [u32],
+        z: &mut [f32],
+    ) {
         let unit = quantise_pairs(h, p.cols, pairs);
         let (n, fields) = (p.cols / 2, p.input + 2);
         let wp: *const i16 = p.w.view::<i16>().as_ptr();
@@ -514,13 +611,24 @@ mod x86 {
                 }
                 for b in 0..BLOCKS {
                     let blk = g * BLOCKS + b;
-                    let acc = _mm512_fmadd_ps(_mm512_set1_ps(256.0), _mm512_cvtepi32_ps(ah[b]), _mm512_cvtepi32_ps(al[b]));
+                    let acc = _mm512_fmadd_ps(
+                        _mm512_set1_ps(256.0),
+                        _mm512_cvtepi32_ps(ah[b]),
+                        _mm512_cvtepi32_ps(al[b]),
+                    );
                     let hd = p.head.as_ptr().add(blk * fields * ROWS);
                     let mut v = _mm512_loadu_ps(hd);
                     for k in 0..p.input {
-                        v = _mm512_fmadd_ps(_mm512_loadu_ps(hd.add((1 + k) * ROWS)), _mm512_set1_ps(*x.get_unchecked(k)), v);
+                        v = _mm512_fmadd_ps(
+                            _mm512_loadu_ps(hd.add((1 + k) * ROWS)),
+                            _mm512_set1_ps(*x.get_unchecked(k)),
+                            v,
+                        );
                     }
-                    let s = _mm512_mul_ps(_mm512_loadu_ps(hd.add((fields - 1) * ROWS)), _mm512_set1_ps(unit));
+                    let s = _mm512_mul_ps(
+                        _mm512_loadu_ps(hd.add((fields - 1) * ROWS)),
+                        _mm512_set1_ps(unit),
+                    );
                     _mm512_storeu_ps(z.as_mut_ptr().add(blk * ROWS), _mm512_fmadd_ps(acc, s, v));
                 }
             }
@@ -532,22 +640,42 @@ mod x86 {
     /// # Safety
     /// AVX2, FMA and F16C present; slices as `matvec` checks.
     #[target_feature(enable = "avx2,fma,f16c")]
-    pub(super) unsafe fn float_avx2<const HALF: bool>(p: &Packed, x: &[f32], h: &[f32], z: &mut [f32]) {
+    pub(super) unsafe fn float_avx2<const HALF: bool>(
+        p: &Packed,
+        x: &[f32],
+        h: &[f32],
+        z: &mut [f32],
+    ) {
         let (cols, fields, esz) = (p.cols, p.input + 2, if HALF { 2 } else { 4 });
-        let wp: *const u8 = if HALF { p.w.view::<u16>().as_ptr().cast() } else { p.w.view::<f32>().as_ptr().cast() };
+        let wp: *const u8 = if HALF {
+            p.w.view::<u16>().as_ptr().cast()
+        } else {
+            p.w.view::<f32>().as_ptr().cast()
+        };
         // SAFETY (whole block): as in `float_avx512`; each load reads 8 elements (32 or 16
         // bytes) at a multiple of that size inside the 64-byte aligned lines.
         unsafe {
             let load = |at: *const u8| -> __m256 {
-                if HALF { _mm256_cvtph_ps(_mm_load_si128(at.cast())) } else { _mm256_load_ps(at.cast()) }
+                if HALF {
+                    _mm256_cvtph_ps(_mm_load_si128(at.cast()))
+                } else {
+                    _mm256_load_ps(at.cast())
+                }
             };
             for g in 0..p.groups {
                 let mut a = [_mm256_setzero_ps(); 2 * BLOCKS];
                 for (i, v) in a.iter_mut().enumerate() {
-                    let hd = p.head.as_ptr().add((g * BLOCKS + i / 2) * fields * ROWS + (i % 2) * 8);
+                    let hd = p
+                        .head
+                        .as_ptr()
+                        .add((g * BLOCKS + i / 2) * fields * ROWS + (i % 2) * 8);
                     let mut s = _mm256_loadu_ps(hd);
                     for k in 0..p.input {
-                        s = _mm256_fmadd_ps(_mm256_loadu_ps(hd.add((1 + k) * ROWS)), _mm256_set1_ps(*x.get_unchecked(k)), s);
+                        s = _mm256_fmadd_ps(
+                            _mm256_loadu_ps(hd.add((1 + k) * ROWS)),
+                            _mm256_set1_ps(*x.get_unchecked(k)),
+                            s,
+                        );
                     }
                     *v = s;
                 }
@@ -572,7 +700,13 @@ mod x86 {
     /// # Safety
     /// AVX2, FMA and F16C present; slices as `matvec` checks.
     #[target_feature(enable = "avx2,fma,f16c")]
-    pub(super) unsafe fn i16_avx2(p: &Packed, x: &[f32], h: &[f32], pairs: &mut [u32], z: &mut [f32]) {
+    pub(super) unsafe fn i16_avx2(
+        p: &Packed,
+        x: &[f32],
+        h: &[f32],
+        pairs: &mut [u32],
+        z: &mut [f32],
+    ) {
         let unit = quantise_pairs(h, p.cols, pairs);
         let (n, fields) = (p.cols / 2, p.input + 2);
         let wp: *const i16 = p.w.view::<i16>().as_ptr();
@@ -592,19 +726,34 @@ mod x86 {
                         for k in 0..4 {
                             let wv = _mm256_load_si256(line.add(16 * k).cast());
                             a[2 * k] = _mm256_add_epi32(a[2 * k], _mm256_madd_epi16(wv, bh));
-                            a[2 * k + 1] = _mm256_add_epi32(a[2 * k + 1], _mm256_madd_epi16(wv, bl));
+                            a[2 * k + 1] =
+                                _mm256_add_epi32(a[2 * k + 1], _mm256_madd_epi16(wv, bl));
                         }
                     }
                     for k in 0..4 {
                         let (blk, half) = (g * BLOCKS + 2 * b2 + k / 2, k % 2);
-                        let acc = _mm256_fmadd_ps(_mm256_set1_ps(256.0), _mm256_cvtepi32_ps(a[2 * k]), _mm256_cvtepi32_ps(a[2 * k + 1]));
+                        let acc = _mm256_fmadd_ps(
+                            _mm256_set1_ps(256.0),
+                            _mm256_cvtepi32_ps(a[2 * k]),
+                            _mm256_cvtepi32_ps(a[2 * k + 1]),
+                        );
                         let hd = p.head.as_ptr().add(blk * fields * ROWS + half * 8);
                         let mut v = _mm256_loadu_ps(hd);
                         for i in 0..p.input {
-                            v = _mm256_fmadd_ps(_mm256_loadu_ps(hd.add((1 + i) * ROWS)), _mm256_set1_ps(*x.get_unchecked(i)), v);
+                            v = _mm256_fmadd_ps(
+                                _mm256_loadu_ps(hd.add((1 + i) * ROWS)),
+                                _mm256_set1_ps(*x.get_unchecked(i)),
+                                v,
+                            );
                         }
-                        let s = _mm256_mul_ps(_mm256_loadu_ps(hd.add((fields - 1) * ROWS)), _mm256_set1_ps(unit));
-                        _mm256_storeu_ps(z.as_mut_ptr().add(blk * ROWS + half * 8), _mm256_fmadd_ps(acc, s, v));
+                        let s = _mm256_mul_ps(
+                            _mm256_loadu_ps(hd.add((fields - 1) * ROWS)),
+                            _mm256_set1_ps(unit),
+                        );
+                        _mm256_storeu_ps(
+                            z.as_mut_ptr().add(blk * ROWS + half * 8),
+                            _mm256_fmadd_ps(acc, s, v),
+                        );
                     }
                 }
             }

@@ -31,14 +31,25 @@ fn tracks() -> Vec<Vec<Labelled>> {
     match std::env::var("EVCATCH_PRECISION_DATA") {
         Ok(dir) => SAMPLINGS
             .iter()
-            .map(|s| read_csv(&Path::new(&dir).join(format!("{}.csv", s.as_str()))).expect("dataset CSV"))
+            .map(|s| {
+                read_csv(&Path::new(&dir).join(format!("{}.csv", s.as_str()))).expect("dataset CSV")
+            })
             .collect(),
-        Err(_) => simulate(&CameraConfig::default(), &TrackerConfig::default(), &SAMPLINGS, 7, 4, |_| {}).expect("simulates"),
+        Err(_) => simulate(
+            &CameraConfig::default(),
+            &TrackerConfig::default(),
+            &SAMPLINGS,
+            7,
+            4,
+            |_| {},
+        )
+        .expect("simulates"),
     }
 }
 
 #[test]
-fn reduced_precisions_stay_within_half_a_pixel_and_half_a_millisecond_of_f32_on_the_shipped_models() {
+fn reduced_precisions_stay_within_half_a_pixel_and_half_a_millisecond_of_f32_on_the_shipped_models()
+{
     let sets = tracks();
     let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/../../models");
     for (name, items) in MODELS.iter().zip(&sets) {
@@ -77,7 +88,9 @@ fn reduced_precisions_stay_within_half_a_pixel_and_half_a_millisecond_of_f32_on_
         }
         for (step, d) in &reduced {
             let p = step.precision();
-            let acc = |p: Precision| accuracy::measure(&mut LstmPredictor::with_precision(model.clone(), p), items);
+            let acc = |p: Precision| {
+                accuracy::measure(&mut LstmPredictor::with_precision(model.clone(), p), items)
+            };
             let (a32, ap) = (acc(Precision::F32), acc(p));
             eprintln!(
                 "{name:<11} {:<3} vs f32 over {} steps of {} tracks: |Δy| max {:.4} px mean {:.4} px, |Δt| max {:.1} µs mean {:.1} µs; \
@@ -96,7 +109,10 @@ fn reduced_precisions_stay_within_half_a_pixel_and_half_a_millisecond_of_f32_on_
                 p.name(),
                 ap.t_error_ms,
             );
-            assert!(d.max_px < 0.5 && d.max_us < 500.0, "{name} {p:?} drifts from f32: {d:?}");
+            assert!(
+                d.max_px < 0.5 && d.max_us < 500.0,
+                "{name} {p:?} drifts from f32: {d:?}"
+            );
         }
     }
 }

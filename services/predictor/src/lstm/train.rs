@@ -63,8 +63,10 @@ impl Batch {
         for (j, s) in seqs.iter().enumerate() {
             for k in 0..s.len(input) {
                 let r = k * b + j;
-                batch.x[r * input..(r + 1) * input].copy_from_slice(&s.inputs[k * input..(k + 1) * input]);
-                batch.y[r * output..(r + 1) * output].copy_from_slice(&s.targets[k * output..(k + 1) * output]);
+                batch.x[r * input..(r + 1) * input]
+                    .copy_from_slice(&s.inputs[k * input..(k + 1) * input]);
+                batch.y[r * output..(r + 1) * output]
+                    .copy_from_slice(&s.targets[k * output..(k + 1) * output]);
                 batch.mask[r] = 1.0;
                 batch.valid += 1;
             }
@@ -91,13 +93,30 @@ fn gemm(
         return;
     }
     // Bounds the unsafe call below: every index the strides reach lies inside the slices.
-    let reach = |rows: usize, cols: usize, rs: isize, cs: isize| (rows as isize - 1) * rs + (cols as isize - 1) * cs;
+    let reach = |rows: usize, cols: usize, rs: isize, cs: isize| {
+        (rows as isize - 1) * rs + (cols as isize - 1) * cs
+    };
     assert!(k == 0 || (reach(m, k, rsa, csa) as usize) < a.len());
     assert!(k == 0 || (reach(k, n, rsb, csb) as usize) < b.len());
     assert!((reach(m, n, rsc, 1) as usize) < c.len());
     // SAFETY: the asserts above keep every access inside `a`, `b` and `c`, which do not alias.
     unsafe {
-        matrixmultiply::sgemm(m, k, n, 1.0, a.as_ptr(), rsa, csa, b.as_ptr(), rsb, csb, beta, c.as_mut_ptr(), rsc, 1);
+        matrixmultiply::sgemm(
+            m,
+            k,
+            n,
+            1.0,
+            a.as_ptr(),
+            rsa,
+            csa,
+            b.as_ptr(),
+            rsb,
+            csb,
+            beta,
+            c.as_mut_ptr(),
+            rsc,
+            1,
+        );
     }
 }
 
@@ -148,7 +167,12 @@ pub fn forward(w: &LstmWeights, batch: &Batch, cache: &mut Cache) -> f64 {
     cache.out.resize(t_n * b_n * o_n, 0.0);
     cache.c[..b_n * h_n].iter_mut().for_each(|v| *v = 0.0);
     cache.h[..b_n * h_n].iter_mut().for_each(|v| *v = 0.0);
-    let bias: Vec<f32> = w.bias_ih.iter().zip(&w.bias_hh).map(|(a, b)| a + b).collect();
+    let bias: Vec<f32> = w
+        .bias_ih
+        .iter()
+        .zip(&w.bias_hh)
+        .map(|(a, b)| a + b)
+        .collect();
     let mut sq = 0.0f64;
     for t in 0..t_n {
         let z = &mut cache.gates[t * b_n * g4..(t + 1) * b_n * g4];
@@ -156,10 +180,32 @@ pub fn forward(w: &LstmWeights, batch: &Batch, cache: &mut Cache) -> f64 {
             row.copy_from_slice(&bias);
         }
         let x = &batch.x[t * b_n * i_n..(t + 1) * b_n * i_n];
-        gemm(b_n, i_n, g4, x, (i_n as isize, 1), &w.weight_ih, (1, i_n as isize), 1.0, z, g4 as isize);
+        gemm(
+            b_n,
+            i_n,
+            g4,
+            x,
+            (i_n as isize, 1),
+            &w.weight_ih,
+            (1, i_n as isize),
+            1.0,
+            z,
+            g4 as isize,
+        );
         let (h_prev, h_rest) = cache.h.split_at_mut((t + 1) * b_n * h_n);
         let h_prev = &h_prev[t * b_n * h_n..];
-        gemm(b_n, h_n, g4, h_prev, (h_n as isize, 1), &w.weight_hh, (1, h_n as isize), 1.0, z, g4 as isize);
+        gemm(
+            b_n,
+            h_n,
+            g4,
+            h_prev,
+            (h_n as isize, 1),
+            &w.weight_hh,
+            (1, h_n as isize),
+            1.0,
+            z,
+            g4 as isize,
+        );
         let (c_prev, c_rest) = cache.c.split_at_mut((t + 1) * b_n * h_n);
         let c_next = &mut c_rest[..b_n * h_n];
         c_next.copy_from_slice(&c_prev[t * b_n * h_n..]);
@@ -177,7 +223,18 @@ pub fn forward(w: &LstmWeights, batch: &Batch, cache: &mut Cache) -> f64 {
         for row in out.chunks_exact_mut(o_n) {
             row.copy_from_slice(&w.head_bias);
         }
-        gemm(b_n, h_n, o_n, h_next, (h_n as isize, 1), &w.head_weight, (1, h_n as isize), 1.0, out, o_n as isize);
+        gemm(
+            b_n,
+            h_n,
+            o_n,
+            h_next,
+            (h_n as isize, 1),
+            &w.head_weight,
+            (1, h_n as isize),
+            1.0,
+            out,
+            o_n as isize,
+        );
         for j in 0..b_n {
             let m = batch.mask[t * b_n + j] as f64;
             if m > 0.0 {
@@ -188,7 +245,11 @@ pub fn forward(w: &LstmWeights, batch: &Batch, cache: &mut Cache) -> f64 {
             }
         }
     }
-    if batch.valid == 0 { 0.0 } else { sq / (batch.valid * o_n) as f64 }
+    if batch.valid == 0 {
+        0.0
+    } else {
+        sq / (batch.valid * o_n) as f64
+    }
 }
 
 /// Back-propagation through time after `forward`: adds d(loss)/d(param) to `grad`.
@@ -210,21 +271,44 @@ pub fn backward(w: &LstmWeights, batch: &Batch, cache: &Cache, grad: &mut LstmWe
         for j in 0..b_n {
             let m = batch.mask[t * b_n + j];
             for o in 0..o_n {
-                d_out[j * o_n + o] = m * scale * (out[j * o_n + o] - batch.y[(t * b_n + j) * o_n + o]);
+                d_out[j * o_n + o] =
+                    m * scale * (out[j * o_n + o] - batch.y[(t * b_n + j) * o_n + o]);
             }
         }
         let h_t = &cache.h[(t + 1) * b_n * h_n..(t + 2) * b_n * h_n];
         let h_prev = &cache.h[t * b_n * h_n..(t + 1) * b_n * h_n];
         let c_prev = &cache.c[t * b_n * h_n..(t + 1) * b_n * h_n];
         // Head: dW_head += d_outᵀ · h_t; dh = d_out · W_head + (gradient from step t + 1).
-        gemm(o_n, b_n, h_n, &d_out, (1, o_n as isize), h_t, (h_n as isize, 1), 1.0, &mut grad.head_weight, h_n as isize);
+        gemm(
+            o_n,
+            b_n,
+            h_n,
+            &d_out,
+            (1, o_n as isize),
+            h_t,
+            (h_n as isize, 1),
+            1.0,
+            &mut grad.head_weight,
+            h_n as isize,
+        );
         for j in 0..b_n {
             for o in 0..o_n {
                 grad.head_bias[o] += d_out[j * o_n + o];
             }
         }
         dh.copy_from_slice(&dh_next);
-        gemm(b_n, o_n, h_n, &d_out, (o_n as isize, 1), &w.head_weight, (h_n as isize, 1), 1.0, &mut dh, h_n as isize);
+        gemm(
+            b_n,
+            o_n,
+            h_n,
+            &d_out,
+            (o_n as isize, 1),
+            &w.head_weight,
+            (h_n as isize, 1),
+            1.0,
+            &mut dh,
+            h_n as isize,
+        );
         let gates = &cache.gates[t * b_n * g4..(t + 1) * b_n * g4];
         let tc = &cache.tanh_c[t * b_n * h_n..(t + 1) * b_n * h_n];
         for j in 0..b_n {
@@ -244,22 +328,61 @@ pub fn backward(w: &LstmWeights, batch: &Batch, cache: &Cache, grad: &mut LstmWe
             }
         }
         let x = &batch.x[t * b_n * i_n..(t + 1) * b_n * i_n];
-        gemm(g4, b_n, i_n, &dz, (1, g4 as isize), x, (i_n as isize, 1), 1.0, &mut grad.weight_ih, i_n as isize);
-        gemm(g4, b_n, h_n, &dz, (1, g4 as isize), h_prev, (h_n as isize, 1), 1.0, &mut grad.weight_hh, h_n as isize);
+        gemm(
+            g4,
+            b_n,
+            i_n,
+            &dz,
+            (1, g4 as isize),
+            x,
+            (i_n as isize, 1),
+            1.0,
+            &mut grad.weight_ih,
+            i_n as isize,
+        );
+        gemm(
+            g4,
+            b_n,
+            h_n,
+            &dz,
+            (1, g4 as isize),
+            h_prev,
+            (h_n as isize, 1),
+            1.0,
+            &mut grad.weight_hh,
+            h_n as isize,
+        );
         for j in 0..b_n {
             for (r, v) in dz[j * g4..(j + 1) * g4].iter().enumerate() {
                 grad.bias_ih[r] += v;
                 grad.bias_hh[r] += v;
             }
         }
-        gemm(b_n, g4, h_n, &dz, (g4 as isize, 1), &w.weight_hh, (h_n as isize, 1), 0.0, &mut dh_next, h_n as isize);
+        gemm(
+            b_n,
+            g4,
+            h_n,
+            &dz,
+            (g4 as isize, 1),
+            &w.weight_hh,
+            (h_n as isize, 1),
+            0.0,
+            &mut dh_next,
+            h_n as isize,
+        );
     }
 }
 
 /// Scales `grad` so its global L2 norm is at most `max_norm` (as `clip_grad_norm_`); returns
 /// the norm before clipping.
 pub fn clip_grad_norm(grad: &mut LstmWeights, max_norm: f64) -> f64 {
-    let norm = grad.params().iter().flat_map(|t| t.iter()).map(|v| (*v as f64).powi(2)).sum::<f64>().sqrt();
+    let norm = grad
+        .params()
+        .iter()
+        .flat_map(|t| t.iter())
+        .map(|v| (*v as f64).powi(2))
+        .sum::<f64>()
+        .sqrt();
     if norm > max_norm {
         let s = (max_norm / (norm + 1e-6)) as f32;
         for t in grad.params_mut() {
@@ -283,7 +406,12 @@ impl Adam {
     /// An optimiser for parameters shaped like `w`.
     pub fn new(w: &LstmWeights, lr: f64) -> Self {
         let z = LstmWeights::zeros(w.input, w.hidden, w.output);
-        Adam { lr, m: z.clone(), v: z, t: 0 }
+        Adam {
+            lr,
+            m: z.clone(),
+            v: z,
+            t: 0,
+        }
     }
 
     /// One update of `w` with gradient `g`.
@@ -292,7 +420,13 @@ impl Adam {
         let (b1, b2, eps) = (0.9f64, 0.999f64, 1e-8f64);
         let c1 = 1.0 - b1.powi(self.t);
         let c2 = 1.0 - b2.powi(self.t);
-        for (((p, g), m), v) in w.params_mut().into_iter().zip(g.params()).zip(self.m.params_mut()).zip(self.v.params_mut()) {
+        for (((p, g), m), v) in w
+            .params_mut()
+            .into_iter()
+            .zip(g.params())
+            .zip(self.m.params_mut())
+            .zip(self.v.params_mut())
+        {
             for k in 0..p.len() {
                 let gk = g[k] as f64;
                 let mk = b1 * m[k] as f64 + (1.0 - b1) * gk;
@@ -314,12 +448,17 @@ mod tests {
         let w = LstmWeights::init(3, 4, 2, 9);
         let mut s = 77u64;
         let mut r = || {
-            s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            s = s
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
             ((s >> 40) as f32 / (1u64 << 24) as f32) * 2.0 - 1.0
         };
         let seqs = [5usize, 3, 1]
             .iter()
-            .map(|&n| Sequence { inputs: (0..3 * n).map(|_| r()).collect(), targets: (0..2 * n).map(|_| r()).collect() })
+            .map(|&n| Sequence {
+                inputs: (0..3 * n).map(|_| r()).collect(),
+                targets: (0..2 * n).map(|_| r()).collect(),
+            })
             .collect();
         (w, seqs)
     }
@@ -340,9 +479,13 @@ mod tests {
                 a.params_mut()[p][k] += eps;
                 let mut b = w.clone();
                 b.params_mut()[p][k] -= eps;
-                let fd = (forward(&a, &batch, &mut cache) - forward(&b, &batch, &mut cache)) / (2.0 * eps as f64);
+                let fd = (forward(&a, &batch, &mut cache) - forward(&b, &batch, &mut cache))
+                    / (2.0 * eps as f64);
                 let an = g.params()[p][k] as f64;
-                assert!((fd - an).abs() <= 2e-3 + 2e-2 * an.abs(), "param {p}[{k}]: finite difference {fd}, backprop {an}");
+                assert!(
+                    (fd - an).abs() <= 2e-3 + 2e-2 * an.abs(),
+                    "param {p}[{k}]: finite difference {fd}, backprop {an}"
+                );
             }
         }
     }
@@ -361,7 +504,10 @@ mod tests {
                 let out = step.step(&s.inputs[k * 3..k * 3 + 3]).to_vec();
                 for (o, value) in out.iter().enumerate().take(2) {
                     let batched = cache.out[(k * batch.size + j) * 2 + o];
-                    assert!((value - batched).abs() < 1e-5, "seq {j} step {k}: {value} vs {batched}");
+                    assert!(
+                        (value - batched).abs() < 1e-5,
+                        "seq {j} step {k}: {value} vs {batched}"
+                    );
                 }
             }
         }

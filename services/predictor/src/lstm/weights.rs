@@ -64,7 +64,14 @@ impl LstmWeights {
 
     /// The parameter tensors in a fixed order (ih, hh, b_ih, b_hh, head w, head b).
     pub fn params(&self) -> [&Vec<f32>; 6] {
-        [&self.weight_ih, &self.weight_hh, &self.bias_ih, &self.bias_hh, &self.head_weight, &self.head_bias]
+        [
+            &self.weight_ih,
+            &self.weight_hh,
+            &self.bias_ih,
+            &self.bias_hh,
+            &self.head_weight,
+            &self.head_bias,
+        ]
     }
 
     /// The parameter tensors, mutable, in the order of `params`.
@@ -83,10 +90,17 @@ impl LstmWeights {
     pub fn check(&self) -> Result<(), String> {
         let (i, h, o) = (self.input, self.hidden, self.output);
         let want = [4 * h * i, 4 * h * h, 4 * h, 4 * h, o * h, o];
-        for ((name, t), n) in ["weight_ih", "weight_hh", "bias_ih", "bias_hh", "head.weight", "head.bias"]
-            .iter()
-            .zip(self.params())
-            .zip(want)
+        for ((name, t), n) in [
+            "weight_ih",
+            "weight_hh",
+            "bias_ih",
+            "bias_hh",
+            "head.weight",
+            "head.bias",
+        ]
+        .iter()
+        .zip(self.params())
+        .zip(want)
         {
             if t.len() != n {
                 return Err(format!("{name} has {} values, expected {n}", t.len()));

@@ -69,8 +69,14 @@ fn cpu_model() -> Option<String> {
 /// Quotes an argument for a POSIX shell when it needs it, so the printed command line can
 /// be pasted back as it was run.
 fn shell_quote(s: &str) -> String {
-    let plain = !s.is_empty() && s.chars().all(|c| c.is_ascii_alphanumeric() || "-_./=:,+@%".contains(c));
-    if plain { s.to_string() } else { format!("'{}'", s.replace('\'', r"'\''")) }
+    let plain = !s.is_empty()
+        && s.chars()
+            .all(|c| c.is_ascii_alphanumeric() || "-_./=:,+@%".contains(c));
+    if plain {
+        s.to_string()
+    } else {
+        format!("'{}'", s.replace('\'', r"'\''"))
+    }
 }
 
 /// Seconds since the Unix epoch as `YYYY-MM-DD HH:MM:SS UTC` (no date library in the
@@ -87,18 +93,39 @@ fn utc_date(secs: u64) -> String {
     let day = doy - (153 * mp + 2) / 5 + 1;
     let month = if mp < 10 { mp + 3 } else { mp - 9 };
     let year = yoe + era * 400 + i64::from(month <= 2);
-    format!("{year:04}-{month:02}-{day:02} {:02}:{:02}:{:02} UTC", rem / 3_600, rem / 60 % 60, rem % 60)
+    format!(
+        "{year:04}-{month:02}-{day:02} {:02}:{:02}:{:02} UTC",
+        rem / 3_600,
+        rem / 60 % 60,
+        rem % 60
+    )
 }
 
 /// The whole report: context, the table, what was left out and why, and how to read the
 /// ratio column.
 fn render(ctx: &Context, rows: &[Row], skipped: &[String]) -> String {
     let mut s = String::from("# evcatch bench all\n\n");
-    s.push_str(&format!("- command: `{}` (in `{}`)\n", ctx.command, ctx.cwd));
+    s.push_str(&format!(
+        "- command: `{}` (in `{}`)\n",
+        ctx.command, ctx.cwd
+    ));
     s.push_str(&format!("- date: {}\n", ctx.date));
-    s.push_str(&format!("- nproc: {}{}\n", ctx.nproc, ctx.cpu.as_ref().map_or(String::new(), |c| format!(" ({c})"))));
-    s.push_str(&format!("- load average (1, 5, 15 min): at start {}, at end {}\n", ctx.load_start, ctx.load_end));
-    s.push_str(&format!("- duration: {:.1} s, release build of evcatch {}\n\n", ctx.seconds, env!("CARGO_PKG_VERSION")));
+    s.push_str(&format!(
+        "- nproc: {}{}\n",
+        ctx.nproc,
+        ctx.cpu
+            .as_ref()
+            .map_or(String::new(), |c| format!(" ({c})"))
+    ));
+    s.push_str(&format!(
+        "- load average (1, 5, 15 min): at start {}, at end {}\n",
+        ctx.load_start, ctx.load_end
+    ));
+    s.push_str(&format!(
+        "- duration: {:.1} s, release build of evcatch {}\n\n",
+        ctx.seconds,
+        env!("CARGO_PKG_VERSION")
+    ));
     s.push_str(&markdown_table(rows));
     s.push_str(
         "\nratio: value ÷ baseline, or value ÷ the target's number where there is no baseline; \
@@ -117,12 +144,22 @@ fn render(ctx: &Context, rows: &[Row], skipped: &[String]) -> String {
 /// Fails fast on an output path that cannot be written, instead of after minutes of
 /// measuring.
 fn check_out(flag: &str, p: &Path) -> Result<(), CliError> {
-    let dir = p.parent().filter(|d| !d.as_os_str().is_empty()).unwrap_or(Path::new("."));
+    let dir = p
+        .parent()
+        .filter(|d| !d.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
     if !dir.is_dir() {
-        return Err(CliError::Usage(format!("{flag} {}: {} is not a directory", p.display(), dir.display())));
+        return Err(CliError::Usage(format!(
+            "{flag} {}: {} is not a directory",
+            p.display(),
+            dir.display()
+        )));
     }
     if p.is_dir() {
-        return Err(CliError::Usage(format!("{flag} {}: is a directory", p.display())));
+        return Err(CliError::Usage(format!(
+            "{flag} {}: is a directory",
+            p.display()
+        )));
     }
     Ok(())
 }
@@ -131,11 +168,16 @@ fn check_out(flag: &str, p: &Path) -> Result<(), CliError> {
 pub fn run(a: AllArgs) -> Result<(), CliError> {
     for s in &a.skip {
         if !PARTS.contains(&s.as_str()) {
-            return Err(CliError::Usage(format!("--skip: unknown part `{s}` (one of {})", PARTS.join(", "))));
+            return Err(CliError::Usage(format!(
+                "--skip: unknown part `{s}` (one of {})",
+                PARTS.join(", ")
+            )));
         }
     }
     if !(a.pipeline_seconds.is_finite() && a.pipeline_seconds >= 2.0) {
-        return Err(CliError::Usage("--pipeline-seconds must be at least 2".into()));
+        return Err(CliError::Usage(
+            "--pipeline-seconds must be at least 2".into(),
+        ));
     }
     if let Some(p) = &a.out {
         check_out("--out", p)?;
@@ -146,11 +188,15 @@ pub fn run(a: AllArgs) -> Result<(), CliError> {
     if let (Some(o), Some(j)) = (&a.out, &a.json)
         && o == j
     {
-        return Err(CliError::Usage("--out and --json must be different files".into()));
+        return Err(CliError::Usage(
+            "--out and --json must be different files".into(),
+        ));
     }
     evcatch_runtime::logging::init("warn", "bench");
     let started = Instant::now();
-    let unix = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_secs());
+    let unix = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_secs());
     let load_start = loadavg();
     let mut rows: Vec<Row> = vec![];
     let mut skipped: Vec<String> = vec![];
@@ -182,8 +228,12 @@ pub fn run(a: AllArgs) -> Result<(), CliError> {
         eprintln!("bench all: {part} took {:.1} s", t0.elapsed().as_secs_f64());
     }
     let ctx = Context {
-        command: std::env::args().map(|s| shell_quote(&s)).collect::<Vec<_>>().join(" "),
-        cwd: std::env::current_dir().map_or_else(|e| format!("unknown ({e})"), |d| d.display().to_string()),
+        command: std::env::args()
+            .map(|s| shell_quote(&s))
+            .collect::<Vec<_>>()
+            .join(" "),
+        cwd: std::env::current_dir()
+            .map_or_else(|e| format!("unknown ({e})"), |d| d.display().to_string()),
         date: utc_date(unix),
         nproc: std::thread::available_parallelism().map_or(0, |n| n.get()),
         cpu: cpu_model(),
@@ -203,7 +253,9 @@ pub fn run(a: AllArgs) -> Result<(), CliError> {
         eprintln!("bench all: rows written to {}", p.display());
     }
     if failed > 0 {
-        return Err(CliError::Other(format!("{failed} part(s) of the report failed (see \"Left out\")")));
+        return Err(CliError::Other(format!(
+            "{failed} part(s) of the report failed (see \"Left out\")"
+        )));
     }
     Ok(())
 }
@@ -239,12 +291,20 @@ mod tests {
             load_end: "1.00 0.50 0.40".into(),
             seconds: 61.0,
         };
-        let rows = [Row::new("Tracker", "throughput", 43.6, "Mev/s").ratio(2.18).target("≥ 20 Mev/s", true)];
-        let text = render(&ctx, &rows, &["bench formats: PyPI aedat baseline skipped: No module named 'aedat'".into()]);
+        let rows = [Row::new("Tracker", "throughput", 43.6, "Mev/s")
+            .ratio(2.18)
+            .target("≥ 20 Mev/s", true)];
+        let text = render(
+            &ctx,
+            &rows,
+            &["bench formats: PyPI aedat baseline skipped: No module named 'aedat'".into()],
+        );
         assert!(text.contains("- command: `evcatch bench all` (in `/work/main`)"));
         assert!(text.contains("- nproc: 2\n"));
         assert!(text.contains("at start 0.10 0.20 0.30, at end 1.00 0.50 0.40"));
-        assert!(text.contains("| Tracker | throughput | 43.6 Mev/s | — | 2.18 | ≥ 20 Mev/s | yes |"));
+        assert!(
+            text.contains("| Tracker | throughput | 43.6 Mev/s | — | 2.18 | ≥ 20 Mev/s | yes |")
+        );
         assert!(text.contains("Left out:\n\n- bench formats: PyPI aedat baseline skipped"));
     }
 }

@@ -7,8 +7,8 @@ use super::stats::summarize;
 use super::supervised::status;
 use evcatch_runtime::control::ControlClient;
 use evcatch_runtime::{ConfigFile, DeploymentConfig, Ipc};
-use ipc_schema::channels::{Outcomes, TruthCh};
 use ipc_schema::TRUTH_CROSSING_KNOWN;
+use ipc_schema::channels::{Outcomes, TruthCh};
 use rand::{Rng, SeedableRng};
 use std::collections::BTreeSet;
 use std::time::{Duration, Instant};
@@ -30,20 +30,31 @@ pub struct ChaosArgs {
 const SERVICES: [&str; 5] = ["camera", "tracker", "predictor", "planner", "franka"];
 
 fn shm_count(prefix: &str) -> usize {
-    std::fs::read_dir("/dev/shm").map_or(0, |d| d.flatten().filter(|e| e.file_name().to_string_lossy().starts_with(prefix)).count())
+    std::fs::read_dir("/dev/shm").map_or(0, |d| {
+        d.flatten()
+            .filter(|e| e.file_name().to_string_lossy().starts_with(prefix))
+            .count()
+    })
 }
 
 fn pid_and_ready(v: &serde_json::Value, service: &str) -> Option<(u64, bool)> {
-    v["services"].as_array()?.iter().find(|s| s["service"] == service).map(|s| (s["pid"].as_u64().unwrap_or(0), s["status"] == "ready"))
+    v["services"]
+        .as_array()?
+        .iter()
+        .find(|s| s["service"] == service)
+        .map(|s| (s["pid"].as_u64().unwrap_or(0), s["status"] == "ready"))
 }
 
 /// Runs the chaos benchmark.
 pub fn run(a: ChaosArgs) -> Result<(), CliError> {
     if a.throws == 0 || !(a.kill_every.is_finite() && a.kill_every >= 0.5) {
-        return Err(CliError::Usage("--throws must be ≥ 1 and --kill-every ≥ 0.5 s".into()));
+        return Err(CliError::Usage(
+            "--throws must be ≥ 1 and --kill-every ≥ 0.5 s".into(),
+        ));
     }
     let dir = std::env::temp_dir().join(format!("evcatch-chaos-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).map_err(|e| CliError::Other(format!("{}: {e}", dir.display())))?;
+    std::fs::create_dir_all(&dir)
+        .map_err(|e| CliError::Other(format!("{}: {e}", dir.display())))?;
     let prefix = format!("evchaos{}_", std::process::id());
     let config = dir.join("chaos.toml");
     let text = format!(
@@ -54,7 +65,8 @@ pub fn run(a: ChaosArgs) -> Result<(), CliError> {
     );
     std::fs::write(&config, text).map_err(|e| CliError::Other(e.to_string()))?;
     let shm_before = shm_count(&prefix);
-    let log = std::fs::File::create(dir.join("run.err")).map_err(|e| CliError::Other(e.to_string()))?;
+    let log =
+        std::fs::File::create(dir.join("run.err")).map_err(|e| CliError::Other(e.to_string()))?;
     let exe = std::env::current_exe().map_err(|e| CliError::Other(e.to_string()))?;
     let mut run = std::process::Command::new(exe)
         .args(["run", "--config"])
@@ -74,7 +86,13 @@ pub fn run(a: ChaosArgs) -> Result<(), CliError> {
     let lost = report.thrown.saturating_sub(report.hits);
     let mut ready_ms: Vec<f64> = report.kills.iter().filter_map(|k| k.1).collect();
     let ready = summarize(&mut ready_ms);
-    println!("chaos: {} throws, {} kills (one every {} s), seed {}", report.thrown, report.kills.len(), a.kill_every, a.seed);
+    println!(
+        "chaos: {} throws, {} kills (one every {} s), seed {}",
+        report.thrown,
+        report.kills.len(),
+        a.kill_every,
+        a.seed
+    );
     for s in SERVICES {
         let n = report.kills.iter().filter(|k| k.0 == s).count();
         println!("  {s:<9} killed {n}×");
@@ -96,7 +114,9 @@ pub fn run(a: ChaosArgs) -> Result<(), CliError> {
             report.kills.len()
         );
     }
-    println!("/dev/shm entries of the deployment: before {shm_before}, after {shm_after} (target: equal)");
+    println!(
+        "/dev/shm entries of the deployment: before {shm_before}, after {shm_after} (target: equal)"
+    );
     let _ = std::fs::remove_dir_all(&dir);
     Ok(())
 }
@@ -116,9 +136,15 @@ fn drive(a: &ChaosArgs, config: &std::path::Path) -> Result<Report, CliError> {
     let truth = ipc.inbox::<TruthCh>()?;
     let outcomes = ipc.inbox::<Outcomes>()?;
     let start = Instant::now();
-    while status(&client).is_none_or(|v| SERVICES.iter().any(|s| pid_and_ready(&v, s).is_none_or(|p| !p.1))) {
+    while status(&client).is_none_or(|v| {
+        SERVICES
+            .iter()
+            .any(|s| pid_and_ready(&v, s).is_none_or(|p| !p.1))
+    }) {
         if start.elapsed() > Duration::from_secs(30) {
-            return Err(CliError::Other("the deployment was not ready within 30 s".into()));
+            return Err(CliError::Other(
+                "the deployment was not ready within 30 s".into(),
+            ));
         }
         std::thread::sleep(Duration::from_millis(50));
     }
@@ -143,12 +169,17 @@ fn drive(a: &ChaosArgs, config: &std::path::Path) -> Result<Report, CliError> {
             last_judged = judged.len();
             last_progress = Instant::now();
         } else if last_progress.elapsed() > Duration::from_secs(30) {
-            return Err(CliError::Other(format!("no throw judged for 30 s ({} so far): the deployment is stuck", judged.len())));
+            return Err(CliError::Other(format!(
+                "no throw judged for 30 s ({} so far): the deployment is stuck",
+                judged.len()
+            )));
         }
         if Instant::now() >= next_kill {
             next_kill += Duration::from_secs_f64(a.kill_every);
             let victim = SERVICES[rng.random_range(0..SERVICES.len())];
-            let Some((pid, _)) = status(&client).and_then(|v| pid_and_ready(&v, victim)) else { continue };
+            let Some((pid, _)) = status(&client).and_then(|v| pid_and_ready(&v, victim)) else {
+                continue;
+            };
             // SAFETY: kill(2) on the pid the supervisor reports for its live child.
             unsafe { libc::kill(pid as libc::pid_t, libc::SIGKILL) };
             let killed = Instant::now();
@@ -162,10 +193,18 @@ fn drive(a: &ChaosArgs, config: &std::path::Path) -> Result<Report, CliError> {
                 }
                 std::thread::sleep(Duration::from_millis(2));
             }
-            eprintln!("chaos: killed {victim} (pid {pid}); back after {}", back.map_or("—".into(), |b| format!("{b:.0} ms")));
+            eprintln!(
+                "chaos: killed {victim} (pid {pid}); back after {}",
+                back.map_or("—".into(), |b| format!("{b:.0} ms"))
+            );
             kills.push((victim, back));
         }
         std::thread::sleep(Duration::from_millis(5));
     }
-    Ok(Report { thrown: thrown.len().max(judged.len()), judged: judged.len(), hits, kills })
+    Ok(Report {
+        thrown: thrown.len().max(judged.len()),
+        judged: judged.len(),
+        hits,
+        kills,
+    })
 }

@@ -33,7 +33,12 @@ impl FormatsArgs {
     /// decode for tens of milliseconds per pass (well above timer resolution and scheduler
     /// noise) while writing the four files takes half the time and memory.
     pub(super) fn quick(field: PathBuf) -> Self {
-        FormatsArgs { field, events: 10_000_000, throws: 20, json: false }
+        FormatsArgs {
+            field,
+            events: 10_000_000,
+            throws: 20,
+            json: false,
+        }
     }
 }
 
@@ -73,12 +78,15 @@ impl Row {
 /// Decodes a file with our reader: (events, Σx + Σy + ON checksum, seconds).
 fn decode(path: &Path) -> Result<(u64, u64, f64), CliError> {
     let start = Instant::now();
-    let mut r = open_reader(path).map_err(|e| CliError::Other(format!("{}: {e}", path.display())))?;
+    let mut r =
+        open_reader(path).map_err(|e| CliError::Other(format!("{}: {e}", path.display())))?;
     let mut buf: Vec<Event> = Vec::with_capacity(1 << 16);
     let (mut n, mut sum) = (0u64, 0u64);
     loop {
         buf.clear();
-        let k = r.read_events(&mut buf, 1 << 16).map_err(|e| CliError::Other(format!("{}: {e}", path.display())))?;
+        let k = r
+            .read_events(&mut buf, 1 << 16)
+            .map_err(|e| CliError::Other(format!("{}: {e}", path.display())))?;
         if k == 0 {
             break;
         }
@@ -97,23 +105,46 @@ pub(super) fn python_failure(out: &std::io::Result<std::process::Output>) -> Str
         Err(e) => format!("python3 could not be started: {e}"),
         Ok(o) => {
             let err = String::from_utf8_lossy(&o.stderr);
-            let last = err.lines().rev().find(|l| !l.trim().is_empty()).unwrap_or("").trim();
-            if last.is_empty() { format!("python3 exited with {}", o.status) } else { last.to_string() }
+            let last = err
+                .lines()
+                .rev()
+                .find(|l| !l.trim().is_empty())
+                .unwrap_or("")
+                .trim();
+            if last.is_empty() {
+                format!("python3 exited with {}", o.status)
+            } else {
+                last.to_string()
+            }
         }
     }
 }
 
 fn aedat_rows(dir: &Path, rows: &mut Vec<Row>, skipped: &mut Vec<String>) -> Result<(), CliError> {
     let mut files: Vec<PathBuf> = match std::fs::read_dir(dir) {
-        Ok(d) => d.flatten().map(|e| e.path()).filter(|p| p.extension().is_some_and(|x| x == "aedat4")).collect(),
+        Ok(d) => d
+            .flatten()
+            .map(|e| e.path())
+            .filter(|p| p.extension().is_some_and(|x| x == "aedat4"))
+            .collect(),
         Err(e) => {
-            let why = if e.kind() == std::io::ErrorKind::NotFound { "not found".to_string() } else { e.to_string() };
-            skipped.push(format!("bench formats: {}: {why}; AEDAT4 comparison skipped", dir.display()));
+            let why = if e.kind() == std::io::ErrorKind::NotFound {
+                "not found".to_string()
+            } else {
+                e.to_string()
+            };
+            skipped.push(format!(
+                "bench formats: {}: {why}; AEDAT4 comparison skipped",
+                dir.display()
+            ));
             return Ok(());
         }
     };
     if files.is_empty() {
-        skipped.push(format!("bench formats: no .aedat4 file in {}; AEDAT4 comparison skipped", dir.display()));
+        skipped.push(format!(
+            "bench formats: no .aedat4 file in {}; AEDAT4 comparison skipped",
+            dir.display()
+        ));
         return Ok(());
     }
     files.sort();
@@ -125,36 +156,53 @@ fn aedat_rows(dir: &Path, rows: &mut Vec<Row>, skipped: &mut Vec<String>) -> Res
     }
     let ours = n as f64 / secs / 1e6;
     let script = concat!(env!("CARGO_MANIFEST_DIR"), "/py/aedat_reference.py");
-    let out = std::process::Command::new("python3").arg(script).args(&files).output();
+    let out = std::process::Command::new("python3")
+        .arg(script)
+        .args(&files)
+        .output();
     let (base, label) = match &out {
         Ok(o) if o.status.success() => {
             let text = String::from_utf8_lossy(&o.stdout);
             let mut bn = 0.0;
             let mut bs = 0.0;
             for line in text.lines() {
-                let j: serde_json::Value = serde_json::from_str(line).map_err(|e| CliError::Other(format!("aedat_reference.py: {e}")))?;
+                let j: serde_json::Value = serde_json::from_str(line)
+                    .map_err(|e| CliError::Other(format!("aedat_reference.py: {e}")))?;
                 bn += j["events"].as_f64().unwrap_or(0.0);
                 bs += j["seconds"].as_f64().unwrap_or(0.0);
             }
             if bn as u64 != n {
-                return Err(CliError::Other(format!("PyPI aedat read {bn} events, evcatch {n}: the decoders disagree")));
+                return Err(CliError::Other(format!(
+                    "PyPI aedat read {bn} events, evcatch {n}: the decoders disagree"
+                )));
             }
             (bn / bs / 1e6, "PyPI aedat (decode + same sums)".to_string())
         }
         _ => {
             let why = python_failure(&out);
-            skipped.push(format!("bench formats: PyPI aedat baseline skipped: {why} (pip install aedat)"));
-            (f64::NAN, "PyPI aedat not installed (pip install aedat)".to_string())
+            skipped.push(format!(
+                "bench formats: PyPI aedat baseline skipped: {why} (pip install aedat)"
+            ));
+            (
+                f64::NAN,
+                "PyPI aedat not installed (pip install aedat)".to_string(),
+            )
         }
     };
     rows.push(Row {
-        what: format!("AEDAT4 decode, {} field files, {} Mev", files.len(), n / 1_000_000),
+        what: format!(
+            "AEDAT4 decode, {} field files, {} Mev",
+            files.len(),
+            n / 1_000_000
+        ),
         value: ours,
         unit: "Mev/s",
         baseline: format!("{label}: {base:.1} Mev/s"),
         ratio: ours / base,
         target: "ratio ≥ 1",
-        measured_base: base.is_finite().then(|| ("PyPI aedat, same files, same sums".to_string(), base)),
+        measured_base: base
+            .is_finite()
+            .then(|| ("PyPI aedat, same files, same sums".to_string(), base)),
         met: ours / base >= 1.0,
     });
     Ok(())
@@ -166,13 +214,21 @@ fn synthetic(n: usize) -> Vec<Event> {
     let mut state = 0x9E37_79B9_7F4A_7C15u64;
     let mut t = 0i64;
     while v.len() < n {
-        state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        state = state
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
         t += (state >> 60) as i64;
         let y = ((state >> 20) % 240) as u16;
         let x0 = ((state >> 32) % 280) as u16;
         let p = ((state >> 13) & 1) as u8;
         for k in 0..((state >> 40) % 12 + 1) as u16 {
-            v.push(Event { t_us: t, x: x0 + k * ((state >> 50) % 2 + 1) as u16, y, polarity: p, _pad: [0; 3] });
+            v.push(Event {
+                t_us: t,
+                x: x0 + k * ((state >> 50) % 2 + 1) as u16,
+                y,
+                polarity: p,
+                _pad: [0; 3],
+            });
         }
     }
     v.truncate(n);
@@ -180,11 +236,20 @@ fn synthetic(n: usize) -> Vec<Event> {
 }
 
 fn write_file(path: &Path, format: Format, events: &[Event]) -> Result<(), CliError> {
-    let f = std::fs::File::create(path).map_err(|e| CliError::Other(format!("{}: {e}", path.display())))?;
-    let mut w = writer_for(format, Box::new(std::io::BufWriter::with_capacity(1 << 20, f)), SensorSize { width: 304, height: 240 })
-        .map_err(|e| CliError::Other(e.to_string()))?;
+    let f = std::fs::File::create(path)
+        .map_err(|e| CliError::Other(format!("{}: {e}", path.display())))?;
+    let mut w = writer_for(
+        format,
+        Box::new(std::io::BufWriter::with_capacity(1 << 20, f)),
+        SensorSize {
+            width: 304,
+            height: 240,
+        },
+    )
+    .map_err(|e| CliError::Other(e.to_string()))?;
     for c in events.chunks(1 << 16) {
-        w.write_events(c).map_err(|e| CliError::Other(e.to_string()))?;
+        w.write_events(c)
+            .map_err(|e| CliError::Other(e.to_string()))?;
     }
     w.finish().map_err(|e| CliError::Other(e.to_string()))
 }
@@ -219,11 +284,18 @@ pub fn peak_rss(a: PeakRssArgs) -> Result<(), CliError> {
     // SAFETY: the pid is our unreaped child.
     let r = unsafe { libc::wait4(child.id() as libc::pid_t, &mut status, 0, &mut usage) };
     if r < 0 {
-        return Err(CliError::Other(format!("wait4: {}", std::io::Error::last_os_error())));
+        return Err(CliError::Other(format!(
+            "wait4: {}",
+            std::io::Error::last_os_error()
+        )));
     }
     if !(libc::WIFEXITED(status) && libc::WEXITSTATUS(status) == 0) {
-        let status = <std::process::ExitStatus as std::os::unix::process::ExitStatusExt>::from_raw(status);
-        return Err(CliError::Other(format!("{} failed ({status})", program.to_string_lossy())));
+        let status =
+            <std::process::ExitStatus as std::os::unix::process::ExitStatusExt>::from_raw(status);
+        return Err(CliError::Other(format!(
+            "{} failed ({status})",
+            program.to_string_lossy()
+        )));
     }
     println!("{}", usage.ru_maxrss);
     Ok(())
@@ -243,7 +315,11 @@ fn child_peak_rss_kib(file: &Path) -> Result<i64, CliError> {
     let text = String::from_utf8_lossy(&out.stdout);
     match text.trim().parse::<i64>() {
         Ok(kib) if out.status.success() => Ok(kib),
-        _ => Err(CliError::Other(format!("decoder memory check of {} failed ({})", file.display(), out.status))),
+        _ => Err(CliError::Other(format!(
+            "decoder memory check of {} failed ({})",
+            file.display(),
+            out.status
+        ))),
     }
 }
 
@@ -258,19 +334,28 @@ fn evt_rows(n: usize, rows: &mut Vec<Row>) -> Result<(), CliError> {
         let long = dir.join("long.evt3");
         write_file(&short, Format::Evt3, &events[..n / 4])?;
         write_file(&long, Format::Evt3, &events)?;
-        for (format, ext, target, target_label) in [(Format::Evt3, "evt3", 100.0, "≥ 100 Mev/s"), (Format::Evt2, "raw", 150.0, "≥ 150 Mev/s")] {
+        for (format, ext, target, target_label) in [
+            (Format::Evt3, "evt3", 100.0, "≥ 100 Mev/s"),
+            (Format::Evt2, "raw", 150.0, "≥ 150 Mev/s"),
+        ] {
             let path = dir.join(format!("synthetic.{ext}"));
             write_file(&path, format, &events)?;
             let mut best = 0.0f64;
             for _ in 0..3 {
                 let (k, _, s) = decode(&path)?;
                 if k as usize != n {
-                    return Err(CliError::Other(format!("{ext}: wrote {n} events, read back {k}")));
+                    return Err(CliError::Other(format!(
+                        "{ext}: wrote {n} events, read back {k}"
+                    )));
                 }
                 best = best.max(k as f64 / s / 1e6);
             }
             rows.push(Row {
-                what: format!("{} decode, {} Mev synthetic, one core", format.name(), n / 1_000_000),
+                what: format!(
+                    "{} decode, {} Mev synthetic, one core",
+                    format.name(),
+                    n / 1_000_000
+                ),
                 value: best,
                 unit: "Mev/s",
                 baseline: format!("target {target} Mev/s"),
@@ -309,7 +394,9 @@ fn sim_row(throws: u32, rows: &mut Vec<Row>) -> Result<(), CliError> {
     loop {
         chunk.clear();
         t += 50_000;
-        let more = src.fill(t, &mut chunk).map_err(|e| CliError::Other(e.to_string()))?;
+        let more = src
+            .fill(t, &mut chunk)
+            .map_err(|e| CliError::Other(e.to_string()))?;
         n += chunk.events.len() as u64;
         if !more {
             break;
@@ -318,7 +405,10 @@ fn sim_row(throws: u32, rows: &mut Vec<Row>) -> Result<(), CliError> {
     let wall = start.elapsed().as_secs_f64();
     let factor = t as f64 * 1e-6 / wall;
     rows.push(Row {
-        what: format!("simulator, {throws} throws, default settings ({:.1} Mev)", n as f64 / 1e6),
+        what: format!(
+            "simulator, {throws} throws, default settings ({:.1} Mev)",
+            n as f64 / 1e6
+        ),
         value: factor,
         unit: "× real time",
         baseline: "target 10× real time".into(),
@@ -333,7 +423,9 @@ fn sim_row(throws: u32, rows: &mut Vec<Row>) -> Result<(), CliError> {
 /// Runs every recording benchmark: the rows and the parts skipped (with the reason).
 fn measure(a: &FormatsArgs) -> Result<(Vec<Row>, Vec<String>), CliError> {
     if a.events < 4 {
-        return Err(CliError::Usage("--events must be at least 4 (the memory check decodes a quarter of them)".into()));
+        return Err(CliError::Usage(
+            "--events must be at least 4 (the memory check decodes a quarter of them)".into(),
+        ));
     }
     let (mut rows, mut skipped) = (vec![], vec![]);
     eprintln!("bench formats: AEDAT4 …");
@@ -348,7 +440,10 @@ fn measure(a: &FormatsArgs) -> Result<(Vec<Row>, Vec<String>), CliError> {
 /// Measures with `a` and returns the rows of the combined report.
 pub(super) fn collect(a: &FormatsArgs) -> Result<Section, CliError> {
     let (rows, skipped) = measure(a)?;
-    Ok(Section { rows: rows.iter().map(Row::to_report).collect(), skipped })
+    Ok(Section {
+        rows: rows.iter().map(Row::to_report).collect(),
+        skipped,
+    })
 }
 
 /// Runs every recording benchmark and prints the table.
@@ -366,9 +461,15 @@ pub fn run(a: FormatsArgs) -> Result<(), CliError> {
         }
         return Ok(());
     }
-    println!("{:<52} {:>10} {:<12} {:<44} {:>7} target", "benchmark", "value", "unit", "baseline", "ratio");
+    println!(
+        "{:<52} {:>10} {:<12} {:<44} {:>7} target",
+        "benchmark", "value", "unit", "baseline", "ratio"
+    );
     for r in &rows {
-        println!("{:<52} {:>10.1} {:<12} {:<44} {:>7.2} {}", r.what, r.value, r.unit, r.baseline, r.ratio, r.target);
+        println!(
+            "{:<52} {:>10.1} {:<12} {:<44} {:>7.2} {}",
+            r.what, r.value, r.unit, r.baseline, r.ratio, r.target
+        );
     }
     Ok(())
 }

@@ -54,7 +54,9 @@ fn parse_mode(s: &str) -> Result<WaitMode, CliError> {
     match s {
         "busy-poll" => Ok(WaitMode::BusyPoll),
         "waitset" => Ok(WaitMode::Waitset),
-        other => Err(CliError::Usage(format!("unknown mode `{other}` (busy-poll, waitset)"))),
+        other => Err(CliError::Usage(format!(
+            "unknown mode `{other}` (busy-poll, waitset)"
+        ))),
     }
 }
 
@@ -80,14 +82,16 @@ impl TempDomain {
     fn new(tag: &str) -> Result<Self, CliError> {
         let dir = std::env::temp_dir().join(format!("evcatch-bench-{}-{tag}", std::process::id()));
         let _ = std::fs::remove_dir_all(&dir);
-        std::fs::create_dir_all(&dir).map_err(|e| CliError::Other(format!("{}: {e}", dir.display())))?;
+        std::fs::create_dir_all(&dir)
+            .map_err(|e| CliError::Other(format!("{}: {e}", dir.display())))?;
         let config = dir.join("bench.toml");
         let text = format!(
             "[deployment]\ninstance = \"bench\"\niceoryx2_prefix = \"evb{}{tag}_\"\niceoryx2_root = \"{}\"\n",
             std::process::id(),
             dir.join("iox2").display()
         );
-        std::fs::write(&config, text).map_err(|e| CliError::Other(format!("{}: {e}", config.display())))?;
+        std::fs::write(&config, text)
+            .map_err(|e| CliError::Other(format!("{}: {e}", config.display())))?;
         Ok(TempDomain { dir, config })
     }
 
@@ -113,7 +117,11 @@ impl Drop for TempDomain {
 }
 
 fn ping(sequence: u64) -> Ping {
-    Ping { sequence, fill: [0xA5; PING_FILL], ..Default::default() }
+    Ping {
+        sequence,
+        fill: [0xA5; PING_FILL],
+        ..Default::default()
+    }
 }
 
 /// The echo process: answers every ping on the pong channel until told to stop.
@@ -167,15 +175,25 @@ impl Drop for EchoChild {
 
 /// evcatch: `Outbox::publish` / `Inbox::receive` between this process and an echo process.
 fn measure_evcatch(mode: WaitMode, iterations: usize, warmup: usize) -> Result<Vec<f64>, CliError> {
-    let domain = TempDomain::new(if mode == WaitMode::BusyPoll { "eb" } else { "ew" })?;
+    let domain = TempDomain::new(if mode == WaitMode::BusyPoll {
+        "eb"
+    } else {
+        "ew"
+    })?;
     let exe = std::env::current_exe().map_err(|e| CliError::Other(e.to_string()))?;
-    let mode_name = if mode == WaitMode::BusyPoll { "busy-poll" } else { "waitset" };
+    let mode_name = if mode == WaitMode::BusyPoll {
+        "busy-poll"
+    } else {
+        "waitset"
+    };
     let (file, dep) = domain.load()?;
     let ipc = Ipc::new(&file, &dep, &format!("bench-ping-{}", std::process::id()))?;
     let mut pings = ipc.outbox::<BenchPing>()?;
     let pongs = ipc.inbox_for::<BenchPong>(mode)?;
     let child = Command::new(exe)
-        .args(["bench", "ipc-echo", "--mode", mode_name, "--cpu", "1", "--config"])
+        .args([
+            "bench", "ipc-echo", "--mode", mode_name, "--cpu", "1", "--config",
+        ])
         .arg(&domain.config)
         .stdin(Stdio::null())
         .spawn()
@@ -187,10 +205,14 @@ fn measure_evcatch(mode: WaitMode, iterations: usize, warmup: usize) -> Result<V
     let start = Instant::now();
     loop {
         if start.elapsed() > Duration::from_secs(10) {
-            return Err(CliError::Other("the echo process did not answer within 10 s".into()));
+            return Err(CliError::Other(
+                "the echo process did not answer within 10 s".into(),
+            ));
         }
         if let Ok(Some(status)) = child.0.try_wait() {
-            return Err(CliError::Other(format!("the echo process exited ({status})")));
+            return Err(CliError::Other(format!(
+                "the echo process exited ({status})"
+            )));
         }
         pings.publish(ping(0))?;
         std::thread::sleep(Duration::from_millis(2));
@@ -204,7 +226,11 @@ fn measure_evcatch(mode: WaitMode, iterations: usize, warmup: usize) -> Result<V
         .create::<evcatch_runtime::ipc::Svc>()
         .map_err(|e| CliError::Other(format!("WaitSet: {e:?}")))?;
     let _guard = match pongs.listener() {
-        Some(l) => Some(waitset.attach_notification(l).map_err(|e| CliError::Other(format!("WaitSet attach: {e:?}")))?),
+        Some(l) => Some(
+            waitset
+                .attach_notification(l)
+                .map_err(|e| CliError::Other(format!("WaitSet attach: {e:?}")))?,
+        ),
         None => None,
     };
     pongs.clear_notifications();
@@ -218,7 +244,10 @@ fn measure_evcatch(mode: WaitMode, iterations: usize, warmup: usize) -> Result<V
         loop {
             if mode == WaitMode::Waitset {
                 waitset
-                    .wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, Duration::from_millis(200))
+                    .wait_and_process_once_with_timeout(
+                        |_| CallbackProgression::Continue,
+                        Duration::from_millis(200),
+                    )
                     .map_err(|e| CliError::Other(format!("WaitSet wait: {e:?}")))?;
                 pongs.clear_notifications();
             }
@@ -226,7 +255,9 @@ fn measure_evcatch(mode: WaitMode, iterations: usize, warmup: usize) -> Result<V
                 Some(p) if p.sequence == seq => break,
                 Some(_) => {}
                 None if Instant::now() > deadline => {
-                    return Err(CliError::Other(format!("round trip {seq} lost (no answer within 2 s)")));
+                    return Err(CliError::Other(format!(
+                        "round trip {seq} lost (no answer within 2 s)"
+                    )));
                 }
                 None => {}
             }
@@ -246,10 +277,14 @@ fn err(what: &str, e: &dyn std::fmt::Debug) -> CliError {
 }
 
 fn waitset() -> Result<WaitSet<ipc::Service>, CliError> {
-    WaitSetBuilder::new().signal_handling_mode(SignalHandlingMode::Disabled).create::<ipc::Service>().map_err(|e| err("waitset", &e))
+    WaitSetBuilder::new()
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<ipc::Service>()
+        .map_err(|e| err("waitset", &e))
 }
 
-type RawPubSub = iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, [u8], ()>;
+type RawPubSub =
+    iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, [u8], ()>;
 type RawEvent = iceoryx2::service::port_factory::event::PortFactory<ipc::Service>;
 
 /// One side of the baseline ping-pong: raw iceoryx2 ports, no evcatch code.
@@ -264,18 +299,42 @@ struct Peer {
 const SIZE: usize = size_of::<Ping>();
 
 impl Peer {
-    fn new(out: &RawPubSub, out_ev: &RawEvent, inp: &RawPubSub, inp_ev: &RawEvent) -> Result<Self, CliError> {
+    fn new(
+        out: &RawPubSub,
+        out_ev: &RawEvent,
+        inp: &RawPubSub,
+        inp_ev: &RawEvent,
+    ) -> Result<Self, CliError> {
         Ok(Peer {
-            tx: out.publisher_builder().initial_max_slice_len(SIZE).create().map_err(|e| err("publisher", &e))?,
-            rx: inp.subscriber_builder().create().map_err(|e| err("subscriber", &e))?,
-            notify: out_ev.notifier_builder().create().map_err(|e| err("notifier", &e))?,
-            listen: inp_ev.listener_builder().create().map_err(|e| err("listener", &e))?,
+            tx: out
+                .publisher_builder()
+                .initial_max_slice_len(SIZE)
+                .create()
+                .map_err(|e| err("publisher", &e))?,
+            rx: inp
+                .subscriber_builder()
+                .create()
+                .map_err(|e| err("subscriber", &e))?,
+            notify: out_ev
+                .notifier_builder()
+                .create()
+                .map_err(|e| err("notifier", &e))?,
+            listen: inp_ev
+                .listener_builder()
+                .create()
+                .map_err(|e| err("listener", &e))?,
         })
     }
 
     fn send(&self, mode: WaitMode) -> Result<(), CliError> {
-        let sample = self.tx.loan_slice_uninit(SIZE).map_err(|e| err("loan", &e))?;
-        sample.write_from_fn(|_| 0u8).send().map_err(|e| err("send", &e))?;
+        let sample = self
+            .tx
+            .loan_slice_uninit(SIZE)
+            .map_err(|e| err("loan", &e))?;
+        sample
+            .write_from_fn(|_| 0u8)
+            .send()
+            .map_err(|e| err("send", &e))?;
         if mode == WaitMode::Waitset {
             self.notify.notify().map_err(|e| err("notify", &e))?;
         }
@@ -285,8 +344,11 @@ impl Peer {
     fn receive(&self, ws: &WaitSet<ipc::Service>, mode: WaitMode) -> Result<(), CliError> {
         loop {
             if mode == WaitMode::Waitset {
-                ws.wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, Duration::from_millis(200))
-                    .map_err(|e| err("wait", &e))?;
+                ws.wait_and_process_once_with_timeout(
+                    |_| CallbackProgression::Continue,
+                    Duration::from_millis(200),
+                )
+                .map_err(|e| err("wait", &e))?;
                 let _ = self.listen.try_wait(|_| {});
             }
             if self.rx.receive().map_err(|e| err("receive", &e))?.is_some() {
@@ -299,8 +361,16 @@ impl Peer {
 /// iceoryx2's method: raw `[u8]` publish-subscribe (history 0, buffer 1, safe overflow) between
 /// two threads pinned to cores 0 and 1; in WaitSet mode each send is followed by an event
 /// notification and the receiver sleeps in a WaitSet, as evcatch's services do.
-fn measure_iceoryx2(mode: WaitMode, iterations: usize, warmup: usize) -> Result<(Vec<f64>, f64), CliError> {
-    let domain = TempDomain::new(if mode == WaitMode::BusyPoll { "ib" } else { "iw" })?;
+fn measure_iceoryx2(
+    mode: WaitMode,
+    iterations: usize,
+    warmup: usize,
+) -> Result<(Vec<f64>, f64), CliError> {
+    let domain = TempDomain::new(if mode == WaitMode::BusyPoll {
+        "ib"
+    } else {
+        "iw"
+    })?;
     let config = domain.iceoryx2_config()?;
     let node = NodeBuilder::new()
         .config(&config)
@@ -319,7 +389,11 @@ fn measure_iceoryx2(mode: WaitMode, iterations: usize, warmup: usize) -> Result<
             .enable_safe_overflow(true)
             .create()
             .map_err(|e| err("service", &e))?;
-        let ev = node.service_builder(&sn).event().create().map_err(|e| err("event", &e))?;
+        let ev = node
+            .service_builder(&sn)
+            .event()
+            .create()
+            .map_err(|e| err("event", &e))?;
         Ok((ps, ev))
     };
     let (a2b, a2b_ev) = make("a2b")?;
@@ -332,7 +406,9 @@ fn measure_iceoryx2(mode: WaitMode, iterations: usize, warmup: usize) -> Result<
             pin(1);
             let peer = Peer::new(&b2a, &b2a_ev, &a2b, &a2b_ev)?;
             let ws = waitset()?;
-            let _g = ws.attach_notification(&peer.listen).map_err(|e| err("attach", &e))?;
+            let _g = ws
+                .attach_notification(&peer.listen)
+                .map_err(|e| err("attach", &e))?;
             startup.wait();
             for _ in 0..total {
                 peer.receive(&ws, mode)?;
@@ -344,7 +420,9 @@ fn measure_iceoryx2(mode: WaitMode, iterations: usize, warmup: usize) -> Result<
         pin(0);
         let peer = Peer::new(&a2b, &a2b_ev, &b2a, &b2a_ev)?;
         let ws = waitset()?;
-        let _g = ws.attach_notification(&peer.listen).map_err(|e| err("attach", &e))?;
+        let _g = ws
+            .attach_notification(&peer.listen)
+            .map_err(|e| err("attach", &e))?;
         startup.wait();
         // Both threads' ports exist now; give the connections a moment to be established.
         std::thread::sleep(Duration::from_millis(20));
@@ -362,7 +440,9 @@ fn measure_iceoryx2(mode: WaitMode, iterations: usize, warmup: usize) -> Result<
             }
         }
         let mean = (monotonic_ns() - measured_start) as f64 / (2.0 * iterations as f64);
-        responder.join().map_err(|_| CliError::Other("baseline responder panicked".into()))??;
+        responder
+            .join()
+            .map_err(|_| CliError::Other("baseline responder panicked".into()))??;
         Ok((out, mean))
     });
     drop(node);
@@ -387,7 +467,12 @@ impl IpcArgs {
     /// WaitSet round trips still give thousands of samples beyond the p99 rank, and the
     /// whole IPC part then takes seconds instead of tens of seconds on a loaded machine.
     pub(super) fn quick() -> Self {
-        IpcArgs { iterations: 50_000, waitset_iterations: 10_000, warmup: 1_000, json: false }
+        IpcArgs {
+            iterations: 50_000,
+            waitset_iterations: 10_000,
+            warmup: 1_000,
+            json: false,
+        }
     }
 }
 
@@ -454,21 +539,51 @@ const MAX_RATIO_P50: f64 = 1.5;
 fn rows(results: &[ModeResult]) -> Vec<Row> {
     let mut out = vec![];
     for r in results {
-        let mode = if r.mode == "waitset" { "WaitSet" } else { "busy-poll" };
-        let what = format!("IPC one hop, {}-byte sample, 2 processes, {mode}, {} trips", size_of::<Ping>(), r.iterations);
-        out.push(
-            Row::new("Foundation", format!("{what}: p50"), r.evcatch.p50_ns / 1e3, "µs")
-                .vs("iceoryx2 method (2 threads) p50", r.iceoryx2_method.p50_ns / 1e3)
-                .target(format!("ratio ≤ {MAX_RATIO_P50}"), r.ratio_p50 <= MAX_RATIO_P50),
+        let mode = if r.mode == "waitset" {
+            "WaitSet"
+        } else {
+            "busy-poll"
+        };
+        let what = format!(
+            "IPC one hop, {}-byte sample, 2 processes, {mode}, {} trips",
+            size_of::<Ping>(),
+            r.iterations
         );
-        out.push(Row::new("Foundation", format!("{what}: p99"), r.evcatch.p99_ns / 1e3, "µs").vs("iceoryx2 method p99", r.iceoryx2_method.p99_ns / 1e3));
+        out.push(
+            Row::new(
+                "Foundation",
+                format!("{what}: p50"),
+                r.evcatch.p50_ns / 1e3,
+                "µs",
+            )
+            .vs(
+                "iceoryx2 method (2 threads) p50",
+                r.iceoryx2_method.p50_ns / 1e3,
+            )
+            .target(
+                format!("ratio ≤ {MAX_RATIO_P50}"),
+                r.ratio_p50 <= MAX_RATIO_P50,
+            ),
+        );
+        out.push(
+            Row::new(
+                "Foundation",
+                format!("{what}: p99"),
+                r.evcatch.p99_ns / 1e3,
+                "µs",
+            )
+            .vs("iceoryx2 method p99", r.iceoryx2_method.p99_ns / 1e3),
+        );
     }
     out
 }
 
 /// Measures with `a` and returns the rows of the combined report.
 pub(super) fn collect(a: &IpcArgs) -> Result<Section, CliError> {
-    Ok(Section { rows: rows(&measure(a)?), skipped: vec![] })
+    Ok(Section {
+        rows: rows(&measure(a)?),
+        skipped: vec![],
+    })
 }
 
 /// Runs both modes, both sides, and prints the comparison.
@@ -476,13 +591,28 @@ pub fn run(a: IpcArgs) -> Result<(), CliError> {
     evcatch_runtime::logging::init("warn", "bench");
     let rows = measure(&a)?;
     if a.json {
-        println!("{}", serde_json::json!({ "bench": "ipc", "sample_bytes": size_of::<Ping>(), "rows": rows }));
+        println!(
+            "{}",
+            serde_json::json!({ "bench": "ipc", "sample_bytes": size_of::<Ping>(), "rows": rows })
+        );
         return Ok(());
     }
-    println!("one hop (round trip / 2), {}-byte sample, cores 0 and 1; times in µs", size_of::<Ping>());
+    println!(
+        "one hop (round trip / 2), {}-byte sample, cores 0 and 1; times in µs",
+        size_of::<Ping>()
+    );
     println!(
         "{:<10} {:>9} | {:>9} {:>9} {:>9} | {:>9} {:>9} {:>9} | {:>9} {:>9}",
-        "mode", "trips", "evcatch", "p99", "mean", "iox2-way", "p99", "mean", "ratio p50", "ratio p99"
+        "mode",
+        "trips",
+        "evcatch",
+        "p99",
+        "mean",
+        "iox2-way",
+        "p99",
+        "mean",
+        "ratio p50",
+        "ratio p99"
     );
     for r in &rows {
         println!(
@@ -499,6 +629,8 @@ pub fn run(a: IpcArgs) -> Result<(), CliError> {
             r.ratio_p99
         );
     }
-    println!("target: ratio p50 ≤ 1.5 (evcatch's runtime adds ≤ 50 % to iceoryx2's own one-hop latency)");
+    println!(
+        "target: ratio p50 ≤ 1.5 (evcatch's runtime adds ≤ 50 % to iceoryx2's own one-hop latency)"
+    );
     Ok(())
 }

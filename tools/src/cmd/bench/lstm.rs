@@ -36,7 +36,12 @@ impl LstmArgs {
     /// The shorter settings of `bench all`: 10 000 steps per variant (100 beyond the p99
     /// rank) in 5 rounds — about a second of stepping instead of two to four.
     pub(super) fn quick() -> Self {
-        LstmArgs { hidden: 350, steps: 10_000, rounds: 5, all_kernels: false }
+        LstmArgs {
+            hidden: 350,
+            steps: 10_000,
+            rounds: 5,
+            all_kernels: false,
+        }
     }
 }
 
@@ -63,7 +68,11 @@ fn measure(a: &LstmArgs) -> Result<Outcome, CliError> {
     let w = LstmWeights::init(3, a.hidden, 2, 1);
     let mut variants: Vec<(LstmStep, Vec<f64>)> = Vec::new();
     for precision in Precision::ALL {
-        let isas = if a.all_kernels { Isa::available(precision) } else { vec![Isa::best(precision)] };
+        let isas = if a.all_kernels {
+            Isa::available(precision)
+        } else {
+            vec![Isa::best(precision)]
+        };
         for isa in isas {
             if let Some(step) = LstmStep::with_kernel(&w, precision, isa) {
                 variants.push((step, Vec::with_capacity(a.steps)));
@@ -89,22 +98,48 @@ fn measure(a: &LstmArgs) -> Result<Outcome, CliError> {
     }
     let ours: Vec<(String, Summary)> = variants
         .iter_mut()
-        .map(|(step, lat)| (format!("{} weights, {} kernel", step.precision().name(), step.kernel().name()), summarize(lat)))
+        .map(|(step, lat)| {
+            (
+                format!(
+                    "{} weights, {} kernel",
+                    step.precision().name(),
+                    step.kernel().name()
+                ),
+                summarize(lat),
+            )
+        })
         .collect();
     let script = concat!(env!("CARGO_MANIFEST_DIR"), "/py/bench_lstm_torch.py");
     let out = std::process::Command::new("python3")
-        .args([script, "--step-only", "--threads", "1", "--hidden", &a.hidden.to_string()])
+        .args([
+            script,
+            "--step-only",
+            "--threads",
+            "1",
+            "--hidden",
+            &a.hidden.to_string(),
+        ])
         .output();
     let base = match &out {
         Ok(o) if o.status.success() => String::from_utf8_lossy(&o.stdout)
             .lines()
             .filter_map(|l| serde_json::from_str::<serde_json::Value>(l).ok())
             .find(|j| j["bench"] == "lstm_step")
-            .map(|j| (j["p50_us"].as_f64().unwrap_or(f64::NAN), j["p99_us"].as_f64().unwrap_or(f64::NAN)))
+            .map(|j| {
+                (
+                    j["p50_us"].as_f64().unwrap_or(f64::NAN),
+                    j["p99_us"].as_f64().unwrap_or(f64::NAN),
+                )
+            })
             .ok_or_else(|| "bench_lstm_torch.py printed no lstm_step line".to_string()),
         _ => Err(python_failure(&out)),
     };
-    Ok(Outcome { rounds, sink, ours, base })
+    Ok(Outcome {
+        rounds,
+        sink,
+        ours,
+        base,
+    })
 }
 
 /// Measures with `a` and returns the rows of the combined report: p50 (with the speed-up
@@ -121,9 +156,16 @@ pub(super) fn collect(a: &LstmArgs) -> Result<Section, CliError> {
                     Row::new("Predictor", format!("{what}: p50"), p50, "µs")
                         .vs("PyTorch LSTMCell + Linear, 1 thread, p50", b50)
                         .ratio(b50 / p50)
-                        .target(format!("speed-up ≥ {TARGET_SPEEDUP}×"), b50 / p50 >= TARGET_SPEEDUP),
+                        .target(
+                            format!("speed-up ≥ {TARGET_SPEEDUP}×"),
+                            b50 / p50 >= TARGET_SPEEDUP,
+                        ),
                 );
-                rows.push(Row::new("Predictor", format!("{what}: p99"), p99, "µs").vs("PyTorch p99", b99).ratio(b99 / p99));
+                rows.push(
+                    Row::new("Predictor", format!("{what}: p99"), p99, "µs")
+                        .vs("PyTorch p99", b99)
+                        .ratio(b99 / p99),
+                );
             }
             Err(_) => {
                 rows.push(Row::new("Predictor", format!("{what}: p50"), p50, "µs"));
@@ -133,7 +175,9 @@ pub(super) fn collect(a: &LstmArgs) -> Result<Section, CliError> {
     }
     let skipped = match &o.base {
         Ok(_) => vec![],
-        Err(why) => vec![format!("bench lstm: PyTorch baseline skipped: {why} (pip install torch numpy)")],
+        Err(why) => vec![format!(
+            "bench lstm: PyTorch baseline skipped: {why} (pip install torch numpy)"
+        )],
     };
     Ok(Section { rows, skipped })
 }
@@ -141,21 +185,42 @@ pub(super) fn collect(a: &LstmArgs) -> Result<Section, CliError> {
 /// Runs the step benchmark and the PyTorch baseline (when PyTorch is installed) and prints
 /// them.
 pub fn run(a: LstmArgs) -> Result<(), CliError> {
-    let Outcome { rounds, sink, ours, base } = measure(&a)?;
+    let Outcome {
+        rounds,
+        sink,
+        ours,
+        base,
+    } = measure(&a)?;
     let base = base.ok();
-    println!("LSTM step, batch 1, H = {}, with head, {rounds} alternating rounds (checksum {sink:.3})", a.hidden);
+    println!(
+        "LSTM step, batch 1, H = {}, with head, {rounds} alternating rounds (checksum {sink:.3})",
+        a.hidden
+    );
     for (name, s) in &ours {
         let ratio = match base {
-            Some((p50, p99)) => format!("   speed-up p50 {:5.2}×  p99 {:5.2}×", p50 / (s.p50_ns / 1e3), p99 / (s.p99_ns / 1e3)),
+            Some((p50, p99)) => format!(
+                "   speed-up p50 {:5.2}×  p99 {:5.2}×",
+                p50 / (s.p50_ns / 1e3),
+                p99 / (s.p99_ns / 1e3)
+            ),
             None => String::new(),
         };
-        println!("evcatch {name:<28} p50 {:>7.1} µs   p99 {:>7.1} µs{ratio}", s.p50_ns / 1e3, s.p99_ns / 1e3);
+        println!(
+            "evcatch {name:<28} p50 {:>7.1} µs   p99 {:>7.1} µs{ratio}",
+            s.p50_ns / 1e3,
+            s.p99_ns / 1e3
+        );
     }
     match base {
         Some((p50, p99)) => {
-            println!("PyTorch {:<28} p50 {p50:>7.1} µs   p99 {p99:>7.1} µs   (target: evcatch ≥ 5× faster)", "LSTMCell + Linear, 1 thread");
+            println!(
+                "PyTorch {:<28} p50 {p50:>7.1} µs   p99 {p99:>7.1} µs   (target: evcatch ≥ 5× faster)",
+                "LSTMCell + Linear, 1 thread"
+            );
         }
-        None => println!("PyTorch               not available (pip install torch) — no baseline this run"),
+        None => println!(
+            "PyTorch               not available (pip install torch) — no baseline this run"
+        ),
     }
     Ok(())
 }

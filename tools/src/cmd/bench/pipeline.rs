@@ -32,7 +32,10 @@ impl PipelineArgs {
     /// sample (≈ 8 per second of throws), so this sets how many values the command hops'
     /// p99 rests on.
     pub(super) fn quick(seconds: f64) -> Self {
-        PipelineArgs { seconds, json: false }
+        PipelineArgs {
+            seconds,
+            json: false,
+        }
     }
 }
 
@@ -52,7 +55,13 @@ fn usage(pid: u64) -> Option<(f64, f64)> {
     let f: Vec<&str> = rest.split_whitespace().collect();
     let cpu = (f.get(11)?.parse::<f64>().ok()? + f.get(12)?.parse::<f64>().ok()?) / clk_tck();
     let status = std::fs::read_to_string(format!("/proc/{pid}/status")).ok()?;
-    let rss_kb: f64 = status.lines().find(|l| l.starts_with("VmRSS:"))?.split_whitespace().nth(1)?.parse().ok()?;
+    let rss_kb: f64 = status
+        .lines()
+        .find(|l| l.starts_with("VmRSS:"))?
+        .split_whitespace()
+        .nth(1)?
+        .parse()
+        .ok()?;
     Some((cpu, rss_kb / 1024.0))
 }
 
@@ -84,7 +93,10 @@ fn check(a: &PipelineArgs) -> Result<(), CliError> {
 /// Runs both modes and prints the tables.
 pub fn run(a: PipelineArgs) -> Result<(), CliError> {
     check(&a)?;
-    println!("{:<10} {:<28} {:>7} {:>10} {:>10}", "mode", "hop", "n", "p50 µs", "p99 µs");
+    println!(
+        "{:<10} {:<28} {:>7} {:>10} {:>10}",
+        "mode", "hop", "n", "p50 µs", "p99 µs"
+    );
     for mode in [WaitMode::BusyPoll, WaitMode::Waitset] {
         let r = one_mode(&a, mode)?;
         print_mode(&r, a.json);
@@ -101,28 +113,61 @@ pub(super) fn collect(a: &PipelineArgs) -> Result<Section, CliError> {
     let mut rows = vec![];
     for mode in [WaitMode::BusyPoll, WaitMode::Waitset] {
         let r = one_mode(a, mode)?;
-        let m = if r.mode == "waitset" { "WaitSet" } else { "busy-poll" };
+        let m = if r.mode == "waitset" {
+            "WaitSet"
+        } else {
+            "busy-poll"
+        };
         for (hop, s) in &r.hops {
             let (label, targets) = match *hop {
                 "track → command" => ("track sample → robot command".to_string(), true),
                 "camera batch → command" => ("camera batch → robot command".to_string(), false),
                 other => (format!("hop {other}"), false),
             };
-            let p50 = Row::new("Pipeline", format!("{label}, {m}, n = {}: p50", s.n), s.p50_ns, "µs");
-            let p99 = Row::new("Pipeline", format!("{label}, {m}, n = {}: p99", s.n), s.p99_ns, "µs");
+            let p50 = Row::new(
+                "Pipeline",
+                format!("{label}, {m}, n = {}: p50", s.n),
+                s.p50_ns,
+                "µs",
+            );
+            let p99 = Row::new(
+                "Pipeline",
+                format!("{label}, {m}, n = {}: p99", s.n),
+                s.p99_ns,
+                "µs",
+            );
             if targets {
-                rows.push(p50.ratio(s.p50_ns / TARGET_P50_US).target(format!("≤ {TARGET_P50_US} µs"), s.p50_ns <= TARGET_P50_US));
-                rows.push(p99.ratio(s.p99_ns / TARGET_P99_US).target("≤ 1 ms", s.p99_ns <= TARGET_P99_US));
+                rows.push(
+                    p50.ratio(s.p50_ns / TARGET_P50_US)
+                        .target(format!("≤ {TARGET_P50_US} µs"), s.p50_ns <= TARGET_P50_US),
+                );
+                rows.push(
+                    p99.ratio(s.p99_ns / TARGET_P99_US)
+                        .target("≤ 1 ms", s.p99_ns <= TARGET_P99_US),
+                );
             } else {
                 rows.extend([p50, p99]);
             }
         }
         for (service, cpu, rss) in &r.services {
-            rows.push(Row::new("Pipeline", format!("{service} process CPU, {m}"), *cpu, "% of a core"));
-            rows.push(Row::new("Pipeline", format!("{service} process RSS, {m}"), *rss, "MiB"));
+            rows.push(Row::new(
+                "Pipeline",
+                format!("{service} process CPU, {m}"),
+                *cpu,
+                "% of a core",
+            ));
+            rows.push(Row::new(
+                "Pipeline",
+                format!("{service} process RSS, {m}"),
+                *rss,
+                "MiB",
+            ));
         }
     }
-    Ok(Section { rows, skipped: vec![] })
+    Ok(Section {
+        rows,
+        skipped: vec![],
+    })
 }
 
 /// Prints one mode's lines of the `bench pipeline` table (and its JSON object with --json).
@@ -130,11 +175,20 @@ fn print_mode(r: &ModeResult, json_too: bool) {
     let mode = r.mode;
     let mut json = serde_json::Map::new();
     for (hop, s) in &r.hops {
-        println!("{mode:<10} {hop:<28} {:>7} {:>10.1} {:>10.1}", s.n, s.p50_ns, s.p99_ns);
-        json.insert((*hop).into(), serde_json::json!({ "n": s.n, "p50_us": s.p50_ns, "p99_us": s.p99_ns }));
+        println!(
+            "{mode:<10} {hop:<28} {:>7} {:>10.1} {:>10.1}",
+            s.n, s.p50_ns, s.p99_ns
+        );
+        json.insert(
+            (*hop).into(),
+            serde_json::json!({ "n": s.n, "p50_us": s.p50_ns, "p99_us": s.p99_ns }),
+        );
     }
     for (s, cpu, rss) in &r.services {
-        println!("{mode:<10} {:<28} cpu {cpu:5.1} %  rss {rss:6.1} MiB", format!("{s} process"));
+        println!(
+            "{mode:<10} {:<28} cpu {cpu:5.1} %  rss {rss:6.1} MiB",
+            format!("{s} process")
+        );
         json.insert(format!("{s}_cpu_percent"), serde_json::json!(cpu));
         json.insert(format!("{s}_rss_mib"), serde_json::json!(rss));
     }
@@ -175,7 +229,11 @@ fn one_mode(a: &PipelineArgs, mode: WaitMode) -> Result<ModeResult, CliError> {
     result
 }
 
-fn measure(a: &PipelineArgs, config: &std::path::Path, mode: &'static str) -> Result<ModeResult, CliError> {
+fn measure(
+    a: &PipelineArgs,
+    config: &std::path::Path,
+    mode: &'static str,
+) -> Result<ModeResult, CliError> {
     let file = ConfigFile::load(config)?;
     let dep: DeploymentConfig = file.section("deployment")?;
     let ipc = Ipc::new(&file, &dep, &format!("benchpipe-{}", std::process::id()))?;
@@ -183,12 +241,17 @@ fn measure(a: &PipelineArgs, config: &std::path::Path, mode: &'static str) -> Re
     let start = Instant::now();
     while pids(&client).len() < SERVICES.len() {
         if start.elapsed() > Duration::from_secs(30) {
-            return Err(CliError::Other("the deployment was not ready within 30 s".into()));
+            return Err(CliError::Other(
+                "the deployment was not ready within 30 s".into(),
+            ));
         }
         std::thread::sleep(Duration::from_millis(50));
     }
     let procs = pids(&client);
-    let before: BTreeMap<String, (f64, f64)> = procs.iter().filter_map(|(k, p)| Some((k.clone(), usage(*p)?))).collect();
+    let before: BTreeMap<String, (f64, f64)> = procs
+        .iter()
+        .filter_map(|(k, p)| Some((k.clone(), usage(*p)?)))
+        .collect();
     let usage_from = Instant::now();
     let events = ipc.events_inbox_for(WaitMode::BusyPoll)?;
     let track = ipc.inbox_for::<Track>(WaitMode::BusyPoll)?;
@@ -197,22 +260,32 @@ fn measure(a: &PipelineArgs, config: &std::path::Path, mode: &'static str) -> Re
     let mut batches: VecDeque<(i64, i64, u64)> = VecDeque::new();
     let mut track_pub: BTreeMap<u64, (i64, u64, u64)> = BTreeMap::new(); // seq → (t_us, publish, batch publish)
     let mut by_time: BTreeMap<i64, (u64, u64)> = BTreeMap::new(); // t_us → (track publish, batch publish)
-    let (mut batch_track, mut track_pred, mut pred_cmd, mut track_cmd, mut batch_cmd) = (vec![], vec![], vec![], vec![], vec![]);
+    let (mut batch_track, mut track_pred, mut pred_cmd, mut track_cmd, mut batch_cmd) =
+        (vec![], vec![], vec![], vec![], vec![]);
     let mut pred_pub: BTreeMap<i64, u64> = BTreeMap::new();
     let run_for = Duration::from_secs_f64(a.seconds);
     let t0 = Instant::now();
     while t0.elapsed() < run_for {
-        while let Some(()) = events.receive_batch(|h, _| batches.push_back((h.first_time_us, h.last_time_us, h.stamp.publish_time_ns)))? {}
+        while let Some(()) = events.receive_batch(|h, _| {
+            batches.push_back((h.first_time_us, h.last_time_us, h.stamp.publish_time_ns))
+        })? {}
         while batches.len() > 4096 {
             batches.pop_front();
         }
         while let Some(s) = track.receive()? {
             // The batch that triggered the sample: the last one published before it.
-            let batch = batches.iter().rev().find(|b| b.2 <= s.stamp.publish_time_ns).map(|b| b.2);
+            let batch = batches
+                .iter()
+                .rev()
+                .find(|b| b.2 <= s.stamp.publish_time_ns)
+                .map(|b| b.2);
             if let Some(bp) = batch {
                 batch_track.push(s.stamp.publish_time_ns.saturating_sub(bp) as f64 * 1e-3);
             }
-            track_pub.insert(s.sequence, (s.t_us, s.stamp.publish_time_ns, batch.unwrap_or(0)));
+            track_pub.insert(
+                s.sequence,
+                (s.t_us, s.stamp.publish_time_ns, batch.unwrap_or(0)),
+            );
             by_time.insert(s.t_us, (s.stamp.publish_time_ns, batch.unwrap_or(0)));
         }
         while let Some(p) = predictions.receive()? {
@@ -245,7 +318,10 @@ fn measure(a: &PipelineArgs, config: &std::path::Path, mode: &'static str) -> Re
         // (and must not steal a core from the deployment).
         std::thread::sleep(Duration::from_micros(200));
     }
-    let after: BTreeMap<String, (f64, f64)> = procs.iter().filter_map(|(k, p)| Some((k.clone(), usage(*p)?))).collect();
+    let after: BTreeMap<String, (f64, f64)> = procs
+        .iter()
+        .filter_map(|(k, p)| Some((k.clone(), usage(*p)?)))
+        .collect();
     // CPU over the time actually between the two readings (the loop overruns `seconds` by
     // its last sleep, more on a loaded machine).
     let secs = usage_from.elapsed().as_secs_f64();
@@ -265,5 +341,9 @@ fn measure(a: &PipelineArgs, config: &std::path::Path, mode: &'static str) -> Re
             services.push((s, 100.0 * (e.0 - b.0) / secs, e.1));
         }
     }
-    Ok(ModeResult { mode, hops, services })
+    Ok(ModeResult {
+        mode,
+        hops,
+        services,
+    })
 }

@@ -42,14 +42,31 @@ pub struct Row {
 
 impl Row {
     /// A row with a value only; the builders below add what it is compared with.
-    pub fn new(group: &'static str, name: impl Into<String>, value: f64, unit: impl Into<String>) -> Self {
-        Row { group, name: name.into(), value, unit: unit.into(), baseline: None, target: None, ratio: None, met: None }
+    pub fn new(
+        group: &'static str,
+        name: impl Into<String>,
+        value: f64,
+        unit: impl Into<String>,
+    ) -> Self {
+        Row {
+            group,
+            name: name.into(),
+            value,
+            unit: unit.into(),
+            baseline: None,
+            target: None,
+            ratio: None,
+            met: None,
+        }
     }
 
     /// Adds the baseline and the ratio value ÷ baseline.
     pub fn vs(mut self, what: impl Into<String>, value: f64) -> Self {
         self.ratio = Some(self.value / value);
-        self.baseline = Some(Baseline { what: what.into(), value });
+        self.baseline = Some(Baseline {
+            what: what.into(),
+            value,
+        });
         self
     }
 
@@ -108,15 +125,30 @@ fn cell(s: &str) -> String {
 /// The Markdown table: group | benchmark | value | baseline | ratio | target | met.
 /// Missing entries are "—"; an unmet target is bold so it stands out.
 pub fn markdown_table(rows: &[Row]) -> String {
-    let mut s = String::from("| group | benchmark | value | baseline | ratio | target | met |\n|---|---|---:|---|---:|---|---|\n");
+    let mut s = String::from(
+        "| group | benchmark | value | baseline | ratio | target | met |\n|---|---|---:|---|---:|---|---|\n",
+    );
     for r in rows {
-        let value = if r.unit.is_empty() { num(r.value) } else { format!("{} {}", num(r.value), r.unit) };
+        let value = if r.unit.is_empty() {
+            num(r.value)
+        } else {
+            format!("{} {}", num(r.value), r.unit)
+        };
         let baseline = match &r.baseline {
             Some(b) if r.unit.is_empty() => format!("{}: {}", b.what, num(b.value)),
             Some(b) => format!("{}: {} {}", b.what, num(b.value), r.unit),
             None => "—".into(),
         };
-        let ratio = r.ratio.map_or_else(|| "—".into(), |x| if x.is_finite() { format!("{x:.2}") } else { "n/a".into() });
+        let ratio = r.ratio.map_or_else(
+            || "—".into(),
+            |x| {
+                if x.is_finite() {
+                    format!("{x:.2}")
+                } else {
+                    "n/a".into()
+                }
+            },
+        );
         let met = match r.met {
             Some(true) => "yes",
             Some(false) => "**no**",
@@ -151,8 +183,12 @@ mod tests {
 
     fn rows() -> Vec<Row> {
         vec![
-            Row::new("Foundation", "IPC one hop p50, busy-poll", 0.78, "µs").vs("iceoryx2 method p50", 0.66).target("ratio ≤ 1.5", 0.78 / 0.66 <= 1.5),
-            Row::new("Pipeline", "track → command p50 | WaitSet", 180.0, "µs").ratio(1.2).target("≤ 150 µs", false),
+            Row::new("Foundation", "IPC one hop p50, busy-poll", 0.78, "µs")
+                .vs("iceoryx2 method p50", 0.66)
+                .target("ratio ≤ 1.5", 0.78 / 0.66 <= 1.5),
+            Row::new("Pipeline", "track → command p50 | WaitSet", 180.0, "µs")
+                .ratio(1.2)
+                .target("≤ 150 µs", false),
             Row::new("Tracker", "batch latency p99", f64::NAN, "µs"),
             Row::new("Camera", "decoder RSS", 0.0, "").vs("1× file", 0.0),
         ]
@@ -160,8 +196,26 @@ mod tests {
 
     #[test]
     fn numbers_keep_about_three_significant_digits() {
-        let got: Vec<String> = [0.0, 0.0123, 0.78, 1.04, 45.54, 123.4, 203456.0, -2.5, f64::NAN, f64::INFINITY].map(num).to_vec();
-        assert_eq!(got, ["0", "0.012", "0.78", "1.04", "45.5", "123", "203456", "-2.50", "n/a", "n/a"]);
+        let got: Vec<String> = [
+            0.0,
+            0.0123,
+            0.78,
+            1.04,
+            45.54,
+            123.4,
+            203456.0,
+            -2.5,
+            f64::NAN,
+            f64::INFINITY,
+        ]
+        .map(num)
+        .to_vec();
+        assert_eq!(
+            got,
+            [
+                "0", "0.012", "0.78", "1.04", "45.5", "123", "203456", "-2.50", "n/a", "n/a"
+            ]
+        );
     }
 
     #[test]
@@ -169,26 +223,58 @@ mod tests {
         let t = markdown_table(&rows());
         let lines: Vec<&str> = t.lines().collect();
         assert_eq!(lines.len(), 2 + 4);
-        assert_eq!(lines[0], "| group | benchmark | value | baseline | ratio | target | met |");
-        assert_eq!(lines[2], "| Foundation | IPC one hop p50, busy-poll | 0.78 µs | iceoryx2 method p50: 0.66 µs | 1.18 | ratio ≤ 1.5 | yes |");
+        assert_eq!(
+            lines[0],
+            "| group | benchmark | value | baseline | ratio | target | met |"
+        );
+        assert_eq!(
+            lines[2],
+            "| Foundation | IPC one hop p50, busy-poll | 0.78 µs | iceoryx2 method p50: 0.66 µs | 1.18 | ratio ≤ 1.5 | yes |"
+        );
         // A `|` in a name is escaped, an unmet target is bold.
-        assert_eq!(lines[3], "| Pipeline | track → command p50 \\| WaitSet | 180 µs | — | 1.20 | ≤ 150 µs | **no** |");
+        assert_eq!(
+            lines[3],
+            "| Pipeline | track → command p50 \\| WaitSet | 180 µs | — | 1.20 | ≤ 150 µs | **no** |"
+        );
         // No samples: value n/a, nothing to compare, no verdict.
-        assert_eq!(lines[4], "| Tracker | batch latency p99 | n/a µs | — | — | — | — |");
+        assert_eq!(
+            lines[4],
+            "| Tracker | batch latency p99 | n/a µs | — | — | — | — |"
+        );
         // 0 / 0 is not a ratio; an empty unit adds no trailing space.
-        assert_eq!(lines[5], "| Camera | decoder RSS | 0 | 1× file: 0 | n/a | — | — |");
+        assert_eq!(
+            lines[5],
+            "| Camera | decoder RSS | 0 | 1× file: 0 | n/a | — | — |"
+        );
     }
 
     #[test]
     fn a_target_on_a_missing_value_has_no_verdict() {
-        assert_eq!(Row::new("Pipeline", "x", f64::NAN, "µs").target("≤ 1 ms", false).met, None);
-        assert_eq!(Row::new("Pipeline", "x", 2.0, "µs").vs("b", 0.0).target("ratio ≤ 1.5", false).met, None);
-        assert_eq!(Row::new("Pipeline", "x", 2.0, "µs").target("≤ 1 ms", true).met, Some(true));
+        assert_eq!(
+            Row::new("Pipeline", "x", f64::NAN, "µs")
+                .target("≤ 1 ms", false)
+                .met,
+            None
+        );
+        assert_eq!(
+            Row::new("Pipeline", "x", 2.0, "µs")
+                .vs("b", 0.0)
+                .target("ratio ≤ 1.5", false)
+                .met,
+            None
+        );
+        assert_eq!(
+            Row::new("Pipeline", "x", 2.0, "µs")
+                .target("≤ 1 ms", true)
+                .met,
+            Some(true)
+        );
     }
 
     #[test]
     fn json_is_an_array_of_rows_with_null_for_missing() {
-        let v: serde_json::Value = serde_json::from_str(&json_array(&rows()).expect("serialises")).expect("valid JSON");
+        let v: serde_json::Value =
+            serde_json::from_str(&json_array(&rows()).expect("serialises")).expect("valid JSON");
         let a = v.as_array().expect("an array");
         assert_eq!(a.len(), 4);
         assert_eq!(a[0]["group"], "Foundation");

@@ -22,7 +22,11 @@ pub fn summarize(v: &mut [f64]) -> Summary {
         n,
         p50_ns: if n == 0 { f64::NAN } else { rank(0.50) },
         p99_ns: if n == 0 { f64::NAN } else { rank(0.99) },
-        mean_ns: if n == 0 { f64::NAN } else { v.iter().sum::<f64>() / n as f64 },
+        mean_ns: if n == 0 {
+            f64::NAN
+        } else {
+            v.iter().sum::<f64>() / n as f64
+        },
     }
 }
 
@@ -34,6 +38,9 @@ mod tests {
     fn nearest_rank_percentiles() {
         let mut v: Vec<f64> = (1..=100).rev().map(f64::from).collect();
         let s = summarize(&mut v);
-        assert_eq!((s.n, s.p50_ns, s.p99_ns, s.mean_ns), (100, 50.0, 99.0, 50.5));
+        assert_eq!(
+            (s.n, s.p50_ns, s.p99_ns, s.mean_ns),
+            (100, 50.0, 99.0, 50.5)
+        );
     }
 }

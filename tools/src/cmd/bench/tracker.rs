@@ -27,7 +27,10 @@ impl TrackerArgs {
     /// two is as stable as the best of three on this short recording, and a pass costs a
     /// few hundred milliseconds on a loaded machine).
     pub(super) fn quick(field: &std::path::Path) -> Self {
-        TrackerArgs { recording: field.join("field-00.aedat4"), passes: 2 }
+        TrackerArgs {
+            recording: field.join("field-00.aedat4"),
+            passes: 2,
+        }
     }
 }
 
@@ -38,11 +41,17 @@ type Loaded = (String, Vec<Vec<Event>>, u16, u16);
 /// throws (noted in `notes`) so the throughput is still measured on camera-like data.
 fn load(a: &TrackerArgs, notes: &mut Vec<String>) -> Result<Loaded, CliError> {
     let mut src: Box<dyn EventSource> = if a.recording.exists() {
-        Box::new(ReplaySource::open(&a.recording, None).map_err(|e| CliError::Other(format!("{}: {e}", a.recording.display())))?)
+        Box::new(
+            ReplaySource::open(&a.recording, None)
+                .map_err(|e| CliError::Other(format!("{}: {e}", a.recording.display())))?,
+        )
     } else {
         let mut cfg = CameraConfig::default();
         cfg.sim.throws = 30;
-        notes.push(format!("bench tracker: {} not found; using 30 simulated throws", a.recording.display()));
+        notes.push(format!(
+            "bench tracker: {} not found; using 30 simulated throws",
+            a.recording.display()
+        ));
         Box::new(SimSource::new(&cfg).map_err(|e| CliError::Other(e.to_string()))?)
     };
     let s = src.sensor();
@@ -52,13 +61,19 @@ fn load(a: &TrackerArgs, notes: &mut Vec<String>) -> Result<Loaded, CliError> {
     loop {
         chunk.clear();
         t += 1_000;
-        let more = src.fill(t, &mut chunk).map_err(|e| CliError::Other(e.to_string()))?;
+        let more = src
+            .fill(t, &mut chunk)
+            .map_err(|e| CliError::Other(e.to_string()))?;
         batches.push(chunk.events.clone());
         if !more {
             break;
         }
     }
-    let name = if a.recording.exists() { a.recording.display().to_string() } else { "30 simulated throws".into() };
+    let name = if a.recording.exists() {
+        a.recording.display().to_string()
+    } else {
+        "30 simulated throws".into()
+    };
     Ok((name, batches, s.width, s.height))
 }
 
@@ -106,7 +121,14 @@ fn measure(a: &TrackerArgs) -> Result<Outcome, CliError> {
             lat = per_batch;
         }
     }
-    Ok(Outcome { name, events: n, samples, best, latency: summarize(&mut lat), notes })
+    Ok(Outcome {
+        name,
+        events: n,
+        samples,
+        best,
+        latency: summarize(&mut lat),
+        notes,
+    })
 }
 
 /// Measures with `a` and returns the rows of the combined report.
@@ -114,13 +136,34 @@ pub(super) fn collect(a: &TrackerArgs) -> Result<Section, CliError> {
     let o = measure(a)?;
     let on = o.name.rsplit('/').next().unwrap_or(&o.name).to_string();
     let rows = vec![
-        Row::new("Tracker", format!("throughput on {on} ({:.1} Mev), one core", o.events as f64 / 1e6), o.best, "Mev/s")
-            .ratio(o.best / TARGET_MEVS)
-            .target(format!("≥ {TARGET_MEVS} Mev/s"), o.best >= TARGET_MEVS),
-        Row::new("Tracker", "1 ms event batch → its track samples: p50", o.latency.p50_ns / 1e3, "µs"),
-        Row::new("Tracker", "1 ms event batch → its track samples: p99", o.latency.p99_ns / 1e3, "µs"),
+        Row::new(
+            "Tracker",
+            format!(
+                "throughput on {on} ({:.1} Mev), one core",
+                o.events as f64 / 1e6
+            ),
+            o.best,
+            "Mev/s",
+        )
+        .ratio(o.best / TARGET_MEVS)
+        .target(format!("≥ {TARGET_MEVS} Mev/s"), o.best >= TARGET_MEVS),
+        Row::new(
+            "Tracker",
+            "1 ms event batch → its track samples: p50",
+            o.latency.p50_ns / 1e3,
+            "µs",
+        ),
+        Row::new(
+            "Tracker",
+            "1 ms event batch → its track samples: p99",
+            o.latency.p99_ns / 1e3,
+            "µs",
+        ),
     ];
-    Ok(Section { rows, skipped: o.notes })
+    Ok(Section {
+        rows,
+        skipped: o.notes,
+    })
 }
 
 /// Runs the benchmark and prints it.
@@ -130,8 +173,14 @@ pub fn run(a: TrackerArgs) -> Result<(), CliError> {
         eprintln!("{n}");
     }
     let (name, samples, best, l) = (&o.name, o.samples, o.best, o.latency);
-    println!("tracker on {name}: {:.1} Mev, {samples} track samples", o.events as f64 / 1e6);
-    println!("throughput  {best:.1} Mev/s on one core   target 20 Mev/s   ratio {:.2}", best / TARGET_MEVS);
+    println!(
+        "tracker on {name}: {:.1} Mev, {samples} track samples",
+        o.events as f64 / 1e6
+    );
+    println!(
+        "throughput  {best:.1} Mev/s on one core   target 20 Mev/s   ratio {:.2}",
+        best / TARGET_MEVS
+    );
     println!(
         "latency     1 ms batch → its track samples: p50 {:.2} µs, p99 {:.2} µs (batches with events)",
         l.p50_ns / 1e3,

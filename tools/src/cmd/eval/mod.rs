@@ -71,8 +71,15 @@ const STRATEGIES: [Strategy; 3] = [Strategy::Conv, Strategy::Dec, Strategy::Clos
 #[derive(Debug, Clone)]
 enum Job {
     /// `frames`: the frame sampling and its camera rate (None: the event camera).
-    Sim { seed: u64, throws: u32, frames: Option<(&'static str, f64)> },
-    Field { session: String, recording: PathBuf },
+    Sim {
+        seed: u64,
+        throws: u32,
+        frames: Option<(&'static str, f64)>,
+    },
+    Field {
+        session: String,
+        recording: PathBuf,
+    },
 }
 
 /// Settings shared by every job.
@@ -112,38 +119,83 @@ pub fn run(a: EvalArgs) -> Result<(), CliError> {
     let predictor: PredictorConfig = file.section("predictor")?;
     let mut physics = predictor.physics.clone();
     physics.interception_x_px = tracker.com.interception_x_px;
-    physics.validate().map_err(|(k, m)| CliError::Usage(format!("[predictor.physics] {k}: {m}")))?;
-    let predictors = PredictorSpec { physics, models: a.models.clone(), precision: predictor.precision };
-    let setup = Setup { tracker, planner: file.section("planner")?, franka: file.section("franka")?, camera: file.section("camera")?, predictor, predictors, file };
+    physics
+        .validate()
+        .map_err(|(k, m)| CliError::Usage(format!("[predictor.physics] {k}: {m}")))?;
+    let predictors = PredictorSpec {
+        physics,
+        models: a.models.clone(),
+        precision: predictor.precision,
+    };
+    let setup = Setup {
+        tracker,
+        planner: file.section("planner")?,
+        franka: file.section("franka")?,
+        camera: file.section("camera")?,
+        predictor,
+        predictors,
+        file,
+    };
     for s in EVENT_SAMPLINGS {
         for suffix in ["", "-field"] {
-            let p = setup.predictors.models.join(format!("{s}{suffix}.safetensors"));
+            let p = setup
+                .predictors
+                .models
+                .join(format!("{s}{suffix}.safetensors"));
             if (suffix.is_empty() || a.field.is_some()) && !p.exists() {
-                return Err(CliError::Other(format!("{}: no such model (--models names the folder of the shipped LSTMs)", p.display())));
+                return Err(CliError::Other(format!(
+                    "{}: no such model (--models names the folder of the shipped LSTMs)",
+                    p.display()
+                )));
             }
         }
     }
     let mut jobs = vec![];
     for (seed, throws) in split_units(a.seed, 2, a.throws) {
-        for frames in [None, Some((FRAME_SAMPLINGS[0], 60.0)), Some((FRAME_SAMPLINGS[1], 30.0))] {
-            jobs.push(Job::Sim { seed, throws, frames });
+        for frames in [
+            None,
+            Some((FRAME_SAMPLINGS[0], 60.0)),
+            Some((FRAME_SAMPLINGS[1], 30.0)),
+        ] {
+            jobs.push(Job::Sim {
+                seed,
+                throws,
+                frames,
+            });
         }
     }
     if let Some(f) = &a.field {
-        let dir = if f.join("recordings").is_dir() { f.join("recordings") } else { f.clone() };
+        let dir = if f.join("recordings").is_dir() {
+            f.join("recordings")
+        } else {
+            f.clone()
+        };
         for s in &a.field_sessions {
             let recording = dir.join(format!("field-{s}.aedat4"));
             // Refused before minutes of simulation, not after.
-            for p in [recording.clone(), dir.join(format!("field-{s}.truth.csv")), dir.join(format!("field-{s}.calib.csv"))] {
+            for p in [
+                recording.clone(),
+                dir.join(format!("field-{s}.truth.csv")),
+                dir.join(format!("field-{s}.calib.csv")),
+            ] {
                 if !p.exists() {
-                    return Err(CliError::Other(format!("{}: no such file (a field session needs its recording, truth and calibration)", p.display())));
+                    return Err(CliError::Other(format!(
+                        "{}: no such file (a field session needs its recording, truth and calibration)",
+                        p.display()
+                    )));
                 }
             }
-            jobs.push(Job::Field { session: s.clone(), recording });
+            jobs.push(Job::Field {
+                session: s.clone(),
+                recording,
+            });
         }
     }
     std::fs::create_dir_all(&a.out).map_err(|e| other(format!("{}: {e}", a.out.display())))?;
-    let threads = a.threads.unwrap_or_else(|| std::thread::available_parallelism().map_or(2, |n| n.get())).clamp(1, jobs.len());
+    let threads = a
+        .threads
+        .unwrap_or_else(|| std::thread::available_parallelism().map_or(2, |n| n.get()))
+        .clamp(1, jobs.len());
     let results = run_jobs(&setup, &jobs, threads)?;
     let mut sim = report::Dataset::default();
     let mut field = report::Dataset::default();
@@ -153,13 +205,24 @@ pub fn run(a: EvalArgs) -> Result<(), CliError> {
             Job::Field { .. } => field.add(r),
         }
     }
-    eprintln!("eval: passes done in {:.0} s; measuring accuracy", started.elapsed().as_secs_f64());
-    let sim_curves = report::curves(&sim, &|p, s| setup.predictors.build(p, s, false)).map_err(CliError::Other)?;
+    eprintln!(
+        "eval: passes done in {:.0} s; measuring accuracy",
+        started.elapsed().as_secs_f64()
+    );
+    let sim_curves = report::curves(&sim, &|p, s| setup.predictors.build(p, s, false))
+        .map_err(CliError::Other)?;
     let field_curves = match &a.field {
-        Some(_) => Some(report::curves(&field, &|p, s| setup.predictors.build(p, s, true)).map_err(CliError::Other)?),
+        Some(_) => Some(
+            report::curves(&field, &|p, s| setup.predictors.build(p, s, true))
+                .map_err(CliError::Other)?,
+        ),
         None => None,
     };
-    let deployed = if setup.predictor.model == "physics" { "physics" } else { "lstm" };
+    let deployed = if setup.predictor.model == "physics" {
+        "physics"
+    } else {
+        "lstm"
+    };
     let decision = setup.planner.decision();
     let context = serde_json::json!({
         "seed": a.seed,
@@ -172,15 +235,38 @@ pub fn run(a: EvalArgs) -> Result<(), CliError> {
         "field_sessions": a.field.as_ref().map(|_| a.field_sessions.clone()),
     });
     let field_view = field_curves.as_ref().map(|c| (&field, c));
-    let seed_dec = report::LatestStart::Seed { home_m: setup.franka.motion.home_height_m, v_mps: 0.6 / setup.franka.motion.quintic_60cm_s };
-    let summary = report::summary(deployed, &sim, &sim_curves, field_view, seed_dec, context, started.elapsed().as_secs_f64());
+    let seed_dec = report::LatestStart::Seed {
+        home_m: setup.franka.motion.home_height_m,
+        v_mps: 0.6 / setup.franka.motion.quintic_60cm_s,
+    };
+    let summary = report::summary(
+        deployed,
+        &sim,
+        &sim_curves,
+        field_view,
+        seed_dec,
+        context,
+        started.elapsed().as_secs_f64(),
+    );
     let text = serde_json::to_string_pretty(&summary).map_err(other)?;
     super::write_atomic(&a.out.join("summary.json"), text.as_bytes())?;
-    super::write_atomic(&a.out.join("throws.csv"), report::throws_csv(&sim, &field).as_bytes())?;
-    super::write_atomic(&a.out.join("curves.csv"), report::curves_csv(&sim_curves, field_curves.as_ref()).as_bytes())?;
-    let figs = figures::draw(&a.out, &sim, &sim_curves, field_view, seed_dec).map_err(CliError::Other)?;
+    super::write_atomic(
+        &a.out.join("throws.csv"),
+        report::throws_csv(&sim, &field).as_bytes(),
+    )?;
+    super::write_atomic(
+        &a.out.join("curves.csv"),
+        report::curves_csv(&sim_curves, field_curves.as_ref()).as_bytes(),
+    )?;
+    let figs =
+        figures::draw(&a.out, &sim, &sim_curves, field_view, seed_dec).map_err(CliError::Other)?;
     report::print(&summary);
-    eprintln!("eval: {} figures, summary.json, throws.csv and curves.csv in {} ({:.0} s)", figs, a.out.display(), started.elapsed().as_secs_f64());
+    eprintln!(
+        "eval: {} figures, summary.json, throws.csv and curves.csv in {} ({:.0} s)",
+        figs,
+        a.out.display(),
+        started.elapsed().as_secs_f64()
+    );
     Ok(())
 }
 
@@ -188,7 +274,8 @@ pub fn run(a: EvalArgs) -> Result<(), CliError> {
 fn run_jobs(setup: &Setup, jobs: &[Job], threads: usize) -> Result<Vec<PassResult>, CliError> {
     let next = AtomicUsize::new(0);
     let done = AtomicUsize::new(0);
-    let slots: Vec<Mutex<Option<Result<PassResult, String>>>> = jobs.iter().map(|_| Mutex::new(None)).collect();
+    let slots: Vec<Mutex<Option<Result<PassResult, String>>>> =
+        jobs.iter().map(|_| Mutex::new(None)).collect();
     std::thread::scope(|s| {
         for _ in 0..threads {
             s.spawn(|| {
@@ -205,7 +292,11 @@ fn run_jobs(setup: &Setup, jobs: &[Job], threads: usize) -> Result<Vec<PassResul
                     if failed {
                         next.store(jobs.len(), Ordering::SeqCst);
                     }
-                    eprint!("\reval: {}/{} passes   ", done.fetch_add(1, Ordering::SeqCst) + 1, jobs.len());
+                    eprint!(
+                        "\reval: {}/{} passes   ",
+                        done.fetch_add(1, Ordering::SeqCst) + 1,
+                        jobs.len()
+                    );
                 }
             });
         }
@@ -214,7 +305,10 @@ fn run_jobs(setup: &Setup, jobs: &[Job], threads: usize) -> Result<Vec<PassResul
     let mut out = vec![];
     let mut first_error = None;
     for slot in slots {
-        match slot.into_inner().map_err(|_| other("an evaluation worker panicked"))? {
+        match slot
+            .into_inner()
+            .map_err(|_| other("an evaluation worker panicked"))?
+        {
             Some(Ok(r)) => out.push(r),
             Some(Err(e)) => return Err(CliError::Other(e)),
             None => first_error = first_error.or(Some("an evaluation pass did not run")),
@@ -229,18 +323,34 @@ fn run_jobs(setup: &Setup, jobs: &[Job], threads: usize) -> Result<Vec<PassResul
 impl PredictorSpec {
     /// The predictor of one variant: the physics baseline with the deployment's settings, or
     /// the LSTM of the sampling (frames use the 33 Hz one; `field` picks the fine-tuned file).
-    fn build(&self, predictor: &str, sampling: &str, field: bool) -> Result<Box<dyn evcatch_predictor::endpoint::EndPointPredictor + Send>, String> {
+    fn build(
+        &self,
+        predictor: &str,
+        sampling: &str,
+        field: bool,
+    ) -> Result<Box<dyn evcatch_predictor::endpoint::EndPointPredictor + Send>, String> {
         if predictor == "physics" {
-            return Ok(Box::new(evcatch_predictor::physics::PhysicsPredictor::new(self.physics.clone())));
+            return Ok(Box::new(evcatch_predictor::physics::PhysicsPredictor::new(
+                self.physics.clone(),
+            )));
         }
-        let model = if sampling.starts_with("frames") { "events33hz" } else { sampling };
-        let path = self.models.join(format!("{model}{}.safetensors", if field { "-field" } else { "" }));
+        let model = if sampling.starts_with("frames") {
+            "events33hz"
+        } else {
+            sampling
+        };
+        let path = self.models.join(format!(
+            "{model}{}.safetensors",
+            if field { "-field" } else { "" }
+        ));
         let precision = match self.precision {
             PrecisionName::F32 => "",
             PrecisionName::F16 => "@f16",
             PrecisionName::I16 => "@i16",
         };
-        super::learn::predictor(&format!("{}{precision}", path.display()), None).map(|(p, _)| p).map_err(|e| e.to_string())
+        super::learn::predictor(&format!("{}{precision}", path.display()), None)
+            .map(|(p, _)| p)
+            .map_err(|e| e.to_string())
     }
 }
 
@@ -249,7 +359,11 @@ fn variants(samplings: &[&'static str]) -> Vec<Variant> {
     for &predictor in &PREDICTORS {
         for &sampling in samplings {
             for &strategy in &STRATEGIES {
-                v.push(Variant { predictor, sampling, strategy });
+                v.push(Variant {
+                    predictor,
+                    sampling,
+                    strategy,
+                });
             }
         }
     }
@@ -257,7 +371,12 @@ fn variants(samplings: &[&'static str]) -> Vec<Variant> {
 }
 
 /// The chain parts of a job: planners per strategy (with `calibration` when given), one robot.
-fn parts(setup: &Setup, calibration: Option<&Path>, size: (u16, u16), field: bool) -> Result<ChainParts, String> {
+fn parts(
+    setup: &Setup,
+    calibration: Option<&Path>,
+    size: (u16, u16),
+    field: bool,
+) -> Result<ChainParts, String> {
     let mut planners = vec![];
     let mut calib = None;
     for s in STRATEGIES {
@@ -270,7 +389,8 @@ fn parts(setup: &Setup, calibration: Option<&Path>, size: (u16, u16), field: boo
         planners.push((s, p));
         calib = Some(c.model);
     }
-    let robot = SimPanda::new(&setup.franka.line(), &setup.franka.motion, 0).map_err(|e| e.to_string())?;
+    let robot =
+        SimPanda::new(&setup.franka.line(), &setup.franka.motion, 0).map_err(|e| e.to_string())?;
     let spec = setup.predictors.clone();
     Ok(ChainParts {
         tracker: setup.tracker.clone(),
@@ -284,7 +404,11 @@ fn parts(setup: &Setup, calibration: Option<&Path>, size: (u16, u16), field: boo
 
 fn run_job(setup: &Setup, job: &Job) -> Result<PassResult, String> {
     match job {
-        Job::Sim { seed, throws, frames } => {
+        Job::Sim {
+            seed,
+            throws,
+            frames,
+        } => {
             let mut cam = unit_camera(&setup.camera, *seed, *throws);
             if let Some((_, hz)) = frames {
                 cam.frames.enabled = true;
@@ -294,29 +418,55 @@ fn run_job(setup: &Setup, job: &Job) -> Result<PassResult, String> {
             let s = src.sensor();
             let p = parts(setup, None, (s.width, s.height), false)?;
             let (vars, label) = match frames {
-                None => (variants(&EVENT_SAMPLINGS), vec![Sampling::Events, Sampling::Events33Hz, Sampling::Events10Hz]),
+                None => (
+                    variants(&EVENT_SAMPLINGS),
+                    vec![Sampling::Events, Sampling::Events33Hz, Sampling::Events10Hz],
+                ),
                 Some((sampling, _)) => (variants(&[*sampling]), vec![]),
             };
             let mut r = run_pass(&mut src, &p, &vars, &label, |src: &SimSource| {
-                src.records().iter().map(|t| TruthThrow { throw: t.throw, t_cross_us: t.t_cross_us, y_cross_px: t.y_cross_px, z_cross_m: Some(t.z_cross_m) }).collect()
+                src.records()
+                    .iter()
+                    .map(|t| TruthThrow {
+                        throw: t.throw,
+                        t_cross_us: t.t_cross_us,
+                        y_cross_px: t.y_cross_px,
+                        z_cross_m: Some(t.z_cross_m),
+                    })
+                    .collect()
             })?;
             if src.records().len() != *throws as usize {
-                return Err(format!("unit seed {seed}: {} of {throws} throws simulated", src.records().len()));
+                return Err(format!(
+                    "unit seed {seed}: {} of {throws} throws simulated",
+                    src.records().len()
+                ));
             }
             // A trajectory with no throw (a false detection) is not a test throw.
-            r.outcomes.iter_mut().for_each(|(_, o)| o.throws.retain(|t| t.throw.is_some()));
+            r.outcomes
+                .iter_mut()
+                .for_each(|(_, o)| o.throws.retain(|t| t.throw.is_some()));
             Ok(r)
         }
         Job::Field { session, recording } => {
             let stem = recording.with_extension("");
             let truth = read_truth(&PathBuf::from(format!("{}.truth.csv", stem.display())))?;
             let calib = PathBuf::from(format!("{}.calib.csv", stem.display()));
-            let calib = std::path::absolute(&calib).map_err(|e| format!("{}: {e}", calib.display()))?;
-            let mut src = ReplaySource::open(recording, None).map_err(|e| format!("{}: {e}", recording.display()))?;
+            let calib =
+                std::path::absolute(&calib).map_err(|e| format!("{}: {e}", calib.display()))?;
+            let mut src = ReplaySource::open(recording, None)
+                .map_err(|e| format!("{}: {e}", recording.display()))?;
             let s = src.sensor();
-            let p = parts(setup, Some(&calib), (s.width, s.height), true).map_err(|e| format!("field-{session}: {e}"))?;
+            let p = parts(setup, Some(&calib), (s.width, s.height), true)
+                .map_err(|e| format!("field-{session}: {e}"))?;
             let label = vec![Sampling::Events, Sampling::Events33Hz, Sampling::Events10Hz];
-            run_pass(&mut src, &p, &variants(&EVENT_SAMPLINGS), &label, |_: &ReplaySource| truth.clone()).map_err(|e| format!("field-{session}: {e}"))
+            run_pass(
+                &mut src,
+                &p,
+                &variants(&EVENT_SAMPLINGS),
+                &label,
+                |_: &ReplaySource| truth.clone(),
+            )
+            .map_err(|e| format!("field-{session}: {e}"))
         }
     }
 }

@@ -25,7 +25,11 @@ pub struct Variant {
 
 impl Ord for Variant {
     fn cmp(&self, o: &Self) -> std::cmp::Ordering {
-        (self.predictor, self.sampling, self.strategy.as_str()).cmp(&(o.predictor, o.sampling, o.strategy.as_str()))
+        (self.predictor, self.sampling, self.strategy.as_str()).cmp(&(
+            o.predictor,
+            o.sampling,
+            o.strategy.as_str(),
+        ))
     }
 }
 
@@ -44,7 +48,11 @@ pub struct PassResult {
 }
 
 /// Builds the predictor of (`physics` | `lstm`, sampling).
-pub type BuildPredictor<'a> = dyn Fn(&'static str, &'static str) -> Result<Box<dyn evcatch_predictor::endpoint::EndPointPredictor + Send>, String> + 'a;
+pub type BuildPredictor<'a> = dyn Fn(
+        &'static str,
+        &'static str,
+    ) -> Result<Box<dyn evcatch_predictor::endpoint::EndPointPredictor + Send>, String>
+    + 'a;
 
 /// The parts a chain is made of, built once per pass and cloned per variant.
 pub struct ChainParts {
@@ -65,9 +73,16 @@ pub struct ChainParts {
 impl ChainParts {
     /// The chain of one variant.
     pub fn chain(&self, v: &Variant) -> Result<Chain, String> {
-        let sampling = Sampling::from_name(v.sampling).ok_or_else(|| format!("unknown sampling {}", v.sampling))?;
+        let sampling = Sampling::from_name(v.sampling)
+            .ok_or_else(|| format!("unknown sampling {}", v.sampling))?;
         let front = if v.sampling.starts_with("frames") {
-            FrontEnd::Frames(self.tracker.frames, FrameTrajectories::new(self.tracker.com.interception_x_px, self.tracker.com.reset_us))
+            FrontEnd::Frames(
+                self.tracker.frames,
+                FrameTrajectories::new(
+                    self.tracker.com.interception_x_px,
+                    self.tracker.com.reset_us,
+                ),
+            )
         } else {
             let mut t = self.tracker.clone();
             t.sampling = evcatch_tracker::config::SamplingName(sampling);
@@ -75,8 +90,16 @@ impl ChainParts {
         };
         Ok(Chain {
             front,
-            session: Session::new((self.predictor)(v.predictor, v.sampling)?, Gamma::default_n(v.sampling)),
-            planner: self.planners.iter().find(|(s, _)| *s == v.strategy).map(|(_, p)| p.clone()).ok_or_else(|| format!("no planner for {}", v.strategy.as_str()))?,
+            session: Session::new(
+                (self.predictor)(v.predictor, v.sampling)?,
+                Gamma::default_n(v.sampling),
+            ),
+            planner: self
+                .planners
+                .iter()
+                .find(|(s, _)| *s == v.strategy)
+                .map(|(_, p)| p.clone())
+                .ok_or_else(|| format!("no planner for {}", v.strategy.as_str()))?,
             robot: self.robot.clone(),
             calibration: self.calibration,
         })
@@ -94,20 +117,29 @@ pub fn run_pass<S: EventSource>(
     truth_of: impl Fn(&S) -> Vec<TruthThrow>,
 ) -> Result<PassResult, String> {
     let t0 = source.start_us().map_err(|e| e.to_string())?;
-    let mut chains: Vec<RunningChain> = variants.iter().map(|v| parts.chain(v).map(|c| c.start(t0))).collect::<Result<_, _>>()?;
+    let mut chains: Vec<RunningChain> = variants
+        .iter()
+        .map(|v| parts.chain(v).map(|c| c.start(t0)))
+        .collect::<Result<_, _>>()?;
     for c in &mut chains {
         for t in truth_of(source) {
             c.expect(&t);
         }
     }
-    let mut labeller = (!label.is_empty()).then(|| MultiTracker::new(&parts.tracker, parts.size.0, parts.size.1, label));
+    let mut labeller = (!label.is_empty())
+        .then(|| MultiTracker::new(&parts.tracker, parts.size.0, parts.size.1, label));
     let mut seen: HashSet<u32> = HashSet::new();
     for_each_window(source, t0, |chunk, t| {
         // The simulator states each throw's crossing from its first instant: the referee
         // learns it long before the robot's clock gets there.
         for s in &chunk.truth {
             if seen.insert(s.throw_id) {
-                let tt = TruthThrow { throw: s.throw_id, t_cross_us: s.crossing_time_us, y_cross_px: s.crossing_y_px as f64, z_cross_m: Some(s.crossing_z_m as f64) };
+                let tt = TruthThrow {
+                    throw: s.throw_id,
+                    t_cross_us: s.crossing_time_us,
+                    y_cross_px: s.crossing_y_px as f64,
+                    z_cross_m: Some(s.crossing_z_m as f64),
+                };
                 for c in &mut chains {
                     c.expect(&tt);
                 }
@@ -121,9 +153,17 @@ pub fn run_pass<S: EventSource>(
         }
     })?;
     let judged = truth_of(source);
-    let outcomes = variants.iter().cloned().zip(chains.into_iter().map(|c| c.finish(&judged))).collect();
+    let outcomes = variants
+        .iter()
+        .cloned()
+        .zip(chains.into_iter().map(|c| c.finish(&judged)))
+        .collect();
     let labelled = match labeller {
-        Some(l) => label.iter().copied().zip(l.label(parts.tracker.com.interception_x_px)).collect(),
+        Some(l) => label
+            .iter()
+            .copied()
+            .zip(l.label(parts.tracker.com.interception_x_px))
+            .collect(),
         None => vec![],
     };
     Ok(PassResult { outcomes, labelled })

@@ -38,30 +38,51 @@ impl Dataset {
 
     /// Judged throws of a variant (those the referee saw).
     fn judged(&self, v: &Variant) -> impl Iterator<Item = &ThrowResult> {
-        self.throws.get(v).into_iter().flatten().filter(|t| t.hit.is_some())
+        self.throws
+            .get(v)
+            .into_iter()
+            .flatten()
+            .filter(|t| t.hit.is_some())
     }
 
     /// Hit rate of a variant (None when it has no judged throw).
     pub fn success(&self, v: &Variant) -> Option<f64> {
-        let (n, hits) = self.judged(v).fold((0usize, 0usize), |(n, h), t| (n + 1, h + usize::from(t.hit == Some(true))));
+        let (n, hits) = self.judged(v).fold((0usize, 0usize), |(n, h), t| {
+            (n + 1, h + usize::from(t.hit == Some(true)))
+        });
         (n > 0).then(|| hits as f64 / n as f64)
     }
 
     /// Throws of the test set (the largest judged count of any variant).
     pub fn test_throws(&self) -> usize {
-        self.throws.keys().map(|v| self.judged(v).count()).max().unwrap_or(0)
+        self.throws
+            .keys()
+            .map(|v| self.judged(v).count())
+            .max()
+            .unwrap_or(0)
     }
 
     /// (t̂_dec, t_conv) per throw, ms after the first prediction, how many throws did not
     /// converge in time (never converged, no t̂_dec, or converged after it), and of how many.
-    pub fn convergence(&self, predictor: &'static str, sampling: &'static str, def: LatestStart) -> (Vec<(f64, f64)>, usize, usize) {
-        let v = Variant { predictor, sampling, strategy: Strategy::Dec };
+    pub fn convergence(
+        &self,
+        predictor: &'static str,
+        sampling: &'static str,
+        def: LatestStart,
+    ) -> (Vec<(f64, f64)>, usize, usize) {
+        let v = Variant {
+            predictor,
+            sampling,
+            strategy: Strategy::Dec,
+        };
         let (mut pts, mut late, mut n) = (vec![], 0, 0);
         for t in self.judged(&v) {
             n += 1;
             let t_dec = match def {
                 LatestStart::Seed { home_m, v_mps } => match (t.t_cross_us, t.ball_z_m) {
-                    (Some(tc), Some(z)) => Some(tc - ((home_m - z).abs() / v_mps * 1e6).round() as i64),
+                    (Some(tc), Some(z)) => {
+                        Some(tc - ((home_m - z).abs() / v_mps * 1e6).round() as i64)
+                    }
                     _ => None,
                 },
                 LatestStart::Robot => t.plan.as_ref().and_then(|p| p.t_dec_us),
@@ -125,16 +146,31 @@ fn at(c: &Curve, f: f64) -> Option<&evcatch_predictor::accuracy::CurvePoint> {
 }
 
 /// The summary keys of one predictor on one dataset.
-fn predictor_block(d: &Dataset, curves: &Curves, p: &'static str, samplings: &[&'static str], seed: LatestStart) -> Value {
+fn predictor_block(
+    d: &Dataset,
+    curves: &Curves,
+    p: &'static str,
+    samplings: &[&'static str],
+    seed: LatestStart,
+) -> Value {
     let mut success = Map::new();
     for &s in samplings {
         let mut row = Map::new();
         for st in STRATEGIES {
-            row.insert(st.as_str().into(), d.success(&Variant { predictor: p, sampling: s, strategy: st }).map_or(Value::Null, |r| round(r, 4)));
+            row.insert(
+                st.as_str().into(),
+                d.success(&Variant {
+                    predictor: p,
+                    sampling: s,
+                    strategy: st,
+                })
+                .map_or(Value::Null, |r| round(r, 4)),
+            );
         }
         success.insert(s.into(), Value::Object(row));
     }
-    let (mut late, mut late_robot, mut y_at, mut t_at) = (Map::new(), Map::new(), Map::new(), Map::new());
+    let (mut late, mut late_robot, mut y_at, mut t_at) =
+        (Map::new(), Map::new(), Map::new(), Map::new());
     for s in EVENT_SAMPLINGS {
         late.insert(s.into(), json!(d.convergence(p, s, seed).1));
         late_robot.insert(s.into(), json!(d.convergence(p, s, LatestStart::Robot).1));
@@ -154,7 +190,13 @@ fn predictor_block(d: &Dataset, curves: &Curves, p: &'static str, samplings: &[&
 
 /// One dataset's block: the deployed predictor's keys at the top, both predictors under
 /// `by_predictor`.
-fn dataset_block(deployed: &'static str, d: &Dataset, curves: &Curves, samplings: &[&'static str], seed: LatestStart) -> Value {
+fn dataset_block(
+    deployed: &'static str,
+    d: &Dataset,
+    curves: &Curves,
+    samplings: &[&'static str],
+    seed: LatestStart,
+) -> Value {
     let mut by = Map::new();
     for p in PREDICTORS {
         by.insert(p.into(), predictor_block(d, curves, p, samplings, seed));
@@ -173,7 +215,10 @@ fn dataset_block(deployed: &'static str, d: &Dataset, curves: &Curves, samplings
 fn targets(sim: &Value, field: Option<&Value>) -> Value {
     let late = |k: &str| sim["not_converged_in_time"][k].as_u64().unwrap_or(u64::MAX);
     let rate = |v: &Value, s: &str, st: &str| v["success"][s][st].as_f64().unwrap_or(0.0);
-    let closed_ge_dec = EVENT_SAMPLINGS.iter().chain(&FRAME_SAMPLINGS).all(|s| rate(sim, s, "closed-loop") >= rate(sim, s, "dec"));
+    let closed_ge_dec = EVENT_SAMPLINGS
+        .iter()
+        .chain(&FRAME_SAMPLINGS)
+        .all(|s| rate(sim, s, "closed-loop") >= rate(sim, s, "dec"));
     let mut t = json!({
         "events_not_converged_le_10": late("events") <= 10,
         "events33hz_not_converged_le_19": late("events33hz") <= 19,
@@ -184,15 +229,32 @@ fn targets(sim: &Value, field: Option<&Value>) -> Value {
     });
     if let Some(f) = field {
         t["field_events_dec_ge_90"] = json!(rate(f, "events", "dec") >= 0.9);
-        t["field_closed_loop_ge_dec"] = json!(EVENT_SAMPLINGS.iter().all(|s| rate(f, s, "closed-loop") >= rate(f, s, "dec")));
+        t["field_closed_loop_ge_dec"] =
+            json!(
+                EVENT_SAMPLINGS
+                    .iter()
+                    .all(|s| rate(f, s, "closed-loop") >= rate(f, s, "dec"))
+            );
     }
     t
 }
 
 /// summary.json: the simulated split's keys at the top level, then `field`, `targets` and the
 /// settings that produced them.
-pub fn summary(deployed: &'static str, sim: &Dataset, sim_curves: &Curves, field: Option<(&Dataset, &Curves)>, seed: LatestStart, context: Value, seconds: f64) -> Value {
-    let all: Vec<&'static str> = EVENT_SAMPLINGS.iter().chain(&FRAME_SAMPLINGS).copied().collect();
+pub fn summary(
+    deployed: &'static str,
+    sim: &Dataset,
+    sim_curves: &Curves,
+    field: Option<(&Dataset, &Curves)>,
+    seed: LatestStart,
+    context: Value,
+    seconds: f64,
+) -> Value {
+    let all: Vec<&'static str> = EVENT_SAMPLINGS
+        .iter()
+        .chain(&FRAME_SAMPLINGS)
+        .copied()
+        .collect();
     let mut top = dataset_block(deployed, sim, sim_curves, &all, seed);
     let field_block = field.map(|(d, c)| dataset_block(deployed, d, c, &EVENT_SAMPLINGS, seed));
     top["targets"] = targets(&top, field_block.as_ref());
@@ -204,7 +266,9 @@ pub fn summary(deployed: &'static str, sim: &Dataset, sim_curves: &Curves, field
 
 /// Every judged throw of every variant, one CSV row each.
 pub fn throws_csv(sim: &Dataset, field: &Dataset) -> String {
-    let mut s = String::from("dataset,predictor,sampling,strategy,throw,hit,error_z_m,t_first_us,t_conv_us,t_dec_us,t_decision_us,t_cross_us,y_f_px,reason\n");
+    let mut s = String::from(
+        "dataset,predictor,sampling,strategy,throw,hit,error_z_m,t_first_us,t_conv_us,t_dec_us,t_decision_us,t_cross_us,y_f_px,reason\n",
+    );
     let opt = |v: Option<i64>| v.map_or(String::new(), |x| x.to_string());
     for (name, d) in [("sim", sim), ("field", field)] {
         for (v, rows) in &d.throws {
@@ -223,8 +287,10 @@ pub fn throws_csv(sim: &Dataset, field: &Dataset) -> String {
                     opt(p.and_then(|p| p.t_dec_us)),
                     opt(p.and_then(|p| p.t_decision_us)),
                     opt(t.t_cross_us),
-                    p.and_then(|p| p.y_f_px).map_or(String::new(), |y| format!("{y:.2}")),
-                    p.map_or("not tracked", |p| p.reason.as_str()).replace('"', "'"),
+                    p.and_then(|p| p.y_f_px)
+                        .map_or(String::new(), |y| format!("{y:.2}")),
+                    p.map_or("not tracked", |p| p.reason.as_str())
+                        .replace('"', "'"),
                 ));
             }
         }
@@ -234,11 +300,16 @@ pub fn throws_csv(sim: &Dataset, field: &Dataset) -> String {
 
 /// The accuracy curves as CSV.
 pub fn curves_csv(sim: &Curves, field: Option<&Curves>) -> String {
-    let mut s = String::from("dataset,predictor,sampling,trajectories,fraction,y_mean_px,y_std_px,t_mean_ms,t_std_ms\n");
+    let mut s = String::from(
+        "dataset,predictor,sampling,trajectories,fraction,y_mean_px,y_std_px,t_mean_ms,t_std_ms\n",
+    );
     for (name, c) in [("sim", Some(sim)), ("field", field)] {
         for ((p, smp), cv) in c.into_iter().flatten() {
             for q in &cv.points {
-                s.push_str(&format!("{name},{p},{smp},{},{:.2},{:.3},{:.3},{:.3},{:.3}\n", cv.trajectories, q.fraction, q.y_mean_px, q.y_std_px, q.t_mean_ms, q.t_std_ms));
+                s.push_str(&format!(
+                    "{name},{p},{smp},{},{:.2},{:.3},{:.3},{:.3},{:.3}\n",
+                    cv.trajectories, q.fraction, q.y_mean_px, q.y_std_px, q.t_mean_ms, q.t_std_ms
+                ));
             }
         }
     }
@@ -247,22 +318,42 @@ pub fn curves_csv(sim: &Curves, field: Option<&Curves>) -> String {
 
 /// Prints the headline tables.
 pub fn print(summary: &Value) {
-    let pct = |v: &Value| v.as_f64().map_or("-".to_string(), |r| format!("{:.0} %", r * 100.0));
-    for (name, block) in [("simulated test split", &summary), ("field", &&summary["field"])] {
+    let pct = |v: &Value| {
+        v.as_f64()
+            .map_or("-".to_string(), |r| format!("{:.0} %", r * 100.0))
+    };
+    for (name, block) in [
+        ("simulated test split", &summary),
+        ("field", &&summary["field"]),
+    ] {
         if block.is_null() {
             continue;
         }
         println!("{name}: {} throws", block["test_throws"]);
-        println!("{:<11} {:<10} {:>7} {:>7} {:>12} {:>24}", "predictor", "sampling", "conv", "dec", "closed-loop", "late (seed's / robot's)");
+        println!(
+            "{:<11} {:<10} {:>7} {:>7} {:>12} {:>24}",
+            "predictor", "sampling", "conv", "dec", "closed-loop", "late (seed's / robot's)"
+        );
         for p in PREDICTORS {
             let b = &block["by_predictor"][p];
             if let Some(m) = b["success"].as_object() {
                 for (s, row) in m {
-                    let late = match (b["not_converged_in_time"].get(s), b["not_converged_in_time_robot"].get(s)) {
+                    let late = match (
+                        b["not_converged_in_time"].get(s),
+                        b["not_converged_in_time_robot"].get(s),
+                    ) {
                         (Some(a), Some(r)) => format!("{a} / {r}"),
                         _ => String::new(),
                     };
-                    println!("{:<11} {:<10} {:>7} {:>7} {:>12} {:>24}", p, s, pct(&row["conv"]), pct(&row["dec"]), pct(&row["closed-loop"]), late);
+                    println!(
+                        "{:<11} {:<10} {:>7} {:>7} {:>12} {:>24}",
+                        p,
+                        s,
+                        pct(&row["conv"]),
+                        pct(&row["dec"]),
+                        pct(&row["closed-loop"]),
+                        late
+                    );
                 }
             }
         }
@@ -301,16 +392,33 @@ mod tests {
 
     #[test]
     fn convergence_in_time_is_judged_against_either_latest_start() {
-        let v = Variant { predictor: "physics", sampling: "events", strategy: Strategy::Dec };
+        let v = Variant {
+            predictor: "physics",
+            sampling: "events",
+            strategy: Strategy::Dec,
+        };
         let mut d = Dataset::default();
         // Seed's latest start: 1 s − |0.2 − 0.1| m / (0.6 m / 1.1 s) = 1 s − 183.3 ms = 816.7 ms.
-        d.throws.insert(v.clone(), vec![throw(Some(800_000), Some(700_000), true), throw(Some(850_000), Some(900_000), false), throw(None, Some(1), false)]);
-        let seed = LatestStart::Seed { home_m: 0.2, v_mps: 0.6 / 1.1 };
+        d.throws.insert(
+            v.clone(),
+            vec![
+                throw(Some(800_000), Some(700_000), true),
+                throw(Some(850_000), Some(900_000), false),
+                throw(None, Some(1), false),
+            ],
+        );
+        let seed = LatestStart::Seed {
+            home_m: 0.2,
+            v_mps: 0.6 / 1.1,
+        };
         let (pts, late, n) = d.convergence("physics", "events", seed);
         assert_eq!((late, n), (2, 3), "one converged after 816.7 ms, one never");
         assert!((pts[0].0 - 816.667).abs() < 0.01, "{pts:?}");
         let (_, late_robot, _) = d.convergence("physics", "events", LatestStart::Robot);
-        assert_eq!(late_robot, 2, "800 > 700 is late, 850 < 900 is in time, never is late");
+        assert_eq!(
+            late_robot, 2,
+            "800 > 700 is late, 850 < 900 is in time, never is late"
+        );
         assert_eq!(d.success(&v), Some(1.0 / 3.0));
         assert_eq!(d.test_throws(), 3);
     }

@@ -24,8 +24,8 @@
 use super::CliError;
 use super::tap::{Kind, Sink, Tap, from_bytes, known_channels, open_sink, open_tap, type_name_of};
 use crate::decode::{
-    columns_schema, decode_columns, decode_fields, encode_columns, encode_fields, flat_layout, flat_layout_text,
-    object_schema,
+    columns_schema, decode_columns, decode_fields, encode_columns, encode_fields, flat_layout,
+    flat_layout_text, object_schema,
 };
 use evcatch_runtime::wait_loop::{self, Flow};
 use evcatch_runtime::{Ipc, WaitMode, monotonic_ns};
@@ -72,7 +72,8 @@ pub fn schema_of(kind: &Kind) -> Value {
         let fields = Event::fields();
         schema["properties"]["events"] = columns_schema(&fields);
         schema["properties"]["events"]["description"] =
-            "the batch's events as columns: one array per Event field, `count` elements each".into();
+            "the batch's events as columns: one array per Event field, `count` elements each"
+                .into();
         if let Some(r) = schema["required"].as_array_mut() {
             r.push("events".into());
         }
@@ -91,9 +92,14 @@ pub fn schema_of(kind: &Kind) -> Value {
             flat_layout_text(&fields)
         );
     }
-    let o = schema.as_object_mut().expect("object_schema makes an object");
+    let o = schema
+        .as_object_mut()
+        .expect("object_schema makes an object");
     let mut top = Map::new();
-    top.insert("$schema".into(), "https://json-schema.org/draft/2020-12/schema".into());
+    top.insert(
+        "$schema".into(),
+        "https://json-schema.org/draft/2020-12/schema".into(),
+    );
     top.insert("title".into(), kind.schema_name().into());
     top.insert("description".into(), description.into());
     top.append(o);
@@ -109,9 +115,18 @@ fn channel_metadata(kind: &Kind, instance: &str) -> BTreeMap<String, String> {
     m.insert("evcatch.size".into(), kind.size.to_string());
     m.insert("evcatch.layout".into(), flat_layout_text(&kind.fields));
     if kind.events {
-        m.insert("evcatch.element_type".into(), type_name_of::<Event>().into());
-        m.insert("evcatch.element_size".into(), size_of::<Event>().to_string());
-        m.insert("evcatch.element_layout".into(), flat_layout_text(&Event::fields()));
+        m.insert(
+            "evcatch.element_type".into(),
+            type_name_of::<Event>().into(),
+        );
+        m.insert(
+            "evcatch.element_size".into(),
+            size_of::<Event>().to_string(),
+        );
+        m.insert(
+            "evcatch.element_layout".into(),
+            flat_layout_text(&Event::fields()),
+        );
         m.insert("evcatch.events_form".into(), "columnar".into());
     }
     m
@@ -120,17 +135,38 @@ fn channel_metadata(kind: &Kind, instance: &str) -> BTreeMap<String, String> {
 fn file_metadata(instance: &str) -> BTreeMap<String, String> {
     let mut m = BTreeMap::new();
     for (k, v) in [
-        ("log_time", "receive time in the recording process: CLOCK_MONOTONIC, ns"),
-        ("publish_time", "the sample's stamp.publish_time_ns: CLOCK_MONOTONIC of the publisher, ns"),
-        ("data_time", "the field stamp.data_time_us of every message: sensor time base, µs"),
-        ("message_encoding", "json: the payload's fields by name (see each schema's evcatch_layout for the bytes)"),
-        ("events", "one message per batch: header fields plus `events`, one array per Event field"),
+        (
+            "log_time",
+            "receive time in the recording process: CLOCK_MONOTONIC, ns",
+        ),
+        (
+            "publish_time",
+            "the sample's stamp.publish_time_ns: CLOCK_MONOTONIC of the publisher, ns",
+        ),
+        (
+            "data_time",
+            "the field stamp.data_time_us of every message: sensor time base, µs",
+        ),
+        (
+            "message_encoding",
+            "json: the payload's fields by name (see each schema's evcatch_layout for the bytes)",
+        ),
+        (
+            "events",
+            "one message per batch: header fields plus `events`, one array per Event field",
+        ),
         ("floats", "null stands for NaN or ±infinity"),
-        ("byte_arrays", "uint8_t arrays of 65+ elements are base64, trailing zero bytes left out"),
+        (
+            "byte_arrays",
+            "uint8_t arrays of 65+ elements are base64, trailing zero bytes left out",
+        ),
     ] {
         m.insert(k.to_string(), v.to_string());
     }
-    m.insert("schema_version".into(), ipc_schema::SCHEMA_VERSION.to_string());
+    m.insert(
+        "schema_version".into(),
+        ipc_schema::SCHEMA_VERSION.to_string(),
+    );
     m.insert("instance".into(), instance.into());
     m.insert("evcatch_version".into(), env!("CARGO_PKG_VERSION").into());
     m
@@ -141,8 +177,13 @@ pub fn message_json(kind: &Kind, bytes: &[u8], events: Option<&[Event]>) -> Map<
     let mut j = decode_fields(bytes, &kind.fields);
     if let Some(events) = events {
         // SAFETY: `Event` is `#[repr(C)]` with explicit padding, so its bytes are initialised.
-        let raw = unsafe { std::slice::from_raw_parts(events.as_ptr().cast::<u8>(), size_of_val(events)) };
-        j.insert("events".into(), Value::Object(decode_columns(raw, size_of::<Event>(), &Event::fields())));
+        let raw = unsafe {
+            std::slice::from_raw_parts(events.as_ptr().cast::<u8>(), size_of_val(events))
+        };
+        j.insert(
+            "events".into(),
+            Value::Object(decode_columns(raw, size_of::<Event>(), &Event::fields())),
+        );
     }
     j
 }
@@ -162,7 +203,11 @@ pub struct RecordOpts {
 pub fn resolve_channels(names: &[String]) -> Result<Vec<Kind>, CliError> {
     let mut out: Vec<Kind> = vec![];
     for n in names {
-        let list: Vec<&str> = if n == "all" { known_channels() } else { vec![n.as_str()] };
+        let list: Vec<&str> = if n == "all" {
+            known_channels()
+        } else {
+            vec![n.as_str()]
+        };
         for c in list {
             let k = Kind::named(c)?;
             if !out.iter().any(|o| o.channel == k.channel) {
@@ -171,7 +216,9 @@ pub fn resolve_channels(names: &[String]) -> Result<Vec<Kind>, CliError> {
         }
     }
     if out.is_empty() {
-        return Err(CliError::Usage("name at least one channel, or `all`".into()));
+        return Err(CliError::Usage(
+            "name at least one channel, or `all`".into(),
+        ));
     }
     Ok(out)
 }
@@ -191,7 +238,10 @@ fn mcap_err(path: &Path) -> impl Fn(mcap::McapError) -> CliError + '_ {
 /// Records channels into an MCAP file until `--count`, `--duration` or Ctrl-C.
 pub fn record(ipc: &Ipc, names: &[String], o: RecordOpts) -> Result<(), CliError> {
     let kinds = resolve_channels(names)?;
-    let taps: Vec<Box<dyn Tap>> = kinds.iter().map(|k| open_tap(ipc, k.channel)).collect::<Result<_, _>>()?;
+    let taps: Vec<Box<dyn Tap>> = kinds
+        .iter()
+        .map(|k| open_tap(ipc, k.channel))
+        .collect::<Result<_, _>>()?;
     let partial = partial_path(&o.out);
     let result = record_into(ipc, &kinds, &taps, &partial, &o);
     match result {
@@ -201,8 +251,16 @@ pub fn record(ipc: &Ipc, names: &[String], o: RecordOpts) -> Result<(), CliError
                 CliError::Other(format!("{}: {e}", o.out.display()))
             })?;
             let total: u64 = counts.iter().sum();
-            let per: Vec<String> = kinds.iter().zip(&counts).map(|(k, n)| format!("{}: {n}", k.channel)).collect();
-            eprintln!("recorded {total} message(s) ({}) to {}", per.join(", "), o.out.display());
+            let per: Vec<String> = kinds
+                .iter()
+                .zip(&counts)
+                .map(|(k, n)| format!("{}: {n}", k.channel))
+                .collect();
+            eprintln!(
+                "recorded {total} message(s) ({}) to {}",
+                per.join(", "),
+                o.out.display()
+            );
             Ok(())
         }
         Err(e) => {
@@ -212,67 +270,109 @@ pub fn record(ipc: &Ipc, names: &[String], o: RecordOpts) -> Result<(), CliError
     }
 }
 
-fn record_into(ipc: &Ipc, kinds: &[Kind], taps: &[Box<dyn Tap>], partial: &Path, o: &RecordOpts) -> Result<Vec<u64>, CliError> {
-    let file = std::fs::File::create(partial).map_err(|e| CliError::Other(format!("{}: {e}", partial.display())))?;
+fn record_into(
+    ipc: &Ipc,
+    kinds: &[Kind],
+    taps: &[Box<dyn Tap>],
+    partial: &Path,
+    o: &RecordOpts,
+) -> Result<Vec<u64>, CliError> {
+    let file = std::fs::File::create(partial)
+        .map_err(|e| CliError::Other(format!("{}: {e}", partial.display())))?;
     let err = mcap_err(partial);
     let mut w: McapWriter = mcap::WriteOptions::new()
         .compression(None)
-        .library(format!("evcatch {} ({})", env!("CARGO_PKG_VERSION"), mcap::LIBRARY_IDENTIFIER))
+        .library(format!(
+            "evcatch {} ({})",
+            env!("CARGO_PKG_VERSION"),
+            mcap::LIBRARY_IDENTIFIER
+        ))
         .create(BufWriter::new(file))
         .map_err(&err)?;
-    w.write_metadata(&mcap::records::Metadata { name: "evcatch".into(), metadata: file_metadata(ipc.instance()) })
-        .map_err(&err)?;
+    w.write_metadata(&mcap::records::Metadata {
+        name: "evcatch".into(),
+        metadata: file_metadata(ipc.instance()),
+    })
+    .map_err(&err)?;
     let mut ids = vec![];
     for k in kinds {
-        let schema = serde_json::to_vec(&schema_of(k)).map_err(|e| CliError::Other(e.to_string()))?;
-        let sid = w.add_schema(&k.schema_name(), "jsonschema", &schema).map_err(&err)?;
-        ids.push(w.add_channel(sid, &topic_of(k.channel), "json", &channel_metadata(k, ipc.instance())).map_err(&err)?);
+        let schema =
+            serde_json::to_vec(&schema_of(k)).map_err(|e| CliError::Other(e.to_string()))?;
+        let sid = w
+            .add_schema(&k.schema_name(), "jsonschema", &schema)
+            .map_err(&err)?;
+        ids.push(
+            w.add_channel(
+                sid,
+                &topic_of(k.channel),
+                "json",
+                &channel_metadata(k, ipc.instance()),
+            )
+            .map_err(&err)?,
+        );
     }
     let names: Vec<&str> = kinds.iter().map(|k| k.channel).collect();
-    eprintln!("recording {} to {} (Ctrl-C stops)", names.join(", "), o.out.display());
+    eprintln!(
+        "recording {} to {} (Ctrl-C stops)",
+        names.join(", "),
+        o.out.display()
+    );
     let mut counts = vec![0u64; kinds.len()];
     let start = Instant::now();
     let listeners: Vec<_> = taps.iter().map(|t| t.listener()).collect();
     let mut failed: Option<CliError> = None;
-    wait_loop::run(&listeners, WaitMode::Waitset, Duration::from_millis(20), || {
-        for (i, tap) in taps.iter().enumerate() {
-            let kind = &kinds[i];
-            tap.drain(&mut |raw| {
-                if failed.is_some() || o.count.is_some_and(|c| counts.iter().sum::<u64>() >= c) {
-                    return;
-                }
-                let log_time = monotonic_ns();
-                let data = match serde_json::to_vec(&message_json(kind, raw.bytes, raw.events)) {
-                    Ok(d) => d,
-                    Err(e) => {
-                        failed = Some(CliError::Other(e.to_string()));
+    wait_loop::run(
+        &listeners,
+        WaitMode::Waitset,
+        Duration::from_millis(20),
+        || {
+            for (i, tap) in taps.iter().enumerate() {
+                let kind = &kinds[i];
+                tap.drain(&mut |raw| {
+                    if failed.is_some() || o.count.is_some_and(|c| counts.iter().sum::<u64>() >= c)
+                    {
                         return;
                     }
-                };
-                let header = mcap::records::MessageHeader {
-                    channel_id: ids[i],
-                    sequence: counts[i] as u32,
-                    log_time,
-                    publish_time: raw.stamp.publish_time_ns,
-                };
-                match w.write_to_known_channel(&header, &data) {
-                    Ok(()) => counts[i] += 1,
-                    Err(e) => failed = Some(err(e)),
-                }
-            })?;
-        }
-        if let Some(e) = failed.take() {
-            return Err(e);
-        }
-        let total: u64 = counts.iter().sum();
-        if o.count.is_some_and(|c| total >= c) || o.duration.is_some_and(|d| start.elapsed() >= d) {
-            return Ok(Flow::Stop);
-        }
-        Ok(Flow::Continue)
-    })?;
+                    let log_time = monotonic_ns();
+                    let data = match serde_json::to_vec(&message_json(kind, raw.bytes, raw.events))
+                    {
+                        Ok(d) => d,
+                        Err(e) => {
+                            failed = Some(CliError::Other(e.to_string()));
+                            return;
+                        }
+                    };
+                    let header = mcap::records::MessageHeader {
+                        channel_id: ids[i],
+                        sequence: counts[i] as u32,
+                        log_time,
+                        publish_time: raw.stamp.publish_time_ns,
+                    };
+                    match w.write_to_known_channel(&header, &data) {
+                        Ok(()) => counts[i] += 1,
+                        Err(e) => failed = Some(err(e)),
+                    }
+                })?;
+            }
+            if let Some(e) = failed.take() {
+                return Err(e);
+            }
+            let total: u64 = counts.iter().sum();
+            if o.count.is_some_and(|c| total >= c)
+                || o.duration.is_some_and(|d| start.elapsed() >= d)
+            {
+                return Ok(Flow::Stop);
+            }
+            Ok(Flow::Continue)
+        },
+    )?;
     w.finish().map_err(&err)?;
-    let file = w.into_inner().into_inner().map_err(|e| CliError::Other(format!("{}: {}", partial.display(), e.error())))?;
-    file.sync_all().map_err(|e| CliError::Other(format!("{}: {e}", partial.display())))?;
+    let file = w
+        .into_inner()
+        .into_inner()
+        .map_err(|e| CliError::Other(format!("{}: {}", partial.display(), e.error())))?;
+    file.sync_all()
+        .map_err(|e| CliError::Other(format!("{}: {e}", partial.display())))?;
     Ok(counts)
 }
 
@@ -301,8 +401,12 @@ pub struct Recording {
 /// Checks that a recorded channel is one of ours with this build's schema.
 fn check_channel(ch: &mcap::Channel<'_>) -> Result<Kind, String> {
     let name = ch.topic.strip_prefix('/').unwrap_or(&ch.topic);
-    let kind = Kind::named(name).map_err(|_| format!("topic `{}` is not an evcatch channel", ch.topic))?;
-    let schema = ch.schema.as_ref().ok_or_else(|| format!("channel `{}` has no schema", ch.topic))?;
+    let kind =
+        Kind::named(name).map_err(|_| format!("topic `{}` is not an evcatch channel", ch.topic))?;
+    let schema = ch
+        .schema
+        .as_ref()
+        .ok_or_else(|| format!("channel `{}` has no schema", ch.topic))?;
     let ours = kind.schema_name();
     if schema.name != ours {
         return Err(format!(
@@ -317,11 +421,16 @@ fn check_channel(ch: &mcap::Channel<'_>) -> Result<Kind, String> {
         ));
     }
     // The same type name with another layout would be a schema bug; refuse it all the same.
-    let recorded: Value = serde_json::from_slice(&schema.data).map_err(|e| format!("channel `{}`: schema is not JSON: {e}", ch.topic))?;
+    let recorded: Value = serde_json::from_slice(&schema.data)
+        .map_err(|e| format!("channel `{}`: schema is not JSON: {e}", ch.topic))?;
     if let Some(layout) = recorded.get("evcatch_layout")
-        && (layout.get("size") != Some(&Value::from(kind.size)) || layout.get("layout") != Some(&layout_json(&kind.fields)))
+        && (layout.get("size") != Some(&Value::from(kind.size))
+            || layout.get("layout") != Some(&layout_json(&kind.fields)))
     {
-        return Err(format!("channel `{}`: `{ours}` was recorded with another layout than this build's", ch.topic));
+        return Err(format!(
+            "channel `{}`: `{ours}` was recorded with another layout than this build's",
+            ch.topic
+        ));
     }
     Ok(kind)
 }
@@ -338,8 +447,14 @@ pub fn message_bytes(kind: &Kind, data: &[u8]) -> Result<(Vec<u8>, Option<Vec<Ev
             Some(Value::Object(c)) => c,
             _ => return Err("missing `events` (an object of columns)".into()),
         };
-        let (raw, n) = encode_columns(&cols, size_of::<Event>(), &Event::fields()).map_err(|e| format!("events: {e}"))?;
-        Some((raw.chunks_exact(size_of::<Event>()).map(from_bytes::<Event>).collect::<Vec<_>>(), n))
+        let (raw, n) = encode_columns(&cols, size_of::<Event>(), &Event::fields())
+            .map_err(|e| format!("events: {e}"))?;
+        Some((
+            raw.chunks_exact(size_of::<Event>())
+                .map(from_bytes::<Event>)
+                .collect::<Vec<_>>(),
+            n,
+        ))
     } else {
         None
     };
@@ -395,7 +510,8 @@ pub fn load(path: &Path) -> Result<Recording, CliError> {
         return Err(fail("not an MCAP file (no MCAP magic at the start)".into()));
     }
     mcap::read::footer(&buf).map_err(|e| fail(format!("truncated or damaged MCAP file ({e})")))?;
-    let stream = mcap::MessageStream::new(&buf).map_err(|e| fail(format!("cannot read MCAP ({e})")))?;
+    let stream =
+        mcap::MessageStream::new(&buf).map_err(|e| fail(format!("cannot read MCAP ({e})")))?;
     let mut kinds: Vec<Kind> = vec![];
     let mut by_id: BTreeMap<u16, usize> = BTreeMap::new();
     let mut messages = vec![];
@@ -413,9 +529,19 @@ pub fn load(path: &Path) -> Result<Recording, CliError> {
                 kinds.len() - 1
             }
         };
-        let (bytes, events) = message_bytes(&kinds[idx], &m.data)
-            .map_err(|e| fail(format!("message {n} on `{}` does not fit `{}`: {e}", m.channel.topic, kinds[idx].schema_name())))?;
-        messages.push(Recorded { channel: idx, log_time: m.log_time, bytes, events });
+        let (bytes, events) = message_bytes(&kinds[idx], &m.data).map_err(|e| {
+            fail(format!(
+                "message {n} on `{}` does not fit `{}`: {e}",
+                m.channel.topic,
+                kinds[idx].schema_name()
+            ))
+        })?;
+        messages.push(Recorded {
+            channel: idx,
+            log_time: m.log_time,
+            bytes,
+            events,
+        });
     }
     messages.sort_by_key(|m| m.log_time);
     Ok(Recording { kinds, messages })
@@ -440,16 +566,27 @@ fn sleep_until(until: Instant) -> bool {
         if evcatch_runtime::signals::shutdown_requested() {
             return false;
         }
-        let Some(left) = until.checked_duration_since(Instant::now()) else { return true };
+        let Some(left) = until.checked_duration_since(Instant::now()) else {
+            return true;
+        };
         std::thread::sleep(left.min(Duration::from_millis(50)));
     }
 }
 
 /// Republishes a loaded recording on its channels.
 pub fn play(ipc: &Ipc, rec: &Recording, o: PlayOpts) -> Result<(), CliError> {
-    let mut sinks: Vec<Box<dyn Sink>> = rec.kinds.iter().map(|k| open_sink(ipc, k.channel)).collect::<Result<_, _>>()?;
+    let mut sinks: Vec<Box<dyn Sink>> = rec
+        .kinds
+        .iter()
+        .map(|k| open_sink(ipc, k.channel))
+        .collect::<Result<_, _>>()?;
     let start = Instant::now();
-    while let Some((k, s)) = rec.kinds.iter().zip(&sinks).find(|(_, s)| s.subscriber_count() < o.subscribers) {
+    while let Some((k, s)) = rec
+        .kinds
+        .iter()
+        .zip(&sinks)
+        .find(|(_, s)| s.subscriber_count() < o.subscribers)
+    {
         if start.elapsed() > o.wait || evcatch_runtime::signals::shutdown_requested() {
             return Err(CliError::Other(format!(
                 "only {} of {} subscriber(s) on `{}` after {:?}",
@@ -488,7 +625,14 @@ pub fn play(ipc: &Ipc, rec: &Recording, o: PlayOpts) -> Result<(), CliError> {
         sleep_until(Instant::now() + Duration::from_millis(100));
     }
     let names: Vec<&str> = rec.kinds.iter().map(|k| k.channel).collect();
-    eprintln!("played {published} message(s) on {}", if names.is_empty() { "no channel".to_string() } else { names.join(", ") });
+    eprintln!(
+        "played {published} message(s) on {}",
+        if names.is_empty() {
+            "no channel".to_string()
+        } else {
+            names.join(", ")
+        }
+    );
     Ok(())
 }
 
@@ -510,17 +654,36 @@ mod tests {
                     let w = if t.starts_with("float") { 4 } else { 8 };
                     for (i, c) in bytes[o..o + s].chunks_exact_mut(w).enumerate() {
                         let v = 1.25 + i as f64;
-                        if w == 4 { c.copy_from_slice(&(v as f32).to_le_bytes()) } else { c.copy_from_slice(&v.to_le_bytes()) }
+                        if w == 4 {
+                            c.copy_from_slice(&(v as f32).to_le_bytes())
+                        } else {
+                            c.copy_from_slice(&v.to_le_bytes())
+                        }
                     }
                 }
             }
-            let events: Vec<Event> = (0..3).map(|i| Event { t_us: -4 + i, x: 1279, y: i as u16, polarity: 1, _pad: [0; 3] }).collect();
+            let events: Vec<Event> = (0..3)
+                .map(|i| Event {
+                    t_us: -4 + i,
+                    x: 1279,
+                    y: i as u16,
+                    polarity: 1,
+                    _pad: [0; 3],
+                })
+                .collect();
             let ev = kind.events.then_some(events.as_slice());
             if kind.events {
-                bytes[kind.fields.iter().find(|f| f.name == "count").expect("count").offset..][..4].copy_from_slice(&3u32.to_le_bytes());
+                bytes[kind
+                    .fields
+                    .iter()
+                    .find(|f| f.name == "count")
+                    .expect("count")
+                    .offset..][..4]
+                    .copy_from_slice(&3u32.to_le_bytes());
             }
             let j = serde_json::to_vec(&message_json(&kind, &bytes, ev)).expect("json");
-            let (back, back_events) = message_bytes(&kind, &j).unwrap_or_else(|e| panic!("{name}: {e}"));
+            let (back, back_events) =
+                message_bytes(&kind, &j).unwrap_or_else(|e| panic!("{name}: {e}"));
             assert_eq!(back, bytes, "{name}");
             assert_eq!(back_events.as_deref(), ev, "{name}");
             let schema = schema_of(&kind);
@@ -544,7 +707,10 @@ mod tests {
             (with("x_px", json!("a")), "number"),
             (with("t_us", json!(1.5)), "integer"),
             (with("bogus", json!(1)), "unknown field"),
-            (with("stamp", json!({ "data_time_us": 1 })), "missing field `stamp.publish_time_ns`"),
+            (
+                with("stamp", json!({ "data_time_us": 1 })),
+                "missing field `stamp.publish_time_ns`",
+            ),
             (b"[1]".to_vec(), "object"),
             (b"{".to_vec(), "not JSON"),
         ] {
@@ -553,6 +719,10 @@ mod tests {
         }
         let mut j = good.clone();
         j.remove("flags");
-        assert!(message_bytes(&kind, &serde_json::to_vec(&j).expect("json")).expect_err("missing").contains("missing field `flags`"));
+        assert!(
+            message_bytes(&kind, &serde_json::to_vec(&j).expect("json"))
+                .expect_err("missing")
+                .contains("missing field `flags`")
+        );
     }
 }

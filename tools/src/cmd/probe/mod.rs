@@ -163,7 +163,11 @@ pub struct MeterArgs {
 
 /// Seconds from the command line, checked.
 fn seconds(what: &str, s: f64) -> Result<Duration, CliError> {
-    Duration::try_from_secs_f64(s).map_err(|_| CliError::Usage(format!("{what} must be a non-negative number of seconds, got {s}")))
+    Duration::try_from_secs_f64(s).map_err(|_| {
+        CliError::Usage(format!(
+            "{what} must be a non-negative number of seconds, got {s}"
+        ))
+    })
 }
 
 fn meter(m: MeterArgs, report: rate::Report) -> Result<(), CliError> {
@@ -185,17 +189,42 @@ pub fn run(cmd: ProbeCmd) -> Result<(), CliError> {
         ProbeCmd::List { listen, config } => list(config, seconds("--listen", listen)?),
         ProbeCmd::Hz { meter: m } => meter(m, rate::Report::Hz),
         ProbeCmd::Bw { meter: m } => meter(m, rate::Report::Bw),
-        ProbeCmd::Record { channels, out, duration, count, config } => {
+        ProbeCmd::Record {
+            channels,
+            out,
+            duration,
+            count,
+            config,
+        } => {
             bag::resolve_channels(&channels)?;
-            let o = bag::RecordOpts { out, duration: duration.map(|d| seconds("--duration", d)).transpose()?, count };
+            let o = bag::RecordOpts {
+                out,
+                duration: duration.map(|d| seconds("--duration", d)).transpose()?,
+                count,
+            };
             let ipc = tool_ipc(config, "probe")?;
             bag::record(&ipc, &channels, o)
         }
-        ProbeCmd::Play { file, rate, looped, channels, subscribers, wait, config } => {
+        ProbeCmd::Play {
+            file,
+            rate,
+            looped,
+            channels,
+            subscribers,
+            wait,
+            config,
+        } => {
             if !(rate.is_finite() && rate >= 0.0) {
-                return Err(CliError::Usage(format!("--rate must be 0 or positive, got {rate}")));
+                return Err(CliError::Usage(format!(
+                    "--rate must be 0 or positive, got {rate}"
+                )));
             }
-            let o = bag::PlayOpts { rate, looped, subscribers, wait: seconds("--wait", wait)? };
+            let o = bag::PlayOpts {
+                rate,
+                looped,
+                subscribers,
+                wait: seconds("--wait", wait)?,
+            };
             // The whole file is read and checked before anything touches the deployment.
             let mut rec = bag::load(&file)?;
             if !channels.is_empty() {
@@ -204,9 +233,19 @@ pub fn run(cmd: ProbeCmd) -> Result<(), CliError> {
             let ipc = tool_ipc(config, "probe")?;
             bag::play(&ipc, &rec, o)
         }
-        ProbeCmd::Echo { channel, json, count, timeout, config } => {
+        ProbeCmd::Echo {
+            channel,
+            json,
+            count,
+            timeout,
+            config,
+        } => {
             let ipc = tool_ipc(config, "probe")?;
-            let opts = EchoOpts { json, count, timeout: timeout.map(Duration::from_secs_f64) };
+            let opts = EchoOpts {
+                json,
+                count,
+                timeout: timeout.map(Duration::from_secs_f64),
+            };
             match channel.as_str() {
                 "track" => echo::<Track>(&ipc, opts),
                 "prediction" => echo::<Predictions>(&ipc, opts),
@@ -221,16 +260,32 @@ pub fn run(cmd: ProbeCmd) -> Result<(), CliError> {
                 other => Err(tap::unknown_channel(other)),
             }
         }
-        ProbeCmd::Pub { channel, count, rate, subscribers, wait, config } => {
+        ProbeCmd::Pub {
+            channel,
+            count,
+            rate,
+            subscribers,
+            wait,
+            config,
+        } => {
             if !(rate.is_finite() && rate > 0.0) {
-                return Err(CliError::Usage(format!("--rate must be positive, got {rate}")));
+                return Err(CliError::Usage(format!(
+                    "--rate must be positive, got {rate}"
+                )));
             }
             let ipc = tool_ipc(config, "probe")?;
-            let p = PubOpts { count, period: Duration::from_secs_f64(1.0 / rate), subscribers, wait: Duration::from_secs_f64(wait) };
+            let p = PubOpts {
+                count,
+                period: Duration::from_secs_f64(1.0 / rate),
+                subscribers,
+                wait: Duration::from_secs_f64(wait),
+            };
             match channel.as_str() {
                 "track" => publish::<Track>(&ipc, p, crate::pattern::track),
                 "prediction" => publish::<Predictions>(&ipc, p, crate::pattern::prediction),
-                other => Err(CliError::Usage(format!("`probe pub` sends the test pattern on track or prediction, not `{other}`"))),
+                other => Err(CliError::Usage(format!(
+                    "`probe pub` sends the test pattern on track or prediction, not `{other}`"
+                ))),
             }
         }
     }
@@ -251,20 +306,42 @@ fn list(config: Option<PathBuf>, listen: Duration) -> Result<(), CliError> {
             if pattern.starts_with("PublishSubscribe") {
                 nodes.insert(short.to_string(), n);
             } else if !pattern.starts_with("Event") {
-                others.push((short.to_string(), pattern.split('(').next().unwrap_or("").to_string(), n));
+                others.push((
+                    short.to_string(),
+                    pattern.split('(').next().unwrap_or("").to_string(),
+                    n,
+                ));
             }
         }
         CallbackProgression::Continue
     })
     .map_err(|e| CliError::Other(format!("cannot list services: {e:?}")))?;
     // Counts first, before this process attaches its own subscribers for the rate.
-    let rows: Vec<ListRow> =
-        nodes.iter().map(|(name, n)| (name.clone(), tap::port_counts(&ipc, name), *n)).collect();
-    let rates = if listen.is_zero() { None } else { Some(listen_rates(&ipc, &rows, listen)?) };
-    print!("{:<14} {:>10} {:>11} {:>5}", "channel", "publishers", "subscribers", "nodes");
-    println!("{}", if rates.is_some() { format!(" {:>10}", "rate") } else { String::new() });
+    let rows: Vec<ListRow> = nodes
+        .iter()
+        .map(|(name, n)| (name.clone(), tap::port_counts(&ipc, name), *n))
+        .collect();
+    let rates = if listen.is_zero() {
+        None
+    } else {
+        Some(listen_rates(&ipc, &rows, listen)?)
+    };
+    print!(
+        "{:<14} {:>10} {:>11} {:>5}",
+        "channel", "publishers", "subscribers", "nodes"
+    );
+    println!(
+        "{}",
+        if rates.is_some() {
+            format!(" {:>10}", "rate")
+        } else {
+            String::new()
+        }
+    );
     for (i, (name, counts, n)) in rows.iter().enumerate() {
-        let (p, s) = counts.map_or(("?".to_string(), "?".to_string()), |(p, s)| (p.to_string(), s.to_string()));
+        let (p, s) = counts.map_or(("?".to_string(), "?".to_string()), |(p, s)| {
+            (p.to_string(), s.to_string())
+        });
         print!("{name:<14} {p:>10} {s:>11} {n:>5}");
         match rates.as_ref().and_then(|r| r[i]) {
             Some(hz) => println!(" {:>7.1} Hz", hz),
@@ -282,9 +359,15 @@ fn list(config: Option<PathBuf>, listen: Duration) -> Result<(), CliError> {
 /// A channel of `probe list`: name, (publishers, subscribers) if it could be opened, nodes.
 type ListRow = (String, Option<(usize, usize)>, usize);
 
-fn listen_rates(ipc: &Ipc, rows: &[ListRow], listen: Duration) -> Result<Vec<Option<f64>>, CliError> {
-    let taps: Vec<Option<Box<dyn tap::Tap>>> =
-        rows.iter().map(|(name, counts, _)| counts.and_then(|_| tap::open_tap(ipc, name).ok())).collect();
+fn listen_rates(
+    ipc: &Ipc,
+    rows: &[ListRow],
+    listen: Duration,
+) -> Result<Vec<Option<f64>>, CliError> {
+    let taps: Vec<Option<Box<dyn tap::Tap>>> = rows
+        .iter()
+        .map(|(name, counts, _)| counts.and_then(|_| tap::open_tap(ipc, name).ok()))
+        .collect();
     // History a late subscriber gets on connect is not part of the rate.
     for t in taps.iter().flatten() {
         t.drain(&mut |_| {})?;
@@ -292,16 +375,29 @@ fn listen_rates(ipc: &Ipc, rows: &[ListRow], listen: Duration) -> Result<Vec<Opt
     let mut heard = vec![0u64; taps.len()];
     let start = Instant::now();
     let listeners: Vec<_> = taps.iter().flatten().map(|t| t.listener()).collect();
-    wait_loop::run(&listeners, WaitMode::Waitset, Duration::from_millis(20), || {
-        for (i, t) in taps.iter().enumerate() {
-            if let Some(t) = t {
-                heard[i] += t.drain(&mut |_| {})?;
+    wait_loop::run(
+        &listeners,
+        WaitMode::Waitset,
+        Duration::from_millis(20),
+        || {
+            for (i, t) in taps.iter().enumerate() {
+                if let Some(t) = t {
+                    heard[i] += t.drain(&mut |_| {})?;
+                }
             }
-        }
-        Ok::<_, CliError>(if start.elapsed() >= listen { Flow::Stop } else { Flow::Continue })
-    })?;
+            Ok::<_, CliError>(if start.elapsed() >= listen {
+                Flow::Stop
+            } else {
+                Flow::Continue
+            })
+        },
+    )?;
     let secs = start.elapsed().as_secs_f64();
-    Ok(taps.iter().zip(heard).map(|(t, n)| t.as_ref().map(|_| n as f64 / secs)).collect())
+    Ok(taps
+        .iter()
+        .zip(heard)
+        .map(|(t, n)| t.as_ref().map(|_| n as f64 / secs))
+        .collect())
 }
 
 #[derive(Clone, Copy)]
@@ -319,16 +415,21 @@ fn echo_loop(
 ) -> Result<(), CliError> {
     let start = Instant::now();
     let mut seen = 0;
-    let exit = wait_loop::run(&[listener], WaitMode::Waitset, Duration::from_millis(20), || {
-        seen += drain()?;
-        if opts.count.is_some_and(|c| seen >= c) {
-            return Ok(Flow::Stop);
-        }
-        if opts.timeout.is_some_and(|t| start.elapsed() > t) {
-            return Err(CliError::Other(format!("timed out after {seen} sample(s)")));
-        }
-        Ok(Flow::Continue)
-    })?;
+    let exit = wait_loop::run(
+        &[listener],
+        WaitMode::Waitset,
+        Duration::from_millis(20),
+        || {
+            seen += drain()?;
+            if opts.count.is_some_and(|c| seen >= c) {
+                return Ok(Flow::Stop);
+            }
+            if opts.timeout.is_some_and(|t| start.elapsed() > t) {
+                return Err(CliError::Other(format!("timed out after {seen} sample(s)")));
+            }
+            Ok(Flow::Continue)
+        },
+    )?;
     let _ = exit;
     Ok(())
 }
@@ -438,6 +539,10 @@ where
         }
         outbox.publish(make(i))?;
     }
-    eprintln!("published {} sample(s) on {}", outbox.published(), outbox.channel());
+    eprintln!(
+        "published {} sample(s) on {}",
+        outbox.published(),
+        outbox.channel()
+    );
     Ok(())
 }

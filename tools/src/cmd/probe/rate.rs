@@ -6,9 +6,9 @@ use super::tap::{Tap, open_tap};
 use evcatch_runtime::monotonic_ns;
 use evcatch_runtime::wait_loop::{self, Flow};
 use evcatch_runtime::{Ipc, WaitMode};
-use serde_json::json;
 #[cfg(test)]
 use serde_json::Value;
+use serde_json::json;
 use std::collections::VecDeque;
 use std::time::{Duration, Instant};
 
@@ -72,7 +72,11 @@ pub struct Stats {
 impl Window {
     /// Adds a sample received at `recv_ns` (CLOCK_MONOTONIC).
     pub fn push(&mut self, recv_ns: u64, data_us: i64, size: usize) {
-        self.samples.push_back(Seen { recv_ns, data_us, size });
+        self.samples.push_back(Seen {
+            recv_ns,
+            data_us,
+            size,
+        });
         self.total += 1;
     }
 
@@ -104,15 +108,28 @@ impl Window {
             .collect();
         let interval_s = (!intervals.is_empty()).then(|| {
             let mean = intervals.iter().sum::<f64>() / intervals.len() as f64;
-            let var = intervals.iter().map(|d| (d - mean).powi(2)).sum::<f64>() / intervals.len() as f64;
+            let var =
+                intervals.iter().map(|d| (d - mean).powi(2)).sum::<f64>() / intervals.len() as f64;
             let min = intervals.iter().copied().fold(f64::INFINITY, f64::min);
             let max = intervals.iter().copied().fold(0.0, f64::max);
             [min, max, mean, var.sqrt()]
         });
         let sizes = self.samples.iter().map(|s| s.size as f64);
         let mean = sizes.clone().sum::<f64>() / n as f64;
-        let size = [mean, sizes.clone().fold(f64::INFINITY, f64::min), sizes.fold(0.0, f64::max)];
-        Some(Stats { samples: n, total: self.total, rate_hz, data_rate_hz, interval_s, size, bytes_per_s: rate_hz.map(|r| r * mean) })
+        let size = [
+            mean,
+            sizes.clone().fold(f64::INFINITY, f64::min),
+            sizes.fold(0.0, f64::max),
+        ];
+        Some(Stats {
+            samples: n,
+            total: self.total,
+            rate_hz,
+            data_rate_hz,
+            interval_s,
+            size,
+            bytes_per_s: rate_hz.map(|r| r * mean),
+        })
     }
 }
 
@@ -140,7 +157,12 @@ pub fn render(report: Report, channel: &str, s: &Stats, window: Duration, json: 
             Report::Hz => {
                 m.insert("rate_hz".into(), s.rate_hz.into());
                 m.insert("data_rate_hz".into(), s.data_rate_hz.into());
-                for (k, i) in [("interval_min_s", 0), ("interval_max_s", 1), ("interval_mean_s", 2), ("interval_std_s", 3)] {
+                for (k, i) in [
+                    ("interval_min_s", 0),
+                    ("interval_max_s", 1),
+                    ("interval_mean_s", 2),
+                    ("interval_std_s", 3),
+                ] {
                     m.insert(k.into(), iv.map(|v| v[i]).into());
                 }
             }
@@ -193,33 +215,44 @@ pub fn meter(ipc: &Ipc, channel: &str, report: Report, o: MeterOpts) -> Result<(
             *reported_empty = false;
         }
         None if window.total() > 0 && !*reported_empty && !o.json => {
-            println!("{name}: no new samples in the last {:.1} s", o.window.as_secs_f64());
+            println!(
+                "{name}: no new samples in the last {:.1} s",
+                o.window.as_secs_f64()
+            );
             *reported_empty = true;
         }
         None => {}
     };
-    wait_loop::run(&[tap.listener()], WaitMode::Waitset, Duration::from_millis(20), || {
-        tap.drain(&mut |raw| {
-            if o.count.is_none_or(|c| window.total() < c) {
-                window.push(monotonic_ns(), raw.stamp.data_time_us, raw.wire_size());
+    wait_loop::run(
+        &[tap.listener()],
+        WaitMode::Waitset,
+        Duration::from_millis(20),
+        || {
+            tap.drain(&mut |raw| {
+                if o.count.is_none_or(|c| window.total() < c) {
+                    window.push(monotonic_ns(), raw.stamp.data_time_us, raw.wire_size());
+                }
+            })?;
+            if o.count.is_some_and(|c| window.total() >= c) {
+                return Ok(Flow::Stop);
             }
-        })?;
-        if o.count.is_some_and(|c| window.total() >= c) {
-            return Ok(Flow::Stop);
-        }
-        if o.duration.is_some_and(|d| start.elapsed() >= d) {
-            return Ok(Flow::Stop);
-        }
-        if o.timeout.is_some_and(|t| start.elapsed() > t) {
-            return Err(CliError::Other(format!("timed out after {} sample(s) on `{name}`", window.total())));
-        }
-        if Instant::now() >= next_report {
-            next_report += Duration::from_secs(1);
-            window.trim(monotonic_ns(), o.window);
-            print(&window, &mut reported_empty);
-        }
-        Ok(Flow::Continue)
-    })?;
+            if o.duration.is_some_and(|d| start.elapsed() >= d) {
+                return Ok(Flow::Stop);
+            }
+            if o.timeout.is_some_and(|t| start.elapsed() > t) {
+                return Err(CliError::Other(format!(
+                    "timed out after {} sample(s) on `{name}`",
+                    window.total()
+                )));
+            }
+            if Instant::now() >= next_report {
+                next_report += Duration::from_secs(1);
+                window.trim(monotonic_ns(), o.window);
+                print(&window, &mut reported_empty);
+            }
+            Ok(Flow::Continue)
+        },
+    )?;
     // The last report covers the window up to the last sample (not up to now), so a run that
     // stops at `--count` reports the rate the samples came at.
     if let Some(last) = window.samples.back().map(|s| s.recv_ns) {
@@ -264,8 +297,18 @@ mod tests {
         w.push(5, 0, 10);
         let s = w.stats().expect("one sample");
         assert!(s.rate_hz.is_none() && s.interval_s.is_none() && s.bytes_per_s.is_none());
-        assert!(render(Report::Hz, "track", &s, Duration::from_secs(1), false).contains("average rate: - Hz"));
-        let j: Value = serde_json::from_str(&render(Report::Bw, "track", &s, Duration::from_secs(1), true)).expect("json");
+        assert!(
+            render(Report::Hz, "track", &s, Duration::from_secs(1), false)
+                .contains("average rate: - Hz")
+        );
+        let j: Value = serde_json::from_str(&render(
+            Report::Bw,
+            "track",
+            &s,
+            Duration::from_secs(1),
+            true,
+        ))
+        .expect("json");
         assert_eq!(j["size_mean"], 10.0);
         assert!(j["bytes_per_s"].is_null());
     }

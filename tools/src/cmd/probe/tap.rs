@@ -55,7 +55,14 @@ pub fn type_name_of<T: ZeroCopySend>() -> &'static str {
 
 impl Kind {
     fn of<T: Layout + ZeroCopySend>(channel: &'static str, events: bool) -> Kind {
-        Kind { channel, type_name: type_name_of::<T>(), c_name: T::C_NAME, size: size_of::<T>(), fields: T::fields(), events }
+        Kind {
+            channel,
+            type_name: type_name_of::<T>(),
+            c_name: T::C_NAME,
+            size: size_of::<T>(),
+            fields: T::fields(),
+            events,
+        }
     }
 
     fn of_channel<C: Channel>() -> Option<Kind>
@@ -67,7 +74,11 @@ impl Kind {
 
     /// The channel named `name`, if the probes know it.
     pub fn lookup(name: &str) -> Option<Kind> {
-        with_struct_channel!(name, Kind::of_channel(), (name == Events::NAME).then(|| Kind::of::<EventBatchHeader>(Events::NAME, true)))
+        with_struct_channel!(
+            name,
+            Kind::of_channel(),
+            (name == Events::NAME).then(|| Kind::of::<EventBatchHeader>(Events::NAME, true))
+        )
     }
 
     /// The channel named `name`, or a usage error listing the channels.
@@ -88,12 +99,19 @@ impl Kind {
 
 /// The usage error for a channel name that is none of ours.
 pub fn unknown_channel(name: &str) -> CliError {
-    CliError::Usage(format!("unknown channel `{name}` (one of {})", known_channels().join(", ")))
+    CliError::Usage(format!(
+        "unknown channel `{name}` (one of {})",
+        known_channels().join(", ")
+    ))
 }
 
 /// Every channel of the schema these probes handle, in `ALL_CHANNELS` order.
 pub fn known_channels() -> Vec<&'static str> {
-    ALL_CHANNELS.iter().copied().filter(|c| Kind::lookup(c).is_some()).collect()
+    ALL_CHANNELS
+        .iter()
+        .copied()
+        .filter(|c| Kind::lookup(c).is_some())
+        .collect()
 }
 
 /// One received sample, as bytes.
@@ -148,7 +166,13 @@ where
     fn drain(&self, f: &mut dyn FnMut(Raw<'_>)) -> Result<u64, CliError> {
         let mut n = 0;
         // In place: a frame is 900 KiB and is never copied out of shared memory.
-        while let Some(()) = self.inbox.receive_with(|v| f(Raw { bytes: bytes_of(v), events: None, stamp: *v.stamp() }))? {
+        while let Some(()) = self.inbox.receive_with(|v| {
+            f(Raw {
+                bytes: bytes_of(v),
+                events: None,
+                stamp: *v.stamp(),
+            })
+        })? {
             n += 1;
         }
         Ok(n)
@@ -169,9 +193,13 @@ impl Tap for EventsTap {
     }
     fn drain(&self, f: &mut dyn FnMut(Raw<'_>)) -> Result<u64, CliError> {
         let mut n = 0;
-        while let Some(()) =
-            self.inbox.receive_batch(|h, events| f(Raw { bytes: bytes_of(h), events: Some(events), stamp: h.stamp }))?
-        {
+        while let Some(()) = self.inbox.receive_batch(|h, events| {
+            f(Raw {
+                bytes: bytes_of(h),
+                events: Some(events),
+                stamp: h.stamp,
+            })
+        })? {
             n += 1;
         }
         Ok(n)
@@ -185,12 +213,18 @@ pub fn open_tap(ipc: &Ipc, name: &str) -> Result<Box<dyn Tap>, CliError> {
     where
         C::Payload: ZeroCopySend + Copy + Stamped,
     {
-        Ok(Box::new(StructTap::<C> { kind, inbox: ipc.inbox::<C>()? }))
+        Ok(Box::new(StructTap::<C> {
+            kind,
+            inbox: ipc.inbox::<C>()?,
+        }))
     }
     let events = kind.events;
     with_struct_channel!(name, s(ipc, kind.clone()), {
         debug_assert!(events);
-        Ok(Box::new(EventsTap { kind, inbox: ipc.events_inbox()? }))
+        Ok(Box::new(EventsTap {
+            kind,
+            inbox: ipc.events_inbox()?,
+        }))
     })
 }
 
@@ -215,11 +249,21 @@ where
         self.outbox.subscriber_count()
     }
     fn publish(&mut self, bytes: &[u8], _events: Option<&[Event]>) -> Result<(), CliError> {
-        assert_eq!(bytes.len(), size_of::<C::Payload>(), "payload size checked by the caller");
+        assert_eq!(
+            bytes.len(),
+            size_of::<C::Payload>(),
+            "payload size checked by the caller"
+        );
         Ok(self.outbox.publish_in_place(|v| {
             // SAFETY: `bytes` has exactly the payload's size, and the payload is plain integers,
             // floats and arrays of them, so any byte pattern of that size is a valid value.
-            unsafe { std::ptr::copy_nonoverlapping(bytes.as_ptr(), (v as *mut C::Payload).cast::<u8>(), bytes.len()) }
+            unsafe {
+                std::ptr::copy_nonoverlapping(
+                    bytes.as_ptr(),
+                    (v as *mut C::Payload).cast::<u8>(),
+                    bytes.len(),
+                )
+            }
         })?)
     }
 }
@@ -240,7 +284,11 @@ impl Sink for EventsSink {
 
 /// A payload value from its bytes.
 pub fn from_bytes<T: Copy + ZeroCopySend>(bytes: &[u8]) -> T {
-    assert_eq!(bytes.len(), size_of::<T>(), "payload size checked by the caller");
+    assert_eq!(
+        bytes.len(),
+        size_of::<T>(),
+        "payload size checked by the caller"
+    );
     // SAFETY: the length is checked; schema payloads are plain integers, floats and arrays, so
     // any byte pattern is a valid value; `read_unaligned` needs no alignment.
     unsafe { std::ptr::read_unaligned(bytes.as_ptr().cast::<T>()) }
@@ -253,9 +301,17 @@ pub fn open_sink(ipc: &Ipc, name: &str) -> Result<Box<dyn Sink>, CliError> {
     where
         C::Payload: ZeroCopySend + Copy + Stamped,
     {
-        Ok(Box::new(StructSink::<C> { outbox: ipc.outbox::<C>()? }))
+        Ok(Box::new(StructSink::<C> {
+            outbox: ipc.outbox::<C>()?,
+        }))
     }
-    with_struct_channel!(name, s(ipc), Ok(Box::new(EventsSink { outbox: ipc.events_outbox()? })))
+    with_struct_channel!(
+        name,
+        s(ipc),
+        Ok(Box::new(EventsSink {
+            outbox: ipc.events_outbox()?
+        }))
+    )
 }
 
 /// Publisher and subscriber counts of channel `name` if it exists, without attaching a port.
@@ -267,15 +323,35 @@ pub fn port_counts(ipc: &Ipc, name: &str) -> Option<(usize, usize)> {
         C::Payload: ZeroCopySend + Sized,
     {
         let sn = iceoryx2::prelude::ServiceName::new(&ipc.name_of::<C>()).ok()?;
-        let service = ipc.node().service_builder(&sn).publish_subscribe::<C::Payload>().user_header::<C::Header>().open().ok()?;
+        let service = ipc
+            .node()
+            .service_builder(&sn)
+            .publish_subscribe::<C::Payload>()
+            .user_header::<C::Header>()
+            .open()
+            .ok()?;
         let d = service.dynamic_config();
         Some((d.number_of_publishers(), d.number_of_subscribers()))
     }
     fn events(ipc: &Ipc) -> Option<(usize, usize)> {
         let sn = iceoryx2::prelude::ServiceName::new(&ipc.name_of::<Events>()).ok()?;
-        let service = ipc.node().service_builder(&sn).publish_subscribe::<[Event]>().user_header::<EventBatchHeader>().open().ok()?;
+        let service = ipc
+            .node()
+            .service_builder(&sn)
+            .publish_subscribe::<[Event]>()
+            .user_header::<EventBatchHeader>()
+            .open()
+            .ok()?;
         let d = service.dynamic_config();
         Some((d.number_of_publishers(), d.number_of_subscribers()))
     }
-    with_struct_channel!(name, c(ipc), if name == Events::NAME { events(ipc) } else { None })
+    with_struct_channel!(
+        name,
+        c(ipc),
+        if name == Events::NAME {
+            events(ipc)
+        } else {
+            None
+        }
+    )
 }

@@ -35,7 +35,8 @@ type StreamSpec<'a> = (i32, &'a str, Option<(u16, u16)>);
 
 /// The stream XML in the layout DV writes.
 fn stream_xml(streams: &[StreamSpec]) -> String {
-    let mut x = String::from("<dv version=\"2.0\">\n    <node name=\"outInfo\" path=\"/outInfo/\">\n");
+    let mut x =
+        String::from("<dv version=\"2.0\">\n    <node name=\"outInfo\" path=\"/outInfo/\">\n");
     for (id, ty, size) in streams {
         x += &format!("        <node name=\"{id}\" path=\"/outInfo/{id}/\">\n");
         x += "            <attr key=\"compression\" type=\"string\">NONE</attr>\n";
@@ -194,7 +195,10 @@ fn three_packet_file(compression: i32, table: bool) -> (Vec<u8>, Vec<Event>) {
         &xml,
         &[
             Pkt::Events(0, a.clone()),
-            Pkt::Raw(1, b"not even a flatbuffer: frames are skipped undecoded".to_vec()),
+            Pkt::Raw(
+                1,
+                b"not even a flatbuffer: frames are skipped undecoded".to_vec(),
+            ),
             Pkt::Events(0, b.clone()),
             Pkt::Raw(2, vec![]),
             Pkt::Events(0, vec![]),
@@ -237,7 +241,11 @@ fn hand_made_files_read_back_for_every_compression() {
 
 #[test]
 fn polarity_and_coordinates_follow_the_struct_layout() {
-    let events = vec![ev(-5, 0, 0, 1), ev(i64::MAX, 65535, 32768, 0), ev(42, 303, 239, 7)];
+    let events = vec![
+        ev(-5, 0, 0, 1),
+        ev(i64::MAX, 65535, 32768, 0),
+        ev(42, 303, 239, 7),
+    ];
     let f = file(0, &stream_xml(XML_ONE), &[Pkt::Events(0, events)], false);
     let (got, e) = read_all(f, 100);
     assert!(e.is_none());
@@ -263,7 +271,12 @@ fn only_the_first_event_stream_is_delivered() {
     let xml = stream_xml(&[(3, "EVTS", Some((100, 50))), (1, "EVTS", Some((346, 260)))]);
     let a = some_events(4, 10);
     let b = some_events(6, 20);
-    let f = file(0, &xml, &[Pkt::Events(3, a), Pkt::Events(1, b.clone())], false);
+    let f = file(
+        0,
+        &xml,
+        &[Pkt::Events(3, a), Pkt::Events(1, b.clone())],
+        false,
+    );
     let r = open(f.clone()).expect("open");
     assert_eq!(
         r.sensor(),
@@ -340,7 +353,10 @@ fn truncation_anywhere_gives_an_error_or_a_correct_prefix() {
         for table in [false, true] {
             let (f, want) = three_packet_file(compression, table);
             let end_of_packets = if table { f.len() - 41 } else { f.len() };
-            for cut in (0..f.len()).step_by(3).chain([end_of_packets - 1, end_of_packets]) {
+            for cut in (0..f.len())
+                .step_by(3)
+                .chain([end_of_packets - 1, end_of_packets])
+            {
                 let (got, e) = read_all(f[..cut].to_vec(), 4);
                 assert!(want.starts_with_events(&got), "cut {cut}: not a prefix");
                 // A stream reader stops at the data table without reading it, so a cut inside
@@ -348,12 +364,20 @@ fn truncation_anywhere_gives_an_error_or_a_correct_prefix() {
                 // Without a data table a cut between packets is a valid shorter file.
                 let boundary = !table && (0..=6).any(|n| packet_offset(&f, n) == cut);
                 if cut < end_of_packets && !boundary {
-                    let e = e.unwrap_or_else(|| panic!("cut {cut} of {} read as complete", f.len()));
+                    let e =
+                        e.unwrap_or_else(|| panic!("cut {cut} of {} read as complete", f.len()));
                     assert!(
-                        matches!(e.kind, FormatErrorKind::Truncated | FormatErrorKind::Corrupt),
+                        matches!(
+                            e.kind,
+                            FormatErrorKind::Truncated | FormatErrorKind::Corrupt
+                        ),
                         "cut {cut}: {e:?}"
                     );
-                    assert!(e.offset <= cut as u64, "cut {cut}: offset {} past the end", e.offset);
+                    assert!(
+                        e.offset <= cut as u64,
+                        "cut {cut}: offset {} past the end",
+                        e.offset
+                    );
                 } else {
                     assert!(e.is_none(), "cut {cut}: {e:?}");
                     assert!(boundary || got.len() == want.len());
@@ -402,7 +426,10 @@ fn corrupt_flatbuffer_offsets_are_corrupt_at_the_packet() {
             let f = file(
                 compression,
                 &stream_xml(XML_ONE),
-                &[Pkt::Events(0, good.clone()), Pkt::Raw(0, compress(compression, &raw))],
+                &[
+                    Pkt::Events(0, good.clone()),
+                    Pkt::Raw(0, compress(compression, &raw)),
+                ],
                 false,
             );
             let (got, e) = read_all(f.clone(), 100);
@@ -416,8 +443,18 @@ fn corrupt_flatbuffer_offsets_are_corrupt_at_the_packet() {
 
 #[test]
 fn absurd_packet_sizes_and_undeclared_streams_are_refused() {
-    for (id, size) in [(0i32, -1i32), (0, i32::MIN), (0, (MAX_PACKET_BYTES + 1) as i32), (7, 4)] {
-        let mut f = file(0, &stream_xml(XML_ONE), &[Pkt::Events(0, some_events(2, 0))], false);
+    for (id, size) in [
+        (0i32, -1i32),
+        (0, i32::MIN),
+        (0, (MAX_PACKET_BYTES + 1) as i32),
+        (7, 4),
+    ] {
+        let mut f = file(
+            0,
+            &stream_xml(XML_ONE),
+            &[Pkt::Events(0, some_events(2, 0))],
+            false,
+        );
         let at = f.len() as u64;
         f.extend_from_slice(&id.to_le_bytes());
         f.extend_from_slice(&size.to_le_bytes());
@@ -448,7 +485,12 @@ fn corrupt_compressed_data_is_corrupt() {
         for b in &mut packet[mid..] {
             *b ^= 0x5A;
         }
-        let f = file(compression, &stream_xml(XML_ONE), &[Pkt::Raw(0, packet)], false);
+        let f = file(
+            compression,
+            &stream_xml(XML_ONE),
+            &[Pkt::Raw(0, packet)],
+            false,
+        );
         let (_, e) = read_all(f, 100);
         let e = e.expect("refused");
         assert_eq!(e.kind, FormatErrorKind::Corrupt, "{e}");
@@ -473,10 +515,17 @@ fn bad_headers_are_refused() {
             FormatErrorKind::Unsupported,
         ),
         (
-            header(0, -1, "<dv><node name=\"outInfo\"><node name=\"x\"></node></node></dv>"),
+            header(
+                0,
+                -1,
+                "<dv><node name=\"outInfo\"><node name=\"x\"></node></node></dv>",
+            ),
             FormatErrorKind::BadHeader,
         ),
-        (header(0, -1, "<dv><node name=\"outInfo\">"), FormatErrorKind::BadHeader),
+        (
+            header(0, -1, "<dv><node name=\"outInfo\">"),
+            FormatErrorKind::BadHeader,
+        ),
         (header(0, -1, "<dv></dv>"), FormatErrorKind::BadHeader),
         (
             [MAGIC.as_slice(), &(-4i32).to_le_bytes()].concat(),
@@ -540,7 +589,11 @@ fn random_bytes_never_panic_and_terminate() {
             1 => b = [MAGIC.as_slice(), &b].concat(),
             // A valid file with a few random bytes flipped, and one cut at a random place.
             2 => {
-                b = if i % 8 == 2 { valid.clone() } else { valid_lz4.clone() };
+                b = if i % 8 == 2 {
+                    valid.clone()
+                } else {
+                    valid_lz4.clone()
+                };
                 for _ in 0..rng.random_range(1..6) {
                     let at = rng.random_range(14..b.len());
                     b[at] = rng.random();
@@ -559,7 +612,10 @@ fn random_bytes_never_panic_and_terminate() {
 
 // ---- the shared field recordings ------------------------------------------------------------
 
-const FIELD_DIR: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../../shared/field/recordings");
+const FIELD_DIR: &str = concat!(
+    env!("CARGO_MANIFEST_DIR"),
+    "/../../../shared/field/recordings"
+);
 
 /// Per file: (name, events, first t, last t, Σx, Σy, ON count).
 ///
@@ -683,7 +739,16 @@ fn summarise(path: &std::path::Path) -> (u64, i64, i64, u64, u64, u64, Option<Se
             on += e.polarity as u64;
         }
     }
-    (n, first.unwrap_or(0), last, sx, sy, on, r.sensor(), r.bytes_read())
+    (
+        n,
+        first.unwrap_or(0),
+        last,
+        sx,
+        sy,
+        on,
+        r.sensor(),
+        r.bytes_read(),
+    )
 }
 
 #[test]
@@ -696,7 +761,11 @@ fn field_recordings_read_to_the_exact_event_counts() {
     for &(name, events, first, last, sx, sy, on) in FIELD_EXPECTED {
         let path = dir.join(name);
         let (n, f, l, x, y, o, sensor, bytes) = summarise(&path);
-        assert_eq!((n, f, l, x, y, o), (events, first, last, sx, sy, on), "{name}");
+        assert_eq!(
+            (n, f, l, x, y, o),
+            (events, first, last, sx, sy, on),
+            "{name}"
+        );
         assert_eq!(
             sensor,
             Some(SensorSize {
@@ -727,7 +796,11 @@ fn throughput_aedat4_field() {
         let t = std::time::Instant::now();
         let (n, ..) = summarise(&path);
         let s = t.elapsed().as_secs_f64();
-        println!("{name}: {n} events in {:.4} s = {:.1} Mev/s", s, n as f64 / s / 1e6);
+        println!(
+            "{name}: {n} events in {:.4} s = {:.1} Mev/s",
+            s,
+            n as f64 / s / 1e6
+        );
         total_events += n;
         total_secs += s;
     }
