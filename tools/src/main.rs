@@ -5,7 +5,6 @@ mod chart;
 mod cmd;
 mod decode;
 mod pattern;
-mod pipeline;
 
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;

@@ -1,15 +1,10 @@
-//! evcatch Franka driver service: the Panda's kinematics and limits, the gripper's motion
-//! profiles, the simulated Panda with its referee, the FCI backend (`--features fci`), and the
-//! process shell.
+//! evcatch Franka driver service: the simulated Panda with its referee, the FCI backend
+//! (`--features fci`), and the process shell. The robot's model (kinematics, limits, profiles,
+//! the `[franka]` section) lives in `evcatch-panda`, shared with the planner, and is re-exported
+//! here under its old paths.
 
-pub mod config;
+pub use evcatch_panda::{config, ik, kinematics, limits, line_path, motion, profile};
 pub mod fci;
-pub mod ik;
-pub mod kinematics;
-pub mod limits;
-pub mod line_path;
-pub mod motion;
-pub mod profile;
 pub mod referee;
 pub mod shell;
 pub mod sim_robot;

@@ -3,20 +3,17 @@
 //! motion (refused with the reason otherwise); every tick solves the inverse kinematics and
 //! runs the executed joints through Franka's finite-difference limit monitor.
 
-use crate::ik::{DEFAULT_REFERENCE, IkError, LineIk, VerticalLine};
+use crate::ik::{DEFAULT_REFERENCE, LineIk, VerticalLine};
 use crate::kinematics::Joints;
 use crate::limits::{JointLimits, JointMonitor, Violation};
 use crate::line_path::{LinePath, scale_joint_limits};
 use crate::motion::{MotionConfig, MotionModel, MotionRequest};
 use crate::profile::{AxisSample, AxisState, JerkLimited, Profile, ProfileError};
+pub use evcatch_panda::capability::{CapabilityError as SimError, JOINT_HEADROOM, capability};
 use ipc_schema::{CommandKind, RobotStatus, Strategy};
 
 /// The control period, µs (Franka's 1 kHz).
 pub const TICK_US: i64 = 1_000;
-
-/// Share of each joint derivative limit the planned motions may use (the rest absorbs the
-/// finite-difference noise of the executed joints).
-pub const JOINT_HEADROOM: f64 = 0.9;
 
 /// Why a command was refused (nothing moved).
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -30,29 +27,6 @@ pub enum Refusal {
     /// The command itself is unusable.
     #[error("refused: {0}")]
     Invalid(String),
-}
-
-/// Why the simulated robot could not be built.
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
-pub enum SimError {
-    /// The line is unreachable.
-    #[error("gripper line: {0}")]
-    Ik(#[from] IkError),
-    /// The motion settings are bad.
-    #[error("[franka.motion] {0}: {1}")]
-    Config(&'static str, String),
-}
-
-/// The capability of a gripper line: the motion model with limits tightened until the
-/// hardest full-range moves fit every joint limit (what the planner and the driver share).
-pub fn capability(
-    line: &VerticalLine,
-    motion: &MotionConfig,
-) -> Result<(MotionModel, LinePath), SimError> {
-    motion.validate().map_err(|(k, m)| SimError::Config(k, m))?;
-    let path = LinePath::new(line)?;
-    let limits = path.joint_safe_limits(&motion.limits(), &JointLimits::PANDA, JOINT_HEADROOM);
-    Ok((MotionModel::new(*motion, limits), path))
 }
 
 #[derive(Debug, Clone)]

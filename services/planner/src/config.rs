@@ -2,8 +2,8 @@
 
 use crate::calibration::{Calibration, CalibrationError, Pair, fit_best};
 use crate::plan::DecisionConfig;
-use evcatch_camera::sim::calibration_pairs::{calibration_pairs, lab_heights};
-use evcatch_camera::sim::camera_model::Camera;
+use evcatch_geometry::calibration_pairs::{calibration_pairs, lab_heights};
+use evcatch_geometry::camera_model::Camera;
 use evcatch_runtime::{Validate, WaitMode};
 use ipc_schema::Strategy;
 use serde::Deserialize;

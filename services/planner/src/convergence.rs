@@ -1,67 +1,6 @@
-//! The seed's convergence test: γ, the mean rate of change of the predicted crossing height, and
-//! t_conv, the first time γ falls below a threshold γ*.
-
-use std::collections::VecDeque;
-
-/// γ(i) = mean over the last N predictions of |ŷ_F(j) − ŷ_F(j−1)| / (t(j) − t(j−1)), px/s.
-#[derive(Debug, Clone)]
-pub struct Gamma {
-    n: usize,
-    rates: VecDeque<f64>,
-    last: Option<(i64, f64)>,
-}
-
-impl Gamma {
-    /// γ over the last `n` changes (the seed: 15 for events, 3 at 33 Hz, 1 at 10 Hz).
-    pub fn new(n: usize) -> Self {
-        Gamma {
-            n: n.max(1),
-            rates: VecDeque::with_capacity(n.max(1) + 1),
-            last: None,
-        }
-    }
-
-    /// The seed's N for a sampling name (`events`, `events33hz`, `events10hz`; frames as events).
-    pub fn default_n(sampling: &str) -> usize {
-        match sampling {
-            "events33hz" | "frames30hz" => 3,
-            "events10hz" => 1,
-            _ => 15,
-        }
-    }
-
-    /// N.
-    pub fn n(&self) -> usize {
-        self.n
-    }
-
-    /// Forgets the trajectory.
-    pub fn reset(&mut self) {
-        self.rates.clear();
-        self.last = None;
-    }
-
-    /// Takes the prediction made at `t_us`; returns γ once N changes are known (else NaN).
-    /// A prediction at the same or an earlier time than the last one adds no rate (time must
-    /// advance for a rate to exist) but becomes the new reference.
-    pub fn push(&mut self, t_us: i64, y_f: f64) -> f64 {
-        if let Some((t0, y0)) = self.last {
-            let dt = (t_us - t0) as f64 * 1e-6;
-            if dt > 0.0 && y_f.is_finite() && y0.is_finite() {
-                self.rates.push_back((y_f - y0).abs() / dt);
-                if self.rates.len() > self.n {
-                    self.rates.pop_front();
-                }
-            }
-        }
-        self.last = Some((t_us, y_f));
-        if self.rates.len() < self.n {
-            f64::NAN
-        } else {
-            self.rates.iter().sum::<f64>() / self.n as f64
-        }
-    }
-}
+//! The seed's convergence test: t_conv, the first time γ (the mean rate of change of the
+//! predicted crossing height, computed by the predictor and carried by each prediction) falls
+//! below a threshold γ*.
 
 /// The threshold on γ: reports the first time a trajectory's predictions converge.
 ///
@@ -117,37 +56,31 @@ mod tests {
     use super::*;
 
     #[test]
-    fn gamma_is_the_mean_rate_of_change_over_the_last_n() {
-        let mut g = Gamma::new(2);
-        assert!(g.push(0, 100.0).is_nan());
-        assert!(g.push(100_000, 110.0).is_nan(), "one change known, N = 2");
-        // rates 100 px/s and 50 px/s → 75.
-        assert!((g.push(200_000, 115.0) - 75.0).abs() < 1e-9);
-        // window slides: 50 and 0 → 25.
-        assert!((g.push(300_000, 115.0) - 25.0).abs() < 1e-9);
-        // Time standing still adds no rate.
-        assert!((g.push(300_000, 500.0) - 25.0).abs() < 1e-9);
-        assert_eq!(Gamma::default_n("events10hz"), 1);
-        assert_eq!(Gamma::default_n("events33hz"), 3);
-        assert_eq!(Gamma::default_n("events"), 15);
-    }
-
-    #[test]
     fn t_conv_is_the_first_prediction_below_the_threshold() {
-        // Predictions every 10 ms settling on 150 px: differences 40, 20, 10, 5, 2, 1, 0 px →
-        // rates 4000, 2000, 1000, 500, 200, 100, 0 px/s; N = 2 means: 3000, 1500, 750, 350, 150, 50.
-        let ys = [100.0, 140.0, 160.0, 170.0, 175.0, 177.0, 178.0, 178.0];
-        let mut g = Gamma::new(2);
+        // γ of predictions every 10 ms settling on 150 px with N = 2 (rates 4000, 2000, 1000,
+        // 500, 200, 100, 0 px/s): unknown twice, then 3000, 1500, 750, 350, 150, 50.
+        let gammas = [
+            f64::NAN,
+            f64::NAN,
+            3000.0,
+            1500.0,
+            750.0,
+            350.0,
+            150.0,
+            50.0,
+        ];
         let mut c = ConvergenceTest::new(200.0);
         let mut fired = vec![];
-        for (i, y) in ys.iter().enumerate() {
-            let t = i as i64 * 10_000;
-            if c.observe(t, g.push(t, *y)) {
+        for (i, g) in gammas.iter().enumerate() {
+            if c.observe(i as i64 * 10_000, *g) {
                 fired.push(i);
             }
         }
-        // γ after index 6 = (200 + 100)/2 = 150 < 200: the first below γ*.
-        assert_eq!(fired, vec![6]);
+        assert_eq!(
+            fired,
+            vec![6],
+            "150 is the first γ below γ* = 200, and it fires once"
+        );
         assert_eq!(c.t_conv_us(), Some(60_000));
         assert!((c.gamma() - 50.0).abs() < 1e-9);
         c.reset();
@@ -156,13 +89,11 @@ mod tests {
     }
 
     #[test]
-    fn n_one_reacts_to_a_single_change() {
-        let mut g = Gamma::new(1);
+    fn an_unknown_gamma_never_converges() {
         let mut c = ConvergenceTest::new(10.0);
-        let mut push = |t: i64, y: f64| c.observe(t, g.push(t, y));
-        assert!(!push(0, 50.0), "γ unknown (NaN) never converges");
-        assert!(!push(100_000, 52.0), "20 px/s");
-        assert!(push(200_000, 52.5), "5 px/s");
-        assert!(!push(300_000, 52.5), "fires once");
+        assert!(!c.observe(0, f64::NAN));
+        assert!(!c.observe(1, 20.0));
+        assert!(c.observe(2, 5.0));
+        assert!(!c.observe(3, 5.0), "fires once");
     }
 }

@@ -17,8 +17,8 @@
 
 use crate::calibration::CalibrationModel;
 use crate::convergence::ConvergenceTest;
-use evcatch_franka::motion::MotionModel;
-use evcatch_franka::profile::{AxisState, Profile};
+use evcatch_panda::motion::MotionModel;
+use evcatch_panda::profile::{AxisState, Profile};
 use ipc_schema::{CommandKind, Strategy};
 use serde::Deserialize;
 
@@ -106,7 +106,7 @@ pub struct PredictionIn {
 }
 
 /// A motion command: the driver's own request type, so both sides agree on its meaning.
-pub use evcatch_franka::motion::MotionRequest as Command;
+pub use evcatch_panda::motion::MotionRequest as Command;
 
 /// What the planner did for one throw (`evcatch replay --json`).
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]
@@ -353,7 +353,7 @@ fn time_within(profile: &Profile, target: f64, tol: f64) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use evcatch_franka::motion::MotionConfig;
+    use evcatch_panda::motion::MotionConfig;
 
     /// Rows map to heights as z = (222 − y) / 200 (the sim camera's scale, level).
     fn calib() -> CalibrationModel {

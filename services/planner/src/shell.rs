@@ -3,11 +3,10 @@
 use crate::calibration::Calibration;
 use crate::config::{PlannerConfig, load_calibration};
 use crate::plan::{Planner, PredictionIn};
-use evcatch_camera::CameraConfig;
-use evcatch_camera::sim::camera_model::Camera;
-use evcatch_franka::config::FrankaConfig;
-use evcatch_franka::profile::AxisState;
-use evcatch_franka::sim_robot::capability;
+use evcatch_geometry::camera_model::{Camera, LensConfig};
+use evcatch_panda::capability::capability;
+use evcatch_panda::config::FrankaConfig;
+use evcatch_panda::profile::AxisState;
 use evcatch_runtime::{Flow, ServiceContext, ServiceError, ServiceShell};
 use ipc_schema::ServiceKind;
 use ipc_schema::channels::{Commands, Predictions, RobotStates};
@@ -23,15 +22,18 @@ pub fn planner_for(
     config: &PlannerConfig,
 ) -> Result<(Planner, Calibration), ServiceError> {
     let franka: FrankaConfig = file.section("franka")?;
-    let camera: CameraConfig = file.section("camera")?;
+    // `sim` calibration renders through the simulator's lens (read from its part of the camera
+    // section, so the planner does not link the camera service).
+    let lens: LensConfig = file.subsection("camera.sim.lens")?;
+    let column_px = file
+        .value_at("camera.sim.interception_x_px")
+        .and_then(|v| v.as_float().or_else(|| v.as_integer().map(|i| i as f64)))
+        .unwrap_or(290.0);
     let (model, _) = capability(&franka.line(), &franka.motion)
         .map_err(|e| ServiceError::Runtime(e.to_string()))?;
-    let calibration = load_calibration(
-        &config.calibration,
-        &Camera::new(camera.sim.lens),
-        camera.sim.interception_x_px,
-        |p| file.resolve(p),
-    )
+    let calibration = load_calibration(&config.calibration, &Camera::new(lens), column_px, |p| {
+        file.resolve(p)
+    })
     .map_err(|e| ServiceError::Runtime(format!("[planner] calibration: {e}")))?;
     tracing::info!(model = calibration.model.name(), strategy = %config.strategy, "calibration loaded");
     Ok((

@@ -1,8 +1,8 @@
 //! Prediction accuracy along the trajectory: mean |ŷ_F − y_F| and |t̂_F − t_F| when 25, 50,
 //! 75 and 90 % of each trajectory's samples have been seen (the seed's Fig. 3 in numbers).
 
-use crate::dataset::Labelled;
 use crate::endpoint::EndPointPredictor;
+use crate::labelled::Labelled;
 
 /// Fractions of a trajectory at which the error is reported.
 pub const AT: [f64; 4] = [0.25, 0.50, 0.75, 0.90];
@@ -146,6 +146,7 @@ mod tests {
                 dt_us: 1000,
                 x_px: 0.0,
                 y_px: k as f64,
+                sampling: ipc_schema::Sampling::Events,
             })
             .collect();
         let l = Labelled {
@@ -173,6 +174,7 @@ mod tests {
                     dt_us: 1000,
                     x_px: k as f64,
                     y_px: 0.0,
+                    sampling: ipc_schema::Sampling::Events,
                 })
                 .collect(),
             y_f_px: y_f,

@@ -1,5 +1,7 @@
 //! The interface every end-point predictor implements (LSTM and physics baseline alike).
 
+use ipc_schema::{Sampling, TrackSample};
+
 /// One track sample as a predictor sees it (pixels, µs; the sensor's time base).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct TrackInput {
@@ -13,6 +15,23 @@ pub struct TrackInput {
     pub x_px: f64,
     /// Row of the ball centre (grows downwards).
     pub y_px: f64,
+    /// How the track was sampled (sets γ's window, and a model must match it).
+    pub sampling: Sampling,
+}
+
+impl From<&TrackSample> for TrackInput {
+    /// The wire sample as a predictor sees it; an unknown sampling code reads as `events` (the
+    /// sample check has refused unknown codes before this is called).
+    fn from(s: &TrackSample) -> Self {
+        TrackInput {
+            trajectory: s.trajectory_id,
+            t_us: s.t_us,
+            dt_us: s.dt_us,
+            x_px: s.x_px as f64,
+            y_px: s.y_px as f64,
+            sampling: Sampling::try_from(s.sampling).unwrap_or(Sampling::Events),
+        }
+    }
 }
 
 /// A prediction of where and when the ball centre crosses the interception column.

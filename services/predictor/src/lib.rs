@@ -2,9 +2,10 @@
 //! baseline) behind one interface, training, and the process shell.
 
 pub mod accuracy;
-pub mod dataset;
 pub mod endpoint;
+pub mod gamma;
 pub mod handover;
+pub mod labelled;
 pub mod lstm;
 pub mod lstm_predictor;
 pub mod model;
@@ -12,6 +13,7 @@ pub mod physics;
 pub mod sample_check;
 pub mod session;
 pub mod shell;
+pub mod spec;
 pub mod training;
 
 pub use endpoint::{EndPoint, EndPointPredictor, TrackInput};

@@ -393,6 +393,7 @@ mod tests {
             dt_us: 50_000,
             x_px: 152.0,
             y_px: 60.0,
+            sampling: ipc_schema::Sampling::Events,
         };
         let t = n.target(&s, 180.0, 1_250_000);
         assert_eq!(t, [0.75, 0.25]);

@@ -1110,6 +1110,7 @@ mod tests {
             dt_us: prev.map_or(0, |p| t_us - p),
             x_px: x,
             y_px: y,
+            sampling: ipc_schema::Sampling::Events,
         }
     }
 
@@ -1274,14 +1275,16 @@ mod tests {
             t_us: 0,
             dt_us: 0,
             x_px: f64::NAN,
-            y_px: 1.0
+            y_px: 1.0,
+            sampling: ipc_schema::Sampling::Events,
         })));
         assert!(finite(p.step(&TrackInput {
             trajectory: 1,
             t_us: 0,
             dt_us: 0,
             x_px: 1.0,
-            y_px: f64::INFINITY
+            y_px: f64::INFINITY,
+            sampling: ipc_schema::Sampling::Events,
         })));
         // A single sample: straight on at the default speed.
         let e = p.step(&TrackInput {
@@ -1290,6 +1293,7 @@ mod tests {
             dt_us: 0,
             x_px: 50.0,
             y_px: 100.0,
+            sampling: ipc_schema::Sampling::Events,
         });
         assert_eq!(e.y_f_px, 100.0);
         assert_eq!(e.t_f_us, 1000 + (240.0 / 600.0 * 1e6) as i64);
@@ -1300,7 +1304,8 @@ mod tests {
                 t_us: 500,
                 dt_us: -500,
                 x_px: 60.0,
-                y_px: 100.0
+                y_px: 100.0,
+                sampling: ipc_schema::Sampling::Events,
             }),
             e
         );
@@ -1310,7 +1315,8 @@ mod tests {
                 t_us: 2000,
                 dt_us: 0,
                 x_px: f64::NAN,
-                y_px: 100.0
+                y_px: 100.0,
+                sampling: ipc_schema::Sampling::Events,
             }),
             e
         );
@@ -1323,6 +1329,7 @@ mod tests {
                 dt_us: 0,
                 x_px: k as f64,
                 y_px: 200.0 + k as f64,
+                sampling: ipc_schema::Sampling::Events,
             });
             assert!(finite(e) && (7..=7 + 5_000_000).contains(&e.t_f_us));
         }
@@ -1344,6 +1351,7 @@ mod tests {
                 dt_us: 0,
                 x_px: r.uniform(300.0) + 150.0,
                 y_px: v,
+                sampling: ipc_schema::Sampling::Events,
             });
             assert!(finite(e), "step {k}");
         }
@@ -1360,6 +1368,7 @@ mod tests {
                 dt_us: 3000,
                 x_px: 100.0 - k as f64,
                 y_px: 100.0,
+                sampling: ipc_schema::Sampling::Events,
             });
         }
         assert!(finite(e) && e.t_f_us <= 19 * 3000 + 5_000_000);
@@ -1383,6 +1392,7 @@ mod tests {
                 dt_us: 1000,
                 x_px: 10.0 + t,
                 y_px: y,
+                sampling: ipc_schema::Sampling::Events,
             });
             assert!(e.y_f_px.is_finite());
             assert!(p.samples.len() <= cap && p.samples.capacity() <= cap.next_power_of_two());
@@ -1513,6 +1523,7 @@ mod tests {
                         dt_us: prev.map_or(0, |p| t - p),
                         x_px: x,
                         y_px: y,
+                        sampling: ipc_schema::Sampling::Events,
                     });
                     prev = Some(t);
                     for (j, &a) in at.iter().enumerate() {

@@ -7,9 +7,7 @@ use crate::endpoint::{EndPoint, EndPointPredictor, TrackInput};
 /// State is dropped after this long without a sample (the seed: 2 s).
 pub const RESET_AFTER_US: i64 = 2_000_000;
 
-/// γ lives with the convergence test in the planner; the predictor publishes it with each
-/// prediction so that probes and the CLI see it.
-pub use evcatch_planner::convergence::Gamma;
+pub use crate::gamma::Gamma;
 
 /// One answer of the session.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -24,6 +22,7 @@ pub struct Answer {
 pub struct Session {
     predictor: Box<dyn EndPointPredictor + Send>,
     gamma: Gamma,
+    gamma_n: Option<usize>,
     trajectory: Option<u32>,
     last_t_us: i64,
     history: Vec<TrackInput>,
@@ -42,11 +41,14 @@ impl std::fmt::Debug for Session {
 const HISTORY_CAP: usize = 8_192;
 
 impl Session {
-    /// A session around `predictor` with γ over the last `gamma_n` predictions.
-    pub fn new(predictor: Box<dyn EndPointPredictor + Send>, gamma_n: usize) -> Self {
+    /// A session around `predictor` with γ over the last `gamma_n` predictions, or — `None`,
+    /// the default — over the seed's N for the sampling each trajectory's samples carry (so a
+    /// 10 Hz track gets N = 1 whichever predictor answers it, live or offline).
+    pub fn new(predictor: Box<dyn EndPointPredictor + Send>, gamma_n: Option<usize>) -> Self {
         Session {
             predictor,
-            gamma: Gamma::new(gamma_n),
+            gamma: Gamma::new(gamma_n.unwrap_or(15)),
+            gamma_n,
             trajectory: None,
             last_t_us: i64::MIN,
             history: Vec::with_capacity(HISTORY_CAP),
@@ -63,17 +65,17 @@ impl Session {
         &self.history
     }
 
-    fn restart(&mut self, trajectory: u32) {
+    fn restart(&mut self, s: &TrackInput) {
         self.predictor.reset();
-        self.gamma.reset();
+        self.gamma = Gamma::new(self.gamma_n.unwrap_or_else(|| Gamma::seed_n(s.sampling)));
         self.history.clear();
-        self.trajectory = Some(trajectory);
+        self.trajectory = Some(s.trajectory);
     }
 
     /// Predicts for one sample, resetting first on a new trajectory or a silence of 2 s.
     pub fn step(&mut self, s: &TrackInput) -> Answer {
         if self.trajectory != Some(s.trajectory) || s.t_us - self.last_t_us > RESET_AFTER_US {
-            self.restart(s.trajectory);
+            self.restart(s);
         }
         self.last_t_us = s.t_us;
         let mut input = *s;
@@ -128,12 +130,13 @@ mod tests {
             dt_us: 1000,
             x_px: 0.0,
             y_px: 0.0,
+            sampling: ipc_schema::Sampling::Events,
         }
     }
 
     #[test]
     fn resets_on_a_new_trajectory_and_after_two_seconds_of_silence() {
-        let mut ss = Session::new(Box::new(Counter(0)), 1);
+        let mut ss = Session::new(Box::new(Counter(0)), Some(1));
         assert_eq!(ss.step(&s(1, 0)).end.y_f_px, 1.0);
         assert_eq!(ss.step(&s(1, 1000)).end.y_f_px, 2.0);
         assert_eq!(ss.step(&s(2, 2000)).end.y_f_px, 1.0, "new trajectory");
@@ -148,11 +151,11 @@ mod tests {
 
     #[test]
     fn rebuilding_from_history_reproduces_the_next_answer() {
-        let mut a = Session::new(Box::new(Counter(0)), 3);
+        let mut a = Session::new(Box::new(Counter(0)), Some(3));
         for t in 0..10 {
             a.step(&s(4, t * 1000));
         }
-        let mut b = Session::new(Box::new(Counter(0)), 3);
+        let mut b = Session::new(Box::new(Counter(0)), Some(3));
         b.rebuild(a.history());
         assert_eq!(a.step(&s(4, 10_000)), b.step(&s(4, 10_000)));
     }

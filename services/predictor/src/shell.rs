@@ -1,13 +1,12 @@
 //! The predictor's process shell: one prediction for every valid track sample.
 
-use crate::endpoint::{EndPointPredictor, TrackInput};
+use crate::endpoint::TrackInput;
 use crate::handover::Handover;
 use crate::lstm::cell::Precision;
-use crate::lstm_predictor::LstmPredictor;
-use crate::model::Model;
-use crate::physics::{PhysicsConfig, PhysicsPredictor};
+use crate::physics::PhysicsConfig;
 use crate::sample_check::SampleCheck;
-use crate::session::{Gamma, Session};
+use crate::session::Session;
+use crate::spec::PredictorSpec;
 use evcatch_runtime::control::{PREDICTOR_MODEL_ENV as MODEL_ENV, SWAP_STANDBY_ENV as STANDBY_ENV};
 use evcatch_runtime::{
     Flow, ServiceContext, ServiceError, ServiceShell, Validate, WaitMode, monotonic_ns,
@@ -15,7 +14,6 @@ use evcatch_runtime::{
 use ipc_schema::channels::{Predictions, SwapOrders, Track};
 use ipc_schema::{Prediction, ServiceKind, Stamp};
 use serde::Deserialize;
-use std::path::PathBuf;
 
 /// `precision` as written in the config.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
@@ -71,6 +69,18 @@ impl Default for PredictorConfig {
     }
 }
 
+impl PredictorConfig {
+    /// The predictor this section names (model paths relative to the config file).
+    pub fn spec(&self, file: &evcatch_runtime::ConfigFile) -> PredictorSpec {
+        PredictorSpec::parse(
+            &self.model,
+            self.precision.precision(),
+            &self.physics,
+            |p| file.resolve(p),
+        )
+    }
+}
+
 impl Validate for PredictorConfig {
     fn validate(&self) -> Result<(), (&'static str, String)> {
         if self.model.trim().is_empty() {
@@ -118,32 +128,12 @@ impl ServiceShell for PredictorShell {
             config.model = m;
         }
         let standby = std::env::var(STANDBY_ENV).is_ok_and(|v| v == "1");
-        let (predictor, sampling): (Box<dyn EndPointPredictor + Send>, String) = if config.model
-            == "physics"
-        {
-            (
-                Box::new(PhysicsPredictor::new(config.physics)),
-                "events".into(),
-            )
-        } else {
-            let path: PathBuf = ctx.file.resolve(std::path::Path::new(&config.model));
-            let m = Model::load(&path).map_err(|e| ServiceError::Runtime(e.to_string()))?;
-            let s = m.meta.sampling.clone();
-            tracing::info!(model = %path.display(), sampling = %s, hidden = m.weights.hidden, id = format!("{:016x}", m.id()), "model loaded");
-            (
-                Box::new(LstmPredictor::with_precision(
-                    m,
-                    config.precision.precision(),
-                )),
-                s,
-            )
-        };
-        let mut session = Session::new(
-            predictor,
-            config
-                .gamma_n
-                .unwrap_or_else(|| Gamma::default_n(&sampling)),
-        );
+        let spec = config.spec(&ctx.file);
+        let built = spec
+            .build()
+            .map_err(|e| ServiceError::Runtime(e.to_string()))?;
+        tracing::info!(model = %spec.label(), sampling = ?built.sampling, "predictor built");
+        let mut session = Session::new(built.predictor, config.gamma_n);
         let model_id = session.model_id();
         let mode = ctx.wait_mode(config.wait);
         // Samples published before this subscription existed reach it only from the track
@@ -202,13 +192,7 @@ impl ServiceShell for PredictorShell {
                     continue;
                 }
                 let t0 = monotonic_ns();
-                let input = TrackInput {
-                    trajectory: s.trajectory_id,
-                    t_us: s.t_us,
-                    dt_us: s.dt_us,
-                    x_px: s.x_px as f64,
-                    y_px: s.y_px as f64,
-                };
+                let input = TrackInput::from(&s);
                 let ans = session.step(&input);
                 if s.stamp.publish_time_ns < started_ns {
                     if !standby {

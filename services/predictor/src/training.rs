@@ -2,7 +2,7 @@
 //! with exponential learning-rate decay, global gradient clipping, validation every epoch and
 //! best-model keeping.
 
-use crate::dataset::Labelled;
+use crate::labelled::Labelled;
 use crate::lstm::LstmWeights;
 use crate::lstm::train::{Adam, Batch, Cache, Sequence, backward, clip_grad_norm, forward};
 use crate::model::Normalisation;
@@ -226,6 +226,7 @@ mod tests {
                             dt_us: if j == 0 { 0 } else { (12.0 / v * 1e6) as i64 },
                             x_px: x,
                             y_px: y0 + slope * x,
+                            sampling: ipc_schema::Sampling::Events,
                         }
                     })
                     .collect();

@@ -135,7 +135,35 @@ impl ConfigFile {
         &self,
         name: &str,
     ) -> Result<T, ConfigError> {
-        let value: T = match self.table.get(name) {
+        self.parse_value(name, self.table.get(name))
+    }
+
+    /// Parses and validates the table at a dotted path (`camera.sim.lens`; defaults when
+    /// absent): how one service reads a part of another's section without depending on the
+    /// crate that owns the whole section.
+    pub fn subsection<T: DeserializeOwned + Default + Validate>(
+        &self,
+        path: &str,
+    ) -> Result<T, ConfigError> {
+        self.parse_value(path, self.value_at(path))
+    }
+
+    /// The value at a dotted path (`camera.sim.interception_x_px`), if the file sets it.
+    pub fn value_at(&self, path: &str) -> Option<&toml::Value> {
+        let mut parts = path.split('.');
+        let mut value = self.table.get(parts.next()?)?;
+        for part in parts {
+            value = value.as_table()?.get(part)?;
+        }
+        Some(value)
+    }
+
+    fn parse_value<T: DeserializeOwned + Default + Validate>(
+        &self,
+        name: &str,
+        found: Option<&toml::Value>,
+    ) -> Result<T, ConfigError> {
+        let value: T = match found {
             None => T::default(),
             // serde_path_to_error names the offending key even for type errors, which the
             // plain `toml::Value` deserializer does not.

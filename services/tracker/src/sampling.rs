@@ -3,7 +3,7 @@
 //! position every 1/33 s or 1/10 s).
 
 use crate::com::{Centre, Mark};
-use ipc_schema::Sampling;
+use ipc_schema::{Sampling, Stamp, TRACK_END, TRACK_FIRST, TrackSample};
 
 /// One track sample, before it is stamped for the wire.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -22,6 +22,30 @@ pub struct TrackPoint {
     pub first: bool,
     /// Last sample (the crossing of the interception column).
     pub end: bool,
+}
+
+impl TrackPoint {
+    /// The wire sample of this point (sampled by `sampling`, numbered `sequence`, trajectory
+    /// id as given), unstamped: the one place a track point's fields are copied, used by the
+    /// live shell and the offline chain alike — so both see the same f32 positions.
+    pub fn to_sample(&self, sampling: Sampling, sequence: u64, trajectory_id: u32) -> TrackSample {
+        let flags = if self.first { TRACK_FIRST } else { 0 } | if self.end { TRACK_END } else { 0 };
+        TrackSample {
+            stamp: Stamp {
+                data_time_us: self.t_us,
+                publish_time_ns: 0,
+            },
+            sequence,
+            trajectory_id,
+            sampling: sampling as u8,
+            flags,
+            _pad: [0; 2],
+            t_us: self.t_us,
+            dt_us: self.dt_us,
+            x_px: self.x as f32,
+            y_px: self.y as f32,
+        }
+    }
 }
 
 /// Turns centre updates into samples of one sampling mode.

@@ -7,7 +7,7 @@ use crate::frame_tracker::{FrameTrajectories, segment};
 use crate::sampling::TrackPoint;
 use evcatch_runtime::{Counters, Flow, Outbox, ServiceContext, ServiceError, ServiceShell};
 use ipc_schema::channels::{Frames, Track};
-use ipc_schema::{Sampling, ServiceKind, Stamp, TRACK_END, TRACK_FIRST, TrackSample};
+use ipc_schema::{Sampling, ServiceKind};
 
 /// `evcatch-tracker` / `evcatch service tracker`.
 #[derive(Debug)]
@@ -26,22 +26,11 @@ struct Publisher {
 
 impl Publisher {
     fn publish(&mut self, p: &TrackPoint, counters: &mut Counters) -> Result<(), ServiceError> {
-        let flags = if p.first { TRACK_FIRST } else { 0 } | if p.end { TRACK_END } else { 0 };
-        self.outbox.publish(TrackSample {
-            stamp: Stamp {
-                data_time_us: p.t_us,
-                publish_time_ns: 0,
-            },
-            sequence: self.sequence,
-            trajectory_id: self.id_base | (p.trajectory & 0xF_FFFF),
-            sampling: self.sampling as u8,
-            flags,
-            _pad: [0; 2],
-            t_us: p.t_us,
-            dt_us: p.dt_us,
-            x_px: p.x as f32,
-            y_px: p.y as f32,
-        })?;
+        self.outbox.publish(p.to_sample(
+            self.sampling,
+            self.sequence,
+            self.id_base | (p.trajectory & 0xF_FFFF),
+        ))?;
         self.sequence += 1;
         counters.published += 1;
         Ok(())

@@ -3,13 +3,14 @@
 use super::CliError;
 use evcatch_camera::CameraConfig;
 use evcatch_camera::source::{Chunk, EventSource, ReplaySource};
-use evcatch_predictor::dataset::{
-    Labelled, MultiTracker, read_csv, simulate, split_units, write_csv,
-};
-use evcatch_predictor::endpoint::{EndPointPredictor, TrackInput};
-use evcatch_predictor::lstm_predictor::LstmPredictor;
+use evcatch_pipeline::dataset::{MultiTracker, simulate, split_units};
+use evcatch_predictor::endpoint::TrackInput;
+use evcatch_predictor::labelled::{Labelled, read_csv, write_csv};
+use evcatch_predictor::lstm::cell::Precision;
 use evcatch_predictor::model::{Model, ModelMeta, Normalisation};
-use evcatch_predictor::session::{Gamma, Session};
+use evcatch_predictor::session::Session;
+use evcatch_predictor::shell::PredictorConfig;
+use evcatch_predictor::spec::{BuiltPredictor, PredictorSpec, SpecError};
 use evcatch_predictor::training::{EpochReport, TrainConfig, sequences, train};
 use evcatch_tracker::TrackerConfig;
 use evcatch_tracker::config::SamplingName;
@@ -63,13 +64,8 @@ pub struct DatasetArgs {
 const SAMPLINGS: [Sampling; 3] = [Sampling::Events, Sampling::Events33Hz, Sampling::Events10Hz];
 
 fn configs(path: &Option<PathBuf>) -> Result<(CameraConfig, TrackerConfig), CliError> {
-    match path {
-        Some(p) => {
-            let f = evcatch_runtime::ConfigFile::load(p)?;
-            Ok((f.section("camera")?, f.section("tracker")?))
-        }
-        None => Ok((CameraConfig::default(), TrackerConfig::default())),
-    }
+    let f = super::load_config(path.clone())?;
+    Ok((f.section("camera")?, f.section("tracker")?))
 }
 
 /// Simulates and labels the three splits.
@@ -443,7 +439,7 @@ fn label_tracks(paths: &[PathBuf], x_col: f64) -> Result<Vec<Labelled>, CliError
                     end: false,
                 })
                 .collect();
-            if let Some((y_f, t_f)) = evcatch_predictor::dataset::crossing(&full, x_col) {
+            if let Some((y_f, t_f)) = evcatch_pipeline::dataset::crossing(&full, x_col) {
                 let samples: Vec<TrackInput> = pts.into_iter().filter(|s| s.t_us < t_f).collect();
                 if samples.len() >= 3 {
                     all.push(Labelled {
@@ -557,6 +553,7 @@ pub fn read_track_csv(p: &Path) -> Result<Vec<(u32, Vec<TrackInput>)>, CliError>
                     dt_us: dt,
                     x_px: x,
                     y_px: y,
+                    sampling: ipc_schema::Sampling::Events,
                 });
             }
             _ => out.push((
@@ -567,6 +564,7 @@ pub fn read_track_csv(p: &Path) -> Result<Vec<(u32, Vec<TrackInput>)>, CliError>
                     dt_us: 0,
                     x_px: x,
                     y_px: y,
+                    sampling: ipc_schema::Sampling::Events,
                 }],
             )),
         }
@@ -577,9 +575,12 @@ pub fn read_track_csv(p: &Path) -> Result<Vec<(u32, Vec<TrackInput>)>, CliError>
 /// Options of `evcatch predict`.
 #[derive(clap::Args)]
 pub struct PredictArgs {
-    /// Model (.safetensors), or `physics` for the ballistic baseline.
+    /// Model (.safetensors), or `physics` for the ballistic baseline (default: the config's).
     #[arg(long)]
-    model: String,
+    model: Option<String>,
+    /// Weight storage of a learned model's step (default: the config's `[predictor] precision`).
+    #[arg(long, value_parser = ["f32", "f16", "i16"])]
+    precision: Option<String>,
     /// Track CSV (`trajectory,t_us,x_px,y_px`).
     track: PathBuf,
     /// Write here instead of standard output.
@@ -591,51 +592,93 @@ pub struct PredictArgs {
     /// γ over this many predictions (default: the sampling's, 15 / 3 / 1).
     #[arg(long)]
     gamma_n: Option<usize>,
+    /// Deployment config whose `[predictor]` to use (default: the checkout's
+    /// deploy/evcatch.toml, else built-in defaults).
+    #[arg(long, short)]
+    config: Option<PathBuf>,
 }
 
-/// Builds the predictor named by `--model` (`name@f16` stores the weights in half precision,
-/// `name@i16` as int16).
-pub fn predictor(
-    model: &str,
-    interception_x: Option<f64>,
-) -> Result<(Box<dyn EndPointPredictor + Send>, String), CliError> {
-    let (model, precision) = match (model.strip_suffix("@f16"), model.strip_suffix("@i16")) {
-        (Some(m), _) => (m, evcatch_predictor::lstm::cell::Precision::F16),
-        (_, Some(m)) => (m, evcatch_predictor::lstm::cell::Precision::I16),
-        _ => (model, evcatch_predictor::lstm::cell::Precision::F32),
-    };
-    if model == "physics" {
-        let mut cfg = evcatch_predictor::physics::PhysicsConfig::default();
-        if let Some(x) = interception_x {
-            cfg.interception_x_px = x;
-        }
-        cfg.validate()
-            .map_err(|(k, m)| CliError::Usage(format!("physics {k}: {m}")))?;
-        return Ok((
-            Box::new(evcatch_predictor::physics::PhysicsPredictor::new(cfg)),
-            "events".into(),
-        ));
+/// The weight precision named on the command line.
+pub fn precision_arg(name: &str) -> Result<Precision, CliError> {
+    match name {
+        "f32" => Ok(Precision::F32),
+        "f16" => Ok(Precision::F16),
+        "i16" => Ok(Precision::I16),
+        other => Err(CliError::Usage(format!(
+            "unknown precision {other:?} (f32, f16, i16)"
+        ))),
     }
-    let m = Model::load(Path::new(model)).map_err(other)?;
-    if let Some(x) = interception_x
-        && (x - m.meta.interception_x_px).abs() > 1e-9
+}
+
+/// The predictor `--model`/`--precision` name, defaulting to the config's `[predictor]`; a
+/// CLI model path is taken as given (relative to the working directory), a config's relative
+/// to the config file.
+pub fn spec_from(
+    file: &evcatch_runtime::ConfigFile,
+    model: Option<&str>,
+    precision: Option<&str>,
+    interception_x: Option<f64>,
+) -> Result<PredictorSpec, CliError> {
+    let cfg: PredictorConfig = file.section("predictor")?;
+    let mut spec = match model {
+        Some(m) => {
+            let p = match precision {
+                Some(p) => precision_arg(p)?,
+                None => cfg.precision.precision(),
+            };
+            PredictorSpec::parse(m, p, &cfg.physics, Path::to_path_buf)
+        }
+        None => {
+            let mut spec = cfg.spec(file);
+            if let (Some(p), PredictorSpec::Lstm { precision, .. }) = (precision, &mut spec) {
+                *precision = precision_arg(p)?;
+            }
+            spec
+        }
+    };
+    if let (Some(x), PredictorSpec::Physics(phys)) = (interception_x, &mut spec) {
+        phys.interception_x_px = x;
+    }
+    Ok(spec)
+}
+
+/// Builds `spec`, refusing a learned model whose column differs from `interception_x`.
+pub fn predictor(
+    spec: &PredictorSpec,
+    interception_x: Option<f64>,
+) -> Result<BuiltPredictor, CliError> {
+    let built = spec.build().map_err(|e| match e {
+        SpecError::Physics(..) => CliError::Usage(e.to_string()),
+        _ => other(e),
+    })?;
+    if let (Some(x), Some(own)) = (interception_x, built.interception_x_px)
+        && (x - own).abs() > 1e-9
     {
         return Err(CliError::Usage(format!(
-            "the model predicts for column {} and cannot be moved to {x}; fine-tune it with --interception-x",
-            m.meta.interception_x_px
+            "the model predicts for column {own} and cannot be moved to {x}; fine-tune it with --interception-x"
         )));
     }
-    let s = m.meta.sampling.clone();
-    Ok((Box::new(LstmPredictor::with_precision(m, precision)), s))
+    Ok(built)
 }
 
 /// One row per input sample: `trajectory,t_us,x_px,y_px,y_f_px,t_f_us,gamma`.
 pub fn predict(a: PredictArgs) -> Result<(), CliError> {
-    let (p, sampling) = predictor(&a.model, a.interception_x)?;
-    let mut session = Session::new(p, a.gamma_n.unwrap_or_else(|| Gamma::default_n(&sampling)));
+    let file = super::load_config(a.config.clone())?;
+    let spec = spec_from(
+        &file,
+        a.model.as_deref(),
+        a.precision.as_deref(),
+        a.interception_x,
+    )?;
+    let built = predictor(&spec, a.interception_x)?;
+    // A track CSV does not say how it was sampled: a learned model's own sampling (what it
+    // expects), else spatial sampling, sets γ's window.
+    let sampling = built.sampling.unwrap_or(Sampling::Events);
+    let mut session = Session::new(built.predictor, a.gamma_n);
     let mut text = String::from("trajectory,t_us,x_px,y_px,y_f_px,t_f_us,gamma\n");
     for (_, samples) in read_track_csv(&a.track)? {
-        for s in samples {
+        for mut s in samples {
+            s.sampling = sampling;
             let ans = session.step(&s);
             let g = if ans.gamma.is_finite() {
                 format!("{:.3}", ans.gamma)
@@ -662,10 +705,16 @@ pub fn predict(a: PredictArgs) -> Result<(), CliError> {
 /// Options of `evcatch accuracy`.
 #[derive(clap::Args)]
 pub struct AccuracyArgs {
-    /// Models (.safetensors, `M.safetensors@f16` for half-precision weights, `@i16` for int16)
-    /// and/or `physics`.
+    /// Models (.safetensors) and/or `physics`.
     #[arg(long, num_args = 1.., required = true)]
     model: Vec<String>,
+    /// Weight storage of the learned models' step (default: the config's).
+    #[arg(long, value_parser = ["f32", "f16", "i16"])]
+    precision: Option<String>,
+    /// Deployment config whose `[predictor]` settings to use (default: the checkout's
+    /// deploy/evcatch.toml, else built-in defaults).
+    #[arg(long, short)]
+    config: Option<PathBuf>,
     /// Labelled trajectories: a dataset CSV (`evcatch dataset`), or recordings to track and
     /// label like `finetune` does.
     data: Vec<PathBuf>,
@@ -686,9 +735,13 @@ pub fn accuracy(a: AccuracyArgs) -> Result<(), CliError> {
         "{:<44} {:>6} | mean |ŷ_F − y_F| px at 25/50/75/90 % | mean |t̂_F − t_F| ms at 25/50/75/90 %",
         "model", "n"
     );
+    let file = super::load_config(a.config.clone())?;
     for m in &a.model {
-        let (mut p, own) = predictor(m, None)?;
-        let s = sampling(a.sampling.as_deref().unwrap_or(&own))?;
+        let spec = spec_from(&file, Some(m), a.precision.as_deref(), None)?;
+        let built = predictor(&spec, None)?;
+        let mut p = built.predictor;
+        let own = built.sampling.unwrap_or(Sampling::Events);
+        let s = sampling(a.sampling.as_deref().unwrap_or(own.as_str()))?;
         let csv = a
             .data
             .iter()

@@ -50,11 +50,23 @@ pub fn report(r: Result<(), CliError>) -> ExitCode {
     }
 }
 
-/// `--config FILE` or, when absent, `deploy/evcatch.toml` if it exists here, else defaults.
+/// The one rule for which deployment config a verb uses: `--config FILE` when given, else the
+/// checkout's `deploy/evcatch.toml` when run from the checkout, else the built-in defaults
+/// (which equal that file, section by section: a test holds them together).
 pub fn default_config(explicit: Option<std::path::PathBuf>) -> Option<std::path::PathBuf> {
     explicit.or_else(|| {
         let p = std::path::PathBuf::from("deploy/evcatch.toml");
         p.exists().then_some(p)
+    })
+}
+
+/// Loads the deployment config by the rule of [`default_config`].
+pub fn load_config(
+    explicit: Option<std::path::PathBuf>,
+) -> Result<evcatch_runtime::ConfigFile, CliError> {
+    Ok(match default_config(explicit) {
+        Some(p) => evcatch_runtime::ConfigFile::load(&p)?,
+        None => evcatch_runtime::ConfigFile::defaults(),
     })
 }
 

@@ -269,10 +269,7 @@ pub fn simulate(a: SimulateArgs) -> Result<(), CliError> {
     if a.throws == 0 {
         return Err(CliError::Usage("--throws must be at least 1".into()));
     }
-    let mut cfg: CameraConfig = match &a.config {
-        Some(p) => evcatch_runtime::ConfigFile::load(p)?.section("camera")?,
-        None => CameraConfig::default(),
-    };
+    let mut cfg: CameraConfig = super::load_config(a.config.clone())?.section("camera")?;
     cfg.sim.throws = a.throws;
     cfg.frames.enabled = false;
     if let Some(s) = a.seed {

@@ -2,16 +2,15 @@
 //! Panda (+ referee) in one process, on the live services' cores.
 
 use super::CliError;
-use crate::pipeline::replay::{Chain, ReplayOutcome};
-use crate::pipeline::truth::read_truth;
 use evcatch_camera::source::{EventSource, ReplaySource};
 use evcatch_franka::config::FrankaConfig;
 use evcatch_franka::sim_robot::SimPanda;
+use evcatch_pipeline::replay::{Chain, ReplayOutcome};
+use evcatch_pipeline::truth::read_truth;
 use evcatch_planner::config::PlannerConfig;
 use evcatch_planner::shell::planner_for;
-use evcatch_predictor::session::{Gamma, Session};
+use evcatch_predictor::session::Session;
 use evcatch_predictor::shell::PredictorConfig;
-use evcatch_runtime::ConfigFile;
 use evcatch_tracker::TrackerConfig;
 use evcatch_tracker::config::SamplingName;
 use ipc_schema::{Sampling, Strategy};
@@ -28,7 +27,7 @@ pub struct ReplayArgs {
     /// events, events33hz or events10hz (default: the model's own).
     #[arg(long)]
     sampling: Option<String>,
-    /// A model (.safetensors, `M@f16`, `M@i16`) or `physics` (default: `[predictor] model`).
+    /// A model (.safetensors) or `physics` (default: `[predictor] model`).
     #[arg(long)]
     model: Option<String>,
     /// A calibration.toml or a pairs CSV `pixel_y,robot_z_m` (default: RECORDING's
@@ -63,10 +62,7 @@ fn beside(recording: &Path, suffix: &str) -> PathBuf {
 
 /// Runs one replay and prints its throws and summary.
 pub fn run(a: ReplayArgs) -> Result<(), CliError> {
-    let file = match &a.config {
-        Some(p) => ConfigFile::load(p)?,
-        None => ConfigFile::defaults(),
-    };
+    let file = super::load_config(a.config.clone())?;
     let mut tracker: TrackerConfig = file.section("tracker")?;
     let mut planner_cfg: PlannerConfig = file.section("planner")?;
     let franka: FrankaConfig = file.section("franka")?;
@@ -94,26 +90,13 @@ pub fn run(a: ReplayArgs) -> Result<(), CliError> {
             .to_string_lossy()
             .into_owned();
     }
-    let model = match &a.model {
-        Some(m) => m.clone(),
-        None if predictor_cfg.model == "physics" => "physics".into(),
-        None => {
-            let p = file
-                .resolve(Path::new(&predictor_cfg.model))
-                .to_string_lossy()
-                .into_owned();
-            match predictor_cfg.precision {
-                evcatch_predictor::shell::PrecisionName::F16 => format!("{p}@f16"),
-                evcatch_predictor::shell::PrecisionName::I16 => format!("{p}@i16"),
-                evcatch_predictor::shell::PrecisionName::F32 => p,
-            }
-        }
-    };
-    let (predictor, own_sampling) = super::learn::predictor(&model, a.interception_x)?;
-    let sampling_name = a.sampling.clone().unwrap_or(if model == "physics" {
-        tracker.sampling.0.as_str().to_string()
-    } else {
-        own_sampling
+    let spec = super::learn::spec_from(&file, a.model.as_deref(), None, a.interception_x)?;
+    let built = super::learn::predictor(&spec, a.interception_x)?;
+    let model = spec.label();
+    // The baseline answers whatever the tracker samples; a learned model gets its own.
+    let sampling_name = a.sampling.clone().unwrap_or(match built.sampling {
+        Some(s) => s.as_str().to_string(),
+        None => tracker.sampling.0.as_str().to_string(),
     });
     let sampling = SamplingName::try_from(sampling_name.clone()).map_err(CliError::Usage)?;
     if !matches!(
@@ -145,10 +128,10 @@ pub fn run(a: ReplayArgs) -> Result<(), CliError> {
     let robot = SimPanda::new(&franka.line(), &franka.motion, 0)
         .map_err(|e| CliError::Other(e.to_string()))?;
     let chain = Chain {
-        front: crate::pipeline::replay::FrontEnd::Events(Box::new(
+        front: evcatch_pipeline::replay::FrontEnd::Events(Box::new(
             evcatch_tracker::TrackerCore::new(&tracker, size.width, size.height),
         )),
-        session: Session::new(predictor, Gamma::default_n(&sampling_name)),
+        session: Session::new(built.predictor, predictor_cfg.gamma_n),
         planner,
         robot,
         calibration: calibration.model,

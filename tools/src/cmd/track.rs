@@ -22,7 +22,7 @@ pub struct TrackArgs {
     /// Write the CSV here instead of standard output.
     #[arg(long, short)]
     out: Option<PathBuf>,
-    /// Deployment config whose `[tracker]` to use (default: built-in defaults).
+    /// Deployment config whose `[tracker]` to use (default: the checkout's deploy/evcatch.toml, else built-in defaults).
     #[arg(long, short = 'c')]
     config: Option<PathBuf>,
     /// Sensor size for formats without a header (ECD, YARP), e.g. 304x240.
@@ -35,10 +35,7 @@ pub struct TrackArgs {
 
 /// Tracks a recording and writes `trajectory,t_us,x_px,y_px`.
 pub fn run(a: TrackArgs) -> Result<(), CliError> {
-    let mut cfg: TrackerConfig = match &a.config {
-        Some(p) => evcatch_runtime::ConfigFile::load(p)?.section("tracker")?,
-        None => TrackerConfig::default(),
-    };
+    let mut cfg: TrackerConfig = super::load_config(a.config.clone())?.section("tracker")?;
     if let Some(s) = &a.sampling {
         let mode = SamplingName::try_from(s.clone()).map_err(CliError::Usage)?;
         if matches!(mode.0, Sampling::Frames30Hz | Sampling::Frames60Hz) {

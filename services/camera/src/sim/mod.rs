@@ -2,11 +2,11 @@
 //! frame camera, and ground truth.
 
 pub mod ball;
-pub mod camera_model;
 pub mod esim;
 pub mod frames;
 pub mod simulator;
 pub mod throws;
 
+/// The lens model and calibration pairs are image geometry shared with the planner.
+pub use evcatch_geometry::{calibration_pairs, camera_model};
 pub use simulator::{SimConfig, Simulator, ThrowRecord};
-pub mod calibration_pairs;

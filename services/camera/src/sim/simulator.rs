@@ -4,10 +4,10 @@
 //! does not change which throws are made.
 
 use super::ball::BallPhysics;
-use super::camera_model::{Camera, CameraConfig};
 use super::esim::{Disc, EsimConfig, EventSensor};
 use super::frames::{FrameConfig, FrameImage, render};
 use super::throws::{Throw, ThrowDistribution, draw_throw};
+use evcatch_geometry::camera_model::{Camera, LensConfig};
 use ipc_schema::{Event, Stamp, TRUTH_CROSSING_KNOWN, TRUTH_IN_VIEW, Truth};
 use rand::{Rng, SeedableRng};
 use rand_pcg::Pcg64Mcg;
@@ -28,7 +28,7 @@ pub struct SimConfig {
     /// Simulated time of the first throw, s.
     pub first_throw_s: f64,
     /// Camera intrinsics and pose.
-    pub lens: CameraConfig,
+    pub lens: LensConfig,
     /// Event sensor model.
     pub sensor: EsimConfig,
     /// Ball physics.
@@ -45,7 +45,7 @@ impl Default for SimConfig {
             interception_x_px: 290.0,
             truth_period_us: 1_000,
             first_throw_s: 0.5,
-            lens: CameraConfig::default(),
+            lens: LensConfig::default(),
             sensor: EsimConfig::default(),
             ball: BallPhysics::default(),
             distribution: ThrowDistribution::default(),

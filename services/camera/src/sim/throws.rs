@@ -2,7 +2,7 @@
 //! whole trajectory computed once (so the renderer can sample it at any time).
 
 use super::ball::{BallPhysics, BallState, Bounce};
-use super::camera_model::Camera;
+use evcatch_geometry::camera_model::Camera;
 use rand::Rng;
 use serde::Deserialize;
 
@@ -272,14 +272,14 @@ fn simulate(
 
 #[cfg(test)]
 mod tests {
-    use super::super::camera_model::CameraConfig;
     use super::*;
+    use evcatch_geometry::camera_model::LensConfig;
     use rand::SeedableRng;
 
     #[test]
     fn accepted_throws_satisfy_every_range_and_are_reproducible() {
         let dist = ThrowDistribution::default();
-        let cam = Camera::new(CameraConfig::default());
+        let cam = Camera::new(LensConfig::default());
         let phys = BallPhysics::default();
         let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(7);
         let mut first = None;

@@ -3,8 +3,6 @@
 
 pub mod cell;
 pub mod kernels;
-#[cfg(test)]
-mod precision_tests;
 pub mod train;
 pub mod weights;
 

@@ -11,15 +11,16 @@ mod passes;
 mod report;
 
 use super::CliError;
-use crate::pipeline::truth::{TruthThrow, read_truth};
 use evcatch_camera::CameraConfig;
 use evcatch_camera::source::{EventSource, ReplaySource, SimSource};
 use evcatch_franka::config::FrankaConfig;
 use evcatch_franka::sim_robot::SimPanda;
+use evcatch_pipeline::dataset::{split_units, unit_camera};
+use evcatch_pipeline::truth::{TruthThrow, read_truth};
 use evcatch_planner::config::PlannerConfig;
 use evcatch_planner::shell::planner_for;
-use evcatch_predictor::dataset::{split_units, unit_camera};
 use evcatch_predictor::shell::{PrecisionName, PredictorConfig};
+use evcatch_predictor::spec::PHYSICS;
 use evcatch_runtime::ConfigFile;
 use evcatch_tracker::TrackerConfig;
 use ipc_schema::{Sampling, Strategy};
@@ -63,7 +64,7 @@ const EVENT_SAMPLINGS: [&str; 3] = ["events", "events33hz", "events10hz"];
 /// Frame samplings (simulation only: the field recordings have no frames).
 const FRAME_SAMPLINGS: [&str; 2] = ["frames60hz", "frames30hz"];
 /// Predictors compared.
-const PREDICTORS: [&str; 2] = ["physics", "lstm"];
+const PREDICTORS: [&str; 2] = [PHYSICS, "lstm"];
 /// Strategies compared.
 const STRATEGIES: [Strategy; 3] = [Strategy::Conv, Strategy::Dec, Strategy::ClosedLoop];
 
@@ -108,10 +109,7 @@ fn other(e: impl std::fmt::Display) -> CliError {
 /// Runs the evaluation and writes its outputs.
 pub fn run(a: EvalArgs) -> Result<(), CliError> {
     let started = std::time::Instant::now();
-    let file = match super::default_config(a.config.clone()) {
-        Some(p) => ConfigFile::load(&p)?,
-        None => ConfigFile::defaults(),
-    };
+    let file = super::load_config(a.config.clone())?;
     if a.throws == 0 {
         return Err(CliError::Usage("--throws must be at least 1".into()));
     }
@@ -218,8 +216,8 @@ pub fn run(a: EvalArgs) -> Result<(), CliError> {
         ),
         None => None,
     };
-    let deployed = if setup.predictor.model == "physics" {
-        "physics"
+    let deployed = if setup.predictor.spec(&setup.file).is_physics() {
+        PHYSICS
     } else {
         "lstm"
     };
@@ -329,7 +327,7 @@ impl PredictorSpec {
         sampling: &str,
         field: bool,
     ) -> Result<Box<dyn evcatch_predictor::endpoint::EndPointPredictor + Send>, String> {
-        if predictor == "physics" {
+        if predictor == PHYSICS {
             return Ok(Box::new(evcatch_predictor::physics::PhysicsPredictor::new(
                 self.physics.clone(),
             )));
@@ -343,14 +341,13 @@ impl PredictorSpec {
             "{model}{}.safetensors",
             if field { "-field" } else { "" }
         ));
-        let precision = match self.precision {
-            PrecisionName::F32 => "",
-            PrecisionName::F16 => "@f16",
-            PrecisionName::I16 => "@i16",
-        };
-        super::learn::predictor(&format!("{}{precision}", path.display()), None)
-            .map(|(p, _)| p)
-            .map_err(|e| e.to_string())
+        evcatch_predictor::spec::PredictorSpec::Lstm {
+            path,
+            precision: self.precision.precision(),
+        }
+        .build()
+        .map(|b| b.predictor)
+        .map_err(|e| e.to_string())
     }
 }
 

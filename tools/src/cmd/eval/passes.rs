@@ -2,11 +2,12 @@
 //! strategy) variant of the evaluation sees exactly the same events (or frames) and truth, and
 //! the source is decoded or simulated only once.
 
-use crate::pipeline::replay::{Chain, FrontEnd, ReplayOutcome, RunningChain, for_each_window};
-use crate::pipeline::truth::TruthThrow;
 use evcatch_camera::source::EventSource;
-use evcatch_predictor::dataset::{Labelled, MultiTracker};
-use evcatch_predictor::session::{Gamma, Session};
+use evcatch_pipeline::dataset::MultiTracker;
+use evcatch_pipeline::replay::{Chain, FrontEnd, ReplayOutcome, RunningChain, for_each_window};
+use evcatch_pipeline::truth::TruthThrow;
+use evcatch_predictor::labelled::Labelled;
+use evcatch_predictor::session::Session;
 use evcatch_tracker::frame_tracker::FrameTrajectories;
 use evcatch_tracker::{TrackerConfig, TrackerCore};
 use ipc_schema::{Sampling, Strategy};
@@ -82,6 +83,7 @@ impl ChainParts {
                     self.tracker.com.interception_x_px,
                     self.tracker.com.reset_us,
                 ),
+                sampling,
             )
         } else {
             let mut t = self.tracker.clone();
@@ -90,10 +92,7 @@ impl ChainParts {
         };
         Ok(Chain {
             front,
-            session: Session::new(
-                (self.predictor)(v.predictor, v.sampling)?,
-                Gamma::default_n(v.sampling),
-            ),
+            session: Session::new((self.predictor)(v.predictor, v.sampling)?, None),
             planner: self
                 .planners
                 .iter()

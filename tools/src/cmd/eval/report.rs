@@ -3,9 +3,9 @@
 
 use super::passes::{BuildPredictor, PassResult, Variant};
 use super::{EVENT_SAMPLINGS, FRAME_SAMPLINGS, PREDICTORS, STRATEGIES};
-use crate::pipeline::replay::ThrowResult;
+use evcatch_pipeline::replay::ThrowResult;
 use evcatch_predictor::accuracy::{Curve, curve};
-use evcatch_predictor::dataset::Labelled;
+use evcatch_predictor::labelled::Labelled;
 use ipc_schema::Strategy;
 use serde_json::{Map, Value, json};
 use std::collections::BTreeMap;

@@ -7,7 +7,7 @@
 //! The chain is fed chunk by chunk, so several chains (strategies, samplings, predictors) can
 //! share one pass of the simulator or of a recording (`evcatch eval`).
 
-use super::truth::TruthThrow;
+use crate::truth::TruthThrow;
 use evcatch_camera::source::{Chunk, EventSource};
 use evcatch_franka::referee::{Crossing, Referee, Verdict};
 use evcatch_franka::sim_robot::SimPanda;
@@ -18,6 +18,7 @@ use evcatch_predictor::session::Session;
 use evcatch_tracker::TrackerCore;
 use evcatch_tracker::frame_tracker::{FrameTrackerConfig, FrameTrajectories, segment};
 use evcatch_tracker::sampling::TrackPoint;
+use ipc_schema::Sampling;
 use std::collections::HashSet;
 
 /// One throw's result: what the planner did, and what the referee saw.
@@ -53,8 +54,19 @@ pub struct ReplayOutcome {
 pub enum FrontEnd {
     /// The event tracker (centre of mass and a sampling); boxed, it is ten times the frames'.
     Events(Box<TrackerCore>),
-    /// The frame baseline: colour segmentation of each frame, then trajectories.
-    Frames(FrameTrackerConfig, FrameTrajectories),
+    /// The frame baseline: colour segmentation of each frame, then trajectories, at the
+    /// sampling of the frame camera's rate.
+    Frames(FrameTrackerConfig, FrameTrajectories, Sampling),
+}
+
+impl FrontEnd {
+    /// How the tracks this front end makes are sampled (what the track samples carry).
+    pub fn sampling(&self) -> Sampling {
+        match self {
+            FrontEnd::Events(t) => t.sampling(),
+            FrontEnd::Frames(_, _, s) => *s,
+        }
+    }
 }
 
 /// The cores of one replay.
@@ -144,7 +156,7 @@ impl RunningChain {
                 tracker.push_events(&chunk.events, &mut |p| points.push((p, p.t_us)));
                 tracker.advance(t_end_us, &mut |p| points.push((p, p.t_us)));
             }
-            FrontEnd::Frames(cfg, trajectories) => {
+            FrontEnd::Frames(cfg, trajectories, _) => {
                 for f in &chunk.frames {
                     let blob = segment(
                         cfg,
@@ -180,14 +192,10 @@ impl RunningChain {
 
     fn step(&mut self, p: &TrackPoint, available_us: i64) {
         self.advance_robot(available_us.max(self.t_us));
+        let sampling = self.chain.front.sampling();
         let c = &mut self.chain;
-        let input = TrackInput {
-            trajectory: p.trajectory,
-            t_us: p.t_us,
-            dt_us: p.dt_us,
-            x_px: p.x,
-            y_px: p.y,
-        };
+        // Through the wire sample, as live: the same f32 positions and the same conversion.
+        let input = TrackInput::from(&p.to_sample(sampling, self.out.samples, p.trajectory));
         let ans = c.session.step(&input);
         self.out.samples += 1;
         let pred = PredictionIn {

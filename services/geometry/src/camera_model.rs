@@ -9,7 +9,7 @@ use serde::Deserialize;
 /// Camera intrinsics and pose (the `[camera.lens]`-style keys of the sim config).
 #[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields, default)]
-pub struct CameraConfig {
+pub struct LensConfig {
     /// Sensor columns (≤ 1280).
     pub width: u16,
     /// Sensor rows (≤ 720).
@@ -34,12 +34,12 @@ pub struct CameraConfig {
     pub k2: f64,
 }
 
-impl Default for CameraConfig {
+impl Default for LensConfig {
     fn default() -> Self {
         // 304×240 ATIS; 200 px per metre on the throw plane (f / d = 260 / 1.3); column 0 at
         // x = 0, the table (z = 0) on row 222, the interception column 290 at x = 1.45 m —
         // the geometry of the lab recordings.
-        CameraConfig {
+        LensConfig {
             width: 304,
             height: 240,
             focal_px: 260.0,
@@ -55,7 +55,7 @@ impl Default for CameraConfig {
     }
 }
 
-impl CameraConfig {
+impl LensConfig {
     /// Returns `(key, problem)` for the first invalid value.
     pub fn validate(&self) -> Result<(), (&'static str, String)> {
         if self.width == 0 || self.width > 1280 {
@@ -86,7 +86,7 @@ impl CameraConfig {
 /// The camera, ready to project.
 #[derive(Debug, Clone, Copy)]
 pub struct Camera {
-    cfg: CameraConfig,
+    cfg: LensConfig,
     /// World → camera rotation, row-major.
     rot: [[f64; 3]; 3],
     /// Camera centre in world coordinates.
@@ -105,7 +105,7 @@ fn mat_mul(a: [[f64; 3]; 3], b: [[f64; 3]; 3]) -> [[f64; 3]; 3] {
 
 impl Camera {
     /// Builds the camera from its configuration.
-    pub fn new(cfg: CameraConfig) -> Self {
+    pub fn new(cfg: LensConfig) -> Self {
         // Base orientation: camera X = world x, camera Y = −world z, camera Z = world y.
         let base = [[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]];
         let (r, p, y) = (
@@ -137,7 +137,7 @@ impl Camera {
     }
 
     /// The configuration.
-    pub fn config(&self) -> &CameraConfig {
+    pub fn config(&self) -> &LensConfig {
         &self.cfg
     }
 
@@ -178,7 +178,7 @@ mod tests {
 
     #[test]
     fn default_geometry_matches_the_lab() {
-        let cam = Camera::new(CameraConfig::default());
+        let cam = Camera::new(LensConfig::default());
         // 200 px per metre, table on row 222, interception column 290 at x = 1.45 m.
         let (u, v, _) = cam.project([1.45, 0.0, 0.0]).expect("in front");
         assert!(
@@ -193,7 +193,7 @@ mod tests {
 
     #[test]
     fn roll_rotates_about_the_image_centre_and_distortion_is_radial() {
-        let cfg = CameraConfig {
+        let cfg = LensConfig {
             roll_deg: 90.0,
             ..Default::default()
         };
@@ -204,7 +204,7 @@ mod tests {
             (u - 152.0).abs() < 1e-6 && ((v - 120.0).abs() - 20.0).abs() < 1e-6,
             "{u} {v}"
         );
-        let d = Camera::new(CameraConfig {
+        let d = Camera::new(LensConfig {
             k1: 0.1,
             ..Default::default()
         });

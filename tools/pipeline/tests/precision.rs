@@ -4,12 +4,13 @@
 //! Differences are of the de-normalised outputs: rows still to travel (px) and time still to
 //! go (µs). Run with `--nocapture` to see the table.
 
-use super::cell::{LstmStep, Precision};
-use crate::accuracy;
-use crate::dataset::{Labelled, read_csv, simulate};
-use crate::lstm_predictor::LstmPredictor;
-use crate::model::Model;
 use evcatch_camera::CameraConfig;
+use evcatch_pipeline::dataset::simulate;
+use evcatch_predictor::accuracy;
+use evcatch_predictor::labelled::{Labelled, read_csv};
+use evcatch_predictor::lstm::cell::{LstmStep, Precision};
+use evcatch_predictor::lstm_predictor::LstmPredictor;
+use evcatch_predictor::model::Model;
 use evcatch_tracker::TrackerConfig;
 use ipc_schema::Sampling;
 use std::path::Path;

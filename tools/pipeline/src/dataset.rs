@@ -7,30 +7,16 @@
 //! be up to 100 ms (and tens of pixels) before the crossing. The same labelling serves
 //! fine-tuning on recordings, where no ground truth exists.
 
-use crate::endpoint::TrackInput;
 use evcatch_camera::CameraConfig;
 use evcatch_camera::source::{Chunk, EventSource, SimSource};
+use evcatch_predictor::endpoint::TrackInput;
+use evcatch_predictor::labelled::Labelled;
 use evcatch_tracker::TrackerConfig;
 use evcatch_tracker::com::ComTracker;
 use evcatch_tracker::prefilter::Prefilter;
 use evcatch_tracker::sampling::{Sampler, TrackPoint};
 use ipc_schema::{Event, Sampling};
 use std::collections::BTreeMap;
-use std::io::Write;
-use std::path::Path;
-
-/// One labelled trajectory of one sampling.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Labelled {
-    /// Trajectory id (unique in its file).
-    pub trajectory: u32,
-    /// Samples before the crossing, in order (`dt_us` = 0 on the first).
-    pub samples: Vec<TrackInput>,
-    /// Row at the crossing.
-    pub y_f_px: f64,
-    /// Time of the crossing, µs.
-    pub t_f_us: i64,
-}
 
 /// Where the full-rate track `full` (one trajectory, time-ordered) crosses column `x_col`,
 /// interpolated linearly between the two updates around it.
@@ -114,7 +100,8 @@ impl MultiTracker {
             .collect();
         self.points
             .iter()
-            .map(|pts| {
+            .zip(&self.samplers)
+            .map(|(pts, sampler)| {
                 let mut by: BTreeMap<u32, Vec<TrackInput>> = BTreeMap::new();
                 for p in pts {
                     if let Some(&(_, t_f)) = labels.get(&p.trajectory)
@@ -128,6 +115,7 @@ impl MultiTracker {
                             dt_us: dt,
                             x_px: p.x,
                             y_px: p.y,
+                            sampling: sampler.mode(),
                         });
                     }
                 }
@@ -210,85 +198,10 @@ pub fn simulate(
     Ok(mt.label(tracker.com.interception_x_px))
 }
 
-/// Header of a dataset CSV.
-pub const HEADER: &str = "trajectory,t_us,dt_us,x_px,y_px,y_f_px,t_f_us";
-
-/// Writes labelled trajectories as CSV (renumbering trajectories from `first_id`).
-pub fn write_csv(out: &mut impl Write, items: &[Labelled]) -> std::io::Result<()> {
-    writeln!(out, "{HEADER}")?;
-    for l in items {
-        for s in &l.samples {
-            writeln!(
-                out,
-                "{},{},{},{:.3},{:.3},{:.3},{}",
-                l.trajectory, s.t_us, s.dt_us, s.x_px, s.y_px, l.y_f_px, l.t_f_us
-            )?;
-        }
-    }
-    Ok(())
-}
-
-/// Reads a dataset CSV back; one error line naming the line on bad input.
-pub fn read_csv(path: &Path) -> Result<Vec<Labelled>, String> {
-    let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
-    let mut lines = text.lines().enumerate();
-    if lines.next().map(|(_, h)| h.trim()) != Some(HEADER) {
-        return Err(format!(
-            "{}: expected the header `{HEADER}`",
-            path.display()
-        ));
-    }
-    let mut out: Vec<Labelled> = vec![];
-    for (i, line) in lines {
-        if line.trim().is_empty() {
-            continue;
-        }
-        let bad = || {
-            format!(
-                "{}: line {}: `{line}` does not match `{HEADER}`",
-                path.display(),
-                i + 1
-            )
-        };
-        let f: Vec<&str> = line.split(',').collect();
-        if f.len() != 7 {
-            return Err(bad());
-        }
-        let traj: u32 = f[0].trim().parse().map_err(|_| bad())?;
-        let t: i64 = f[1].trim().parse().map_err(|_| bad())?;
-        let dt: i64 = f[2].trim().parse().map_err(|_| bad())?;
-        let (x, y, yf): (f64, f64, f64) = (
-            f[3].trim().parse().map_err(|_| bad())?,
-            f[4].trim().parse().map_err(|_| bad())?,
-            f[5].trim().parse().map_err(|_| bad())?,
-        );
-        let tf: i64 = f[6].trim().parse().map_err(|_| bad())?;
-        if !(x.is_finite() && y.is_finite() && yf.is_finite()) || dt < 0 {
-            return Err(bad());
-        }
-        let s = TrackInput {
-            trajectory: traj,
-            t_us: t,
-            dt_us: dt,
-            x_px: x,
-            y_px: y,
-        };
-        match out.last_mut() {
-            Some(l) if l.trajectory == traj => l.samples.push(s),
-            _ => out.push(Labelled {
-                trajectory: traj,
-                samples: vec![s],
-                y_f_px: yf,
-                t_f_us: tf,
-            }),
-        }
-    }
-    Ok(out)
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
+    use evcatch_predictor::labelled::{read_csv, write_csv};
 
     fn tp(t_us: i64, x: f64, y: f64) -> TrackPoint {
         TrackPoint {

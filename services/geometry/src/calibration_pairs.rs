@@ -1,7 +1,7 @@
 //! Calibration pairs of the simulated camera: the image row of a marker held at known heights
 //! on the robot's interception line, as the lab records them (`pixel_y,robot_z_m`).
 
-use super::camera_model::Camera;
+use crate::camera_model::Camera;
 use rand::SeedableRng;
 use rand_distr::{Distribution, Normal};
 
@@ -73,11 +73,11 @@ pub fn lab_heights() -> Vec<f64> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::sim::camera_model::CameraConfig;
+    use crate::camera_model::LensConfig;
 
     #[test]
     fn the_default_camera_maps_200_px_per_metre_above_row_222() {
-        let cam = Camera::new(CameraConfig::default());
+        let cam = Camera::new(LensConfig::default());
         let pairs = calibration_pairs(&cam, 290.0, &[0.0, 0.5], 1, 0.0, 1);
         assert_eq!(pairs.len(), 2);
         // Independent reference: the camera's documented geometry (table on row 222, 200 px/m),

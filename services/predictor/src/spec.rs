@@ -1,0 +1,178 @@
+//! Which predictor to run, parsed once — from the `[predictor]` section or from a CLI flag —
+//! and the one factory that builds it. The live shell, `replay`, `predict`, `accuracy` and the
+//! evaluation all go through here, so the word `physics` and the weight precision are read in
+//! one place.
+
+use crate::endpoint::EndPointPredictor;
+use crate::lstm::cell::Precision;
+use crate::lstm_predictor::LstmPredictor;
+use crate::model::Model;
+use crate::physics::{PhysicsConfig, PhysicsPredictor};
+use ipc_schema::Sampling;
+use std::path::{Path, PathBuf};
+
+/// The word that names the physics baseline where a model file could stand.
+pub const PHYSICS: &str = "physics";
+
+/// A predictor to build.
+#[derive(Debug, Clone, PartialEq)]
+pub enum PredictorSpec {
+    /// The ballistic baseline with these parameters.
+    Physics(PhysicsConfig),
+    /// A trained LSTM from a `.safetensors` file, stepped with these weights.
+    Lstm {
+        /// The model file.
+        path: PathBuf,
+        /// Weight storage of the run-time step.
+        precision: Precision,
+    },
+}
+
+/// Why a predictor could not be built.
+#[derive(Debug, thiserror::Error)]
+pub enum SpecError {
+    /// The model file is missing, unreadable or malformed.
+    #[error("{0}")]
+    Model(String),
+    /// The physics parameters are out of range.
+    #[error("[predictor.physics] {0}: {1}")]
+    Physics(&'static str, String),
+    /// The model's metadata names a sampling this build does not know.
+    #[error("{path}: unknown sampling `{name}` in the model metadata")]
+    Sampling {
+        /// The model file.
+        path: PathBuf,
+        /// The name found.
+        name: String,
+    },
+}
+
+/// A built predictor and what it was built for.
+pub struct BuiltPredictor {
+    /// The predictor.
+    pub predictor: Box<dyn EndPointPredictor + Send>,
+    /// The sampling a learned model was trained on (`None`: the baseline answers any).
+    pub sampling: Option<Sampling>,
+    /// The interception column a learned model predicts for (`None` for the baseline, whose
+    /// column is a parameter).
+    pub interception_x_px: Option<f64>,
+}
+
+impl std::fmt::Debug for BuiltPredictor {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("BuiltPredictor")
+            .field("sampling", &self.sampling)
+            .field("interception_x_px", &self.interception_x_px)
+            .finish()
+    }
+}
+
+impl PredictorSpec {
+    /// `model` as written in a config or on the command line: `physics`, or a model file
+    /// (relative paths resolved by `resolve`).
+    pub fn parse(
+        model: &str,
+        precision: Precision,
+        physics: &PhysicsConfig,
+        resolve: impl Fn(&Path) -> PathBuf,
+    ) -> Self {
+        if model.trim() == PHYSICS {
+            PredictorSpec::Physics(physics.clone())
+        } else {
+            PredictorSpec::Lstm {
+                path: resolve(Path::new(model)),
+                precision,
+            }
+        }
+    }
+
+    /// Whether this is the physics baseline.
+    pub fn is_physics(&self) -> bool {
+        matches!(self, PredictorSpec::Physics(_))
+    }
+
+    /// A short name for reports: `physics` or the model file's stem.
+    pub fn label(&self) -> String {
+        match self {
+            PredictorSpec::Physics(_) => PHYSICS.into(),
+            PredictorSpec::Lstm { path, .. } => path
+                .file_stem()
+                .map(|s| s.to_string_lossy().into_owned())
+                .unwrap_or_else(|| path.display().to_string()),
+        }
+    }
+
+    /// Builds the predictor (loads and checks the model file).
+    pub fn build(&self) -> Result<BuiltPredictor, SpecError> {
+        match self {
+            PredictorSpec::Physics(cfg) => {
+                cfg.validate().map_err(|(k, m)| SpecError::Physics(k, m))?;
+                Ok(BuiltPredictor {
+                    predictor: Box::new(PhysicsPredictor::new(cfg.clone())),
+                    sampling: None,
+                    interception_x_px: None,
+                })
+            }
+            PredictorSpec::Lstm { path, precision } => {
+                let m = Model::load(path).map_err(|e| SpecError::Model(e.to_string()))?;
+                let sampling =
+                    Sampling::from_name(&m.meta.sampling).ok_or_else(|| SpecError::Sampling {
+                        path: path.clone(),
+                        name: m.meta.sampling.clone(),
+                    })?;
+                let column = m.meta.interception_x_px;
+                Ok(BuiltPredictor {
+                    predictor: Box::new(LstmPredictor::with_precision(m, *precision)),
+                    sampling: Some(sampling),
+                    interception_x_px: Some(column),
+                })
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn physics_is_the_one_word_and_anything_else_a_model_path() {
+        let phys = PhysicsConfig::default();
+        let here = |p: &Path| Path::new("/cfg").join(p);
+        assert!(PredictorSpec::parse("physics", Precision::I16, &phys, here).is_physics());
+        assert_eq!(
+            PredictorSpec::parse("m/e.safetensors", Precision::F16, &phys, here),
+            PredictorSpec::Lstm {
+                path: "/cfg/m/e.safetensors".into(),
+                precision: Precision::F16
+            }
+        );
+    }
+
+    #[test]
+    fn a_missing_model_is_one_error_naming_the_file() {
+        let spec = PredictorSpec::Lstm {
+            path: "/nonexistent/x.safetensors".into(),
+            precision: Precision::F32,
+        };
+        let e = spec.build().expect_err("no such file").to_string();
+        assert!(e.contains("/nonexistent/x.safetensors"), "{e}");
+    }
+
+    #[test]
+    fn the_shipped_models_carry_their_sampling() {
+        let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/../../models");
+        for (file, want) in [
+            ("events.safetensors", Sampling::Events),
+            ("events33hz.safetensors", Sampling::Events33Hz),
+            ("events10hz.safetensors", Sampling::Events10Hz),
+        ] {
+            let spec = PredictorSpec::Lstm {
+                path: Path::new(dir).join(file),
+                precision: Precision::F32,
+            };
+            let built = spec.build().expect("shipped model loads");
+            assert_eq!(built.sampling, Some(want), "{file}");
+        }
+    }
+}
