@@ -1,9 +1,7 @@
 //! The camera service as a process: simulated and replayed events arrive over shared memory
 //! exactly as the offline tools read them.
 
-mod harness;
-
-use harness::Sandbox;
+use crate::harness::Sandbox;
 use ipc_schema::channels::TruthCh;
 use std::time::{Duration, Instant};
 

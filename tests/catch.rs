@@ -1,9 +1,7 @@
 //! The whole chain as five processes: simulated throws are tracked, predicted, planned and
 //! caught by the simulated Panda, and the referee publishes one outcome per throw.
 
-mod harness;
-
-use harness::Sandbox;
+use crate::harness::Sandbox;
 use ipc_schema::channels::{Commands, Outcomes, RobotStates};
 use ipc_schema::{CommandKind, Outcome, RobotCommand};
 use std::time::{Duration, Instant};

@@ -1,9 +1,7 @@
 //! Samples cross process boundaries intact, in Rust and in Python, and a peer with another
 //! payload layout is refused.
 
-mod harness;
-
-use harness::Sandbox;
+use crate::harness::Sandbox;
 use iceoryx2::prelude::*;
 use ipc_schema::channels::{Channel, Qos, Track};
 use std::time::Duration;

@@ -1,9 +1,7 @@
 //! Every verb answers `--help`, and bad input to the offline verbs is one line and a
 //! non-zero exit, never a panic or a half-written file.
 
-mod harness;
-
-use harness::Sandbox;
+use crate::harness::Sandbox;
 use std::time::Duration;
 
 const VERBS: &[&[&str]] = &[
@@ -325,5 +323,53 @@ fn eval_writes_the_summary_keys_the_figures_and_refuses_bad_input() {
         .arg(sb.dir.join("e3"))
         .args(["--throws", "0"]);
     assert_eq!(sb.run(zero, Duration::from_secs(60)).status.code(), Some(2));
+    sb.finish();
+}
+
+/// `evcatch replay` run from the checkout (which reads `deploy/evcatch.toml`), with that file
+/// named by `-c`, and from a folder with no config (built-in defaults) judges the same system:
+/// the same per-throw results all three ways.
+#[test]
+fn replay_judges_the_same_system_with_the_checkout_config_and_without() {
+    let mut sb = Sandbox::new("");
+    let rec = sb.dir.join("sim.evt3");
+    let truth = sb.dir.join("sim.truth.csv");
+    let mut sim = sb.evcatch();
+    sim.args(["simulate", "--throws", "3", "--seed", "11", "--out"])
+        .arg(&rec)
+        .arg("--truth")
+        .arg(&truth);
+    assert!(sb.run(sim, Duration::from_secs(60)).status.success());
+    let checkout = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    let deploy = checkout.join("deploy/evcatch.toml");
+    let elsewhere = sb.dir.clone();
+    let runs = [(&checkout, false), (&checkout, true), (&elsewhere, false)];
+    let mut outputs = vec![];
+    for (cwd, explicit) in runs {
+        let mut r = sb.evcatch();
+        r.current_dir(cwd).arg("replay").arg(&rec).arg("--json");
+        if explicit {
+            r.arg("-c").arg(&deploy);
+        }
+        let done = sb.run(r, Duration::from_secs(60));
+        assert!(done.status.success(), "{}", done.stderr);
+        // Per throw; the summary's run time differs from run to run.
+        let throws: Vec<String> = done
+            .stdout
+            .lines()
+            .filter(|l| !l.contains("\"summary\""))
+            .map(str::to_string)
+            .collect();
+        assert_eq!(throws.len(), 3, "{}", done.stdout);
+        outputs.push(throws);
+    }
+    assert_eq!(
+        outputs[0], outputs[1],
+        "from the checkout vs -c deploy/evcatch.toml"
+    );
+    assert_eq!(
+        outputs[0], outputs[2],
+        "from the checkout vs built-in defaults"
+    );
     sb.finish();
 }

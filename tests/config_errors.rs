@@ -1,9 +1,7 @@
 //! A wrong config gets one line naming the problem and exit code 2 — from `evcatch run`,
 //! from a service started alone, and from `evcatch config`.
 
-mod harness;
-
-use harness::Sandbox;
+use crate::harness::Sandbox;
 use std::time::Duration;
 
 /// (what is wrong, TOML appended to the sandbox config, text the error line must contain)

@@ -1,9 +1,7 @@
 //! `evcatch run` as users start it: every service a separate process, a clean stop on SIGTERM
 //! or SIGINT, a loud stop when a service dies, and nothing left behind either way.
 
-mod harness;
-
-use harness::{Sandbox, process_exists};
+use crate::harness::{Sandbox, process_exists};
 use ipc_schema::channels::HealthCh;
 use ipc_schema::{HealthState, ServiceKind};
 use std::collections::BTreeMap;

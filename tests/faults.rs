@@ -3,9 +3,7 @@
 //! throws lose and duplicate no prediction; shared memory is private to its user; nothing is
 //! left behind.
 
-mod harness;
-
-use harness::Sandbox;
+use crate::harness::Sandbox;
 use ipc_schema::channels::{Outcomes, Predictions, Track};
 use std::collections::BTreeMap;
 use std::os::unix::fs::PermissionsExt;

@@ -1,9 +1,7 @@
 //! Camera and tracker as separate processes: a simulated throw becomes one trajectory of
 //! track samples on the `track` channel.
 
-mod harness;
-
-use harness::Sandbox;
+use crate::harness::Sandbox;
 use ipc_schema::channels::Track;
 use ipc_schema::{TRACK_END, TRACK_FIRST};
 use std::time::{Duration, Instant};

@@ -1,9 +1,7 @@
 //! The predictor as a process: exactly one prediction per valid track sample, in order,
 //! tagged with its generation and model.
 
-mod harness;
-
-use harness::Sandbox;
+use crate::harness::Sandbox;
 use ipc_schema::channels::Predictions;
 use std::time::{Duration, Instant};
 

@@ -2,9 +2,7 @@
 //! `probe pub` sends, `probe record` writes MCAP that the `mcap` crate reads back field by
 //! field, `probe play` republishes it, and bad recordings are refused with one line.
 
-mod harness;
-
-use harness::{Finished, Sandbox};
+use crate::harness::{Finished, Sandbox};
 use ipc_schema::layout::Layout;
 use ipc_schema::{Event, EventBatchHeader, TrackSample};
 use serde_json::Value;

@@ -4,9 +4,7 @@
 //! heartbeats, STOPPING=1 on shutdown, and under `evcatch run` only the supervisor, once the
 //! whole deployment is ready.
 
-mod harness;
-
-use harness::Sandbox;
+use crate::harness::Sandbox;
 use std::collections::BTreeMap;
 use std::os::unix::net::UnixDatagram;
 use std::path::{Path, PathBuf};

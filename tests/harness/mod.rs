@@ -5,8 +5,6 @@
 //! folder under a fresh temporary directory, and its own deployment instance, so tests run in
 //! parallel without seeing each other and never touch /tmp/iceoryx2.
 
-#![allow(dead_code)] // each test binary uses a different part of the harness
-
 use evcatch_runtime::{ConfigFile, DeploymentConfig, Ipc};
 use std::io::Read;
 use std::path::{Path, PathBuf};

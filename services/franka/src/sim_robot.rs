@@ -339,7 +339,7 @@ mod tests {
             .expect("valid in this test");
         let planned = r
             .model()
-            .quintic(0.325, 0.6)
+            .quintic(MotionConfig::default().home_height_m, 0.6)
             .expect("valid in this test")
             .duration();
         let mut arrived = None;
@@ -362,14 +362,14 @@ mod tests {
             "no limit tripped by the executed joints"
         );
         // Back home after the hold.
-        assert!((r.axis().position - 0.325).abs() < 1e-9);
+        assert!((r.axis().position - MotionConfig::default().home_height_m).abs() < 1e-9);
         // The gripper really is at the height: forward kinematics of the joints.
         let z = crate::kinematics::tcp(&r.tick_state().q)
             .translation
             .vector
             .z
             - default_line().table_z_m;
-        assert!((z - 0.325).abs() < 1e-6);
+        assert!((z - MotionConfig::default().home_height_m).abs() < 1e-6);
     }
 
     #[test]
@@ -422,7 +422,7 @@ mod tests {
         assert!(matches!(e, Refusal::Limit(_)), "{e}");
         assert_eq!(fast.tick_state().status, RobotStatus::Idle, "nothing moved");
         fast.advance_to(50_000, |_| {});
-        assert!((fast.axis().position - 0.325).abs() < 1e-12);
+        assert!((fast.axis().position - MotionConfig::default().home_height_m).abs() < 1e-12);
     }
 
     #[test]

@@ -35,7 +35,7 @@ impl Default for MotionConfig {
         MotionConfig {
             height_min_m: 0.02,
             height_max_m: 0.63,
-            home_height_m: 0.325,
+            home_height_m: 0.28,
             quintic_60cm_s: 1.1,
             max_velocity_mps: 1.7,
             max_acceleration_mps2: 13.0,

@@ -43,8 +43,8 @@ pub struct DecisionConfig {
 impl Default for DecisionConfig {
     fn default() -> Self {
         DecisionConfig {
-            strategy: Strategy::Dec,
-            gamma_star_px_s: 40.0,
+            strategy: Strategy::ClosedLoop,
+            gamma_star_px_s: 100.0,
             margin_s: 0.02,
             retarget_threshold_m: 0.002,
         }

@@ -241,7 +241,7 @@ pub enum WaitMode {
 }
 
 /// `[deployment]`: what every process of one deployment shares.
-#[derive(Debug, Clone, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct DeploymentConfig {
     /// Deployment instance: prefix of every channel name (`<instance>/track`).

@@ -42,3 +42,65 @@ pub fn run(a: ConfigArgs) -> Result<(), CliError> {
     println!("{}: ok", a.file.display());
     Ok(())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use serde::de::DeserializeOwned;
+
+    fn same<T>(file: &ConfigFile, name: &str) -> Option<String>
+    where
+        T: DeserializeOwned + Default + evcatch_runtime::Validate + PartialEq + std::fmt::Debug,
+    {
+        let from_file: T = file.section(name).expect("deploy/evcatch.toml parses");
+        let built_in = T::default();
+        (from_file != built_in)
+            .then(|| format!("[{name}]\n  file:     {from_file:?}\n  built-in: {built_in:?}"))
+    }
+
+    /// `deploy/evcatch.toml` says every key it shows has its default value, and the verbs run
+    /// from outside the checkout use the built-in defaults: the two must be one system.
+    #[test]
+    fn the_built_in_defaults_equal_deploy_evcatch_toml_section_by_section() {
+        let path = PathBuf::from(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../deploy/evcatch.toml"
+        ));
+        let file = ConfigFile::load(&path).expect("deploy/evcatch.toml reads");
+        check(&file).expect("deploy/evcatch.toml is valid");
+        let mut deployment: DeploymentConfig = file.section("deployment").expect("parses");
+        // The one key that names a file: the iceoryx2 settings shared with the stock `iox2`
+        // CLI live beside the config; built in, a deployment uses iceoryx2's own settings
+        // (a file cannot be a built-in default). Nothing in it changes what the cores compute.
+        assert_eq!(
+            deployment.iceoryx2_config.as_deref(),
+            Some(std::path::Path::new("iceoryx2.toml"))
+        );
+        deployment.iceoryx2_config = None;
+        let mut differ: Vec<String> = vec![];
+        if deployment != DeploymentConfig::default() {
+            differ.push(format!("[deployment] {deployment:?}"));
+        }
+        differ.extend(same::<evcatch_camera::CameraConfig>(&file, "camera"));
+        differ.extend(same::<evcatch_tracker::TrackerConfig>(&file, "tracker"));
+        differ.extend(same::<evcatch_predictor::shell::PredictorConfig>(
+            &file,
+            "predictor",
+        ));
+        differ.extend(same::<evcatch_planner::config::PlannerConfig>(
+            &file, "planner",
+        ));
+        differ.extend(same::<evcatch_franka::config::FrankaConfig>(
+            &file, "franka",
+        ));
+        differ.extend(same::<evcatch_supervisor::shell::SupervisorConfig>(
+            &file,
+            "supervisor",
+        ));
+        assert!(
+            differ.is_empty(),
+            "sections that differ:\n{}",
+            differ.join("\n")
+        );
+    }
+}
