@@ -1,5 +1,6 @@
 //! The tracker's functional core: pre-filter → centre of mass → sampling, event by event.
-//! The service shell and `evcatch track` both run exactly this.
+//! The service shell, `evcatch track`, replay and the dataset's fan-out (one centre-of-mass
+//! pass feeding several samplings) all run exactly this.
 
 use crate::com::ComTracker;
 use crate::config::TrackerConfig;
@@ -12,24 +13,44 @@ use ipc_schema::{Event, Sampling};
 pub struct TrackerCore {
     pre: Prefilter,
     com: ComTracker,
-    sampler: Sampler,
+    /// The first is the output's sampling; more make one pass serve several (datasets).
+    samplers: Vec<Sampler>,
     filtered: u64,
 }
 
 impl TrackerCore {
     /// A core for a `width` × `height` sensor.
     pub fn new(cfg: &TrackerConfig, width: u16, height: u16) -> Self {
+        Self::with_samplings(cfg, width, height, &[cfg.sampling.0])
+    }
+
+    /// A core whose one centre-of-mass pass feeds every sampling of `samplings` (output `k`
+    /// of [`push_events_fanned`](Self::push_events_fanned) is `samplings[k]`); the config's own
+    /// sampling is not used. `samplings` must not be empty.
+    pub fn with_samplings(
+        cfg: &TrackerConfig,
+        width: u16,
+        height: u16,
+        samplings: &[Sampling],
+    ) -> Self {
+        assert!(
+            !samplings.is_empty(),
+            "a tracker needs at least one sampling"
+        );
         TrackerCore {
             pre: Prefilter::new(cfg.prefilter, width, height),
             com: ComTracker::new(cfg.com),
-            sampler: Sampler::new(cfg.sampling.0, cfg.com.delta_px),
+            samplers: samplings
+                .iter()
+                .map(|&s| Sampler::new(s, cfg.com.delta_px))
+                .collect(),
             filtered: 0,
         }
     }
 
-    /// The sampling of the output.
+    /// The sampling of the output (the first, when several).
     pub fn sampling(&self) -> Sampling {
-        self.sampler.mode()
+        self.samplers[0].mode()
     }
 
     /// Events removed by the pre-filters so far.
@@ -39,17 +60,36 @@ impl TrackerCore {
 
     /// Feeds time-ordered events.
     pub fn push_events(&mut self, events: &[Event], out: &mut impl FnMut(TrackPoint)) {
+        self.push_events_fanned(events, &mut |_, p| out(p));
+    }
+
+    /// Feeds time-ordered events; `out(k, point)` gets the points of sampling `k`.
+    pub fn push_events_fanned(
+        &mut self,
+        events: &[Event],
+        out: &mut impl FnMut(usize, TrackPoint),
+    ) {
         let active = self.pre.is_active();
         for e in events {
             if active && !self.pre.keep(e) {
                 self.filtered += 1;
                 continue;
             }
-            let sampler = &mut self.sampler;
-            self.com.push(e, &mut |c| sampler.push(c, e.t_us, out));
+            let samplers = &mut self.samplers;
+            self.com.push(e, &mut |c| {
+                for (k, s) in samplers.iter_mut().enumerate() {
+                    s.push(c, e.t_us, &mut |p| out(k, p));
+                }
+            });
         }
         if let Some(last) = events.last() {
-            self.sampler.tick(last.t_us, out);
+            self.tick(last.t_us, out);
+        }
+    }
+
+    fn tick(&mut self, now_us: i64, out: &mut impl FnMut(usize, TrackPoint)) {
+        for (k, s) in self.samplers.iter_mut().enumerate() {
+            s.tick(now_us, &mut |p| out(k, p));
         }
     }
 
@@ -57,7 +97,7 @@ impl TrackerCore {
     pub fn advance(&mut self, now_us: i64, out: &mut impl FnMut(TrackPoint)) {
         self.com.expire(now_us);
         if self.com.is_tracking() {
-            self.sampler.tick(now_us, out);
+            self.tick(now_us, &mut |_, p| out(p));
         }
     }
 }

@@ -12,9 +12,8 @@ use evcatch_camera::source::{Chunk, EventSource, SimSource};
 use evcatch_predictor::endpoint::TrackInput;
 use evcatch_predictor::labelled::Labelled;
 use evcatch_tracker::TrackerConfig;
-use evcatch_tracker::com::ComTracker;
-use evcatch_tracker::prefilter::Prefilter;
-use evcatch_tracker::sampling::{Sampler, TrackPoint};
+use evcatch_tracker::TrackerCore;
+use evcatch_tracker::sampling::TrackPoint;
 use ipc_schema::{Event, Sampling};
 use std::collections::BTreeMap;
 
@@ -33,59 +32,37 @@ pub fn crossing(full: &[TrackPoint], x_col: f64) -> Option<(f64, i64)> {
 }
 
 /// Runs the tracker once over `events`, producing the full-rate track and every requested
-/// sampling from the same centre updates.
+/// sampling from the same centre updates (the tracker core's fan-out).
 pub struct MultiTracker {
-    pre: Prefilter,
-    com: ComTracker,
-    full: Sampler,
-    samplers: Vec<Sampler>,
+    core: TrackerCore,
     /// Full-rate points.
     pub full_points: Vec<TrackPoint>,
     /// Points per requested sampling (same order as requested).
     pub points: Vec<Vec<TrackPoint>>,
+    samplings: Vec<Sampling>,
 }
 
 impl MultiTracker {
     /// A tracker for a `width` × `height` sensor producing `samplings`.
     pub fn new(cfg: &TrackerConfig, width: u16, height: u16, samplings: &[Sampling]) -> Self {
+        let all: Vec<Sampling> = std::iter::once(Sampling::Full)
+            .chain(samplings.iter().copied())
+            .collect();
         MultiTracker {
-            pre: Prefilter::new(cfg.prefilter, width, height),
-            com: ComTracker::new(cfg.com),
-            full: Sampler::new(Sampling::Full, 0.0),
-            samplers: samplings
-                .iter()
-                .map(|&s| Sampler::new(s, cfg.com.delta_px))
-                .collect(),
+            core: TrackerCore::with_samplings(cfg, width, height, &all),
             full_points: vec![],
             points: vec![vec![]; samplings.len()],
+            samplings: samplings.to_vec(),
         }
     }
 
     /// Feeds time-ordered events.
     pub fn push(&mut self, events: &[Event]) {
-        let active = self.pre.is_active();
-        for e in events {
-            if active && !self.pre.keep(e) {
-                continue;
-            }
-            let (full, samplers, fp, pts) = (
-                &mut self.full,
-                &mut self.samplers,
-                &mut self.full_points,
-                &mut self.points,
-            );
-            self.com.push(e, &mut |c| {
-                full.push(c, e.t_us, &mut |p| fp.push(p));
-                for (s, out) in samplers.iter_mut().zip(pts.iter_mut()) {
-                    s.push(c, e.t_us, &mut |p| out.push(p));
-                }
-            });
-        }
-        if let Some(last) = events.last() {
-            for (s, out) in self.samplers.iter_mut().zip(self.points.iter_mut()) {
-                s.tick(last.t_us, &mut |p| out.push(p));
-            }
-        }
+        let (full, points) = (&mut self.full_points, &mut self.points);
+        self.core.push_events_fanned(events, &mut |k, p| match k {
+            0 => full.push(p),
+            k => points[k - 1].push(p),
+        });
     }
 
     /// Labels every trajectory that crossed the column: one `Vec<Labelled>` per sampling.
@@ -100,8 +77,8 @@ impl MultiTracker {
             .collect();
         self.points
             .iter()
-            .zip(&self.samplers)
-            .map(|(pts, sampler)| {
+            .zip(&self.samplings)
+            .map(|(pts, &sampling)| {
                 let mut by: BTreeMap<u32, Vec<TrackInput>> = BTreeMap::new();
                 for p in pts {
                     if let Some(&(_, t_f)) = labels.get(&p.trajectory)
@@ -115,7 +92,7 @@ impl MultiTracker {
                             dt_us: dt,
                             x_px: p.x,
                             y_px: p.y,
-                            sampling: sampler.mode(),
+                            sampling,
                         });
                     }
                 }
