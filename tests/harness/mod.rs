@@ -25,7 +25,16 @@ pub struct Sandbox {
     /// The deployment config file.
     pub config: PathBuf,
     children: Vec<Child>,
+    /// Held for the sandbox's life: see [`ONE_AT_A_TIME`]. Dropped last (declared last).
+    _turn: std::sync::MutexGuard<'static, ()>,
 }
+
+/// The cross-process tests are one binary, whose test threads would otherwise run several
+/// deployments at once on a 2-core machine: processes that pace themselves by the wall clock
+/// (a camera at 5× real time, a 1 kHz robot, heartbeats) then starve each other and drop data
+/// a test rightly counts. Sandboxes take turns, as when each module was its own binary and ran
+/// alone; tests without a sandbox still run in parallel.
+static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
 
 /// What a finished child printed.
 pub struct Finished {
@@ -51,6 +60,8 @@ impl Sandbox {
     /// A sandbox whose config has the isolation keys plus `extra` TOML (other sections or keys
     /// of `[deployment]` appended after the isolation keys).
     pub fn new(extra: &str) -> Sandbox {
+        // A test that failed while holding its turn poisons the lock; the next may still go.
+        let turn = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
         let n = NEXT.fetch_add(1, Ordering::SeqCst);
         let pid = std::process::id();
         let dir = std::env::temp_dir().join(format!("evcatch-test-{pid}-{n}"));
@@ -70,6 +81,7 @@ impl Sandbox {
             instance,
             config,
             children: vec![],
+            _turn: turn,
         }
     }
 

@@ -34,7 +34,9 @@ impl ServiceShell for CameraShell {
         };
         let throw_base = (generation & 0xFFFF) << 16;
         config.sim.seed = config.sim.seed.wrapping_add(generation as u64);
-        let mut source = open_source(&config).map_err(|e| ServiceError::Runtime(e.to_string()))?;
+        let setup: evcatch_geometry::SetupConfig = ctx.file.section("setup")?;
+        let mut source =
+            open_source(&config, &setup).map_err(|e| ServiceError::Runtime(e.to_string()))?;
         let sensor = source.sensor();
         if config.frames.enabled
             && (sensor.width as usize > FRAME_MAX_WIDTH

@@ -6,6 +6,7 @@ use crate::formats::{EventReader, FormatError, SensorFilter, SensorSize, open_re
 use crate::sim::frames::FrameImage;
 use crate::sim::simulator::SimError;
 use crate::sim::{Simulator, ThrowRecord};
+use evcatch_geometry::SetupConfig;
 use ipc_schema::{Event, Truth};
 use std::path::Path;
 
@@ -72,11 +73,11 @@ pub struct SimSource {
 pub const SIM_TAIL_US: i64 = 500_000;
 
 impl SimSource {
-    /// The simulator of `cfg` (frames per `cfg.frames`).
-    pub fn new(cfg: &CameraConfig) -> Result<Self, SourceError> {
+    /// The simulator of `cfg` rendering the lab `setup` (frames per `cfg.frames`).
+    pub fn new(cfg: &CameraConfig, setup: &SetupConfig) -> Result<Self, SourceError> {
         let frames = cfg.frames.enabled.then_some(cfg.frames);
         Ok(SimSource {
-            sim: Simulator::new(&cfg.sim, frames)?,
+            sim: Simulator::new(&cfg.sim, frames, setup)?,
             end_us: None,
         })
     }
@@ -308,10 +309,13 @@ impl EventSource for Repeating {
     }
 }
 
-/// The source `cfg` asks for.
-pub fn open_source(cfg: &CameraConfig) -> Result<Box<dyn EventSource>, SourceError> {
+/// The source `cfg` asks for (a simulation renders the lab `setup`).
+pub fn open_source(
+    cfg: &CameraConfig,
+    setup: &SetupConfig,
+) -> Result<Box<dyn EventSource>, SourceError> {
     match cfg.source {
-        Source::Sim => Ok(Box::new(SimSource::new(cfg)?)),
+        Source::Sim => Ok(Box::new(SimSource::new(cfg, setup)?)),
         Source::Replay => {
             let file = cfg
                 .replay

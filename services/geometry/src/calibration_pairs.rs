@@ -77,7 +77,7 @@ mod tests {
 
     #[test]
     fn the_default_camera_maps_200_px_per_metre_above_row_222() {
-        let cam = Camera::new(LensConfig::default());
+        let cam = Camera::new(LensConfig::default(), &crate::SetupConfig::default());
         let pairs = calibration_pairs(&cam, 290.0, &[0.0, 0.5], 1, 0.0, 1);
         assert_eq!(pairs.len(), 2);
         // Independent reference: the camera's documented geometry (table on row 222, 200 px/m),

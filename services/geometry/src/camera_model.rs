@@ -4,6 +4,7 @@
 //! (towards the throw plane y = 0) from `distance_m` in front of it, so world x maps to image
 //! columns and world z (up) to image rows (down).
 
+use crate::setup::SetupConfig;
 use serde::Deserialize;
 
 /// Camera intrinsics and pose (the `[camera.lens]`-style keys of the sim config).
@@ -14,14 +15,12 @@ pub struct LensConfig {
     pub width: u16,
     /// Sensor rows (≤ 720).
     pub height: u16,
-    /// Focal length, pixels.
-    pub focal_px: f64,
-    /// Distance from the camera centre to the throw plane, m.
+    /// Distance from the camera centre to the throw plane, m (the focal length follows from
+    /// it and `[setup] px_per_m`).
     pub distance_m: f64,
-    /// World x where the optical axis meets the throw plane, m.
+    /// World x where the optical axis meets the throw plane, m (the height follows from
+    /// `[setup] table_row_px`).
     pub axis_x_m: f64,
-    /// World z (height above the table) where the optical axis meets the throw plane, m.
-    pub axis_z_m: f64,
     /// Rotation about the optical axis, degrees (a camera that is not level).
     pub roll_deg: f64,
     /// Tilt up/down, degrees.
@@ -36,16 +35,13 @@ pub struct LensConfig {
 
 impl Default for LensConfig {
     fn default() -> Self {
-        // 304×240 ATIS; 200 px per metre on the throw plane (f / d = 260 / 1.3); column 0 at
-        // x = 0, the table (z = 0) on row 222, the interception column 290 at x = 1.45 m —
-        // the geometry of the lab recordings.
+        // 304×240 ATIS 1.3 m from the throw plane; with the default `[setup]` (200 px/m, the
+        // table on row 222) column 0 is at x = 0 and the interception column 290 at 1.45 m.
         LensConfig {
             width: 304,
             height: 240,
-            focal_px: 260.0,
             distance_m: 1.3,
             axis_x_m: 0.76,
-            axis_z_m: 0.51,
             roll_deg: 0.0,
             pitch_deg: 0.0,
             yaw_deg: 0.0,
@@ -65,7 +61,6 @@ impl LensConfig {
             return Err(("height", format!("{} is outside 1..=720", self.height)));
         }
         for (k, v, lo, hi) in [
-            ("focal_px", self.focal_px, 1.0, 1e5),
             ("distance_m", self.distance_m, 0.05, 100.0),
             ("roll_deg", self.roll_deg, -45.0, 45.0),
             ("pitch_deg", self.pitch_deg, -45.0, 45.0),
@@ -73,7 +68,6 @@ impl LensConfig {
             ("k1", self.k1, -1.0, 1.0),
             ("k2", self.k2, -1.0, 1.0),
             ("axis_x_m", self.axis_x_m, -100.0, 100.0),
-            ("axis_z_m", self.axis_z_m, -100.0, 100.0),
         ] {
             if !(v.is_finite() && (lo..=hi).contains(&v)) {
                 return Err((k, format!("{v} is outside {lo}..={hi}")));
@@ -87,6 +81,8 @@ impl LensConfig {
 #[derive(Debug, Clone, Copy)]
 pub struct Camera {
     cfg: LensConfig,
+    /// Focal length, px: `px_per_m × distance`.
+    focal_px: f64,
     /// World → camera rotation, row-major.
     rot: [[f64; 3]; 3],
     /// Camera centre in world coordinates.
@@ -104,8 +100,11 @@ fn mat_mul(a: [[f64; 3]; 3], b: [[f64; 3]; 3]) -> [[f64; 3]; 3] {
 }
 
 impl Camera {
-    /// Builds the camera from its configuration.
-    pub fn new(cfg: LensConfig) -> Self {
+    /// The camera of `cfg` aimed so that, level and undistorted, it renders `setup`'s scale
+    /// (`px_per_m` on the throw plane) with the table (z = 0) on `setup`'s table row.
+    pub fn new(cfg: LensConfig, setup: &SetupConfig) -> Self {
+        let focal_px = setup.px_per_m * cfg.distance_m;
+        let axis_z_m = (setup.table_row_px - cfg.height as f64 / 2.0) / setup.px_per_m;
         // Base orientation: camera X = world x, camera Y = −world z, camera Z = world y.
         let base = [[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]];
         let (r, p, y) = (
@@ -131,14 +130,20 @@ impl Camera {
         let rot = mat_mul(roll, mat_mul(pitch, mat_mul(yaw, base)));
         Camera {
             cfg,
+            focal_px,
             rot,
-            centre: [cfg.axis_x_m, -cfg.distance_m, cfg.axis_z_m],
+            centre: [cfg.axis_x_m, -cfg.distance_m, axis_z_m],
         }
     }
 
     /// The configuration.
     pub fn config(&self) -> &LensConfig {
         &self.cfg
+    }
+
+    /// Focal length, px.
+    pub fn focal_px(&self) -> f64 {
+        self.focal_px
     }
 
     /// Projects a world point; returns `(u, v, depth)` with u, v in pixels (pixel centres at
@@ -160,15 +165,15 @@ impl Camera {
         let (xn, yn) = (c[0] / c[2], c[1] / c[2]);
         let r2 = xn * xn + yn * yn;
         let k = 1.0 + self.cfg.k1 * r2 + self.cfg.k2 * r2 * r2;
-        let u = self.cfg.focal_px * xn * k + self.cfg.width as f64 / 2.0;
-        let v = self.cfg.focal_px * yn * k + self.cfg.height as f64 / 2.0;
+        let u = self.focal_px * xn * k + self.cfg.width as f64 / 2.0;
+        let v = self.focal_px * yn * k + self.cfg.height as f64 / 2.0;
         Some((u, v, c[2]))
     }
 
     /// Projects the ball centre at world (x, 0, z): `(u, v, radius_px)`.
     pub fn project_ball(&self, x: f64, z: f64, radius_m: f64) -> Option<(f64, f64, f64)> {
         let (u, v, depth) = self.project([x, 0.0, z])?;
-        Some((u, v, self.cfg.focal_px * radius_m / depth))
+        Some((u, v, self.focal_px * radius_m / depth))
     }
 }
 
@@ -178,7 +183,7 @@ mod tests {
 
     #[test]
     fn default_geometry_matches_the_lab() {
-        let cam = Camera::new(LensConfig::default());
+        let cam = Camera::new(LensConfig::default(), &SetupConfig::default());
         // 200 px per metre, table on row 222, interception column 290 at x = 1.45 m.
         let (u, v, _) = cam.project([1.45, 0.0, 0.0]).expect("in front");
         assert!(
@@ -192,22 +197,41 @@ mod tests {
     }
 
     #[test]
+    fn the_camera_renders_the_setups_table_row_and_scale() {
+        let lab_b = SetupConfig {
+            interception_x_px: 14.0,
+            direction: crate::setup::Direction::RightToLeft,
+            table_row_px: 150.0,
+            px_per_m: 185.0,
+            ..Default::default()
+        };
+        let cam = Camera::new(LensConfig::default(), &lab_b);
+        let (_, v0, _) = cam.project([1.0, 0.0, 0.0]).expect("in front");
+        let (_, v1, _) = cam.project([1.0, 0.0, 0.2]).expect("in front");
+        assert!((v0 - 150.0).abs() < 1e-9, "table row {v0}");
+        assert!((v0 - v1 - 37.0).abs() < 1e-9, "185 px/m: {}", v0 - v1);
+    }
+
+    #[test]
     fn roll_rotates_about_the_image_centre_and_distortion_is_radial() {
         let cfg = LensConfig {
             roll_deg: 90.0,
             ..Default::default()
         };
-        let cam = Camera::new(cfg);
+        let cam = Camera::new(cfg, &SetupConfig::default());
         // A point 0.1 m right of the axis lands 20 px below (or above) the centre.
         let (u, v, _) = cam.project([0.86, 0.0, 0.51]).expect("in front");
         assert!(
             (u - 152.0).abs() < 1e-6 && ((v - 120.0).abs() - 20.0).abs() < 1e-6,
             "{u} {v}"
         );
-        let d = Camera::new(LensConfig {
-            k1: 0.1,
-            ..Default::default()
-        });
+        let d = Camera::new(
+            LensConfig {
+                k1: 0.1,
+                ..Default::default()
+            },
+            &SetupConfig::default(),
+        );
         let (u, v, _) = d.project([0.76, 0.0, 0.51]).expect("in front");
         assert!(
             (u - 152.0).abs() < 1e-9 && (v - 120.0).abs() < 1e-9,

@@ -2,8 +2,9 @@
 
 use crate::calibration::{Calibration, CalibrationError, Pair, fit_best};
 use crate::plan::DecisionConfig;
+use evcatch_geometry::SetupConfig;
 use evcatch_geometry::calibration_pairs::{calibration_pairs, lab_heights};
-use evcatch_geometry::camera_model::Camera;
+use evcatch_geometry::camera_model::{Camera, LensConfig};
 use evcatch_runtime::{Validate, WaitMode};
 use ipc_schema::Strategy;
 use serde::Deserialize;
@@ -65,9 +66,18 @@ impl Validate for PlannerConfig {
 }
 
 /// The calibration of the simulated camera: the lab's protocol (8 heights × 10 acquisitions,
-/// 0.3 px of row noise, fixed seed) rendered through `camera`, fitted like real pairs.
-pub fn sim_calibration(camera: &Camera, column_px: f64) -> Result<Calibration, CalibrationError> {
-    let pairs: Vec<Pair> = calibration_pairs(camera, column_px, &lab_heights(), 10, 0.3, 7)
+/// 0.3 px of row noise, fixed seed) rendered through `lens` aimed at the lab `setup`, fitted
+/// like real pairs.
+pub fn sim_calibration(
+    lens: &LensConfig,
+    setup: &SetupConfig,
+) -> Result<Calibration, CalibrationError> {
+    let camera = Camera::new(*lens, setup);
+    // Rows do not depend on the mirror; the column is found in the camera's own frame.
+    let column = setup
+        .direction
+        .mirror_u(setup.interception_x_px, lens.width);
+    let pairs: Vec<Pair> = calibration_pairs(&camera, column, &lab_heights(), 10, 0.3, 7)
         .into_iter()
         .map(|p| Pair {
             pixel_y: p.pixel_y,
@@ -80,12 +90,12 @@ pub fn sim_calibration(camera: &Camera, column_px: f64) -> Result<Calibration, C
 /// Loads `source` (`sim`, or a file resolved by `resolve`).
 pub fn load_calibration(
     source: &str,
-    camera: &Camera,
-    column_px: f64,
+    lens: &LensConfig,
+    setup: &SetupConfig,
     resolve: impl Fn(&Path) -> std::path::PathBuf,
 ) -> Result<Calibration, CalibrationError> {
     if source == "sim" {
-        sim_calibration(camera, column_px)
+        sim_calibration(lens, setup)
     } else {
         Calibration::load(&resolve(Path::new(source)))
     }

@@ -3,7 +3,8 @@
 use crate::calibration::Calibration;
 use crate::config::{PlannerConfig, load_calibration};
 use crate::plan::{Planner, PredictionIn};
-use evcatch_geometry::camera_model::{Camera, LensConfig};
+use evcatch_geometry::SetupConfig;
+use evcatch_geometry::camera_model::LensConfig;
 use evcatch_panda::capability::capability;
 use evcatch_panda::config::FrankaConfig;
 use evcatch_panda::profile::AxisState;
@@ -16,25 +17,21 @@ use ipc_schema::channels::{Commands, Predictions, RobotStates};
 pub struct PlannerShell;
 
 /// Builds the planner of a deployment — its `[planner]`, the robot's capability from `[franka]`
-/// and, for `calibration = "sim"`, the camera of `[camera.sim]` — and returns its calibration.
+/// and, for `calibration = "sim"`, the lab `setup` seen through the lens of `[camera.sim]` —
+/// and returns its calibration.
 pub fn planner_for(
     file: &evcatch_runtime::ConfigFile,
     config: &PlannerConfig,
+    setup: &SetupConfig,
 ) -> Result<(Planner, Calibration), ServiceError> {
     let franka: FrankaConfig = file.section("franka")?;
-    // `sim` calibration renders through the simulator's lens (read from its part of the camera
-    // section, so the planner does not link the camera service).
-    let lens: LensConfig = file.subsection("camera.sim.lens")?;
-    let column_px = file
-        .value_at("camera.sim.interception_x_px")
-        .and_then(|v| v.as_float().or_else(|| v.as_integer().map(|i| i as f64)))
-        .unwrap_or(290.0);
     let (model, _) = capability(&franka.line(), &franka.motion)
         .map_err(|e| ServiceError::Runtime(e.to_string()))?;
-    let calibration = load_calibration(&config.calibration, &Camera::new(lens), column_px, |p| {
-        file.resolve(p)
-    })
-    .map_err(|e| ServiceError::Runtime(format!("[planner] calibration: {e}")))?;
+    // `sim` calibration renders the lab `[setup]` through the simulator's lens (read from its
+    // part of the camera section, so the planner does not link the camera service).
+    let lens: LensConfig = file.subsection("camera.sim.lens")?;
+    let calibration = load_calibration(&config.calibration, &lens, setup, |p| file.resolve(p))
+        .map_err(|e| ServiceError::Runtime(format!("[planner] calibration: {e}")))?;
     tracing::info!(model = calibration.model.name(), strategy = %config.strategy, "calibration loaded");
     Ok((
         Planner::new(config.decision(), model, calibration.model),
@@ -47,7 +44,8 @@ impl ServiceShell for PlannerShell {
     type Config = PlannerConfig;
 
     fn run(ctx: &mut ServiceContext, config: PlannerConfig) -> Result<(), ServiceError> {
-        let (mut planner, _) = planner_for(&ctx.file, &config)?;
+        let setup: SetupConfig = ctx.file.section("setup")?;
+        let (mut planner, _) = planner_for(&ctx.file, &config, &setup)?;
         let mode = ctx.wait_mode(config.wait);
         let predictions = ctx.ipc.inbox_for::<Predictions>(mode)?;
         let states = ctx.ipc.inbox_for::<RobotStates>(mode)?;

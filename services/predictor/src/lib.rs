@@ -3,6 +3,7 @@
 
 pub mod accuracy;
 pub mod endpoint;
+pub mod frame_map;
 pub mod gamma;
 pub mod handover;
 pub mod labelled;

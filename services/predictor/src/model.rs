@@ -15,6 +15,7 @@
 
 use crate::endpoint::{EndPoint, TrackInput};
 use crate::lstm::LstmWeights;
+use evcatch_geometry::{Direction, SetupConfig};
 use safetensors::tensor::{Dtype, SafeTensors, TensorView};
 use serde::{Deserialize, Serialize};
 use std::collections::HashMap;
@@ -102,8 +103,9 @@ impl Normalisation {
 pub struct ModelMeta {
     /// The sampling it was trained for (`events`, `events33hz`, `events10hz`).
     pub sampling: String,
-    /// The interception column it predicts for, pixels.
-    pub interception_x_px: f64,
+    /// The geometry it was trained in (direction, interception column, table row, scale);
+    /// files from before these keys were written were all trained in the default lab.
+    pub geometry: SetupConfig,
     /// Input and output encoding.
     pub normalisation: Normalisation,
     /// How it was trained (data, seed, epochs, losses, time), free-form JSON.
@@ -242,6 +244,31 @@ impl Model {
             .and_then(|v| v.parse::<f64>().ok())
             .filter(|v| v.is_finite())
             .ok_or_else(|| err("no valid `interception_x_px` metadata".into()))?;
+        let mut geometry = SetupConfig {
+            interception_x_px,
+            ..SetupConfig::default()
+        };
+        if let Some(d) = meta.get("direction") {
+            geometry.direction = Direction::from_name(d)
+                .ok_or_else(|| err(format!("unknown `direction` {d:?} in the metadata")))?;
+        }
+        for (key, slot) in [
+            ("table_row_px", &mut geometry.table_row_px),
+            ("px_per_m", &mut geometry.px_per_m),
+        ] {
+            if let Some(v) = meta.get(key) {
+                *slot = v
+                    .parse::<f64>()
+                    .ok()
+                    .filter(|v| v.is_finite())
+                    .ok_or_else(|| {
+                        err(format!("`{key}` = {v:?} in the metadata is not a number"))
+                    })?;
+            }
+        }
+        geometry
+            .check(None)
+            .map_err(|(k, m)| err(format!("metadata {k}: {m}")))?;
         let manifest = meta
             .get("manifest")
             .and_then(|m| serde_json::from_str(m).ok())
@@ -250,7 +277,7 @@ impl Model {
             weights,
             meta: ModelMeta {
                 sampling,
-                interception_x_px,
+                geometry,
                 normalisation,
                 manifest,
             },
@@ -294,10 +321,14 @@ impl Model {
         let mut meta = HashMap::new();
         meta.insert("format".to_string(), FORMAT.to_string());
         meta.insert("sampling".to_string(), self.meta.sampling.clone());
+        let g = &self.meta.geometry;
         meta.insert(
             "interception_x_px".to_string(),
-            self.meta.interception_x_px.to_string(),
+            g.interception_x_px.to_string(),
         );
+        meta.insert("direction".to_string(), g.direction.as_str().to_string());
+        meta.insert("table_row_px".to_string(), g.table_row_px.to_string());
+        meta.insert("px_per_m".to_string(), g.px_per_m.to_string());
         meta.insert(
             "normalisation".to_string(),
             serde_json::to_string(&self.meta.normalisation).map_err(|e| e.to_string())?,
@@ -335,7 +366,7 @@ mod tests {
             weights: LstmWeights::init(3, 6, 2, 1),
             meta: ModelMeta {
                 sampling: "events".into(),
-                interception_x_px: 290.0,
+                geometry: SetupConfig::default(),
                 normalisation: Normalisation::default(),
                 manifest: serde_json::json!({"epochs": 3}),
             },

@@ -30,6 +30,7 @@
 use serde::Deserialize;
 
 use crate::endpoint::{EndPoint, EndPointPredictor, TrackInput};
+use evcatch_geometry::{InterceptionLine, SetupConfig};
 
 /// Most arcs a fit may span; bounds the size of the normal equations.
 const MAX_FIT_ARCS: usize = 4;
@@ -50,10 +51,8 @@ const MIN_VX_PX_S: f64 = 1.0;
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct PhysicsConfig {
-    /// Column whose crossing is predicted, px.
-    pub interception_x_px: f64,
-    /// Gravity in the image, px/s² (+y is down): 9.81 m/s² × ≈ 200 px/m.
-    pub gravity_px_s2: f64,
+    /// Gravity in the image, px/s² (+y is down); unset: 9.81 m/s² × `[setup] px_per_m`.
+    pub gravity_px_s2: Option<f64>,
     /// Fit gravity from the track (with `gravity_px_s2` as prior) instead of fixing it.
     pub fit_gravity: bool,
     /// Prior standard deviation of the fitted gravity, px/s².
@@ -75,8 +74,9 @@ pub struct PhysicsConfig {
     pub tangential_loss: f64,
     /// Prior standard deviation of the tangential loss.
     pub tangential_loss_sigma: f64,
-    /// Row of the ball centre at a bounce, px (table row − ball radius); refined by learning.
-    pub bounce_row_px: f64,
+    /// Row of the ball centre at a bounce, px; refined by learning. Unset: `[setup]`'s table
+    /// row less one ball radius.
+    pub bounce_row_px: Option<f64>,
     /// Prior standard deviation of the row at which a new arc starts, px.
     pub bounce_row_sigma_px: f64,
     /// Learn the bounce row from observed bounces (kept across `reset`).
@@ -100,8 +100,7 @@ pub struct PhysicsConfig {
 impl Default for PhysicsConfig {
     fn default() -> Self {
         PhysicsConfig {
-            interception_x_px: 290.0,
-            gravity_px_s2: 1962.0,
+            gravity_px_s2: None,
             fit_gravity: true,
             gravity_sigma_px_s2: 100.0,
             gravity_fit_min_span_s: 0.1,
@@ -112,7 +111,7 @@ impl Default for PhysicsConfig {
             restitution_sigma: 0.08,
             tangential_loss: 0.08,
             tangential_loss_sigma: 0.05,
-            bounce_row_px: 217.0,
+            bounce_row_px: None,
             bounce_row_sigma_px: 3.0,
             learn_bounce_row: true,
             bounce_window_px: 20.0,
@@ -130,8 +129,7 @@ impl PhysicsConfig {
     /// Returns `(key, problem)` for the first invalid value.
     pub fn validate(&self) -> Result<(), (&'static str, String)> {
         for (k, v, lo, hi) in [
-            ("interception_x_px", self.interception_x_px, -1e4, 1e4),
-            ("gravity_px_s2", self.gravity_px_s2, 1.0, 1e5),
+            ("gravity_px_s2", self.gravity_px_s2.unwrap_or(1e3), 1.0, 1e5),
             ("gravity_sigma_px_s2", self.gravity_sigma_px_s2, 1e-3, 1e5),
             (
                 "gravity_fit_min_span_s",
@@ -155,7 +153,12 @@ impl PhysicsConfig {
                 1e-4,
                 10.0,
             ),
-            ("bounce_row_px", self.bounce_row_px, -1e4, 1e4),
+            (
+                "bounce_row_px",
+                self.bounce_row_px.unwrap_or(0.0),
+                -1e4,
+                1e4,
+            ),
             ("bounce_row_sigma_px", self.bounce_row_sigma_px, 1e-3, 1e4),
             ("bounce_window_px", self.bounce_window_px, 0.0, 1e4),
             ("bounce_hysteresis_px", self.bounce_hysteresis_px, 0.0, 1e4),
@@ -376,15 +379,25 @@ pub struct PhysicsPredictor {
     /// Both survive `reset`: the row is a property of the camera set-up, not of one throw.
     row: f64,
     row_count: f64,
+    /// The lab's interception line; samples are mirrored about it so the flight runs towards
+    /// growing columns whichever way the ball travels.
+    line: InterceptionLine,
+    /// Gravity prior and configured bounce row, px/s² and px (the config's, else the setup's).
+    gravity: f64,
+    bounce_row: f64,
 }
 
 impl PhysicsPredictor {
-    /// A predictor with the given settings (call `PhysicsConfig::validate` first; out-of-range
-    /// values are not checked again here, but never cause a panic or a NaN).
-    pub fn new(cfg: PhysicsConfig) -> Self {
+    /// A predictor with the given settings for the lab `setup` (call `PhysicsConfig::validate`
+    /// first; out-of-range values are not checked again here, but never cause a panic or a NaN).
+    pub fn new(cfg: PhysicsConfig, setup: &SetupConfig) -> Self {
         let cap = cfg.max_samples.clamp(16, 1_000_000);
+        let bounce_row = cfg.bounce_row_px.unwrap_or_else(|| setup.bounce_row_px());
         PhysicsPredictor {
-            row: cfg.bounce_row_px,
+            row: bounce_row,
+            line: setup.line(),
+            gravity: cfg.gravity_px_s2.unwrap_or_else(|| setup.gravity_px_s2()),
+            bounce_row,
             row_count: 1.0,
             samples: Vec::with_capacity(cap),
             arcs: Vec::with_capacity(16),
@@ -508,7 +521,7 @@ impl PhysicsPredictor {
             return None;
         }
         let sig = c.noise_px.max(1e-6);
-        let g0 = c.gravity_px_s2;
+        let g0 = self.gravity;
 
         // Vertical: θ = [δg?, a_0, b_0, a_1, b_1, ...]; target y − ½ g0 t².
         let fit_g = c.fit_gravity && span >= c.gravity_fit_min_span_s;
@@ -757,8 +770,7 @@ impl PhysicsPredictor {
             return;
         }
         let row_obs = poly(&b.old_y, t_x);
-        if !(row_obs.is_finite()
-            && (row_obs - self.cfg.bounce_row_px).abs() <= self.cfg.bounce_window_px)
+        if !(row_obs.is_finite() && (row_obs - self.bounce_row).abs() <= self.cfg.bounce_window_px)
         {
             return;
         }
@@ -768,7 +780,7 @@ impl PhysicsPredictor {
 
     /// The prediction before any fit is possible: straight on at the default speed.
     fn default_prediction(&self, s: &Sample) -> EndPoint {
-        let dx = self.cfg.interception_x_px - s.x;
+        let dx = self.line.column_px - s.x;
         let dt = if dx > 0.0 {
             (dx / self.cfg.default_vx_px_s).min(self.cfg.max_horizon_s)
         } else {
@@ -784,7 +796,7 @@ impl PhysicsPredictor {
     fn extrapolate(&self, fit: &Fit, s: &Sample) -> EndPoint {
         let c = &self.cfg;
         let t_n = self.ts(s);
-        let xc = c.interception_x_px;
+        let xc = self.line.column_px;
         let row = self.row;
         let g = fit.g;
         let (mut x, mut vx, ax) = (poly(&fit.x, t_n), dpoly(&fit.x, t_n), fit.ax);
@@ -930,7 +942,7 @@ impl EndPointPredictor for PhysicsPredictor {
         }
         let smp = Sample {
             t_us: s.t_us,
-            x: s.x_px,
+            x: self.line.forward_x(s.x_px),
             y: s.y_px,
         };
         if self.samples.is_empty() {
@@ -1153,7 +1165,7 @@ mod tests {
         let th = one_bounce();
         let truth = th.crossing(290.0);
         let samples = th.spatial(2.0, 290.0);
-        let mut p = PhysicsPredictor::new(PhysicsConfig::default());
+        let mut p = PhysicsPredictor::new(PhysicsConfig::default(), &SetupConfig::default());
         let eps = run(&mut p, &samples);
         assert_eq!(p.bounces(), 1);
         // From 30 ms after the bounce on, the arc in flight determines the answer.
@@ -1186,6 +1198,36 @@ mod tests {
         );
     }
 
+    /// The same closed-form flight seen by a camera on the other side of the table (columns
+    /// mirrored, the line at the mirrored column 14 of a 304-px sensor), with the table row and
+    /// scale of the setup: the answers must be those of the left-to-right lab.
+    #[test]
+    fn physics_right_to_left_is_the_mirror_of_left_to_right() {
+        let th = one_bounce();
+        let truth = th.crossing(290.0);
+        let samples = th.spatial(2.0, 290.0);
+        let mut ltr = PhysicsPredictor::new(PhysicsConfig::default(), &SetupConfig::default());
+        let rtl_setup = SetupConfig {
+            interception_x_px: 14.0,
+            direction: evcatch_geometry::Direction::RightToLeft,
+            ..SetupConfig::default()
+        };
+        let mut rtl = PhysicsPredictor::new(PhysicsConfig::default(), &rtl_setup);
+        let mirrored: Vec<(f64, f64, f64)> =
+            samples.iter().map(|&(t, x, y)| (t, 304.0 - x, y)).collect();
+        let a = run(&mut ltr, &samples);
+        let b = run(&mut rtl, &mirrored);
+        assert_eq!(rtl.bounces(), 1);
+        for (k, (ea, eb)) in a.iter().zip(&b).enumerate() {
+            assert!(
+                (ea.y_f_px - eb.y_f_px).abs() < 1e-6 && (ea.t_f_us - eb.t_f_us).abs() <= 1,
+                "sample {k}: {ea:?} vs {eb:?}"
+            );
+        }
+        let (ey, _) = errors(b.last().expect("answers"), truth);
+        assert!(ey < 1.0, "last answer {ey:.2} px off the closed form");
+    }
+
     #[test]
     fn physics_noisy_spatial_sampling_converges() {
         let th = one_bounce();
@@ -1196,7 +1238,7 @@ mod tests {
             .into_iter()
             .map(|(t, x, y)| (t, x + noise.uniform(0.7), y + noise.uniform(0.7)))
             .collect();
-        let mut p = PhysicsPredictor::new(PhysicsConfig::default());
+        let mut p = PhysicsPredictor::new(PhysicsConfig::default(), &SetupConfig::default());
         let eps = run(&mut p, &samples);
         let n = eps.len();
         let err_at = |f: f64| errors(&eps[((f * n as f64) as usize).min(n - 1)], truth);
@@ -1247,7 +1289,7 @@ mod tests {
                 .into_iter()
                 .map(|(t, x, y)| (t, x + noise.uniform(0.5), y + noise.uniform(0.5)))
                 .collect();
-            let mut p = PhysicsPredictor::new(PhysicsConfig::default());
+            let mut p = PhysicsPredictor::new(PhysicsConfig::default(), &SetupConfig::default());
             let eps = run(&mut p, &samples);
             let k = samples.iter().position(|s| s.0 > arcs[2].t + 0.05).unwrap();
             let (ey, et) = errors(&eps[k], truth);
@@ -1268,7 +1310,7 @@ mod tests {
     #[test]
     fn physics_bad_input_gives_finite_output() {
         let finite = |e: EndPoint| e.y_f_px.is_finite();
-        let mut p = PhysicsPredictor::new(PhysicsConfig::default());
+        let mut p = PhysicsPredictor::new(PhysicsConfig::default(), &SetupConfig::default());
         // NaN / inf before anything valid.
         assert!(finite(p.step(&TrackInput {
             trajectory: 1,
@@ -1321,7 +1363,7 @@ mod tests {
             e
         );
         // All samples at the same time: zero span, no fit, no panic.
-        let mut p = PhysicsPredictor::new(PhysicsConfig::default());
+        let mut p = PhysicsPredictor::new(PhysicsConfig::default(), &SetupConfig::default());
         for k in 0..50 {
             let e = p.step(&TrackInput {
                 trajectory: 2,
@@ -1334,7 +1376,7 @@ mod tests {
             assert!(finite(e) && (7..=7 + 5_000_000).contains(&e.t_f_us));
         }
         // Garbage of every kind, mixed with valid but wild values.
-        let mut p = PhysicsPredictor::new(PhysicsConfig::default());
+        let mut p = PhysicsPredictor::new(PhysicsConfig::default(), &SetupConfig::default());
         let mut r = Lcg(11);
         let mut t = 0i64;
         for k in 0..3000 {
@@ -1356,7 +1398,7 @@ mod tests {
             assert!(finite(e), "step {k}");
         }
         // A ball moving left never arrives: the horizon caps the answer.
-        let mut p = PhysicsPredictor::new(PhysicsConfig::default());
+        let mut p = PhysicsPredictor::new(PhysicsConfig::default(), &SetupConfig::default());
         let mut e = EndPoint {
             y_f_px: 0.0,
             t_f_us: 0,
@@ -1378,7 +1420,7 @@ mod tests {
     fn physics_long_run_is_bounded() {
         let cfg = PhysicsConfig::default();
         let cap = cfg.max_samples;
-        let mut p = PhysicsPredictor::new(cfg);
+        let mut p = PhysicsPredictor::new(cfg, &SetupConfig::default());
         let mut r = Lcg(5);
         let started = std::time::Instant::now();
         // A ball bouncing in place, slowly drifting right: 10,000 samples at 1 ms.
@@ -1422,7 +1464,7 @@ mod tests {
         };
         assert_eq!(bad.validate().unwrap_err().0, "noise_px");
         assert_eq!(
-            PhysicsPredictor::new(PhysicsConfig::default()).model_id(),
+            PhysicsPredictor::new(PhysicsConfig::default(), &SetupConfig::default()).model_id(),
             0
         );
     }
@@ -1494,7 +1536,7 @@ mod tests {
         let mut r = Lcg(42);
         for session in sessions {
             // One predictor per session: the learned bounce row carries from throw to throw.
-            let mut p = PhysicsPredictor::new(cfg.clone());
+            let mut p = PhysicsPredictor::new(cfg.clone(), &SetupConfig::default());
             for (id, th) in session.iter().enumerate() {
                 p.reset();
                 // Optionally thin the track to one sample per `period_us` (a frame-rate tracker).

@@ -129,8 +129,9 @@ impl ServiceShell for PredictorShell {
         }
         let standby = std::env::var(STANDBY_ENV).is_ok_and(|v| v == "1");
         let spec = config.spec(&ctx.file);
+        let setup: evcatch_geometry::SetupConfig = ctx.file.section("setup")?;
         let built = spec
-            .build()
+            .build(&setup)
             .map_err(|e| ServiceError::Runtime(e.to_string()))?;
         tracing::info!(model = %spec.label(), sampling = ?built.sampling, "predictor built");
         let mut session = Session::new(built.predictor, config.gamma_n);

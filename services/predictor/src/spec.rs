@@ -4,10 +4,12 @@
 //! one place.
 
 use crate::endpoint::EndPointPredictor;
+use crate::frame_map::{FrameMap, Mapped};
 use crate::lstm::cell::Precision;
 use crate::lstm_predictor::LstmPredictor;
 use crate::model::Model;
 use crate::physics::{PhysicsConfig, PhysicsPredictor};
+use evcatch_geometry::SetupConfig;
 use ipc_schema::Sampling;
 use std::path::{Path, PathBuf};
 
@@ -53,16 +55,16 @@ pub struct BuiltPredictor {
     pub predictor: Box<dyn EndPointPredictor + Send>,
     /// The sampling a learned model was trained on (`None`: the baseline answers any).
     pub sampling: Option<Sampling>,
-    /// The interception column a learned model predicts for (`None` for the baseline, whose
-    /// column is a parameter).
-    pub interception_x_px: Option<f64>,
+    /// The geometry a learned model was trained in (`None` for the baseline, which works in
+    /// the lab's own); the lab's samples are mapped into it.
+    pub trained_in: Option<SetupConfig>,
 }
 
 impl std::fmt::Debug for BuiltPredictor {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("BuiltPredictor")
             .field("sampling", &self.sampling)
-            .field("interception_x_px", &self.interception_x_px)
+            .field("trained_in", &self.trained_in)
             .finish()
     }
 }
@@ -102,15 +104,16 @@ impl PredictorSpec {
         }
     }
 
-    /// Builds the predictor (loads and checks the model file).
-    pub fn build(&self) -> Result<BuiltPredictor, SpecError> {
+    /// Builds the predictor for the lab `setup` (loads and checks the model file; a model
+    /// trained in another geometry answers through a [`FrameMap`]).
+    pub fn build(&self, setup: &SetupConfig) -> Result<BuiltPredictor, SpecError> {
         match self {
             PredictorSpec::Physics(cfg) => {
                 cfg.validate().map_err(|(k, m)| SpecError::Physics(k, m))?;
                 Ok(BuiltPredictor {
-                    predictor: Box::new(PhysicsPredictor::new(cfg.clone())),
+                    predictor: Box::new(PhysicsPredictor::new(cfg.clone(), setup)),
                     sampling: None,
-                    interception_x_px: None,
+                    trained_in: None,
                 })
             }
             PredictorSpec::Lstm { path, precision } => {
@@ -120,11 +123,18 @@ impl PredictorSpec {
                         path: path.clone(),
                         name: m.meta.sampling.clone(),
                     })?;
-                let column = m.meta.interception_x_px;
+                let trained_in = m.meta.geometry;
+                let lstm = LstmPredictor::with_precision(m, *precision);
+                let map = FrameMap::between(setup, &trained_in);
+                let predictor: Box<dyn EndPointPredictor + Send> = if map.is_identity() {
+                    Box::new(lstm)
+                } else {
+                    Box::new(Mapped::new(lstm, map))
+                };
                 Ok(BuiltPredictor {
-                    predictor: Box::new(LstmPredictor::with_precision(m, *precision)),
+                    predictor,
                     sampling: Some(sampling),
-                    interception_x_px: Some(column),
+                    trained_in: Some(trained_in),
                 })
             }
         }
@@ -155,7 +165,10 @@ mod tests {
             path: "/nonexistent/x.safetensors".into(),
             precision: Precision::F32,
         };
-        let e = spec.build().expect_err("no such file").to_string();
+        let e = spec
+            .build(&SetupConfig::default())
+            .expect_err("no such file")
+            .to_string();
         assert!(e.contains("/nonexistent/x.safetensors"), "{e}");
     }
 
@@ -171,7 +184,9 @@ mod tests {
                 path: Path::new(dir).join(file),
                 precision: Precision::F32,
             };
-            let built = spec.build().expect("shipped model loads");
+            let built = spec
+                .build(&SetupConfig::default())
+                .expect("shipped model loads");
             assert_eq!(built.sampling, Some(want), "{file}");
         }
     }

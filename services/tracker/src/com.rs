@@ -9,6 +9,7 @@
 //! otherwise add. A trajectory ends when the ball crosses the interception column, or is lost
 //! when nothing moved for `reset_us`.
 
+use evcatch_geometry::InterceptionLine;
 use ipc_schema::Event;
 use serde::Deserialize;
 use std::collections::VecDeque;
@@ -27,8 +28,6 @@ pub struct ComConfig {
     pub delta_px: f64,
     /// Back to detection when the centre has not moved Δ for this long, µs.
     pub reset_us: i64,
-    /// The interception column: crossing it ends the trajectory, pixels.
-    pub interception_x_px: f64,
 }
 
 impl Default for ComConfig {
@@ -39,7 +38,6 @@ impl Default for ComConfig {
             k: 1.036,
             delta_px: 2.0,
             reset_us: 1_000_000,
-            interception_x_px: 290.0,
         }
     }
 }
@@ -57,7 +55,6 @@ impl ComConfig {
             ("roi_px", self.roi_px, 4.0, 2000.0),
             ("k", self.k, 0.1, 10.0),
             ("delta_px", self.delta_px, 0.0, 100.0),
-            ("interception_x_px", self.interception_x_px, 1.0, 2000.0),
         ] {
             if !(v.is_finite() && (lo..=hi).contains(&v)) {
                 return Err((k, format!("{v} is outside {lo}..={hi}")));
@@ -113,6 +110,8 @@ enum State {
 #[derive(Debug, Clone)]
 pub struct ComTracker {
     cfg: ComConfig,
+    /// Crossing it ends a trajectory; a blob already past it is not a new throw.
+    line: InterceptionLine,
     state: State,
     batch: Vec<(f64, f64, i64)>,
     queue: VecDeque<(f32, f32, i64)>,
@@ -127,9 +126,10 @@ pub struct ComTracker {
 
 impl ComTracker {
     /// A tracker in detection.
-    pub fn new(cfg: ComConfig) -> Self {
+    pub fn new(cfg: ComConfig, line: InterceptionLine) -> Self {
         ComTracker {
             cfg,
+            line,
             state: State::Detecting,
             batch: Vec::with_capacity(cfg.n_events),
             queue: VecDeque::with_capacity(cfg.n_events + 1),
@@ -200,8 +200,8 @@ impl ComTracker {
         });
         let sigma = (vx / n).sqrt().max((vy / n).sqrt());
         let compact = self.cfg.k * sigma < self.cfg.roi_px / 2.0;
-        // A compact blob beyond the interception column is a ball that already crossed.
-        if compact && mx < self.cfg.interception_x_px {
+        // A compact blob beyond the interception line is a ball that already crossed.
+        if compact && !self.line.crossed(mx) {
             self.trajectory += 1;
             self.state = State::Tracking;
             self.queue.clear();
@@ -259,7 +259,7 @@ impl ComTracker {
         let mark = if !self.emitted_first {
             self.emitted_first = true;
             Mark::First
-        } else if self.centre.0 >= self.cfg.interception_x_px {
+        } else if self.line.crossed(self.centre.0) {
             self.state = State::Finished { since_us: e.t_us };
             Mark::End
         } else {
@@ -278,6 +278,14 @@ impl ComTracker {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use evcatch_geometry::Direction;
+
+    fn ltr(column_px: f64) -> InterceptionLine {
+        InterceptionLine {
+            column_px,
+            direction: Direction::LeftToRight,
+        }
+    }
 
     fn ev(t_us: i64, x: u16, y: u16) -> Event {
         Event {
@@ -309,7 +317,7 @@ mod tests {
             n_events: 64,
             ..Default::default()
         };
-        let mut t = ComTracker::new(cfg);
+        let mut t = ComTracker::new(cfg, ltr(290.0));
         let mut got = vec![];
         let mut state = 12345u64;
         for i in 0..640 {
@@ -345,10 +353,9 @@ mod tests {
     fn follows_a_moving_blob_ends_at_the_column_and_is_lost_after_silence() {
         let cfg = ComConfig {
             n_events: 64,
-            interception_x_px: 200.0,
             ..Default::default()
         };
-        let mut t = ComTracker::new(cfg);
+        let mut t = ComTracker::new(cfg, ltr(200.0));
         let mut got = vec![];
         // A blob moving right at 1 px per 1000 µs from x = 100.
         for step in 0..150 {
@@ -376,10 +383,13 @@ mod tests {
         // After the end no more updates for that ball.
         assert_eq!(got.len(), end + 1);
         // Silence longer than reset_us: back to detection.
-        let mut t = ComTracker::new(ComConfig {
-            n_events: 64,
-            ..Default::default()
-        });
+        let mut t = ComTracker::new(
+            ComConfig {
+                n_events: 64,
+                ..Default::default()
+            },
+            ltr(290.0),
+        );
         for e in rim(0, 50.0, 50.0, 4.0)
             .iter()
             .chain(rim(100, 50.0, 50.0, 4.0).iter())
@@ -389,5 +399,45 @@ mod tests {
         assert!(t.is_tracking());
         t.expire(2_000_000);
         assert!(!t.is_tracking());
+    }
+
+    #[test]
+    fn a_right_to_left_lab_detects_the_ball_on_the_right_and_ends_it_at_its_column() {
+        let cfg = ComConfig {
+            n_events: 64,
+            ..Default::default()
+        };
+        let line = InterceptionLine {
+            column_px: 100.0,
+            direction: Direction::RightToLeft,
+        };
+        let mut t = ComTracker::new(cfg, line);
+        let mut got = vec![];
+        // A blob moving left at 1 px per 1000 µs from x = 250: right of the column, so a
+        // left-to-right rule would call it "already crossed" and never detect it.
+        for step in 0..200 {
+            let cx = 250.0 - step as f64;
+            for e in rim(step * 1000, cx, 100.0, 4.0) {
+                t.push(&e, &mut |c| got.push(c));
+            }
+        }
+        let end = got
+            .iter()
+            .position(|c| c.mark == Mark::End)
+            .expect("crossed the column");
+        assert!(
+            got[end].x <= 100.0 && got[end - 1].x > 100.0,
+            "{:?}",
+            &got[end - 1..=end]
+        );
+        assert_eq!(got.len(), end + 1, "nothing after the crossing");
+        // A blob already past the column (left of it) is not a new throw.
+        let mut past = ComTracker::new(cfg, line);
+        for step in 0..50 {
+            for e in rim(step * 1000, 60.0 - step as f64 * 0.1, 100.0, 4.0) {
+                past.push(&e, &mut |_| {});
+            }
+        }
+        assert!(!past.is_tracking());
     }
 }

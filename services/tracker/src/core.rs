@@ -6,6 +6,7 @@ use crate::com::ComTracker;
 use crate::config::TrackerConfig;
 use crate::prefilter::Prefilter;
 use crate::sampling::{Sampler, TrackPoint};
+use evcatch_geometry::InterceptionLine;
 use ipc_schema::{Event, Sampling};
 
 /// Events in, track points out.
@@ -19,9 +20,9 @@ pub struct TrackerCore {
 }
 
 impl TrackerCore {
-    /// A core for a `width` × `height` sensor.
-    pub fn new(cfg: &TrackerConfig, width: u16, height: u16) -> Self {
-        Self::with_samplings(cfg, width, height, &[cfg.sampling.0])
+    /// A core for a `width` × `height` sensor whose trajectories end at `line`.
+    pub fn new(cfg: &TrackerConfig, line: InterceptionLine, width: u16, height: u16) -> Self {
+        Self::with_samplings(cfg, line, width, height, &[cfg.sampling.0])
     }
 
     /// A core whose one centre-of-mass pass feeds every sampling of `samplings` (output `k`
@@ -29,6 +30,7 @@ impl TrackerCore {
     /// sampling is not used. `samplings` must not be empty.
     pub fn with_samplings(
         cfg: &TrackerConfig,
+        line: InterceptionLine,
         width: u16,
         height: u16,
         samplings: &[Sampling],
@@ -39,7 +41,7 @@ impl TrackerCore {
         );
         TrackerCore {
             pre: Prefilter::new(cfg.prefilter, width, height),
-            com: ComTracker::new(cfg.com),
+            com: ComTracker::new(cfg.com, line),
             samplers: samplings
                 .iter()
                 .map(|&s| Sampler::new(s, cfg.com.delta_px))

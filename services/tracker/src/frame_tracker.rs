@@ -4,6 +4,7 @@
 //! background and is no longer segmented — the failure the paper reports at 30 Hz — and the
 //! tracker reports nothing rather than guessing.
 
+use evcatch_geometry::InterceptionLine;
 use serde::Deserialize;
 
 /// `[tracker.frames]`.
@@ -83,7 +84,7 @@ pub fn segment(
 /// the first sample at or past the column ends it, and `reset_us` without a blob forgets it.
 #[derive(Debug, Clone)]
 pub struct FrameTrajectories {
-    interception_x_px: f64,
+    line: InterceptionLine,
     reset_us: i64,
     trajectory: u32,
     last_t_us: i64,
@@ -91,10 +92,10 @@ pub struct FrameTrajectories {
 }
 
 impl FrameTrajectories {
-    /// Trajectories ending at column `interception_x_px`, dropped after `reset_us` unseen.
-    pub fn new(interception_x_px: f64, reset_us: i64) -> Self {
+    /// Trajectories ending at the interception `line`, dropped after `reset_us` unseen.
+    pub fn new(line: InterceptionLine, reset_us: i64) -> Self {
         FrameTrajectories {
-            interception_x_px,
+            line,
             reset_us,
             trajectory: 0,
             last_t_us: 0,
@@ -106,14 +107,14 @@ impl FrameTrajectories {
     pub fn push(&mut self, blob: Option<Blob>, t_us: i64) -> Option<crate::sampling::TrackPoint> {
         match blob {
             // A ball already past the column is leaving: no new trajectory.
-            Some(b) if !self.tracking && b.x >= self.interception_x_px => None,
+            Some(b) if !self.tracking && self.line.crossed(b.x) => None,
             Some(b) => {
                 let first = !self.tracking;
                 if first {
                     self.trajectory += 1;
                 }
                 self.tracking = true;
-                let end = b.x >= self.interception_x_px;
+                let end = self.line.crossed(b.x);
                 let p = crate::sampling::TrackPoint {
                     trajectory: self.trajectory,
                     t_us,
@@ -168,7 +169,13 @@ mod tests {
 
     #[test]
     fn frame_blobs_become_trajectories_that_end_at_the_column() {
-        let mut t = FrameTrajectories::new(290.0, 100_000);
+        let mut t = FrameTrajectories::new(
+            InterceptionLine {
+                column_px: 290.0,
+                direction: evcatch_geometry::Direction::LeftToRight,
+            },
+            100_000,
+        );
         let b = |x: f64| {
             Some(Blob {
                 x,

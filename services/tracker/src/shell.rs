@@ -5,6 +5,7 @@ use crate::config::{Input, TrackerConfig};
 use crate::core::TrackerCore;
 use crate::frame_tracker::{FrameTrajectories, segment};
 use crate::sampling::TrackPoint;
+use evcatch_geometry::SetupConfig;
 use evcatch_runtime::{Counters, Flow, Outbox, ServiceContext, ServiceError, ServiceShell};
 use ipc_schema::channels::{Frames, Track};
 use ipc_schema::{Sampling, ServiceKind};
@@ -42,6 +43,7 @@ impl ServiceShell for TrackerShell {
     type Config = TrackerConfig;
 
     fn run(ctx: &mut ServiceContext, config: TrackerConfig) -> Result<(), ServiceError> {
+        let line = ctx.file.section::<SetupConfig>("setup")?.line();
         let mode = ctx.wait_mode(config.wait);
         let mut publisher = Publisher {
             outbox: ctx.ipc.outbox::<Track>()?,
@@ -63,7 +65,7 @@ impl ServiceShell for TrackerShell {
                             let v = check.check(h, ev, |e| kept.push(*e));
                             // The sensor size comes with the stream; the core is built for it.
                             let c = core.get_or_insert_with(|| {
-                                TrackerCore::new(&config, h.width, h.height)
+                                TrackerCore::new(&config, line, h.width, h.height)
                             });
                             c.push_events(&kept, &mut |p| points.push(p));
                             c.advance(h.last_time_us, &mut |p| points.push(p));
@@ -82,8 +84,7 @@ impl ServiceShell for TrackerShell {
             Input::Frames => {
                 let frames = ctx.ipc.inbox_for::<Frames>(mode)?;
                 let cfg = config.frames;
-                let mut trajectories =
-                    FrameTrajectories::new(config.com.interception_x_px, config.com.reset_us);
+                let mut trajectories = FrameTrajectories::new(line, config.com.reset_us);
                 ctx.serve(mode, &[frames.listener()], |counters| {
                     while let Some(found) = frames.receive_with(|f| {
                         let (w, h, ch) = (f.width as usize, f.height as usize, f.channels as usize);

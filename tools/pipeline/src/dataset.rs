@@ -9,6 +9,7 @@
 
 use evcatch_camera::CameraConfig;
 use evcatch_camera::source::{Chunk, EventSource, SimSource};
+use evcatch_geometry::{InterceptionLine, SetupConfig};
 use evcatch_predictor::endpoint::TrackInput;
 use evcatch_predictor::labelled::Labelled;
 use evcatch_tracker::TrackerConfig;
@@ -17,13 +18,12 @@ use evcatch_tracker::sampling::TrackPoint;
 use ipc_schema::{Event, Sampling};
 use std::collections::BTreeMap;
 
-/// Where the full-rate track `full` (one trajectory, time-ordered) crosses column `x_col`,
-/// interpolated linearly between the two updates around it.
-pub fn crossing(full: &[TrackPoint], x_col: f64) -> Option<(f64, i64)> {
+/// Where the full-rate track `full` (one trajectory, time-ordered) crosses the interception
+/// `line`, interpolated linearly between the two updates around it.
+pub fn crossing(full: &[TrackPoint], line: &InterceptionLine) -> Option<(f64, i64)> {
     full.windows(2)
-        .find(|w| w[0].x < x_col && w[1].x >= x_col)
-        .map(|w| {
-            let f = (x_col - w[0].x) / (w[1].x - w[0].x);
+        .find_map(|w| Some((w, line.crossing_fraction(w[0].x, w[1].x)?)))
+        .map(|(w, f)| {
             (
                 w[0].y + f * (w[1].y - w[0].y),
                 w[0].t_us + (f * (w[1].t_us - w[0].t_us) as f64).round() as i64,
@@ -35,6 +35,7 @@ pub fn crossing(full: &[TrackPoint], x_col: f64) -> Option<(f64, i64)> {
 /// sampling from the same centre updates (the tracker core's fan-out).
 pub struct MultiTracker {
     core: TrackerCore,
+    line: InterceptionLine,
     /// Full-rate points.
     pub full_points: Vec<TrackPoint>,
     /// Points per requested sampling (same order as requested).
@@ -43,13 +44,20 @@ pub struct MultiTracker {
 }
 
 impl MultiTracker {
-    /// A tracker for a `width` × `height` sensor producing `samplings`.
-    pub fn new(cfg: &TrackerConfig, width: u16, height: u16, samplings: &[Sampling]) -> Self {
+    /// A tracker for a `width` × `height` sensor producing `samplings`, labelling at `line`.
+    pub fn new(
+        cfg: &TrackerConfig,
+        line: InterceptionLine,
+        width: u16,
+        height: u16,
+        samplings: &[Sampling],
+    ) -> Self {
         let all: Vec<Sampling> = std::iter::once(Sampling::Full)
             .chain(samplings.iter().copied())
             .collect();
         MultiTracker {
-            core: TrackerCore::with_samplings(cfg, width, height, &all),
+            core: TrackerCore::with_samplings(cfg, line, width, height, &all),
+            line,
             full_points: vec![],
             points: vec![vec![]; samplings.len()],
             samplings: samplings.to_vec(),
@@ -66,14 +74,14 @@ impl MultiTracker {
     }
 
     /// Labels every trajectory that crossed the column: one `Vec<Labelled>` per sampling.
-    pub fn label(&self, x_col: f64) -> Vec<Vec<Labelled>> {
+    pub fn label(&self) -> Vec<Vec<Labelled>> {
         let mut full: BTreeMap<u32, Vec<TrackPoint>> = BTreeMap::new();
         for p in &self.full_points {
             full.entry(p.trajectory).or_default().push(*p);
         }
         let labels: BTreeMap<u32, (f64, i64)> = full
             .iter()
-            .filter_map(|(t, pts)| Some((*t, crossing(pts, x_col)?)))
+            .filter_map(|(t, pts)| Some((*t, crossing(pts, &self.line)?)))
             .collect();
         self.points
             .iter()
@@ -147,6 +155,7 @@ pub fn unit_camera(camera: &CameraConfig, seed: u64, throws: u32) -> CameraConfi
 /// Simulates `throws` throws with `seed` and labels them for every sampling.
 pub fn simulate(
     camera: &CameraConfig,
+    setup: &SetupConfig,
     tracker: &TrackerConfig,
     samplings: &[Sampling],
     seed: u64,
@@ -154,9 +163,9 @@ pub fn simulate(
     mut progress: impl FnMut(u32),
 ) -> Result<Vec<Vec<Labelled>>, String> {
     let cam = unit_camera(camera, seed, throws);
-    let mut src = SimSource::new(&cam).map_err(|e| e.to_string())?;
+    let mut src = SimSource::new(&cam, setup).map_err(|e| e.to_string())?;
     let s = src.sensor();
-    let mut mt = MultiTracker::new(tracker, s.width, s.height, samplings);
+    let mut mt = MultiTracker::new(tracker, setup.line(), s.width, s.height, samplings);
     let (mut chunk, mut t, mut done) = (Chunk::default(), 0i64, 0u32);
     loop {
         chunk.clear();
@@ -172,7 +181,7 @@ pub fn simulate(
             break;
         }
     }
-    Ok(mt.label(tracker.com.interception_x_px))
+    Ok(mt.label())
 }
 
 #[cfg(test)]
@@ -199,22 +208,57 @@ mod tests {
             tp(1000, 288.0, 110.0),
             tp(2000, 292.0, 120.0),
         ];
-        assert_eq!(crossing(&full, 290.0), Some((115.0, 1500)));
-        assert_eq!(crossing(&full[..2], 290.0), None);
+        let ltr = InterceptionLine {
+            column_px: 290.0,
+            direction: evcatch_geometry::Direction::LeftToRight,
+        };
+        assert_eq!(crossing(&full, &ltr), Some((115.0, 1500)));
+        assert_eq!(crossing(&full[..2], &ltr), None);
+        // The same flight seen from the other side of the table, column mirrored to 14.
+        let mirrored: Vec<TrackPoint> = full
+            .iter()
+            .map(|p| TrackPoint {
+                x: 304.0 - p.x,
+                ..*p
+            })
+            .collect();
+        let rtl = InterceptionLine {
+            column_px: 14.0,
+            direction: evcatch_geometry::Direction::RightToLeft,
+        };
+        assert_eq!(crossing(&mirrored, &rtl), Some((115.0, 1500)));
+        assert_eq!(crossing(&mirrored, &ltr), None);
     }
 
     #[test]
     fn simulated_labels_match_the_simulator_truth_and_subsampled_tracks_end_early() {
+        labels_match_truth(&SetupConfig::default());
+    }
+
+    /// Another lab: the camera on the other side (right to left), the table on row 150 at
+    /// 185 px/m, the robot at column 14 — simulated, tracked and labelled like the first.
+    #[test]
+    fn a_right_to_left_lab_is_simulated_tracked_and_labelled_like_the_first() {
+        labels_match_truth(&SetupConfig {
+            interception_x_px: 14.0,
+            direction: evcatch_geometry::Direction::RightToLeft,
+            table_row_px: 150.0,
+            px_per_m: 185.0,
+            ..Default::default()
+        });
+    }
+
+    fn labels_match_truth(setup: &SetupConfig) {
         let cam = CameraConfig::default();
         let trk = TrackerConfig::default();
         let samplings = [Sampling::Events, Sampling::Events10Hz];
-        let sets = simulate(&cam, &trk, &samplings, 5, 3, |_| {}).expect("simulates");
+        let sets = simulate(&cam, setup, &trk, &samplings, 5, 3, |_| {}).expect("simulates");
         // The same throws' truth.
         let mut c2 = cam.clone();
         c2.sim.seed = 5;
         c2.sim.throws = 3;
         c2.sim.distribution.gap_s = [1.2, 1.5];
-        let mut src = SimSource::new(&c2).expect("sim");
+        let mut src = SimSource::new(&c2, setup).expect("sim");
         let (mut chunk, mut t) = (Chunk::default(), 0);
         loop {
             chunk.clear();

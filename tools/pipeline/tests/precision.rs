@@ -38,6 +38,7 @@ fn tracks() -> Vec<Vec<Labelled>> {
             .collect(),
         Err(_) => simulate(
             &CameraConfig::default(),
+            &evcatch_geometry::SetupConfig::default(),
             &TrackerConfig::default(),
             &SAMPLINGS,
             7,

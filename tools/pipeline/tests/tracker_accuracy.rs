@@ -20,7 +20,12 @@ fn track(
     mut edit: impl FnMut(&mut Vec<Event>),
 ) -> Vec<TrackPoint> {
     let s = src.sensor();
-    let mut core = TrackerCore::new(cfg, s.width, s.height);
+    let mut core = TrackerCore::new(
+        cfg,
+        evcatch_geometry::SetupConfig::default().line(),
+        s.width,
+        s.height,
+    );
     let (mut points, mut chunk) = (vec![], Chunk::default());
     let mut t = src.start_us().expect("start");
     loop {
@@ -70,7 +75,7 @@ fn every_field_throw_is_tracked_once_within_1_5_px() {
 
 /// Simulated throws with their truth as the reference track (ball centre every ms).
 fn simulated(cfg: CameraConfig) -> (SimSource, Vec<RefTrack>) {
-    let mut src = SimSource::new(&cfg).expect("sim");
+    let mut src = SimSource::new(&cfg, &evcatch_geometry::SetupConfig::default()).expect("sim");
     // Run once to collect the truth, then again (same seed) for the events.
     let mut chunk = Chunk::default();
     let mut refs: Vec<RefTrack> = vec![];
@@ -100,7 +105,10 @@ fn simulated(cfg: CameraConfig) -> (SimSource, Vec<RefTrack>) {
             break;
         }
     }
-    (SimSource::new(&cfg).expect("sim"), refs)
+    (
+        SimSource::new(&cfg, &evcatch_geometry::SetupConfig::default()).expect("sim"),
+        refs,
+    )
 }
 
 #[test]
@@ -175,7 +183,12 @@ fn events_outside_the_sensor_are_ignored_without_harm() {
         },
         ..Default::default()
     };
-    let mut core = TrackerCore::new(&cfg, 304, 240);
+    let mut core = TrackerCore::new(
+        &cfg,
+        evcatch_geometry::SetupConfig::default().line(),
+        304,
+        240,
+    );
     let evs: Vec<Event> = (0..5000)
         .map(|i| Event {
             t_us: i,
@@ -205,7 +218,7 @@ fn the_frame_baseline_works_at_60_hz_and_fails_honestly_under_30_hz_blur() {
         cam.frames.rate_hz = rate_hz;
         cam.frames.exposure_fraction = exposure_fraction;
         cam.frames.noise_sigma = 0.0; // irrelevant to blur, and the slowest part of rendering
-        let mut src = SimSource::new(&cam).expect("sim");
+        let mut src = SimSource::new(&cam, &evcatch_geometry::SetupConfig::default()).expect("sim");
         let (mut chunk, mut t) = (Chunk::default(), 0);
         let (mut in_flight, mut found, mut err) = (0, 0, 0.0f64);
         let mut truth: Vec<ipc_schema::Truth> = vec![];

@@ -14,6 +14,7 @@ pub struct ConfigArgs {
 /// The sections a deployment config may have.
 pub const SECTIONS: &[&str] = &[
     "deployment",
+    "setup",
     "camera",
     "tracker",
     "predictor",
@@ -26,6 +27,7 @@ pub const SECTIONS: &[&str] = &[
 pub fn check(file: &ConfigFile) -> Result<(), CliError> {
     file.check_sections(SECTIONS)?;
     file.section::<DeploymentConfig>("deployment")?;
+    file.section::<evcatch_geometry::SetupConfig>("setup")?;
     file.section::<evcatch_camera::CameraConfig>("camera")?;
     file.section::<evcatch_tracker::TrackerConfig>("tracker")?;
     file.section::<evcatch_predictor::shell::PredictorConfig>("predictor")?;
@@ -81,6 +83,7 @@ mod tests {
         if deployment != DeploymentConfig::default() {
             differ.push(format!("[deployment] {deployment:?}"));
         }
+        differ.extend(same::<evcatch_geometry::SetupConfig>(&file, "setup"));
         differ.extend(same::<evcatch_camera::CameraConfig>(&file, "camera"));
         differ.extend(same::<evcatch_tracker::TrackerConfig>(&file, "tracker"));
         differ.extend(same::<evcatch_predictor::shell::PredictorConfig>(

@@ -3,8 +3,10 @@
 use super::CliError;
 use evcatch_camera::CameraConfig;
 use evcatch_camera::source::{Chunk, EventSource, ReplaySource};
+use evcatch_geometry::{InterceptionLine, SetupConfig};
 use evcatch_pipeline::dataset::{MultiTracker, simulate, split_units};
 use evcatch_predictor::endpoint::TrackInput;
+use evcatch_predictor::frame_map::FrameMap;
 use evcatch_predictor::labelled::{Labelled, read_csv, write_csv};
 use evcatch_predictor::lstm::cell::Precision;
 use evcatch_predictor::model::{Model, ModelMeta, Normalisation};
@@ -63,14 +65,18 @@ pub struct DatasetArgs {
 
 const SAMPLINGS: [Sampling; 3] = [Sampling::Events, Sampling::Events33Hz, Sampling::Events10Hz];
 
-fn configs(path: &Option<PathBuf>) -> Result<(CameraConfig, TrackerConfig), CliError> {
+fn configs(path: &Option<PathBuf>) -> Result<(CameraConfig, SetupConfig, TrackerConfig), CliError> {
     let f = super::load_config(path.clone())?;
-    Ok((f.section("camera")?, f.section("tracker")?))
+    Ok((
+        f.section("camera")?,
+        f.section("setup")?,
+        f.section("tracker")?,
+    ))
 }
 
 /// Simulates and labels the three splits.
 pub fn dataset(a: DatasetArgs) -> Result<(), CliError> {
-    let (cam, trk) = configs(&a.config)?;
+    let (cam, setup, trk) = configs(&a.config)?;
     let threads = a
         .threads
         .unwrap_or_else(|| std::thread::available_parallelism().map_or(2, |n| n.get()))
@@ -97,7 +103,7 @@ pub fn dataset(a: DatasetArgs) -> Result<(), CliError> {
                             break;
                         }
                         let (seed, throws) = units[k];
-                        let r = simulate(&cam, &trk, &SAMPLINGS, seed, throws, |d| {
+                        let r = simulate(&cam, &setup, &trk, &SAMPLINGS, seed, throws, |d| {
                             let t = done.fetch_add(d, Ordering::SeqCst) + d;
                             eprint!(
                                 "\rdataset: {name} {t}/{n} throws ({:.0} s)   ",
@@ -344,7 +350,8 @@ pub fn train_cmd(a: TrainArgs) -> Result<(), CliError> {
     }
     let meta = ModelMeta {
         sampling: s.as_str().into(),
-        interception_x_px: TrackerConfig::default().com.interception_x_px,
+        // The dataset's geometry (its manifest would name another if it had one).
+        geometry: configs(&None)?.1,
         normalisation,
         manifest: serde_json::json!({ "kind": "simulation", "dataset": a.data.display().to_string(), "dataset_manifest": ds_manifest,
             "command": std::env::args().collect::<Vec<_>>().join(" ") }),
@@ -366,9 +373,13 @@ pub struct FinetuneArgs {
     /// Track CSVs (`trajectory,t_us,x_px,y_px`) instead of recordings; labels: their crossing.
     #[arg(long, num_args = 1..)]
     tracks: Vec<PathBuf>,
-    /// The interception column (default: the model's).
+    /// The lab's interception column (default: the config's `[setup]`).
     #[arg(long)]
     interception_x: Option<f64>,
+    /// The lab's deployment config: its `[setup]` is the geometry of the recordings (default:
+    /// the checkout's deploy/evcatch.toml, else built-in defaults).
+    #[arg(long, short)]
+    config: Option<PathBuf>,
     /// Epochs.
     #[arg(long, default_value_t = 10)]
     epochs: usize,
@@ -386,19 +397,18 @@ pub struct FinetuneArgs {
     threads: usize,
 }
 
-/// Labels the trajectories of recordings with the tracker (model's sampling).
+/// Labels the trajectories of recordings of the lab `setup` with the tracker (sampling `s`).
 pub fn label_recordings(
     paths: &[PathBuf],
     s: Sampling,
-    x_col: f64,
+    setup: &SetupConfig,
 ) -> Result<Vec<Labelled>, CliError> {
-    let mut trk = TrackerConfig::default();
-    trk.com.interception_x_px = x_col;
+    let trk = TrackerConfig::default();
     let mut all = vec![];
     for (k, p) in paths.iter().enumerate() {
         let mut src = ReplaySource::open(p, None).map_err(other)?;
         let sz = src.sensor();
-        let mut mt = MultiTracker::new(&trk, sz.width, sz.height, &[s]);
+        let mut mt = MultiTracker::new(&trk, setup.line(), sz.width, sz.height, &[s]);
         let (mut chunk, mut t) = (Chunk::default(), src.start_us().map_err(other)?);
         loop {
             chunk.clear();
@@ -409,7 +419,7 @@ pub fn label_recordings(
                 break;
             }
         }
-        let mut items = mt.label(x_col).into_iter().next().unwrap_or_default();
+        let mut items = mt.label().into_iter().next().unwrap_or_default();
         for l in &mut items {
             l.trajectory += k as u32 * 10_000;
         }
@@ -423,7 +433,7 @@ pub fn label_recordings(
     Ok(all)
 }
 
-fn label_tracks(paths: &[PathBuf], x_col: f64) -> Result<Vec<Labelled>, CliError> {
+fn label_tracks(paths: &[PathBuf], line: &InterceptionLine) -> Result<Vec<Labelled>, CliError> {
     let mut all = vec![];
     for (k, p) in paths.iter().enumerate() {
         for (traj, pts) in read_track_csv(p)? {
@@ -439,7 +449,7 @@ fn label_tracks(paths: &[PathBuf], x_col: f64) -> Result<Vec<Labelled>, CliError
                     end: false,
                 })
                 .collect();
-            if let Some((y_f, t_f)) = evcatch_pipeline::dataset::crossing(&full, x_col) {
+            if let Some((y_f, t_f)) = evcatch_pipeline::dataset::crossing(&full, line) {
                 let samples: Vec<TrackInput> = pts.into_iter().filter(|s| s.t_us < t_f).collect();
                 if samples.len() >= 3 {
                     all.push(Labelled {
@@ -465,12 +475,25 @@ pub fn finetune(a: FinetuneArgs) -> Result<(), CliError> {
     }
     let base = Model::load(&a.model).map_err(other)?;
     let s = sampling(&base.meta.sampling)?;
-    let x_col = a.interception_x.unwrap_or(base.meta.interception_x_px);
-    let items = if a.tracks.is_empty() {
-        label_recordings(&a.recordings, s, x_col)?
+    let mut setup: SetupConfig = super::load_config(a.config.clone())?.section("setup")?;
+    if let Some(x) = a.interception_x {
+        setup.interception_x_px = x;
+        setup
+            .check(None)
+            .map_err(|(k, m)| CliError::Usage(format!("--interception-x: {k}: {m}")))?;
+    }
+    let lab_items = if a.tracks.is_empty() {
+        label_recordings(&a.recordings, s, &setup)?
     } else {
-        label_tracks(&a.tracks, x_col)?
+        label_tracks(&a.tracks, &setup.line())?
     };
+    // The model keeps thinking in the geometry it was trained in: the lab's trajectories are
+    // mapped into it, as the running predictor maps the lab's samples.
+    let map = FrameMap::between(&setup, &base.meta.geometry);
+    let items: Vec<Labelled> = lab_items
+        .into_iter()
+        .map(|l| map_labelled(&map, l))
+        .collect();
     let every = a.val_every.max(2);
     let (mut tr, mut va) = (vec![], vec![]);
     for (i, l) in items.into_iter().enumerate() {
@@ -491,11 +514,20 @@ pub fn finetune(a: FinetuneArgs) -> Result<(), CliError> {
         threads: a.threads,
     };
     let mut meta = base.meta.clone();
-    meta.interception_x_px = x_col;
     meta.manifest = serde_json::json!({ "kind": "finetune", "base_model": a.model.display().to_string(), "base_manifest": base.meta.manifest,
         "data": a.recordings.iter().chain(&a.tracks).map(|p| p.display().to_string()).collect::<Vec<_>>(),
         "command": std::env::args().collect::<Vec<_>>().join(" ") });
     fit(&tr, &va, &cfg, Some(base), meta, &a.out, "finetune")
+}
+
+/// A labelled trajectory of a lab in a model's frame.
+fn map_labelled(map: &FrameMap, mut l: Labelled) -> Labelled {
+    for s in &mut l.samples {
+        s.x_px = map.x(s.x_px);
+        s.y_px = map.y(s.y_px);
+    }
+    l.y_f_px = map.y(l.y_f_px);
+    l
 }
 
 /// Reads `trajectory,t_us,x_px,y_px` (dt computed per trajectory).
@@ -586,7 +618,7 @@ pub struct PredictArgs {
     /// Write here instead of standard output.
     #[arg(long, short)]
     out: Option<PathBuf>,
-    /// The interception column for the physics baseline (the LSTM's is in its metadata).
+    /// The lab's interception column (default: the config's `[setup]`).
     #[arg(long)]
     interception_x: Option<f64>,
     /// γ over this many predictions (default: the sampling's, 15 / 3 / 1).
@@ -610,6 +642,21 @@ pub fn precision_arg(name: &str) -> Result<Precision, CliError> {
     }
 }
 
+/// The lab's `[setup]` from `file`, with `--interception-x` applied and checked.
+pub fn setup_from(
+    file: &evcatch_runtime::ConfigFile,
+    interception_x: Option<f64>,
+) -> Result<SetupConfig, CliError> {
+    let mut setup: SetupConfig = file.section("setup")?;
+    if let Some(x) = interception_x {
+        setup.interception_x_px = x;
+        setup
+            .check(None)
+            .map_err(|(k, m)| CliError::Usage(format!("--interception-x: {k}: {m}")))?;
+    }
+    Ok(setup)
+}
+
 /// The predictor `--model`/`--precision` name, defaulting to the config's `[predictor]`; a
 /// CLI model path is taken as given (relative to the working directory), a config's relative
 /// to the config file.
@@ -617,10 +664,9 @@ pub fn spec_from(
     file: &evcatch_runtime::ConfigFile,
     model: Option<&str>,
     precision: Option<&str>,
-    interception_x: Option<f64>,
 ) -> Result<PredictorSpec, CliError> {
     let cfg: PredictorConfig = file.section("predictor")?;
-    let mut spec = match model {
+    Ok(match model {
         Some(m) => {
             let p = match precision {
                 Some(p) => precision_arg(p)?,
@@ -635,42 +681,24 @@ pub fn spec_from(
             }
             spec
         }
-    };
-    if let (Some(x), PredictorSpec::Physics(phys)) = (interception_x, &mut spec) {
-        phys.interception_x_px = x;
-    }
-    Ok(spec)
+    })
 }
 
-/// Builds `spec`, refusing a learned model whose column differs from `interception_x`.
-pub fn predictor(
-    spec: &PredictorSpec,
-    interception_x: Option<f64>,
-) -> Result<BuiltPredictor, CliError> {
-    let built = spec.build().map_err(|e| match e {
+/// Builds `spec` for the lab `setup` (a learned model trained elsewhere answers through its
+/// frame map).
+pub fn predictor(spec: &PredictorSpec, setup: &SetupConfig) -> Result<BuiltPredictor, CliError> {
+    spec.build(setup).map_err(|e| match e {
         SpecError::Physics(..) => CliError::Usage(e.to_string()),
         _ => other(e),
-    })?;
-    if let (Some(x), Some(own)) = (interception_x, built.interception_x_px)
-        && (x - own).abs() > 1e-9
-    {
-        return Err(CliError::Usage(format!(
-            "the model predicts for column {own} and cannot be moved to {x}; fine-tune it with --interception-x"
-        )));
-    }
-    Ok(built)
+    })
 }
 
 /// One row per input sample: `trajectory,t_us,x_px,y_px,y_f_px,t_f_us,gamma`.
 pub fn predict(a: PredictArgs) -> Result<(), CliError> {
     let file = super::load_config(a.config.clone())?;
-    let spec = spec_from(
-        &file,
-        a.model.as_deref(),
-        a.precision.as_deref(),
-        a.interception_x,
-    )?;
-    let built = predictor(&spec, a.interception_x)?;
+    let setup = setup_from(&file, a.interception_x)?;
+    let spec = spec_from(&file, a.model.as_deref(), a.precision.as_deref())?;
+    let built = predictor(&spec, &setup)?;
     // A track CSV does not say how it was sampled: a learned model's own sampling (what it
     // expects), else spatial sampling, sets γ's window.
     let sampling = built.sampling.unwrap_or(Sampling::Events);
@@ -737,8 +765,9 @@ pub fn accuracy(a: AccuracyArgs) -> Result<(), CliError> {
     );
     let file = super::load_config(a.config.clone())?;
     for m in &a.model {
-        let spec = spec_from(&file, Some(m), a.precision.as_deref(), None)?;
-        let built = predictor(&spec, None)?;
+        let setup = setup_from(&file, None)?;
+        let spec = spec_from(&file, Some(m), a.precision.as_deref())?;
+        let built = predictor(&spec, &setup)?;
         let mut p = built.predictor;
         let own = built.sampling.unwrap_or(Sampling::Events);
         let s = sampling(a.sampling.as_deref().unwrap_or(own.as_str()))?;
@@ -753,7 +782,7 @@ pub fn accuracy(a: AccuracyArgs) -> Result<(), CliError> {
             }
             all
         } else {
-            label_recordings(&a.data, s, 290.0)?
+            label_recordings(&a.data, s, &setup)?
         };
         let acc = evcatch_predictor::accuracy::measure(p.as_mut(), &items);
         if a.json {

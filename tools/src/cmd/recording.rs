@@ -4,6 +4,7 @@ use super::CliError;
 use evcatch_camera::config::CameraConfig;
 use evcatch_camera::formats::{EventWriter, SensorSize, format_from_extension, writer_for};
 use evcatch_camera::source::{Chunk, EventSource, ReplaySource, SimSource};
+use evcatch_geometry::{Direction, SetupConfig};
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
@@ -254,9 +255,25 @@ pub struct SimulateArgs {
     /// Seed (overrides `[camera.sim] seed`).
     #[arg(long)]
     seed: Option<u64>,
-    /// Deployment config whose `[camera.sim]` to use (default: built-in defaults).
+    /// Deployment config whose `[camera.sim]` and `[setup]` to use (default: the checkout's
+    /// deploy/evcatch.toml, else built-in defaults).
     #[arg(long, short = 'c')]
     config: Option<PathBuf>,
+    /// The lab to render (overrides `[setup]`): which way the ball travels.
+    #[arg(long, value_parser = ["left-to-right", "right-to-left"])]
+    direction: Option<String>,
+    /// The lab's interception column, px.
+    #[arg(long)]
+    interception_x: Option<f64>,
+    /// Row of the table surface, px.
+    #[arg(long)]
+    table_row: Option<f64>,
+    /// Image scale on the throw plane, px/m.
+    #[arg(long)]
+    px_per_m: Option<f64>,
+    /// Camera roll, degrees (a camera that is not level).
+    #[arg(long)]
+    roll_deg: Option<f64>,
 }
 
 /// Header of a truth CSV: the field recordings' columns, plus the ball's height at the
@@ -269,13 +286,36 @@ pub fn simulate(a: SimulateArgs) -> Result<(), CliError> {
     if a.throws == 0 {
         return Err(CliError::Usage("--throws must be at least 1".into()));
     }
-    let mut cfg: CameraConfig = super::load_config(a.config.clone())?.section("camera")?;
+    let file = super::load_config(a.config.clone())?;
+    let mut cfg: CameraConfig = file.section("camera")?;
+    let mut setup: SetupConfig = file.section("setup")?;
+    if let Some(d) = &a.direction {
+        setup.direction = Direction::from_name(d)
+            .ok_or_else(|| CliError::Usage(format!("unknown --direction {d:?}")))?;
+    }
+    for (v, slot) in [
+        (a.interception_x, &mut setup.interception_x_px),
+        (a.table_row, &mut setup.table_row_px),
+        (a.px_per_m, &mut setup.px_per_m),
+        (a.roll_deg, &mut cfg.sim.lens.roll_deg),
+    ] {
+        if let Some(v) = v {
+            *slot = v;
+        }
+    }
+    setup
+        .check(Some((cfg.sim.lens.width, cfg.sim.lens.height)))
+        .map_err(|(k, m)| CliError::Usage(format!("[setup] {k}: {m}")))?;
+    cfg.sim
+        .lens
+        .validate()
+        .map_err(|(k, m)| CliError::Usage(format!("[camera.sim.lens] {k}: {m}")))?;
     cfg.sim.throws = a.throws;
     cfg.frames.enabled = false;
     if let Some(s) = a.seed {
         cfg.sim.seed = s;
     }
-    let mut src = SimSource::new(&cfg).map_err(source_err)?;
+    let mut src = SimSource::new(&cfg, &setup).map_err(source_err)?;
     let (atomic, mut w) = open_writer(&a.out, src.sensor())?;
     let mut chunk = Chunk::default();
     let mut t = 0;
@@ -327,10 +367,14 @@ pub fn simulate(a: SimulateArgs) -> Result<(), CliError> {
         tatomic.commit()?;
     }
     if let Some(path) = &a.calibration {
-        let cam = evcatch_camera::sim::camera_model::Camera::new(cfg.sim.lens);
+        let cam = evcatch_camera::sim::camera_model::Camera::new(cfg.sim.lens, &setup);
+        // Rows do not depend on the mirror; the column is found in the camera's own frame.
+        let column = setup
+            .direction
+            .mirror_u(setup.interception_x_px, cfg.sim.lens.width);
         let pairs = evcatch_camera::sim::calibration_pairs::calibration_pairs(
             &cam,
-            cfg.sim.interception_x_px,
+            column,
             &evcatch_camera::sim::calibration_pairs::lab_heights(),
             10,
             0.3,

@@ -34,7 +34,7 @@ pub struct ReplayArgs {
     /// `<stem>.calib.csv` when present, else `[planner] calibration`).
     #[arg(long)]
     calibration: Option<PathBuf>,
-    /// The interception column, px (default: `[tracker.com] interception_x_px`).
+    /// The interception column, px (default: `[setup] interception_x_px`).
     #[arg(long)]
     interception_x: Option<f64>,
     /// Truth CSV (default: `<stem>.truth.csv` beside the recording, when present).
@@ -72,14 +72,6 @@ pub fn run(a: ReplayArgs) -> Result<(), CliError> {
             CliError::Usage(format!("unknown strategy {s:?} (conv, dec, closed-loop)"))
         })?;
     }
-    if let Some(x) = a.interception_x {
-        if !(x.is_finite() && x > 0.0) {
-            return Err(CliError::Usage(format!(
-                "--interception-x {x} must be a positive column"
-            )));
-        }
-        tracker.com.interception_x_px = x;
-    }
     let calibration = a
         .calibration
         .clone()
@@ -90,8 +82,9 @@ pub fn run(a: ReplayArgs) -> Result<(), CliError> {
             .to_string_lossy()
             .into_owned();
     }
-    let spec = super::learn::spec_from(&file, a.model.as_deref(), None, a.interception_x)?;
-    let built = super::learn::predictor(&spec, a.interception_x)?;
+    let setup = super::learn::setup_from(&file, a.interception_x)?;
+    let spec = super::learn::spec_from(&file, a.model.as_deref(), None)?;
+    let built = super::learn::predictor(&spec, &setup)?;
     let model = spec.label();
     // The baseline answers whatever the tracker samples; a learned model gets its own.
     let sampling_name = a.sampling.clone().unwrap_or(match built.sampling {
@@ -124,12 +117,12 @@ pub fn run(a: ReplayArgs) -> Result<(), CliError> {
         ReplaySource::open(&a.recording, sensor).map_err(|e| CliError::Other(e.to_string()))?;
     let size = src.sensor();
     let (planner, calibration) =
-        planner_for(&file, &planner_cfg).map_err(|e| CliError::Other(e.to_string()))?;
+        planner_for(&file, &planner_cfg, &setup).map_err(|e| CliError::Other(e.to_string()))?;
     let robot = SimPanda::new(&franka.line(), &franka.motion, 0)
         .map_err(|e| CliError::Other(e.to_string()))?;
     let chain = Chain {
         front: evcatch_pipeline::replay::FrontEnd::Events(Box::new(
-            evcatch_tracker::TrackerCore::new(&tracker, size.width, size.height),
+            evcatch_tracker::TrackerCore::new(&tracker, setup.line(), size.width, size.height),
         )),
         session: Session::new(built.predictor, predictor_cfg.gamma_n),
         planner,

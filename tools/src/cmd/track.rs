@@ -35,7 +35,11 @@ pub struct TrackArgs {
 
 /// Tracks a recording and writes `trajectory,t_us,x_px,y_px`.
 pub fn run(a: TrackArgs) -> Result<(), CliError> {
-    let mut cfg: TrackerConfig = super::load_config(a.config.clone())?.section("tracker")?;
+    let file = super::load_config(a.config.clone())?;
+    let mut cfg: TrackerConfig = file.section("tracker")?;
+    let line = file
+        .section::<evcatch_geometry::SetupConfig>("setup")?
+        .line();
     if let Some(s) = &a.sampling {
         let mode = SamplingName::try_from(s.clone()).map_err(CliError::Usage)?;
         if matches!(mode.0, Sampling::Frames30Hz | Sampling::Frames60Hz) {
@@ -62,7 +66,7 @@ pub fn run(a: TrackArgs) -> Result<(), CliError> {
     let mut src =
         ReplaySource::open(&a.recording, sensor).map_err(|e| CliError::Other(e.to_string()))?;
     let SensorSize { width, height } = src.sensor();
-    let mut core = TrackerCore::new(&cfg, width, height);
+    let mut core = TrackerCore::new(&cfg, line, width, height);
     let mut points = vec![];
     let mut chunk = Chunk::default();
     let mut t = src.start_us().map_err(|e| CliError::Other(e.to_string()))?;

@@ -7,6 +7,7 @@ use super::ball::BallPhysics;
 use super::esim::{Disc, EsimConfig, EventSensor};
 use super::frames::{FrameConfig, FrameImage, render};
 use super::throws::{Throw, ThrowDistribution, draw_throw};
+use evcatch_geometry::SetupConfig;
 use evcatch_geometry::camera_model::{Camera, LensConfig};
 use ipc_schema::{Event, Stamp, TRUTH_CROSSING_KNOWN, TRUTH_IN_VIEW, Truth};
 use rand::{Rng, SeedableRng};
@@ -21,8 +22,6 @@ pub struct SimConfig {
     pub seed: u64,
     /// Number of throws, then only background noise (0 = throw forever).
     pub throws: u32,
-    /// The robot's interception column, pixels.
-    pub interception_x_px: f64,
     /// Period of truth samples during a throw, µs.
     pub truth_period_us: i64,
     /// Simulated time of the first throw, s.
@@ -42,7 +41,6 @@ impl Default for SimConfig {
         SimConfig {
             seed: 1,
             throws: 0,
-            interception_x_px: 290.0,
             truth_period_us: 1_000,
             first_throw_s: 0.5,
             lens: LensConfig::default(),
@@ -64,16 +62,6 @@ impl SimConfig {
         nest("sensor", self.sensor.validate())?;
         nest("ball", self.ball.validate())?;
         nest("distribution", self.distribution.validate())?;
-        let w = self.lens.width as f64;
-        if !(self.interception_x_px.is_finite()
-            && self.interception_x_px > 0.0
-            && self.interception_x_px < w)
-        {
-            return Err((
-                "interception_x_px".into(),
-                format!("{} is outside the sensor (0, {w})", self.interception_x_px),
-            ));
-        }
         if !(100..=1_000_000).contains(&self.truth_period_us) {
             return Err((
                 "truth_period_us".into(),
@@ -137,6 +125,7 @@ pub struct Simulator {
     sensor_rng: Pcg64Mcg,
     frame_rng: Pcg64Mcg,
     t_us: i64,
+    setup: SetupConfig,
     current: Option<Throw>,
     next_start_us: i64,
     next_id: u32,
@@ -146,9 +135,17 @@ pub struct Simulator {
 }
 
 impl Simulator {
-    /// A simulator at time 0, with optional frame camera.
-    pub fn new(cfg: &SimConfig, frames: Option<FrameConfig>) -> Result<Self, SimError> {
+    /// A simulator at time 0 rendering the lab `setup` (direction, interception column, table
+    /// row, scale) through `cfg`'s lens, with optional frame camera.
+    pub fn new(
+        cfg: &SimConfig,
+        frames: Option<FrameConfig>,
+        setup: &SetupConfig,
+    ) -> Result<Self, SimError> {
         cfg.validate().map_err(|(k, m)| SimError::Config(k, m))?;
+        setup
+            .check(Some((cfg.lens.width, cfg.lens.height)))
+            .map_err(|(k, m)| SimError::Config(format!("[setup] {k}"), m))?;
         if let Some(f) = &frames {
             f.validate()
                 .map_err(|(k, m)| SimError::Config(format!("frames.{k}"), m))?;
@@ -156,7 +153,8 @@ impl Simulator {
         let mut sensor_rng = Pcg64Mcg::seed_from_u64(cfg.seed ^ 0x5EED_5E45_0000_0001);
         let sensor = EventSensor::new(cfg.sensor, cfg.lens.width, cfg.lens.height, &mut sensor_rng);
         Ok(Simulator {
-            camera: Camera::new(cfg.lens),
+            camera: Camera::new(cfg.lens, setup),
+            setup: *setup,
             sensor,
             frames,
             throw_rng: Pcg64Mcg::seed_from_u64(cfg.seed),
@@ -193,11 +191,22 @@ impl Simulator {
         &self.camera
     }
 
+    /// Image column of a camera-frame column: the camera on the other side of the table (a
+    /// right-to-left setup) sees the throw plane mirrored. The throws are flown in the camera's
+    /// own frame, where the ball always enters on the left.
+    fn image_u(&self, u: f64) -> f64 {
+        self.setup.direction.mirror_u(u, self.cfg.lens.width)
+    }
+
     fn disc_at(&self, t_us: i64) -> Option<Disc> {
         let throw = self.current.as_ref()?;
         let (x, z) = throw.position(t_us)?;
         let (u, v, r) = self.camera.project_ball(x, z, self.cfg.ball.radius_m)?;
-        Some(Disc { u, v, r })
+        Some(Disc {
+            u: self.image_u(u),
+            v,
+            r,
+        })
     }
 
     fn start_throw_if_due(&mut self) -> Result<(), SimError> {
@@ -205,12 +214,13 @@ impl Simulator {
             return Ok(());
         }
         const TRIES: u32 = 100_000;
+        let column_u = self.image_u(self.setup.interception_x_px);
         let throw = draw_throw(
             &mut self.throw_rng,
             &self.cfg.distribution,
             &self.cfg.ball,
             &self.camera,
-            self.cfg.interception_x_px,
+            column_u,
             self.next_id,
             self.next_start_us,
             TRIES,
@@ -232,7 +242,7 @@ impl Simulator {
             t_start_us: t.t_start_us,
             t_cross_us: t.t_cross_us,
             y_cross_px: t.y_cross_px,
-            x_cross_px: t.x_cross_px,
+            x_cross_px: self.setup.interception_x_px,
             z_cross_m: t.z_cross_m,
             duration_s: t.time_to_cross_s(),
             speed_mps: t.speed_cross_mps,
@@ -271,6 +281,7 @@ impl Simulator {
     fn truth(&self, t_us: i64, throw: &Throw) -> Option<Truth> {
         let (x, z) = throw.position(t_us)?;
         let (u, v, _) = self.camera.project_ball(x, z, self.cfg.ball.radius_m)?;
+        let u = self.image_u(u);
         let w = self.cfg.lens.width as f64;
         let h = self.cfg.lens.height as f64;
         let in_view = (0.0..w).contains(&u) && (0.0..h).contains(&v);
@@ -348,7 +359,7 @@ mod tests {
     use super::*;
 
     fn run(cfg: &SimConfig, until_us: i64) -> (Vec<Event>, Vec<Truth>, Vec<ThrowRecord>) {
-        let mut sim = Simulator::new(cfg, None).expect("valid config");
+        let mut sim = Simulator::new(cfg, None, &SetupConfig::default()).expect("valid config");
         let (mut ev, mut tr, mut fr) = (vec![], vec![], vec![]);
         let mut t = 0;
         while t < until_us {

@@ -213,7 +213,7 @@ fn simulate(
     let width = camera.config().width as f64;
     // Start where the ball's right edge touches the image's left edge.
     let (u0, _, rp0) = camera.project_ball(0.0, z0, r)?;
-    let x0 = (-rp0 - u0) / camera.config().focal_px * camera.config().distance_m;
+    let x0 = (-rp0 - u0) / camera.focal_px() * camera.config().distance_m;
     let mut s = BallState {
         x: x0,
         z: z0.max(r),
@@ -279,7 +279,10 @@ mod tests {
     #[test]
     fn accepted_throws_satisfy_every_range_and_are_reproducible() {
         let dist = ThrowDistribution::default();
-        let cam = Camera::new(LensConfig::default());
+        let cam = Camera::new(
+            LensConfig::default(),
+            &evcatch_geometry::SetupConfig::default(),
+        );
         let phys = BallPhysics::default();
         let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(7);
         let mut first = None;

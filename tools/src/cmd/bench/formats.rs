@@ -387,7 +387,8 @@ fn evt_rows(n: usize, rows: &mut Vec<Row>) -> Result<(), CliError> {
 fn sim_row(throws: u32, rows: &mut Vec<Row>) -> Result<(), CliError> {
     let mut cfg = CameraConfig::default();
     cfg.sim.throws = throws;
-    let mut src = SimSource::new(&cfg).map_err(|e| CliError::Other(e.to_string()))?;
+    let mut src = SimSource::new(&cfg, &evcatch_geometry::SetupConfig::default())
+        .map_err(|e| CliError::Other(e.to_string()))?;
     let mut chunk = Chunk::default();
     let (mut t, mut n) = (0i64, 0u64);
     let start = Instant::now();

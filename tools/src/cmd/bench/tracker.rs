@@ -52,7 +52,10 @@ fn load(a: &TrackerArgs, notes: &mut Vec<String>) -> Result<Loaded, CliError> {
             "bench tracker: {} not found; using 30 simulated throws",
             a.recording.display()
         ));
-        Box::new(SimSource::new(&cfg).map_err(|e| CliError::Other(e.to_string()))?)
+        Box::new(
+            SimSource::new(&cfg, &evcatch_geometry::SetupConfig::default())
+                .map_err(|e| CliError::Other(e.to_string()))?,
+        )
     };
     let s = src.sensor();
     let mut t = src.start_us().map_err(|e| CliError::Other(e.to_string()))?;
@@ -104,7 +107,8 @@ fn measure(a: &TrackerArgs) -> Result<Outcome, CliError> {
     let (mut best, mut lat) = (0.0f64, vec![]);
     let mut samples = 0usize;
     for _ in 0..a.passes.max(1) {
-        let mut core = TrackerCore::new(&cfg, w, h);
+        let mut core =
+            TrackerCore::new(&cfg, evcatch_geometry::SetupConfig::default().line(), w, h);
         let mut per_batch = Vec::with_capacity(batches.len());
         samples = 0;
         let start = monotonic_ns();

@@ -15,6 +15,7 @@ use evcatch_camera::CameraConfig;
 use evcatch_camera::source::{EventSource, ReplaySource, SimSource};
 use evcatch_franka::config::FrankaConfig;
 use evcatch_franka::sim_robot::SimPanda;
+use evcatch_geometry::SetupConfig;
 use evcatch_pipeline::dataset::{split_units, unit_camera};
 use evcatch_pipeline::truth::{TruthThrow, read_truth};
 use evcatch_planner::config::PlannerConfig;
@@ -86,6 +87,9 @@ enum Job {
 /// Settings shared by every job.
 struct Setup {
     file: ConfigFile,
+    /// The lab's geometry (`[setup]`): simulated throws render it, trackers and predictors
+    /// serve it.
+    lab: SetupConfig,
     tracker: TrackerConfig,
     planner: PlannerConfig,
     franka: FrankaConfig,
@@ -98,6 +102,7 @@ struct Setup {
 #[derive(Clone)]
 struct PredictorSpec {
     physics: evcatch_predictor::physics::PhysicsConfig,
+    lab: SetupConfig,
     models: PathBuf,
     precision: PrecisionName,
 }
@@ -115,17 +120,19 @@ pub fn run(a: EvalArgs) -> Result<(), CliError> {
     }
     let tracker: TrackerConfig = file.section("tracker")?;
     let predictor: PredictorConfig = file.section("predictor")?;
-    let mut physics = predictor.physics.clone();
-    physics.interception_x_px = tracker.com.interception_x_px;
+    let lab: SetupConfig = file.section("setup")?;
+    let physics = predictor.physics.clone();
     physics
         .validate()
         .map_err(|(k, m)| CliError::Usage(format!("[predictor.physics] {k}: {m}")))?;
     let predictors = PredictorSpec {
         physics,
+        lab,
         models: a.models.clone(),
         precision: predictor.precision,
     };
     let setup = Setup {
+        lab,
         tracker,
         planner: file.section("planner")?,
         franka: file.section("franka")?,
@@ -330,6 +337,7 @@ impl PredictorSpec {
         if predictor == PHYSICS {
             return Ok(Box::new(evcatch_predictor::physics::PhysicsPredictor::new(
                 self.physics.clone(),
+                &self.lab,
             )));
         }
         let model = if sampling.starts_with("frames") {
@@ -345,7 +353,7 @@ impl PredictorSpec {
             path,
             precision: self.precision.precision(),
         }
-        .build()
+        .build(&self.lab)
         .map(|b| b.predictor)
         .map_err(|e| e.to_string())
     }
@@ -382,7 +390,7 @@ fn parts(
         if let Some(c) = calibration {
             cfg.calibration = c.to_string_lossy().into_owned();
         }
-        let (p, c) = planner_for(&setup.file, &cfg).map_err(|e| e.to_string())?;
+        let (p, c) = planner_for(&setup.file, &cfg, &setup.lab).map_err(|e| e.to_string())?;
         planners.push((s, p));
         calib = Some(c.model);
     }
@@ -391,6 +399,7 @@ fn parts(
     let spec = setup.predictors.clone();
     Ok(ChainParts {
         tracker: setup.tracker.clone(),
+        line: setup.lab.line(),
         size,
         predictor: Box::new(move |p, s| spec.build(p, s, field)),
         planners,
@@ -411,7 +420,7 @@ fn run_job(setup: &Setup, job: &Job) -> Result<PassResult, String> {
                 cam.frames.enabled = true;
                 cam.frames.rate_hz = *hz;
             }
-            let mut src = SimSource::new(&cam).map_err(|e| e.to_string())?;
+            let mut src = SimSource::new(&cam, &setup.lab).map_err(|e| e.to_string())?;
             let s = src.sensor();
             let p = parts(setup, None, (s.width, s.height), false)?;
             let (vars, label) = match frames {

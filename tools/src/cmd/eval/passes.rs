@@ -3,6 +3,7 @@
 //! the source is decoded or simulated only once.
 
 use evcatch_camera::source::EventSource;
+use evcatch_geometry::InterceptionLine;
 use evcatch_pipeline::dataset::MultiTracker;
 use evcatch_pipeline::replay::{Chain, FrontEnd, ReplayOutcome, RunningChain, for_each_window};
 use evcatch_pipeline::truth::TruthThrow;
@@ -59,6 +60,8 @@ pub type BuildPredictor<'a> = dyn Fn(
 pub struct ChainParts {
     /// Tracker settings (sampling replaced per variant).
     pub tracker: TrackerConfig,
+    /// The lab's interception line.
+    pub line: InterceptionLine,
     /// Sensor size.
     pub size: (u16, u16),
     /// Builds the predictor of (`physics` | `lstm`, sampling).
@@ -79,16 +82,18 @@ impl ChainParts {
         let front = if v.sampling.starts_with("frames") {
             FrontEnd::Frames(
                 self.tracker.frames,
-                FrameTrajectories::new(
-                    self.tracker.com.interception_x_px,
-                    self.tracker.com.reset_us,
-                ),
+                FrameTrajectories::new(self.line, self.tracker.com.reset_us),
                 sampling,
             )
         } else {
             let mut t = self.tracker.clone();
             t.sampling = evcatch_tracker::config::SamplingName(sampling);
-            FrontEnd::Events(Box::new(TrackerCore::new(&t, self.size.0, self.size.1)))
+            FrontEnd::Events(Box::new(TrackerCore::new(
+                &t,
+                self.line,
+                self.size.0,
+                self.size.1,
+            )))
         };
         Ok(Chain {
             front,
@@ -125,8 +130,15 @@ pub fn run_pass<S: EventSource>(
             c.expect(&t);
         }
     }
-    let mut labeller = (!label.is_empty())
-        .then(|| MultiTracker::new(&parts.tracker, parts.size.0, parts.size.1, label));
+    let mut labeller = (!label.is_empty()).then(|| {
+        MultiTracker::new(
+            &parts.tracker,
+            parts.line,
+            parts.size.0,
+            parts.size.1,
+            label,
+        )
+    });
     let mut seen: HashSet<u32> = HashSet::new();
     for_each_window(source, t0, |chunk, t| {
         // The simulator states each throw's crossing from its first instant: the referee
@@ -158,11 +170,7 @@ pub fn run_pass<S: EventSource>(
         .zip(chains.into_iter().map(|c| c.finish(&judged)))
         .collect();
     let labelled = match labeller {
-        Some(l) => label
-            .iter()
-            .copied()
-            .zip(l.label(parts.tracker.com.interception_x_px))
-            .collect(),
+        Some(l) => label.iter().copied().zip(l.label()).collect(),
         None => vec![],
     };
     Ok(PassResult { outcomes, labelled })
