@@ -45,6 +45,9 @@ enum Verb {
     Replay(cmd::replay::ReplayArgs),
     /// Fit the pixel→height calibration to `pixel_y,robot_z_m` pairs.
     Calibrate(cmd::calibrate::CalibrateArgs),
+    /// Bring a new lab up from one recorded session: geometry, physics priors, fine-tuned
+    /// models, calibration, a deployment config and a report.
+    Setup(cmd::setup::SetupArgs),
     /// Simulate throws into a recording and its truth CSV.
     Simulate(cmd::recording::SimulateArgs),
     /// Track a recording with the centre-of-mass tracker: CSV `trajectory,t_us,x_px,y_px`.
@@ -90,6 +93,7 @@ fn main() -> ExitCode {
         Verb::Convert(a) => cmd::report(cmd::recording::convert(a)),
         Verb::Replay(a) => cmd::report(cmd::replay::run(a)),
         Verb::Calibrate(a) => cmd::report(cmd::calibrate::run(a)),
+        Verb::Setup(a) => cmd::report(cmd::setup::run(a)),
         Verb::Simulate(a) => cmd::report(cmd::recording::simulate(a)),
     }
 }

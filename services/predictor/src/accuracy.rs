@@ -16,6 +16,8 @@ pub struct Accuracy {
     pub y_error_px: [f64; 4],
     /// Mean |t̂_F − t_F|, ms, at 25/50/75/90 %.
     pub t_error_ms: [f64; 4],
+    /// Median |ŷ_F − y_F|, px, at 25/50/75/90 % (robust to the odd throw a tracker cut).
+    pub y_median_px: [f64; 4],
 }
 
 /// Runs `predictor` over every trajectory (reset before each) and measures.
@@ -25,6 +27,7 @@ pub fn measure(predictor: &mut dyn EndPointPredictor, items: &[Labelled]) -> Acc
         trajectories: c.trajectories,
         y_error_px: [0, 1, 2, 3].map(|j| c.points[j].y_mean_px),
         t_error_ms: [0, 1, 2, 3].map(|j| c.points[j].t_mean_ms),
+        y_median_px: [0, 1, 2, 3].map(|j| c.points[j].y_median_px),
     }
 }
 
@@ -37,6 +40,8 @@ pub struct CurvePoint {
     pub y_mean_px: f64,
     /// Standard deviation of |ŷ_F − y_F|, px.
     pub y_std_px: f64,
+    /// Median |ŷ_F − y_F|, px.
+    pub y_median_px: f64,
     /// Mean |t̂_F − t_F|, ms.
     pub t_mean_ms: f64,
     /// Standard deviation of |t̂_F − t_F|, ms.
@@ -106,6 +111,7 @@ pub fn curve(
                 fraction,
                 y_mean_px,
                 y_std_px,
+                y_median_px: median(&ey[j]),
                 t_mean_ms,
                 t_std_ms,
             }
@@ -114,6 +120,21 @@ pub fn curve(
     Curve {
         trajectories: n,
         points,
+    }
+}
+
+/// The median (NaN for none).
+fn median(v: &[f64]) -> f64 {
+    let mut s: Vec<f64> = v.iter().copied().filter(|x| x.is_finite()).collect();
+    if s.is_empty() {
+        return f64::NAN;
+    }
+    s.sort_by(f64::total_cmp);
+    let n = s.len();
+    if n % 2 == 1 {
+        s[n / 2]
+    } else {
+        0.5 * (s[n / 2 - 1] + s[n / 2])
     }
 }
 

@@ -4,4 +4,5 @@
 
 pub mod dataset;
 pub mod replay;
+pub mod session_fit;
 pub mod truth;

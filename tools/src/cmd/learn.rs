@@ -256,6 +256,43 @@ fn write_curve(out: &Path, reports: &[EpochReport]) -> Result<(), CliError> {
     super::plot::line_chart(&out.with_extension("loss.png"), &series, 480, 300).map_err(other)
 }
 
+/// How `evcatch setup` fine-tunes a model (the rest as `finetune` does).
+pub struct FitOptions {
+    /// Hidden size (the base model's).
+    pub hidden: usize,
+    /// Epochs.
+    pub epochs: usize,
+    /// Initial learning rate.
+    pub lr: f64,
+    /// Learning-rate factor per epoch.
+    pub lr_decay: f64,
+    /// Threads per batch.
+    pub threads: usize,
+}
+
+/// Fine-tunes `init` on `train_set` (validated on `val_set`) and saves it to `out`.
+pub fn fit_model(
+    train_set: &[Labelled],
+    val_set: &[Labelled],
+    o: &FitOptions,
+    init: Option<Model>,
+    meta: ModelMeta,
+    out: &Path,
+    what: &str,
+) -> Result<(), CliError> {
+    let cfg = TrainConfig {
+        hidden: o.hidden,
+        epochs: o.epochs,
+        batch: 16,
+        lr: o.lr,
+        lr_decay: o.lr_decay,
+        clip: 1.0,
+        seed: 1,
+        threads: o.threads,
+    };
+    fit(train_set, val_set, &cfg, init, meta, out, what)
+}
+
 fn fit(
     train_set: &[Labelled],
     val_set: &[Labelled],
@@ -433,7 +470,8 @@ pub fn label_recordings(
     Ok(all)
 }
 
-fn label_tracks(paths: &[PathBuf], line: &InterceptionLine) -> Result<Vec<Labelled>, CliError> {
+/// Labels the trajectories of track CSVs at `line` (ids offset by 10 000 per file).
+pub fn label_tracks(paths: &[PathBuf], line: &InterceptionLine) -> Result<Vec<Labelled>, CliError> {
     let mut all = vec![];
     for (k, p) in paths.iter().enumerate() {
         for (traj, pts) in read_track_csv(p)? {

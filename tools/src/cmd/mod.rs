@@ -14,6 +14,7 @@ pub mod replay;
 pub mod run;
 pub mod schema;
 pub mod service;
+pub mod setup;
 pub mod track;
 
 use evcatch_runtime::{ConfigError, IpcError};

@@ -40,7 +40,8 @@ pub struct EvalArgs {
     /// the sessions of `--field-sessions` with their truth and calibration files.
     #[arg(long)]
     field: Option<PathBuf>,
-    /// Field sessions to evaluate (the fine-tuned LSTMs were trained on 00–07).
+    /// Field sessions to evaluate (the fine-tuned LSTMs were trained on 00–07): the files
+    /// `<lab>-<session>.aedat4` / `.truth.csv` / `.calib.csv` of the folder.
     #[arg(long, default_value = "08,09", value_delimiter = ',')]
     field_sessions: Vec<String>,
     /// Seed of the dataset whose test split is evaluated (`evcatch dataset --seed`).
@@ -52,6 +53,10 @@ pub struct EvalArgs {
     /// Folder of the LSTMs (`<sampling>.safetensors`, `<sampling>-field.safetensors`).
     #[arg(long, default_value = "models")]
     models: PathBuf,
+    /// Folder of the LSTMs for the field sessions, named `<sampling>.safetensors` (e.g. the
+    /// `models/` of an `evcatch setup` folder; default: `--models` with the `-field` files).
+    #[arg(long)]
+    field_models: Option<PathBuf>,
     /// Deployment config (default: deploy/evcatch.toml when present, else built-in defaults).
     #[arg(long, short = 'c')]
     config: Option<PathBuf>,
@@ -84,6 +89,32 @@ enum Job {
     },
 }
 
+/// The recording of session `s` in `dir`: the one `*-<s>.aedat4` (`field-08.aedat4`,
+/// `labb-02.aedat4`, …).
+fn session_recording(dir: &Path, s: &str) -> Result<PathBuf, CliError> {
+    let suffix = format!("-{s}.aedat4");
+    let mut found: Vec<PathBuf> = std::fs::read_dir(dir)
+        .map_err(|e| other(format!("{}: {e}", dir.display())))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| {
+            p.file_name()
+                .is_some_and(|n| n.to_string_lossy().ends_with(&suffix))
+        })
+        .collect();
+    found.sort();
+    match found.len() {
+        1 => Ok(found.remove(0)),
+        0 => Err(CliError::Other(format!(
+            "{}: no recording of session {s} (*{suffix})",
+            dir.display()
+        ))),
+        _ => Err(CliError::Other(format!(
+            "{}: session {s} is ambiguous: {found:?}",
+            dir.display()
+        ))),
+    }
+}
+
 /// Settings shared by every job.
 struct Setup {
     file: ConfigFile,
@@ -104,6 +135,8 @@ struct PredictorSpec {
     physics: evcatch_predictor::physics::PhysicsConfig,
     lab: SetupConfig,
     models: PathBuf,
+    /// The field sessions' LSTMs as `<sampling>.safetensors`, when not `models`' `-field` ones.
+    field_models: Option<PathBuf>,
     precision: PrecisionName,
 }
 
@@ -129,6 +162,7 @@ pub fn run(a: EvalArgs) -> Result<(), CliError> {
         physics,
         lab,
         models: a.models.clone(),
+        field_models: a.field_models.clone(),
         precision: predictor.precision,
     };
     let setup = Setup {
@@ -143,10 +177,13 @@ pub fn run(a: EvalArgs) -> Result<(), CliError> {
     };
     for s in EVENT_SAMPLINGS {
         for suffix in ["", "-field"] {
-            let p = setup
-                .predictors
-                .models
-                .join(format!("{s}{suffix}.safetensors"));
+            let p = match (&setup.predictors.field_models, suffix) {
+                (Some(dir), "-field") => dir.join(format!("{s}.safetensors")),
+                _ => setup
+                    .predictors
+                    .models
+                    .join(format!("{s}{suffix}.safetensors")),
+            };
             if (suffix.is_empty() || a.field.is_some()) && !p.exists() {
                 return Err(CliError::Other(format!(
                     "{}: no such model (--models names the folder of the shipped LSTMs)",
@@ -176,12 +213,13 @@ pub fn run(a: EvalArgs) -> Result<(), CliError> {
             f.clone()
         };
         for s in &a.field_sessions {
-            let recording = dir.join(format!("field-{s}.aedat4"));
+            let recording = session_recording(&dir, s)?;
+            let stem = recording.with_extension("");
             // Refused before minutes of simulation, not after.
             for p in [
                 recording.clone(),
-                dir.join(format!("field-{s}.truth.csv")),
-                dir.join(format!("field-{s}.calib.csv")),
+                PathBuf::from(format!("{}.truth.csv", stem.display())),
+                PathBuf::from(format!("{}.calib.csv", stem.display())),
             ] {
                 if !p.exists() {
                     return Err(CliError::Other(format!(
@@ -345,10 +383,13 @@ impl PredictorSpec {
         } else {
             sampling
         };
-        let path = self.models.join(format!(
-            "{model}{}.safetensors",
-            if field { "-field" } else { "" }
-        ));
+        let path = match (&self.field_models, field) {
+            (Some(dir), true) => dir.join(format!("{model}.safetensors")),
+            (_, field) => self.models.join(format!(
+                "{model}{}.safetensors",
+                if field { "-field" } else { "" }
+            )),
+        };
         evcatch_predictor::spec::PredictorSpec::Lstm {
             path,
             precision: self.precision.precision(),

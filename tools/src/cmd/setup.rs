@@ -1,0 +1,663 @@
+//! `evcatch setup`: bring a new lab up from one recorded session. From its throws (recordings,
+//! or track CSVs from another tracker) and optionally its calibration pairs it infers the
+//! direction of travel, the image gravity and so the scale, the bounce and table rows, the
+//! restitution and tangential loss; fits the physics baseline's priors; fine-tunes the learned
+//! models in that geometry; fits the calibration; measures every candidate predictor on
+//! throws held out of all fitting; and writes a complete deployment config with a report.
+
+use super::CliError;
+use super::learn::{FitOptions, fit_model, label_tracks, read_track_csv};
+use evcatch_camera::source::{Chunk, EventSource, ReplaySource};
+use evcatch_geometry::{Direction, InterceptionLine, SetupConfig};
+use evcatch_pipeline::dataset::MultiTracker;
+use evcatch_pipeline::session_fit::{SessionFit, TrackPoint3, fit_session};
+use evcatch_planner::calibration::{Pair, fit_best, read_pairs_csv};
+use evcatch_predictor::accuracy::{Accuracy, measure};
+use evcatch_predictor::frame_map::FrameMap;
+use evcatch_predictor::labelled::Labelled;
+use evcatch_predictor::lstm::cell::Precision;
+use evcatch_predictor::model::Model;
+use evcatch_predictor::physics::PhysicsConfig;
+use evcatch_predictor::shell::PredictorConfig;
+use evcatch_predictor::spec::PredictorSpec;
+use evcatch_tracker::TrackerConfig;
+use ipc_schema::Sampling;
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+/// Options of `evcatch setup`.
+#[derive(clap::Args)]
+pub struct SetupArgs {
+    /// Recordings of the session's throws (AEDAT4, EVT 2.0/3.0, ECD, YARP).
+    recordings: Vec<PathBuf>,
+    /// Track CSVs (`trajectory,t_us,x_px,y_px`) from another tracker, instead of recordings.
+    #[arg(long, num_args = 1..)]
+    tracks: Vec<PathBuf>,
+    /// The calibration pairs (`pixel_y,robot_z_m`, 8 heights × 10); without them only the
+    /// predictor is set up.
+    #[arg(long)]
+    calibration: Option<PathBuf>,
+    /// The robot's interception column, px.
+    #[arg(long)]
+    interception_x: f64,
+    /// Sensor size `WxH` for recordings without a header (ECD, YARP).
+    #[arg(long)]
+    sensor: Option<String>,
+    /// The folder to write (`evcatch.toml`, `setup.json`, `models/`, `calibration.toml`); it
+    /// must not exist or be empty.
+    #[arg(long, short)]
+    out: PathBuf,
+    /// Base deployment config (default: the checkout's deploy/evcatch.toml, else built-in
+    /// defaults): its tracker, predictor settings and robot range.
+    #[arg(long, short)]
+    config: Option<PathBuf>,
+    /// Where the models to fine-tune are (`events.safetensors`, …).
+    #[arg(long, default_value = "models")]
+    models: PathBuf,
+    /// Every k-th throw is held out of all fitting and measures the candidates.
+    #[arg(long, default_value_t = 4)]
+    hold_out_every: usize,
+    /// Fine-tuning epochs per model.
+    #[arg(long, default_value_t = 8)]
+    epochs: usize,
+    /// Threads for fine-tuning.
+    #[arg(long, default_value_t = 2)]
+    threads: usize,
+}
+
+const SAMPLINGS: [Sampling; 3] = [Sampling::Events, Sampling::Events33Hz, Sampling::Events10Hz];
+/// Fewest crossing throws a session must hold.
+const MIN_THROWS: usize = 8;
+
+fn other(e: impl std::fmt::Display) -> CliError {
+    CliError::Other(e.to_string())
+}
+
+/// The session's throws: full-rate tracks (for the physics fit) and labelled trajectories per
+/// sampling, in throw order.
+struct Session {
+    direction: Direction,
+    full: Vec<Vec<TrackPoint3>>,
+    labelled: BTreeMap<&'static str, Vec<Labelled>>,
+    sensor: Option<(u16, u16)>,
+}
+
+/// Tracks the recordings for both directions at once and keeps the one the throws cross in.
+fn from_recordings(
+    paths: &[PathBuf],
+    column: f64,
+    tracker: &TrackerConfig,
+    sensor: Option<(u16, u16)>,
+) -> Result<Session, CliError> {
+    let dirs = [Direction::LeftToRight, Direction::RightToLeft];
+    let mut per_dir: Vec<(Vec<Vec<TrackPoint3>>, BTreeMap<&'static str, Vec<Labelled>>)> =
+        vec![Default::default(), Default::default()];
+    let mut size = None;
+    for (k, p) in paths.iter().enumerate() {
+        let sz =
+            sensor.map(|(width, height)| evcatch_camera::formats::SensorSize { width, height });
+        let mut src =
+            ReplaySource::open(p, sz).map_err(|e| other(format!("{}: {e}", p.display())))?;
+        let s = src.sensor();
+        size = Some((s.width, s.height));
+        if column >= s.width as f64 {
+            return Err(CliError::Usage(format!(
+                "--interception-x {column} is outside the {}-px-wide sensor of {}",
+                s.width,
+                p.display()
+            )));
+        }
+        let mut trackers: Vec<MultiTracker> = dirs
+            .iter()
+            .map(|&direction| {
+                let line = InterceptionLine {
+                    column_px: column,
+                    direction,
+                };
+                MultiTracker::new(tracker, line, s.width, s.height, &SAMPLINGS)
+            })
+            .collect();
+        let (mut chunk, mut t) = (Chunk::default(), src.start_us().map_err(other)?);
+        loop {
+            chunk.clear();
+            t += 100_000;
+            let more = src
+                .fill(t, &mut chunk)
+                .map_err(|e| other(format!("{}: {e}", p.display())))?;
+            for m in &mut trackers {
+                m.push(&chunk.events);
+            }
+            if !more {
+                break;
+            }
+        }
+        for (d, m) in trackers.iter().enumerate() {
+            let labels = m.label();
+            let crossing: std::collections::HashSet<u32> =
+                labels[0].iter().map(|l| l.trajectory).collect();
+            let mut by: BTreeMap<u32, Vec<TrackPoint3>> = BTreeMap::new();
+            for p in &m.full_points {
+                if crossing.contains(&p.trajectory) {
+                    by.entry(p.trajectory).or_default().push((p.t_us, p.x, p.y));
+                }
+            }
+            per_dir[d].0.extend(by.into_values());
+            for (s, mut items) in SAMPLINGS.iter().zip(labels) {
+                for l in &mut items {
+                    l.trajectory += k as u32 * 100_000;
+                }
+                per_dir[d].1.entry(s.as_str()).or_default().extend(items);
+            }
+        }
+        eprintln!(
+            "setup: {}: {} / {} throws cross column {column} left-to-right / right-to-left",
+            p.display(),
+            per_dir[0]
+                .1
+                .get(Sampling::Events.as_str())
+                .map_or(0, Vec::len),
+            per_dir[1]
+                .1
+                .get(Sampling::Events.as_str())
+                .map_or(0, Vec::len)
+        );
+    }
+    let counts = [per_dir[0].0.len(), per_dir[1].0.len()];
+    let d = choose_direction(counts, column)?;
+    let (full, labelled) = per_dir.swap_remove(d);
+    Ok(Session {
+        direction: dirs[d],
+        full,
+        labelled,
+        sensor: size,
+    })
+}
+
+/// The direction most throws cross the column in; refuses a session of both.
+fn choose_direction(counts: [usize; 2], column: f64) -> Result<usize, CliError> {
+    let (best, worst) = if counts[0] >= counts[1] {
+        (0, 1)
+    } else {
+        (1, 0)
+    };
+    if counts[best] == 0 {
+        return Err(CliError::Usage(format!(
+            "no throw crosses the interception column {column} (check --interception-x)"
+        )));
+    }
+    if counts[worst] >= 3 && counts[worst] * 2 >= counts[best] {
+        return Err(CliError::Usage(format!(
+            "mixed directions: {} throws cross column {column} left to right and {} right to left; \
+             set up one geometry per session",
+            counts[0], counts[1]
+        )));
+    }
+    Ok(best)
+}
+
+/// Track CSVs: each trajectory's direction from its own motion.
+fn from_tracks(paths: &[PathBuf], column: f64) -> Result<Session, CliError> {
+    let mut trajs = vec![];
+    for (k, p) in paths.iter().enumerate() {
+        for (id, pts) in read_track_csv(p)? {
+            trajs.push((k, id, pts));
+        }
+    }
+    let dir_of = |pts: &[evcatch_predictor::endpoint::TrackInput]| match (pts.first(), pts.last()) {
+        (Some(a), Some(b)) if b.x_px > a.x_px => Some(0usize),
+        (Some(a), Some(b)) if b.x_px < a.x_px => Some(1usize),
+        _ => None,
+    };
+    let dirs = [Direction::LeftToRight, Direction::RightToLeft];
+    let mut counts = [0usize; 2];
+    for (_, _, pts) in &trajs {
+        let line = |d: usize| InterceptionLine {
+            column_px: column,
+            direction: dirs[d],
+        };
+        if let Some(d) = dir_of(pts)
+            && pts
+                .windows(2)
+                .any(|w| line(d).crossing_fraction(w[0].x_px, w[1].x_px).is_some())
+        {
+            counts[d] += 1;
+        }
+    }
+    let d = choose_direction(counts, column)?;
+    let line = InterceptionLine {
+        column_px: column,
+        direction: dirs[d],
+    };
+    let labelled = label_tracks(paths, &line)?;
+    let keep: std::collections::HashSet<u32> = labelled.iter().map(|l| l.trajectory).collect();
+    let full = trajs
+        .into_iter()
+        .filter(|(k, id, _)| keep.contains(&(id + *k as u32 * 10_000)))
+        .map(|(_, _, pts)| pts.iter().map(|s| (s.t_us, s.x_px, s.y_px)).collect())
+        .collect();
+    let mut by = BTreeMap::new();
+    // Tracks from elsewhere are taken as they were sampled (like the 2-px `events` sampling).
+    by.insert(Sampling::Events.as_str(), labelled);
+    Ok(Session {
+        direction: dirs[d],
+        full,
+        labelled: by,
+        sensor: None,
+    })
+}
+
+/// One candidate predictor and its held-out accuracy per sampling.
+#[derive(serde::Serialize)]
+struct Candidate {
+    name: String,
+    sampling: Option<&'static str>,
+    file: Option<String>,
+    held_out: BTreeMap<&'static str, Accuracy>,
+}
+
+/// Mean of the median errors at 50/75/90 % (what decides: the late estimates drive the robot).
+fn score(a: &Accuracy) -> f64 {
+    (a.y_median_px[1] + a.y_median_px[2] + a.y_median_px[3]) / 3.0
+}
+
+fn held_out_split(items: &[Labelled], every: usize) -> (Vec<Labelled>, Vec<Labelled>) {
+    let (mut fit, mut held) = (vec![], vec![]);
+    for (i, l) in items.iter().enumerate() {
+        if i % every == every - 1 {
+            held.push(l.clone())
+        } else {
+            fit.push(l.clone())
+        }
+    }
+    (fit, held)
+}
+
+/// Runs the setup.
+pub fn run(a: SetupArgs) -> Result<(), CliError> {
+    let started = std::time::Instant::now();
+    if a.recordings.is_empty() == a.tracks.is_empty() {
+        return Err(CliError::Usage(
+            "give recordings or --tracks, not both, not neither".into(),
+        ));
+    }
+    if !(a.interception_x.is_finite() && (0.0..=4096.0).contains(&a.interception_x)) {
+        return Err(CliError::Usage(format!(
+            "--interception-x {} must be a column of the sensor",
+            a.interception_x
+        )));
+    }
+    if a.hold_out_every < 2 {
+        return Err(CliError::Usage(
+            "--hold-out-every must be at least 2".into(),
+        ));
+    }
+    if a.epochs == 0 || a.threads == 0 {
+        return Err(CliError::Usage(
+            "--epochs and --threads must be at least 1".into(),
+        ));
+    }
+    if a.out.exists() && std::fs::read_dir(&a.out).map_or(true, |mut d| d.next().is_some()) {
+        return Err(CliError::Usage(format!(
+            "{} exists and is not empty: set up into a new folder",
+            a.out.display()
+        )));
+    }
+    let base = super::load_config(a.config.clone())?;
+    let tracker: TrackerConfig = base.section("tracker")?;
+    let predictor_cfg: PredictorConfig = base.section("predictor")?;
+    let franka: evcatch_franka::config::FrankaConfig = base.section("franka")?;
+    let base_setup: SetupConfig = base.section("setup")?;
+    let sensor = match &a.sensor {
+        Some(s) => Some(super::recording::parse_sensor(s)?),
+        None => None,
+    }
+    .map(|s| (s.width, s.height));
+    // Calibration first: a bad file should not cost the minutes of fitting.
+    let pairs = match &a.calibration {
+        Some(p) => Some(check_pairs(p, &franka.motion)?),
+        None => None,
+    };
+
+    // 1. The throws.
+    let session = if a.tracks.is_empty() {
+        from_recordings(&a.recordings, a.interception_x, &tracker, sensor)?
+    } else {
+        from_tracks(&a.tracks, a.interception_x)?
+    };
+    let n_throws = session.full.len();
+    if n_throws < MIN_THROWS {
+        return Err(CliError::Usage(format!(
+            "too few throws: {n_throws} cross the column, at least {MIN_THROWS} are needed"
+        )));
+    }
+    eprintln!(
+        "setup: {n_throws} throws, travelling {}; fitting the physics on {} of them",
+        session.direction.as_str(),
+        n_throws - n_throws / a.hold_out_every
+    );
+
+    // 2. Geometry and bounces, from the throws not held out.
+    let fit_tracks: Vec<Vec<TrackPoint3>> = session
+        .full
+        .iter()
+        .enumerate()
+        .filter(|(i, _)| i % a.hold_out_every != a.hold_out_every - 1)
+        .map(|(_, t)| t.clone())
+        .collect();
+    let fitted: SessionFit =
+        fit_session(&fit_tracks).map_err(|e| CliError::Usage(format!("the session: {e}")))?;
+    let setup = SetupConfig {
+        interception_x_px: a.interception_x,
+        direction: session.direction,
+        table_row_px: fitted.bounce_row_px + base_setup.ball_radius_m * fitted.px_per_m,
+        px_per_m: fitted.px_per_m,
+        ball_radius_m: base_setup.ball_radius_m,
+    };
+    setup
+        .check(session.sensor.or(sensor))
+        .map_err(|(k, m)| CliError::Usage(format!("inferred {k}: {m}")))?;
+    eprintln!(
+        "setup: gravity {:.0} px/s² → {:.1} px/m; bounce row {:.1} → table row {:.1}; restitution {:.2} ± {:.2}; tangential loss {:.2} ± {:.2} ({} arcs, {} bounces)",
+        fitted.gravity_px_s2,
+        fitted.px_per_m,
+        fitted.bounce_row_px,
+        setup.table_row_px,
+        fitted.restitution.mean,
+        fitted.restitution.sd,
+        fitted.tangential_loss.mean,
+        fitted.tangential_loss.sd,
+        fitted.arcs,
+        fitted.bounces
+    );
+    let physics = PhysicsConfig {
+        gravity_px_s2: Some(fitted.gravity_px_s2),
+        bounce_row_px: Some(fitted.bounce_row_px),
+        restitution: fitted.restitution.mean.clamp(0.05, 1.0),
+        restitution_sigma: fitted.restitution.sd.max(0.03),
+        tangential_loss: fitted.tangential_loss.mean.clamp(0.0, 0.9),
+        tangential_loss_sigma: fitted.tangential_loss.sd.max(0.02),
+        ..predictor_cfg.physics.clone()
+    };
+    physics
+        .validate()
+        .map_err(|(k, m)| CliError::Other(format!("fitted physics {k}: {m}")))?;
+
+    // 3. Write into a temporary folder beside the target, moved in complete.
+    let tmp = a.out.with_file_name(format!(
+        ".{}.setup-{}",
+        a.out
+            .file_name()
+            .map_or("setup".into(), |n| n.to_string_lossy().into_owned()),
+        std::process::id()
+    ));
+    let _ = std::fs::remove_dir_all(&tmp);
+    std::fs::create_dir_all(tmp.join("models"))
+        .map_err(|e| other(format!("{}: {e}", tmp.display())))?;
+    let result = write_setup(
+        &a,
+        &session,
+        &setup,
+        &fitted,
+        &physics,
+        &predictor_cfg,
+        pairs.as_deref(),
+        &tmp,
+    );
+    let result = result.and_then(|()| {
+        if a.out.exists() {
+            std::fs::remove_dir(&a.out).map_err(|e| other(format!("{}: {e}", a.out.display())))?;
+        }
+        std::fs::rename(&tmp, &a.out).map_err(|e| other(format!("{}: {e}", a.out.display())))
+    });
+    if result.is_err() {
+        let _ = std::fs::remove_dir_all(&tmp);
+    }
+    result?;
+    eprintln!(
+        "setup: wrote {} in {:.0} s; run with -c {}",
+        a.out.display(),
+        started.elapsed().as_secs_f64(),
+        a.out.join("evcatch.toml").display()
+    );
+    Ok(())
+}
+
+/// Reads and checks the calibration pairs: they must span the robot's range.
+fn check_pairs(
+    path: &Path,
+    motion: &evcatch_panda::motion::MotionConfig,
+) -> Result<Vec<Pair>, CliError> {
+    let pairs = read_pairs_csv(path).map_err(|e| CliError::Usage(e.to_string()))?;
+    let mut heights: Vec<f64> = pairs.iter().map(|p| p.robot_z_m).collect();
+    heights.sort_by(f64::total_cmp);
+    heights.dedup_by(|a, b| (*a - *b).abs() < 1e-3);
+    let span = heights.last().copied().unwrap_or(0.0) - heights.first().copied().unwrap_or(0.0);
+    let range = motion.height_max_m - motion.height_min_m;
+    if heights.len() < 3 || span < 0.5 * range {
+        return Err(CliError::Usage(format!(
+            "{}: the calibration heights span {:.2} m at {} heights; they must cover at least half \
+             the robot's {:.2} m range at 3 or more heights",
+            path.display(),
+            span,
+            heights.len(),
+            range
+        )));
+    }
+    Ok(pairs)
+}
+
+#[allow(clippy::too_many_arguments)]
+fn write_setup(
+    a: &SetupArgs,
+    session: &Session,
+    setup: &SetupConfig,
+    fitted: &SessionFit,
+    physics: &PhysicsConfig,
+    predictor_cfg: &PredictorConfig,
+    pairs: Option<&[Pair]>,
+    dir: &Path,
+) -> Result<(), CliError> {
+    let precision: Precision = predictor_cfg.precision.precision();
+    let mut candidates: Vec<Candidate> = vec![];
+    // Physics: the setup's geometry with the default priors, and with the fitted ones.
+    for (name, cfg) in [
+        (
+            "physics (geometry only)",
+            PhysicsConfig {
+                gravity_px_s2: None,
+                bounce_row_px: None,
+                ..predictor_cfg.physics.clone()
+            },
+        ),
+        ("physics (fitted priors)", physics.clone()),
+    ] {
+        let mut held_out = BTreeMap::new();
+        for (s, items) in &session.labelled {
+            let (_, held) = held_out_split(items, a.hold_out_every);
+            let mut p = PredictorSpec::Physics(cfg.clone())
+                .build(setup)
+                .map_err(other)?
+                .predictor;
+            held_out.insert(*s, measure(p.as_mut(), &held));
+        }
+        candidates.push(Candidate {
+            name: name.into(),
+            sampling: None,
+            file: None,
+            held_out,
+        });
+    }
+    // Learned: each shipped model as it is (through the frame map) and fine-tuned here.
+    for (s, items) in &session.labelled {
+        let base_path = a.models.join(format!("{s}.safetensors"));
+        let Ok(base) = Model::load(&base_path) else {
+            eprintln!(
+                "setup: {} not found: no learned candidate for {s}",
+                base_path.display()
+            );
+            continue;
+        };
+        let (fit, held) = held_out_split(items, a.hold_out_every);
+        let map = FrameMap::between(setup, &base.meta.geometry);
+        let shipped = PredictorSpec::Lstm {
+            path: base_path.clone(),
+            precision,
+        };
+        let mut p = shipped.build(setup).map_err(other)?.predictor;
+        candidates.push(Candidate {
+            name: format!("lstm {s} (shipped)"),
+            sampling: Some(*s),
+            file: None,
+            held_out: BTreeMap::from([(*s, measure(p.as_mut(), &held))]),
+        });
+        let (tr, va) = held_out_split(&fit, 5);
+        let map_items = |v: Vec<Labelled>| -> Vec<Labelled> {
+            v.into_iter()
+                .map(|mut l| {
+                    for x in &mut l.samples {
+                        x.x_px = map.x(x.x_px);
+                        x.y_px = map.y(x.y_px);
+                    }
+                    l.y_f_px = map.y(l.y_f_px);
+                    l
+                })
+                .collect()
+        };
+        let file = format!("models/{s}.safetensors");
+        let out = dir.join(&file);
+        let mut meta = base.meta.clone();
+        meta.manifest = serde_json::json!({ "kind": "setup", "base_model": base_path.display().to_string(),
+            "base_manifest": base.meta.manifest, "lab": setup_json(setup), "throws": fit.len() });
+        let hidden = base.weights.hidden;
+        fit_model(
+            &map_items(tr),
+            &map_items(va),
+            &FitOptions {
+                hidden,
+                epochs: a.epochs,
+                lr: 0.002,
+                lr_decay: 0.85,
+                threads: a.threads,
+            },
+            Some(base),
+            meta,
+            &out,
+            "setup",
+        )?;
+        let tuned = PredictorSpec::Lstm {
+            path: out,
+            precision,
+        };
+        let mut p = tuned.build(setup).map_err(other)?.predictor;
+        candidates.push(Candidate {
+            name: format!("lstm {s} (fine-tuned here)"),
+            sampling: Some(*s),
+            file: Some(file),
+            held_out: BTreeMap::from([(*s, measure(p.as_mut(), &held))]),
+        });
+    }
+    // The choice, for the sampling the deployment's tracker runs.
+    let deployed_sampling = Sampling::Events.as_str();
+    let scored: Vec<(f64, usize)> = candidates
+        .iter()
+        .enumerate()
+        .filter_map(|(i, c)| c.held_out.get(deployed_sampling).map(|acc| (score(acc), i)))
+        .filter(|(s, _)| s.is_finite())
+        .collect();
+    let &(best_score, best) = scored
+        .iter()
+        .min_by(|x, y| x.0.total_cmp(&y.0))
+        .ok_or_else(|| other("no candidate could be measured on the held-out throws"))?;
+    let chosen = &candidates[best];
+    let why = format!(
+        "lowest mean of the median end-point errors at 50/75/90 % of the held-out `{deployed_sampling}` throws: {best_score:.2} px"
+    );
+    eprintln!("setup: chose {} ({why})", chosen.name);
+
+    // Calibration.
+    let calibration = match pairs {
+        Some(p) => {
+            let c = fit_best(p).map_err(|e| CliError::Usage(e.to_string()))?;
+            std::fs::write(dir.join("calibration.toml"), c.to_toml())
+                .map_err(|e| other(format!("calibration.toml: {e}")))?;
+            Some(c)
+        }
+        None => None,
+    };
+
+    // The deployment config.
+    let mut text = String::from(
+        "# Written by `evcatch setup`: this lab's geometry, predictor and calibration. Sections\n\
+         # not listed have their defaults; check with `evcatch config`.\n\n",
+    );
+    text.push_str(&format!(
+        "[setup]\ninterception_x_px = {:?}\ndirection = \"{}\"\ntable_row_px = {:.3}\npx_per_m = {:.3}\nball_radius_m = {:?}\n\n",
+        setup.interception_x_px,
+        setup.direction.as_str(),
+        setup.table_row_px,
+        setup.px_per_m,
+        setup.ball_radius_m
+    ));
+    let model = match &chosen.file {
+        Some(f) => f.clone(),
+        None => "physics".into(),
+    };
+    text.push_str(&format!(
+        "[predictor]\nmodel = \"{model}\"\nprecision = \"{}\"\n\n",
+        format!("{:?}", predictor_cfg.precision).to_lowercase()
+    ));
+    text.push_str(&format!(
+        "[predictor.physics]\ngravity_px_s2 = {:.3}\nbounce_row_px = {:.3}\nrestitution = {:.4}\nrestitution_sigma = {:.4}\ntangential_loss = {:.4}\ntangential_loss_sigma = {:.4}\n\n",
+        fitted.gravity_px_s2,
+        fitted.bounce_row_px,
+        physics.restitution,
+        physics.restitution_sigma,
+        physics.tangential_loss,
+        physics.tangential_loss_sigma
+    ));
+    if calibration.is_some() {
+        text.push_str("[planner]\ncalibration = \"calibration.toml\"\n\n");
+    }
+    if let Some((w, h)) = session.sensor.or_else(|| {
+        a.sensor
+            .as_deref()
+            .and_then(|s| super::recording::parse_sensor(s).ok())
+            .map(|s| (s.width, s.height))
+    }) {
+        text.push_str(&format!("[camera.replay]\nsensor = [{w}, {h}]\n"));
+    }
+    let cfg_path = dir.join("evcatch.toml");
+    std::fs::write(&cfg_path, &text).map_err(|e| other(format!("{}: {e}", cfg_path.display())))?;
+    // What it wrote must be a valid deployment config.
+    let written = evcatch_runtime::ConfigFile::load(&cfg_path)?;
+    super::config::check(&written)?;
+
+    let report = serde_json::json!({
+        "setup": setup_json(setup),
+        "inferred": fitted,
+        "throws": session.full.len(),
+        "held_out_every": a.hold_out_every,
+        "sources": a.recordings.iter().chain(&a.tracks).map(|p| p.display().to_string()).collect::<Vec<_>>(),
+        "calibration": calibration.as_ref().map(|c| serde_json::json!({
+            "file": "calibration.toml", "model": c.model.name(),
+            "pairs": pairs.map_or(0, <[Pair]>::len) })),
+        "candidates": candidates,
+        "chosen": { "name": chosen.name, "model": model, "why": why },
+    });
+    std::fs::write(
+        dir.join("setup.json"),
+        serde_json::to_string_pretty(&report).map_err(other)? + "\n",
+    )
+    .map_err(|e| other(format!("setup.json: {e}")))?;
+    Ok(())
+}
+
+fn setup_json(s: &SetupConfig) -> serde_json::Value {
+    serde_json::json!({
+        "interception_x_px": s.interception_x_px,
+        "direction": s.direction.as_str(),
+        "table_row_px": s.table_row_px,
+        "px_per_m": s.px_per_m,
+        "ball_radius_m": s.ball_radius_m,
+    })
+}
