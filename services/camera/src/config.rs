@@ -6,15 +6,111 @@ use evcatch_runtime::{Validate, WaitMode};
 use serde::Deserialize;
 use std::path::PathBuf;
 
-/// Where the camera's events come from.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Default)]
-#[serde(rename_all = "kebab-case")]
+/// Where the camera's events come from: `"sim"`, `"replay"`, `"tcp://HOST:PORT"`,
+/// `"unix:PATH"` or `"usb:…"`.
+#[derive(Debug, Clone, PartialEq, Eq, Deserialize, Default)]
+#[serde(try_from = "String")]
 pub enum Source {
     /// The built-in simulator (ball world, event sensor, frame camera, truth).
     #[default]
     Sim,
     /// A recording (`[camera.replay] file`).
     Replay,
+    /// A live AEDAT 4.0 network stream (DV's network output, dv-processing's NetworkWriter).
+    Network(NetworkAddress),
+    /// A USB camera (`usb:` and what follows). Not supported by this build: see `validate`.
+    Usb(String),
+}
+
+/// Where a live AEDAT 4.0 stream is served.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum NetworkAddress {
+    /// `tcp://HOST:PORT`.
+    Tcp {
+        /// Host name or address (`[::1]` for IPv6).
+        host: String,
+        /// Port.
+        port: u16,
+    },
+    /// `unix:PATH`: a local (Unix domain) socket.
+    Unix(PathBuf),
+}
+
+impl std::fmt::Display for NetworkAddress {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            NetworkAddress::Tcp { host, port } => write!(f, "tcp://{host}:{port}"),
+            NetworkAddress::Unix(p) => write!(f, "unix:{}", p.display()),
+        }
+    }
+}
+
+impl NetworkAddress {
+    /// Parses `tcp://HOST:PORT` or `unix:PATH` (`unix://PATH` too); `None` for anything that
+    /// starts otherwise, an error for a malformed address.
+    pub fn parse(s: &str) -> Option<Result<Self, String>> {
+        if let Some(rest) = s.strip_prefix("tcp://") {
+            let rest = rest.trim_end_matches('/');
+            let parsed = rest
+                .rsplit_once(':')
+                .and_then(|(h, p)| Some((h, p.parse::<u16>().ok()?)))
+                .filter(|(h, p)| !h.is_empty() && *p > 0)
+                .map(|(h, port)| NetworkAddress::Tcp {
+                    host: h.trim_start_matches('[').trim_end_matches(']').to_string(),
+                    port,
+                })
+                .ok_or_else(|| format!("`{s}` is not tcp://HOST:PORT (port 1..=65535)"));
+            return Some(parsed);
+        }
+        let rest = s.strip_prefix("unix:")?;
+        let path = rest.strip_prefix("//").unwrap_or(rest);
+        Some(if path.is_empty() {
+            Err(format!("`{s}` names no socket path (unix:/path/to/socket)"))
+        } else {
+            Ok(NetworkAddress::Unix(PathBuf::from(path)))
+        })
+    }
+}
+
+impl TryFrom<String> for Source {
+    type Error = String;
+    fn try_from(s: String) -> Result<Self, String> {
+        match s.as_str() {
+            "sim" => Ok(Source::Sim),
+            "replay" => Ok(Source::Replay),
+            other if other.starts_with("usb:") => Ok(Source::Usb(other["usb:".len()..].into())),
+            other => NetworkAddress::parse(other)
+                .ok_or_else(|| {
+                    format!(
+                        "unknown source `{other}`: expected \"sim\", \"replay\", \"tcp://HOST:PORT\", \"unix:PATH\" or \"usb:…\""
+                    )
+                })?
+                .map(Source::Network),
+        }
+    }
+}
+
+/// `[camera.network]`: how a live stream is received.
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct NetworkConfig {
+    /// First wait before reconnecting to a server that went away, ms (doubles per failure).
+    pub reconnect_min_ms: u64,
+    /// Longest wait between reconnection attempts, ms.
+    pub reconnect_max_ms: u64,
+    /// A connection silent for this long is taken as lost and made again, ms (a camera sends
+    /// noise events every millisecond or so, so silence means the link is dead).
+    pub idle_timeout_ms: u64,
+}
+
+impl Default for NetworkConfig {
+    fn default() -> Self {
+        NetworkConfig {
+            reconnect_min_ms: 100,
+            reconnect_max_ms: 5_000,
+            idle_timeout_ms: 10_000,
+        }
+    }
 }
 
 /// `[camera.replay]`.
@@ -27,13 +123,16 @@ pub struct ReplayConfig {
     pub sensor: Option<[u16; 2]>,
     /// Start again from the beginning at the end of the file.
     pub repeat: bool,
+    /// The camera of a stereo YARP log: `left`, `right` or `both`; unset: the one present
+    /// (the left, with a note, when the log holds both).
+    pub channel: Option<crate::formats::yarp::YarpChannel>,
 }
 
 /// `[camera]`.
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct CameraConfig {
-    /// `sim` or `replay`.
+    /// `sim`, `replay`, `tcp://HOST:PORT` or `unix:PATH`.
     pub source: Source,
     /// Data time covered by one event batch, µs.
     pub batch_us: i64,
@@ -47,6 +146,8 @@ pub struct CameraConfig {
     pub frames: FrameConfig,
     /// The recording to replay.
     pub replay: ReplayConfig,
+    /// The live network stream.
+    pub network: NetworkConfig,
 }
 
 impl Default for CameraConfig {
@@ -59,6 +160,7 @@ impl Default for CameraConfig {
             sim: SimConfig::default(),
             frames: FrameConfig::default(),
             replay: ReplayConfig::default(),
+            network: NetworkConfig::default(),
         }
     }
 }
@@ -94,6 +196,30 @@ impl Validate for CameraConfig {
                 "source = \"replay\" needs [camera.replay] file".into(),
             ));
         }
+        if let Source::Usb(rest) = &self.source {
+            return Err(("source", usb_refusal(rest)));
+        }
+        let n = &self.network;
+        if !(1..=60_000).contains(&n.reconnect_min_ms)
+            || !(n.reconnect_min_ms..=600_000).contains(&n.reconnect_max_ms)
+        {
+            return Err((
+                "network",
+                format!(
+                    "reconnect_min_ms {} / reconnect_max_ms {} must satisfy 1 <= min <= 60000 and min <= max <= 600000",
+                    n.reconnect_min_ms, n.reconnect_max_ms
+                ),
+            ));
+        }
+        if !(100..=3_600_000).contains(&n.idle_timeout_ms) {
+            return Err((
+                "network",
+                format!(
+                    "idle_timeout_ms {} is outside 100..=3600000",
+                    n.idle_timeout_ms
+                ),
+            ));
+        }
         if let Some([w, h]) = self.replay.sensor
             && (w == 0 || h == 0 || w > 1280 || h > 720)
         {
@@ -104,4 +230,12 @@ impl Validate for CameraConfig {
         }
         Ok(())
     }
+}
+
+/// Why `usb:` sources are refused by this build (one line).
+pub fn usb_refusal(rest: &str) -> String {
+    format!(
+        "source \"usb:{rest}\": this build has no USB camera support (no camera was attached to test one; \
+         serve the camera with DV or dv-processing and use source = \"tcp://HOST:PORT\")"
+    )
 }

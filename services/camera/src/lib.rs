@@ -6,6 +6,7 @@
 
 pub mod config;
 pub mod formats;
+pub mod live;
 pub mod shell;
 pub mod sim;
 pub mod source;

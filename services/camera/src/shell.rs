@@ -1,7 +1,9 @@
 //! The camera's process shell: a source paced in data time, published as event batches (and
 //! truth and frames in simulation).
 
-use crate::config::CameraConfig;
+use crate::config::{CameraConfig, NetworkAddress, Source};
+use crate::formats::SensorFilter;
+use crate::live::{LiveBatcher, LiveMsg, LiveReceiver};
 use crate::source::{Chunk, open_source};
 use evcatch_runtime::{ServiceContext, ServiceError, ServiceShell, monotonic_ns};
 use ipc_schema::channels::{Frames, TruthCh};
@@ -22,6 +24,9 @@ impl ServiceShell for CameraShell {
     type Config = CameraConfig;
 
     fn run(ctx: &mut ServiceContext, mut config: CameraConfig) -> Result<(), ServiceError> {
+        if let Source::Network(addr) = &config.source {
+            return run_live(ctx, addr.clone(), &config);
+        }
         // A restarted camera (generation > 0) must not send time backwards or repeat throw
         // numbers: its data time starts at CLOCK_MONOTONIC (µs), past anything an earlier
         // generation running at real time can have reached, its throw ids are offset by
@@ -142,4 +147,93 @@ impl ServiceShell for CameraShell {
             Ok(due(next_end))
         })
     }
+}
+
+/// The camera on a live AEDAT 4.0 stream: events are published as their packets arrive, in
+/// the sensor's time base (a restarted camera service needs no offset: the sensor clock goes
+/// on). The server going away is logged and counted by the receiver, which reconnects; the
+/// service keeps running and publishes nothing meanwhile.
+fn run_live(
+    ctx: &mut ServiceContext,
+    addr: NetworkAddress,
+    config: &CameraConfig,
+) -> Result<(), ServiceError> {
+    let mut events = ctx.ipc.events_outbox()?;
+    let rx = LiveReceiver::start(addr.clone(), config.network);
+    let mut batcher = LiveBatcher::new(config.batch_us);
+    let mut filter: Option<SensorFilter> = None;
+    let mut dropped_before = 0u64;
+    let mut sensor = crate::formats::SensorSize {
+        width: 0,
+        height: 0,
+    };
+    let mut sequence = 0u64;
+    tracing::info!(address = %addr, "camera source: live AEDAT 4.0 stream");
+    ctx.run_timed(|counters| {
+        // Block briefly for the next packet (the loop's heartbeat runs between calls), then take
+        // whatever else is waiting, up to a bound so shutdown stays prompt under load.
+        let mut msg = rx.recv_timeout(Duration::from_millis(5));
+        let mut handled = 0;
+        while let Some(m) = msg.take() {
+            match m {
+                LiveMsg::Connected { sensor: s, .. } => {
+                    if s != sensor {
+                        tracing::info!(width = s.width, height = s.height, "live sensor");
+                    }
+                    // A new connection may declare another sensor; earlier drops stay counted.
+                    dropped_before += filter.as_ref().map_or(0, SensorFilter::dropped);
+                    filter = Some(SensorFilter::new(s));
+                    sensor = s;
+                }
+                LiveMsg::Events(mut evs) => {
+                    if let Some(f) = filter.as_mut() {
+                        f.apply(&mut evs);
+                    }
+                    let dropped = dropped_before
+                        + batcher.dropped()
+                        + filter.as_ref().map_or(0, SensorFilter::dropped);
+                    batcher.push(&mut evs, |b, part| -> Result<(), ServiceError> {
+                        for chunk in part.chunks(MAX_EVENTS_PER_SAMPLE) {
+                            let header = EventBatchHeader {
+                                stamp: Stamp {
+                                    data_time_us: b.last_time_us,
+                                    publish_time_ns: 0,
+                                },
+                                sequence,
+                                first_time_us: b.first_time_us,
+                                last_time_us: b.last_time_us,
+                                dropped,
+                                width: sensor.width,
+                                height: sensor.height,
+                                count: 0,
+                            };
+                            events.publish_batch(header, chunk)?;
+                            sequence += 1;
+                            counters.published += 1;
+                        }
+                        Ok(())
+                    })?;
+                    counters.dropped = dropped;
+                }
+                LiveMsg::Lost(_) => {
+                    // Logged by the receiver; counted as a lost connection in its stats.
+                }
+            }
+            handled += 1;
+            if handled < 256 {
+                msg = rx.try_recv();
+            }
+        }
+        Ok(Some(Instant::now()))
+    })?;
+    let stats = rx.stop();
+    tracing::info!(
+        connections = stats.connections,
+        lost = stats.lost,
+        garbage = stats.garbage,
+        connect_failures = stats.connect_failures,
+        events = stats.events,
+        "live stream closed"
+    );
+    Ok(())
 }

@@ -2,7 +2,9 @@
 //! CLI (`info`, `convert`, `simulate`) and `evcatch replay` all read events through this.
 
 use crate::config::{CameraConfig, Source};
-use crate::formats::{EventReader, FormatError, SensorFilter, SensorSize, open_reader};
+use crate::formats::{
+    EventReader, FormatError, ReadReport, ReaderOptions, SensorFilter, SensorSize, open_reader_with,
+};
 use crate::sim::frames::FrameImage;
 use crate::sim::simulator::SimError;
 use crate::sim::{Simulator, ThrowRecord};
@@ -26,6 +28,17 @@ pub enum SourceError {
     /// The configuration cannot work.
     #[error("{0}")]
     Config(String),
+    /// A header-less format (ECD, YARP) was opened without a sensor size.
+    #[error("{0}")]
+    NoSensor(String),
+    /// The recording delivered no events, and the reader knows why (one line).
+    #[error("{path}: {why}")]
+    Empty {
+        /// The file.
+        path: String,
+        /// What to do about it.
+        why: String,
+    },
 }
 
 /// Data of one interval of data time.
@@ -128,10 +141,24 @@ impl EventSource for SimSource {
 /// Events read from a recording per call to the reader.
 const READ_BLOCK: usize = 1 << 16;
 
+/// How to open a recording.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct ReplayOptions {
+    /// Sensor size for header-less formats (ECD, YARP). A file that declares its own size
+    /// refuses a different one: filtering a 640×480 file to 10×10 would drop nearly every
+    /// event without a word.
+    pub sensor: Option<SensorSize>,
+    /// Format options (the YARP channel).
+    pub reader: ReaderOptions,
+}
+
 /// A recording as a source.
 pub struct ReplaySource {
     path: String,
     reader: Box<dyn EventReader>,
+    notes: Vec<String>,
+    delivered: u64,
+    empty_is_error: bool,
     sensor: SensorSize,
     filter: SensorFilter,
     pending: Vec<Event>,
@@ -151,22 +178,51 @@ impl std::fmt::Debug for ReplaySource {
 }
 
 impl ReplaySource {
-    /// Opens `path`; `sensor` overrides (or supplies, for header-less formats) the sensor size.
+    /// Opens `path`; `sensor` supplies the sensor size for header-less formats (and must
+    /// agree with the size a file declares).
     pub fn open(path: &Path, sensor: Option<SensorSize>) -> Result<Self, SourceError> {
+        Self::open_with(
+            path,
+            &ReplayOptions {
+                sensor,
+                ..ReplayOptions::default()
+            },
+        )
+    }
+
+    /// Opens `path` with `options`.
+    pub fn open_with(path: &Path, options: &ReplayOptions) -> Result<Self, SourceError> {
         let name = path.display().to_string();
-        let reader = open_reader(path).map_err(|error| SourceError::Format {
-            path: name.clone(),
-            error,
-        })?;
-        let sensor = sensor.or(reader.sensor()).ok_or_else(|| {
-            SourceError::Config(format!(
+        let opened =
+            open_reader_with(path, &options.reader).map_err(|error| SourceError::Format {
+                path: name.clone(),
+                error,
+            })?;
+        let reader = opened.reader;
+        let sensor = match (options.sensor, reader.sensor()) {
+            (Some(given), Some(declared)) if given != declared => {
+                return Err(SourceError::Config(format!(
+                    "{name}: the file declares a {}x{} sensor; the given {}x{} conflicts with it (leave --sensor / [camera.replay] sensor out)",
+                    declared.width, declared.height, given.width, given.height
+                )));
+            }
+            (given, declared) => given.or(declared),
+        };
+        let sensor = sensor.ok_or_else(|| {
+            SourceError::NoSensor(format!(
                 "{name}: the {} format declares no sensor size; give one ([camera.replay] sensor = [W, H] or --sensor WxH)",
                 reader.format().name()
             ))
         })?;
+        for n in &opened.notes {
+            tracing::info!("{name}: {n}");
+        }
         Ok(ReplaySource {
             path: name,
             reader,
+            notes: opened.notes,
+            delivered: 0,
+            empty_is_error: true,
             sensor,
             filter: SensorFilter::new(sensor),
             pending: Vec::with_capacity(READ_BLOCK),
@@ -187,6 +243,41 @@ impl ReplaySource {
         self.reader.bytes_read()
     }
 
+    /// What the user should be told about choices made for them (the YARP channel taken).
+    pub fn notes(&self) -> &[String] {
+        &self.notes
+    }
+
+    /// By default a recording that ends without delivering anything, while its reader knows
+    /// why (events only on the other YARP channel), is an error (`SourceError::Empty`);
+    /// `evcatch info` turns that off to print the counts instead.
+    pub fn set_empty_is_error(&mut self, on: bool) {
+        self.empty_is_error = on;
+    }
+
+    /// What was read past so far, and why: the reader's counts plus the events outside the
+    /// sensor and out of time order that this source dropped.
+    pub fn report(&self) -> ReadReport {
+        let mut r = self.reader.report();
+        r.skip(
+            format!(
+                "events outside the {}x{} sensor or with a polarity other than 0/1",
+                self.sensor.width, self.sensor.height
+            ),
+            self.filter.dropped(),
+        );
+        r.skip("events going back in time", self.backwards);
+        r
+    }
+
+    /// The time of the next event not yet delivered (`None` at the end): lets a caller that
+    /// walks data time in windows step over an empty stretch in one go, so a file with one
+    /// event far in the future costs O(events), not O(time span).
+    pub fn next_event_us(&mut self) -> Result<Option<i64>, SourceError> {
+        self.refill()?;
+        Ok(self.pending.get(self.next).map(|e| e.t_us))
+    }
+
     /// Ensures `pending[next..]` is not empty unless the file has ended.
     fn refill(&mut self) -> Result<(), SourceError> {
         while self.next >= self.pending.len() && !self.ended {
@@ -201,8 +292,18 @@ impl ReplaySource {
                 })?;
             if n == 0 {
                 self.ended = true;
+                if self.delivered == 0
+                    && self.empty_is_error
+                    && let Some(why) = self.reader.report().empty_because
+                {
+                    return Err(SourceError::Empty {
+                        path: self.path.clone(),
+                        why,
+                    });
+                }
             }
             self.filter.apply(&mut self.pending);
+            self.delivered += self.pending.len() as u64;
         }
         Ok(())
     }
@@ -248,7 +349,7 @@ impl EventSource for ReplaySource {
 #[derive(Debug)]
 pub struct Repeating {
     path: std::path::PathBuf,
-    sensor: Option<SensorSize>,
+    options: ReplayOptions,
     inner: ReplaySource,
     offset_us: i64,
     last_us: i64,
@@ -259,10 +360,21 @@ pub struct Repeating {
 impl Repeating {
     /// Opens `path` for endless replay.
     pub fn open(path: &Path, sensor: Option<SensorSize>) -> Result<Self, SourceError> {
-        let inner = ReplaySource::open(path, sensor)?;
+        Self::open_with(
+            path,
+            ReplayOptions {
+                sensor,
+                ..ReplayOptions::default()
+            },
+        )
+    }
+
+    /// Opens `path` for endless replay with `options`.
+    pub fn open_with(path: &Path, options: ReplayOptions) -> Result<Self, SourceError> {
+        let inner = ReplaySource::open_with(path, &options)?;
         Ok(Repeating {
             path: path.to_owned(),
-            sensor,
+            options,
             inner,
             offset_us: 0,
             last_us: 0,
@@ -296,7 +408,7 @@ impl EventSource for Repeating {
             self.events_this_pass = 0;
             // Start again one millisecond after the last event of this pass.
             self.dropped_before += self.inner.dropped();
-            self.inner = ReplaySource::open(&self.path, self.sensor)?;
+            self.inner = ReplaySource::open_with(&self.path, &self.options)?;
             let start = self.inner.start_us()?;
             self.offset_us = self.last_us.max(t_end_us) + 1_000 - start;
         }
@@ -308,9 +420,10 @@ impl EventSource for Repeating {
     }
 }
 
-/// The source `cfg` asks for.
+/// The source `cfg` asks for (the simulator or a recording; a live stream is read by the
+/// camera shell through `live::LiveReceiver`, which paces itself).
 pub fn open_source(cfg: &CameraConfig) -> Result<Box<dyn EventSource>, SourceError> {
-    match cfg.source {
+    match &cfg.source {
         Source::Sim => Ok(Box::new(SimSource::new(cfg)?)),
         Source::Replay => {
             let file = cfg
@@ -318,15 +431,24 @@ pub fn open_source(cfg: &CameraConfig) -> Result<Box<dyn EventSource>, SourceErr
                 .file
                 .as_ref()
                 .ok_or_else(|| SourceError::Config("[camera.replay] file is not set".into()))?;
-            let sensor = cfg.replay.sensor.map(|[w, h]| SensorSize {
-                width: w,
-                height: h,
-            });
+            let options = ReplayOptions {
+                sensor: cfg.replay.sensor.map(|[w, h]| SensorSize {
+                    width: w,
+                    height: h,
+                }),
+                reader: ReaderOptions {
+                    channel: cfg.replay.channel,
+                },
+            };
             if cfg.replay.repeat {
-                Ok(Box::new(Repeating::open(file, sensor)?))
+                Ok(Box::new(Repeating::open_with(file, options)?))
             } else {
-                Ok(Box::new(ReplaySource::open(file, sensor)?))
+                Ok(Box::new(ReplaySource::open_with(file, &options)?))
             }
         }
+        Source::Network(addr) => Err(SourceError::Config(format!(
+            "{addr} is a live stream, not a source that can be replayed"
+        ))),
+        Source::Usb(rest) => Err(SourceError::Config(crate::config::usb_refusal(rest))),
     }
 }

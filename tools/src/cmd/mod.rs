@@ -7,6 +7,7 @@ pub mod config;
 pub mod ctl;
 pub mod eval;
 pub mod learn;
+pub mod live;
 pub mod plot;
 pub mod probe;
 pub mod recording;

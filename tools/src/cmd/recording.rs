@@ -2,8 +2,12 @@
 
 use super::CliError;
 use evcatch_camera::config::CameraConfig;
-use evcatch_camera::formats::{EventWriter, SensorSize, format_from_extension, writer_for};
-use evcatch_camera::source::{Chunk, EventSource, ReplaySource, SimSource};
+use evcatch_camera::config::NetworkAddress;
+use evcatch_camera::formats::yarp::YarpChannel;
+use evcatch_camera::formats::{
+    EventWriter, ReaderOptions, SensorSize, format_from_extension, writer_for,
+};
+use evcatch_camera::source::{Chunk, EventSource, ReplayOptions, ReplaySource, SimSource};
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
@@ -28,13 +32,35 @@ pub fn parse_sensor(s: &str) -> Result<SensorSize, CliError> {
 }
 
 fn source_err(e: evcatch_camera::source::SourceError) -> CliError {
-    CliError::Other(e.to_string())
+    use evcatch_camera::source::SourceError as E;
+    match e {
+        // A sensor or channel that conflicts with the file: the command line is wrong.
+        E::Config(_) | E::NoSensor(_) => CliError::Usage(e.to_string()),
+        e => CliError::Other(e.to_string()),
+    }
+}
+
+/// A live stream address (`tcp://HOST:PORT`, `unix:PATH`) given where a file may be, or
+/// `None` for a file path.
+pub fn live_address(p: &Path) -> Result<Option<NetworkAddress>, CliError> {
+    match p.to_str().and_then(NetworkAddress::parse) {
+        None => Ok(None),
+        Some(r) => r.map(Some).map_err(CliError::Usage),
+    }
+}
+
+fn parse_channel(s: Option<&str>) -> Result<Option<YarpChannel>, CliError> {
+    s.map(|c| {
+        c.parse::<YarpChannel>()
+            .map_err(|e| CliError::Usage(format!("--channel: {e}")))
+    })
+    .transpose()
 }
 
 /// Options of `evcatch info`.
 #[derive(clap::Args)]
 pub struct InfoArgs {
-    /// The recording.
+    /// The recording, or a live stream: tcp://HOST:PORT or unix:PATH.
     file: PathBuf,
     /// One JSON object instead of text.
     #[arg(long)]
@@ -42,27 +68,46 @@ pub struct InfoArgs {
     /// Sensor size for formats without a header (ECD, YARP), e.g. 304x240.
     #[arg(long, value_name = "WxH")]
     sensor: Option<String>,
+    /// The camera of a stereo YARP log: left, right or both (default: the one present, the
+    /// left when it holds both).
+    #[arg(long, value_name = "left|right|both")]
+    channel: Option<String>,
+    /// A live stream: how long to measure its rate, seconds.
+    #[arg(long, default_value_t = 3.0, value_name = "S")]
+    seconds: f64,
 }
 
-/// Summarises a recording: format, sensor, event count, time range, mean and peak rate.
+/// Summarises a recording: format, sensor, event count, time range, mean and peak rate, what
+/// was skipped and why; or a live stream's description and rate over a few seconds.
 pub fn info(a: InfoArgs) -> Result<(), CliError> {
+    if let Some(addr) = live_address(&a.file)? {
+        return super::live::info(&addr, a.seconds, a.json);
+    }
     let sensor = a.sensor.as_deref().map(parse_sensor).transpose()?;
-    // A header-less format (ECD, YARP) is summarised against the largest sensor we support.
-    let (mut src, declared) = match ReplaySource::open(&a.file, sensor) {
-        Ok(s) => (s, true),
-        Err(evcatch_camera::source::SourceError::Config(_)) => (
-            ReplaySource::open(
-                &a.file,
-                Some(SensorSize {
-                    width: 1280,
-                    height: 720,
-                }),
-            )
-            .map_err(source_err)?,
-            false,
-        ),
-        Err(e) => return Err(source_err(e)),
+    let reader = ReaderOptions {
+        channel: parse_channel(a.channel.as_deref())?,
     };
+    // A header-less format (ECD, YARP) is summarised against the largest sensor we support.
+    let (mut src, declared) =
+        match ReplaySource::open_with(&a.file, &ReplayOptions { sensor, reader }) {
+            Ok(s) => (s, true),
+            Err(evcatch_camera::source::SourceError::NoSensor(_)) => (
+                ReplaySource::open_with(
+                    &a.file,
+                    &ReplayOptions {
+                        sensor: Some(SensorSize {
+                            width: 1280,
+                            height: 720,
+                        }),
+                        reader,
+                    },
+                )
+                .map_err(source_err)?,
+                false,
+            ),
+            Err(e) => return Err(source_err(e)),
+        };
+    src.set_empty_is_error(false);
     let start = src.start_us().map_err(source_err)?;
     let mut chunk = Chunk::default();
     let (mut count, mut first, mut last) = (0u64, None::<i64>, start);
@@ -89,6 +134,7 @@ pub fn info(a: InfoArgs) -> Result<(), CliError> {
         if !more {
             break;
         }
+        t = skip_empty_stretch(&mut src, t, chunk.events.is_empty())?;
     }
     let first = first.unwrap_or(start);
     let duration_s = (last - first) as f64 * 1e-6;
@@ -98,6 +144,7 @@ pub fn info(a: InfoArgs) -> Result<(), CliError> {
         0.0
     };
     let s = src.sensor();
+    let report = src.report();
     let j = serde_json::json!({
         "file": a.file.display().to_string(),
         "format": src.format().name(),
@@ -106,6 +153,10 @@ pub fn info(a: InfoArgs) -> Result<(), CliError> {
         "first_t_us": first, "last_t_us": last, "duration_s": duration_s,
         "mean_rate_ev_s": mean, "peak_rate_ev_s": peak_per_ms as f64 * 1e3,
         "bytes": src.bytes_read(),
+        "channels": report.channels.iter().map(|(k, v)| ((*k).to_string(), serde_json::json!(v))).collect::<serde_json::Map<_, _>>(),
+        "skipped": report.skipped.iter().map(|(k, v)| serde_json::json!({"what": k, "count": v})).collect::<Vec<_>>(),
+        "notes": src.notes(),
+        "empty_because": report.empty_because,
     });
     if a.json {
         println!("{j}");
@@ -129,12 +180,46 @@ pub fn info(a: InfoArgs) -> Result<(), CliError> {
             mean,
             peak_per_ms as f64 * 1e3
         );
+        if !report.channels.is_empty() {
+            let list: Vec<String> = report
+                .channels
+                .iter()
+                .map(|(k, v)| format!("{k} {v}"))
+                .collect();
+            println!("channels  {} (DVS events per camera)", list.join(", "));
+        }
+        for (i, (what, n)) in report.skipped.iter().enumerate() {
+            let label = if i == 0 { "skipped" } else { "" };
+            println!("{label:<9} {n} {what}");
+        }
+        for n in src.notes() {
+            println!("note      {n}");
+        }
+        if let Some(why) = &report.empty_because {
+            println!("empty     {why}");
+        }
     }
     Ok(())
 }
 
+/// After a window without events, the start of the next window that holds one: a file whose
+/// events jump far ahead in time is walked in O(events), not O(time span / window).
+fn skip_empty_stretch(
+    src: &mut ReplaySource,
+    t: i64,
+    window_was_empty: bool,
+) -> Result<i64, CliError> {
+    if !window_was_empty {
+        return Ok(t);
+    }
+    Ok(match src.next_event_us().map_err(source_err)? {
+        Some(next) if next > t => next,
+        _ => t,
+    })
+}
+
 /// Writes to `out.tmp`, renames to `out` only when everything succeeded: no half-written file.
-struct AtomicFile {
+pub(super) struct AtomicFile {
     tmp: PathBuf,
     path: PathBuf,
     done: bool,
@@ -157,7 +242,7 @@ impl AtomicFile {
         ))
     }
 
-    fn commit(mut self) -> Result<(), CliError> {
+    pub(super) fn commit(mut self) -> Result<(), CliError> {
         std::fs::rename(&self.tmp, &self.path)
             .map_err(|e| CliError::Other(format!("{}: {e}", self.path.display())))?;
         self.done = true;
@@ -173,16 +258,22 @@ impl Drop for AtomicFile {
     }
 }
 
-fn open_writer(
+pub(super) fn open_writer(
     path: &Path,
     sensor: SensorSize,
 ) -> Result<(AtomicFile, Box<dyn EventWriter>), CliError> {
     let format = format_from_extension(path).ok_or_else(|| {
         CliError::Usage(format!(
-            "{}: unknown output extension (use .txt/.ecd, .raw/.evt2 or .evt3)",
+            "{}: unknown output extension (use .aedat4, .txt/.ecd, .raw/.evt2, .evt3 or .log)",
             path.display()
         ))
     })?;
+    if path.to_str().and_then(NetworkAddress::parse).is_some() {
+        return Err(CliError::Usage(format!(
+            "{}: a live stream can be read, not written",
+            path.display()
+        )));
+    }
     let (atomic, file) = AtomicFile::create(path)?;
     let w = writer_for(
         format,
@@ -196,19 +287,49 @@ fn open_writer(
 /// Options of `evcatch convert`.
 #[derive(clap::Args)]
 pub struct ConvertArgs {
-    /// Input recording (format detected from content).
+    /// Input recording (format detected from content), or a live stream: tcp://HOST:PORT or
+    /// unix:PATH.
     input: PathBuf,
-    /// Output recording (format from the extension: .txt/.ecd, .raw/.evt2, .evt3).
+    /// Output recording (format from the extension: .aedat4, .txt/.ecd, .raw/.evt2, .evt3,
+    /// .log).
     output: PathBuf,
     /// Sensor size for inputs without a header (ECD, YARP), e.g. 304x240.
     #[arg(long, value_name = "WxH")]
     sensor: Option<String>,
+    /// The camera of a stereo YARP log: left, right or both (default: the one present, the
+    /// left when it holds both).
+    #[arg(long, value_name = "left|right|both")]
+    channel: Option<String>,
+    /// A live stream: seconds of wall-clock time to record (default: until Ctrl-C).
+    #[arg(long, value_name = "S")]
+    duration: Option<f64>,
 }
 
-/// Converts between formats, streaming.
+/// Converts between formats, streaming; records a live stream.
 pub fn convert(a: ConvertArgs) -> Result<(), CliError> {
+    if let Some(addr) = live_address(&a.input)? {
+        if a.sensor.is_some() || a.channel.is_some() {
+            return Err(CliError::Usage(
+                "--sensor and --channel apply to recordings; a live stream declares its sensor"
+                    .into(),
+            ));
+        }
+        return super::live::record(&addr, &a.output, a.duration);
+    }
+    if a.duration.is_some() {
+        return Err(CliError::Usage(
+            "--duration applies to live streams (tcp://HOST:PORT, unix:PATH)".into(),
+        ));
+    }
     let sensor = a.sensor.as_deref().map(parse_sensor).transpose()?;
-    let mut src = ReplaySource::open(&a.input, sensor).map_err(source_err)?;
+    let reader = ReaderOptions {
+        channel: parse_channel(a.channel.as_deref())?,
+    };
+    let mut src =
+        ReplaySource::open_with(&a.input, &ReplayOptions { sensor, reader }).map_err(source_err)?;
+    for n in src.notes() {
+        eprintln!("convert: {n}");
+    }
     let (atomic, mut w) = open_writer(&a.output, src.sensor())?;
     let mut t = src.start_us().map_err(source_err)?;
     let mut chunk = Chunk::default();
@@ -223,10 +344,14 @@ pub fn convert(a: ConvertArgs) -> Result<(), CliError> {
         if !more {
             break;
         }
+        t = skip_empty_stretch(&mut src, t, chunk.events.is_empty())?;
     }
     w.finish()
         .map_err(|e| CliError::Other(format!("{}: {e}", a.output.display())))?;
     atomic.commit()?;
+    for (what, n) in src.report().skipped {
+        eprintln!("convert: skipped {n} {what}");
+    }
     eprintln!(
         "{count} events written to {} ({} dropped)",
         a.output.display(),

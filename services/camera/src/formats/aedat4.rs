@@ -16,12 +16,19 @@
 //!   header — the field recordings confirm this — so the packets end exactly there and the
 //!   table is never read: a stream reader has no use for a seek index.
 //!
+//! * The network stream that DV's network outputs and dv-processing's `NetworkWriter` serve
+//!   (TCP or a Unix socket) is the same bytes without the magic line: the IOHeader (its
+//!   length is the flatbuffer's size prefix, identifier `IOHE`, `dataTablePosition` −1), then
+//!   packets framed as above until the server goes away. `Aedat4Reader::stream` reads it with
+//!   this very decoder; dumping a live stream with `#!AER-DAT4.0\r\n` in front gives a valid
+//!   file.
+//!
 //! Flatbuffers and the XML are read by the small bounds-checked code below rather than by the
 //! `flatbuffers` and an XML crate: neither is a dependency of this service, the two schemas
 //! used here have three fields between them, and every read returning `Option` is what makes
 //! "never panic on any input" checkable.
 
-use super::{EventReader, Format, FormatError, FormatErrorKind, SensorSize};
+use super::{EventReader, Format, FormatError, FormatErrorKind, ReadReport, SensorSize};
 use ipc_schema::Event;
 use std::io::Read;
 use zstd::zstd_safe;
@@ -53,7 +60,7 @@ enum Compression {
 /// packet at a time. Events of the first event (`EVTS`) stream are delivered; other streams
 /// (frames, IMU, triggers, further event streams) are read past without being decompressed.
 pub fn reader(input: Box<dyn Read>) -> Result<Box<dyn EventReader>, FormatError> {
-    Ok(Box::new(Aedat4Reader::new(input)?))
+    Ok(Box::new(Aedat4Reader::file(input)?))
 }
 
 /// Where the reader is in its input.
@@ -67,15 +74,20 @@ enum State {
     Failed(FormatError),
 }
 
-struct Aedat4Reader {
+/// The AEDAT 4.0 decoder, for files (`file`) and for the network stream (`stream`).
+pub struct Aedat4Reader {
     input: Box<dyn Read>,
     /// Bytes consumed from `input`: the file offset of the next unread byte.
     pos: u64,
     compression: Compression,
     /// File offset where the packets end (the data table), when the header gives one.
     data_table: Option<u64>,
-    /// Stream ids the header declares; packets of any other id are corrupt.
-    streams: Vec<i32>,
+    /// Streams the header declares; packets of any other id are corrupt.
+    streams: Vec<StreamInfo>,
+    /// Packets read past per declared stream (same order as `streams`).
+    skipped_packets: Vec<u64>,
+    /// Event packets whose flatbuffer held no events.
+    empty_packets: u64,
     /// The stream whose events are delivered.
     event_stream: i32,
     sensor: Option<SensorSize>,
@@ -129,7 +141,31 @@ fn read_exact_into(
 }
 
 impl Aedat4Reader {
-    fn new(mut input: Box<dyn Read>) -> Result<Self, FormatError> {
+    /// Reads the header of an AEDAT 4.0 file (magic line first).
+    pub fn file(input: Box<dyn Read>) -> Result<Self, FormatError> {
+        Self::new(input, true)
+    }
+
+    /// Reads the header of the AEDAT 4.0 network stream (no magic line; offsets in errors
+    /// count from the first byte the server sent).
+    pub fn stream(input: Box<dyn Read>) -> Result<Self, FormatError> {
+        Self::new(input, false)
+    }
+
+    /// The streams the header declares.
+    pub fn streams(&self) -> &[StreamInfo] {
+        &self.streams
+    }
+
+    /// The id of the stream whose events are delivered.
+    pub fn event_stream(&self) -> i32 {
+        self.event_stream
+    }
+
+    fn new(mut input: Box<dyn Read>, with_magic: bool) -> Result<Self, FormatError> {
+        if !with_magic {
+            return Self::after_magic(input, 0);
+        }
         let mut magic = [0u8; 14];
         let n = read_up_to(&mut *input, &mut magic, 0)?;
         if magic[..n] != MAGIC[..n] {
@@ -146,35 +182,41 @@ impl Aedat4Reader {
                 "file ends inside the AEDAT 4.0 magic line",
             ));
         }
+        Self::after_magic(input, MAGIC.len() as u64)
+    }
+
+    /// Reads the IOHeader that starts at offset `at` (14 in a file, 0 in a stream).
+    fn after_magic(mut input: Box<dyn Read>, at: u64) -> Result<Self, FormatError> {
         let mut len_bytes = [0u8; 4];
-        let n = read_up_to(&mut *input, &mut len_bytes, 14)?;
+        let n = read_up_to(&mut *input, &mut len_bytes, at)?;
         if n < 4 {
             return Err(err(
                 FormatErrorKind::Truncated,
-                14 + n as u64,
-                "file ends inside the IOHeader length",
+                at + n as u64,
+                "input ends inside the IOHeader length",
             ));
         }
         let header_len = i32::from_le_bytes(len_bytes);
         if header_len <= 0 || header_len as usize > MAX_HEADER_BYTES {
             return Err(err(
                 FormatErrorKind::BadHeader,
-                14,
+                at,
                 &format!("IOHeader length {header_len} is not plausible"),
             ));
         }
         let header_len = header_len as usize;
         let mut header = Vec::new();
-        let got = read_exact_into(&mut *input, &mut header, header_len, 18)?;
+        let hdr = at + 4;
+        let got = read_exact_into(&mut *input, &mut header, header_len, hdr)?;
         if got < header_len {
             return Err(err(
                 FormatErrorKind::Truncated,
-                18 + got as u64,
-                &format!("file ends inside the {header_len}-byte IOHeader"),
+                hdr + got as u64,
+                &format!("input ends inside the {header_len}-byte IOHeader"),
             ));
         }
-        let packets_start = 18 + header_len as u64;
-        let io = parse_io_header(&header).map_err(|m| err(FormatErrorKind::BadHeader, 18, m))?;
+        let packets_start = hdr + header_len as u64;
+        let io = parse_io_header(&header).map_err(|m| err(FormatErrorKind::BadHeader, hdr, m))?;
         let compression = match io.compression {
             0 => Compression::None,
             1 | 2 => Compression::Lz4,
@@ -182,7 +224,7 @@ impl Aedat4Reader {
             other => {
                 return Err(err(
                     FormatErrorKind::Unsupported,
-                    18,
+                    hdr,
                     &format!("unknown AEDAT4 compression {other}"),
                 ));
             }
@@ -192,14 +234,14 @@ impl Aedat4Reader {
             p if (p as u64) < packets_start => {
                 return Err(err(
                     FormatErrorKind::BadHeader,
-                    18,
+                    hdr,
                     &format!("data table position {p} lies inside the header"),
                 ));
             }
             p => Some(p as u64),
         };
         let info =
-            parse_streams(io.info_node).map_err(|m| err(FormatErrorKind::BadHeader, 18, &m))?;
+            parse_streams(io.info_node).map_err(|m| err(FormatErrorKind::BadHeader, hdr, &m))?;
         let (event_stream, sensor) = info
             .iter()
             .filter(|s| s.type_id == "EVTS")
@@ -208,7 +250,7 @@ impl Aedat4Reader {
             .ok_or_else(|| {
                 err(
                     FormatErrorKind::Unsupported,
-                    18,
+                    hdr,
                     "the AEDAT4 file has no event (EVTS) stream",
                 )
             })?;
@@ -216,7 +258,7 @@ impl Aedat4Reader {
             Compression::Zstd => Some(zstd_safe::DCtx::try_create().ok_or_else(|| {
                 err(
                     FormatErrorKind::Io,
-                    18,
+                    hdr,
                     "cannot create a zstd decompression context",
                 )
             })?),
@@ -227,7 +269,9 @@ impl Aedat4Reader {
             pos: packets_start,
             compression,
             data_table,
-            streams: info.iter().map(|s| s.id).collect(),
+            skipped_packets: vec![0; info.len()],
+            empty_packets: 0,
+            streams: info,
             event_stream,
             sensor,
             compressed: Vec::new(),
@@ -269,13 +313,13 @@ impl Aedat4Reader {
             }
             let stream = i32::from_le_bytes([head[0], head[1], head[2], head[3]]);
             let size = i32::from_le_bytes([head[4], head[5], head[6], head[7]]);
-            if !self.streams.contains(&stream) {
+            let Some(index) = self.streams.iter().position(|s| s.id == stream) else {
                 return Err(err(
                     FormatErrorKind::Corrupt,
                     start,
                     &format!("packet of undeclared stream {stream}"),
                 ));
-            }
+            };
             if size < 0 || size as usize > MAX_PACKET_BYTES {
                 return Err(err(
                     FormatErrorKind::Corrupt,
@@ -294,6 +338,7 @@ impl Aedat4Reader {
                 ));
             }
             if stream != self.event_stream {
+                self.skipped_packets[index] += 1;
                 // Skipped bytes still pass through a fixed buffer: no allocation per packet.
                 let skipped = std::io::copy(
                     &mut (&mut *self.input).take(size as u64),
@@ -338,6 +383,7 @@ impl Aedat4Reader {
             if count > 0 {
                 return Ok(true);
             }
+            self.empty_packets += 1;
         }
     }
 
@@ -575,6 +621,11 @@ impl EventReader for Aedat4Reader {
                 }
                 self.ev_at = end;
                 appended += n;
+                if self.ev_at >= self.ev_end {
+                    // A packet's worth is handed over at once: on a live stream the next
+                    // packet may be milliseconds away.
+                    break;
+                }
                 continue;
             }
             match self.next_event_packet() {
@@ -599,6 +650,23 @@ impl EventReader for Aedat4Reader {
     fn bytes_read(&self) -> u64 {
         self.pos
     }
+
+    fn report(&self) -> ReadReport {
+        let mut r = ReadReport::default();
+        for (s, &n) in self.streams.iter().zip(&self.skipped_packets) {
+            let why = if s.type_id == "EVTS" {
+                "a further event stream; the first one is read"
+            } else {
+                "not events"
+            };
+            r.skip(
+                format!("packets of stream {} ({}, {why})", s.id, s.type_id),
+                n,
+            );
+        }
+        r.skip("event packets holding no events", self.empty_packets);
+        r
+    }
 }
 
 // ---------------------------------------------------------------------------------------
@@ -606,10 +674,17 @@ impl EventReader for Aedat4Reader {
 
 /// One stream the header declares.
 #[derive(Debug, Clone, PartialEq, Eq)]
-struct StreamInfo {
-    id: i32,
-    type_id: String,
-    sensor: Option<SensorSize>,
+pub struct StreamInfo {
+    /// Stream id (the packets' first word).
+    pub id: i32,
+    /// Flatbuffer type: `EVTS`, `FRME`, `IMUS`, `TRIG`, ….
+    pub type_id: String,
+    /// `sizeX` × `sizeY` of its `info` node, when given.
+    pub sensor: Option<SensorSize>,
+    /// The `source` attribute of its `info` node (the camera's name), or empty.
+    pub source: String,
+    /// The `originalOutputName` attribute (DV's output name), or empty.
+    pub name: String,
 }
 
 /// One XML element of the infoNode.
@@ -676,10 +751,17 @@ fn parse_streams(xml: &str) -> Result<Vec<StreamInfo>, String> {
                     height: h,
                 })
             });
+        let source = child(s, "node", "name", "info")
+            .and_then(|i| elems.get(i))
+            .and_then(|info| attr_text(info, "source"))
+            .unwrap_or_default();
+        let name = attr_text(s, "originalOutputName").unwrap_or_default();
         streams.push(StreamInfo {
             id,
             type_id,
             sensor,
+            source,
+            name,
         });
     }
     Ok(streams)

@@ -6,7 +6,9 @@
 //! microseconds at large times (`f64` has ~15.9 significant digits; `1234567.123456` s already
 //! needs 13 and some recordings carry Unix times).
 
-use super::{EventReader, EventWriter, Format, FormatError, FormatErrorKind, SensorSize};
+use super::{
+    EventReader, EventWriter, Format, FormatError, FormatErrorKind, ReadReport, SensorSize,
+};
 use ipc_schema::Event;
 use std::io::{Read, Write};
 
@@ -52,6 +54,8 @@ struct EcdReader {
     base: u64,
     /// Lines consumed so far (for error messages).
     line_no: u64,
+    /// Events delivered so far (lines minus these are blank or comment lines).
+    events: u64,
     /// Once a reader has failed it keeps failing the same way, so callers can't loop on it.
     failed: Option<FormatError>,
 }
@@ -78,6 +82,7 @@ impl EcdReader {
             eof: false,
             base: 0,
             line_no: 0,
+            events: 0,
             failed: None,
         }
     }
@@ -192,8 +197,11 @@ impl EventReader for EcdReader {
                     Ok(true) => {}
                     Ok(false) => break,
                     Err(e) => {
+                        // Events decoded before the error come first; the error comes with
+                        // the next call and every call after it.
                         self.failed = Some(e.clone());
-                        return Err(e);
+                        self.events += n as u64;
+                        return if n > 0 { Ok(n) } else { Err(e) };
                     }
                 }
             }
@@ -223,10 +231,21 @@ impl EventReader for EcdReader {
             if let Some(e) = failure {
                 let err = self.line_error(pos, e);
                 self.failed = Some(err.clone());
-                return Err(err);
+                self.events += n as u64;
+                return if n > 0 { Ok(n) } else { Err(err) };
             }
         }
+        self.events += n as u64;
         Ok(n)
+    }
+
+    fn report(&self) -> ReadReport {
+        let mut r = ReadReport::default();
+        r.skip(
+            "blank or comment lines",
+            self.line_no.saturating_sub(self.events),
+        );
+        r
     }
 
     fn bytes_read(&self) -> u64 {

@@ -8,6 +8,9 @@
 //! file says.
 
 pub mod aedat4;
+pub mod aedat4_write;
+#[cfg(test)]
+mod conformance;
 pub mod ecd;
 pub mod error;
 pub mod evt2;
@@ -72,6 +75,34 @@ pub trait EventReader {
     fn read_events(&mut self, out: &mut Vec<Event>, max: usize) -> Result<usize, FormatError>;
     /// Bytes consumed from the input so far (for progress and error offsets).
     fn bytes_read(&self) -> u64;
+    /// What the reader has read past so far without delivering it, and why, and (for formats
+    /// that interleave several sensors) events per channel: `evcatch info` prints it, so no
+    /// word of a file disappears without a count.
+    fn report(&self) -> ReadReport {
+        ReadReport::default()
+    }
+}
+
+/// What a reader read past, with counts (see `EventReader::report`).
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct ReadReport {
+    /// DVS events per channel the file holds, delivered or not (YARP: `left`, `right`).
+    pub channels: Vec<(&'static str, u64)>,
+    /// Things read past without being delivered: (what and why, count). Zero counts are left
+    /// out.
+    pub skipped: Vec<(String, u64)>,
+    /// Set when the reader delivered nothing although the file holds events it was told not
+    /// to deliver (a YARP channel chosen that holds none): one line saying what to do.
+    pub empty_because: Option<String>,
+}
+
+impl ReadReport {
+    /// Adds a skipped count (left out when zero).
+    pub fn skip(&mut self, what: impl Into<String>, count: u64) {
+        if count > 0 {
+            self.skipped.push((what.into(), count));
+        }
+    }
 }
 
 /// A streaming event writer.
@@ -148,8 +179,70 @@ pub fn format_from_extension(path: &Path) -> Option<Format> {
     }
 }
 
-/// Opens a recording, detecting its format from its first bytes.
-pub fn open_reader(path: &Path) -> Result<Box<dyn EventReader>, FormatError> {
+/// Options for opening a recording.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct ReaderOptions {
+    /// The camera of a stereo YARP log; `None`: the one channel present, and the left when
+    /// the log holds both. Other formats refuse a channel.
+    pub channel: Option<yarp::YarpChannel>,
+}
+
+/// A reader opened with `open_reader_with`, and what the user should be told about the choice
+/// made for them (one line each).
+pub struct Opened {
+    /// The reader.
+    pub reader: Box<dyn EventReader>,
+    /// Notes for the user: which YARP channel was taken and what the other holds.
+    pub notes: Vec<String>,
+}
+
+/// Opens a recording with `options`, detecting its format from its first bytes.
+pub fn open_reader_with(path: &Path, options: &ReaderOptions) -> Result<Opened, FormatError> {
+    let format = detect_file(path)?;
+    let open_input = || -> Result<Box<dyn Read>, FormatError> {
+        let file = std::fs::File::open(path).map_err(|e| FormatError::io(0, &e))?;
+        Ok(Box::new(std::io::BufReader::with_capacity(1 << 16, file)))
+    };
+    let mut notes = Vec::new();
+    let reader = match (format, options.channel) {
+        (Format::YarpAe, Some(channel)) => yarp::reader_channel(open_input()?, channel)?,
+        (Format::YarpAe, None) => {
+            // Reading the log twice costs little (text, parsed at >100 MB/s) and is the only way
+            // to know which cameras it holds before the first event is delivered.
+            let [left, right] = yarp::count_channels(open_input()?);
+            let channel = if left == 0 && right > 0 {
+                notes.push(format!(
+                    "YARP log: only the right camera (channel bit 22 set): reading its {right} events"
+                ));
+                yarp::YarpChannel::Right
+            } else {
+                if right > 0 {
+                    notes.push(format!(
+                        "YARP log holds both cameras: reading the left ({left} events); the right holds {right} (--channel right or both)"
+                    ));
+                }
+                yarp::YarpChannel::Left
+            };
+            yarp::reader_channel(open_input()?, channel)?
+        }
+        (other, Some(channel)) => {
+            return Err(FormatError::new(
+                FormatErrorKind::Unsupported,
+                0,
+                &format!(
+                    "channel {} applies to stereo YARP logs; this is {} (leave --channel / [camera.replay] channel out)",
+                    channel.name(),
+                    other.name()
+                ),
+            ));
+        }
+        (other, None) => reader_for(other, open_input()?)?,
+    };
+    Ok(Opened { reader, notes })
+}
+
+/// The format of the file at `path`, from its first bytes.
+fn detect_file(path: &Path) -> Result<Format, FormatError> {
     let mut f = std::fs::File::open(path).map_err(|e| FormatError::io(0, &e))?;
     let mut head = vec![0u8; 4096];
     let mut n = 0;
@@ -162,13 +255,18 @@ pub fn open_reader(path: &Path) -> Result<Box<dyn EventReader>, FormatError> {
         }
     }
     head.truncate(n);
-    let format = detect(&head).ok_or_else(|| {
+    detect(&head).ok_or_else(|| {
         FormatError::new(
             FormatErrorKind::UnknownFormat,
             0,
             "not AEDAT4, EVT 2.0/3.0, ECD text or a YARP AE log",
         )
-    })?;
+    })
+}
+
+/// Opens a recording, detecting its format from its first bytes (a YARP log: the left camera).
+pub fn open_reader(path: &Path) -> Result<Box<dyn EventReader>, FormatError> {
+    let format = detect_file(path)?;
     let file = std::fs::File::open(path).map_err(|e| FormatError::io(0, &e))?;
     let input = std::io::BufReader::with_capacity(1 << 16, file);
     reader_for(format, Box::new(input))
@@ -195,18 +293,11 @@ pub fn writer_for(
     sensor: SensorSize,
 ) -> Result<Box<dyn EventWriter>, FormatError> {
     match format {
+        Format::Aedat4 => aedat4_write::writer(output, sensor),
         Format::Ecd => ecd::writer(output, sensor),
         Format::Evt2 => evt2::writer(output, sensor),
         Format::Evt3 => evt3::writer(output, sensor),
         Format::YarpAe => yarp::writer(output, sensor),
-        other => Err(FormatError::new(
-            FormatErrorKind::Unsupported,
-            0,
-            &format!(
-                "writing {} is not supported (write ecd, evt2, evt3 or yarp)",
-                other.name()
-            ),
-        )),
     }
 }
 

@@ -30,7 +30,9 @@
 //! * ev2's binary bottles (`AE <duration> "<escaped bytes>"`, bimvee `exportAsEv2`) are
 //!   reported as `Unsupported`.
 
-use super::{EventReader, EventWriter, Format, FormatError, FormatErrorKind, SensorSize};
+use super::{
+    EventReader, EventWriter, Format, FormatError, FormatErrorKind, ReadReport, SensorSize,
+};
 use ipc_schema::Event;
 use std::io::{BufRead, BufReader, Read, Write};
 
@@ -44,23 +46,87 @@ const NON_DVS: u32 = 0xFF80_0000;
 /// A bottle line longer than this is refused rather than buffered (about 3 M events).
 const MAX_LINE: u64 = 64 << 20;
 
-/// A streaming YARP `AE` reader over `input`, keeping the left camera (channel 0).
-pub fn reader(input: Box<dyn Read>) -> Result<Box<dyn EventReader>, FormatError> {
-    reader_channel(input, 0)
+/// Which camera of a stereo log to read (the address word's bit 22).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum YarpChannel {
+    /// Channel bit 0: the left camera.
+    Left,
+    /// Channel bit 1: the right camera.
+    Right,
+    /// Both cameras on one pixel grid (only meaningful when they see the same scene apart
+    /// from a small offset; evcatch tracks on one sensor).
+    Both,
 }
 
-/// A streaming YARP `AE` reader keeping only `channel` (0 = left, 1 = right camera). Stereo
-/// logs interleave both cameras in one time base; evcatch consumes one sensor at a time, and
-/// mixing them would put two images on one pixel grid.
+impl YarpChannel {
+    /// `left`, `right` or `both`.
+    pub fn name(self) -> &'static str {
+        match self {
+            YarpChannel::Left => "left",
+            YarpChannel::Right => "right",
+            YarpChannel::Both => "both",
+        }
+    }
+
+    /// Whether an event of channel bit `bit` is kept.
+    fn keeps(self, bit: usize) -> bool {
+        match self {
+            YarpChannel::Left => bit == 0,
+            YarpChannel::Right => bit == 1,
+            YarpChannel::Both => true,
+        }
+    }
+}
+
+impl std::str::FromStr for YarpChannel {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s.trim().to_ascii_lowercase().as_str() {
+            "left" | "0" => Ok(YarpChannel::Left),
+            "right" | "1" => Ok(YarpChannel::Right),
+            "both" => Ok(YarpChannel::Both),
+            other => Err(format!(
+                "channel `{other}` is not left, right or both (the YARP address's bit 22)"
+            )),
+        }
+    }
+}
+
+/// A streaming YARP `AE` reader over `input`, keeping the left camera (channel 0).
+pub fn reader(input: Box<dyn Read>) -> Result<Box<dyn EventReader>, FormatError> {
+    reader_channel(input, YarpChannel::Left)
+}
+
+/// A streaming YARP `AE` reader keeping `channel`. Stereo logs interleave both cameras in one
+/// time base; evcatch consumes one sensor at a time, and mixing them would put two images on
+/// one pixel grid, so `Both` is only ever an explicit choice.
 pub fn reader_channel(
     input: Box<dyn Read>,
-    channel: u8,
+    channel: YarpChannel,
 ) -> Result<Box<dyn EventReader>, FormatError> {
     Ok(Box::new(YarpAeReader::with_options(
         input,
         channel,
         DEFAULT_TICK_NS,
     )?))
+}
+
+/// DVS events per channel (`[left, right]`) in a whole log: what `open_reader_with` reads
+/// first when no channel is chosen, to take the one channel present. Counts up to the first
+/// error (the real read reports that error where it is).
+pub fn count_channels(input: Box<dyn Read>) -> [u64; 2] {
+    let Ok(mut r) = YarpAeReader::with_options(input, YarpChannel::Both, DEFAULT_TICK_NS) else {
+        return [0, 0];
+    };
+    let mut out = Vec::with_capacity(1 << 16);
+    loop {
+        out.clear();
+        match r.read_events(&mut out, 1 << 16) {
+            Ok(0) | Err(_) => return r.channel_events,
+            Ok(_) => {}
+        }
+    }
 }
 
 /// A streaming YARP `AE` writer: channel 0, 80 ns ticks, at most `EVENTS_PER_BOTTLE` events per
@@ -110,7 +176,9 @@ pub struct YarpAeReader {
     saw_ae: bool,
     /// A timestamp word waiting for its address word.
     pending_ts: Option<u32>,
-    channel: u8,
+    channel: YarpChannel,
+    /// DVS events seen per channel bit (kept or not).
+    channel_events: [u64; 2],
     tick_ns: u32,
     last_raw: Option<u32>,
     /// Unwrapped time in ticks.
@@ -123,19 +191,12 @@ pub struct YarpAeReader {
 }
 
 impl YarpAeReader {
-    /// A reader keeping `channel` (0 or 1), with timestamp ticks of `tick_ns` nanoseconds.
+    /// A reader keeping `channel`, with timestamp ticks of `tick_ns` nanoseconds.
     pub fn with_options(
         input: Box<dyn Read>,
-        channel: u8,
+        channel: YarpChannel,
         tick_ns: u32,
     ) -> Result<Self, FormatError> {
-        if channel > 1 {
-            return Err(FormatError::new(
-                FormatErrorKind::Unsupported,
-                0,
-                &format!("YARP AE channel {channel}: the channel bit is 0 (left) or 1 (right)"),
-            ));
-        }
         if tick_ns == 0 {
             return Err(FormatError::new(
                 FormatErrorKind::Unsupported,
@@ -155,6 +216,7 @@ impl YarpAeReader {
             saw_ae: false,
             pending_ts: None,
             channel,
+            channel_events: [0, 0],
             tick_ns,
             last_raw: None,
             ticks: 0,
@@ -409,7 +471,9 @@ impl YarpAeReader {
             self.non_dvs_words += 1;
             return None;
         }
-        if ((addr >> 22) & 1) as u8 != self.channel {
+        let bit = ((addr >> 22) & 1) as usize;
+        self.channel_events[bit] += 1;
+        if !self.channel.keeps(bit) {
             self.other_channel += 1;
             return None;
         }
@@ -465,12 +529,55 @@ impl EventReader for YarpAeReader {
                 Ok(true) => {}
                 Ok(false) => break,
                 Err(e) => {
+                    // Events decoded before the error are good: they come first, the error
+                    // with the next call and every call after it.
                     self.failed = Some(e.clone());
+                    if n > 0 {
+                        break;
+                    }
                     return Err(e);
                 }
             }
         }
         Ok(n)
+    }
+
+    fn report(&self) -> ReadReport {
+        let mut r = ReadReport {
+            channels: vec![
+                ("left", self.channel_events[0]),
+                ("right", self.channel_events[1]),
+            ],
+            ..ReadReport::default()
+        };
+        r.skip(
+            "words in AE bottles that are not DVS events (IMU, skin, audio, exposure)",
+            self.non_dvs_words,
+        );
+        let other = match self.channel {
+            YarpChannel::Left => "right",
+            YarpChannel::Right => "left",
+            YarpChannel::Both => "",
+        };
+        r.skip(
+            format!("events of the {other} camera (channel bit 22; choose with --channel)"),
+            self.other_channel,
+        );
+        r.skip("lines that are not AE bottles", self.skipped_lines);
+        let kept = match self.channel {
+            YarpChannel::Left => self.channel_events[0],
+            YarpChannel::Right => self.channel_events[1],
+            YarpChannel::Both => 1,
+        };
+        if kept == 0 && self.other_channel > 0 {
+            r.empty_because = Some(format!(
+                "the {} camera holds no events; the {other} holds {}: choose it with \
+                 --channel {other} (or [camera.replay] channel = \"{other}\")",
+                self.channel.name(),
+                self.other_channel
+            ));
+        }
+        r
     }
 
     fn bytes_read(&self) -> u64 {
@@ -639,6 +746,11 @@ mod tests {
     }
 
     fn open(data: &[u8], channel: u8) -> YarpAeReader {
+        let channel = if channel == 0 {
+            YarpChannel::Left
+        } else {
+            YarpChannel::Right
+        };
         YarpAeReader::with_options(
             Box::new(Cursor::new(data.to_vec())),
             channel,
@@ -701,9 +813,12 @@ mod tests {
             read_all(b"0 0.5 AE (1073741823 0)\n").unwrap()[0].t_us,
             85_899_345
         );
-        let mut r =
-            YarpAeReader::with_options(Box::new(Cursor::new(b"0 0 AE (7 0)\n".to_vec())), 0, 1000)
-                .unwrap();
+        let mut r = YarpAeReader::with_options(
+            Box::new(Cursor::new(b"0 0 AE (7 0)\n".to_vec())),
+            YarpChannel::Left,
+            1000,
+        )
+        .unwrap();
         assert_eq!(drain(&mut r, 10).unwrap()[0].t_us, 7);
     }
 
@@ -738,21 +853,45 @@ mod tests {
         )
         .unwrap();
         assert_eq!(left, vec![ev(8, 1, 0, 0), ev(24, 3, 0, 0)]);
-        let right = drain(
-            reader_channel(Box::new(Cursor::new(text.to_vec())), 1)
+        let mut r =
+            reader_channel(Box::new(Cursor::new(text.to_vec())), YarpChannel::Right).unwrap();
+        let right = drain(r.as_mut(), 10).unwrap();
+        assert_eq!(right, vec![ev(16, 1, 0, 0), ev(32, 3, 0, 0)]);
+        let report = r.report();
+        assert_eq!(report.channels, vec![("left", 2), ("right", 2)]);
+        assert!(report.empty_because.is_none());
+        let both = drain(
+            reader_channel(Box::new(Cursor::new(text.to_vec())), YarpChannel::Both)
                 .unwrap()
                 .as_mut(),
             10,
         )
         .unwrap();
-        assert_eq!(right, vec![ev(16, 1, 0, 0), ev(32, 3, 0, 0)]);
-        assert_eq!(
-            reader_channel(Box::new(Cursor::new(Vec::new())), 2)
-                .err()
-                .unwrap()
-                .kind,
-            FormatErrorKind::Unsupported
+        assert_eq!(both.len(), 4);
+        assert_eq!(count_channels(Box::new(Cursor::new(text.to_vec()))), [2, 2]);
+        assert_eq!("RIGHT".parse::<YarpChannel>(), Ok(YarpChannel::Right));
+        assert!(
+            "2".parse::<YarpChannel>()
+                .unwrap_err()
+                .contains("left, right or both")
         );
+    }
+
+    #[test]
+    fn a_right_camera_log_read_as_left_says_why_it_is_empty() {
+        // Every address has bit 22 set, as in the lab's /vPreProcess/right:o log.
+        let text = b"1 0.1 AE (100 4194306 200 4194308)\n2 0.2 AE (300 4194310)\n";
+        let mut r = reader(Box::new(Cursor::new(text.to_vec()))).unwrap();
+        assert!(drain(r.as_mut(), 10).unwrap().is_empty());
+        let report = r.report();
+        assert_eq!(report.channels, vec![("left", 0), ("right", 3)]);
+        let why = report.empty_because.unwrap();
+        assert!(
+            why.contains("left camera holds no events; the right holds 3"),
+            "{why}"
+        );
+        assert!(why.contains("--channel right"), "{why}");
+        assert_eq!(count_channels(Box::new(Cursor::new(text.to_vec()))), [0, 3]);
     }
 
     #[test]
