@@ -669,6 +669,9 @@ mod tests {
         let text = b"0.1 1 2 1\n0.2 1 2 1\nhello world\n0.3 1 2 1\n";
         let mut r = reader(Box::new(Cursor::new(text.to_vec()))).unwrap();
         let mut out = Vec::new();
+        // The events before the bad line come first, the error with the next call.
+        assert_eq!(r.read_events(&mut out, 100).unwrap(), 2);
+        assert_eq!(out.len(), 2);
         let e = r.read_events(&mut out, 100).unwrap_err();
         assert_eq!(e.kind, FormatErrorKind::Corrupt);
         assert_eq!(e.offset, 20);

@@ -437,6 +437,14 @@ impl YarpAeReader {
                     ));
                 }
             };
+            if next == end && !self.has_newline {
+                // A word at the very end of a cut input may itself be cut short.
+                return Err(self.error(
+                    FormatErrorKind::Truncated,
+                    i,
+                    "input ends inside the AE bottle",
+                ));
+            }
             self.cur = next;
             match self.pending_ts.take() {
                 None => self.pending_ts = Some(word),
@@ -954,6 +962,8 @@ mod tests {
         }
         let mut r = open(b"0 0 AE (1 2)\n1 0 AE (1 x2)\n", 0);
         let mut out = Vec::new();
+        // The event before the bad word comes first, the error with the next call.
+        assert_eq!(r.read_events(&mut out, 10).unwrap(), 1);
         let e = r.read_events(&mut out, 10).unwrap_err();
         assert!(e.message.contains("line 2"), "{}", e.message);
         assert_eq!(out.len(), 1);
