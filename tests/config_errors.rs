@@ -9,6 +9,21 @@ use std::time::Duration;
 /// (what is wrong, TOML appended to the sandbox config, text the error line must contain)
 const CASES: &[(&str, &str, &[&str])] = &[
     (
+        "usb camera without USB support",
+        "[camera]\nsource = \"usb:evk4\"\n",
+        &["[camera] source", "no USB camera support"],
+    ),
+    (
+        "network source without a port",
+        "[camera]\nsource = \"tcp://localhost\"\n",
+        &["[camera]", "tcp://HOST:PORT"],
+    ),
+    (
+        "unknown YARP channel",
+        "[camera.replay]\nchannel = \"middle\"\n",
+        &["[camera]", "middle"],
+    ),
+    (
         "unknown key",
         "[tracker]\nroi_widht = 80\n",
         &["[tracker]", "roi_widht"],
