@@ -47,24 +47,48 @@ fn a_right_camera_yarp_log_is_read_whole_and_a_wrong_channel_says_why() {
     assert!(info.status.success(), "{}", info.stderr);
     assert!(info.stdout.contains("events    325 "), "{}", info.stdout);
     assert!(info.stdout.contains("left 0, right 325"), "{}", info.stdout);
-    assert!(info.stdout.contains("only the right camera"), "{}", info.stdout);
+    assert!(
+        info.stdout.contains("only the right camera"),
+        "{}",
+        info.stdout
+    );
     // Asked for the left camera: info still summarises, with the reason for the 0.
-    let left = run(&mut sb, &["info", log, "--sensor", "304x240", "--channel", "left"]);
+    let left = run(
+        &mut sb,
+        &["info", log, "--sensor", "304x240", "--channel", "left"],
+    );
     assert!(left.status.success(), "{}", left.stderr);
     assert!(left.stdout.contains("events    0 "), "{}", left.stdout);
     assert!(left.stdout.contains("--channel right"), "{}", left.stdout);
     // convert refuses to write an empty file for it: one line, exit 1, no output file.
     let out = sb.dir.join("left.txt");
     let out_s = out.to_str().expect("utf-8");
-    let conv = run(&mut sb, &["convert", log, out_s, "--sensor", "304x240", "--channel", "left"]);
+    let conv = run(
+        &mut sb,
+        &[
+            "convert",
+            log,
+            out_s,
+            "--sensor",
+            "304x240",
+            "--channel",
+            "left",
+        ],
+    );
     assert_eq!(conv.status.code(), Some(1), "{}", conv.stderr);
     assert_eq!(conv.stderr_lines().len(), 1, "{}", conv.stderr);
-    assert!(conv.stderr.contains("left camera holds no events; the right holds 325"));
+    assert!(
+        conv.stderr
+            .contains("left camera holds no events; the right holds 325")
+    );
     assert!(!out.exists());
     // By default: the one channel present.
     let conv = run(&mut sb, &["convert", log, out_s, "--sensor", "304x240"]);
     assert!(conv.status.success(), "{}", conv.stderr);
-    let lines = std::fs::read_to_string(&out).expect("written").lines().count();
+    let lines = std::fs::read_to_string(&out)
+        .expect("written")
+        .lines()
+        .count();
     assert_eq!(lines, 325);
     sb.finish();
 }
@@ -81,15 +105,36 @@ fn a_stereo_yarp_log_reads_the_left_with_a_note_and_both_on_request() {
     assert_eq!(j["channels"]["left"], 40);
     assert_eq!(j["channels"]["right"], 60);
     let note = j["notes"][0].as_str().expect("a note");
-    assert!(note.contains("reading the left (40 events); the right holds 60"), "{note}");
-    let both = run(&mut sb, &["info", log, "--sensor", "304x240", "--channel", "both", "--json"]);
+    assert!(
+        note.contains("reading the left (40 events); the right holds 60"),
+        "{note}"
+    );
+    let both = run(
+        &mut sb,
+        &[
+            "info",
+            log,
+            "--sensor",
+            "304x240",
+            "--channel",
+            "both",
+            "--json",
+        ],
+    );
     let j: serde_json::Value = serde_json::from_str(both.stdout.trim()).expect("json");
     assert_eq!(j["events"], 100);
     // --channel is for YARP logs only.
     let ecd = sb.write("e.txt", "0.000001 1 1 1\n");
-    let bad = run(&mut sb, &["info", ecd.to_str().expect("utf-8"), "--channel", "right"]);
+    let bad = run(
+        &mut sb,
+        &["info", ecd.to_str().expect("utf-8"), "--channel", "right"],
+    );
     assert_eq!(bad.status.code(), Some(1), "{}", bad.stderr);
-    assert!(bad.stderr.contains("applies to stereo YARP logs"), "{}", bad.stderr);
+    assert!(
+        bad.stderr.contains("applies to stereo YARP logs"),
+        "{}",
+        bad.stderr
+    );
     sb.finish();
 }
 
@@ -111,7 +156,11 @@ fn a_sensor_override_that_contradicts_the_file_is_refused() {
         let r = run(&mut sb, &args);
         assert_eq!(r.status.code(), Some(2), "{verb}: {}", r.stderr);
         assert_eq!(r.stderr_lines().len(), 1, "{verb}: {}", r.stderr);
-        assert!(r.stderr.contains("declares a 640x480 sensor"), "{}", r.stderr);
+        assert!(
+            r.stderr.contains("declares a 640x480 sensor"),
+            "{}",
+            r.stderr
+        );
     }
     let same = run(&mut sb, &["info", evt3_s, "--sensor", "640x480"]);
     assert!(same.status.success(), "{}", same.stderr);
@@ -131,7 +180,16 @@ fn info_and_convert_step_over_a_jump_of_a_hundred_million_seconds() {
     assert_eq!(j["events"], 3);
     assert_eq!(j["last_t_us"], 100_000_000_000_000i64);
     let out = sb.dir.join("jump.aedat4");
-    let conv = run(&mut sb, &["convert", seed, out.to_str().expect("utf-8"), "--sensor", "304x240"]);
+    let conv = run(
+        &mut sb,
+        &[
+            "convert",
+            seed,
+            out.to_str().expect("utf-8"),
+            "--sensor",
+            "304x240",
+        ],
+    );
     assert!(conv.status.success(), "{}", conv.stderr);
     assert!(conv.stderr.contains("3 events written"), "{}", conv.stderr);
     sb.finish();

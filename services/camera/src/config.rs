@@ -235,7 +235,7 @@ impl Validate for CameraConfig {
 /// Why `usb:` sources are refused by this build (one line).
 pub fn usb_refusal(rest: &str) -> String {
     format!(
-        "source \"usb:{rest}\": this build has no USB camera support (no camera was attached to test one; \
-         serve the camera with DV or dv-processing and use source = \"tcp://HOST:PORT\")"
+        "source \"usb:{rest}\": this build has no USB camera support (none was written: no camera \
+         here to test it); serve the camera with DV or dv-processing and set source = \"tcp://HOST:PORT\""
     )
 }

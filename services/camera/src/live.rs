@@ -16,7 +16,7 @@ use crate::formats::{EventReader, SensorSize};
 use ipc_schema::Event;
 use std::io::Read;
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::mpsc::{Receiver, RecvTimeoutError, SyncSender, TrySendError};
+use std::sync::mpsc::{Receiver, SyncSender, TrySendError};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
@@ -181,10 +181,7 @@ impl LiveReceiver {
     /// The next message, waiting at most `timeout`; `None` when nothing came (or the thread
     /// could not be started).
     pub fn recv_timeout(&self, timeout: Duration) -> Option<LiveMsg> {
-        match self.rx.recv_timeout(timeout) {
-            Ok(m) => Some(m),
-            Err(RecvTimeoutError::Timeout | RecvTimeoutError::Disconnected) => None,
-        }
+        self.rx.recv_timeout(timeout).ok()
     }
 
     /// The next message if one is waiting.
