@@ -441,7 +441,7 @@ impl YarpAeReader {
                 // A word at the very end of a cut input may itself be cut short.
                 return Err(self.error(
                     FormatErrorKind::Truncated,
-                    i,
+                    next,
                     "input ends inside the AE bottle",
                 ));
             }
