@@ -9,9 +9,10 @@ use std::time::Duration;
 /// (what is wrong, TOML appended to the sandbox config, text the error line must contain)
 const CASES: &[(&str, &str, &[&str])] = &[
     (
-        "usb camera without USB support",
-        "[camera]\nsource = \"usb:evk4\"\n",
-        &["[camera] source", "no USB camera support"],
+        // Without the `usb` feature: no USB support; with it: no such camera type.
+        "usb camera of an unknown type",
+        "[camera]\nsource = \"usb:evk9\"\n",
+        &["[camera] source", "usb:evk9"],
     ),
     (
         "network source without a port",

@@ -18,7 +18,8 @@ pub enum Source {
     Replay,
     /// A live AEDAT 4.0 network stream (DV's network output, dv-processing's NetworkWriter).
     Network(NetworkAddress),
-    /// A USB camera (`usb:` and what follows). Not supported by this build: see `validate`.
+    /// A USB camera (`usb:` and what follows; see `usb::UsbSelector`), in builds with the
+    /// cargo feature `usb`.
     Usb(String),
 }
 
@@ -197,7 +198,10 @@ impl Validate for CameraConfig {
             ));
         }
         if let Source::Usb(rest) = &self.source {
-            return Err(("source", usb_refusal(rest)));
+            if !crate::USB_SUPPORT {
+                return Err(("source", usb_refusal(rest)));
+            }
+            crate::usb::UsbSelector::parse(rest).map_err(|e| ("source", e))?;
         }
         let n = &self.network;
         if !(1..=60_000).contains(&n.reconnect_min_ms)
@@ -235,7 +239,8 @@ impl Validate for CameraConfig {
 /// Why `usb:` sources are refused by this build (one line).
 pub fn usb_refusal(rest: &str) -> String {
     format!(
-        "source \"usb:{rest}\": this build has no USB camera support (none was written: no camera \
-         here to test it); serve the camera with DV or dv-processing and set source = \"tcp://HOST:PORT\""
+        "source \"usb:{rest}\": this build has no USB camera support (build with \
+         --features evcatch-camera/usb, or serve the camera with DV or dv-processing and set \
+         source = \"tcp://HOST:PORT\")"
     )
 }

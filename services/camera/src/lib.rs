@@ -10,6 +10,10 @@ pub mod live;
 pub mod shell;
 pub mod sim;
 pub mod source;
+pub mod usb;
+
+/// Whether this build reads USB cameras (cargo feature `usb`).
+pub const USB_SUPPORT: bool = cfg!(feature = "usb");
 
 pub use config::CameraConfig;
 pub use source::{Chunk, EventSource, ReplaySource, SimSource, open_source};

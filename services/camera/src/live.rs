@@ -8,6 +8,9 @@
 //! sensor's own (µs, DV: since the Unix epoch), so a reconnection shows as a gap in data time,
 //! which the tracker takes as the end of any trajectory.
 //!
+//! A USB camera (feature `usb`) is read by the same thread and loop: opened, read buffer by
+//! buffer, and opened again with the same back-off when it fails (`LiveInput::Usb`).
+//!
 //! `LiveBatcher` is the pure part: it turns the packets into time-ordered event batches.
 
 use crate::config::{NetworkAddress, NetworkConfig};
@@ -125,6 +128,24 @@ impl<R: Read> Read for Counted<R> {
     }
 }
 
+/// What a live receiver reads.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum LiveInput {
+    /// An AEDAT 4.0 network stream.
+    Network(NetworkAddress),
+    /// A USB camera (`usb:` selector text; feature `usb`).
+    Usb(String),
+}
+
+impl std::fmt::Display for LiveInput {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            LiveInput::Network(a) => a.fmt(f),
+            LiveInput::Usb(s) => write!(f, "usb:{s}"),
+        }
+    }
+}
+
 /// Receives a live stream on a thread of its own; dropping it stops the thread.
 pub struct LiveReceiver {
     rx: Receiver<LiveMsg>,
@@ -150,13 +171,18 @@ const QUEUE_PACKETS: usize = 1024;
 impl LiveReceiver {
     /// Starts receiving from `addr`.
     pub fn start(addr: NetworkAddress, cfg: NetworkConfig) -> Self {
+        Self::start_input(LiveInput::Network(addr), cfg)
+    }
+
+    /// Starts receiving from `input`.
+    pub fn start_input(input: LiveInput, cfg: NetworkConfig) -> Self {
         let (tx, rx) = std::sync::mpsc::sync_channel(QUEUE_PACKETS);
         let stop = Arc::new(AtomicBool::new(false));
         let conn = Arc::new(Mutex::new(None));
         let stats = Arc::new(Mutex::new(LiveStats::default()));
         let bytes = Arc::new(std::sync::atomic::AtomicU64::new(0));
         let worker = Worker {
-            addr,
+            addr: input,
             cfg,
             tx,
             stop: stop.clone(),
@@ -228,7 +254,7 @@ impl Drop for LiveReceiver {
 }
 
 struct Worker {
-    addr: NetworkAddress,
+    addr: LiveInput,
     cfg: NetworkConfig,
     tx: SyncSender<LiveMsg>,
     stop: Arc<AtomicBool>,
@@ -318,8 +344,12 @@ impl Worker {
 
     /// One connection: connect, read the header, forward packets until it ends.
     fn connection(&self) -> End {
+        let addr = match &self.addr {
+            LiveInput::Network(a) => a,
+            LiveInput::Usb(selector) => return self.usb_session(selector),
+        };
         let idle = Duration::from_millis(self.cfg.idle_timeout_ms);
-        let (input, handle) = match connect(&self.addr, Duration::from_secs(2), idle) {
+        let (input, handle) = match connect(addr, Duration::from_secs(2), idle) {
             Ok(c) => c,
             Err(e) => {
                 self.count(|s| s.connect_failures += 1);
@@ -388,6 +418,64 @@ impl Worker {
                 }
             }
         }
+    }
+
+    /// One opening of a USB camera: open, then forward its buffers until it fails.
+    #[cfg(feature = "usb")]
+    fn usb_session(&self, selector: &str) -> End {
+        let selector = match crate::usb::UsbSelector::parse(selector) {
+            Ok(s) => s,
+            Err(e) => return End::Retry(e, false),
+        };
+        let mut cam = match crate::usb::UsbCamera::open(&selector) {
+            Ok(c) => c,
+            Err(e) => {
+                self.count(|s| s.connect_failures += 1);
+                return End::Retry(e, false);
+            }
+        };
+        self.count(|s| s.connections += 1);
+        let sensor = cam.sensor();
+        tracing::info!(
+            camera = cam.name(),
+            width = sensor.width,
+            height = sensor.height,
+            "USB camera open"
+        );
+        let hello = LiveMsg::Connected {
+            streams: vec![StreamInfo {
+                id: 0,
+                type_id: "EVTS".into(),
+                sensor: Some(sensor),
+                source: cam.name().to_string(),
+                name: "usb".into(),
+            }],
+            event_stream: 0,
+            sensor,
+        };
+        if !self.send(hello) {
+            return End::Stop;
+        }
+        while !self.stop.load(Ordering::SeqCst) {
+            let mut events = Vec::new();
+            if let Err(e) = cam.read(Duration::from_millis(50), &mut events) {
+                self.count(|s| s.lost += 1);
+                return End::Retry(e, true);
+            }
+            if !events.is_empty() {
+                self.count(|s| s.events += events.len() as u64);
+                if !self.send(LiveMsg::Events(events)) {
+                    return End::Stop;
+                }
+            }
+        }
+        End::Stop
+    }
+
+    /// Without the `usb` feature the configuration check refuses `usb:` before this runs.
+    #[cfg(not(feature = "usb"))]
+    fn usb_session(&self, selector: &str) -> End {
+        End::Retry(crate::config::usb_refusal(selector), false)
     }
 
     /// A decoding error: a stop (the socket was shut down on purpose), a lost link (I/O,

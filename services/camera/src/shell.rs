@@ -1,9 +1,9 @@
 //! The camera's process shell: a source paced in data time, published as event batches (and
 //! truth and frames in simulation).
 
-use crate::config::{CameraConfig, NetworkAddress, Source};
+use crate::config::{CameraConfig, Source};
 use crate::formats::SensorFilter;
-use crate::live::{LiveBatcher, LiveMsg, LiveReceiver};
+use crate::live::{LiveBatcher, LiveInput, LiveMsg, LiveReceiver};
 use crate::source::{Chunk, open_source};
 use evcatch_runtime::{ServiceContext, ServiceError, ServiceShell, monotonic_ns};
 use ipc_schema::channels::{Frames, TruthCh};
@@ -24,8 +24,14 @@ impl ServiceShell for CameraShell {
     type Config = CameraConfig;
 
     fn run(ctx: &mut ServiceContext, mut config: CameraConfig) -> Result<(), ServiceError> {
-        if let Source::Network(addr) = &config.source {
-            return run_live(ctx, addr.clone(), &config);
+        match &config.source {
+            Source::Network(addr) => {
+                return run_live(ctx, LiveInput::Network(addr.clone()), &config);
+            }
+            Source::Usb(selector) => {
+                return run_live(ctx, LiveInput::Usb(selector.clone()), &config);
+            }
+            Source::Sim | Source::Replay => {}
         }
         // A restarted camera (generation > 0) must not send time backwards or repeat throw
         // numbers: its data time starts at CLOCK_MONOTONIC (µs), past anything an earlier
@@ -155,11 +161,11 @@ impl ServiceShell for CameraShell {
 /// service keeps running and publishes nothing meanwhile.
 fn run_live(
     ctx: &mut ServiceContext,
-    addr: NetworkAddress,
+    addr: LiveInput,
     config: &CameraConfig,
 ) -> Result<(), ServiceError> {
     let mut events = ctx.ipc.events_outbox()?;
-    let rx = LiveReceiver::start(addr.clone(), config.network);
+    let rx = LiveReceiver::start_input(addr.clone(), config.network);
     let mut batcher = LiveBatcher::new(config.batch_us);
     let mut filter: Option<SensorFilter> = None;
     let mut dropped_before = 0u64;
@@ -168,7 +174,7 @@ fn run_live(
         height: 0,
     };
     let mut sequence = 0u64;
-    tracing::info!(address = %addr, "camera source: live AEDAT 4.0 stream");
+    tracing::info!(source = %addr, "camera source: live");
     ctx.run_timed(|counters| {
         // Block briefly for the next packet (the loop's heartbeat runs between calls), then take
         // whatever else is waiting, up to a bound so shutdown stays prompt under load.

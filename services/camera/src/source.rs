@@ -449,6 +449,8 @@ pub fn open_source(cfg: &CameraConfig) -> Result<Box<dyn EventSource>, SourceErr
         Source::Network(addr) => Err(SourceError::Config(format!(
             "{addr} is a live stream, not a source that can be replayed"
         ))),
-        Source::Usb(rest) => Err(SourceError::Config(crate::config::usb_refusal(rest))),
+        Source::Usb(rest) => Err(SourceError::Config(format!(
+            "usb:{rest} is a live camera, not a source that can be replayed"
+        ))),
     }
 }
