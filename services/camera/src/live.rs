@@ -93,7 +93,7 @@ fn connect(
                         // Packets are small and latency matters more than throughput.
                         s.set_nodelay(true)?;
                         let handle = s.try_clone()?;
-                        return Ok((Box::new(s), Conn::Tcp(handle)));
+                        return Ok((Box::new(QuickAck(s)), Conn::Tcp(handle)));
                     }
                     Err(e) => last = Some(e),
                 }
@@ -111,6 +111,34 @@ fn connect(
         NetworkAddress::Unix(_) => Err(std::io::Error::other(
             "Unix sockets are not available on this platform",
         )),
+    }
+}
+
+/// A TCP stream that asks Linux to acknowledge at once before every read. DV and
+/// dv-processing write each packet as a small header and a body without TCP_NODELAY, so Nagle's
+/// algorithm on the server holds the body until the header is acknowledged, and a delayed ACK
+/// here (up to 40 ms) would add that much to every packet's latency.
+struct QuickAck(std::net::TcpStream);
+
+impl Read for QuickAck {
+    fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
+        #[cfg(target_os = "linux")]
+        {
+            use std::os::fd::AsRawFd;
+            let on: libc::c_int = 1;
+            // SAFETY: a valid socket descriptor and a c_int option of the right size; a failure
+            // only costs latency, so its result is ignored.
+            unsafe {
+                libc::setsockopt(
+                    self.0.as_raw_fd(),
+                    libc::IPPROTO_TCP,
+                    libc::TCP_QUICKACK,
+                    (&on as *const libc::c_int).cast(),
+                    size_of::<libc::c_int>() as libc::socklen_t,
+                )
+            };
+        }
+        self.0.read(buf)
     }
 }
 

@@ -7,6 +7,7 @@ mod all;
 mod chaos;
 mod formats;
 mod ipc;
+mod live;
 mod lstm;
 mod pipeline;
 pub mod report;
@@ -32,6 +33,9 @@ pub enum BenchCmd {
     /// Latency per hop and end to end with every process live (busy-poll and WaitSet), and
     /// each service's CPU and resident memory.
     Pipeline(pipeline::PipelineArgs),
+    /// The live camera hop: dv-processing's NetworkWriter → camera service → track sample
+    /// latency (p50/p99), beside the file replay's camera batch → track sample.
+    Live(live::LiveArgs),
     /// A supervised simulated deployment with a random service killed every few seconds:
     /// throws lost per kill, crash-to-ready time, /dev/shm before and after.
     Chaos(chaos::ChaosArgs),
@@ -58,6 +62,7 @@ pub fn run(cmd: BenchCmd) -> Result<(), CliError> {
         BenchCmd::Lstm(a) => lstm::run(a),
         BenchCmd::Chaos(a) => chaos::run(a),
         BenchCmd::Pipeline(a) => pipeline::run(a),
+        BenchCmd::Live(a) => live::run(a),
         BenchCmd::All(a) => all::run(a),
     }
 }
