@@ -155,7 +155,8 @@ fn the_camera_service_publishes_a_network_stream_exactly_through_a_reconnect() {
     let cfg = sb.write(
         "live.toml",
         &format!(
-            "{base}[camera]\nsource = \"tcp://127.0.0.1:{port}\"\n[camera.network]\nreconnect_min_ms = 50\nreconnect_max_ms = 400\n"
+            // 20 ms batches: a loaded test machine polling every few ms still drains them all.
+            "{base}[camera]\nsource = \"tcp://127.0.0.1:{port}\"\nbatch_us = 20000\n[camera.network]\nreconnect_min_ms = 50\nreconnect_max_ms = 400\n"
         ),
     );
     let ipc = sb.ipc("test-live");
