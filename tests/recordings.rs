@@ -194,3 +194,41 @@ fn info_and_convert_step_over_a_jump_of_a_hundred_million_seconds() {
     assert!(conv.stderr.contains("3 events written"), "{}", conv.stderr);
     sb.finish();
 }
+
+#[test]
+fn the_camera_service_at_full_speed_steps_over_the_jump_too() {
+    let mut sb = Sandbox::new("");
+    let seed = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../services/camera/fuzz/corpus/ecd/time-jump.txt");
+    let base = std::fs::read_to_string(&sb.config).expect("config");
+    let cfg = sb.write(
+        "jump.toml",
+        &format!(
+            "{base}[camera]\nsource = \"replay\"\nspeed = 0\n[camera.replay]\nfile = \"{}\"\nsensor = [304, 240]\n",
+            seed.display()
+        ),
+    );
+    let ipc = sb.ipc("test-jump");
+    let inbox = ipc.events_inbox().expect("inbox");
+    let mut cam = sb.evcatch();
+    cam.args(["service", "camera", "--config"]).arg(&cfg);
+    let cam = sb.spawn_logged(cam, "camera");
+    // 10^8 s in 1 ms batches would be 10^11 batches: only stepping over the gap gets the
+    // last event out before the deadline.
+    let mut got = Vec::new();
+    let start = std::time::Instant::now();
+    while got.len() < 3 && start.elapsed() < Duration::from_secs(30) {
+        while let Some(()) = inbox
+            .receive_batch(|_, ev| got.extend(ev.iter().map(|e| e.t_us)))
+            .expect("rx")
+        {}
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    sb.signal(cam, libc::SIGTERM);
+    let status = sb.wait_logged(cam, Duration::from_secs(10));
+    assert!(status.success(), "{}", sb.log("camera", "err"));
+    assert_eq!(got, vec![1, 2, 100_000_000_000_000]);
+    drop(inbox);
+    drop(ipc);
+    sb.finish();
+}

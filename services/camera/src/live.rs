@@ -387,6 +387,15 @@ impl Worker {
         if let Ok(mut c) = self.conn.lock() {
             *c = Some(handle);
         }
+        // A stop asked for while connecting found no socket to shut down: honour it here.
+        if self.stop.load(Ordering::SeqCst) {
+            if let Ok(mut c) = self.conn.lock()
+                && let Some(c) = c.take()
+            {
+                c.shutdown();
+            }
+            return End::Stop;
+        }
         let end = self.read_stream(input);
         if let Ok(mut c) = self.conn.lock()
             && let Some(c) = c.take()
@@ -663,5 +672,79 @@ mod tests {
         })
         .unwrap();
         assert_eq!(n, 3);
+    }
+
+    /// A loopback server that first sends garbage, then closes, then serves a valid stream:
+    /// the receiver counts the garbage, reconnects and delivers the events of the second
+    /// connection exactly. (The real peer, dv-processing, is in tests/live.rs.)
+    #[test]
+    fn garbage_is_counted_and_the_receiver_reconnects() {
+        use crate::formats::aedat4::MAGIC;
+        use crate::formats::{Format, writer_for};
+        use std::io::Write;
+        let listener = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+        let port = listener.local_addr().unwrap().port();
+        let evs: Vec<Event> = (0..100).map(|i| ev(1_000_000 + i * 10)).collect();
+        // A valid stream: an AEDAT4 file without its magic line.
+        let sink = std::sync::Arc::new(std::sync::Mutex::new(Vec::new()));
+        struct Sink(std::sync::Arc<std::sync::Mutex<Vec<u8>>>);
+        impl Write for Sink {
+            fn write(&mut self, b: &[u8]) -> std::io::Result<usize> {
+                self.0.lock().unwrap().extend_from_slice(b);
+                Ok(b.len())
+            }
+            fn flush(&mut self) -> std::io::Result<()> {
+                Ok(())
+            }
+        }
+        let sensor = SensorSize {
+            width: 304,
+            height: 240,
+        };
+        let mut w = writer_for(Format::Aedat4, Box::new(Sink(sink.clone())), sensor).unwrap();
+        w.write_events(&evs).unwrap();
+        w.finish().unwrap();
+        let stream = sink.lock().unwrap()[MAGIC.len()..].to_vec();
+        let server = std::thread::spawn(move || {
+            let (mut c, _) = listener.accept().unwrap();
+            c.write_all(&[0x12; 64]).unwrap();
+            drop(c);
+            let (mut c, _) = listener.accept().unwrap();
+            c.write_all(&stream).unwrap();
+            // Keep the connection open until the client has read everything.
+            std::thread::sleep(Duration::from_millis(300));
+        });
+        let rx = LiveReceiver::start(
+            NetworkAddress::Tcp {
+                host: "127.0.0.1".into(),
+                port,
+            },
+            NetworkConfig {
+                reconnect_min_ms: 20,
+                reconnect_max_ms: 100,
+                idle_timeout_ms: 5_000,
+            },
+        );
+        let (mut got, mut lost, mut connected) = (Vec::new(), Vec::new(), 0);
+        let until = Instant::now() + Duration::from_secs(20);
+        while got.len() < evs.len() && Instant::now() < until {
+            match rx.recv_timeout(Duration::from_millis(50)) {
+                Some(LiveMsg::Events(e)) => got.extend(e),
+                Some(LiveMsg::Lost(why)) => lost.push(why),
+                Some(LiveMsg::Connected { sensor: s, .. }) => {
+                    assert_eq!(s, sensor);
+                    connected += 1;
+                }
+                None => {}
+            }
+        }
+        server.join().unwrap();
+        let stats = rx.stop();
+        assert_eq!(got, evs);
+        assert_eq!(connected, 1);
+        assert!(lost[0].contains("not an AEDAT 4.0 stream"), "{lost:?}");
+        assert_eq!(stats.garbage, 1);
+        assert_eq!(stats.connections, 1);
+        assert_eq!(stats.events, 100);
     }
 }

@@ -137,6 +137,17 @@ impl ServiceShell for CameraShell {
                 }
                 counters.dropped = source.dropped();
                 next_end += batch_us;
+                if config.speed == 0.0
+                    && chunk.events.is_empty()
+                    && let Some(t) = source
+                        .next_event_us()
+                        .map_err(|e| ServiceError::Runtime(e.to_string()))?
+                    && t >= next_end
+                {
+                    // As fast as possible: an empty stretch of data time is one step, not one
+                    // empty batch per batch_us (a time jump of 10^8 s would be 10^11 batches).
+                    next_end += ((t - next_end) / batch_us + 1) * batch_us;
+                }
                 batches += 1;
                 if !live {
                     tracing::info!(

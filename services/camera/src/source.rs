@@ -72,6 +72,12 @@ pub trait EventSource {
     fn fill(&mut self, t_end_us: i64, chunk: &mut Chunk) -> Result<bool, SourceError>;
     /// Events dropped so far (outside the sensor, out of time order).
     fn dropped(&self) -> u64;
+    /// The data time of the next event not yet delivered, when the source knows it (`None`:
+    /// unknown or at the end). Lets a consumer that walks data time in fixed steps jump over
+    /// an empty stretch, so a recording with one event far in the future costs O(events).
+    fn next_event_us(&mut self) -> Result<Option<i64>, SourceError> {
+        Ok(None)
+    }
 }
 
 /// The simulator as a source; it ends when its configured throws are done (never for 0).
@@ -270,14 +276,6 @@ impl ReplaySource {
         r
     }
 
-    /// The time of the next event not yet delivered (`None` at the end): lets a caller that
-    /// walks data time in windows step over an empty stretch in one go, so a file with one
-    /// event far in the future costs O(events), not O(time span).
-    pub fn next_event_us(&mut self) -> Result<Option<i64>, SourceError> {
-        self.refill()?;
-        Ok(self.pending.get(self.next).map(|e| e.t_us))
-    }
-
     /// Ensures `pending[next..]` is not empty unless the file has ended.
     fn refill(&mut self) -> Result<(), SourceError> {
         while self.next >= self.pending.len() && !self.ended {
@@ -342,6 +340,11 @@ impl EventSource for ReplaySource {
 
     fn dropped(&self) -> u64 {
         self.filter.dropped() + self.backwards
+    }
+
+    fn next_event_us(&mut self) -> Result<Option<i64>, SourceError> {
+        self.refill()?;
+        Ok(self.pending.get(self.next).map(|e| e.t_us))
     }
 }
 
@@ -417,6 +420,10 @@ impl EventSource for Repeating {
 
     fn dropped(&self) -> u64 {
         self.dropped_before + self.inner.dropped()
+    }
+
+    fn next_event_us(&mut self) -> Result<Option<i64>, SourceError> {
+        Ok(self.inner.next_event_us()?.map(|t| t + self.offset_us))
     }
 }
 
