@@ -6,7 +6,9 @@
 //! reported as corrupt. Source: docs.prophesee.ai "EVT 2.0 Format" and OpenEB `evt2_decoder.h`.
 
 use super::evt_header::{self, BlockInput, BlockOutput, Declared};
-use super::{EventReader, EventWriter, Format, FormatError, FormatErrorKind, SensorSize};
+use super::{
+    EventReader, EventWriter, Format, FormatError, FormatErrorKind, ReadReport, SensorSize,
+};
 use ipc_schema::Event;
 use std::io::{Read, Write};
 
@@ -31,6 +33,7 @@ pub fn reader(input: Box<dyn Read>) -> Result<Box<dyn EventReader>, FormatError>
         sensor: header.sensor,
         time_high: 0,
         loops: 0,
+        other_words: 0,
         failed: None,
     }))
 }
@@ -58,6 +61,8 @@ struct Evt2Reader {
     time_high: i64,
     /// Sum of the 2^34 µs loops seen, so output time stays monotonic past 4 h 46 min.
     loops: i64,
+    /// Trigger, OTHERS and CONTINUED words read past, for `report`.
+    other_words: u64,
     /// Errors are sticky: a corrupt stream is not decoded further.
     failed: Option<FormatError>,
 }
@@ -93,7 +98,7 @@ impl Evt2Reader {
                     self.time_high = high;
                     time = high + self.loops;
                 }
-                EXT_TRIGGER | OTHERS | CONTINUED => {}
+                EXT_TRIGGER | OTHERS | CONTINUED => self.other_words += 1,
                 ty => {
                     error = Some(ty);
                     break;
@@ -155,6 +160,12 @@ impl EventReader for Evt2Reader {
 
     fn bytes_read(&self) -> u64 {
         self.input.offset()
+    }
+
+    fn report(&self) -> ReadReport {
+        let mut r = ReadReport::default();
+        r.skip("trigger, OTHERS and CONTINUED words", self.other_words);
+        r
     }
 }
 

@@ -10,7 +10,9 @@
 //! unused, IMU) are skipped. Types 0x1 and 0x9 are in neither list and are reported as corrupt.
 
 use super::evt_header::{self, BlockInput, BlockOutput, Declared};
-use super::{EventReader, EventWriter, Format, FormatError, FormatErrorKind, SensorSize};
+use super::{
+    EventReader, EventWriter, Format, FormatError, FormatErrorKind, ReadReport, SensorSize,
+};
 use ipc_schema::Event;
 use std::io::{Read, Write};
 
@@ -87,6 +89,10 @@ struct State {
     /// Events of a VECT word that did not fit in the caller's `max`: bits left, and their base.
     pending_mask: u16,
     pending_base: u16,
+    /// Event words before the first EVT_ADDR_Y (their row is unknown), for `report`.
+    no_row: u64,
+    /// Trigger, IMU, continuation and unused words read past, for `report`.
+    other_words: u64,
 }
 
 impl State {
@@ -148,6 +154,8 @@ impl Evt3Reader {
                             polarity,
                             _pad: [0; 3],
                         });
+                    } else {
+                        s.no_row += 1;
                     }
                 }
                 VECT_BASE_X => {
@@ -159,6 +167,8 @@ impl Evt3Reader {
                     s.base = base.wrapping_add(12);
                     if s.y_valid {
                         s.emit_vector(out, limit, w & 0xfff, base);
+                    } else {
+                        s.no_row += u64::from((w & 0xfff).count_ones());
                     }
                 }
                 VECT_8 => {
@@ -166,6 +176,8 @@ impl Evt3Reader {
                     s.base = base.wrapping_add(8);
                     if s.y_valid {
                         s.emit_vector(out, limit, w & 0xff, base);
+                    } else {
+                        s.no_row += u64::from((w & 0xff).count_ones());
                     }
                 }
                 TIME_LOW => {
@@ -184,7 +196,9 @@ impl Evt3Reader {
                     s.high = high;
                     s.t = s.epoch + (i64::from(s.high) << 12 | i64::from(s.low));
                 }
-                CONTINUED_4 | EXT_TRIGGER | UNUSED_1 | UNUSED_2 | IMU | OTHERS | CONTINUED_12 => {}
+                CONTINUED_4 | EXT_TRIGGER | UNUSED_1 | UNUSED_2 | IMU | OTHERS | CONTINUED_12 => {
+                    s.other_words += 1;
+                }
                 ty => {
                     bad = Some(ty);
                     break;
@@ -252,6 +266,19 @@ impl EventReader for Evt3Reader {
 
     fn bytes_read(&self) -> u64 {
         self.input.offset()
+    }
+
+    fn report(&self) -> ReadReport {
+        let mut r = ReadReport::default();
+        r.skip(
+            "events before the first row word (EVT_ADDR_Y), their row unknown",
+            self.s.no_row,
+        );
+        r.skip(
+            "trigger, IMU, continuation and unused words",
+            self.s.other_words,
+        );
+        r
     }
 }
 
@@ -520,6 +547,29 @@ mod tests {
             w(ADDR_X, 4),
         ]);
         assert_eq!(events, vec![ev(0, 4, 2, 0)]);
+        // …and counted, with the words read past, for `evcatch info`.
+        let mut r = open(file(&[
+            w(ADDR_X, 3),
+            w(VECT_BASE_X, 0),
+            w(VECT_12, 0xfff),
+            w(EXT_TRIGGER, 1),
+            w(ADDR_Y, 2),
+            w(ADDR_X, 4),
+        ]));
+        let (events, end) = read_all(r.as_mut(), 1000);
+        end.expect("clean");
+        assert_eq!(events.len(), 1);
+        let report = r.report();
+        assert_eq!(
+            report.skipped,
+            vec![
+                (
+                    "events before the first row word (EVT_ADDR_Y), their row unknown".to_string(),
+                    13
+                ),
+                ("trigger, IMU, continuation and unused words".to_string(), 1)
+            ]
+        );
     }
 
     #[test]
