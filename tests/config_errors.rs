@@ -7,6 +7,22 @@ use std::time::Duration;
 /// (what is wrong, TOML appended to the sandbox config, text the error line must contain)
 const CASES: &[(&str, &str, &[&str])] = &[
     (
+        // Without the `usb` feature: no USB support; with it: no such camera type.
+        "usb camera of an unknown type",
+        "[camera]\nsource = \"usb:evk9\"\n",
+        &["[camera] source", "usb:evk9"],
+    ),
+    (
+        "network source without a port",
+        "[camera]\nsource = \"tcp://localhost\"\n",
+        &["[camera]", "tcp://HOST:PORT"],
+    ),
+    (
+        "unknown YARP channel",
+        "[camera.replay]\nchannel = \"middle\"\n",
+        &["[camera]", "middle"],
+    ),
+    (
         "unknown key",
         "[tracker]\nroi_widht = 80\n",
         &["[tracker]", "roi_widht"],
