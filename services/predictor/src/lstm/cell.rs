@@ -252,6 +252,13 @@ impl LstmStep {
         self.isa
     }
 
+    /// The parameter bytes one step reads: the packed matrix (`Packed::bytes`) and the head.
+    /// Every step streams all of them, so this over the cache's read bandwidth is the step's
+    /// physical floor.
+    pub fn weight_bytes(&self) -> usize {
+        self.w.bytes() + (self.head_w.len() + self.head_b.len()) * size_of::<f32>()
+    }
+
     /// Zero state: the start of a trajectory.
     pub fn reset(&mut self) {
         self.h.iter_mut().for_each(|x| *x = 0.0);
@@ -382,11 +389,12 @@ mod tests {
     }
 
     /// z of every kernel of every precision against the portable kernel of that precision
-    /// (1e-5 of Σ|w·h|: only the order of the f32 sums differs; int16's integer sums are
-    /// exact) and against f64 with the unrounded weights: f32 1e-5, f16 2^-11 of Σ|w·h| (f16's
-    /// relative rounding error), int16 the exact bound Σ_j s_r/2·|h_j| + |w_rj|/(2·32767) of
-    /// rounding w to a multiple of its row scale s_r and h to one of 1/32767 (+ 1e-5 of
-    /// Σ|w·h| for the f32 arithmetic).
+    /// (1e-5 of Σ|w·h|: only the order of the f32 sums differs; int16's pair sums are exact)
+    /// and each kernel against f64 with the unrounded weights: f32 1e-5, f16 2^-11 of Σ|w·h|
+    /// (f16's relative rounding error), int16 the exact bound Σ_j s_r/2·|h_j| +
+    /// |w_rj|/(2·32767) of rounding w to a multiple of its row scale s_r and h to one of
+    /// 1/32767 (+ 1e-5 of Σ|w·h| for the f32 arithmetic), each + 1e-5 of Σ|w·h| for the
+    /// kernel's order of sums. Every kernel this CPU runs is forced in turn.
     #[test]
     fn every_kernel_matches_the_portable_one_and_the_f32_reference() {
         for hidden in [5usize, 37, 350] {
@@ -422,9 +430,10 @@ mod tests {
                 let mut scratch = p.scratch();
                 let mut reference = vec![0f32; p.z_len()];
                 p.matvec(Isa::Portable, &x, &h, &mut scratch, &mut reference);
+                let mut bounds = vec![0f64; rows];
                 for r in 0..rows {
                     let row = &w.weight_hh[r * hidden..(r + 1) * hidden];
-                    let bound = match precision {
+                    bounds[r] = match precision {
                         Precision::F32 => 1e-5 * mag[r],
                         Precision::F16 => (0.5f64.powi(11) + 1e-5) * mag[r],
                         Precision::I16 => {
@@ -440,18 +449,21 @@ mod tests {
                                     .sum::<f64>()
                         }
                     };
-                    let err = (reference[r] as f64 - exact[r]).abs();
-                    assert!(
-                        err <= bound,
-                        "{precision:?} H={hidden} row {r}: {} vs exact {}, bound {bound}",
-                        reference[r],
-                        exact[r]
-                    );
                 }
+                // Every kernel this CPU runs (AVX-512, AVX2, portable on this Xeon), each
+                // against the f64 reference with the bound of its precision (+ 1e-5 of
+                // Σ|w·h| for its own order of f32 sums) and against the portable kernel.
                 for isa in Isa::available(precision) {
                     let mut z = vec![f32::NAN; p.z_len()];
                     p.matvec(isa, &x, &h, &mut scratch, &mut z);
                     for r in 0..rows {
+                        let (err, bound) = ((z[r] as f64 - exact[r]).abs(), bounds[r]);
+                        assert!(
+                            err <= bound + 1e-5 * mag[r],
+                            "{precision:?} {isa:?} H={hidden} row {r}: {} vs exact {}, bound {bound}",
+                            z[r],
+                            exact[r]
+                        );
                         assert!(
                             ((z[r] - reference[r]).abs() as f64) <= 1e-5 * mag[r],
                             "{precision:?} {isa:?} H={hidden} row {r}: {} vs portable {}",

@@ -19,6 +19,9 @@
 //! exact in i32 (every kernel gets the same integers; AVX-512 VNNI `vpdpwssd` does 32
 //! multiply-adds per instruction), and z = base + s·max|h|/32767 · (256·Σ q·hi + Σ q·lo) in
 //! f32. The split keeps h at full 16-bit resolution although Σ q·h_q would not fit in i32.
+//! AVX2 has no VNNI, and there the split doubled the multiply-adds (the slowest quantised
+//! kernel on an AVX2-only AMD EPYC, issue 18): its kernel multiplies the whole h_q pairs with
+//! `vpmaddwd` (each pair sum q·h_q + q'·h_q' is exact in i32) and accumulates in f32.
 //! On the shipped models h's rounding is the larger part of the error; the per-step scale
 //! (h rarely reaches ±1) cuts the worst output error 2–5× against a fixed 1/32767.
 
@@ -246,6 +249,12 @@ impl Packed {
         self.precision
     }
 
+    /// The bytes a kernel reads per call: the packed W_hh (padding included) and the f32
+    /// head runs (biases, W_ih, scales).
+    pub fn bytes(&self) -> usize {
+        self.w.0.len() * 64 + self.head.len() * size_of::<f32>()
+    }
+
     /// The length `z` must have: 4H rounded up to whole groups (the tail rows are padding).
     pub fn z_len(&self) -> usize {
         self.groups * GROUP
@@ -441,22 +450,31 @@ fn quantise_row(row: &[f32]) -> (f32, impl Iterator<Item = i16> + '_) {
     )
 }
 
-/// h_q = round(h · 32767/m) = 256·hi + lo with m = max_j |h_j| (a scale per step: h rarely
-/// reaches ±1, and h's rounding is the larger part of int16's error), hi = h_q >> 8 ∈
-/// [−128, 127], lo = h_q & 255; two columns per u32 (column 2p in the low half):
-/// `pairs[..P]` the high parts, `pairs[P..2P]` the low ones (P = cols/2; a padding column is
-/// 0). Returns m/32767, the value of one unit of h_q.
+/// The per-step scale of h: (32767/m, m/32767) with m = max_j |h_j| (h rarely reaches ±1,
+/// and h's rounding is the larger part of int16's error); (0, 0) for a zero or non-finite h.
 #[inline(always)]
-fn quantise_pairs(h: &[f32], cols: usize, pairs: &mut [u32]) -> f32 {
+fn h_scale(h: &[f32]) -> (f32, f32) {
     let m = h.iter().fold(0f32, |m, v| m.max(v.abs()));
-    let (scale, unit) = if m > 0.0 && m.is_finite() {
+    if m > 0.0 && m.is_finite() {
         (H_SCALE / m, m / H_SCALE)
     } else {
         (0.0, 0.0)
-    };
-    let q = |v: f32| {
-        ((v * scale).clamp(-H_SCALE, H_SCALE) + ROUND_MAGIC).to_bits() as i32 - ROUND_MAGIC_BITS
-    };
+    }
+}
+
+/// round(v · scale) clamped to ±32767, by the magic-number rounding (vectorises).
+#[inline(always)]
+fn h_q(v: f32, scale: f32) -> i32 {
+    ((v * scale).clamp(-H_SCALE, H_SCALE) + ROUND_MAGIC).to_bits() as i32 - ROUND_MAGIC_BITS
+}
+
+/// h_q = round(h · 32767/m) = 256·hi + lo (see `h_scale`), hi = h_q >> 8 ∈ [−128, 127],
+/// lo = h_q & 255; two columns per u32 (column 2p in the low half): `pairs[..P]` the high
+/// parts, `pairs[P..2P]` the low ones (P = cols/2; a padding column is 0). Returns m/32767,
+/// the value of one unit of h_q.
+#[inline(always)]
+fn quantise_pairs(h: &[f32], cols: usize, pairs: &mut [u32]) -> f32 {
+    let (scale, unit) = h_scale(h);
     // (high parts, low parts) of columns a (low half) and b (high half).
     let pack = |a: i32, b: i32| {
         (
@@ -468,10 +486,30 @@ fn quantise_pairs(h: &[f32], cols: usize, pairs: &mut [u32]) -> f32 {
     let (hi, lo) = pairs[..2 * n].split_at_mut(n);
     let (two, one) = h.as_chunks::<2>();
     for ((hi, lo), [a, b]) in hi.iter_mut().zip(lo.iter_mut()).zip(two) {
-        (*hi, *lo) = pack(q(*a), q(*b));
+        (*hi, *lo) = pack(h_q(*a, scale), h_q(*b, scale));
     }
     if let ([a], Some(hi), Some(lo)) = (one, hi.get_mut(two.len()), lo.get_mut(two.len())) {
-        (*hi, *lo) = pack(q(*a), 0);
+        (*hi, *lo) = pack(h_q(*a, scale), 0);
+    }
+    unit
+}
+
+/// The same h_q as `quantise_pairs`, whole: two columns per u32 (column 2p in the low half),
+/// `pairs[..P]`. For kernels without VNNI, which turn every `vpmaddwd` pair sum into f32
+/// (|q·h_q + q'·h_q'| ≤ 2·32767² < 2^31: exact in i32, one rounding in f32) instead of
+/// accumulating the high and low parts in i32 — half the multiplies. Returns m/32767.
+#[inline(always)]
+#[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
+fn quantise_whole_pairs(h: &[f32], cols: usize, pairs: &mut [u32]) -> f32 {
+    let (scale, unit) = h_scale(h);
+    let pack = |a: i32, b: i32| ((a as u32) & 0xFFFF) | ((b as u32) << 16);
+    let n = cols / 2;
+    let (two, one) = h.as_chunks::<2>();
+    for (w, [a, b]) in pairs[..n].iter_mut().zip(two) {
+        *w = pack(h_q(*a, scale), h_q(*b, scale));
+    }
+    if let ([a], Some(w)) = (one, pairs.get_mut(two.len())) {
+        *w = pack(h_q(*a, scale), 0);
     }
     unit
 }
@@ -481,7 +519,7 @@ mod x86 {
     //! The x86-64 kernels. Each is an `unsafe fn` with `#[target_feature]`: the caller must
     //! have checked the CPU (`Isa::runs`) and the slice lengths (`Packed::matvec`).
 
-    use super::{BLOCKS, GROUP, Packed, ROWS, quantise_pairs};
+    use super::{BLOCKS, GROUP, Packed, ROWS, quantise_pairs, quantise_whole_pairs};
     use std::arch::x86_64::*;
 
     /// How far ahead `i16_avx512` prefetches its weight stream, in i16: 2 KiB, 8 column pairs
@@ -694,8 +732,13 @@ mod x86 {
         }
     }
 
-    /// AVX2 int16 kernel: `vpmaddwd` of 8 rows × 2 columns by the broadcast high and low
-    /// parts of h, two blocks at a time (8 accumulators).
+    /// AVX2 int16 kernel: one pass over each group's lines in storage order, `vpmaddwd` of
+    /// 8 rows × 2 columns by the broadcast whole h_q pair, each exact i32 pair sum turned into
+    /// f32 and added to one of 8 accumulators (4 blocks × 2 halves). Without VNNI the high /
+    /// low split of the other kernels costs two multiply-adds and two adds per weight pair;
+    /// this costs one multiply-add, one conversion and one add, which spread over more ports
+    /// (AMD Zen 2 runs one `vpmaddwd` per cycle). The result differs from the exact integer
+    /// sum only by the f32 rounding of the running sums, as the float kernels do.
     ///
     /// # Safety
     /// AVX2, FMA and F16C present; slices as `matvec` checks.
@@ -707,54 +750,44 @@ mod x86 {
         pairs: &mut [u32],
         z: &mut [f32],
     ) {
-        let unit = quantise_pairs(h, p.cols, pairs);
+        let unit = quantise_whole_pairs(h, p.cols, pairs);
         let (n, fields) = (p.cols / 2, p.input + 2);
         let wp: *const i16 = p.w.view::<i16>().as_ptr();
-        let (hi, lo) = (pairs.as_ptr(), pairs.as_ptr().wrapping_add(n));
-        // SAFETY (whole block): as in `i16_avx512`; each weight load reads 16 i16 (32 bytes)
-        // at a multiple of 32 bytes inside the aligned lines.
+        let hq = pairs.as_ptr();
+        // SAFETY (whole block): as in `i16_avx512` (`pairs` holds ≥ n words); each weight load
+        // reads 16 i16 (32 bytes) at a multiple of 32 bytes inside the aligned lines: ymm i of
+        // column pair q is rows 8·(i % 2)… of block i / 2.
         unsafe {
             for g in 0..p.groups {
-                for b2 in 0..BLOCKS / 2 {
-                    // [block 2·b2, 2·b2 + 1] × [rows 0–7, 8–15] × [high, low].
-                    let mut a = [_mm256_setzero_si256(); 8];
-                    let gp = wp.add(g * n * BLOCKS * 32 + 2 * b2 * 32);
-                    for q in 0..n {
-                        let bh = _mm256_set1_epi32(*hi.add(q) as i32);
-                        let bl = _mm256_set1_epi32(*lo.add(q) as i32);
-                        let line = gp.add(q * BLOCKS * 32);
-                        for k in 0..4 {
-                            let wv = _mm256_load_si256(line.add(16 * k).cast());
-                            a[2 * k] = _mm256_add_epi32(a[2 * k], _mm256_madd_epi16(wv, bh));
-                            a[2 * k + 1] =
-                                _mm256_add_epi32(a[2 * k + 1], _mm256_madd_epi16(wv, bl));
-                        }
+                let mut a = [_mm256_setzero_ps(); 2 * BLOCKS];
+                let gp = wp.add(g * n * BLOCKS * 32);
+                for q in 0..n {
+                    let hv = _mm256_set1_epi32(*hq.add(q) as i32);
+                    let line = gp.add(q * BLOCKS * 32);
+                    for (i, v) in a.iter_mut().enumerate() {
+                        let wv = _mm256_load_si256(line.add(16 * i).cast());
+                        *v = _mm256_add_ps(*v, _mm256_cvtepi32_ps(_mm256_madd_epi16(wv, hv)));
                     }
-                    for k in 0..4 {
-                        let (blk, half) = (g * BLOCKS + 2 * b2 + k / 2, k % 2);
-                        let acc = _mm256_fmadd_ps(
-                            _mm256_set1_ps(256.0),
-                            _mm256_cvtepi32_ps(a[2 * k]),
-                            _mm256_cvtepi32_ps(a[2 * k + 1]),
-                        );
-                        let hd = p.head.as_ptr().add(blk * fields * ROWS + half * 8);
-                        let mut v = _mm256_loadu_ps(hd);
-                        for i in 0..p.input {
-                            v = _mm256_fmadd_ps(
-                                _mm256_loadu_ps(hd.add((1 + i) * ROWS)),
-                                _mm256_set1_ps(*x.get_unchecked(i)),
-                                v,
-                            );
-                        }
-                        let s = _mm256_mul_ps(
-                            _mm256_loadu_ps(hd.add((fields - 1) * ROWS)),
-                            _mm256_set1_ps(unit),
-                        );
-                        _mm256_storeu_ps(
-                            z.as_mut_ptr().add(blk * ROWS + half * 8),
-                            _mm256_fmadd_ps(acc, s, v),
+                }
+                for (i, acc) in a.iter().enumerate() {
+                    let (blk, half) = (g * BLOCKS + i / 2, i % 2);
+                    let hd = p.head.as_ptr().add(blk * fields * ROWS + half * 8);
+                    let mut v = _mm256_loadu_ps(hd);
+                    for k in 0..p.input {
+                        v = _mm256_fmadd_ps(
+                            _mm256_loadu_ps(hd.add((1 + k) * ROWS)),
+                            _mm256_set1_ps(*x.get_unchecked(k)),
+                            v,
                         );
                     }
+                    let s = _mm256_mul_ps(
+                        _mm256_loadu_ps(hd.add((fields - 1) * ROWS)),
+                        _mm256_set1_ps(unit),
+                    );
+                    _mm256_storeu_ps(
+                        z.as_mut_ptr().add(blk * ROWS + half * 8),
+                        _mm256_fmadd_ps(*acc, s, v),
+                    );
                 }
             }
         }

@@ -5,6 +5,7 @@ pub mod cell;
 pub mod kernels;
 #[cfg(test)]
 mod precision_tests;
+pub mod select;
 pub mod train;
 pub mod weights;
 

@@ -5,6 +5,7 @@
 //! go (µs). Run with `--nocapture` to see the table.
 
 use super::cell::{LstmStep, Precision};
+use super::kernels::Isa;
 use crate::accuracy;
 use crate::dataset::{Labelled, read_csv, simulate};
 use crate::lstm_predictor::LstmPredictor;
@@ -60,9 +61,12 @@ fn reduced_precisions_stay_within_half_a_pixel_and_half_a_millisecond_of_f32_on_
         };
         let norm = model.meta.normalisation;
         let mut reference = LstmStep::with_precision(&model.weights, Precision::F32);
+        // Every kernel of each reduced precision that this CPU runs (forced in turn).
         let mut reduced: Vec<(LstmStep, Diff)> = [Precision::F16, Precision::I16]
             .into_iter()
-            .map(|p| (LstmStep::with_precision(&model.weights, p), Diff::default()))
+            .flat_map(|p| Isa::available(p).into_iter().map(move |isa| (p, isa)))
+            .filter_map(|(p, isa)| LstmStep::with_kernel(&model.weights, p, isa))
+            .map(|s| (s, Diff::default()))
             .collect();
         for l in items {
             reference.reset();
@@ -93,9 +97,10 @@ fn reduced_precisions_stay_within_half_a_pixel_and_half_a_millisecond_of_f32_on_
             };
             let (a32, ap) = (acc(Precision::F32), acc(p));
             eprintln!(
-                "{name:<11} {:<3} vs f32 over {} steps of {} tracks: |Δy| max {:.4} px mean {:.4} px, |Δt| max {:.1} µs mean {:.1} µs; \
+                "{name:<11} {:<3} {:<8} vs f32 over {} steps of {} tracks: |Δy| max {:.4} px mean {:.4} px, |Δt| max {:.1} µs mean {:.1} µs; \
                  mean |ŷ_F − y_F| at 25/50/75/90 %: f32 {:.2?} px, {} {:.2?} px; |t̂_F − t_F| f32 {:.2?} ms, {} {:.2?} ms",
                 p.name(),
+                step.kernel().name(),
                 d.steps,
                 items.len(),
                 d.max_px,
@@ -111,7 +116,8 @@ fn reduced_precisions_stay_within_half_a_pixel_and_half_a_millisecond_of_f32_on_
             );
             assert!(
                 d.max_px < 0.5 && d.max_us < 500.0,
-                "{name} {p:?} drifts from f32: {d:?}"
+                "{name} {p:?} {:?} drifts from f32: {d:?}",
+                step.kernel()
             );
         }
     }
