@@ -2,6 +2,7 @@
 
 use crate::endpoint::{EndPoint, EndPointPredictor, TrackInput};
 use crate::lstm::cell::{LstmStep, Precision};
+use crate::lstm::kernels::Isa;
 use crate::model::Model;
 
 /// A loaded model with its run-time state.
@@ -23,6 +24,18 @@ impl LstmPredictor {
         let step = LstmStep::with_precision(&model.weights, precision);
         let id = model.id();
         LstmPredictor { model, step, id }
+    }
+
+    /// As `with_precision` with the `isa` kernel, or `None` where this CPU cannot run it.
+    pub fn with_kernel(model: Model, precision: Precision, isa: Isa) -> Option<Self> {
+        let step = LstmStep::with_kernel(&model.weights, precision, isa)?;
+        let id = model.id();
+        Some(LstmPredictor { model, step, id })
+    }
+
+    /// The step's matrix kernel.
+    pub fn kernel(&self) -> Isa {
+        self.step.kernel()
     }
 
     /// The model.

@@ -3,6 +3,7 @@
 use crate::endpoint::{EndPointPredictor, TrackInput};
 use crate::handover::Handover;
 use crate::lstm::cell::Precision;
+use crate::lstm::select::{ISA_ENV, KernelChoice};
 use crate::lstm_predictor::LstmPredictor;
 use crate::model::Model;
 use crate::physics::{PhysicsConfig, PhysicsPredictor};
@@ -51,6 +52,9 @@ pub struct PredictorConfig {
     /// a few hundredths of a pixel of f32), `i16` (as much traffic as f16, faster and closer
     /// to f32) or `f32`.
     pub precision: PrecisionName,
+    /// The step's kernel: `auto` (the fastest this CPU runs, logged at load), `avx512`, `avx2`
+    /// or `portable`; `EVCATCH_LSTM_ISA` overrides it (to measure another kernel).
+    pub kernel: KernelChoice,
     /// γ over this many predictions (default: 15 / 3 / 1 for events / 33 Hz / 10 Hz).
     pub gamma_n: Option<usize>,
     /// The physics baseline's parameters.
@@ -64,6 +68,7 @@ impl Default for PredictorConfig {
         PredictorConfig {
             model: "physics".into(),
             precision: PrecisionName::I16,
+            kernel: KernelChoice::Auto,
             gamma_n: None,
             physics: PhysicsConfig::default(),
             wait: None,
@@ -75,6 +80,11 @@ impl Validate for PredictorConfig {
     fn validate(&self) -> Result<(), (&'static str, String)> {
         if self.model.trim().is_empty() {
             return Err(("model", "must be a model file or `physics`".into()));
+        }
+        if self.model != "physics" {
+            self.kernel
+                .resolve(self.precision.precision())
+                .map_err(|e| ("kernel", e))?;
         }
         if let Some(n) = self.gamma_n
             && !(1..=1000).contains(&n)
@@ -130,13 +140,24 @@ impl ServiceShell for PredictorShell {
             let m = Model::load(&path).map_err(|e| ServiceError::Runtime(e.to_string()))?;
             let s = m.meta.sampling.clone();
             tracing::info!(model = %path.display(), sampling = %s, hidden = m.weights.hidden, id = format!("{:016x}", m.id()), "model loaded");
-            (
-                Box::new(LstmPredictor::with_precision(
-                    m,
-                    config.precision.precision(),
-                )),
-                s,
-            )
+            let precision = config.precision.precision();
+            let (choice, from) = match KernelChoice::from_env()? {
+                Some(c) => (c, ISA_ENV),
+                None => (config.kernel, "config"),
+            };
+            let isa = choice
+                .resolve(precision)
+                .map_err(|e| format!("{from}: kernel {}: {e}", choice.name()))?;
+            let p = LstmPredictor::with_kernel(m, precision, isa)
+                .ok_or_else(|| format!("the {} kernel does not run here", isa.name()))?;
+            tracing::info!(
+                precision = precision.name(),
+                kernel = isa.name(),
+                asked = choice.name(),
+                by = from,
+                "LSTM step kernel chosen"
+            );
+            (Box::new(p), s)
         };
         let mut session = Session::new(
             predictor,

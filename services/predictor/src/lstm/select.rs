@@ -103,6 +103,12 @@ mod tests {
                 "name round-trips"
             );
         }
+        // As a config value (`kernel = "avx2"`): the same names, the same refusal.
+        assert_eq!(
+            serde_json::from_str::<KernelChoice>("\"avx2\"").expect("parses"),
+            KernelChoice::Force(Isa::Avx2)
+        );
+        assert!(serde_json::from_str::<KernelChoice>("\"sse9\"").is_err());
         let err = KernelChoice::parse("sse9").expect_err("unknown name");
         assert!(
             err.contains("sse9") && err.contains(KernelChoice::NAMES),

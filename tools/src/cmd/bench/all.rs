@@ -6,9 +6,11 @@
 //! reported the same way and makes the command exit non-zero after the report is written,
 //! so what was measured is never lost.
 
+use super::python::PythonArg;
 use super::report::{Row, Section, json_array, markdown_table};
 use super::{formats, ipc, lstm, pipeline, tracker};
 use crate::cmd::{CliError, write_atomic};
+use evcatch_predictor::lstm::select::{ISA_ENV, KernelChoice};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -32,6 +34,11 @@ pub struct AllArgs {
     /// Parts to leave out, comma-separated: ipc, formats, tracker, lstm, pipeline.
     #[arg(long, value_delimiter = ',')]
     skip: Vec<String>,
+    /// The LSTM kernels to time: auto (the fastest this CPU runs), avx512, avx2 or portable.
+    #[arg(long, env = ISA_ENV, value_parser = KernelChoice::parse, default_value = "auto")]
+    isa: KernelChoice,
+    #[command(flatten)]
+    python: PythonArg,
 }
 
 /// The parts in the order they run: cheapest and least disturbing first, the live pipeline
@@ -210,9 +217,12 @@ pub fn run(a: AllArgs) -> Result<(), CliError> {
         let t0 = Instant::now();
         let r: Result<Section, CliError> = match part {
             "ipc" => ipc::collect(&ipc::IpcArgs::quick()),
-            "formats" => formats::collect(&formats::FormatsArgs::quick(a.field.clone())),
+            "formats" => formats::collect(&formats::FormatsArgs::quick(
+                a.field.clone(),
+                a.python.clone(),
+            )),
             "tracker" => tracker::collect(&tracker::TrackerArgs::quick(&a.field)),
-            "lstm" => lstm::collect(&lstm::LstmArgs::quick()),
+            "lstm" => lstm::collect(&lstm::LstmArgs::quick(a.isa, a.python.clone())),
             _ => pipeline::collect(&pipeline::PipelineArgs::quick(a.pipeline_seconds)),
         };
         match r {

@@ -2,6 +2,7 @@
 //! EVT 2.0 / 3.0 decoding rates, simulator speed against real time, and decoder memory
 //! against file length — each printed as a ratio to its baseline or target.
 
+use super::python::{INSTALL_HINT, PythonArg};
 use super::report::{self, Section};
 use crate::cmd::CliError;
 use evcatch_camera::config::CameraConfig;
@@ -26,18 +27,21 @@ pub struct FormatsArgs {
     /// Print JSON lines instead of the table.
     #[arg(long)]
     json: bool,
+    #[command(flatten)]
+    python: PythonArg,
 }
 
 impl FormatsArgs {
     /// The shorter settings of `bench all`: 10 M instead of 20 M synthetic events still
     /// decode for tens of milliseconds per pass (well above timer resolution and scheduler
     /// noise) while writing the four files takes half the time and memory.
-    pub(super) fn quick(field: PathBuf) -> Self {
+    pub(super) fn quick(field: PathBuf, python: PythonArg) -> Self {
         FormatsArgs {
             field,
             events: 10_000_000,
             throws: 20,
             json: false,
+            python,
         }
     }
 }
@@ -98,29 +102,12 @@ fn decode(path: &Path) -> Result<(u64, u64, f64), CliError> {
     Ok((n, sum, start.elapsed().as_secs_f64()))
 }
 
-/// Why a Python baseline could not run, in one line: the last line of its stderr (the
-/// exception, e.g. `ModuleNotFoundError: No module named 'aedat'`) or why it did not start.
-pub(super) fn python_failure(out: &std::io::Result<std::process::Output>) -> String {
-    match out {
-        Err(e) => format!("python3 could not be started: {e}"),
-        Ok(o) => {
-            let err = String::from_utf8_lossy(&o.stderr);
-            let last = err
-                .lines()
-                .rev()
-                .find(|l| !l.trim().is_empty())
-                .unwrap_or("")
-                .trim();
-            if last.is_empty() {
-                format!("python3 exited with {}", o.status)
-            } else {
-                last.to_string()
-            }
-        }
-    }
-}
-
-fn aedat_rows(dir: &Path, rows: &mut Vec<Row>, skipped: &mut Vec<String>) -> Result<(), CliError> {
+fn aedat_rows(
+    dir: &Path,
+    python: &PythonArg,
+    rows: &mut Vec<Row>,
+    skipped: &mut Vec<String>,
+) -> Result<(), CliError> {
     let mut files: Vec<PathBuf> = match std::fs::read_dir(dir) {
         Ok(d) => d
             .flatten()
@@ -156,10 +143,7 @@ fn aedat_rows(dir: &Path, rows: &mut Vec<Row>, skipped: &mut Vec<String>) -> Res
     }
     let ours = n as f64 / secs / 1e6;
     let script = concat!(env!("CARGO_MANIFEST_DIR"), "/py/aedat_reference.py");
-    let out = std::process::Command::new("python3")
-        .arg(script)
-        .args(&files)
-        .output();
+    let out = python.command().arg(script).args(&files).output();
     let (base, label) = match &out {
         Ok(o) if o.status.success() => {
             let text = String::from_utf8_lossy(&o.stdout);
@@ -179,13 +163,13 @@ fn aedat_rows(dir: &Path, rows: &mut Vec<Row>, skipped: &mut Vec<String>) -> Res
             (bn / bs / 1e6, "PyPI aedat (decode + same sums)".to_string())
         }
         _ => {
-            let why = python_failure(&out);
+            let why = python.failure(&out);
             skipped.push(format!(
-                "bench formats: PyPI aedat baseline skipped: {why} (pip install aedat)"
+                "bench formats: PyPI aedat baseline skipped: {why} ({INSTALL_HINT})"
             ));
             (
                 f64::NAN,
-                "PyPI aedat not installed (pip install aedat)".to_string(),
+                format!("PyPI aedat not available to {}", python.name()),
             )
         }
     };
@@ -429,7 +413,7 @@ fn measure(a: &FormatsArgs) -> Result<(Vec<Row>, Vec<String>), CliError> {
     }
     let (mut rows, mut skipped) = (vec![], vec![]);
     eprintln!("bench formats: AEDAT4 …");
-    aedat_rows(&a.field, &mut rows, &mut skipped)?;
+    aedat_rows(&a.field, &a.python, &mut rows, &mut skipped)?;
     eprintln!("bench formats: EVT 3.0 / 2.0 …");
     evt_rows(a.events, &mut rows)?;
     eprintln!("bench formats: simulator …");

@@ -2,17 +2,24 @@
 //! `Linear` on one thread (`tools/py/bench_lstm_torch.py`), printed as a ratio.
 //!
 //! Every weight precision runs with the fastest kernel this CPU has (`--all-kernels` adds the
-//! slower ones). The machine is shared and noisy, so the steps are timed in rounds that
-//! alternate between the variants, each round after a short warm-up, and the percentiles are
-//! taken over all rounds: drifting background load hits every variant alike.
+//! slower ones; `--isa` or `EVCATCH_LSTM_ISA` forces one, e.g. the AVX2 kernels on an AVX-512
+//! CPU). The machine is shared and noisy, so the steps are timed in rounds that alternate
+//! between the variants, each round after a short warm-up, and the percentiles are taken over
+//! all rounds: drifting background load hits every variant alike.
+//!
+//! Beside each p50 stands its physical floor: the step streams all its weights once, so it
+//! cannot be faster than their bytes over this core's read bandwidth from a buffer of their
+//! size (L2 where they fit, L3 beyond), measured here with the kernel's own vector loads.
 
-use super::formats::python_failure;
+use super::bandwidth::{l2_bytes, read_bandwidth};
+use super::python::{INSTALL_HINT, PythonArg};
 use super::report::{Row, Section};
 use super::stats::{Summary, summarize};
 use crate::cmd::CliError;
 use evcatch_predictor::lstm::LstmWeights;
 use evcatch_predictor::lstm::cell::{LstmStep, Precision};
 use evcatch_predictor::lstm::kernels::Isa;
+use evcatch_predictor::lstm::select::{ISA_ENV, KernelChoice};
 use evcatch_runtime::monotonic_ns;
 
 /// Options of `evcatch bench lstm`.
@@ -28,20 +35,99 @@ pub struct LstmArgs {
     #[arg(long, default_value_t = 5)]
     rounds: usize,
     /// Also time the slower kernels of each precision (AVX2, portable).
-    #[arg(long)]
+    #[arg(long, conflicts_with = "isa")]
     all_kernels: bool,
+    /// The kernels to time: auto (the fastest this CPU runs), avx512, avx2 or portable.
+    #[arg(long, env = ISA_ENV, value_parser = KernelChoice::parse, default_value = "auto")]
+    isa: KernelChoice,
+    #[command(flatten)]
+    python: PythonArg,
 }
 
 impl LstmArgs {
     /// The shorter settings of `bench all`: 10 000 steps per variant (100 beyond the p99
     /// rank) in 5 rounds — about a second of stepping instead of two to four.
-    pub(super) fn quick() -> Self {
+    pub(super) fn quick(isa: KernelChoice, python: PythonArg) -> Self {
         LstmArgs {
             hidden: 350,
             steps: 10_000,
             rounds: 5,
             all_kernels: false,
+            isa,
+            python,
         }
+    }
+}
+
+/// The physical floor of one variant: its weight bytes over the read bandwidth from a buffer
+/// of that size.
+#[derive(Debug, Clone, Copy)]
+struct Floor {
+    bytes: usize,
+    /// Bytes per second.
+    bandwidth: f64,
+}
+
+impl Floor {
+    fn ns(&self) -> f64 {
+        self.bytes as f64 / self.bandwidth * 1e9
+    }
+
+    /// "993 KiB of a 2048 KiB L2 ÷ 178 GB/s read": the weights' size beside the L2's (near
+    /// or over it they are partly read from L3, which the bandwidth of that buffer shows).
+    fn describe(&self, l2: Option<usize>) -> String {
+        let kib = |b: usize| b as f64 / 1024.0;
+        let of = match l2 {
+            Some(l2) => format!(" of a {:.0} KiB L2", kib(l2)),
+            None => String::new(),
+        };
+        format!(
+            "{:.0} KiB{of} ÷ {:.0} GB/s read",
+            kib(self.bytes),
+            self.bandwidth / 1e9
+        )
+    }
+}
+
+/// The CPU's model name from /proc/cpuinfo ("unknown CPU" where it has none).
+pub(super) fn cpu_model() -> String {
+    std::fs::read_to_string("/proc/cpuinfo")
+        .ok()
+        .and_then(|info| {
+            let line = info.lines().find(|l| l.starts_with("model name"))?;
+            Some(line.split_once(':')?.1.trim().to_string())
+        })
+        .unwrap_or_else(|| "unknown CPU".into())
+}
+
+/// The vector extensions the kernels look for that this CPU has, for the report.
+fn cpu_features() -> String {
+    #[cfg(target_arch = "x86_64")]
+    {
+        let mut f = vec![];
+        macro_rules! has {
+            ($($name:tt),*) => {
+                $(if std::is_x86_feature_detected!($name) { f.push($name); })*
+            };
+        }
+        has!(
+            "avx2",
+            "fma",
+            "f16c",
+            "avx512f",
+            "avx512bw",
+            "avx512vnni",
+            "avxvnni"
+        );
+        if f.is_empty() {
+            "SSE2 only".into()
+        } else {
+            f.join(" ")
+        }
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        std::env::consts::ARCH.to_string()
     }
 }
 
@@ -51,10 +137,12 @@ struct Outcome {
     rounds: usize,
     /// Sum of the outputs: keeps the steps from being optimised away; printed as a check.
     sink: f32,
-    /// "i16 weights, avx512 kernel" → step latency, ns.
-    ours: Vec<(String, Summary)>,
+    /// "i16 weights, avx512 kernel" → step latency, ns, and the physical floor.
+    ours: Vec<(String, Summary, Floor)>,
     /// PyTorch's step p50 and p99, µs; Err(why) when the baseline could not run.
     base: Result<(f64, f64), String>,
+    /// This CPU's L2 size (bytes) and read bandwidth (bytes/s) over half of it.
+    l2: Option<(usize, f64)>,
 }
 
 /// The speed-up over PyTorch's step that the run-time LSTM has to reach (p50).
@@ -68,10 +156,13 @@ fn measure(a: &LstmArgs) -> Result<Outcome, CliError> {
     let w = LstmWeights::init(3, a.hidden, 2, 1);
     let mut variants: Vec<(LstmStep, Vec<f64>)> = Vec::new();
     for precision in Precision::ALL {
-        let isas = if a.all_kernels {
-            Isa::available(precision)
-        } else {
-            vec![Isa::best(precision)]
+        let isas = match a.isa {
+            KernelChoice::Auto if a.all_kernels => Isa::available(precision),
+            choice => vec![
+                choice
+                    .resolve(precision)
+                    .map_err(|e| CliError::Usage(format!("--isa {}: {e}", choice.name())))?,
+            ],
         };
         for isa in isas {
             if let Some(step) = LstmStep::with_kernel(&w, precision, isa) {
@@ -79,6 +170,23 @@ fn measure(a: &LstmArgs) -> Result<Outcome, CliError> {
             }
         }
     }
+    // The floors first, on a quiet cache: ~30 ms of reading per variant.
+    let floors: Vec<Floor> = variants
+        .iter()
+        .map(|(step, _)| {
+            let bytes = step.weight_bytes();
+            Floor {
+                bytes,
+                bandwidth: read_bandwidth(bytes, step.kernel(), 30_000_000),
+            }
+        })
+        .collect();
+    let l2 = l2_bytes().map(|b| {
+        (
+            b,
+            read_bandwidth(b / 2, Isa::best(Precision::F32), 30_000_000),
+        )
+    });
     let rounds = a.rounds.max(1);
     let per_round = a.steps.div_ceil(rounds);
     let mut sink = 0.0f32;
@@ -96,9 +204,10 @@ fn measure(a: &LstmArgs) -> Result<Outcome, CliError> {
             }
         }
     }
-    let ours: Vec<(String, Summary)> = variants
+    let ours: Vec<(String, Summary, Floor)> = variants
         .iter_mut()
-        .map(|(step, lat)| {
+        .zip(floors)
+        .map(|((step, lat), floor)| {
             (
                 format!(
                     "{} weights, {} kernel",
@@ -106,11 +215,14 @@ fn measure(a: &LstmArgs) -> Result<Outcome, CliError> {
                     step.kernel().name()
                 ),
                 summarize(lat),
+                floor,
             )
         })
         .collect();
     let script = concat!(env!("CARGO_MANIFEST_DIR"), "/py/bench_lstm_torch.py");
-    let out = std::process::Command::new("python3")
+    let out = a
+        .python
+        .command()
         .args([
             script,
             "--step-only",
@@ -132,13 +244,14 @@ fn measure(a: &LstmArgs) -> Result<Outcome, CliError> {
                 )
             })
             .ok_or_else(|| "bench_lstm_torch.py printed no lstm_step line".to_string()),
-        _ => Err(python_failure(&out)),
+        _ => Err(a.python.failure(&out)),
     };
     Ok(Outcome {
         rounds,
         sink,
         ours,
         base,
+        l2,
     })
 }
 
@@ -146,8 +259,9 @@ fn measure(a: &LstmArgs) -> Result<Outcome, CliError> {
 /// target) and p99 of every weight precision, beside PyTorch's.
 pub(super) fn collect(a: &LstmArgs) -> Result<Section, CliError> {
     let o = measure(a)?;
+    let l2 = o.l2.map(|(b, _)| b);
     let mut rows = vec![];
-    for (name, s) in &o.ours {
+    for (name, s, floor) in &o.ours {
         let what = format!("LSTM step, H = {}, batch 1, {name}", a.hidden);
         let (p50, p99) = (s.p50_ns / 1e3, s.p99_ns / 1e3);
         match o.base {
@@ -172,11 +286,21 @@ pub(super) fn collect(a: &LstmArgs) -> Result<Section, CliError> {
                 rows.push(Row::new("Predictor", format!("{what}: p99"), p99, "µs"));
             }
         }
+        rows.push(Row::new(
+            "Predictor",
+            format!(
+                "{what}: physical floor, weights ÷ read bandwidth ({}; p50 = {:.2}× the floor)",
+                floor.describe(l2),
+                s.p50_ns / floor.ns()
+            ),
+            floor.ns() / 1e3,
+            "µs",
+        ));
     }
     let skipped = match &o.base {
         Ok(_) => vec![],
         Err(why) => vec![format!(
-            "bench lstm: PyTorch baseline skipped: {why} (pip install torch numpy)"
+            "bench lstm: PyTorch baseline skipped: {why} ({INSTALL_HINT})"
         )],
     };
     Ok(Section { rows, skipped })
@@ -190,13 +314,27 @@ pub fn run(a: LstmArgs) -> Result<(), CliError> {
         sink,
         ours,
         base,
+        l2,
     } = measure(&a)?;
+    println!("CPU: {} ({}), one thread", cpu_model(), cpu_features());
+    match l2 {
+        Some((bytes, bw)) => println!(
+            "L2: {} KiB per core, read bandwidth {:.0} GB/s ({} loads over {} KiB)",
+            bytes / 1024,
+            bw / 1e9,
+            Isa::best(Precision::F32).name(),
+            bytes / 2048
+        ),
+        None => println!("L2: size not reported by this system"),
+    }
+    let why = base.as_ref().err().cloned();
     let base = base.ok();
     println!(
         "LSTM step, batch 1, H = {}, with head, {rounds} alternating rounds (checksum {sink:.3})",
         a.hidden
     );
-    for (name, s) in &ours {
+    let l2 = l2.map(|(b, _)| b);
+    for (name, s, floor) in &ours {
         let ratio = match base {
             Some((p50, p99)) => format!(
                 "   speed-up p50 {:5.2}×  p99 {:5.2}×",
@@ -206,9 +344,11 @@ pub fn run(a: LstmArgs) -> Result<(), CliError> {
             None => String::new(),
         };
         println!(
-            "evcatch {name:<28} p50 {:>7.1} µs   p99 {:>7.1} µs{ratio}",
+            "evcatch {name:<28} p50 {:>7.1} µs   p99 {:>7.1} µs{ratio}   floor {:>5.1} µs ({})",
             s.p50_ns / 1e3,
-            s.p99_ns / 1e3
+            s.p99_ns / 1e3,
+            floor.ns() / 1e3,
+            floor.describe(l2)
         );
     }
     match base {
@@ -219,7 +359,8 @@ pub fn run(a: LstmArgs) -> Result<(), CliError> {
             );
         }
         None => println!(
-            "PyTorch               not available (pip install torch) — no baseline this run"
+            "PyTorch               not available — no baseline this run: {} ({INSTALL_HINT})",
+            why.unwrap_or_default()
         ),
     }
     Ok(())

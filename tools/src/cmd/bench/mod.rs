@@ -4,11 +4,13 @@
 //! [`report::Row`]s, which `bench all` combines into one report.
 
 mod all;
+mod bandwidth;
 mod chaos;
 mod formats;
 mod ipc;
 mod lstm;
 mod pipeline;
+mod python;
 pub mod report;
 mod stats;
 mod supervised;
