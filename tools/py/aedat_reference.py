@@ -12,7 +12,7 @@ type is "events", the stream evcatch's reader delivers), `on` counts ON events, 
 `seconds` is the wall time of the decode loop (opening the file, decoding every packet and
 summing the events; interpreter start-up and the import are left out).
 
-Needs `pip install aedat` (tested with aedat 2.3.0, numpy 2.x).
+Needs aedat and numpy: `pip install -r tools/py/requirements.txt` (aedat 2.3.0, numpy 2.x).
 """
 
 import json

@@ -4,7 +4,7 @@
 Usage (from the repository root):
     python3 tools/py/bench_lstm_torch.py [--threads N] [--step-only | --epoch-only]
                                          [--sequences 5000] [--batch 32] [--hidden 350] [--seed 0]
-Needs `pip install torch numpy` (written against torch 2.15.0, numpy 2.4).
+Needs torch and numpy: `pip install -r tools/py/requirements.txt` (torch 2.15.0, numpy 2.4).
 
 Prints one JSON line per benchmark:
   (a) {"bench": "lstm_step", "threads", "hidden", "p50_us", "p99_us", "mean_us"}
