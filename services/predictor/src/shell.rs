@@ -3,7 +3,7 @@
 use crate::endpoint::{EndPointPredictor, TrackInput};
 use crate::handover::Handover;
 use crate::lstm::cell::Precision;
-use crate::lstm::select::{ISA_ENV, KernelChoice};
+use crate::lstm::select::{AUTO_CANDIDATES, ISA_ENV, KernelChoice, time_precisions};
 use crate::lstm_predictor::LstmPredictor;
 use crate::model::Model;
 use crate::physics::{PhysicsConfig, PhysicsPredictor};
@@ -28,15 +28,19 @@ pub enum PrecisionName {
     F16,
     /// int16 weights with per-row scales.
     I16,
+    /// The faster of i16 and f16 on this CPU, timed once at load and logged
+    /// (`lstm::select::AUTO_CANDIDATES`).
+    Auto,
 }
 
 impl PrecisionName {
-    /// The step's precision.
-    pub fn precision(self) -> Precision {
+    /// The precisions this name allows: one, or the candidates of `auto`.
+    pub fn candidates(self) -> &'static [Precision] {
         match self {
-            PrecisionName::F32 => Precision::F32,
-            PrecisionName::F16 => Precision::F16,
-            PrecisionName::I16 => Precision::I16,
+            PrecisionName::F32 => &[Precision::F32],
+            PrecisionName::F16 => &[Precision::F16],
+            PrecisionName::I16 => &[Precision::I16],
+            PrecisionName::Auto => &AUTO_CANDIDATES,
         }
     }
 }
@@ -50,7 +54,7 @@ pub struct PredictorConfig {
     pub model: String,
     /// Weight storage of the run-time step: `f16` (half the memory traffic; predictions within
     /// a few hundredths of a pixel of f32), `i16` (as much traffic as f16, faster and closer
-    /// to f32) or `f32`.
+    /// to f32), `f32`, or `auto`: the faster of i16 and f16 on this CPU, timed at load.
     pub precision: PrecisionName,
     /// The step's kernel: `auto` (the fastest this CPU runs, logged at load), `avx512`, `avx2`
     /// or `portable`; `EVCATCH_LSTM_ISA` overrides it (to measure another kernel).
@@ -82,9 +86,9 @@ impl Validate for PredictorConfig {
             return Err(("model", "must be a model file or `physics`".into()));
         }
         if self.model != "physics" {
-            self.kernel
-                .resolve(self.precision.precision())
-                .map_err(|e| ("kernel", e))?;
+            for p in self.precision.candidates() {
+                self.kernel.resolve(*p).map_err(|e| ("kernel", e))?;
+            }
         }
         if let Some(n) = self.gamma_n
             && !(1..=1000).contains(&n)
@@ -140,10 +144,30 @@ impl ServiceShell for PredictorShell {
             let m = Model::load(&path).map_err(|e| ServiceError::Runtime(e.to_string()))?;
             let s = m.meta.sampling.clone();
             tracing::info!(model = %path.display(), sampling = %s, hidden = m.weights.hidden, id = format!("{:016x}", m.id()), "model loaded");
-            let precision = config.precision.precision();
             let (choice, from) = match KernelChoice::from_env()? {
                 Some(c) => (c, ISA_ENV),
                 None => (config.kernel, "config"),
+            };
+            let candidates = config.precision.candidates();
+            let precision = if let [only] = candidates {
+                *only
+            } else {
+                // ~2000 steps of each: a few tens of ms, once.
+                let timed = time_precisions(&m.weights, choice, candidates, 2000)
+                    .map_err(|e| format!("{from}: kernel {}: {e}", choice.name()))?;
+                let list: Vec<String> = timed
+                    .iter()
+                    .map(|t| {
+                        format!(
+                            "{} {} {:.1} µs",
+                            t.precision.name(),
+                            t.isa.name(),
+                            t.median_ns / 1e3
+                        )
+                    })
+                    .collect();
+                tracing::info!(timed = %list.join(", "), "precision auto: the fastest on this CPU is chosen");
+                timed[0].precision
             };
             let isa = choice
                 .resolve(precision)

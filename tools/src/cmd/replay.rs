@@ -104,7 +104,9 @@ pub fn run(a: ReplayArgs) -> Result<(), CliError> {
                 .into_owned();
             match predictor_cfg.precision {
                 evcatch_predictor::shell::PrecisionName::F16 => format!("{p}@f16"),
-                evcatch_predictor::shell::PrecisionName::I16 => format!("{p}@i16"),
+                // `auto` times the CPU at load; a replay stays reproducible with i16.
+                evcatch_predictor::shell::PrecisionName::I16
+                | evcatch_predictor::shell::PrecisionName::Auto => format!("{p}@i16"),
                 evcatch_predictor::shell::PrecisionName::F32 => p,
             }
         }

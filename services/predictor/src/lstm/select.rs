@@ -76,6 +76,72 @@ impl KernelChoice {
     }
 }
 
+/// The weight precisions whose worst difference from f32 on the test split is within a few
+/// hundredths of a pixel (README: i16 0.0095 px / 46 µs, f16 0.037 px / 224 µs; the
+/// shipped-model test bounds both by 0.5 px / 0.5 ms): what `precision = "auto"` picks from.
+pub const AUTO_CANDIDATES: [Precision; 2] = [Precision::I16, Precision::F16];
+
+/// One candidate's measured step.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Timed {
+    /// The weight precision.
+    pub precision: Precision,
+    /// The kernel `choice` gave it.
+    pub isa: Isa,
+    /// Median step time, ns.
+    pub median_ns: f64,
+}
+
+/// Times `steps` steps (at least 1) of `w` in each of `candidates` with the kernel `choice`
+/// gives it, in 4 rounds that alternate between the candidates (drifting load hits each
+/// alike), and returns them fastest first. For choosing a precision once at load: a few ms.
+pub fn time_precisions(
+    w: &super::LstmWeights,
+    choice: KernelChoice,
+    candidates: &[Precision],
+    steps: usize,
+) -> Result<Vec<Timed>, String> {
+    let mut runs = Vec::with_capacity(candidates.len());
+    for &precision in candidates {
+        let isa = choice.resolve(precision)?;
+        let step = super::cell::LstmStep::with_kernel(w, precision, isa)
+            .ok_or_else(|| format!("the {} kernel does not run here", isa.name()))?;
+        runs.push((step, Vec::with_capacity(steps.max(1))));
+    }
+    let rounds = 4;
+    let per_round = steps.max(1).div_ceil(rounds);
+    let mut x = vec![0f32; w.input];
+    for _ in 0..rounds {
+        for (step, ns) in runs.iter_mut() {
+            step.reset();
+            for k in 0..per_round + 20 {
+                x.iter_mut()
+                    .enumerate()
+                    .for_each(|(i, v)| *v = ((k + i) % 50) as f32 / 50.0);
+                let t0 = std::time::Instant::now();
+                std::hint::black_box(step.step(&x));
+                // The first 20 of a round warm the caches up and are not counted.
+                if k >= 20 {
+                    ns.push(t0.elapsed().as_nanos() as f64);
+                }
+            }
+        }
+    }
+    let mut out: Vec<Timed> = runs
+        .into_iter()
+        .map(|(step, mut ns)| {
+            ns.sort_by(f64::total_cmp);
+            Timed {
+                precision: step.precision(),
+                isa: step.kernel(),
+                median_ns: ns[ns.len() / 2],
+            }
+        })
+        .collect();
+    out.sort_by(|a, b| a.median_ns.total_cmp(&b.median_ns));
+    Ok(out)
+}
+
 impl TryFrom<String> for KernelChoice {
     type Error = String;
 
@@ -87,6 +153,29 @@ impl TryFrom<String> for KernelChoice {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Every candidate comes back once, with the kernel asked for and a positive time, sorted
+    /// (which one is fastest is the machine's business, not the test's).
+    #[test]
+    fn timing_returns_every_candidate_sorted() {
+        let w = super::super::LstmWeights::init(3, 37, 2, 9);
+        let t = time_precisions(&w, KernelChoice::Force(Isa::Portable), &AUTO_CANDIDATES, 8)
+            .expect("portable runs everywhere");
+        assert_eq!(t.len(), 2);
+        for p in AUTO_CANDIDATES {
+            assert_eq!(t.iter().filter(|c| c.precision == p).count(), 1, "{p:?}");
+        }
+        assert!(
+            t.iter()
+                .all(|c| c.isa == Isa::Portable && c.median_ns > 0.0)
+        );
+        assert!(t[0].median_ns <= t[1].median_ns);
+        if !Isa::Avx512.runs(Precision::I16) {
+            assert!(
+                time_precisions(&w, KernelChoice::Force(Isa::Avx512), &AUTO_CANDIDATES, 8).is_err()
+            );
+        }
+    }
 
     #[test]
     fn names_parse_and_resolve_on_this_cpu() {

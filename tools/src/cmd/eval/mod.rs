@@ -346,7 +346,8 @@ impl PredictorSpec {
         let precision = match self.precision {
             PrecisionName::F32 => "",
             PrecisionName::F16 => "@f16",
-            PrecisionName::I16 => "@i16",
+            // `auto` times the CPU at load; offline figures stay reproducible with i16.
+            PrecisionName::I16 | PrecisionName::Auto => "@i16",
         };
         super::learn::predictor(&format!("{}{precision}", path.display()), None)
             .map(|(p, _)| p)
