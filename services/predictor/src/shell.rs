@@ -3,6 +3,7 @@
 use crate::endpoint::TrackInput;
 use crate::handover::Handover;
 use crate::lstm::cell::Precision;
+use crate::lstm::select::{AUTO_CANDIDATES, KernelChoice};
 use crate::physics::PhysicsConfig;
 use crate::sample_check::SampleCheck;
 use crate::session::Session;
@@ -25,15 +26,25 @@ pub enum PrecisionName {
     F16,
     /// int16 weights with per-row scales.
     I16,
+    /// The faster of i16 and f16 on this CPU, timed once at load and logged
+    /// (`lstm::select::AUTO_CANDIDATES`).
+    Auto,
 }
 
 impl PrecisionName {
-    /// The step's precision.
-    pub fn precision(self) -> Precision {
+    /// The one precision offline tools use for this name: `auto` times the CPU, so replays
+    /// and evaluations take its first candidate (i16) to stay reproducible.
+    pub fn reproducible(self) -> Precision {
+        self.candidates()[0]
+    }
+
+    /// The precisions this name allows: one, or the candidates of `auto`.
+    pub fn candidates(self) -> &'static [Precision] {
         match self {
-            PrecisionName::F32 => Precision::F32,
-            PrecisionName::F16 => Precision::F16,
-            PrecisionName::I16 => Precision::I16,
+            PrecisionName::F32 => &[Precision::F32],
+            PrecisionName::F16 => &[Precision::F16],
+            PrecisionName::I16 => &[Precision::I16],
+            PrecisionName::Auto => &AUTO_CANDIDATES,
         }
     }
 }
@@ -47,8 +58,11 @@ pub struct PredictorConfig {
     pub model: String,
     /// Weight storage of the run-time step: `f16` (half the memory traffic; predictions within
     /// a few hundredths of a pixel of f32), `i16` (as much traffic as f16, faster and closer
-    /// to f32) or `f32`.
+    /// to f32), `f32`, or `auto`: the faster of i16 and f16 on this CPU, timed at load.
     pub precision: PrecisionName,
+    /// The step's kernel: `auto` (the fastest this CPU runs, logged at load), `avx512`, `avx2`
+    /// or `portable`; `EVCATCH_LSTM_ISA` overrides it (to measure another kernel).
+    pub kernel: KernelChoice,
     /// γ over this many predictions (default: 15 / 3 / 1 for events / 33 Hz / 10 Hz).
     pub gamma_n: Option<usize>,
     /// The physics baseline's parameters.
@@ -62,6 +76,7 @@ impl Default for PredictorConfig {
         PredictorConfig {
             model: "physics".into(),
             precision: PrecisionName::I16,
+            kernel: KernelChoice::Auto,
             gamma_n: None,
             physics: PhysicsConfig::default(),
             wait: None,
@@ -72,12 +87,20 @@ impl Default for PredictorConfig {
 impl PredictorConfig {
     /// The predictor this section names (model paths relative to the config file).
     pub fn spec(&self, file: &evcatch_runtime::ConfigFile) -> PredictorSpec {
-        PredictorSpec::parse(
+        let mut spec = PredictorSpec::parse(
             &self.model,
-            self.precision.precision(),
+            self.precision.reproducible(),
             &self.physics,
             |p| file.resolve(p),
-        )
+        );
+        if let PredictorSpec::Lstm {
+            precisions, kernel, ..
+        } = &mut spec
+        {
+            *precisions = self.precision.candidates().to_vec();
+            *kernel = self.kernel;
+        }
+        spec
     }
 }
 
@@ -85,6 +108,11 @@ impl Validate for PredictorConfig {
     fn validate(&self) -> Result<(), (&'static str, String)> {
         if self.model.trim().is_empty() {
             return Err(("model", "must be a model file or `physics`".into()));
+        }
+        if self.model != "physics" {
+            for p in self.precision.candidates() {
+                self.kernel.resolve(*p).map_err(|e| ("kernel", e))?;
+            }
         }
         if let Some(n) = self.gamma_n
             && !(1..=1000).contains(&n)

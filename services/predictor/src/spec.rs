@@ -6,6 +6,7 @@
 use crate::endpoint::EndPointPredictor;
 use crate::frame_map::{FrameMap, Mapped};
 use crate::lstm::cell::Precision;
+use crate::lstm::select::{ISA_ENV, KernelChoice, time_precisions};
 use crate::lstm_predictor::LstmPredictor;
 use crate::model::Model;
 use crate::physics::{PhysicsConfig, PhysicsPredictor};
@@ -21,12 +22,15 @@ pub const PHYSICS: &str = "physics";
 pub enum PredictorSpec {
     /// The ballistic baseline with these parameters.
     Physics(PhysicsConfig),
-    /// A trained LSTM from a `.safetensors` file, stepped with these weights.
+    /// A trained LSTM from a `.safetensors` file.
     Lstm {
         /// The model file.
         path: PathBuf,
-        /// Weight storage of the run-time step.
-        precision: Precision,
+        /// Weight storage of the run-time step: one, or several to time at load and keep the
+        /// fastest of (`precision = "auto"`).
+        precisions: Vec<Precision>,
+        /// The step's kernel (`EVCATCH_LSTM_ISA` overrides it).
+        kernel: KernelChoice,
     },
 }
 
@@ -39,6 +43,9 @@ pub enum SpecError {
     /// The physics parameters are out of range.
     #[error("[predictor.physics] {0}: {1}")]
     Physics(&'static str, String),
+    /// The kernel asked for cannot run here, or `EVCATCH_LSTM_ISA` is malformed.
+    #[error("{0}")]
+    Kernel(String),
     /// The model's metadata names a sampling this build does not know.
     #[error("{path}: unknown sampling `{name}` in the model metadata")]
     Sampling {
@@ -83,7 +90,8 @@ impl PredictorSpec {
         } else {
             PredictorSpec::Lstm {
                 path: resolve(Path::new(model)),
-                precision,
+                precisions: vec![precision],
+                kernel: KernelChoice::Auto,
             }
         }
     }
@@ -116,7 +124,11 @@ impl PredictorSpec {
                     trained_in: None,
                 })
             }
-            PredictorSpec::Lstm { path, precision } => {
+            PredictorSpec::Lstm {
+                path,
+                precisions,
+                kernel,
+            } => {
                 let m = Model::load(path).map_err(|e| SpecError::Model(e.to_string()))?;
                 let sampling =
                     Sampling::from_name(&m.meta.sampling).ok_or_else(|| SpecError::Sampling {
@@ -124,7 +136,46 @@ impl PredictorSpec {
                         name: m.meta.sampling.clone(),
                     })?;
                 let trained_in = m.meta.geometry;
-                let lstm = LstmPredictor::with_precision(m, *precision);
+                let (choice, from) = match KernelChoice::from_env().map_err(SpecError::Kernel)? {
+                    Some(c) => (c, ISA_ENV),
+                    None => (*kernel, "config"),
+                };
+                let kernel_err =
+                    |e: String| SpecError::Kernel(format!("{from}: kernel {}: {e}", choice.name()));
+                let precision = match precisions.as_slice() {
+                    [] => Precision::default(),
+                    [only] => *only,
+                    several => {
+                        // ~2000 steps of each: a few tens of ms, once.
+                        let timed = time_precisions(&m.weights, choice, several, 2000)
+                            .map_err(kernel_err)?;
+                        let list: Vec<String> = timed
+                            .iter()
+                            .map(|t| {
+                                format!(
+                                    "{} {} {:.1} µs",
+                                    t.precision.name(),
+                                    t.isa.name(),
+                                    t.median_ns / 1e3
+                                )
+                            })
+                            .collect();
+                        tracing::info!(timed = %list.join(", "), "precision auto: the fastest on this CPU is chosen");
+                        timed[0].precision
+                    }
+                };
+                let isa = choice.resolve(precision).map_err(kernel_err)?;
+                let lstm = LstmPredictor::with_kernel(m, precision, isa).ok_or_else(|| {
+                    kernel_err(format!("the {} kernel does not run here", isa.name()))
+                })?;
+                tracing::info!(
+                    model = %path.display(),
+                    precision = precision.name(),
+                    kernel = isa.name(),
+                    asked = choice.name(),
+                    by = from,
+                    "LSTM step kernel chosen"
+                );
                 let map = FrameMap::between(setup, &trained_in);
                 let predictor: Box<dyn EndPointPredictor + Send> = if map.is_identity() {
                     Box::new(lstm)
@@ -154,7 +205,8 @@ mod tests {
             PredictorSpec::parse("m/e.safetensors", Precision::F16, &phys, here),
             PredictorSpec::Lstm {
                 path: "/cfg/m/e.safetensors".into(),
-                precision: Precision::F16
+                precisions: vec![Precision::F16],
+                kernel: KernelChoice::Auto,
             }
         );
     }
@@ -163,7 +215,8 @@ mod tests {
     fn a_missing_model_is_one_error_naming_the_file() {
         let spec = PredictorSpec::Lstm {
             path: "/nonexistent/x.safetensors".into(),
-            precision: Precision::F32,
+            precisions: vec![Precision::F32],
+            kernel: KernelChoice::Auto,
         };
         let e = spec
             .build(&SetupConfig::default())
@@ -182,7 +235,8 @@ mod tests {
         ] {
             let spec = PredictorSpec::Lstm {
                 path: Path::new(dir).join(file),
-                precision: Precision::F32,
+                precisions: vec![Precision::F32],
+                kernel: KernelChoice::Auto,
             };
             let built = spec
                 .build(&SetupConfig::default())

@@ -708,14 +708,18 @@ pub fn spec_from(
         Some(m) => {
             let p = match precision {
                 Some(p) => precision_arg(p)?,
-                None => cfg.precision.precision(),
+                None => cfg.precision.reproducible(),
             };
             PredictorSpec::parse(m, p, &cfg.physics, Path::to_path_buf)
         }
         None => {
             let mut spec = cfg.spec(file);
-            if let (Some(p), PredictorSpec::Lstm { precision, .. }) = (precision, &mut spec) {
-                *precision = precision_arg(p)?;
+            // Offline verbs stay reproducible: one precision, never timed (`auto` → i16).
+            if let PredictorSpec::Lstm { precisions, .. } = &mut spec {
+                *precisions = vec![match precision {
+                    Some(p) => precision_arg(p)?,
+                    None => cfg.precision.reproducible(),
+                }];
             }
             spec
         }

@@ -457,7 +457,7 @@ fn write_setup(
     pairs: Option<&[Pair]>,
     dir: &Path,
 ) -> Result<(), CliError> {
-    let precision: Precision = predictor_cfg.precision.precision();
+    let precision: Precision = predictor_cfg.precision.reproducible();
     let mut candidates: Vec<Candidate> = vec![];
     // Physics: the setup's geometry with the default priors, and with the fitted ones.
     for (name, cfg) in [
@@ -501,7 +501,8 @@ fn write_setup(
         let map = FrameMap::between(setup, &base.meta.geometry);
         let shipped = PredictorSpec::Lstm {
             path: base_path.clone(),
-            precision,
+            precisions: vec![precision],
+            kernel: Default::default(),
         };
         let mut p = shipped.build(setup).map_err(other)?.predictor;
         candidates.push(Candidate {
@@ -546,7 +547,8 @@ fn write_setup(
         )?;
         let tuned = PredictorSpec::Lstm {
             path: out,
-            precision,
+            precisions: vec![precision],
+            kernel: Default::default(),
         };
         let mut p = tuned.build(setup).map_err(other)?.predictor;
         candidates.push(Candidate {

@@ -3,6 +3,7 @@
 
 pub mod cell;
 pub mod kernels;
+pub mod select;
 pub mod train;
 pub mod weights;
 

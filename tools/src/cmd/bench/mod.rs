@@ -4,12 +4,14 @@
 //! [`report::Row`]s, which `bench all` combines into one report.
 
 mod all;
+mod bandwidth;
 mod chaos;
 mod formats;
 mod ipc;
 mod live;
 mod lstm;
 mod pipeline;
+mod python;
 pub mod report;
 mod stats;
 mod supervised;

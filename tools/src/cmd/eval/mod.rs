@@ -392,7 +392,8 @@ impl PredictorSpec {
         };
         evcatch_predictor::spec::PredictorSpec::Lstm {
             path,
-            precision: self.precision.precision(),
+            precisions: vec![self.precision.reproducible()],
+            kernel: Default::default(),
         }
         .build(&self.lab)
         .map(|b| b.predictor)
