@@ -11,6 +11,7 @@ mod cli;
 mod config_errors;
 mod deployment;
 mod faults;
+mod offline_live;
 mod pipeline;
 mod predictor;
 mod probes;

@@ -4,33 +4,15 @@
 use crate::config::{Backend, FrankaConfig};
 use crate::motion::MotionRequest;
 use crate::referee::{Crossing, Referee};
-use crate::sim_robot::{SimPanda, TICK_US, Tick};
+use crate::sim_robot::{SimPanda, TICK_US};
 use evcatch_runtime::clock::SensorClock;
 use evcatch_runtime::{ServiceContext, ServiceError, ServiceShell};
 use ipc_schema::channels::{Commands, Outcomes, RobotStates, TruthCh};
-use ipc_schema::{Outcome, RobotState, ServiceKind, Stamp, TRUTH_CROSSING_KNOWN};
+use ipc_schema::{Outcome, ServiceKind, Stamp, TRUTH_CROSSING_KNOWN};
 
 /// `evcatch-franka` / `evcatch service franka`.
 #[derive(Debug)]
 pub struct FrankaShell;
-
-fn state_payload(t: &Tick, sequence: u64) -> RobotState {
-    RobotState {
-        stamp: Stamp {
-            data_time_us: t.t_us,
-            publish_time_ns: 0,
-        },
-        sequence,
-        q: t.q,
-        dq: t.dq,
-        gripper_z_m: t.axis.position,
-        gripper_vz_mps: t.axis.velocity,
-        status: t.status as u32,
-        limit_flags: t.limit_flags,
-        trajectory_id: t.trajectory,
-        _pad: [0; 4],
-    }
-}
 
 impl ServiceShell for FrankaShell {
     const KIND: ServiceKind = ServiceKind::Franka;
@@ -51,6 +33,7 @@ impl ServiceShell for FrankaShell {
         let mut referee = Referee::new();
         let mut started = false;
         let mut sequence = 0u64;
+        let mut unsynced_ticks = 0u64;
         let every = config.state_every_ticks as u64;
         let tick = std::time::Duration::from_micros(TICK_US as u64);
         let mut next = std::time::Instant::now();
@@ -97,7 +80,7 @@ impl ServiceShell for FrankaShell {
                 robot.advance_to(now, |t| {
                     referee.record(t.t_us, t.axis.position, t.trajectory);
                     if ((t.t_us / TICK_US) as u64).is_multiple_of(every) && err.is_none() {
-                        err = states.publish(state_payload(t, sequence)).err();
+                        err = states.publish(t.to_state(sequence)).err();
                         sequence += 1;
                         counters.published += 1;
                     }
@@ -117,6 +100,17 @@ impl ServiceShell for FrankaShell {
                         ball_z_m: v.ball_z_m,
                         gripper_z_m: v.gripper_z_m,
                     })?;
+                    counters.published += 1;
+                }
+            } else {
+                // No sensor time yet (a replayed recording carries no truth, and a planner
+                // commands nothing before it knows where the robot is): the robot waits at
+                // home; its state goes out at the control rate, stamped with the robot's own
+                // clock, as the FCI backend publishes before its first command.
+                unsynced_ticks += 1;
+                if unsynced_ticks.is_multiple_of(every) {
+                    states.publish(robot.tick_state().to_state(sequence))?;
+                    sequence += 1;
                     counters.published += 1;
                 }
             }

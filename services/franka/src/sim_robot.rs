@@ -10,7 +10,7 @@ use crate::line_path::{LinePath, scale_joint_limits};
 use crate::motion::{MotionConfig, MotionModel, MotionRequest};
 use crate::profile::{AxisSample, AxisState, JerkLimited, Profile, ProfileError};
 pub use evcatch_panda::capability::{CapabilityError as SimError, JOINT_HEADROOM, capability};
-use ipc_schema::{CommandKind, RobotStatus, Strategy};
+use ipc_schema::{CommandKind, RobotState, RobotStatus, Stamp, Strategy};
 
 /// The control period, µs (Franka's 1 kHz).
 pub const TICK_US: i64 = 1_000;
@@ -55,6 +55,28 @@ pub struct Tick {
     pub limit_flags: u32,
     /// Trajectory served by the motion (0 = none).
     pub trajectory: u32,
+}
+
+impl Tick {
+    /// The wire state of this tick (numbered `sequence`), unstamped: the one place a tick's
+    /// fields are copied, used by the driver shell and the offline chain alike.
+    pub fn to_state(&self, sequence: u64) -> RobotState {
+        RobotState {
+            stamp: Stamp {
+                data_time_us: self.t_us,
+                publish_time_ns: 0,
+            },
+            sequence,
+            q: self.q,
+            dq: self.dq,
+            gripper_z_m: self.axis.position,
+            gripper_vz_mps: self.axis.velocity,
+            status: self.status as u32,
+            limit_flags: self.limit_flags,
+            trajectory_id: self.trajectory,
+            _pad: [0; 4],
+        }
+    }
 }
 
 /// The kinematic Panda.

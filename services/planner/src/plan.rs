@@ -19,7 +19,7 @@ use crate::calibration::CalibrationModel;
 use crate::convergence::ConvergenceTest;
 use evcatch_panda::motion::MotionModel;
 use evcatch_panda::profile::{AxisState, Profile};
-use ipc_schema::{CommandKind, Strategy};
+use ipc_schema::{CommandKind, Prediction, RobotState, Strategy};
 use serde::Deserialize;
 
 /// A plan is feasible when the gripper is this close to its target at t̂_F, m.
@@ -103,6 +103,31 @@ pub struct PredictionIn {
     pub t_f_us: i64,
     /// γ, px/s (NaN until known).
     pub gamma: f64,
+}
+
+impl From<&Prediction> for PredictionIn {
+    /// The wire prediction as the planner sees it (f32 ŷ_F and γ widened): the one place its
+    /// fields are copied, used by the planner shell and the offline chain alike.
+    fn from(p: &Prediction) -> Self {
+        PredictionIn {
+            trajectory: p.trajectory_id,
+            t_us: p.stamp.data_time_us,
+            y_f_px: p.y_f_px as f64,
+            t_f_us: p.t_f_us,
+            gamma: p.gamma as f64,
+        }
+    }
+}
+
+/// The robot as the planner knows it from the driver's state: height and vertical velocity.
+/// The wire state carries no acceleration, so the planner plans from zero acceleration — live
+/// and in the offline chain alike. None when either value is not finite.
+pub fn planning_state(s: &RobotState) -> Option<AxisState> {
+    (s.gripper_z_m.is_finite() && s.gripper_vz_mps.is_finite()).then_some(AxisState {
+        position: s.gripper_z_m,
+        velocity: s.gripper_vz_mps,
+        acceleration: 0.0,
+    })
 }
 
 /// A motion command: the driver's own request type, so both sides agree on its meaning.

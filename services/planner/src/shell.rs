@@ -2,7 +2,7 @@
 
 use crate::calibration::Calibration;
 use crate::config::{PlannerConfig, load_calibration};
-use crate::plan::{Planner, PredictionIn};
+use crate::plan::{Planner, PredictionIn, planning_state};
 use evcatch_geometry::camera_model::{Camera, LensConfig};
 use evcatch_panda::capability::capability;
 use evcatch_panda::config::FrankaConfig;
@@ -61,8 +61,8 @@ impl ServiceShell for PlannerShell {
         ctx.serve(mode, &[predictions.listener(), states.listener()], |counters| {
             while let Some(s) = states.receive()? {
                 counters.received += 1;
-                if s.gripper_z_m.is_finite() && s.gripper_vz_mps.is_finite() {
-                    robot = AxisState { position: s.gripper_z_m, velocity: s.gripper_vz_mps, acceleration: 0.0 };
+                if let Some(state) = planning_state(&s) {
+                    robot = state;
                 }
             }
             while let Some(p) = predictions.receive()? {
@@ -77,7 +77,7 @@ impl ServiceShell for PlannerShell {
                     counters.dropped += 1;
                     continue;
                 }
-                let input = PredictionIn { trajectory: p.trajectory_id, t_us: p.stamp.data_time_us, y_f_px: p.y_f_px as f64, t_f_us: p.t_f_us, gamma: p.gamma as f64 };
+                let input = PredictionIn::from(&p);
                 if !(input.y_f_px.is_finite()) {
                     counters.dropped += 1;
                     continue;

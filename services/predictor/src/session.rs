@@ -3,6 +3,7 @@
 //! rebuild the same state (hot-swap).
 
 use crate::endpoint::{EndPoint, EndPointPredictor, TrackInput};
+use ipc_schema::{Prediction, Stamp, TrackSample};
 
 /// State is dropped after this long without a sample (the seed: 2 s).
 pub const RESET_AFTER_US: i64 = 2_000_000;
@@ -16,6 +17,38 @@ pub struct Answer {
     pub end: EndPoint,
     /// γ, px/s (NaN until N predictions).
     pub gamma: f64,
+}
+
+impl Answer {
+    /// The wire prediction answering track sample `s` (numbered `sequence`, from predictor
+    /// `generation` with weights `model_id`, computed in `compute_ns`), unstamped: the one place
+    /// an answer's fields are copied — ŷ_F and γ become f32 here — used by the predictor shell
+    /// and the offline chain alike, so a planner sees the same values in both.
+    pub fn to_prediction(
+        &self,
+        s: &TrackSample,
+        sequence: u64,
+        generation: u32,
+        model_id: u64,
+        compute_ns: u32,
+    ) -> Prediction {
+        Prediction {
+            stamp: Stamp {
+                data_time_us: s.t_us,
+                publish_time_ns: 0,
+            },
+            sequence,
+            track_sequence: s.sequence,
+            trajectory_id: s.trajectory_id,
+            generation,
+            t_f_us: self.end.t_f_us,
+            model_id,
+            y_f_px: self.end.y_f_px as f32,
+            gamma: self.gamma as f32,
+            compute_ns,
+            _pad: [0; 4],
+        }
+    }
 }
 
 /// A predictor plus the rules around it.

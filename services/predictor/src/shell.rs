@@ -12,7 +12,7 @@ use evcatch_runtime::{
     Flow, ServiceContext, ServiceError, ServiceShell, Validate, WaitMode, monotonic_ns,
 };
 use ipc_schema::channels::{Predictions, SwapOrders, Track};
-use ipc_schema::{Prediction, ServiceKind, Stamp};
+use ipc_schema::{Prediction, ServiceKind};
 use serde::Deserialize;
 
 /// `precision` as written in the config.
@@ -201,22 +201,7 @@ impl ServiceShell for PredictorShell {
                     handover.from_history(s.sequence);
                 }
                 let compute = (monotonic_ns() - t0).min(u32::MAX as u64) as u32;
-                let p = Prediction {
-                    stamp: Stamp {
-                        data_time_us: s.t_us,
-                        publish_time_ns: 0,
-                    },
-                    sequence,
-                    track_sequence: s.sequence,
-                    trajectory_id: s.trajectory_id,
-                    generation,
-                    t_f_us: ans.end.t_f_us,
-                    model_id,
-                    y_f_px: ans.end.y_f_px as f32,
-                    gamma: ans.gamma as f32,
-                    compute_ns: compute,
-                    _pad: [0; 4],
-                };
+                let p = ans.to_prediction(&s, sequence, generation, model_id, compute);
                 if let Some(ready) = handover.answer(p) {
                     out.publish(Prediction { sequence, ..ready })?;
                     sequence += 1;

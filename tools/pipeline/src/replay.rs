@@ -6,19 +6,27 @@
 //!
 //! The chain is fed chunk by chunk, so several chains (strategies, samplings, predictors) can
 //! share one pass of the simulator or of a recording (`evcatch eval`).
+//!
+//! Between the cores every value goes through the wire payload the live channel carries, by
+//! the same conversion the live shell uses: track point → `TrackSample` → `TrackInput`, answer
+//! → `Prediction` (f32 ŷ_F and γ) → `PredictionIn`, robot tick → `RobotState` → the planner's
+//! robot (no acceleration), command → `RobotCommand` → the driver's request. An observer can
+//! see those payloads ([`WireSample`]), which is how `evcatch replay --dump-samples` shows
+//! that a live deployment computes the same ones.
 
 use crate::truth::TruthThrow;
 use evcatch_camera::source::{Chunk, EventSource};
 use evcatch_franka::referee::{Crossing, Referee, Verdict};
 use evcatch_franka::sim_robot::SimPanda;
 use evcatch_planner::calibration::CalibrationModel;
-use evcatch_planner::plan::{Planner, PredictionIn, ThrowReport};
+use evcatch_planner::plan::{Command, Planner, PredictionIn, ThrowReport, planning_state};
+use evcatch_predictor::SampleCheck;
 use evcatch_predictor::endpoint::TrackInput;
 use evcatch_predictor::session::Session;
 use evcatch_tracker::TrackerCore;
 use evcatch_tracker::frame_tracker::{FrameTrackerConfig, FrameTrajectories, segment};
 use evcatch_tracker::sampling::TrackPoint;
-use ipc_schema::Sampling;
+use ipc_schema::{Prediction, RobotCommand, Sampling, TrackSample};
 use std::collections::HashSet;
 
 /// One throw's result: what the planner did, and what the referee saw.
@@ -48,6 +56,19 @@ pub struct ReplayOutcome {
     pub samples: u64,
     /// Commands the robot refused (limits).
     pub refused: u64,
+}
+
+/// A payload the chain computed, as the live channel carries it: numbered like the live
+/// publisher numbers it (from 0, one counter per channel), unstamped (`publish_time_ns` 0),
+/// from generation 0 and with no compute time.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum WireSample {
+    /// What the tracker publishes on `track`.
+    Track(TrackSample),
+    /// What the predictor publishes on `prediction`.
+    Prediction(Prediction),
+    /// What the planner publishes on `command`.
+    Command(RobotCommand),
 }
 
 /// Where the chain's track samples come from.
@@ -96,6 +117,10 @@ pub struct RunningChain {
     expected: HashSet<u32>,
     verdicts: Vec<Verdict>,
     points: Vec<(TrackPoint, i64)>,
+    /// The predictor shell's validation of each track sample.
+    check: SampleCheck,
+    predictions: u64,
+    commands: u64,
     out: ReplayOutcome,
     t_us: i64,
 }
@@ -107,12 +132,25 @@ impl Chain {
         source: &mut dyn EventSource,
         truth: &[TruthThrow],
     ) -> Result<ReplayOutcome, String> {
+        self.run_observed(source, truth, &mut |_| {})
+    }
+
+    /// [`run`](Self::run), handing every track sample, prediction and command to `observer`
+    /// in the order the chain computes them.
+    pub fn run_observed(
+        self,
+        source: &mut dyn EventSource,
+        truth: &[TruthThrow],
+        observer: &mut dyn FnMut(&WireSample),
+    ) -> Result<ReplayOutcome, String> {
         let t0 = source.start_us().map_err(|e| e.to_string())?;
         let mut running = self.start(t0);
         for t in truth {
             running.expect(t);
         }
-        for_each_window(source, t0, |chunk, t| running.feed(chunk, t))?;
+        for_each_window(source, t0, |chunk, t| {
+            running.feed_observed(chunk, t, observer)
+        })?;
         Ok(running.finish(truth))
     }
 
@@ -125,6 +163,9 @@ impl Chain {
             expected: HashSet::new(),
             verdicts: vec![],
             points: vec![],
+            check: SampleCheck::new(),
+            predictions: 0,
+            commands: 0,
             out: ReplayOutcome::default(),
             t_us: t0_us,
         }
@@ -149,6 +190,16 @@ impl RunningChain {
 
     /// Feeds everything of `chunk` (data time before `t_end_us`) and runs the robot to it.
     pub fn feed(&mut self, chunk: &Chunk, t_end_us: i64) {
+        self.feed_observed(chunk, t_end_us, &mut |_| {});
+    }
+
+    /// [`feed`](Self::feed), handing every wire payload computed to `observer`.
+    pub fn feed_observed(
+        &mut self,
+        chunk: &Chunk,
+        t_end_us: i64,
+        observer: &mut dyn FnMut(&WireSample),
+    ) {
         self.points.clear();
         let points = &mut self.points;
         match &mut self.chain.front {
@@ -176,7 +227,7 @@ impl RunningChain {
         }
         for i in 0..self.points.len() {
             let (p, available_us) = self.points[i];
-            self.step(&p, available_us);
+            self.step(&p, available_us, observer);
         }
         self.advance_robot(t_end_us);
         self.t_us = t_end_us;
@@ -190,24 +241,37 @@ impl RunningChain {
         self.verdicts.extend(self.referee.verdicts());
     }
 
-    fn step(&mut self, p: &TrackPoint, available_us: i64) {
+    fn step(&mut self, p: &TrackPoint, available_us: i64, observer: &mut dyn FnMut(&WireSample)) {
         self.advance_robot(available_us.max(self.t_us));
         let sampling = self.chain.front.sampling();
         let c = &mut self.chain;
-        // Through the wire sample, as live: the same f32 positions and the same conversion.
-        let input = TrackInput::from(&p.to_sample(sampling, self.out.samples, p.trajectory));
-        let ans = c.session.step(&input);
+        // The tracker shell's sample, then what the predictor shell does with it.
+        let sample = p.to_sample(sampling, self.out.samples, p.trajectory);
         self.out.samples += 1;
-        let pred = PredictionIn {
-            trajectory: p.trajectory,
-            t_us: p.t_us,
-            y_f_px: ans.end.y_f_px,
-            t_f_us: ans.end.t_f_us,
-            gamma: ans.gamma,
+        observer(&WireSample::Track(sample));
+        if self.check.check(&sample).is_err() {
+            return;
+        }
+        let ans = c.session.step(&TrackInput::from(&sample));
+        let prediction = ans.to_prediction(&sample, self.predictions, 0, c.session.model_id(), 0);
+        self.predictions += 1;
+        observer(&WireSample::Prediction(prediction));
+        // The planner shell's: the prediction and the robot as the wire carries them.
+        let Some(robot) = planning_state(&c.robot.tick_state().to_state(0)) else {
+            return;
         };
-        if let Some(cmd) = c.planner.on_prediction(&pred, &c.robot.axis())
-            && c.robot.command(&cmd).is_err()
-        {
+        let Some(cmd) = c
+            .planner
+            .on_prediction(&PredictionIn::from(&prediction), &robot)
+        else {
+            return;
+        };
+        let payload = cmd.to_payload(self.commands);
+        self.commands += 1;
+        observer(&WireSample::Command(payload));
+        // And the driver's.
+        let accepted = Command::from_payload(&payload).is_ok_and(|r| c.robot.command(&r).is_ok());
+        if !accepted {
             self.out.refused += 1;
         }
     }

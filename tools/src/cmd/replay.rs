@@ -1,6 +1,8 @@
 //! `evcatch replay`: a recording through decoder → tracker → predictor → planner → simulated
 //! Panda (+ referee) in one process, on the live services' cores.
 
+mod dump;
+
 use super::CliError;
 use evcatch_camera::source::{EventSource, ReplaySource};
 use evcatch_franka::config::FrankaConfig;
@@ -49,6 +51,11 @@ pub struct ReplayArgs {
     /// Sensor size for formats without a header (ECD, YARP), e.g. 304x240.
     #[arg(long, value_name = "WxH")]
     sensor: Option<String>,
+    /// Writes every track sample, prediction and robot command the chain computes to FILE,
+    /// one JSON object a line: `channel` (track, prediction, command) and the fields the live
+    /// channel carries, decoded from the published layout as `probe echo --json` does.
+    #[arg(long, value_name = "FILE.jsonl")]
+    dump_samples: Option<PathBuf>,
 }
 
 /// `dir/field-00.aedat4` → `dir/field-00<suffix>`.
@@ -137,9 +144,16 @@ pub fn run(a: ReplayArgs) -> Result<(), CliError> {
         calibration: calibration.model,
     };
     let started = std::time::Instant::now();
-    let outcome = chain
-        .run(&mut src, &truth)
-        .map_err(|e| CliError::Other(format!("{}: {e}", a.recording.display())))?;
+    let outcome = match &a.dump_samples {
+        None => chain.run(&mut src, &truth),
+        Some(path) => {
+            let mut dump = dump::Dump::create(path)?;
+            let outcome = chain.run_observed(&mut src, &truth, &mut |s| dump.write(s));
+            dump.finish(outcome.is_ok())?;
+            outcome
+        }
+    }
+    .map_err(|e| CliError::Other(format!("{}: {e}", a.recording.display())))?;
     print(
         &a,
         &outcome,
