@@ -40,7 +40,7 @@ impl Dump {
         name.push(".partial");
         let partial = PathBuf::from(name);
         let file = std::fs::File::create(&partial)
-            .map_err(|e| CliError::Other(format!("{}: {e}", partial.display())))?;
+            .map_err(|e| CliError::Other(format!("{}: {e}", path.display())))?;
         Ok(Dump {
             path: path.to_owned(),
             partial,
