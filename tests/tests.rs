@@ -12,6 +12,7 @@ mod config_errors;
 mod deployment;
 mod faults;
 mod live;
+mod offline_live;
 mod pipeline;
 mod predictor;
 mod probes;
