@@ -4,6 +4,7 @@
 mod chart;
 mod cmd;
 mod decode;
+mod output;
 mod pattern;
 mod pipeline;
 

@@ -2,7 +2,7 @@
 //! truth and frames in simulation).
 
 use crate::config::CameraConfig;
-use crate::source::{Chunk, open_source};
+use crate::source::{Chunk, open_source, skip_gap};
 use evcatch_runtime::{ServiceContext, ServiceError, ServiceShell, monotonic_ns};
 use ipc_schema::channels::{Frames, TruthCh};
 use ipc_schema::{
@@ -12,6 +12,9 @@ use std::time::{Duration, Instant};
 
 /// Most events in one shared-memory sample; a denser batch is split.
 pub const MAX_EVENTS_PER_SAMPLE: usize = 1 << 16;
+
+/// A longer pause without events in a recording is skipped rather than waited for, µs.
+pub const MAX_PAUSE_US: i64 = 10_000_000;
 
 /// `evcatch-camera` / `evcatch service camera`.
 #[derive(Debug)]
@@ -58,19 +61,21 @@ impl ServiceShell for CameraShell {
         let mut frame_sequence = 0u64;
         let mut chunk = Chunk::default();
         let mut live = true;
+        let mut skipped_us = 0i64;
         tracing::info!(?config.source, width = sensor.width, height = sensor.height, speed = config.speed, "camera source open");
         ctx.run_timed(|counters| {
             if !live {
                 return Ok(None);
             }
             // Data time the wall clock has reached (speed 0: everything, one batch per call).
-            let due = |end: i64| -> Option<Instant> {
+            let due = |end: i64, skipped: i64| -> Option<Instant> {
                 (config.speed > 0.0).then(|| {
-                    wall0 + Duration::from_secs_f64((end - t0) as f64 * 1e-6 / config.speed)
+                    let data_s = (end - t0 - skipped) as f64 * 1e-6;
+                    wall0 + Duration::from_secs_f64(data_s / config.speed)
                 })
             };
             let mut batches = 0;
-            while due(next_end).is_none_or(|d| d <= Instant::now()) {
+            while due(next_end, skipped_us).is_none_or(|d| d <= Instant::now()) {
                 chunk.clear();
                 live = source
                     .fill(next_end, &mut chunk)
@@ -126,6 +131,18 @@ impl ServiceShell for CameraShell {
                 }
                 counters.dropped = source.dropped();
                 next_end += batch_us;
+                if chunk.events.is_empty() {
+                    // A time jump in a recording longer than MAX_PAUSE_US is a gap: skipped in
+                    // one step, and not waited for on the wall clock either.
+                    let to = skip_gap(source.as_mut(), next_end - batch_us, batch_us)
+                        .map_err(|e| ServiceError::Runtime(e.to_string()))?
+                        + batch_us;
+                    if to - next_end > MAX_PAUSE_US {
+                        tracing::warn!(from_us = next_end, to_us = to, "time jump in the recording skipped");
+                        skipped_us += to - next_end;
+                        next_end = to;
+                    }
+                }
                 batches += 1;
                 if !live {
                     tracing::info!(
@@ -139,7 +156,7 @@ impl ServiceShell for CameraShell {
                     return Ok(Some(Instant::now()));
                 }
             }
-            Ok(due(next_end))
+            Ok(due(next_end, skipped_us))
         })
     }
 }

@@ -59,6 +59,24 @@ pub trait EventSource {
     fn fill(&mut self, t_end_us: i64, chunk: &mut Chunk) -> Result<bool, SourceError>;
     /// Events dropped so far (outside the sensor, out of time order).
     fn dropped(&self) -> u64;
+    /// Data time of the next event not yet delivered, when the source knows it without
+    /// producing more (a recording does; the simulator does not). A reader that stepped into an
+    /// empty window uses it to skip a time jump in one step: a gap, not a hang.
+    fn next_event_us(&mut self) -> Result<Option<i64>, SourceError> {
+        Ok(None)
+    }
+}
+
+/// Where a reader stepping through `src` in windows of `window_us` goes on after an empty
+/// window ending at `t_us`: to the window holding the next event when that is later (a time jump
+/// in the data is a gap, crossed in one step), else `t_us`. Window starts stay on the grid.
+pub fn skip_gap(src: &mut dyn EventSource, t_us: i64, window_us: i64) -> Result<i64, SourceError> {
+    Ok(match src.next_event_us()? {
+        Some(next) if window_us > 0 && next >= t_us.saturating_add(window_us) => {
+            t_us + (next - t_us) / window_us * window_us
+        }
+        _ => t_us,
+    })
 }
 
 /// The simulator as a source; it ends when its configured throws are done (never for 0).
@@ -242,6 +260,11 @@ impl EventSource for ReplaySource {
     fn dropped(&self) -> u64 {
         self.filter.dropped() + self.backwards
     }
+
+    fn next_event_us(&mut self) -> Result<Option<i64>, SourceError> {
+        self.refill()?;
+        Ok(self.pending.get(self.next).map(|e| e.t_us))
+    }
 }
 
 /// A recording played again and again, shifted in time so the stream stays monotonic.
@@ -305,6 +328,10 @@ impl EventSource for Repeating {
 
     fn dropped(&self) -> u64 {
         self.dropped_before + self.inner.dropped()
+    }
+
+    fn next_event_us(&mut self) -> Result<Option<i64>, SourceError> {
+        Ok(self.inner.next_event_us()?.map(|t| t + self.offset_us))
     }
 }
 

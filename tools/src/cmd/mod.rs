@@ -77,16 +77,8 @@ pub fn tool_ipc(
     )?)
 }
 
-/// Writes `bytes` to `path` through `path.partial` and a rename: a failure never leaves a
-/// half-written file under the real name.
+/// Writes `bytes` to `path` by the output rules of [`crate::output`]: a failure never leaves
+/// a half-written file under the real name.
 pub fn write_atomic(path: &std::path::Path, bytes: &[u8]) -> Result<(), CliError> {
-    let mut tmp = path.as_os_str().to_owned();
-    tmp.push(".partial");
-    let tmp = std::path::PathBuf::from(tmp);
-    std::fs::write(&tmp, bytes)
-        .and_then(|_| std::fs::rename(&tmp, path))
-        .map_err(|e| {
-            let _ = std::fs::remove_file(&tmp);
-            CliError::Other(format!("{}: {e}", path.display()))
-        })
+    crate::output::write_file(path, bytes, &[])
 }

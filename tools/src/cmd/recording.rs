@@ -3,7 +3,8 @@
 use super::CliError;
 use evcatch_camera::config::CameraConfig;
 use evcatch_camera::formats::{EventWriter, SensorSize, format_from_extension, writer_for};
-use evcatch_camera::source::{Chunk, EventSource, ReplaySource, SimSource};
+use evcatch_camera::source::{Chunk, EventSource, ReplaySource, SimSource, skip_gap};
+use crate::output::Output;
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
@@ -89,6 +90,9 @@ pub fn info(a: InfoArgs) -> Result<(), CliError> {
         if !more {
             break;
         }
+        if chunk.events.is_empty() {
+            t = skip_gap(&mut src, t, WINDOW_US).map_err(source_err)?;
+        }
     }
     let first = first.unwrap_or(start);
     let duration_s = (last - first) as f64 * 1e-6;
@@ -133,64 +137,33 @@ pub fn info(a: InfoArgs) -> Result<(), CliError> {
     Ok(())
 }
 
-/// Writes to `out.tmp`, renames to `out` only when everything succeeded: no half-written file.
-struct AtomicFile {
-    tmp: PathBuf,
-    path: PathBuf,
-    done: bool,
-}
-
-impl AtomicFile {
-    fn create(path: &Path) -> Result<(Self, std::fs::File), CliError> {
-        let mut tmp = path.as_os_str().to_owned();
-        tmp.push(".partial");
-        let tmp = PathBuf::from(tmp);
-        let f = std::fs::File::create(&tmp)
-            .map_err(|e| CliError::Other(format!("{}: {e}", tmp.display())))?;
-        Ok((
-            AtomicFile {
-                tmp,
-                path: path.to_owned(),
-                done: false,
-            },
-            f,
-        ))
-    }
-
-    fn commit(mut self) -> Result<(), CliError> {
-        std::fs::rename(&self.tmp, &self.path)
-            .map_err(|e| CliError::Other(format!("{}: {e}", self.path.display())))?;
-        self.done = true;
-        Ok(())
-    }
-}
-
-impl Drop for AtomicFile {
-    fn drop(&mut self) {
-        if !self.done {
-            let _ = std::fs::remove_file(&self.tmp);
-        }
+/// The output format of `path`, checked before any work (a usage error, exit 2).
+fn output_format(path: &Path) -> Result<evcatch_camera::formats::Format, CliError> {
+    use evcatch_camera::formats::Format;
+    match format_from_extension(path) {
+        Some(f @ (Format::Ecd | Format::Evt2 | Format::Evt3 | Format::YarpAe)) => Ok(f),
+        Some(f) => Err(CliError::Usage(format!(
+            "{}: writing {} is not supported (use .txt/.ecd, .raw/.evt2 or .evt3)",
+            path.display(),
+            f.name()
+        ))),
+        None => Err(CliError::Usage(format!(
+            "{}: unknown output extension (use .txt/.ecd, .raw/.evt2 or .evt3)",
+            path.display()
+        ))),
     }
 }
 
 fn open_writer(
     path: &Path,
     sensor: SensorSize,
-) -> Result<(AtomicFile, Box<dyn EventWriter>), CliError> {
-    let format = format_from_extension(path).ok_or_else(|| {
-        CliError::Usage(format!(
-            "{}: unknown output extension (use .txt/.ecd, .raw/.evt2 or .evt3)",
-            path.display()
-        ))
-    })?;
-    let (atomic, file) = AtomicFile::create(path)?;
-    let w = writer_for(
-        format,
-        Box::new(std::io::BufWriter::with_capacity(1 << 20, file)),
-        sensor,
-    )
-    .map_err(|e| CliError::Other(format!("{}: {e}", path.display())))?;
-    Ok((atomic, w))
+    inputs: &[&Path],
+) -> Result<(Output, Box<dyn EventWriter>), CliError> {
+    let format = output_format(path)?;
+    let mut out = Output::create(path, inputs)?;
+    let w = writer_for(format, out.detached_writer()?, sensor)
+        .map_err(|e| CliError::Other(format!("{}: {e}", path.display())))?;
+    Ok((out, w))
 }
 
 /// Options of `evcatch convert`.
@@ -208,8 +181,10 @@ pub struct ConvertArgs {
 /// Converts between formats, streaming.
 pub fn convert(a: ConvertArgs) -> Result<(), CliError> {
     let sensor = a.sensor.as_deref().map(parse_sensor).transpose()?;
+    output_format(&a.output)?;
+    crate::output::refuse_inputs(&a.output, &[&a.input])?;
     let mut src = ReplaySource::open(&a.input, sensor).map_err(source_err)?;
-    let (atomic, mut w) = open_writer(&a.output, src.sensor())?;
+    let (atomic, mut w) = open_writer(&a.output, src.sensor(), &[&a.input])?;
     let mut t = src.start_us().map_err(source_err)?;
     let mut chunk = Chunk::default();
     let mut count = 0u64;
@@ -222,6 +197,9 @@ pub fn convert(a: ConvertArgs) -> Result<(), CliError> {
         t += WINDOW_US;
         if !more {
             break;
+        }
+        if chunk.events.is_empty() {
+            t = skip_gap(&mut src, t, WINDOW_US).map_err(source_err)?;
         }
     }
     w.finish()
@@ -269,8 +247,24 @@ pub fn simulate(a: SimulateArgs) -> Result<(), CliError> {
     if a.throws == 0 {
         return Err(CliError::Usage("--throws must be at least 1".into()));
     }
+    let outputs: Vec<&Path> = [Some(&a.out), a.truth.as_ref(), a.calibration.as_ref()]
+        .into_iter()
+        .flatten()
+        .map(|p| p.as_path())
+        .collect();
+    crate::output::refuse_same_outputs(&outputs)?;
+    let inputs: Vec<&Path> = a.config.iter().map(|p| p.as_path()).collect();
+    for o in &outputs {
+        crate::output::refuse_inputs(o, &inputs)?;
+    }
+    output_format(&a.out)?;
     let mut cfg: CameraConfig = match &a.config {
-        Some(p) => evcatch_runtime::ConfigFile::load(p)?.section("camera")?,
+        Some(p) => {
+            // The whole file is checked, as `run` would: a bad section elsewhere is an error.
+            let file = evcatch_runtime::ConfigFile::load(p)?;
+            super::config::check(&file)?;
+            file.section("camera")?
+        }
         None => CameraConfig::default(),
     };
     cfg.sim.throws = a.throws;
@@ -279,7 +273,7 @@ pub fn simulate(a: SimulateArgs) -> Result<(), CliError> {
         cfg.sim.seed = s;
     }
     let mut src = SimSource::new(&cfg).map_err(source_err)?;
-    let (atomic, mut w) = open_writer(&a.out, src.sensor())?;
+    let (atomic, mut w) = open_writer(&a.out, src.sensor(), &inputs)?;
     let mut chunk = Chunk::default();
     let mut t = 0;
     let mut reported = 0;
@@ -306,8 +300,7 @@ pub fn simulate(a: SimulateArgs) -> Result<(), CliError> {
     w.finish()
         .map_err(|e| CliError::Other(format!("{}: {e}", a.out.display())))?;
     if let Some(path) = &a.truth {
-        let (tatomic, file) = AtomicFile::create(path)?;
-        let mut out = std::io::BufWriter::new(file);
+        let mut out = Output::create(path, &inputs)?;
         let io = |e: std::io::Error| CliError::Other(format!("{}: {e}", path.display()));
         writeln!(out, "{TRUTH_HEADER}").map_err(io)?;
         for r in src.records() {
@@ -325,9 +318,7 @@ pub fn simulate(a: SimulateArgs) -> Result<(), CliError> {
             )
             .map_err(io)?;
         }
-        out.flush().map_err(io)?;
-        drop(out);
-        tatomic.commit()?;
+        out.commit()?;
     }
     if let Some(path) = &a.calibration {
         let cam = evcatch_camera::sim::camera_model::Camera::new(cfg.sim.lens);
@@ -343,7 +334,7 @@ pub fn simulate(a: SimulateArgs) -> Result<(), CliError> {
         for p in pairs {
             text.push_str(&format!("{:.3},{:.4}\n", p.pixel_y, p.robot_z_m));
         }
-        super::write_atomic(path, text.as_bytes())?;
+        crate::output::write_file(path, text.as_bytes(), &inputs)?;
     }
     atomic.commit()?;
     let wall = started.elapsed().as_secs_f64();

@@ -35,6 +35,14 @@ pub struct TrackArgs {
 
 /// Tracks a recording and writes `trajectory,t_us,x_px,y_px`.
 pub fn run(a: TrackArgs) -> Result<(), CliError> {
+    let inputs: Vec<&std::path::Path> = [Some(&a.recording), a.config.as_ref(), a.reference.as_ref()]
+        .into_iter()
+        .flatten()
+        .map(|p| p.as_path())
+        .collect();
+    if let Some(out) = &a.out {
+        crate::output::refuse_inputs(out, &inputs)?;
+    }
     let mut cfg: TrackerConfig = match &a.config {
         Some(p) => evcatch_runtime::ConfigFile::load(p)?.section("tracker")?,
         None => TrackerConfig::default(),
@@ -80,6 +88,10 @@ pub fn run(a: TrackArgs) -> Result<(), CliError> {
         if !more {
             break;
         }
+        if chunk.events.is_empty() {
+            t = evcatch_camera::source::skip_gap(&mut src, t, 10_000)
+                .map_err(|e| CliError::Other(e.to_string()))?;
+        }
     }
     let mut text = String::from("trajectory,t_us,x_px,y_px\n");
     for p in &points {
@@ -89,12 +101,7 @@ pub fn run(a: TrackArgs) -> Result<(), CliError> {
         ));
     }
     match &a.out {
-        Some(path) => {
-            let tmp = path.with_extension("csv.partial");
-            std::fs::write(&tmp, &text)
-                .and_then(|_| std::fs::rename(&tmp, path))
-                .map_err(|e| CliError::Other(format!("{}: {e}", path.display())))?;
-        }
+        Some(path) => crate::output::write_file(path, text.as_bytes(), &inputs)?,
         None => std::io::stdout()
             .write_all(text.as_bytes())
             .map_err(|e| CliError::Other(e.to_string()))?,

@@ -77,6 +77,9 @@ const WINDOW_US: i64 = 1_000;
 /// Robot time simulated after the data ends, so the last throw is judged, µs.
 const TAIL_US: i64 = 2_000_000;
 
+/// A step longer than this is a skipped gap in the data (see `RunningChain::feed`), µs.
+const GAP_US: i64 = 2 * TAIL_US;
+
 /// A chain being fed: the cores plus the referee and what was measured so far.
 pub struct RunningChain {
     chain: Chain,
@@ -137,6 +140,12 @@ impl RunningChain {
 
     /// Feeds everything of `chunk` (data time before `t_end_us`) and runs the robot to it.
     pub fn feed(&mut self, chunk: &Chunk, t_end_us: i64) {
+        if t_end_us - self.t_us > GAP_US {
+            // A time jump in the data: the robot settles as after the data's end, then its
+            // clock jumps over the gap instead of ticking through it.
+            self.advance_robot(self.t_us + TAIL_US);
+            self.chain.robot.set_clock(t_end_us - WINDOW_US);
+        }
         self.points.clear();
         let points = &mut self.points;
         match &mut self.chain.front {
@@ -234,6 +243,9 @@ pub fn for_each_window(
         f(&chunk, t);
         if !more {
             return Ok(());
+        }
+        if chunk.events.is_empty() && chunk.frames.is_empty() {
+            t = evcatch_camera::source::skip_gap(source, t, WINDOW_US).map_err(|e| e.to_string())?;
         }
     }
 }
