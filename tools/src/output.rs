@@ -14,7 +14,8 @@
 //!   with 130); a full disk shows as the write, flush or sync error of the file.
 //!
 //! A folder output ([`OutputDir`]) is built under a temporary name beside the target and
-//! renamed into place when complete: a reader finds it complete or absent.
+//! renamed into place when complete: a reader finds it complete or absent (into an existing
+//! folder, its files are renamed in one by one, the summary last).
 
 use crate::cmd::CliError;
 use std::fs::File;
@@ -330,7 +331,7 @@ pub fn write_file(path: &Path, bytes: &[u8], inputs: &[&Path]) -> Result<(), Cli
 }
 
 /// A folder output built under a temporary name beside it and renamed into place when
-/// complete. An existing folder of that name is replaced only then.
+/// complete.
 pub struct OutputDir {
     target: PathBuf,
     tmp: PathBuf,
@@ -365,16 +366,27 @@ impl OutputDir {
         &self.tmp
     }
 
-    /// Puts the complete folder in place (an older one of that name is removed).
-    pub fn commit(mut self) -> Result<(), CliError> {
+    /// Puts the complete folder in place. Into an existing folder, each file is renamed into
+    /// place (other files there are kept), the file named `last` at the end: a reader that
+    /// finds `last` new finds every other file new.
+    pub fn commit(mut self, last: Option<&str>) -> Result<(), CliError> {
         let err = |e: std::io::Error| io_err(&self.target, e);
-        if self.target.is_dir() {
-            let old = temporary_beside(&self.target);
-            std::fs::rename(&self.target, &old).map_err(err)?;
+        let empty = std::fs::read_dir(&self.target).map_or(true, |mut d| d.next().is_none());
+        if empty {
+            if self.target.exists() {
+                std::fs::remove_dir(&self.target).map_err(err)?;
+            }
             std::fs::rename(&self.tmp, &self.target).map_err(err)?;
-            let _ = std::fs::remove_dir_all(&old);
         } else {
-            std::fs::rename(&self.tmp, &self.target).map_err(err)?;
+            let mut names: Vec<_> = std::fs::read_dir(&self.tmp)
+                .map_err(err)?
+                .filter_map(|e| e.ok().map(|e| e.file_name()))
+                .collect();
+            names.sort_by_key(|n| (last.is_some_and(|l| n.as_os_str() == l), n.clone()));
+            for n in names {
+                std::fs::rename(self.tmp.join(&n), self.target.join(&n)).map_err(err)?;
+            }
+            let _ = std::fs::remove_dir_all(&self.tmp);
         }
         unregister(&self.tmp);
         self.done = true;
@@ -507,12 +519,18 @@ mod tests {
         assert!(entries(&d).is_empty());
         let o = OutputDir::create(&out).expect("creates");
         std::fs::write(o.dir().join("summary.json"), "{}").expect("write");
-        o.commit().expect("commits");
+        o.commit(Some("summary.json")).expect("commits");
         assert!(out.join("summary.json").exists());
+        std::fs::write(out.join("mine.txt"), "kept").expect("write");
         let o = OutputDir::create(&out).expect("creates again");
         std::fs::write(o.dir().join("new.json"), "{}").expect("write");
-        o.commit().expect("replaces");
-        assert!(out.join("new.json").exists() && !out.join("summary.json").exists());
+        std::fs::write(o.dir().join("summary.json"), "new").expect("write");
+        o.commit(Some("summary.json")).expect("updates");
+        assert!(out.join("new.json").exists() && out.join("mine.txt").exists());
+        assert_eq!(
+            std::fs::read_to_string(out.join("summary.json")).expect("read"),
+            "new"
+        );
         assert_eq!(entries(&d), vec!["eval"]);
         let _ = std::fs::remove_dir_all(&d);
     }

@@ -314,10 +314,13 @@ impl Model {
             message: m,
         };
         let bytes = self.to_bytes().map_err(err)?;
-        let tmp = path.with_extension("safetensors.partial");
+        let tmp = path.with_extension(format!("safetensors.{}.partial", std::process::id()));
         std::fs::write(&tmp, bytes)
             .and_then(|_| std::fs::rename(&tmp, path))
-            .map_err(|e| err(format!("cannot write: {e}")))
+            .map_err(|e| {
+                let _ = std::fs::remove_file(&tmp); // a full disk leaves nothing behind
+                err(format!("cannot write: {e}"))
+            })
     }
 
     /// The model id published with every prediction.

@@ -122,6 +122,7 @@ pub fn swap(a: SwapArgs) -> Result<(), CliError> {
             "only the predictor can be hot-swapped".into(),
         ));
     }
+    let timeout = super::seconds_arg("--timeout", a.timeout).map_err(CliError::Usage)?;
     let mut arg = String::new();
     for (k, p) in [("model", &a.model), ("exec", &a.exec)] {
         if let Some(p) = p {
@@ -148,7 +149,7 @@ pub fn swap(a: SwapArgs) -> Result<(), CliError> {
         "swap: new predictor generation {} starting",
         started["generation"]
     );
-    let deadline = Instant::now() + Duration::from_secs_f64(a.timeout.max(0.1));
+    let deadline = Instant::now() + timeout.max(Duration::from_millis(100));
     loop {
         std::thread::sleep(Duration::from_millis(20));
         let s = call(&client, request(ControlCommand::Status, None, "")?)?;

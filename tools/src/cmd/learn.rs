@@ -138,15 +138,9 @@ pub fn dataset(a: DatasetArgs) -> Result<(), CliError> {
         let mut counts = serde_json::Map::new();
         for (s, items) in SAMPLINGS.iter().zip(&per_sampling) {
             let path = split_dir.join(format!("{}.csv", s.as_str()));
-            let tmp = path.with_extension("csv.partial");
-            let f = std::fs::File::create(&tmp)
-                .map_err(|e| other(format!("{}: {e}", tmp.display())))?;
-            let mut w = std::io::BufWriter::new(f);
-            write_csv(&mut w, items)
-                .and_then(|_| w.flush())
-                .map_err(|e| other(format!("{}: {e}", tmp.display())))?;
-            drop(w);
-            std::fs::rename(&tmp, &path).map_err(|e| other(format!("{}: {e}", path.display())))?;
+            let mut w = crate::output::Output::create(&path, &[])?;
+            write_csv(&mut w, items).map_err(|e| other(format!("{}: {e}", path.display())))?;
+            w.commit()?;
             counts.insert(s.as_str().into(), serde_json::json!({"trajectories": items.len(), "samples": items.iter().map(|l| l.samples.len()).sum::<usize>()}));
         }
         manifest["splits"][name] = serde_json::json!({ "throws": n, "per_sampling": counts });
@@ -232,7 +226,7 @@ fn write_curve(out: &Path, reports: &[EpochReport]) -> Result<(), CliError> {
             r.epoch, r.train_loss, r.val_loss, r.lr, r.seconds
         ));
     }
-    std::fs::write(&csv, text).map_err(|e| other(format!("{}: {e}", csv.display())))?;
+    crate::cmd::write_atomic(&csv, text.as_bytes())?;
     let series = [
         (
             "train",
@@ -307,6 +301,7 @@ fn fit(
 /// Trains a model on a dataset.
 pub fn train_cmd(a: TrainArgs) -> Result<(), CliError> {
     check_train_args(a.epochs, a.lr, a.lr_decay)?;
+    super::in_range("--threads", a.threads, 1..=1024)?;
     let s = sampling(&a.sampling)?;
     let mut tr =
         read_csv(&a.data.join("train").join(format!("{}.csv", s.as_str()))).map_err(other)?;
@@ -467,6 +462,10 @@ pub fn finetune(a: FinetuneArgs) -> Result<(), CliError> {
             "give recordings or --tracks, not both, not neither".into(),
         ));
     }
+    super::in_range("--val-every", a.val_every, 2..=1_000_000)?;
+    super::in_range("--threads", a.threads, 1..=1024)?;
+    let inputs: Vec<&Path> = a.recordings.iter().chain(&a.tracks).map(|p| p.as_path()).collect();
+    crate::output::refuse_inputs(&a.out, &[&inputs[..], &[a.model.as_path()]].concat())?;
     let base = Model::load(&a.model).map_err(other)?;
     let s = sampling(&base.meta.sampling)?;
     let x_col = a.interception_x.unwrap_or(base.meta.interception_x_px);
@@ -475,7 +474,7 @@ pub fn finetune(a: FinetuneArgs) -> Result<(), CliError> {
     } else {
         label_tracks(&a.tracks, x_col)?
     };
-    let every = a.val_every.max(2);
+    let every = a.val_every;
     let (mut tr, mut va) = (vec![], vec![]);
     for (i, l) in items.into_iter().enumerate() {
         if i % every == every - 1 {
@@ -631,8 +630,13 @@ pub fn predictor(
 
 /// One row per input sample: `trajectory,t_us,x_px,y_px,y_f_px,t_f_us,gamma`.
 pub fn predict(a: PredictArgs) -> Result<(), CliError> {
+    if let Some(out) = &a.out {
+        crate::output::refuse_inputs(out, &[&a.track, Path::new(&a.model)])?;
+    }
+    // The bound `[predictor] gamma_n` has.
+    let gamma_n = a.gamma_n.map(|n| super::in_range("--gamma-n", n, 1..=1000)).transpose()?;
     let (p, sampling) = predictor(&a.model, a.interception_x)?;
-    let mut session = Session::new(p, a.gamma_n.unwrap_or_else(|| Gamma::default_n(&sampling)));
+    let mut session = Session::new(p, gamma_n.unwrap_or_else(|| Gamma::default_n(&sampling)));
     let mut text = String::from("trajectory,t_us,x_px,y_px,y_f_px,t_f_us,gamma\n");
     for (_, samples) in read_track_csv(&a.track)? {
         for s in samples {
@@ -649,12 +653,7 @@ pub fn predict(a: PredictArgs) -> Result<(), CliError> {
         }
     }
     match &a.out {
-        Some(path) => {
-            let tmp = path.with_extension("csv.partial");
-            std::fs::write(&tmp, &text)
-                .and_then(|_| std::fs::rename(&tmp, path))
-                .map_err(|e| other(format!("{}: {e}", path.display())))
-        }
+        Some(path) => crate::output::write_file(path, text.as_bytes(), &[&a.track]),
         None => std::io::stdout().write_all(text.as_bytes()).map_err(other),
     }
 }

@@ -50,6 +50,36 @@ pub fn report(r: Result<(), CliError>) -> ExitCode {
     }
 }
 
+/// Longest time a CLI option may give, s (about 31 years: an `Instant` plus it cannot overflow).
+pub const MAX_SECONDS: f64 = 1e9;
+
+/// A number of seconds from the command line: finite, 0..=`MAX_SECONDS`.
+pub fn seconds_arg(what: &str, s: f64) -> Result<std::time::Duration, String> {
+    if !(s.is_finite() && (0.0..=MAX_SECONDS).contains(&s)) {
+        return Err(format!(
+            "{what} must be a number of seconds in 0..={MAX_SECONDS:e}, got {s}"
+        ));
+    }
+    std::time::Duration::try_from_secs_f64(s).map_err(|e| format!("{what}: {e}"))
+}
+
+/// An integer option within `range` (the bound the config applies to the same quantity).
+pub fn in_range<T: PartialOrd + std::fmt::Display + Copy>(
+    what: &str,
+    v: T,
+    range: std::ops::RangeInclusive<T>,
+) -> Result<T, CliError> {
+    if range.contains(&v) {
+        Ok(v)
+    } else {
+        Err(CliError::Usage(format!(
+            "{what} {v} is outside {}..={}",
+            range.start(),
+            range.end()
+        )))
+    }
+}
+
 /// `--config FILE` or, when absent, `deploy/evcatch.toml` if it exists here, else defaults.
 pub fn default_config(explicit: Option<std::path::PathBuf>) -> Option<std::path::PathBuf> {
     explicit.or_else(|| {

@@ -34,12 +34,19 @@ pub fn run(a: RunArgs) -> ExitCode {
         };
     }
     if let Some(d) = a.duration {
-        if !(d.is_finite() && d > 0.0) {
-            eprintln!("evcatch: error: --duration must be a positive number of seconds, got {d}");
-            return ExitCode::from(2);
-        }
+        let d = match super::seconds_arg("--duration", d) {
+            Ok(d) if !d.is_zero() => d,
+            Ok(_) => {
+                eprintln!("evcatch: error: --duration must be a positive number of seconds");
+                return ExitCode::from(2);
+            }
+            Err(e) => {
+                eprintln!("evcatch: error: {e}");
+                return ExitCode::from(2);
+            }
+        };
         std::thread::spawn(move || {
-            std::thread::sleep(std::time::Duration::from_secs_f64(d));
+            std::thread::sleep(d);
             evcatch_runtime::signals::request_shutdown();
         });
     }

@@ -151,7 +151,8 @@ fn drive(a: &ChaosArgs, config: &std::path::Path) -> Result<Report, CliError> {
     let mut rng = rand_pcg::Pcg64::seed_from_u64(a.seed);
     let (mut thrown, mut judged, mut hits) = (BTreeSet::new(), BTreeSet::new(), 0usize);
     let mut kills = vec![];
-    let mut next_kill = Instant::now() + Duration::from_secs_f64(a.kill_every);
+    let kill_every = crate::cmd::seconds_arg("--kill-every", a.kill_every).map_err(CliError::Usage)?;
+    let mut next_kill = Instant::now() + kill_every;
     let mut last_progress = Instant::now();
     let mut last_judged = 0;
     while judged.len() < a.throws as usize {
@@ -175,7 +176,7 @@ fn drive(a: &ChaosArgs, config: &std::path::Path) -> Result<Report, CliError> {
             )));
         }
         if Instant::now() >= next_kill {
-            next_kill += Duration::from_secs_f64(a.kill_every);
+            next_kill += kill_every;
             let victim = SERVICES[rng.random_range(0..SERVICES.len())];
             let Some((pid, _)) = status(&client).and_then(|v| pid_and_ready(&v, victim)) else {
                 continue;

@@ -263,7 +263,7 @@ fn measure(
     let (mut batch_track, mut track_pred, mut pred_cmd, mut track_cmd, mut batch_cmd) =
         (vec![], vec![], vec![], vec![], vec![]);
     let mut pred_pub: BTreeMap<i64, u64> = BTreeMap::new();
-    let run_for = Duration::from_secs_f64(a.seconds);
+    let run_for = crate::cmd::seconds_arg("--seconds", a.seconds).map_err(CliError::Usage)?;
     let t0 = Instant::now();
     while t0.elapsed() < run_for {
         while let Some(()) = events.receive_batch(|h, _| {

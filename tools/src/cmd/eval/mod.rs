@@ -191,7 +191,9 @@ pub fn run(a: EvalArgs) -> Result<(), CliError> {
             });
         }
     }
-    std::fs::create_dir_all(&a.out).map_err(|e| other(format!("{}: {e}", a.out.display())))?;
+    // Built beside the target and moved in when complete: never a half-filled folder.
+    let out_dir = crate::output::OutputDir::create(&a.out)?;
+    let out = out_dir.dir().to_owned();
     let threads = a
         .threads
         .unwrap_or_else(|| std::thread::available_parallelism().map_or(2, |n| n.get()))
@@ -249,17 +251,18 @@ pub fn run(a: EvalArgs) -> Result<(), CliError> {
         started.elapsed().as_secs_f64(),
     );
     let text = serde_json::to_string_pretty(&summary).map_err(other)?;
-    super::write_atomic(&a.out.join("summary.json"), text.as_bytes())?;
+    super::write_atomic(&out.join("summary.json"), text.as_bytes())?;
     super::write_atomic(
-        &a.out.join("throws.csv"),
+        &out.join("throws.csv"),
         report::throws_csv(&sim, &field).as_bytes(),
     )?;
     super::write_atomic(
-        &a.out.join("curves.csv"),
+        &out.join("curves.csv"),
         report::curves_csv(&sim_curves, field_curves.as_ref()).as_bytes(),
     )?;
     let figs =
-        figures::draw(&a.out, &sim, &sim_curves, field_view, seed_dec).map_err(CliError::Other)?;
+        figures::draw(&out, &sim, &sim_curves, field_view, seed_dec).map_err(CliError::Other)?;
+    out_dir.commit(Some("summary.json"))?;
     report::print(&summary);
     eprintln!(
         "eval: {} figures, summary.json, throws.csv and curves.csv in {} ({:.0} s)",

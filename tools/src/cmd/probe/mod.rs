@@ -163,11 +163,7 @@ pub struct MeterArgs {
 
 /// Seconds from the command line, checked.
 fn seconds(what: &str, s: f64) -> Result<Duration, CliError> {
-    Duration::try_from_secs_f64(s).map_err(|_| {
-        CliError::Usage(format!(
-            "{what} must be a non-negative number of seconds, got {s}"
-        ))
-    })
+    crate::cmd::seconds_arg(what, s).map_err(CliError::Usage)
 }
 
 fn meter(m: MeterArgs, report: rate::Report) -> Result<(), CliError> {
@@ -214,9 +210,9 @@ pub fn run(cmd: ProbeCmd) -> Result<(), CliError> {
             wait,
             config,
         } => {
-            if !(rate.is_finite() && rate >= 0.0) {
+            if !(rate == 0.0 || (1e-3..=1e6).contains(&rate)) {
                 return Err(CliError::Usage(format!(
-                    "--rate must be 0 or positive, got {rate}"
+                    "--rate must be 0 (as fast as possible) or in 0.001..=1e6, got {rate}"
                 )));
             }
             let o = bag::PlayOpts {
@@ -240,11 +236,12 @@ pub fn run(cmd: ProbeCmd) -> Result<(), CliError> {
             timeout,
             config,
         } => {
+            let timeout = timeout.map(|t| seconds("--timeout", t)).transpose()?;
             let ipc = tool_ipc(config, "probe")?;
             let opts = EchoOpts {
                 json,
                 count,
-                timeout: timeout.map(Duration::from_secs_f64),
+                timeout,
             };
             match channel.as_str() {
                 "track" => echo::<Track>(&ipc, opts),
@@ -273,13 +270,13 @@ pub fn run(cmd: ProbeCmd) -> Result<(), CliError> {
                     "--rate must be positive, got {rate}"
                 )));
             }
-            let ipc = tool_ipc(config, "probe")?;
             let p = PubOpts {
                 count,
-                period: Duration::from_secs_f64(1.0 / rate),
+                period: seconds("1 / --rate", 1.0 / rate)?,
                 subscribers,
-                wait: Duration::from_secs_f64(wait),
+                wait: seconds("--wait", wait)?,
             };
+            let ipc = tool_ipc(config, "probe")?;
             match channel.as_str() {
                 "track" => publish::<Track>(&ipc, p, crate::pattern::track),
                 "prediction" => publish::<Predictions>(&ipc, p, crate::pattern::prediction),
