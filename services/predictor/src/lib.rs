@@ -2,6 +2,7 @@
 //! baseline) behind one interface, training, and the process shell.
 
 pub mod accuracy;
+pub mod compat;
 pub mod dataset;
 pub mod endpoint;
 pub mod handover;

@@ -129,8 +129,9 @@ impl Default for PhysicsConfig {
 impl PhysicsConfig {
     /// Returns `(key, problem)` for the first invalid value.
     pub fn validate(&self) -> Result<(), (&'static str, String)> {
+        evcatch_runtime::limits::check_interception_x(self.interception_x_px, None)
+            .map_err(|m| ("interception_x_px", m))?;
         for (k, v, lo, hi) in [
-            ("interception_x_px", self.interception_x_px, -1e4, 1e4),
             ("gravity_px_s2", self.gravity_px_s2, 1.0, 1e5),
             ("gravity_sigma_px_s2", self.gravity_sigma_px_s2, 1e-3, 1e5),
             (

@@ -76,10 +76,8 @@ impl Validate for PredictorConfig {
         if self.model.trim().is_empty() {
             return Err(("model", "must be a model file or `physics`".into()));
         }
-        if let Some(n) = self.gamma_n
-            && !(1..=1000).contains(&n)
-        {
-            return Err(("gamma_n", format!("{n} is outside 1..=1000")));
+        if let Some(n) = self.gamma_n {
+            evcatch_runtime::limits::check_gamma_n(n).map_err(|m| ("gamma_n", m))?;
         }
         self.physics
             .validate()
@@ -128,6 +126,12 @@ impl ServiceShell for PredictorShell {
         } else {
             let path: PathBuf = ctx.file.resolve(std::path::Path::new(&config.model));
             let m = Model::load(&path).map_err(|e| ServiceError::Runtime(e.to_string()))?;
+            // A model that does not fit the running track is refused here, so that a hot-swap
+            // standby exits before taking over and the old predictor keeps serving.
+            let track = crate::compat::TrackSpec::of_config(&ctx.file)?;
+            crate::compat::check_model(&m.meta, &track).map_err(|e| {
+                ServiceError::Runtime(format!("model {}: {e}", path.display()))
+            })?;
             let s = m.meta.sampling.clone();
             tracing::info!(model = %path.display(), sampling = %s, hidden = m.weights.hidden, id = format!("{:016x}", m.id()), "model loaded");
             (

@@ -10,6 +10,7 @@ pub mod config;
 pub mod control;
 pub mod heartbeat;
 pub mod ipc;
+pub mod limits;
 pub mod logging;
 pub mod notify;
 pub mod section;

@@ -57,12 +57,13 @@ impl ComConfig {
             ("roi_px", self.roi_px, 4.0, 2000.0),
             ("k", self.k, 0.1, 10.0),
             ("delta_px", self.delta_px, 0.0, 100.0),
-            ("interception_x_px", self.interception_x_px, 1.0, 2000.0),
         ] {
             if !(v.is_finite() && (lo..=hi).contains(&v)) {
                 return Err((k, format!("{v} is outside {lo}..={hi}")));
             }
         }
+        evcatch_runtime::limits::check_interception_x(self.interception_x_px, None)
+            .map_err(|m| ("interception_x_px", m))?;
         if !(1_000..=60_000_000).contains(&self.reset_us) {
             return Err((
                 "reset_us",

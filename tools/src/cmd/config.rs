@@ -32,7 +32,8 @@ pub fn check(file: &ConfigFile) -> Result<(), CliError> {
     file.section::<evcatch_planner::config::PlannerConfig>("planner")?;
     file.section::<evcatch_franka::config::FrankaConfig>("franka")?;
     file.section::<evcatch_supervisor::shell::SupervisorConfig>("supervisor")?;
-    Ok(())
+    // Every file the config names is opened and checked, and the sections agree.
+    super::config_files::check_files(file)
 }
 
 /// Runs the check and says so.

@@ -137,6 +137,9 @@ pub fn swap(a: SwapArgs) -> Result<(), CliError> {
             arg.push_str(&format!("{k}={}\n", abs.display()));
         }
     }
+    if let Some(m) = &a.model {
+        super::config_files::check_swap_model(a.config.clone(), m)?;
+    }
     let ipc = tool_ipc(a.config, "swap")?;
     let client = ControlClient::new(&ipc)?;
     let before = call(&client, request(ControlCommand::Status, None, "")?)?;

@@ -634,7 +634,10 @@ pub fn predict(a: PredictArgs) -> Result<(), CliError> {
         crate::output::refuse_inputs(out, &[&a.track, Path::new(&a.model)])?;
     }
     // The bound `[predictor] gamma_n` has.
-    let gamma_n = a.gamma_n.map(|n| super::in_range("--gamma-n", n, 1..=1000)).transpose()?;
+    let gamma_n = a
+        .gamma_n
+        .map(|n| super::in_range("--gamma-n", n, evcatch_runtime::limits::GAMMA_N))
+        .transpose()?;
     let (p, sampling) = predictor(&a.model, a.interception_x)?;
     let mut session = Session::new(p, gamma_n.unwrap_or_else(|| Gamma::default_n(&sampling)));
     let mut text = String::from("trajectory,t_us,x_px,y_px,y_f_px,t_f_us,gamma\n");

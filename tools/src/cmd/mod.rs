@@ -4,6 +4,7 @@ pub mod bench;
 pub mod calibrate;
 pub mod clean;
 pub mod config;
+pub mod config_files;
 pub mod ctl;
 pub mod eval;
 pub mod learn;

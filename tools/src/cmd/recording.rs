@@ -18,12 +18,16 @@ pub fn parse_sensor(s: &str) -> Result<SensorSize, CliError> {
         .ok_or_else(|| CliError::Usage(format!("--sensor `{s}` must be WIDTHxHEIGHT")))?;
     let (w, h) = (w.trim().parse::<u16>(), h.trim().parse::<u16>());
     match (w, h) {
-        (Ok(w), Ok(h)) if (1..=1280).contains(&w) && (1..=720).contains(&h) => Ok(SensorSize {
-            width: w,
-            height: h,
-        }),
+        (Ok(w), Ok(h)) if evcatch_runtime::limits::check_sensor(w, h).is_ok() => {
+            Ok(SensorSize {
+                width: w,
+                height: h,
+            })
+        }
         _ => Err(CliError::Usage(format!(
-            "--sensor `{s}` must be WIDTHxHEIGHT within 1280x720"
+            "--sensor `{s}` must be WIDTHxHEIGHT within {}x{}",
+            evcatch_runtime::limits::MAX_SENSOR.0,
+            evcatch_runtime::limits::MAX_SENSOR.1
         ))),
     }
 }

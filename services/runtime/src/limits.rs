@@ -1,0 +1,76 @@
+//! One bound per quantity, shared by every config section and every CLI option that names
+//! it, so the same value cannot pass in one place and fail in another.
+
+/// Largest sensor the recordings and the simulator support, px (width, height).
+pub const MAX_SENSOR: (u16, u16) = (1280, 720);
+
+/// Range of γ's window, predictions (`[predictor] gamma_n`, `--gamma-n`).
+pub const GAMMA_N: std::ops::RangeInclusive<usize> = 1..=1000;
+
+/// A sensor size: 1×1 up to [`MAX_SENSOR`].
+pub fn check_sensor(width: u16, height: u16) -> Result<(), String> {
+    if (1..=MAX_SENSOR.0).contains(&width) && (1..=MAX_SENSOR.1).contains(&height) {
+        Ok(())
+    } else {
+        Err(format!(
+            "{width}x{height} is outside 1x1..={}x{}",
+            MAX_SENSOR.0, MAX_SENSOR.1
+        ))
+    }
+}
+
+/// The interception column, px: strictly inside a sensor `width` wide (the largest supported
+/// sensor when the width is not known yet).
+pub fn check_interception_x(x: f64, width: Option<u16>) -> Result<(), String> {
+    let w = f64::from(width.unwrap_or(MAX_SENSOR.0));
+    if x.is_finite() && x > 0.0 && x < w {
+        Ok(())
+    } else {
+        Err(format!("{x} is outside the sensor's columns (0, {w})"))
+    }
+}
+
+/// A pixel coordinate of a track point: finite, within the largest sensor (half a pixel of
+/// slack on each side for sub-pixel centroids).
+pub fn check_track_point(x: f64, y: f64) -> Result<(), String> {
+    let (w, h) = (f64::from(MAX_SENSOR.0), f64::from(MAX_SENSOR.1));
+    if x.is_finite() && y.is_finite() && (-0.5..=w + 0.5).contains(&x) && (-0.5..=h + 0.5).contains(&y)
+    {
+        Ok(())
+    } else {
+        Err(format!("({x}, {y}) px is outside the largest sensor {w}x{h}"))
+    }
+}
+
+/// `[predictor] gamma_n` and `--gamma-n`.
+pub fn check_gamma_n(n: usize) -> Result<(), String> {
+    if GAMMA_N.contains(&n) {
+        Ok(())
+    } else {
+        Err(format!(
+            "{n} is outside {}..={}",
+            GAMMA_N.start(),
+            GAMMA_N.end()
+        ))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn bounds_reject_what_the_hostile_sweep_found() {
+        assert!(check_interception_x(290.0, Some(304)).is_ok());
+        assert!(check_interception_x(5000.0, Some(304)).is_err());
+        assert!(check_interception_x(304.0, Some(304)).is_err());
+        assert!(check_interception_x(f64::NAN, None).is_err());
+        assert!(check_interception_x(1000.0, None).is_ok());
+        assert!(check_track_point(1e30, 10.0).is_err());
+        assert!(check_track_point(303.9, 239.9).is_ok());
+        assert!(check_gamma_n(0).is_err() && check_gamma_n(4_294_967_296).is_err());
+        assert!(check_gamma_n(15).is_ok());
+        assert!(check_sensor(10, 10).is_ok() && check_sensor(0, 10).is_err());
+        assert!(check_sensor(1281, 720).is_err());
+    }
+}

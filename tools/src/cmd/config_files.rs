@@ -1,0 +1,132 @@
+//! The files a deployment config names — the iceoryx2 config, the predictor's model, the
+//! planner's calibration, the camera's recording — opened and checked, and the quantities
+//! several sections hold (the interception column, the sensor) checked against each other.
+//! `evcatch config` and `evcatch run` do this before any process starts: a missing or
+//! truncated file is one config error (exit 2), not a crash-looping service.
+
+use super::CliError;
+use evcatch_runtime::{ConfigError, ConfigFile, DeploymentConfig};
+use std::path::{Path, PathBuf};
+
+fn value(file: &ConfigFile, section: &str, key: &str, message: String) -> CliError {
+    CliError::Config(ConfigError::Value {
+        path: file.path().to_owned(),
+        section: section.into(),
+        key: key.into(),
+        message,
+    })
+}
+
+/// The sensor the camera section produces: the simulator's, or the recording's (opened).
+fn sensor(file: &ConfigFile) -> Result<(u16, u16), CliError> {
+    use evcatch_camera::config::Source;
+    let cam: evcatch_camera::CameraConfig = file.section("camera")?;
+    match cam.source {
+        Source::Sim => Ok((cam.sim.lens.width, cam.sim.lens.height)),
+        Source::Replay => {
+            // The camera service opens the path as written.
+            let Some(path) = &cam.replay.file else {
+                return Err(value(file, "camera", "replay", "needs a file".into()));
+            };
+            let override_ = cam.replay.sensor.map(|[w, h]| {
+                evcatch_camera::formats::SensorSize {
+                    width: w,
+                    height: h,
+                }
+            });
+            let bad = |e: String| value(file, "camera", "replay.file", e);
+            let mut src = evcatch_camera::ReplaySource::open(path, override_)
+                .map_err(|e| bad(e.to_string()))?;
+            use evcatch_camera::EventSource;
+            src.start_us().map_err(|e| bad(e.to_string()))?;
+            let s = src.sensor();
+            Ok((s.width, s.height))
+        }
+    }
+}
+
+/// Checks every file `file` names and the sections' agreement.
+pub fn check_files(file: &ConfigFile) -> Result<(), CliError> {
+    let dep: DeploymentConfig = file.section("deployment")?;
+    if dep.iceoryx2_config.is_some() {
+        evcatch_runtime::ipc::iceoryx2_config(file, &dep)
+            .map_err(|e| value(file, "deployment", "iceoryx2_config", e.to_string()))?;
+    }
+    let (width, height) = sensor(file)?;
+    let trk: evcatch_tracker::TrackerConfig = file.section("tracker")?;
+    let column = trk.com.interception_x_px;
+    evcatch_runtime::limits::check_interception_x(column, Some(width)).map_err(|m| {
+        value(file, "tracker", "com.interception_x_px", format!("{m} ({width}x{height} sensor)"))
+    })?;
+    let cam: evcatch_camera::CameraConfig = file.section("camera")?;
+    if cam.source == evcatch_camera::config::Source::Sim
+        && (cam.sim.interception_x_px - column).abs() > 1e-6
+    {
+        return Err(value(
+            file,
+            "camera",
+            "sim.interception_x_px",
+            format!(
+                "{} disagrees with [tracker.com] interception_x_px = {column}",
+                cam.sim.interception_x_px
+            ),
+        ));
+    }
+    let pred: evcatch_predictor::shell::PredictorConfig = file.section("predictor")?;
+    if pred.model == "physics" {
+        if (pred.physics.interception_x_px - column).abs() > 1e-6 {
+            return Err(value(
+                file,
+                "predictor",
+                "physics.interception_x_px",
+                format!(
+                    "{} disagrees with [tracker.com] interception_x_px = {column}",
+                    pred.physics.interception_x_px
+                ),
+            ));
+        }
+    } else {
+        let path = file.resolve(Path::new(&pred.model));
+        let m = evcatch_predictor::model::Model::load(&path)
+            .map_err(|e| value(file, "predictor", "model", e.to_string()))?;
+        let mut track = evcatch_predictor::compat::TrackSpec::of_config(file)?;
+        track.sensor_width = Some(width);
+        evcatch_predictor::compat::check_model(&m.meta, &track)
+            .map_err(|e| value(file, "predictor", "model", format!("{}: {e}", path.display())))?;
+    }
+    let plan: evcatch_planner::config::PlannerConfig = file.section("planner")?;
+    if plan.calibration != "sim" {
+        let path = file.resolve(Path::new(&plan.calibration));
+        let cal = evcatch_planner::calibration::Calibration::load(&path)
+            .map_err(|e| value(file, "planner", "calibration", e.to_string()))?;
+        let [lo, hi] = cal.valid_pixel_range;
+        let h = f64::from(height);
+        if !(lo.is_finite() && hi.is_finite() && lo >= -0.5 && hi <= h + 0.5) {
+            return Err(value(
+                file,
+                "planner",
+                "calibration",
+                format!(
+                    "{}: its pairs cover rows {lo}..{hi}, outside the {width}x{height} sensor",
+                    path.display()
+                ),
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// `evcatch swap predictor --model M`: refuses a model that does not fit the deployment's
+/// track before the supervisor is asked.
+pub fn check_swap_model(config: Option<PathBuf>, model: &Path) -> Result<(), CliError> {
+    let args = evcatch_runtime::ServiceArgs {
+        config: super::default_config(config),
+        generation: 0,
+    };
+    let (file, _) = evcatch_runtime::service::load_config(&args)?;
+    let m = evcatch_predictor::model::Model::load(model)
+        .map_err(|e| CliError::Usage(e.to_string()))?;
+    let track = evcatch_predictor::compat::TrackSpec::of_config(&file)?;
+    evcatch_predictor::compat::check_model(&m.meta, &track)
+        .map_err(|e| CliError::Usage(format!("--model {}: {e}", model.display())))
+}
