@@ -6,6 +6,7 @@
 
 pub mod children;
 pub mod config;
+pub mod instance_lock;
 pub mod policy;
 pub mod roster;
 pub mod shell;

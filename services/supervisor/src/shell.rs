@@ -247,6 +247,9 @@ impl ServiceShell for SupervisorShell {
     fn run(ctx: &mut ServiceContext, config: SupervisorConfig) -> Result<(), ServiceError> {
         // Crash detection and restarts run on the loop's tick: keep it short.
         ctx.deployment.tick_ms = ctx.deployment.tick_ms.min(5);
+        // Before any channel: a second supervisor of this instance says who runs it.
+        let _instance = crate::instance_lock::acquire_for(&ctx.file, &ctx.deployment)
+            .map_err(ServiceError::Runtime)?;
         let mode = ctx.wait_mode(config.wait);
         let health = ctx.ipc.inbox_for::<HealthCh>(mode)?;
         let outcomes = ctx.ipc.inbox_for::<Outcomes>(mode)?;

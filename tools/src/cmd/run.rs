@@ -55,11 +55,18 @@ pub fn run(a: RunArgs) -> ExitCode {
         generation: 0,
     };
     // Every section is checked before any process starts: a typo fails here, not in a child.
-    if let Err(e) = evcatch_runtime::service::load_config(&args)
+    let lock = match evcatch_runtime::service::load_config(&args)
         .map_err(super::CliError::from)
-        .and_then(|(file, _)| super::config::check(&file))
-    {
-        return super::report(Err(e));
-    }
-    service_main::<evcatch_supervisor::shell::SupervisorShell>(&args)
+        .and_then(|(file, dep)| {
+            super::config::check(&file)?;
+            // A second `run` of the instance: one line, before anything is logged.
+            evcatch_supervisor::instance_lock::acquire_for(&file, &dep)
+                .map_err(super::CliError::Other)
+        }) {
+        Ok(lock) => lock,
+        Err(e) => return super::report(Err(e)),
+    };
+    let code = service_main::<evcatch_supervisor::shell::SupervisorShell>(&args);
+    drop(lock);
+    code
 }
