@@ -9,6 +9,7 @@ pub mod formats;
 pub mod shell;
 pub mod sim;
 pub mod source;
+pub mod truth_csv;
 
 pub use config::CameraConfig;
 pub use source::{Chunk, EventSource, ReplaySource, SimSource, open_source};

@@ -361,8 +361,17 @@ pub fn parse_pairs_csv(text: &str, origin: &str) -> Result<Vec<Pair>, Calibratio
                 ))
             }
         };
+        let pixel_y = number("pixel_y", fields[0])?;
+        // A row no supported sensor has (the largest is 720 rows) is a typo, not a pair.
+        let rows = f64::from(evcatch_runtime::limits::MAX_SENSOR.1);
+        if !(-0.5..=rows + 0.5).contains(&pixel_y) {
+            return Err(csv_err(
+                line,
+                format!("pixel_y {pixel_y} is outside every supported sensor (0..={rows})"),
+            ));
+        }
         pairs.push(Pair {
-            pixel_y: number("pixel_y", fields[0])?,
+            pixel_y,
             robot_z_m: number("robot_z_m", fields[1])?,
         });
     }

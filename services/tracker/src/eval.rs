@@ -59,9 +59,8 @@ pub fn parse_reference(text: &str) -> Result<Vec<RefTrack>, String> {
             f[2].parse::<f64>().map_err(|_| bad())?,
             f[3].parse::<f64>().map_err(|_| bad())?,
         );
-        if !(x.is_finite() && y.is_finite()) {
-            return Err(bad());
-        }
+        evcatch_runtime::limits::check_track_point(x, y)
+            .map_err(|m| format!("line {}: {m}", i + 1))?;
         by_throw.entry(throw).or_default().push((t, x, y));
     }
     Ok(by_throw

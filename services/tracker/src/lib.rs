@@ -10,6 +10,7 @@ pub mod frame_tracker;
 pub mod prefilter;
 pub mod sampling;
 pub mod shell;
+pub mod track_csv;
 
 pub use batch_check::{BatchCheck, BatchVerdict};
 pub use config::TrackerConfig;

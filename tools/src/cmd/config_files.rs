@@ -130,3 +130,23 @@ pub fn check_swap_model(config: Option<PathBuf>, model: &Path) -> Result<(), Cli
     evcatch_predictor::compat::check_model(&m.meta, &track)
         .map_err(|e| CliError::Usage(format!("--model {}: {e}", model.display())))
 }
+
+#[cfg(test)]
+mod tests {
+    /// The TOML fuzz target's seed corpus through the whole check (sections and files): an
+    /// error or ok, never a panic.
+    #[test]
+    fn the_fuzz_seed_corpus_is_checked_without_panicking() {
+        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("fuzz/corpus/config_toml");
+        let mut n = 0;
+        for e in std::fs::read_dir(&dir).expect("the corpus exists") {
+            let path = e.expect("entry").path();
+            let text = String::from_utf8_lossy(&std::fs::read(&path).expect("readable")).into_owned();
+            if let Ok(file) = evcatch_runtime::ConfigFile::parse(&path, &text) {
+                let _ = super::super::config::check(&file);
+            }
+            n += 1;
+        }
+        assert!(n > 0);
+    }
+}

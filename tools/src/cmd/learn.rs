@@ -501,76 +501,29 @@ pub fn finetune(a: FinetuneArgs) -> Result<(), CliError> {
     fit(&tr, &va, &cfg, Some(base), meta, &a.out, "finetune")
 }
 
-/// Reads `trajectory,t_us,x_px,y_px` (dt computed per trajectory).
+/// Reads `trajectory,t_us,x_px,y_px` (dt computed per trajectory; rows of several
+/// trajectories may be interleaved).
 pub fn read_track_csv(p: &Path) -> Result<Vec<(u32, Vec<TrackInput>)>, CliError> {
     let text = std::fs::read_to_string(p).map_err(|e| other(format!("{}: {e}", p.display())))?;
-    let mut lines = text.lines().enumerate();
-    let header = lines
-        .next()
-        .map(|(_, h)| h.trim().to_string())
-        .unwrap_or_default();
-    if !header.starts_with("trajectory,t_us,x_px,y_px") {
-        return Err(other(format!(
-            "{}: expected the header `trajectory,t_us,x_px,y_px`",
-            p.display()
-        )));
-    }
-    let mut out: Vec<(u32, Vec<TrackInput>)> = vec![];
-    for (i, line) in lines {
-        if line.trim().is_empty() {
-            continue;
-        }
-        let bad = || {
-            other(format!(
-                "{}: line {}: `{line}` is not trajectory,t_us,x_px,y_px",
-                p.display(),
-                i + 1
-            ))
-        };
-        let f: Vec<&str> = line.split(',').map(str::trim).collect();
-        if f.len() < 4 {
-            return Err(bad());
-        }
-        let traj: u32 = f[0].parse().map_err(|_| bad())?;
-        let t: i64 = f[1].parse().map_err(|_| bad())?;
-        let (x, y): (f64, f64) = (
-            f[2].parse().map_err(|_| bad())?,
-            f[3].parse().map_err(|_| bad())?,
-        );
-        if !(x.is_finite() && y.is_finite()) {
-            return Err(bad());
-        }
-        match out.last_mut() {
-            Some((tr, v)) if *tr == traj => {
-                let dt = v.last().map_or(0, |l| t - l.t_us);
-                if dt < 0 {
-                    return Err(other(format!(
-                        "{}: line {}: time goes backwards in trajectory {traj}",
-                        p.display(),
-                        i + 1
-                    )));
-                }
-                v.push(TrackInput {
+    let tracks = evcatch_tracker::track_csv::parse_track_csv(&text)
+        .map_err(|e| other(format!("{}: {e}", p.display())))?;
+    Ok(tracks
+        .into_iter()
+        .map(|(traj, rows)| {
+            let inputs = rows
+                .iter()
+                .enumerate()
+                .map(|(i, r)| TrackInput {
                     trajectory: traj,
-                    t_us: t,
-                    dt_us: dt,
-                    x_px: x,
-                    y_px: y,
-                });
-            }
-            _ => out.push((
-                traj,
-                vec![TrackInput {
-                    trajectory: traj,
-                    t_us: t,
-                    dt_us: 0,
-                    x_px: x,
-                    y_px: y,
-                }],
-            )),
-        }
-    }
-    Ok(out)
+                    t_us: r.t_us,
+                    dt_us: if i == 0 { 0 } else { r.t_us - rows[i - 1].t_us },
+                    x_px: r.x_px,
+                    y_px: r.y_px,
+                })
+                .collect();
+            (traj, inputs)
+        })
+        .collect())
 }
 
 /// Options of `evcatch predict`.
