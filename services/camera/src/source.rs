@@ -357,3 +357,50 @@ pub fn open_source(cfg: &CameraConfig) -> Result<Box<dyn EventSource>, SourceErr
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// One event far in the future (a flipped byte) is a gap crossed in one step: the windows
+    /// a reader steps through stay few, whatever the jump.
+    #[test]
+    fn a_time_jump_is_crossed_in_one_step() {
+        let dir = std::env::temp_dir().join(format!("evcatch-gap-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).expect("temp dir");
+        let path = dir.join("jump.txt");
+        std::fs::write(
+            &path,
+            "0.000001 10 10 1\n0.000002 11 10 1\n100000000.0 12 10 1\n",
+        )
+        .expect("write");
+        let sensor = SensorSize {
+            width: 304,
+            height: 240,
+        };
+        let mut src = ReplaySource::open(&path, Some(sensor)).expect("opens");
+        let window = 50_000;
+        let mut t = src.start_us().expect("start");
+        let (mut steps, mut events) = (0, 0);
+        let mut chunk = Chunk::default();
+        loop {
+            chunk.clear();
+            t += window;
+            let more = src.fill(t, &mut chunk).expect("reads");
+            events += chunk.events.len();
+            steps += 1;
+            if !more {
+                break;
+            }
+            if chunk.events.is_empty() {
+                let next = skip_gap(&mut src, t, window).expect("peeks");
+                assert_eq!((next - t) % window, 0, "windows stay on the grid");
+                t = next;
+            }
+            assert!(steps < 10, "stepping window by window through the gap");
+        }
+        assert_eq!(events, 3);
+        assert_eq!(src.next_event_us().expect("ended"), None);
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}

@@ -17,6 +17,9 @@ pub struct CalibrateArgs {
 
 /// Fits, reports both models' residuals, and writes the chosen one.
 pub fn run(a: CalibrateArgs) -> Result<(), CliError> {
+    if let Some(out) = &a.out {
+        crate::output::refuse_inputs(out, &[&a.pairs])?;
+    }
     let pairs = read_pairs_csv(&a.pairs).map_err(|e| CliError::Other(e.to_string()))?;
     let cal =
         fit_best(&pairs).map_err(|e| CliError::Other(format!("{}: {e}", a.pairs.display())))?;

@@ -469,6 +469,8 @@ pub fn finetune(a: FinetuneArgs) -> Result<(), CliError> {
     let base = Model::load(&a.model).map_err(other)?;
     let s = sampling(&base.meta.sampling)?;
     let x_col = a.interception_x.unwrap_or(base.meta.interception_x_px);
+    evcatch_runtime::limits::check_interception_x(x_col, None)
+        .map_err(|e| CliError::Usage(format!("interception column {e}")))?;
     let items = if a.tracks.is_empty() {
         label_recordings(&a.recordings, s, x_col)?
     } else {
@@ -569,6 +571,8 @@ pub fn predictor(
         ));
     }
     let m = Model::load(Path::new(model)).map_err(other)?;
+    evcatch_runtime::limits::check_interception_x(m.meta.interception_x_px, None)
+        .map_err(|e| CliError::Usage(format!("{model}: the model's interception column {e}")))?;
     if let Some(x) = interception_x
         && (x - m.meta.interception_x_px).abs() > 1e-9
     {

@@ -140,6 +140,16 @@ pub fn run(a: ReplayArgs) -> Result<(), CliError> {
     let mut src =
         ReplaySource::open(&a.recording, sensor).map_err(|e| CliError::Other(e.to_string()))?;
     let size = src.sensor();
+    // The column is checked against the sensor before any work, like `evcatch config` does.
+    evcatch_runtime::limits::check_interception_x(tracker.com.interception_x_px, Some(size.width))
+        .map_err(|m| {
+            CliError::Usage(format!(
+                "interception column {m} ({}x{} sensor of {})",
+                size.width,
+                size.height,
+                a.recording.display()
+            ))
+        })?;
     let (planner, calibration) =
         planner_for(&file, &planner_cfg).map_err(|e| CliError::Other(e.to_string()))?;
     let robot = SimPanda::new(&franka.line(), &franka.motion, 0)
