@@ -94,10 +94,7 @@ pub fn refuse_same_outputs(outputs: &[&Path]) -> Result<(), CliError> {
             continue;
         }
         refuse_inputs(a, &outputs[..i]).map_err(|_| {
-            CliError::Usage(format!(
-                "{} is given as two different outputs",
-                a.display()
-            ))
+            CliError::Usage(format!("{} is given as two different outputs", a.display()))
         })?;
     }
     Ok(())
@@ -189,7 +186,10 @@ impl Output {
         let meta = std::fs::metadata(&target).ok();
         let ft = meta.as_ref().map(|m| m.file_type());
         if ft.is_some_and(|t| t.is_dir()) {
-            return Err(CliError::Usage(format!("{}: is a directory", path.display())));
+            return Err(CliError::Usage(format!(
+                "{}: is a directory",
+                path.display()
+            )));
         }
         let regular = ft.is_none_or(|t| t.is_file());
         if !regular {
@@ -239,7 +239,10 @@ impl Output {
         match &mut self.file {
             Some(w) => {
                 w.flush().map_err(|e| io_err(&self.shown, e))?;
-                let f = w.get_ref().try_clone().map_err(|e| io_err(&self.shown, e))?;
+                let f = w
+                    .get_ref()
+                    .try_clone()
+                    .map_err(|e| io_err(&self.shown, e))?;
                 Ok(Box::new(BufWriter::with_capacity(1 << 20, f)))
             }
             None => Ok(Box::new(std::io::stdout())),

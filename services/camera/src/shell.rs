@@ -37,7 +37,14 @@ impl ServiceShell for CameraShell {
         };
         let throw_base = (generation & 0xFFFF) << 16;
         config.sim.seed = config.sim.seed.wrapping_add(generation as u64);
-        let mut source = open_source(&config).map_err(|e| ServiceError::Runtime(e.to_string()))?;
+        // A recording that cannot be opened is the config's fault (exit 2).
+        let mut source = open_source(&config).map_err(|e| match e {
+            crate::source::SourceError::Sim(_) => ServiceError::Runtime(e.to_string()),
+            _ => ctx
+                .file
+                .value_error("camera", "replay.file", e.to_string())
+                .into(),
+        })?;
         let sensor = source.sensor();
         if config.frames.enabled
             && (sensor.width as usize > FRAME_MAX_WIDTH
@@ -138,7 +145,11 @@ impl ServiceShell for CameraShell {
                         .map_err(|e| ServiceError::Runtime(e.to_string()))?
                         + batch_us;
                     if to - next_end > MAX_PAUSE_US {
-                        tracing::warn!(from_us = next_end, to_us = to, "time jump in the recording skipped");
+                        tracing::warn!(
+                            from_us = next_end,
+                            to_us = to,
+                            "time jump in the recording skipped"
+                        );
                         skipped_us += to - next_end;
                         next_end = to;
                     }

@@ -128,7 +128,11 @@ mod tests {
         let e = parse_truth(&dup).expect_err("duplicate");
         assert!(e.contains("line 3") && e.contains("line 2"), "{e}");
         let early = format!("{FIELD}1,2000000,1900000,100,290,0.5,2\n");
-        assert!(parse_truth(&early).expect_err("backwards").contains("line 3"));
+        assert!(
+            parse_truth(&early)
+                .expect_err("backwards")
+                .contains("line 3")
+        );
     }
 
     /// The fuzz target's entry on its seed corpus: never a panic.

@@ -32,7 +32,7 @@ pub fn planner_for(
         camera.sim.interception_x_px,
         |p| file.resolve(p),
     )
-    .map_err(|e| ServiceError::Runtime(format!("[planner] calibration: {e}")))?;
+    .map_err(|e| file.value_error("planner", "calibration", e.to_string()))?;
     tracing::info!(model = calibration.model.name(), strategy = %config.strategy, "calibration loaded");
     Ok((
         Planner::new(config.decision(), model, calibration.model),

@@ -20,7 +20,9 @@ impl TrackSpec {
     /// The track a deployment config describes: `[tracker]` sampling and column, and the
     /// sensor width of `[camera]` (the simulator's; a recording's is known once it is open, so
     /// only a `[camera.replay] sensor` override counts here).
-    pub fn of_config(file: &evcatch_runtime::ConfigFile) -> Result<Self, evcatch_runtime::ConfigError> {
+    pub fn of_config(
+        file: &evcatch_runtime::ConfigFile,
+    ) -> Result<Self, evcatch_runtime::ConfigError> {
         let trk: evcatch_tracker::TrackerConfig = file.section("tracker")?;
         let cam: evcatch_camera::CameraConfig = file.section("camera")?;
         let sensor_width = match cam.source {
@@ -55,7 +57,13 @@ pub fn check_model(meta: &ModelMeta, track: &TrackSpec) -> Result<(), String> {
         ));
     }
     let n = &meta.normalisation;
-    let scales = [n.x_scale, n.y_scale, n.dt_scale_us, n.out_y_scale, n.out_t_scale_us];
+    let scales = [
+        n.x_scale,
+        n.y_scale,
+        n.dt_scale_us,
+        n.out_y_scale,
+        n.out_t_scale_us,
+    ];
     if !scales.iter().all(|s| s.is_finite() && *s > 0.0) {
         return Err("the model's normalisation scales must be positive and finite".into());
     }

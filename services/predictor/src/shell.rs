@@ -125,12 +125,16 @@ impl ServiceShell for PredictorShell {
             )
         } else {
             let path: PathBuf = ctx.file.resolve(std::path::Path::new(&config.model));
-            let m = Model::load(&path).map_err(|e| ServiceError::Runtime(e.to_string()))?;
+            // A missing, truncated or unfitting model is the config's fault: exit 2, which
+            // systemd and the supervisor do not restart into a loop.
+            let m = Model::load(&path)
+                .map_err(|e| ctx.file.value_error("predictor", "model", e.to_string()))?;
             // A model that does not fit the running track is refused here, so that a hot-swap
             // standby exits before taking over and the old predictor keeps serving.
             let track = crate::compat::TrackSpec::of_config(&ctx.file)?;
             crate::compat::check_model(&m.meta, &track).map_err(|e| {
-                ServiceError::Runtime(format!("model {}: {e}", path.display()))
+                let e = format!("{}: {e}", path.display());
+                ctx.file.value_error("predictor", "model", e)
             })?;
             let s = m.meta.sampling.clone();
             tracing::info!(model = %path.display(), sampling = %s, hidden = m.weights.hidden, id = format!("{:016x}", m.id()), "model loaded");

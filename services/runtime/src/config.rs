@@ -174,6 +174,17 @@ impl ConfigFile {
         Ok(value)
     }
 
+    /// The error for `[section] key` of this file: a file it names is missing or broken, or a
+    /// value disagrees with another section (exit 2, like any config error).
+    pub fn value_error(&self, section: &str, key: &str, message: String) -> ConfigError {
+        ConfigError::Value {
+            path: self.path.clone(),
+            section: section.to_string(),
+            key: key.to_string(),
+            message,
+        }
+    }
+
     /// Rejects a top-level section that is not in `known`.
     pub fn check_sections(&self, known: &[&str]) -> Result<(), ConfigError> {
         for key in self.table.keys() {

@@ -34,11 +34,16 @@ pub fn check_interception_x(x: f64, width: Option<u16>) -> Result<(), String> {
 /// slack on each side for sub-pixel centroids).
 pub fn check_track_point(x: f64, y: f64) -> Result<(), String> {
     let (w, h) = (f64::from(MAX_SENSOR.0), f64::from(MAX_SENSOR.1));
-    if x.is_finite() && y.is_finite() && (-0.5..=w + 0.5).contains(&x) && (-0.5..=h + 0.5).contains(&y)
+    if x.is_finite()
+        && y.is_finite()
+        && (-0.5..=w + 0.5).contains(&x)
+        && (-0.5..=h + 0.5).contains(&y)
     {
         Ok(())
     } else {
-        Err(format!("({x}, {y}) px is outside the largest sensor {w}x{h}"))
+        Err(format!(
+            "({x}, {y}) px is outside the largest sensor {w}x{h}"
+        ))
     }
 }
 

@@ -190,6 +190,11 @@ fn run_service<S: ServiceShell>(args: &ServiceArgs) -> Result<(), ServiceError> 
     let config: S::Config = file.section(S::KIND.as_str())?;
     crate::logging::init(&deployment.log, S::KIND.as_str());
     signals::install().map_err(ServiceError::Runtime)?;
+    if deployment.iceoryx2_config.is_some() {
+        // A missing or broken iceoryx2 file is the config's fault (exit 2: no restart loop).
+        crate::ipc::iceoryx2_config(&file, &deployment)
+            .map_err(|e| file.value_error("deployment", "iceoryx2_config", e.to_string()))?;
+    }
     let node_name = format!("{}-{}", S::KIND, std::process::id());
     let ipc = Ipc::new(&file, &deployment, &node_name)?;
     let health = ipc.outbox::<HealthCh>()?;

@@ -37,7 +37,9 @@ pub fn lock_path(root: &Path, prefix: &str, instance: &str) -> PathBuf {
 /// Takes the instance's lock, or says who holds it; `None` when this process holds it already.
 pub fn acquire(root: &Path, prefix: &str, instance: &str) -> Result<Option<InstanceLock>, String> {
     let path = lock_path(root, prefix, instance);
-    let mut here = HELD_HERE.lock().map_err(|_| "instance lock poisoned".to_string())?;
+    let mut here = HELD_HERE
+        .lock()
+        .map_err(|_| "instance lock poisoned".to_string())?;
     if here.as_ref() == Some(&path) {
         return Ok(None);
     }

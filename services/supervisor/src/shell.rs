@@ -126,6 +126,16 @@ impl Supervisor {
                 continue;
             }
             if let Ok(Some(status)) = child.try_wait() {
+                if status.code() == Some(2) {
+                    // Exit 2 is a config error (a file it names, a bad value): restarting cannot
+                    // fix it, so the deployment stops with the same code instead of looping.
+                    slot.child = None;
+                    return Err(ServiceError::Config(evcatch_runtime::ConfigError::Section {
+                        path: self.config_path.clone().unwrap_or_else(|| "<defaults>".into()),
+                        section: kind.as_str().to_string(),
+                        message: "the service exited with status 2 (its config error is the line above); not restarted".into(),
+                    }));
+                }
                 let (cause, abnormal) = describe(&status);
                 self.went_down(
                     i,

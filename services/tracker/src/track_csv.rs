@@ -23,7 +23,9 @@ pub const TRACK_HEADER: &str = "trajectory,t_us,x_px,y_px";
 /// Parses the text of a track CSV into `(trajectory id, its rows in time order)`.
 pub fn parse_track_csv(text: &str) -> Result<Vec<(u32, Vec<TrackRow>)>, String> {
     let mut lines = text.lines().enumerate();
-    let header = lines.next().map_or("", |(_, h)| h.trim_start_matches('\u{feff}').trim());
+    let header = lines
+        .next()
+        .map_or("", |(_, h)| h.trim_start_matches('\u{feff}').trim());
     if !header.starts_with(TRACK_HEADER) {
         return Err(format!("expected the header `{TRACK_HEADER}`"));
     }
@@ -71,7 +73,8 @@ mod tests {
 
     #[test]
     fn interleaved_rows_are_grouped_by_trajectory() {
-        let text = "trajectory,t_us,x_px,y_px\n1,100,10,20\n2,110,50,60\n1,120,11,21\n2,130,51,61\n";
+        let text =
+            "trajectory,t_us,x_px,y_px\n1,100,10,20\n2,110,50,60\n1,120,11,21\n2,130,51,61\n";
         let t = parse_track_csv(text).expect("valid");
         assert_eq!(t.len(), 2);
         assert_eq!(t[0].0, 1);

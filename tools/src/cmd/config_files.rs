@@ -28,12 +28,13 @@ fn sensor(file: &ConfigFile) -> Result<(u16, u16), CliError> {
             let Some(path) = &cam.replay.file else {
                 return Err(value(file, "camera", "replay", "needs a file".into()));
             };
-            let override_ = cam.replay.sensor.map(|[w, h]| {
-                evcatch_camera::formats::SensorSize {
+            let override_ = cam
+                .replay
+                .sensor
+                .map(|[w, h]| evcatch_camera::formats::SensorSize {
                     width: w,
                     height: h,
-                }
-            });
+                });
             let bad = |e: String| value(file, "camera", "replay.file", e);
             let mut src = evcatch_camera::ReplaySource::open(path, override_)
                 .map_err(|e| bad(e.to_string()))?;
@@ -56,7 +57,12 @@ pub fn check_files(file: &ConfigFile) -> Result<(), CliError> {
     let trk: evcatch_tracker::TrackerConfig = file.section("tracker")?;
     let column = trk.com.interception_x_px;
     evcatch_runtime::limits::check_interception_x(column, Some(width)).map_err(|m| {
-        value(file, "tracker", "com.interception_x_px", format!("{m} ({width}x{height} sensor)"))
+        value(
+            file,
+            "tracker",
+            "com.interception_x_px",
+            format!("{m} ({width}x{height} sensor)"),
+        )
     })?;
     let cam: evcatch_camera::CameraConfig = file.section("camera")?;
     if cam.source == evcatch_camera::config::Source::Sim
@@ -91,8 +97,14 @@ pub fn check_files(file: &ConfigFile) -> Result<(), CliError> {
             .map_err(|e| value(file, "predictor", "model", e.to_string()))?;
         let mut track = evcatch_predictor::compat::TrackSpec::of_config(file)?;
         track.sensor_width = Some(width);
-        evcatch_predictor::compat::check_model(&m.meta, &track)
-            .map_err(|e| value(file, "predictor", "model", format!("{}: {e}", path.display())))?;
+        evcatch_predictor::compat::check_model(&m.meta, &track).map_err(|e| {
+            value(
+                file,
+                "predictor",
+                "model",
+                format!("{}: {e}", path.display()),
+            )
+        })?;
     }
     let plan: evcatch_planner::config::PlannerConfig = file.section("planner")?;
     if plan.calibration != "sim" {
@@ -124,8 +136,8 @@ pub fn check_swap_model(config: Option<PathBuf>, model: &Path) -> Result<(), Cli
         generation: 0,
     };
     let (file, _) = evcatch_runtime::service::load_config(&args)?;
-    let m = evcatch_predictor::model::Model::load(model)
-        .map_err(|e| CliError::Usage(e.to_string()))?;
+    let m =
+        evcatch_predictor::model::Model::load(model).map_err(|e| CliError::Usage(e.to_string()))?;
     let track = evcatch_predictor::compat::TrackSpec::of_config(&file)?;
     evcatch_predictor::compat::check_model(&m.meta, &track)
         .map_err(|e| CliError::Usage(format!("--model {}: {e}", model.display())))
@@ -141,7 +153,8 @@ mod tests {
         let mut n = 0;
         for e in std::fs::read_dir(&dir).expect("the corpus exists") {
             let path = e.expect("entry").path();
-            let text = String::from_utf8_lossy(&std::fs::read(&path).expect("readable")).into_owned();
+            let text =
+                String::from_utf8_lossy(&std::fs::read(&path).expect("readable")).into_owned();
             if let Ok(file) = evcatch_runtime::ConfigFile::parse(&path, &text) {
                 let _ = super::super::config::check(&file);
             }

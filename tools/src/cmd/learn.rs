@@ -464,7 +464,12 @@ pub fn finetune(a: FinetuneArgs) -> Result<(), CliError> {
     }
     super::in_range("--val-every", a.val_every, 2..=1_000_000)?;
     super::in_range("--threads", a.threads, 1..=1024)?;
-    let inputs: Vec<&Path> = a.recordings.iter().chain(&a.tracks).map(|p| p.as_path()).collect();
+    let inputs: Vec<&Path> = a
+        .recordings
+        .iter()
+        .chain(&a.tracks)
+        .map(|p| p.as_path())
+        .collect();
     crate::output::refuse_inputs(&a.out, &[&inputs[..], &[a.model.as_path()]].concat())?;
     let base = Model::load(&a.model).map_err(other)?;
     let s = sampling(&base.meta.sampling)?;

@@ -1,10 +1,10 @@
 //! `evcatch info`, `evcatch convert` and `evcatch simulate`: recordings on disk.
 
 use super::CliError;
+use crate::output::Output;
 use evcatch_camera::config::CameraConfig;
 use evcatch_camera::formats::{EventWriter, SensorSize, format_from_extension, writer_for};
 use evcatch_camera::source::{Chunk, EventSource, ReplaySource, SimSource, skip_gap};
-use crate::output::Output;
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
@@ -18,12 +18,10 @@ pub fn parse_sensor(s: &str) -> Result<SensorSize, CliError> {
         .ok_or_else(|| CliError::Usage(format!("--sensor `{s}` must be WIDTHxHEIGHT")))?;
     let (w, h) = (w.trim().parse::<u16>(), h.trim().parse::<u16>());
     match (w, h) {
-        (Ok(w), Ok(h)) if evcatch_runtime::limits::check_sensor(w, h).is_ok() => {
-            Ok(SensorSize {
-                width: w,
-                height: h,
-            })
-        }
+        (Ok(w), Ok(h)) if evcatch_runtime::limits::check_sensor(w, h).is_ok() => Ok(SensorSize {
+            width: w,
+            height: h,
+        }),
         _ => Err(CliError::Usage(format!(
             "--sensor `{s}` must be WIDTHxHEIGHT within {}x{}",
             evcatch_runtime::limits::MAX_SENSOR.0,

@@ -35,11 +35,12 @@ pub struct TrackArgs {
 
 /// Tracks a recording and writes `trajectory,t_us,x_px,y_px`.
 pub fn run(a: TrackArgs) -> Result<(), CliError> {
-    let inputs: Vec<&std::path::Path> = [Some(&a.recording), a.config.as_ref(), a.reference.as_ref()]
-        .into_iter()
-        .flatten()
-        .map(|p| p.as_path())
-        .collect();
+    let inputs: Vec<&std::path::Path> =
+        [Some(&a.recording), a.config.as_ref(), a.reference.as_ref()]
+            .into_iter()
+            .flatten()
+            .map(|p| p.as_path())
+            .collect();
     if let Some(out) = &a.out {
         crate::output::refuse_inputs(out, &inputs)?;
     }

@@ -245,7 +245,8 @@ pub fn for_each_window(
             return Ok(());
         }
         if chunk.events.is_empty() && chunk.frames.is_empty() {
-            t = evcatch_camera::source::skip_gap(source, t, WINDOW_US).map_err(|e| e.to_string())?;
+            t = evcatch_camera::source::skip_gap(source, t, WINDOW_US)
+                .map_err(|e| e.to_string())?;
         }
     }
 }

@@ -151,7 +151,8 @@ fn drive(a: &ChaosArgs, config: &std::path::Path) -> Result<Report, CliError> {
     let mut rng = rand_pcg::Pcg64::seed_from_u64(a.seed);
     let (mut thrown, mut judged, mut hits) = (BTreeSet::new(), BTreeSet::new(), 0usize);
     let mut kills = vec![];
-    let kill_every = crate::cmd::seconds_arg("--kill-every", a.kill_every).map_err(CliError::Usage)?;
+    let kill_every =
+        crate::cmd::seconds_arg("--kill-every", a.kill_every).map_err(CliError::Usage)?;
     let mut next_kill = Instant::now() + kill_every;
     let mut last_progress = Instant::now();
     let mut last_judged = 0;

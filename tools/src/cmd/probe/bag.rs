@@ -223,9 +223,10 @@ pub fn resolve_channels(names: &[String]) -> Result<Vec<Kind>, CliError> {
     Ok(out)
 }
 
+/// `FILE.<pid>.partial`: two recorders of one file never share a temporary.
 fn partial_path(out: &Path) -> PathBuf {
     let mut p = out.as_os_str().to_owned();
-    p.push(".partial");
+    p.push(format!(".{}.partial", std::process::id()));
     PathBuf::from(p)
 }
 
