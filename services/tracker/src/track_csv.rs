@@ -107,7 +107,7 @@ mod tests {
     #[test]
     fn the_fuzz_seed_corpus_parses_or_is_refused_without_panicking() {
         let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("../../tools/fuzz/corpus/track_csv");
+            .join("../../tools/fuzz/seeds/track_csv");
         let mut n = 0;
         for e in std::fs::read_dir(&dir).expect("the corpus exists") {
             let bytes = std::fs::read(e.expect("entry").path()).expect("readable");

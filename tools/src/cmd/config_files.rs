@@ -149,7 +149,7 @@ mod tests {
     /// error or ok, never a panic.
     #[test]
     fn the_fuzz_seed_corpus_is_checked_without_panicking() {
-        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("fuzz/corpus/config_toml");
+        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("fuzz/seeds/config_toml");
         let mut n = 0;
         for e in std::fs::read_dir(&dir).expect("the corpus exists") {
             let path = e.expect("entry").path();
