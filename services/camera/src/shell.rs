@@ -2,7 +2,7 @@
 //! truth and frames in simulation).
 
 use crate::config::CameraConfig;
-use crate::source::{Chunk, open_source, skip_gap};
+use crate::source::{Chunk, open_source, skip_settled_gap};
 use evcatch_runtime::{ServiceContext, ServiceError, ServiceShell, monotonic_ns};
 use ipc_schema::channels::{Frames, TruthCh};
 use ipc_schema::{
@@ -12,9 +12,6 @@ use std::time::{Duration, Instant};
 
 /// Most events in one shared-memory sample; a denser batch is split.
 pub const MAX_EVENTS_PER_SAMPLE: usize = 1 << 16;
-
-/// A longer pause without events in a recording is skipped rather than waited for, µs.
-pub const MAX_PAUSE_US: i64 = 10_000_000;
 
 /// `evcatch-camera` / `evcatch service camera`.
 #[derive(Debug)]
@@ -69,6 +66,7 @@ impl ServiceShell for CameraShell {
         let mut chunk = Chunk::default();
         let mut live = true;
         let mut skipped_us = 0i64;
+        let mut quiet_since = t0;
         tracing::info!(?config.source, width = sensor.width, height = sensor.height, speed = config.speed, "camera source open");
         ctx.run_timed(|counters| {
             if !live {
@@ -138,20 +136,23 @@ impl ServiceShell for CameraShell {
                 }
                 counters.dropped = source.dropped();
                 next_end += batch_us;
-                if chunk.events.is_empty() {
-                    // A time jump in a recording longer than MAX_PAUSE_US is a gap: skipped in
-                    // one step, and not waited for on the wall clock either.
-                    let to = skip_gap(source.as_mut(), next_end - batch_us, batch_us)
-                        .map_err(|e| ServiceError::Runtime(e.to_string()))?
-                        + batch_us;
-                    if to - next_end > MAX_PAUSE_US {
+                if !chunk.events.is_empty() {
+                    quiet_since = next_end - batch_us;
+                } else {
+                    // A time jump in a recording is a gap: once the subscribers have seen
+                    // SETTLE_US without events, the rest is skipped in one step, and not
+                    // waited for on the wall clock either.
+                    let from = next_end - batch_us;
+                    let to = skip_settled_gap(source.as_mut(), from, batch_us, quiet_since)
+                        .map_err(|e| ServiceError::Runtime(e.to_string()))?;
+                    if to > from {
                         tracing::warn!(
-                            from_us = next_end,
+                            from_us = from,
                             to_us = to,
                             "time jump in the recording skipped"
                         );
-                        skipped_us += to - next_end;
-                        next_end = to;
+                        skipped_us += to - from;
+                        next_end = to + batch_us;
                     }
                 }
                 batches += 1;

@@ -79,6 +79,27 @@ pub fn skip_gap(src: &mut dyn EventSource, t_us: i64, window_us: i64) -> Result<
     })
 }
 
+/// How long a consumer with state (the tracker, the offline chain's robot, the live camera's
+/// subscribers) steps through a stretch without events before the rest of it is skipped:
+/// longer than the longest lost-ball timeout (`[tracker.com] reset_us` ≤ 60 s) plus the 2 s the
+/// offline chain lets the robot settle, so that skipping changes no result, µs.
+pub const SETTLE_US: i64 = 65_000_000;
+
+/// [`skip_gap`] for a consumer with state: skips only once nothing arrived for [`SETTLE_US`]
+/// (`quiet_since_us`: end of the last window that had events, or the start). Short pauses are
+/// stepped through as before; a time jump costs at most `SETTLE_US` of steps.
+pub fn skip_settled_gap(
+    src: &mut dyn EventSource,
+    t_us: i64,
+    window_us: i64,
+    quiet_since_us: i64,
+) -> Result<i64, SourceError> {
+    if t_us.saturating_sub(quiet_since_us) < SETTLE_US {
+        return Ok(t_us);
+    }
+    skip_gap(src, t_us, window_us)
+}
+
 /// The simulator as a source; it ends when its configured throws are done (never for 0).
 #[derive(Debug)]
 pub struct SimSource {
@@ -401,6 +422,26 @@ mod tests {
         }
         assert_eq!(events, 3);
         assert_eq!(src.next_event_us().expect("ended"), None);
+        // A consumer with state steps through SETTLE_US first, then skips the rest.
+        let mut src = ReplaySource::open(&path, Some(sensor)).expect("opens");
+        let mut t = src.start_us().expect("start");
+        let (quiet_since, mut steps) = (t + window, 0);
+        loop {
+            chunk.clear();
+            t += window;
+            if !src.fill(t, &mut chunk).expect("reads") {
+                break;
+            }
+            steps += 1;
+            if chunk.events.is_empty() {
+                t = skip_settled_gap(&mut src, t, window, quiet_since).expect("peeks");
+            }
+            assert!(steps < 2 * SETTLE_US / window, "never skipped");
+        }
+        assert!(
+            steps >= SETTLE_US / window,
+            "skipped before settling: {steps} steps"
+        );
         let _ = std::fs::remove_dir_all(&dir);
     }
 }

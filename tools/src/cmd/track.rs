@@ -78,6 +78,7 @@ pub fn run(a: TrackArgs) -> Result<(), CliError> {
     let mut points = vec![];
     let mut chunk = Chunk::default();
     let mut t = src.start_us().map_err(|e| CliError::Other(e.to_string()))?;
+    let mut quiet_since = t;
     loop {
         chunk.clear();
         t += 10_000;
@@ -89,8 +90,11 @@ pub fn run(a: TrackArgs) -> Result<(), CliError> {
         if !more {
             break;
         }
-        if chunk.events.is_empty() {
-            t = evcatch_camera::source::skip_gap(&mut src, t, 10_000)
+        if !chunk.events.is_empty() {
+            quiet_since = t;
+        } else {
+            // A time jump is a gap: skipped once the tracker has let go of the last ball.
+            t = evcatch_camera::source::skip_settled_gap(&mut src, t, 10_000, quiet_since)
                 .map_err(|e| CliError::Other(e.to_string()))?;
         }
     }

@@ -236,6 +236,7 @@ pub fn for_each_window(
 ) -> Result<(), String> {
     let mut chunk = Chunk::default();
     let mut t = t0_us;
+    let mut quiet_since = t0_us;
     loop {
         chunk.clear();
         t += WINDOW_US;
@@ -244,8 +245,11 @@ pub fn for_each_window(
         if !more {
             return Ok(());
         }
-        if chunk.events.is_empty() && chunk.frames.is_empty() {
-            t = evcatch_camera::source::skip_gap(source, t, WINDOW_US)
+        if !chunk.events.is_empty() || !chunk.frames.is_empty() {
+            quiet_since = t;
+        } else {
+            // A time jump is a gap: skipped once the chain has settled after the last event.
+            t = evcatch_camera::source::skip_settled_gap(source, t, WINDOW_US, quiet_since)
                 .map_err(|e| e.to_string())?;
         }
     }
