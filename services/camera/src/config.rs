@@ -95,12 +95,9 @@ impl Validate for CameraConfig {
             ));
         }
         if let Some([w, h]) = self.replay.sensor
-            && (w == 0 || h == 0 || w > 1280 || h > 720)
+            && let Err(m) = evcatch_runtime::limits::check_sensor(w, h)
         {
-            return Err((
-                "replay",
-                format!("sensor [{w}, {h}] is outside 1..=1280 × 1..=720"),
-            ));
+            return Err(("replay", format!("sensor {m}")));
         }
         Ok(())
     }

@@ -33,10 +33,8 @@ pub fn run(a: SchemaArgs) -> Result<(), CliError> {
         let head = text.split_once(MARKER).map(|(h, _)| h).ok_or_else(|| {
             CliError::Usage(format!("{} has no marker line `{MARKER}`", path.display()))
         })?;
-        let tmp = path.with_extension("md.tmp");
-        std::fs::write(&tmp, format!("{head}{MARKER}\n\n{}", generated()))
-            .and_then(|_| std::fs::rename(&tmp, &path))
-            .map_err(|e| CliError::Other(format!("{}: {e}", path.display())))?;
+        let text = format!("{head}{MARKER}\n\n{}", generated());
+        crate::output::write_file(&path, text.as_bytes(), &[])?;
         println!("{}: regenerated", path.display());
     } else if a.layouts {
         print!("{}", ipc_schema::layout_markdown());
