@@ -14,6 +14,7 @@ pub mod usb;
 
 /// Whether this build reads USB cameras (cargo feature `usb`).
 pub const USB_SUPPORT: bool = cfg!(feature = "usb");
+pub mod truth_csv;
 
 pub use config::CameraConfig;
 pub use source::{Chunk, EventSource, ReplaySource, SimSource, open_source};

@@ -4,7 +4,7 @@
 use crate::config::{CameraConfig, Source};
 use crate::formats::SensorFilter;
 use crate::live::{LiveBatcher, LiveInput, LiveMsg, LiveReceiver};
-use crate::source::{Chunk, open_source};
+use crate::source::{Chunk, open_source, skip_gap, skip_settled_gap};
 use evcatch_runtime::{ServiceContext, ServiceError, ServiceShell, monotonic_ns};
 use ipc_schema::channels::{Frames, TruthCh};
 use ipc_schema::{
@@ -46,8 +46,14 @@ impl ServiceShell for CameraShell {
         let throw_base = (generation & 0xFFFF) << 16;
         config.sim.seed = config.sim.seed.wrapping_add(generation as u64);
         let setup: evcatch_geometry::SetupConfig = ctx.file.section("setup")?;
-        let mut source =
-            open_source(&config, &setup).map_err(|e| ServiceError::Runtime(e.to_string()))?;
+        // A recording that cannot be opened is the config's fault (exit 2).
+        let mut source = open_source(&config, &setup).map_err(|e| match e {
+            crate::source::SourceError::Sim(_) => ServiceError::Runtime(e.to_string()),
+            _ => ctx
+                .file
+                .value_error("camera", "replay.file", e.to_string())
+                .into(),
+        })?;
         let sensor = source.sensor();
         if config.frames.enabled
             && (sensor.width as usize > FRAME_MAX_WIDTH
@@ -71,19 +77,22 @@ impl ServiceShell for CameraShell {
         let mut frame_sequence = 0u64;
         let mut chunk = Chunk::default();
         let mut live = true;
+        let mut skipped_us = 0i64;
+        let mut quiet_since = t0;
         tracing::info!(?config.source, width = sensor.width, height = sensor.height, speed = config.speed, "camera source open");
         ctx.run_timed(|counters| {
             if !live {
                 return Ok(None);
             }
             // Data time the wall clock has reached (speed 0: everything, one batch per call).
-            let due = |end: i64| -> Option<Instant> {
+            let due = |end: i64, skipped: i64| -> Option<Instant> {
                 (config.speed > 0.0).then(|| {
-                    wall0 + Duration::from_secs_f64((end - t0) as f64 * 1e-6 / config.speed)
+                    let data_s = (end - t0 - skipped) as f64 * 1e-6;
+                    wall0 + Duration::from_secs_f64(data_s / config.speed)
                 })
             };
             let mut batches = 0;
-            while due(next_end).is_none_or(|d| d <= Instant::now()) {
+            while due(next_end, skipped_us).is_none_or(|d| d <= Instant::now()) {
                 chunk.clear();
                 live = source
                     .fill(next_end, &mut chunk)
@@ -139,16 +148,31 @@ impl ServiceShell for CameraShell {
                 }
                 counters.dropped = source.dropped();
                 next_end += batch_us;
-                if config.speed == 0.0
-                    && chunk.events.is_empty()
-                    && let Some(t) = source
-                        .next_event_us()
-                        .map_err(|e| ServiceError::Runtime(e.to_string()))?
-                    && t >= next_end
-                {
-                    // As fast as possible: an empty stretch of data time is one step, not one
-                    // empty batch per batch_us (a time jump of 10^8 s would be 10^11 batches).
-                    next_end += ((t - next_end) / batch_us + 1) * batch_us;
+                if !chunk.events.is_empty() {
+                    quiet_since = next_end - batch_us;
+                } else {
+                    // A time jump in a recording is a gap: once the subscribers have seen
+                    // SETTLE_US without events, the rest is skipped in one step, and not
+                    // waited for on the wall clock either.
+                    let from = next_end - batch_us;
+                    // As fast as possible, the next batch simply carries the later time: the
+                    // subscribers' timeouts run on batch times, and a flood of empty batches
+                    // would only push real ones out of slow readers' queues.
+                    let to = if config.speed == 0.0 {
+                        skip_gap(source.as_mut(), from, batch_us)
+                    } else {
+                        skip_settled_gap(source.as_mut(), from, batch_us, quiet_since)
+                    }
+                    .map_err(|e| ServiceError::Runtime(e.to_string()))?;
+                    if to > from {
+                        tracing::warn!(
+                            from_us = from,
+                            to_us = to,
+                            "time jump in the recording skipped"
+                        );
+                        skipped_us += to - from;
+                        next_end = to + batch_us;
+                    }
                 }
                 batches += 1;
                 if !live {
@@ -163,7 +187,7 @@ impl ServiceShell for CameraShell {
                     return Ok(Some(Instant::now()));
                 }
             }
-            Ok(due(next_end))
+            Ok(due(next_end, skipped_us))
         })
     }
 }

@@ -73,12 +73,45 @@ pub trait EventSource {
     fn fill(&mut self, t_end_us: i64, chunk: &mut Chunk) -> Result<bool, SourceError>;
     /// Events dropped so far (outside the sensor, out of time order).
     fn dropped(&self) -> u64;
-    /// The data time of the next event not yet delivered, when the source knows it (`None`:
-    /// unknown or at the end). Lets a consumer that walks data time in fixed steps jump over
-    /// an empty stretch, so a recording with one event far in the future costs O(events).
+    /// Data time of the next event not yet delivered, when the source knows it without
+    /// producing more (a recording does; the simulator does not). A reader that stepped into an
+    /// empty window uses it to skip a time jump in one step: a gap, not a hang.
     fn next_event_us(&mut self) -> Result<Option<i64>, SourceError> {
         Ok(None)
     }
+}
+
+/// Where a reader stepping through `src` in windows of `window_us` goes on after an empty
+/// window ending at `t_us`: to the window holding the next event when that is later (a time jump
+/// in the data is a gap, crossed in one step), else `t_us`. Window starts stay on the grid.
+pub fn skip_gap(src: &mut dyn EventSource, t_us: i64, window_us: i64) -> Result<i64, SourceError> {
+    Ok(match src.next_event_us()? {
+        Some(next) if window_us > 0 && next >= t_us.saturating_add(window_us) => {
+            t_us + (next - t_us) / window_us * window_us
+        }
+        _ => t_us,
+    })
+}
+
+/// How long a consumer with state (the tracker, the offline chain's robot, the live camera's
+/// subscribers) steps through a stretch without events before the rest of it is skipped:
+/// longer than the longest lost-ball timeout (`[tracker.com] reset_us` ≤ 60 s) plus the 2 s the
+/// offline chain lets the robot settle, so that skipping changes no result, µs.
+pub const SETTLE_US: i64 = 65_000_000;
+
+/// [`skip_gap`] for a consumer with state: skips only once nothing arrived for [`SETTLE_US`]
+/// (`quiet_since_us`: end of the last window that had events, or the start). Short pauses are
+/// stepped through as before; a time jump costs at most `SETTLE_US` of steps.
+pub fn skip_settled_gap(
+    src: &mut dyn EventSource,
+    t_us: i64,
+    window_us: i64,
+    quiet_since_us: i64,
+) -> Result<i64, SourceError> {
+    if t_us.saturating_sub(quiet_since_us) < SETTLE_US {
+        return Ok(t_us);
+    }
+    skip_gap(src, t_us, window_us)
 }
 
 /// The simulator as a source; it ends when its configured throws are done (never for 0).
@@ -463,5 +496,72 @@ pub fn open_source(
         Source::Usb(rest) => Err(SourceError::Config(format!(
             "usb:{rest} is a live camera, not a source that can be replayed"
         ))),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// One event far in the future (a flipped byte) is a gap crossed in one step: the windows
+    /// a reader steps through stay few, whatever the jump.
+    #[test]
+    fn a_time_jump_is_crossed_in_one_step() {
+        let dir = std::env::temp_dir().join(format!("evcatch-gap-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).expect("temp dir");
+        let path = dir.join("jump.txt");
+        std::fs::write(
+            &path,
+            "0.000001 10 10 1\n0.000002 11 10 1\n100000000.0 12 10 1\n",
+        )
+        .expect("write");
+        let sensor = SensorSize {
+            width: 304,
+            height: 240,
+        };
+        let mut src = ReplaySource::open(&path, Some(sensor)).expect("opens");
+        let window = 50_000;
+        let mut t = src.start_us().expect("start");
+        let (mut steps, mut events) = (0, 0);
+        let mut chunk = Chunk::default();
+        loop {
+            chunk.clear();
+            t += window;
+            let more = src.fill(t, &mut chunk).expect("reads");
+            events += chunk.events.len();
+            steps += 1;
+            if !more {
+                break;
+            }
+            if chunk.events.is_empty() {
+                let next = skip_gap(&mut src, t, window).expect("peeks");
+                assert_eq!((next - t) % window, 0, "windows stay on the grid");
+                t = next;
+            }
+            assert!(steps < 10, "stepping window by window through the gap");
+        }
+        assert_eq!(events, 3);
+        assert_eq!(src.next_event_us().expect("ended"), None);
+        // A consumer with state steps through SETTLE_US first, then skips the rest.
+        let mut src = ReplaySource::open(&path, Some(sensor)).expect("opens");
+        let mut t = src.start_us().expect("start");
+        let (quiet_since, mut steps) = (t + window, 0);
+        loop {
+            chunk.clear();
+            t += window;
+            if !src.fill(t, &mut chunk).expect("reads") {
+                break;
+            }
+            steps += 1;
+            if chunk.events.is_empty() {
+                t = skip_settled_gap(&mut src, t, window, quiet_since).expect("peeks");
+            }
+            assert!(steps < 2 * SETTLE_US / window, "never skipped");
+        }
+        assert!(
+            steps >= SETTLE_US / window,
+            "skipped before settling: {steps} steps"
+        );
+        let _ = std::fs::remove_dir_all(&dir);
     }
 }

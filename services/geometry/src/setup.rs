@@ -145,8 +145,12 @@ impl SetupConfig {
     /// Returns `(key, problem)` for the first invalid value; `sensor`, when known, bounds the
     /// column.
     pub fn check(&self, sensor: Option<(u16, u16)>) -> Result<(), (&'static str, String)> {
+        evcatch_runtime::limits::check_interception_x(
+            self.interception_x_px,
+            sensor.map(|(w, _)| w),
+        )
+        .map_err(|m| ("interception_x_px", m))?;
         for (k, v, lo, hi) in [
-            ("interception_x_px", self.interception_x_px, 0.0, 4096.0),
             ("table_row_px", self.table_row_px, -4096.0, 8192.0),
             ("px_per_m", self.px_per_m, 1.0, 1e5),
             ("ball_radius_m", self.ball_radius_m, 1e-3, 1.0),
@@ -154,17 +158,6 @@ impl SetupConfig {
             if !(v.is_finite() && (lo..=hi).contains(&v)) {
                 return Err((k, format!("{v} is outside {lo}..={hi}")));
             }
-        }
-        if let Some((w, _)) = sensor
-            && self.interception_x_px >= w as f64
-        {
-            return Err((
-                "interception_x_px",
-                format!(
-                    "{} is outside the {w}-px-wide sensor",
-                    self.interception_x_px
-                ),
-            ));
         }
         Ok(())
     }

@@ -31,7 +31,7 @@ pub fn planner_for(
     // part of the camera section, so the planner does not link the camera service).
     let lens: LensConfig = file.subsection("camera.sim.lens")?;
     let calibration = load_calibration(&config.calibration, &lens, setup, |p| file.resolve(p))
-        .map_err(|e| ServiceError::Runtime(format!("[planner] calibration: {e}")))?;
+        .map_err(|e| file.value_error("planner", "calibration", e.to_string()))?;
     tracing::info!(model = calibration.model.name(), strategy = %config.strategy, "calibration loaded");
     Ok((
         Planner::new(config.decision(), model, calibration.model),

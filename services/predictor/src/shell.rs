@@ -7,7 +7,7 @@ use crate::lstm::select::{AUTO_CANDIDATES, KernelChoice};
 use crate::physics::PhysicsConfig;
 use crate::sample_check::SampleCheck;
 use crate::session::Session;
-use crate::spec::PredictorSpec;
+use crate::spec::{PredictorSpec, SpecError};
 use evcatch_runtime::control::{PREDICTOR_MODEL_ENV as MODEL_ENV, SWAP_STANDBY_ENV as STANDBY_ENV};
 use evcatch_runtime::{
     Flow, ServiceContext, ServiceError, ServiceShell, Validate, WaitMode, monotonic_ns,
@@ -114,10 +114,8 @@ impl Validate for PredictorConfig {
                 self.kernel.resolve(*p).map_err(|e| ("kernel", e))?;
             }
         }
-        if let Some(n) = self.gamma_n
-            && !(1..=1000).contains(&n)
-        {
-            return Err(("gamma_n", format!("{n} is outside 1..=1000")));
+        if let Some(n) = self.gamma_n {
+            evcatch_runtime::limits::check_gamma_n(n).map_err(|m| ("gamma_n", m))?;
         }
         self.physics
             .validate()
@@ -158,10 +156,18 @@ impl ServiceShell for PredictorShell {
         let standby = std::env::var(STANDBY_ENV).is_ok_and(|v| v == "1");
         let spec = config.spec(&ctx.file);
         let setup: evcatch_geometry::SetupConfig = ctx.file.section("setup")?;
-        let built = spec
-            .build(&setup)
-            .map_err(|e| ServiceError::Runtime(e.to_string()))?;
+        // A missing, truncated or unfitting model is the config's fault: exit 2, which systemd
+        // and the supervisor do not restart into a loop.
+        let built = spec.build(&setup).map_err(|e| {
+            let key = if matches!(e, SpecError::Kernel(_)) {
+                "kernel"
+            } else {
+                "model"
+            };
+            ServiceError::from(ctx.file.value_error("predictor", key, e.to_string()))
+        })?;
         tracing::info!(model = %spec.label(), sampling = ?built.sampling, "predictor built");
+        let model_sampling = built.sampling;
         let mut session = Session::new(built.predictor, config.gamma_n);
         let model_id = session.model_id();
         let mode = ctx.wait_mode(config.wait);
@@ -194,6 +200,7 @@ impl ServiceShell for PredictorShell {
         // The standby wakes on the old predictor's answers too, so it has read them all before
         // that process exits (its samples go with it).
         let listeners = [track.listener(), watch.as_ref().and_then(|w| w.listener())];
+        let file = ctx.file.clone();
         ctx.serve(mode, &listeners, |counters| {
             // Predictions before orders: when the "retired" order is read, every answer the old
             // predictor published is already in this queue.
@@ -222,6 +229,24 @@ impl ServiceShell for PredictorShell {
                 }
                 let t0 = monotonic_ns();
                 let input = TrackInput::from(&s);
+                // A learned model answers only the sampling it was trained for. A hot-swap
+                // standby that does not fit the running track refuses before it takes over (the
+                // old predictor keeps serving); a running one skips and counts.
+                if let Some(want) = model_sampling
+                    && input.sampling != want
+                {
+                    let problem = format!(
+                        "the model was trained for `{}` samples but the track is sampled `{}`",
+                        want.as_str(),
+                        input.sampling.as_str()
+                    );
+                    if standby && handover.waiting() {
+                        return Err(file.value_error("predictor", "model", problem).into());
+                    }
+                    counters.dropped += 1;
+                    tracing::warn!(%problem, sequence = s.sequence, "track sample skipped");
+                    continue;
+                }
                 let ans = session.step(&input);
                 if s.stamp.publish_time_ns < started_ns {
                     if !standby {

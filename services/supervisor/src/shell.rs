@@ -126,6 +126,16 @@ impl Supervisor {
                 continue;
             }
             if let Ok(Some(status)) = child.try_wait() {
+                if status.code() == Some(2) {
+                    // Exit 2 is a config error (a file it names, a bad value): restarting cannot
+                    // fix it, so the deployment stops with the same code instead of looping.
+                    slot.child = None;
+                    return Err(ServiceError::Config(evcatch_runtime::ConfigError::Section {
+                        path: self.config_path.clone().unwrap_or_else(|| "<defaults>".into()),
+                        section: kind.as_str().to_string(),
+                        message: "the service exited with status 2 (its config error is the line above); not restarted".into(),
+                    }));
+                }
                 let (cause, abnormal) = describe(&status);
                 self.went_down(
                     i,
@@ -247,6 +257,9 @@ impl ServiceShell for SupervisorShell {
     fn run(ctx: &mut ServiceContext, config: SupervisorConfig) -> Result<(), ServiceError> {
         // Crash detection and restarts run on the loop's tick: keep it short.
         ctx.deployment.tick_ms = ctx.deployment.tick_ms.min(5);
+        // Before any channel: a second supervisor of this instance says who runs it.
+        let _instance = crate::instance_lock::acquire_for(&ctx.file, &ctx.deployment)
+            .map_err(ServiceError::Runtime)?;
         let mode = ctx.wait_mode(config.wait);
         let health = ctx.ipc.inbox_for::<HealthCh>(mode)?;
         let outcomes = ctx.ipc.inbox_for::<Outcomes>(mode)?;

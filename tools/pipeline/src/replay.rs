@@ -110,6 +110,9 @@ const WINDOW_US: i64 = 1_000;
 /// Robot time simulated after the data ends, so the last throw is judged, µs.
 const TAIL_US: i64 = 2_000_000;
 
+/// A step longer than this is a skipped gap in the data (see `RunningChain::feed`), µs.
+const GAP_US: i64 = 2 * TAIL_US;
+
 /// A chain being fed: the cores plus the referee and what was measured so far.
 pub struct RunningChain {
     chain: Chain,
@@ -200,6 +203,12 @@ impl RunningChain {
         t_end_us: i64,
         observer: &mut dyn FnMut(&WireSample),
     ) {
+        if t_end_us - self.t_us > GAP_US {
+            // A time jump in the data: the robot settles as after the data's end, then its
+            // clock jumps over the gap instead of ticking through it.
+            self.advance_robot(self.t_us + TAIL_US);
+            self.chain.robot.set_clock(t_end_us - WINDOW_US);
+        }
         self.points.clear();
         let points = &mut self.points;
         match &mut self.chain.front {
@@ -299,6 +308,7 @@ pub fn for_each_window(
 ) -> Result<(), String> {
     let mut chunk = Chunk::default();
     let mut t = t0_us;
+    let mut quiet_since = t0_us;
     loop {
         chunk.clear();
         t += WINDOW_US;
@@ -306,6 +316,13 @@ pub fn for_each_window(
         f(&chunk, t);
         if !more {
             return Ok(());
+        }
+        if !chunk.events.is_empty() || !chunk.frames.is_empty() {
+            quiet_since = t;
+        } else {
+            // A time jump is a gap: skipped once the chain has settled after the last event.
+            t = evcatch_camera::source::skip_settled_gap(source, t, WINDOW_US, quiet_since)
+                .map_err(|e| e.to_string())?;
         }
     }
 }

@@ -23,8 +23,16 @@ pub const SECTIONS: &[&str] = &[
     "supervisor",
 ];
 
-/// Checks every section the way the services will parse it.
+/// Checks every section the way the services will parse it, and every file it names.
 pub fn check(file: &ConfigFile) -> Result<(), CliError> {
+    check_sections(file)?;
+    // Every file the config names is opened and checked, and the sections agree.
+    super::config_files::check_files(file)
+}
+
+/// Checks every section the way the services will parse it (not the files it names: for a
+/// verb such as `simulate` that writes the recording the config will replay).
+pub fn check_sections(file: &ConfigFile) -> Result<(), CliError> {
     file.check_sections(SECTIONS)?;
     file.section::<DeploymentConfig>("deployment")?;
     file.section::<evcatch_geometry::SetupConfig>("setup")?;

@@ -140,15 +140,9 @@ pub fn dataset(a: DatasetArgs) -> Result<(), CliError> {
         let mut counts = serde_json::Map::new();
         for (s, items) in SAMPLINGS.iter().zip(&per_sampling) {
             let path = split_dir.join(format!("{}.csv", s.as_str()));
-            let tmp = path.with_extension("csv.partial");
-            let f = std::fs::File::create(&tmp)
-                .map_err(|e| other(format!("{}: {e}", tmp.display())))?;
-            let mut w = std::io::BufWriter::new(f);
-            write_csv(&mut w, items)
-                .and_then(|_| w.flush())
-                .map_err(|e| other(format!("{}: {e}", tmp.display())))?;
-            drop(w);
-            std::fs::rename(&tmp, &path).map_err(|e| other(format!("{}: {e}", path.display())))?;
+            let mut w = crate::output::Output::create(&path, &[])?;
+            write_csv(&mut w, items).map_err(|e| other(format!("{}: {e}", path.display())))?;
+            w.commit()?;
             counts.insert(s.as_str().into(), serde_json::json!({"trajectories": items.len(), "samples": items.iter().map(|l| l.samples.len()).sum::<usize>()}));
         }
         manifest["splits"][name] = serde_json::json!({ "throws": n, "per_sampling": counts });
@@ -234,7 +228,7 @@ fn write_curve(out: &Path, reports: &[EpochReport]) -> Result<(), CliError> {
             r.epoch, r.train_loss, r.val_loss, r.lr, r.seconds
         ));
     }
-    std::fs::write(&csv, text).map_err(|e| other(format!("{}: {e}", csv.display())))?;
+    crate::cmd::write_atomic(&csv, text.as_bytes())?;
     let series = [
         (
             "train",
@@ -346,6 +340,7 @@ fn fit(
 /// Trains a model on a dataset.
 pub fn train_cmd(a: TrainArgs) -> Result<(), CliError> {
     check_train_args(a.epochs, a.lr, a.lr_decay)?;
+    super::in_range("--threads", a.threads, 1..=1024)?;
     let s = sampling(&a.sampling)?;
     let mut tr =
         read_csv(&a.data.join("train").join(format!("{}.csv", s.as_str()))).map_err(other)?;
@@ -511,6 +506,15 @@ pub fn finetune(a: FinetuneArgs) -> Result<(), CliError> {
             "give recordings or --tracks, not both, not neither".into(),
         ));
     }
+    super::in_range("--val-every", a.val_every, 2..=1_000_000)?;
+    super::in_range("--threads", a.threads, 1..=1024)?;
+    let inputs: Vec<&Path> = a
+        .recordings
+        .iter()
+        .chain(&a.tracks)
+        .map(|p| p.as_path())
+        .collect();
+    crate::output::refuse_inputs(&a.out, &[&inputs[..], &[a.model.as_path()]].concat())?;
     let base = Model::load(&a.model).map_err(other)?;
     let s = sampling(&base.meta.sampling)?;
     let mut setup: SetupConfig = super::load_config(a.config.clone())?.section("setup")?;
@@ -532,7 +536,7 @@ pub fn finetune(a: FinetuneArgs) -> Result<(), CliError> {
         .into_iter()
         .map(|l| map_labelled(&map, l))
         .collect();
-    let every = a.val_every.max(2);
+    let every = a.val_every;
     let (mut tr, mut va) = (vec![], vec![]);
     for (i, l) in items.into_iter().enumerate() {
         if i % every == every - 1 {
@@ -568,78 +572,30 @@ fn map_labelled(map: &FrameMap, mut l: Labelled) -> Labelled {
     l
 }
 
-/// Reads `trajectory,t_us,x_px,y_px` (dt computed per trajectory).
+/// Reads `trajectory,t_us,x_px,y_px` (dt computed per trajectory; rows of several
+/// trajectories may be interleaved).
 pub fn read_track_csv(p: &Path) -> Result<Vec<(u32, Vec<TrackInput>)>, CliError> {
     let text = std::fs::read_to_string(p).map_err(|e| other(format!("{}: {e}", p.display())))?;
-    let mut lines = text.lines().enumerate();
-    let header = lines
-        .next()
-        .map(|(_, h)| h.trim().to_string())
-        .unwrap_or_default();
-    if !header.starts_with("trajectory,t_us,x_px,y_px") {
-        return Err(other(format!(
-            "{}: expected the header `trajectory,t_us,x_px,y_px`",
-            p.display()
-        )));
-    }
-    let mut out: Vec<(u32, Vec<TrackInput>)> = vec![];
-    for (i, line) in lines {
-        if line.trim().is_empty() {
-            continue;
-        }
-        let bad = || {
-            other(format!(
-                "{}: line {}: `{line}` is not trajectory,t_us,x_px,y_px",
-                p.display(),
-                i + 1
-            ))
-        };
-        let f: Vec<&str> = line.split(',').map(str::trim).collect();
-        if f.len() < 4 {
-            return Err(bad());
-        }
-        let traj: u32 = f[0].parse().map_err(|_| bad())?;
-        let t: i64 = f[1].parse().map_err(|_| bad())?;
-        let (x, y): (f64, f64) = (
-            f[2].parse().map_err(|_| bad())?,
-            f[3].parse().map_err(|_| bad())?,
-        );
-        if !(x.is_finite() && y.is_finite()) {
-            return Err(bad());
-        }
-        match out.last_mut() {
-            Some((tr, v)) if *tr == traj => {
-                let dt = v.last().map_or(0, |l| t - l.t_us);
-                if dt < 0 {
-                    return Err(other(format!(
-                        "{}: line {}: time goes backwards in trajectory {traj}",
-                        p.display(),
-                        i + 1
-                    )));
-                }
-                v.push(TrackInput {
+    let tracks = evcatch_tracker::track_csv::parse_track_csv(&text)
+        .map_err(|e| other(format!("{}: {e}", p.display())))?;
+    Ok(tracks
+        .into_iter()
+        .map(|(traj, rows)| {
+            let inputs = rows
+                .iter()
+                .enumerate()
+                .map(|(i, r)| TrackInput {
                     trajectory: traj,
-                    t_us: t,
-                    dt_us: dt,
-                    x_px: x,
-                    y_px: y,
+                    t_us: r.t_us,
+                    dt_us: if i == 0 { 0 } else { r.t_us - rows[i - 1].t_us },
+                    x_px: r.x_px,
+                    y_px: r.y_px,
                     sampling: ipc_schema::Sampling::Events,
-                });
-            }
-            _ => out.push((
-                traj,
-                vec![TrackInput {
-                    trajectory: traj,
-                    t_us: t,
-                    dt_us: 0,
-                    x_px: x,
-                    y_px: y,
-                    sampling: ipc_schema::Sampling::Events,
-                }],
-            )),
-        }
-    }
-    Ok(out)
+                })
+                .collect();
+            (traj, inputs)
+        })
+        .collect())
 }
 
 /// Options of `evcatch predict`.
@@ -737,6 +693,18 @@ pub fn predictor(spec: &PredictorSpec, setup: &SetupConfig) -> Result<BuiltPredi
 
 /// One row per input sample: `trajectory,t_us,x_px,y_px,y_f_px,t_f_us,gamma`.
 pub fn predict(a: PredictArgs) -> Result<(), CliError> {
+    if let Some(out) = &a.out {
+        let mut inputs: Vec<&Path> = vec![&a.track];
+        if let Some(m) = &a.model {
+            inputs.push(Path::new(m));
+        }
+        crate::output::refuse_inputs(out, &inputs)?;
+    }
+    // The bound `[predictor] gamma_n` has.
+    let gamma_n = a
+        .gamma_n
+        .map(|n| super::in_range("--gamma-n", n, evcatch_runtime::limits::GAMMA_N))
+        .transpose()?;
     let file = super::load_config(a.config.clone())?;
     let setup = setup_from(&file, a.interception_x)?;
     let spec = spec_from(&file, a.model.as_deref(), a.precision.as_deref())?;
@@ -744,7 +712,7 @@ pub fn predict(a: PredictArgs) -> Result<(), CliError> {
     // A track CSV does not say how it was sampled: a learned model's own sampling (what it
     // expects), else spatial sampling, sets γ's window.
     let sampling = built.sampling.unwrap_or(Sampling::Events);
-    let mut session = Session::new(built.predictor, a.gamma_n);
+    let mut session = Session::new(built.predictor, gamma_n);
     let mut text = String::from("trajectory,t_us,x_px,y_px,y_f_px,t_f_us,gamma\n");
     for (_, samples) in read_track_csv(&a.track)? {
         for mut s in samples {
@@ -762,12 +730,7 @@ pub fn predict(a: PredictArgs) -> Result<(), CliError> {
         }
     }
     match &a.out {
-        Some(path) => {
-            let tmp = path.with_extension("csv.partial");
-            std::fs::write(&tmp, &text)
-                .and_then(|_| std::fs::rename(&tmp, path))
-                .map_err(|e| other(format!("{}: {e}", path.display())))
-        }
+        Some(path) => crate::output::write_file(path, text.as_bytes(), &[&a.track]),
         None => std::io::stdout().write_all(text.as_bytes()).map_err(other),
     }
 }

@@ -170,7 +170,9 @@ pub fn record(addr: &NetworkAddress, output: &Path, duration: Option<f64>) -> Re
     let LiveMsg::Connected { sensor, .. } = first_connection(&rx, addr, time_left())? else {
         return Err(CliError::Other(format!("{addr}: no stream header")));
     };
-    let (atomic, mut w) = open_writer(output, sensor)?;
+    let (atomic, mut w) = open_writer(output, sensor, &[])?;
+    // Ctrl-C ends the recording: what arrived until then is written.
+    atomic.finish_on_signal();
     let mut filter = SensorFilter::new(sensor);
     let (mut count, mut newest, mut backwards, mut losses) = (0u64, i64::MIN, 0u64, 0u64);
     let write_err = |e: evcatch_camera::formats::FormatError| {

@@ -4,6 +4,7 @@ pub mod bench;
 pub mod calibrate;
 pub mod clean;
 pub mod config;
+pub mod config_files;
 pub mod ctl;
 pub mod eval;
 pub mod learn;
@@ -52,6 +53,36 @@ pub fn report(r: Result<(), CliError>) -> ExitCode {
     }
 }
 
+/// Longest time a CLI option may give, s (about 31 years: an `Instant` plus it cannot overflow).
+pub const MAX_SECONDS: f64 = 1e9;
+
+/// A number of seconds from the command line: finite, 0..=`MAX_SECONDS`.
+pub fn seconds_arg(what: &str, s: f64) -> Result<std::time::Duration, String> {
+    if !(s.is_finite() && (0.0..=MAX_SECONDS).contains(&s)) {
+        return Err(format!(
+            "{what} must be a number of seconds in 0..={MAX_SECONDS:e}, got {s}"
+        ));
+    }
+    std::time::Duration::try_from_secs_f64(s).map_err(|e| format!("{what}: {e}"))
+}
+
+/// An integer option within `range` (the bound the config applies to the same quantity).
+pub fn in_range<T: PartialOrd + std::fmt::Display + Copy>(
+    what: &str,
+    v: T,
+    range: std::ops::RangeInclusive<T>,
+) -> Result<T, CliError> {
+    if range.contains(&v) {
+        Ok(v)
+    } else {
+        Err(CliError::Usage(format!(
+            "{what} {v} is outside {}..={}",
+            range.start(),
+            range.end()
+        )))
+    }
+}
+
 /// The one rule for which deployment config a verb uses: `--config FILE` when given, else the
 /// checkout's `deploy/evcatch.toml` when run from the checkout, else the built-in defaults
 /// (which equal that file, section by section: a test holds them together).
@@ -91,16 +122,8 @@ pub fn tool_ipc(
     )?)
 }
 
-/// Writes `bytes` to `path` through `path.partial` and a rename: a failure never leaves a
-/// half-written file under the real name.
+/// Writes `bytes` to `path` by the output rules of [`crate::output`]: a failure never leaves
+/// a half-written file under the real name.
 pub fn write_atomic(path: &std::path::Path, bytes: &[u8]) -> Result<(), CliError> {
-    let mut tmp = path.as_os_str().to_owned();
-    tmp.push(".partial");
-    let tmp = std::path::PathBuf::from(tmp);
-    std::fs::write(&tmp, bytes)
-        .and_then(|_| std::fs::rename(&tmp, path))
-        .map_err(|e| {
-            let _ = std::fs::remove_file(&tmp);
-            CliError::Other(format!("{}: {e}", path.display()))
-        })
+    crate::output::write_file(path, bytes, &[])
 }

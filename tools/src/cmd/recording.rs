@@ -1,13 +1,16 @@
 //! `evcatch info`, `evcatch convert` and `evcatch simulate`: recordings on disk.
 
 use super::CliError;
+use crate::output::Output;
 use evcatch_camera::config::CameraConfig;
 use evcatch_camera::config::NetworkAddress;
 use evcatch_camera::formats::yarp::YarpChannel;
 use evcatch_camera::formats::{
     EventWriter, ReaderOptions, SensorSize, format_from_extension, writer_for,
 };
-use evcatch_camera::source::{Chunk, EventSource, ReplayOptions, ReplaySource, SimSource};
+use evcatch_camera::source::{
+    Chunk, EventSource, ReplayOptions, ReplaySource, SimSource, skip_gap,
+};
 use evcatch_geometry::{Direction, SetupConfig};
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -22,12 +25,14 @@ pub fn parse_sensor(s: &str) -> Result<SensorSize, CliError> {
         .ok_or_else(|| CliError::Usage(format!("--sensor `{s}` must be WIDTHxHEIGHT")))?;
     let (w, h) = (w.trim().parse::<u16>(), h.trim().parse::<u16>());
     match (w, h) {
-        (Ok(w), Ok(h)) if (1..=1280).contains(&w) && (1..=720).contains(&h) => Ok(SensorSize {
+        (Ok(w), Ok(h)) if evcatch_runtime::limits::check_sensor(w, h).is_ok() => Ok(SensorSize {
             width: w,
             height: h,
         }),
         _ => Err(CliError::Usage(format!(
-            "--sensor `{s}` must be WIDTHxHEIGHT within 1280x720"
+            "--sensor `{s}` must be WIDTHxHEIGHT within {}x{}",
+            evcatch_runtime::limits::MAX_SENSOR.0,
+            evcatch_runtime::limits::MAX_SENSOR.1
         ))),
     }
 }
@@ -135,7 +140,9 @@ pub fn info(a: InfoArgs) -> Result<(), CliError> {
         if !more {
             break;
         }
-        t = skip_empty_stretch(&mut src, t, chunk.events.is_empty())?;
+        if chunk.events.is_empty() {
+            t = skip_gap(&mut src, t, WINDOW_US).map_err(source_err)?;
+        }
     }
     let first = first.unwrap_or(start);
     let duration_s = (last - first) as f64 * 1e-6;
@@ -203,86 +210,31 @@ pub fn info(a: InfoArgs) -> Result<(), CliError> {
     Ok(())
 }
 
-/// After a window without events, the start of the next window that holds one: a file whose
-/// events jump far ahead in time is walked in O(events), not O(time span / window).
-fn skip_empty_stretch(
-    src: &mut ReplaySource,
-    t: i64,
-    window_was_empty: bool,
-) -> Result<i64, CliError> {
-    if !window_was_empty {
-        return Ok(t);
-    }
-    Ok(match src.next_event_us().map_err(source_err)? {
-        Some(next) if next > t => next,
-        _ => t,
-    })
-}
-
-/// Writes to `out.tmp`, renames to `out` only when everything succeeded: no half-written file.
-pub(super) struct AtomicFile {
-    tmp: PathBuf,
-    path: PathBuf,
-    done: bool,
-}
-
-impl AtomicFile {
-    fn create(path: &Path) -> Result<(Self, std::fs::File), CliError> {
-        let mut tmp = path.as_os_str().to_owned();
-        tmp.push(".partial");
-        let tmp = PathBuf::from(tmp);
-        let f = std::fs::File::create(&tmp)
-            .map_err(|e| CliError::Other(format!("{}: {e}", tmp.display())))?;
-        Ok((
-            AtomicFile {
-                tmp,
-                path: path.to_owned(),
-                done: false,
-            },
-            f,
-        ))
-    }
-
-    pub(super) fn commit(mut self) -> Result<(), CliError> {
-        std::fs::rename(&self.tmp, &self.path)
-            .map_err(|e| CliError::Other(format!("{}: {e}", self.path.display())))?;
-        self.done = true;
-        Ok(())
-    }
-}
-
-impl Drop for AtomicFile {
-    fn drop(&mut self) {
-        if !self.done {
-            let _ = std::fs::remove_file(&self.tmp);
-        }
+/// The output format of `path`, checked before any work (a usage error, exit 2).
+fn output_format(path: &Path) -> Result<evcatch_camera::formats::Format, CliError> {
+    match format_from_extension(path) {
+        _ if path.to_str().and_then(NetworkAddress::parse).is_some() => Err(CliError::Usage(
+            format!("{}: a live stream can be read, not written", path.display()),
+        )),
+        // Every format the readers know has a writer.
+        Some(f) => Ok(f),
+        None => Err(CliError::Usage(format!(
+            "{}: unknown output extension (use .aedat4, .txt/.ecd, .raw/.evt2, .evt3 or .log)",
+            path.display()
+        ))),
     }
 }
 
 pub(super) fn open_writer(
     path: &Path,
     sensor: SensorSize,
-) -> Result<(AtomicFile, Box<dyn EventWriter>), CliError> {
-    let format = format_from_extension(path).ok_or_else(|| {
-        CliError::Usage(format!(
-            "{}: unknown output extension (use .aedat4, .txt/.ecd, .raw/.evt2, .evt3 or .log)",
-            path.display()
-        ))
-    })?;
-    if path.to_str().and_then(NetworkAddress::parse).is_some() {
-        return Err(CliError::Usage(format!(
-            "{}: a live stream can be read, not written",
-            path.display()
-        )));
-    }
-    let (atomic, file) = AtomicFile::create(path)?;
-    let w = writer_for(
-        format,
-        Box::new(std::io::BufWriter::with_capacity(1 << 20, file)),
-        sensor,
-    )
-    .map_err(|e| CliError::Other(format!("{}: {e}", path.display())))?;
-    Ok((atomic, w))
+    inputs: &[&Path],
+) -> Result<(Output, Box<dyn EventWriter>), CliError> {
+    let format = output_format(path)?;
+    let mut out = Output::create(path, inputs)?;
+    let w = writer_for(format, out.detached_writer()?, sensor)
+        .map_err(|e| CliError::Other(format!("{}: {e}", path.display())))?;
+    Ok((out, w))
 }
 
 /// Options of `evcatch convert`.
@@ -323,6 +275,8 @@ pub fn convert(a: ConvertArgs) -> Result<(), CliError> {
         ));
     }
     let sensor = a.sensor.as_deref().map(parse_sensor).transpose()?;
+    output_format(&a.output)?;
+    crate::output::refuse_inputs(&a.output, &[&a.input])?;
     let reader = ReaderOptions {
         channel: parse_channel(a.channel.as_deref())?,
     };
@@ -331,7 +285,7 @@ pub fn convert(a: ConvertArgs) -> Result<(), CliError> {
     for n in src.notes() {
         eprintln!("convert: {n}");
     }
-    let (atomic, mut w) = open_writer(&a.output, src.sensor())?;
+    let (atomic, mut w) = open_writer(&a.output, src.sensor(), &[&a.input])?;
     let mut t = src.start_us().map_err(source_err)?;
     let mut chunk = Chunk::default();
     let mut count = 0u64;
@@ -345,7 +299,9 @@ pub fn convert(a: ConvertArgs) -> Result<(), CliError> {
         if !more {
             break;
         }
-        t = skip_empty_stretch(&mut src, t, chunk.events.is_empty())?;
+        if chunk.events.is_empty() {
+            t = skip_gap(&mut src, t, WINDOW_US).map_err(source_err)?;
+        }
     }
     w.finish()
         .map_err(|e| CliError::Other(format!("{}: {e}", a.output.display())))?;
@@ -411,7 +367,23 @@ pub fn simulate(a: SimulateArgs) -> Result<(), CliError> {
     if a.throws == 0 {
         return Err(CliError::Usage("--throws must be at least 1".into()));
     }
+    let outputs: Vec<&Path> = [Some(&a.out), a.truth.as_ref(), a.calibration.as_ref()]
+        .into_iter()
+        .flatten()
+        .map(|p| p.as_path())
+        .collect();
+    crate::output::refuse_same_outputs(&outputs)?;
+    let inputs: Vec<&Path> = a.config.iter().map(|p| p.as_path()).collect();
+    for o in &outputs {
+        crate::output::refuse_inputs(o, &inputs)?;
+    }
+    output_format(&a.out)?;
     let file = super::load_config(a.config.clone())?;
+    // Every section is checked, as `run` would: a bad section elsewhere is an error (the
+    // files it names are not: this may be the recording it will replay).
+    if a.config.is_some() {
+        super::config::check_sections(&file)?;
+    }
     let mut cfg: CameraConfig = file.section("camera")?;
     let mut setup: SetupConfig = file.section("setup")?;
     if let Some(d) = &a.direction {
@@ -441,7 +413,7 @@ pub fn simulate(a: SimulateArgs) -> Result<(), CliError> {
         cfg.sim.seed = s;
     }
     let mut src = SimSource::new(&cfg, &setup).map_err(source_err)?;
-    let (atomic, mut w) = open_writer(&a.out, src.sensor())?;
+    let (atomic, mut w) = open_writer(&a.out, src.sensor(), &inputs)?;
     let mut chunk = Chunk::default();
     let mut t = 0;
     let mut reported = 0;
@@ -468,8 +440,7 @@ pub fn simulate(a: SimulateArgs) -> Result<(), CliError> {
     w.finish()
         .map_err(|e| CliError::Other(format!("{}: {e}", a.out.display())))?;
     if let Some(path) = &a.truth {
-        let (tatomic, file) = AtomicFile::create(path)?;
-        let mut out = std::io::BufWriter::new(file);
+        let mut out = Output::create(path, &inputs)?;
         let io = |e: std::io::Error| CliError::Other(format!("{}: {e}", path.display()));
         writeln!(out, "{TRUTH_HEADER}").map_err(io)?;
         for r in src.records() {
@@ -487,9 +458,7 @@ pub fn simulate(a: SimulateArgs) -> Result<(), CliError> {
             )
             .map_err(io)?;
         }
-        out.flush().map_err(io)?;
-        drop(out);
-        tatomic.commit()?;
+        out.commit()?;
     }
     if let Some(path) = &a.calibration {
         let cam = evcatch_camera::sim::camera_model::Camera::new(cfg.sim.lens, &setup);
@@ -509,7 +478,7 @@ pub fn simulate(a: SimulateArgs) -> Result<(), CliError> {
         for p in pairs {
             text.push_str(&format!("{:.3},{:.4}\n", p.pixel_y, p.robot_z_m));
         }
-        super::write_atomic(path, text.as_bytes())?;
+        crate::output::write_file(path, text.as_bytes(), &inputs)?;
     }
     atomic.commit()?;
     let wall = started.elapsed().as_secs_f64();

@@ -34,12 +34,19 @@ pub fn run(a: RunArgs) -> ExitCode {
         };
     }
     if let Some(d) = a.duration {
-        if !(d.is_finite() && d > 0.0) {
-            eprintln!("evcatch: error: --duration must be a positive number of seconds, got {d}");
-            return ExitCode::from(2);
-        }
+        let d = match super::seconds_arg("--duration", d) {
+            Ok(d) if !d.is_zero() => d,
+            Ok(_) => {
+                eprintln!("evcatch: error: --duration must be a positive number of seconds");
+                return ExitCode::from(2);
+            }
+            Err(e) => {
+                eprintln!("evcatch: error: {e}");
+                return ExitCode::from(2);
+            }
+        };
         std::thread::spawn(move || {
-            std::thread::sleep(std::time::Duration::from_secs_f64(d));
+            std::thread::sleep(d);
             evcatch_runtime::signals::request_shutdown();
         });
     }
@@ -48,11 +55,18 @@ pub fn run(a: RunArgs) -> ExitCode {
         generation: 0,
     };
     // Every section is checked before any process starts: a typo fails here, not in a child.
-    if let Err(e) = evcatch_runtime::service::load_config(&args)
+    let lock = match evcatch_runtime::service::load_config(&args)
         .map_err(super::CliError::from)
-        .and_then(|(file, _)| super::config::check(&file))
-    {
-        return super::report(Err(e));
-    }
-    service_main::<evcatch_supervisor::shell::SupervisorShell>(&args)
+        .and_then(|(file, dep)| {
+            super::config::check(&file)?;
+            // A second `run` of the instance: one line, before anything is logged.
+            evcatch_supervisor::instance_lock::acquire_for(&file, &dep)
+                .map_err(super::CliError::Other)
+        }) {
+        Ok(lock) => lock,
+        Err(e) => return super::report(Err(e)),
+    };
+    let code = service_main::<evcatch_supervisor::shell::SupervisorShell>(&args);
+    drop(lock);
+    code
 }

@@ -66,6 +66,8 @@ pub struct SetupArgs {
 }
 
 const SAMPLINGS: [Sampling; 3] = [Sampling::Events, Sampling::Events33Hz, Sampling::Events10Hz];
+/// How far before the line a track must start to count as a throw, px.
+const MIN_RUN_PX: f64 = 40.0;
 /// Fewest crossing throws a session must hold.
 const MIN_THROWS: usize = 8;
 
@@ -132,15 +134,29 @@ fn from_recordings(
             }
         }
         for (d, m) in trackers.iter().enumerate() {
-            let labels = m.label();
-            let crossing: std::collections::HashSet<u32> =
-                labels[0].iter().map(|l| l.trajectory).collect();
+            let line = InterceptionLine {
+                column_px: column,
+                direction: dirs[d],
+            };
             let mut by: BTreeMap<u32, Vec<TrackPoint3>> = BTreeMap::new();
             for p in &m.full_points {
-                if crossing.contains(&p.trajectory) {
-                    by.entry(p.trajectory).or_default().push((p.t_us, p.x, p.y));
-                }
+                by.entry(p.trajectory).or_default().push((p.t_us, p.x, p.y));
             }
+            // A throw comes from afar: a track that starts just short of the line (the
+            // centroid of a ball leaving the image drifts back across it) is not one.
+            by.retain(|_, pts| pts.first().is_some_and(|p| line.ahead(p.1) >= MIN_RUN_PX));
+            let labels: Vec<Vec<Labelled>> = m
+                .label()
+                .into_iter()
+                .map(|v| {
+                    v.into_iter()
+                        .filter(|l| by.contains_key(&l.trajectory))
+                        .collect()
+                })
+                .collect();
+            let crossing: std::collections::HashSet<u32> =
+                labels[0].iter().map(|l| l.trajectory).collect();
+            by.retain(|t, _| crossing.contains(t));
             per_dir[d].0.extend(by.into_values());
             for (s, mut items) in SAMPLINGS.iter().zip(labels) {
                 for l in &mut items {

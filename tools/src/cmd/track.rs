@@ -35,6 +35,15 @@ pub struct TrackArgs {
 
 /// Tracks a recording and writes `trajectory,t_us,x_px,y_px`.
 pub fn run(a: TrackArgs) -> Result<(), CliError> {
+    let inputs: Vec<&std::path::Path> =
+        [Some(&a.recording), a.config.as_ref(), a.reference.as_ref()]
+            .into_iter()
+            .flatten()
+            .map(|p| p.as_path())
+            .collect();
+    if let Some(out) = &a.out {
+        crate::output::refuse_inputs(out, &inputs)?;
+    }
     let file = super::load_config(a.config.clone())?;
     let mut cfg: TrackerConfig = file.section("tracker")?;
     let line = file
@@ -70,6 +79,7 @@ pub fn run(a: TrackArgs) -> Result<(), CliError> {
     let mut points = vec![];
     let mut chunk = Chunk::default();
     let mut t = src.start_us().map_err(|e| CliError::Other(e.to_string()))?;
+    let mut quiet_since = t;
     loop {
         chunk.clear();
         t += 10_000;
@@ -81,6 +91,13 @@ pub fn run(a: TrackArgs) -> Result<(), CliError> {
         if !more {
             break;
         }
+        if !chunk.events.is_empty() {
+            quiet_since = t;
+        } else {
+            // A time jump is a gap: skipped once the tracker has let go of the last ball.
+            t = evcatch_camera::source::skip_settled_gap(&mut src, t, 10_000, quiet_since)
+                .map_err(|e| CliError::Other(e.to_string()))?;
+        }
     }
     let mut text = String::from("trajectory,t_us,x_px,y_px\n");
     for p in &points {
@@ -90,12 +107,7 @@ pub fn run(a: TrackArgs) -> Result<(), CliError> {
         ));
     }
     match &a.out {
-        Some(path) => {
-            let tmp = path.with_extension("csv.partial");
-            std::fs::write(&tmp, &text)
-                .and_then(|_| std::fs::rename(&tmp, path))
-                .map_err(|e| CliError::Other(format!("{}: {e}", path.display())))?;
-        }
+        Some(path) => crate::output::write_file(path, text.as_bytes(), &inputs)?,
         None => std::io::stdout()
             .write_all(text.as_bytes())
             .map_err(|e| CliError::Other(e.to_string()))?,

@@ -1,0 +1,140 @@
+//! The files a deployment config names — the iceoryx2 config, the predictor's model, the
+//! planner's calibration, the camera's recording — opened and checked, and the quantities that
+//! must fit each other checked: the `[setup]` interception column inside the sensor, a learned
+//! model's sampling the tracker's, the calibration's rows inside the sensor.
+//! `evcatch config` and `evcatch run` do this before any process starts: a missing or
+//! truncated file is one config error (exit 2), not a crash-looping service.
+
+use super::CliError;
+use evcatch_runtime::{ConfigError, ConfigFile, DeploymentConfig};
+use std::path::{Path, PathBuf};
+
+fn value(file: &ConfigFile, section: &str, key: &str, message: String) -> CliError {
+    CliError::Config(ConfigError::Value {
+        path: file.path().to_owned(),
+        section: section.into(),
+        key: key.into(),
+        message,
+    })
+}
+
+/// The sensor the camera section produces when it can be known before the camera runs: the
+/// simulator's, or the recording's (opened); a live source says so only once connected.
+fn sensor(file: &ConfigFile) -> Result<Option<(u16, u16)>, CliError> {
+    use evcatch_camera::config::Source;
+    let cam: evcatch_camera::CameraConfig = file.section("camera")?;
+    match cam.source {
+        Source::Sim => Ok(Some((cam.sim.lens.width, cam.sim.lens.height))),
+        Source::Network(_) | Source::Usb(_) => Ok(cam.replay.sensor.map(|[w, h]| (w, h))),
+        Source::Replay => {
+            // The camera service opens the path as written.
+            let Some(path) = &cam.replay.file else {
+                return Err(value(file, "camera", "replay", "needs a file".into()));
+            };
+            let override_ = cam
+                .replay
+                .sensor
+                .map(|[w, h]| evcatch_camera::formats::SensorSize {
+                    width: w,
+                    height: h,
+                });
+            let bad = |e: String| value(file, "camera", "replay.file", e);
+            let mut src = evcatch_camera::ReplaySource::open(path, override_)
+                .map_err(|e| bad(e.to_string()))?;
+            use evcatch_camera::EventSource;
+            src.start_us().map_err(|e| bad(e.to_string()))?;
+            let s = src.sensor();
+            Ok(Some((s.width, s.height)))
+        }
+    }
+}
+
+/// How the deployment's tracker samples.
+fn tracker_sampling(file: &ConfigFile) -> Result<ipc_schema::Sampling, CliError> {
+    let trk: evcatch_tracker::TrackerConfig = file.section("tracker")?;
+    Ok(trk.sampling.0)
+}
+
+/// Checks every file `file` names and the sections' agreement.
+pub fn check_files(file: &ConfigFile) -> Result<(), CliError> {
+    let dep: DeploymentConfig = file.section("deployment")?;
+    if dep.iceoryx2_config.is_some() {
+        evcatch_runtime::ipc::iceoryx2_config(file, &dep)
+            .map_err(|e| value(file, "deployment", "iceoryx2_config", e.to_string()))?;
+    }
+    let sensor = sensor(file)?;
+    let setup: evcatch_geometry::SetupConfig = file.section("setup")?;
+    setup.check(sensor).map_err(|(k, m)| {
+        let on = sensor.map_or(String::new(), |(w, h)| format!(" ({w}x{h} sensor)"));
+        value(file, "setup", k, format!("{m}{on}"))
+    })?;
+    let pred: evcatch_predictor::shell::PredictorConfig = file.section("predictor")?;
+    if let evcatch_predictor::spec::PredictorSpec::Lstm { path, .. } = pred.spec(file) {
+        let m = evcatch_predictor::model::Model::load(&path)
+            .map_err(|e| value(file, "predictor", "model", e.to_string()))?;
+        evcatch_predictor::compat::check_model(&m.meta, tracker_sampling(file)?).map_err(|e| {
+            value(
+                file,
+                "predictor",
+                "model",
+                format!("{}: {e}", path.display()),
+            )
+        })?;
+    }
+    let plan: evcatch_planner::config::PlannerConfig = file.section("planner")?;
+    if plan.calibration != "sim" {
+        let path = file.resolve(Path::new(&plan.calibration));
+        let cal = evcatch_planner::calibration::Calibration::load(&path)
+            .map_err(|e| value(file, "planner", "calibration", e.to_string()))?;
+        let [lo, hi] = cal.valid_pixel_range;
+        let (width, height) = sensor.unwrap_or(evcatch_runtime::limits::MAX_SENSOR);
+        let h = f64::from(height);
+        if !(lo.is_finite() && hi.is_finite() && lo >= -0.5 && hi <= h + 0.5) {
+            return Err(value(
+                file,
+                "planner",
+                "calibration",
+                format!(
+                    "{}: its pairs cover rows {lo}..{hi}, outside the {width}x{height} sensor",
+                    path.display()
+                ),
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// `evcatch swap predictor --model M`: refuses a model that does not fit the deployment's
+/// track before the supervisor is asked.
+pub fn check_swap_model(config: Option<PathBuf>, model: &Path) -> Result<(), CliError> {
+    let args = evcatch_runtime::ServiceArgs {
+        config: super::default_config(config),
+        generation: 0,
+    };
+    let (file, _) = evcatch_runtime::service::load_config(&args)?;
+    let m =
+        evcatch_predictor::model::Model::load(model).map_err(|e| CliError::Usage(e.to_string()))?;
+    evcatch_predictor::compat::check_model(&m.meta, tracker_sampling(&file)?)
+        .map_err(|e| CliError::Usage(format!("--model {}: {e}", model.display())))
+}
+
+#[cfg(test)]
+mod tests {
+    /// The TOML fuzz target's seed corpus through the whole check (sections and files): an
+    /// error or ok, never a panic.
+    #[test]
+    fn the_fuzz_seed_corpus_is_checked_without_panicking() {
+        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("fuzz/seeds/config_toml");
+        let mut n = 0;
+        for e in std::fs::read_dir(&dir).expect("the corpus exists") {
+            let path = e.expect("entry").path();
+            let text =
+                String::from_utf8_lossy(&std::fs::read(&path).expect("readable")).into_owned();
+            if let Ok(file) = evcatch_runtime::ConfigFile::parse(&path, &text) {
+                let _ = super::super::config::check(&file);
+            }
+            n += 1;
+        }
+        assert!(n > 0);
+    }
+}
