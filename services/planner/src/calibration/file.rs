@@ -351,8 +351,9 @@ impl Calibration {
         })
     }
 
-    /// Loads a calibration TOML, or a pairs CSV which is then fitted with [`fit_best`](super::fit_best). The kind
-    /// is told by content; the `.csv` extension only decides for a file that looks like neither.
+    /// Loads a calibration TOML, or a pairs CSV which is then fitted with
+    /// [`fit_best`](super::fit_best). The kind is told by content; the `.csv` extension only
+    /// decides for a file that looks like neither.
     pub fn load(path: &Path) -> Result<Calibration, CalibrationError> {
         let text = std::fs::read_to_string(path).map_err(|source| CalibrationError::Read {
             path: path.to_path_buf(),

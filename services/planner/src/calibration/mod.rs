@@ -12,7 +12,8 @@
 //!
 //! The parts: [`model`] (the two model families, pairs, fit reports, [`Calibration`] and its
 //! error), [`fit`] (least squares, Levenberg–Marquardt, cross-validation and the choice) and
-//! [`file`](mod@file) (the pairs CSV and the calibration TOML, documented there, and [`Calibration::load`]).
+//! [`file`](mod@file) (the pairs CSV and the calibration TOML, documented there, and
+//! [`Calibration::load`]).
 
 pub mod file;
 pub mod fit;
