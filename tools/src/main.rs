@@ -5,6 +5,7 @@ mod chart;
 mod cmd;
 mod decode;
 mod pattern;
+pub mod progress;
 
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;

@@ -1,6 +1,7 @@
 //! `evcatch dataset`, `train`, `finetune` and `predict`: the predictor's offline life.
 
 use super::CliError;
+use crate::progress::Progress;
 use evcatch_camera::CameraConfig;
 use evcatch_camera::source::{Chunk, EventSource, ReplaySource};
 use evcatch_pipeline::dataset::{MultiTracker, simulate, split_units};
@@ -17,7 +18,7 @@ use evcatch_tracker::config::SamplingName;
 use ipc_schema::Sampling;
 use std::io::Write;
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicU32, AtomicUsize, Ordering};
+use std::sync::atomic::{AtomicUsize, Ordering};
 
 fn other(e: impl std::fmt::Display) -> CliError {
     CliError::Other(e.to_string())
@@ -85,7 +86,7 @@ pub fn dataset(a: DatasetArgs) -> Result<(), CliError> {
         let units = split_units(a.seed, split_idx as u64, n);
         let chunks = units.len();
         let next = AtomicUsize::new(0);
-        let done = AtomicU32::new(0);
+        let progress = Progress::new(&format!("dataset {name}"), "throws", u64::from(n));
         type Slot = std::sync::Mutex<Option<Result<Vec<Vec<Labelled>>, String>>>;
         let results: Vec<Slot> = (0..chunks).map(|_| std::sync::Mutex::new(None)).collect();
         std::thread::scope(|s| {
@@ -98,11 +99,7 @@ pub fn dataset(a: DatasetArgs) -> Result<(), CliError> {
                         }
                         let (seed, throws) = units[k];
                         let r = simulate(&cam, &trk, &SAMPLINGS, seed, throws, |d| {
-                            let t = done.fetch_add(d, Ordering::SeqCst) + d;
-                            eprint!(
-                                "\rdataset: {name} {t}/{n} throws ({:.0} s)   ",
-                                start.elapsed().as_secs_f64()
-                            );
+                            progress.inc(u64::from(d))
                         });
                         if let Ok(mut slot) = results[k].lock() {
                             *slot = Some(r);
@@ -111,7 +108,7 @@ pub fn dataset(a: DatasetArgs) -> Result<(), CliError> {
                 });
             }
         });
-        eprintln!();
+        progress.finish();
         let split_dir = a.out.join(name);
         std::fs::create_dir_all(&split_dir)
             .map_err(|e| other(format!("{}: {e}", split_dir.display())))?;
@@ -274,12 +271,15 @@ fn fit(
         cfg.epochs
     );
     let start = std::time::Instant::now();
+    let progress = Progress::new(what, "epochs", cfg.epochs as u64);
     let (w, reports) = train(&tr, &va, cfg, init.map(|m| m.weights), |r| {
-        eprintln!(
+        progress.println(&format!(
             "{what}: epoch {:>3}  train {:.3e}  val {:.3e}  lr {:.2e}  {:.1} s",
             r.epoch, r.train_loss, r.val_loss, r.lr, r.seconds
-        );
+        ));
+        progress.inc(1);
     });
+    progress.finish();
     let best = reports
         .iter()
         .map(|r| r.val_loss)
@@ -395,6 +395,7 @@ pub fn label_recordings(
     let mut trk = TrackerConfig::default();
     trk.com.interception_x_px = x_col;
     let mut all = vec![];
+    let progress = Progress::new("finetune: labelling", "recordings", paths.len() as u64);
     for (k, p) in paths.iter().enumerate() {
         let mut src = ReplaySource::open(p, None).map_err(other)?;
         let sz = src.sensor();
@@ -413,13 +414,15 @@ pub fn label_recordings(
         for l in &mut items {
             l.trajectory += k as u32 * 10_000;
         }
-        eprintln!(
+        progress.println(&format!(
             "finetune: {}: {} labelled trajectories",
             p.display(),
             items.len()
-        );
+        ));
+        progress.inc(1);
         all.extend(items);
     }
+    progress.finish();
     Ok(all)
 }
 

@@ -11,6 +11,7 @@ mod passes;
 mod report;
 
 use super::CliError;
+use crate::progress::Progress;
 use evcatch_camera::CameraConfig;
 use evcatch_camera::source::{EventSource, ReplaySource, SimSource};
 use evcatch_franka::config::FrankaConfig;
@@ -271,7 +272,7 @@ pub fn run(a: EvalArgs) -> Result<(), CliError> {
 /// Runs the jobs on `threads` workers; the first error stops the evaluation.
 fn run_jobs(setup: &Setup, jobs: &[Job], threads: usize) -> Result<Vec<PassResult>, CliError> {
     let next = AtomicUsize::new(0);
-    let done = AtomicUsize::new(0);
+    let progress = Progress::new("eval", "passes", jobs.len() as u64);
     let slots: Vec<Mutex<Option<Result<PassResult, String>>>> =
         jobs.iter().map(|_| Mutex::new(None)).collect();
     std::thread::scope(|s| {
@@ -290,16 +291,12 @@ fn run_jobs(setup: &Setup, jobs: &[Job], threads: usize) -> Result<Vec<PassResul
                     if failed {
                         next.store(jobs.len(), Ordering::SeqCst);
                     }
-                    eprint!(
-                        "\reval: {}/{} passes   ",
-                        done.fetch_add(1, Ordering::SeqCst) + 1,
-                        jobs.len()
-                    );
+                    progress.inc(1);
                 }
             });
         }
     });
-    eprintln!();
+    progress.finish();
     let mut out = vec![];
     let mut first_error = None;
     for slot in slots {
