@@ -395,7 +395,7 @@ pub fn label_recordings(
     let mut trk = TrackerConfig::default();
     trk.com.interception_x_px = x_col;
     let mut all = vec![];
-    let progress = Progress::new("finetune: labelling", "recordings", paths.len() as u64);
+    let progress = Progress::new("labelling", "recordings", paths.len() as u64);
     for (k, p) in paths.iter().enumerate() {
         let mut src = ReplaySource::open(p, None).map_err(other)?;
         let sz = src.sensor();
