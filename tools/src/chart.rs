@@ -1,16 +1,17 @@
 //! PNG charts for the loss curves and the evaluation's figures: lines, ±std bands, scatter
 //! points, bars, axes with tick labels and axis names, a title and a legend.
 //!
-//! Drawn with `plotters` (its bitmap backend only: `default-features = false` with
-//! `bitmap_backend` and `line_series`), which lays out the axes, the rotated
-//! y-axis name and the framed legend. Its default features would pull font-kit/freetype and the
-//! `image` crate; without them a clean build of plotters, plotters-backend and plotters-bitmap
-//! takes about 11 s of one core (6.2 + 2.6 + 2.7 s, measured on the 2-core "Intel(R) Xeon(R)
-//! Processor" (AVX-512, KVM) under a load of 11 from other builds; num-traits was already in
-//! the tree). Text needs no system font: [`Font8x8`] wraps the bitmap backend and draws every
-//! label with the public-domain 8×8 bitmap font of `font8x8`, through the backend's text hook
-//! (`draw_text`/`estimate_text_size`). The PNG is encoded with the `png` crate the CLI already
-//! has, rather than plotters' `bitmap_encoder` (which would add the `image` crate).
+//! Drawn with `plotters` (its bitmap backend only: `default-features = false` with `bitmap_backend`
+//! and `line_series`), which lays out the axes, the rotated y-axis name and the framed legend. Its
+//! default features would pull font-kit/freetype and the `image` crate; without them the cost is
+//! small. Measured on the 2-core "Intel(R) Xeon(R) Processor" (AVX-512, KVM): in a clean
+//! `cargo build -p evcatch --release --timings`, plotters, plotters-backend and plotters-bitmap
+//! take 1.3 + 0.3 + 0.3 s and build alongside iceoryx2, and the `evcatch` binary itself 40.6 s
+//! instead of 38.9 s (load ≈ 2.5); alone, from scratch and under a load of 11, the three take 11 s
+//! (num-traits is in the tree already). Text needs no system font: [`Font8x8`] wraps the bitmap
+//! backend and draws every label with the public-domain 8×8 bitmap font of `font8x8`, through the
+//! backend's text hook (`draw_text`/`estimate_text_size`). The PNG is encoded with the `png` crate
+//! the CLI already has, rather than plotters' `bitmap_encoder` (which would add the `image` crate).
 //!
 //! [`Chart`] collects what is drawn and renders it all in [`Chart::save`], so callers state
 //! what they want in any order.
