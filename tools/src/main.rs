@@ -6,6 +6,7 @@ mod cmd;
 mod decode;
 mod output;
 mod pattern;
+pub mod progress;
 
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;
