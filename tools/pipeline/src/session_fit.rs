@@ -126,34 +126,37 @@ const BOUNCE_GUARD_S: f64 = 0.012;
 /// Least squares of `y` on [1, t, t²] (`deg` = 2) or [1, t] (`deg` = 1); `None` if singular.
 fn polyfit(ts: &[f64], ys: &[f64], deg: usize) -> Option<[f64; 3]> {
     let k = deg + 1;
+    // The normal equations, augmented with the right-hand side in column 3.
     let mut a = [[0.0f64; 4]; 3];
     for (&t, &y) in ts.iter().zip(ys) {
-        let p = [1.0, t, t * t];
-        for i in 0..k {
-            for j in 0..k {
-                a[i][j] += p[i] * p[j];
+        let p = [1.0, t, t * t, y];
+        for (row, &pi) in a.iter_mut().zip(&p).take(k) {
+            for (cell, &pj) in row.iter_mut().zip(&p).take(k) {
+                *cell += pi * pj;
             }
-            a[i][3] += p[i] * y;
+            row[3] += pi * y;
         }
     }
+    // Gauss–Jordan with partial pivoting.
     for c in 0..k {
         let piv = (c..k).max_by(|&i, &j| a[i][c].abs().total_cmp(&a[j][c].abs()))?;
         if a[piv][c].abs() < 1e-12 {
             return None;
         }
         a.swap(c, piv);
-        for r in 0..k {
+        let pivot = a[c];
+        for (r, row) in a.iter_mut().enumerate().take(k) {
             if r != c {
-                let f = a[r][c] / a[c][c];
-                for cc in c..4 {
-                    a[r][cc] -= f * a[c][cc];
+                let f = row[c] / pivot[c];
+                for (x, p) in row.iter_mut().zip(&pivot).skip(c) {
+                    *x -= f * p;
                 }
             }
         }
     }
     let mut out = [0.0; 3];
-    for i in 0..k {
-        out[i] = a[i][3] / a[i][i];
+    for (i, (o, row)) in out.iter_mut().zip(&a).enumerate().take(k) {
+        *o = row[3] / row[i];
     }
     Some(out)
 }
@@ -367,7 +370,7 @@ mod tests {
             y += vy * dt;
             if y >= row && vy > 0.0 {
                 y = row - (y - row);
-                vy = -e * vy;
+                vy *= -e;
                 vx *= 1.0 - l;
             }
             if step as f64 * dt > 0.9 {

@@ -75,12 +75,15 @@ fn other(e: impl std::fmt::Display) -> CliError {
     CliError::Other(e.to_string())
 }
 
+/// Labelled trajectories per sampling name.
+type BySampling = BTreeMap<&'static str, Vec<Labelled>>;
+
 /// The session's throws: full-rate tracks (for the physics fit) and labelled trajectories per
 /// sampling, in throw order.
 struct Session {
     direction: Direction,
     full: Vec<Vec<TrackPoint3>>,
-    labelled: BTreeMap<&'static str, Vec<Labelled>>,
+    labelled: BySampling,
     sensor: Option<(u16, u16)>,
 }
 
@@ -92,7 +95,7 @@ fn from_recordings(
     sensor: Option<(u16, u16)>,
 ) -> Result<Session, CliError> {
     let dirs = [Direction::LeftToRight, Direction::RightToLeft];
-    let mut per_dir: Vec<(Vec<Vec<TrackPoint3>>, BTreeMap<&'static str, Vec<Labelled>>)> =
+    let mut per_dir: Vec<(Vec<Vec<TrackPoint3>>, BySampling)> =
         vec![Default::default(), Default::default()];
     let mut size = None;
     for (k, p) in paths.iter().enumerate() {
