@@ -566,7 +566,7 @@ pub fn finetune(a: FinetuneArgs) -> Result<(), CliError> {
 }
 
 /// A labelled trajectory of a lab in a model's frame.
-fn map_labelled(map: &FrameMap, mut l: Labelled) -> Labelled {
+pub fn map_labelled(map: &FrameMap, mut l: Labelled) -> Labelled {
     for s in &mut l.samples {
         s.x_px = map.x(s.x_px);
         s.y_px = map.y(s.y_px);

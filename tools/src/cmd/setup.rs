@@ -6,7 +6,7 @@
 //! throws held out of all fitting; and writes a complete deployment config with a report.
 
 use super::CliError;
-use super::learn::{FitOptions, fit_model, label_tracks, read_track_csv};
+use super::learn::{FitOptions, fit_model, label_tracks, map_labelled, read_track_csv};
 use evcatch_camera::source::{Chunk, EventSource, ReplaySource};
 use evcatch_geometry::{Direction, InterceptionLine, SetupConfig};
 use evcatch_pipeline::dataset::MultiTracker;
@@ -532,16 +532,7 @@ fn write_setup(
         });
         let (tr, va) = held_out_split(&fit, 5);
         let map_items = |v: Vec<Labelled>| -> Vec<Labelled> {
-            v.into_iter()
-                .map(|mut l| {
-                    for x in &mut l.samples {
-                        x.x_px = map.x(x.x_px);
-                        x.y_px = map.y(x.y_px);
-                    }
-                    l.y_f_px = map.y(l.y_f_px);
-                    l
-                })
-                .collect()
+            v.into_iter().map(|l| map_labelled(&map, l)).collect()
         };
         let file = format!("models/{s}.safetensors");
         let out = dir.join(&file);
