@@ -30,19 +30,18 @@ pub fn check_interception_x(x: f64, width: Option<u16>) -> Result<(), String> {
     }
 }
 
-/// A pixel coordinate of a track point: finite, within the largest sensor (half a pixel of
-/// slack on each side for sub-pixel centroids).
+/// A pixel coordinate of a track point: finite, and no further outside the largest sensor
+/// than one sensor's size. A ball centre is legitimately outside the image while the ball
+/// enters or leaves it (a reference track of the field starts at x = −4.8 px; a throw may
+/// start above the top of the image), but not 10^30 px away.
 pub fn check_track_point(x: f64, y: f64) -> Result<(), String> {
     let (w, h) = (f64::from(MAX_SENSOR.0), f64::from(MAX_SENSOR.1));
-    if x.is_finite()
-        && y.is_finite()
-        && (-0.5..=w + 0.5).contains(&x)
-        && (-0.5..=h + 0.5).contains(&y)
+    if x.is_finite() && y.is_finite() && (-w..=2.0 * w).contains(&x) && (-h..=2.0 * h).contains(&y)
     {
         Ok(())
     } else {
         Err(format!(
-            "({x}, {y}) px is outside the largest sensor {w}x{h}"
+            "({x}, {y}) px is further outside the image than any sensor ({w}x{h}) is wide"
         ))
     }
 }
@@ -73,6 +72,14 @@ mod tests {
         assert!(check_interception_x(1000.0, None).is_ok());
         assert!(check_track_point(1e30, 10.0).is_err());
         assert!(check_track_point(303.9, 239.9).is_ok());
+        assert!(
+            check_track_point(-4.8, 104.1).is_ok(),
+            "a ball entering the image"
+        );
+        assert!(
+            check_track_point(150.0, -60.0).is_ok(),
+            "a ball above the top"
+        );
         assert!(check_gamma_n(0).is_err() && check_gamma_n(4_294_967_296).is_err());
         assert!(check_gamma_n(15).is_ok());
         assert!(check_sensor(10, 10).is_ok() && check_sensor(0, 10).is_err());

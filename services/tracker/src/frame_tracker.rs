@@ -138,6 +138,38 @@ impl FrameTrajectories {
     }
 }
 
+/// The frame front end: colour segmentation of each frame, then trajectories. The tracker
+/// service runs it on a frame stream and the offline chain on simulated frames: one code path.
+#[derive(Debug, Clone)]
+pub struct FrameFrontEnd {
+    cfg: FrameTrackerConfig,
+    trajectories: FrameTrajectories,
+}
+
+impl FrameFrontEnd {
+    /// Segments with `cfg`; trajectories end at `line` and are dropped after `reset_us` unseen.
+    pub fn new(cfg: FrameTrackerConfig, line: InterceptionLine, reset_us: i64) -> Self {
+        FrameFrontEnd {
+            cfg,
+            trajectories: FrameTrajectories::new(line, reset_us),
+        }
+    }
+
+    /// Takes one `width` × `height` frame of `channels` interleaved bytes per pixel, stamped
+    /// mid-exposure at `t_us` (what its centroid describes); returns the track point it makes.
+    pub fn push_frame(
+        &mut self,
+        width: usize,
+        height: usize,
+        channels: usize,
+        data: &[u8],
+        t_us: i64,
+    ) -> Option<crate::sampling::TrackPoint> {
+        let blob = segment(&self.cfg, width, height, channels, data);
+        self.trajectories.push(blob, t_us)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -3,7 +3,7 @@
 use crate::batch_check::BatchCheck;
 use crate::config::{Input, TrackerConfig};
 use crate::core::TrackerCore;
-use crate::frame_tracker::{FrameTrajectories, segment};
+use crate::frame_tracker::FrameFrontEnd;
 use crate::sampling::TrackPoint;
 use evcatch_geometry::SetupConfig;
 use evcatch_runtime::{Counters, Flow, Outbox, ServiceContext, ServiceError, ServiceShell};
@@ -83,16 +83,14 @@ impl ServiceShell for TrackerShell {
             }
             Input::Frames => {
                 let frames = ctx.ipc.inbox_for::<Frames>(mode)?;
-                let cfg = config.frames;
-                let mut trajectories = FrameTrajectories::new(line, config.com.reset_us);
+                let mut front = FrameFrontEnd::new(config.frames, line, config.com.reset_us);
                 ctx.serve(mode, &[frames.listener()], |counters| {
                     while let Some(found) = frames.receive_with(|f| {
                         let (w, h, ch) = (f.width as usize, f.height as usize, f.channels as usize);
-                        (segment(&cfg, w, h, ch, &f.data), f.stamp.data_time_us)
+                        front.push_frame(w, h, ch, &f.data, f.stamp.data_time_us)
                     })? {
                         counters.received += 1;
-                        let (blob, t) = found;
-                        if let Some(p) = trajectories.push(blob, t) {
+                        if let Some(p) = found {
                             publisher.publish(&p, counters)?;
                         }
                     }

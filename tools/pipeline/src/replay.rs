@@ -24,7 +24,7 @@ use evcatch_predictor::SampleCheck;
 use evcatch_predictor::endpoint::TrackInput;
 use evcatch_predictor::session::Session;
 use evcatch_tracker::TrackerCore;
-use evcatch_tracker::frame_tracker::{FrameTrackerConfig, FrameTrajectories, segment};
+use evcatch_tracker::frame_tracker::FrameFrontEnd;
 use evcatch_tracker::sampling::TrackPoint;
 use ipc_schema::{Prediction, RobotCommand, Sampling, TrackSample};
 use std::collections::HashSet;
@@ -75,9 +75,9 @@ pub enum WireSample {
 pub enum FrontEnd {
     /// The event tracker (centre of mass and a sampling); boxed, it is ten times the frames'.
     Events(Box<TrackerCore>),
-    /// The frame baseline: colour segmentation of each frame, then trajectories, at the
-    /// sampling of the frame camera's rate.
-    Frames(FrameTrackerConfig, FrameTrajectories, Sampling),
+    /// The frame baseline (the tracker's frame front end), at the sampling of the frame
+    /// camera's rate.
+    Frames(FrameFrontEnd, Sampling),
 }
 
 impl FrontEnd {
@@ -85,7 +85,7 @@ impl FrontEnd {
     pub fn sampling(&self) -> Sampling {
         match self {
             FrontEnd::Events(t) => t.sampling(),
-            FrontEnd::Frames(_, _, s) => *s,
+            FrontEnd::Frames(_, s) => *s,
         }
     }
 }
@@ -216,19 +216,13 @@ impl RunningChain {
                 tracker.push_events(&chunk.events, &mut |p| points.push((p, p.t_us)));
                 tracker.advance(t_end_us, &mut |p| points.push((p, p.t_us)));
             }
-            FrontEnd::Frames(cfg, trajectories, _) => {
+            FrontEnd::Frames(front, _) => {
                 for f in &chunk.frames {
-                    let blob = segment(
-                        cfg,
-                        f.width as usize,
-                        f.height as usize,
-                        f.channels as usize,
-                        &f.data,
-                    );
                     // Stamped mid-exposure (what the centroid describes, as the camera
                     // publishes it); usable only once the exposure has ended.
                     let mid = (f.exposure_start_us + f.exposure_end_us) / 2;
-                    if let Some(p) = trajectories.push(blob, mid) {
+                    let (w, h, ch) = (f.width as usize, f.height as usize, f.channels as usize);
+                    if let Some(p) = front.push_frame(w, h, ch, &f.data, mid) {
                         points.push((p, f.exposure_end_us));
                     }
                 }

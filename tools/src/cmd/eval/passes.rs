@@ -9,7 +9,7 @@ use evcatch_pipeline::replay::{Chain, FrontEnd, ReplayOutcome, RunningChain, for
 use evcatch_pipeline::truth::TruthThrow;
 use evcatch_predictor::labelled::Labelled;
 use evcatch_predictor::session::Session;
-use evcatch_tracker::frame_tracker::FrameTrajectories;
+use evcatch_tracker::frame_tracker::FrameFrontEnd;
 use evcatch_tracker::{TrackerConfig, TrackerCore};
 use ipc_schema::{Sampling, Strategy};
 use std::collections::HashSet;
@@ -81,8 +81,7 @@ impl ChainParts {
             .ok_or_else(|| format!("unknown sampling {}", v.sampling))?;
         let front = if v.sampling.starts_with("frames") {
             FrontEnd::Frames(
-                self.tracker.frames,
-                FrameTrajectories::new(self.line, self.tracker.com.reset_us),
+                FrameFrontEnd::new(self.tracker.frames, self.line, self.tracker.com.reset_us),
                 sampling,
             )
         } else {
