@@ -18,4 +18,5 @@ mod pipeline;
 mod predictor;
 mod probes;
 mod recordings;
+mod setup;
 mod systemd;
