@@ -468,7 +468,11 @@ pub fn label_recordings(
     Ok(all)
 }
 
-/// Labels the trajectories of track CSVs at `line` (ids offset by 10 000 per file).
+/// Trajectory ids of the k-th track file are offset by k times this, so files do not collide.
+pub const TRACK_FILE_ID_STRIDE: u32 = 10_000;
+
+/// Labels the trajectories of track CSVs at `line` (ids offset by [`TRACK_FILE_ID_STRIDE`]
+/// per file).
 pub fn label_tracks(paths: &[PathBuf], line: &InterceptionLine) -> Result<Vec<Labelled>, CliError> {
     let mut all = vec![];
     for (k, p) in paths.iter().enumerate() {
@@ -489,7 +493,7 @@ pub fn label_tracks(paths: &[PathBuf], line: &InterceptionLine) -> Result<Vec<La
                 let samples: Vec<TrackInput> = pts.into_iter().filter(|s| s.t_us < t_f).collect();
                 if samples.len() >= 3 {
                     all.push(Labelled {
-                        trajectory: traj + k as u32 * 10_000,
+                        trajectory: traj + k as u32 * TRACK_FILE_ID_STRIDE,
                         samples,
                         y_f_px: y_f,
                         t_f_us: t_f,

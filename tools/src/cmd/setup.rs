@@ -6,7 +6,9 @@
 //! throws held out of all fitting; and writes a complete deployment config with a report.
 
 use super::CliError;
-use super::learn::{FitOptions, fit_model, label_tracks, map_labelled, read_track_csv};
+use super::learn::{
+    FitOptions, TRACK_FILE_ID_STRIDE, fit_model, label_tracks, map_labelled, read_track_csv,
+};
 use evcatch_camera::source::{Chunk, EventSource, ReplaySource};
 use evcatch_geometry::{Direction, InterceptionLine, SetupConfig};
 use evcatch_pipeline::dataset::MultiTracker;
@@ -251,7 +253,7 @@ fn from_tracks(paths: &[PathBuf], column: f64) -> Result<Session, CliError> {
     let keep: std::collections::HashSet<u32> = labelled.iter().map(|l| l.trajectory).collect();
     let full = trajs
         .into_iter()
-        .filter(|(k, id, _)| keep.contains(&(id + *k as u32 * 10_000)))
+        .filter(|(k, id, _)| keep.contains(&(id + *k as u32 * TRACK_FILE_ID_STRIDE)))
         .map(|(_, _, pts)| pts.iter().map(|s| (s.t_us, s.x_px, s.y_px)).collect())
         .collect();
     let mut by = BTreeMap::new();
@@ -338,11 +340,13 @@ pub fn run(a: SetupArgs) -> Result<(), CliError> {
     };
 
     // 1. The throws.
-    let session = if a.tracks.is_empty() {
+    let mut session = if a.tracks.is_empty() {
         from_recordings(&a.recordings, a.interception_x, &tracker, sensor)?
     } else {
         from_tracks(&a.tracks, a.interception_x)?
     };
+    // The recordings' own size, else the one given (track CSVs carry none).
+    session.sensor = session.sensor.or(sensor);
     let n_throws = session.full.len();
     if n_throws < MIN_THROWS {
         return Err(CliError::Usage(format!(
@@ -373,7 +377,7 @@ pub fn run(a: SetupArgs) -> Result<(), CliError> {
         ball_radius_m: base_setup.ball_radius_m,
     };
     setup
-        .check(session.sensor.or(sensor))
+        .check(session.sensor)
         .map_err(|(k, m)| CliError::Usage(format!("inferred {k}: {m}")))?;
     eprintln!(
         "setup: gravity {:.0} px/s² → {:.1} px/m; bounce row {:.1} → table row {:.1}; restitution {:.2} ± {:.2}; tangential loss {:.2} ± {:.2} ({} arcs, {} bounces)",
@@ -630,12 +634,7 @@ fn write_setup(
     if calibration.is_some() {
         text.push_str("[planner]\ncalibration = \"calibration.toml\"\n\n");
     }
-    if let Some((w, h)) = session.sensor.or_else(|| {
-        a.sensor
-            .as_deref()
-            .and_then(|s| super::recording::parse_sensor(s).ok())
-            .map(|s| (s.width, s.height))
-    }) {
+    if let Some((w, h)) = session.sensor {
         text.push_str(&format!("[camera.replay]\nsensor = [{w}, {h}]\n"));
     }
     let cfg_path = dir.join("evcatch.toml");

@@ -127,12 +127,12 @@ struct Setup {
     franka: FrankaConfig,
     predictor: PredictorConfig,
     camera: CameraConfig,
-    predictors: PredictorSpec,
+    predictors: VariantPredictors,
 }
 
 /// How to build either predictor of a variant.
 #[derive(Clone)]
-struct PredictorSpec {
+struct VariantPredictors {
     physics: evcatch_predictor::physics::PhysicsConfig,
     lab: SetupConfig,
     models: PathBuf,
@@ -159,7 +159,7 @@ pub fn run(a: EvalArgs) -> Result<(), CliError> {
     physics
         .validate()
         .map_err(|(k, m)| CliError::Usage(format!("[predictor.physics] {k}: {m}")))?;
-    let predictors = PredictorSpec {
+    let predictors = VariantPredictors {
         physics,
         lab,
         models: a.models.clone(),
@@ -363,7 +363,7 @@ fn run_jobs(setup: &Setup, jobs: &[Job], threads: usize) -> Result<Vec<PassResul
     }
 }
 
-impl PredictorSpec {
+impl VariantPredictors {
     /// The predictor of one variant: the physics baseline with the deployment's settings, or
     /// the LSTM of the sampling (frames use the 33 Hz one; `field` picks the fine-tuned file).
     fn build(
