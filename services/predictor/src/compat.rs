@@ -43,6 +43,7 @@ mod tests {
             sampling: sampling.into(),
             geometry: SetupConfig::default(),
             normalisation: Normalisation::default(),
+            prior: None,
             manifest: serde_json::Value::Null,
         }
     }

@@ -7,6 +7,7 @@
 //! px/m) and the model sees the kind of tracks it learned from.
 
 use crate::endpoint::{EndPoint, EndPointPredictor, TrackInput};
+use crate::physics::PhysicsConfig;
 use evcatch_geometry::SetupConfig;
 
 /// The similarity from a lab's image to a model's.
@@ -46,6 +47,26 @@ impl FrameMap {
     /// A lab row in the model's frame: the same height above the table, scaled.
     pub fn y(&self, y: f64) -> f64 {
         self.model.table_row_px + self.scale * (y - self.lab.table_row_px)
+    }
+
+    /// The lab's physics settings as the model's frame sees them: every length scaled, the
+    /// bounce row mapped (gravity and the bounce row resolved from the lab first), so a
+    /// physics predictor in the model's frame answers what the lab's own would, mapped.
+    pub fn physics(&self, cfg: &PhysicsConfig) -> PhysicsConfig {
+        let c = cfg.resolved(&self.lab);
+        let k = self.scale;
+        PhysicsConfig {
+            gravity_px_s2: c.gravity_px_s2.map(|g| g * k),
+            gravity_sigma_px_s2: c.gravity_sigma_px_s2 * k,
+            horizontal_accel_sigma_px_s2: c.horizontal_accel_sigma_px_s2 * k,
+            bounce_row_px: c.bounce_row_px.map(|r| self.y(r)),
+            bounce_row_sigma_px: c.bounce_row_sigma_px * k,
+            bounce_window_px: c.bounce_window_px * k,
+            bounce_hysteresis_px: c.bounce_hysteresis_px * k,
+            noise_px: c.noise_px * k,
+            default_vx_px_s: c.default_vx_px_s * k,
+            ..c
+        }
     }
 
     /// A model row back in the lab's frame.
@@ -121,6 +142,45 @@ mod tests {
         let same = FrameMap::between(&SetupConfig::default(), &SetupConfig::default());
         assert!(same.is_identity());
         assert_eq!(same.x(123.0), 123.0);
+    }
+
+    /// The physics of lab B, mapped into the default frame, answers there what lab B's own
+    /// physics answers in lab B, mapped: a closed-form flight rendered in both frames.
+    #[test]
+    fn mapped_physics_answers_as_the_labs_own() {
+        use crate::physics::PhysicsPredictor;
+        let (lab, model) = (lab_b(), SetupConfig::default());
+        let map = FrameMap::between(&lab, &model);
+        let cfg = PhysicsConfig::default();
+        let mut own = PhysicsPredictor::new(cfg.clone(), &lab);
+        let mut seen = PhysicsPredictor::new(map.physics(&cfg), &model);
+        let g = lab.gravity_px_s2();
+        for k in 0..60 {
+            let t = k as f64 * 0.003;
+            // Right to left from x = 250 at 500 px/s, falling from row 40.
+            let (x, y) = (250.0 - 500.0 * t, 40.0 + 30.0 * t + 0.5 * g * t * t);
+            let s = TrackInput {
+                trajectory: 1,
+                t_us: (t * 1e6).round() as i64,
+                dt_us: if k == 0 { 0 } else { 3000 },
+                x_px: x,
+                y_px: y,
+                sampling: ipc_schema::Sampling::Events,
+            };
+            let a = own.step(&s);
+            let b = seen.step(&TrackInput {
+                x_px: map.x(x),
+                y_px: map.y(y),
+                ..s
+            });
+            assert!(
+                (map.y_back(b.y_f_px) - a.y_f_px).abs() < 1e-6 * (1.0 + a.y_f_px.abs()),
+                "sample {k}: {} vs {}",
+                map.y_back(b.y_f_px),
+                a.y_f_px
+            );
+            assert!((b.t_f_us - a.t_f_us).abs() <= 1, "sample {k}");
+        }
     }
 
     /// A predictor that answers "the ball crosses at its current row, now".

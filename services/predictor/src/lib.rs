@@ -3,6 +3,7 @@
 
 pub mod accuracy;
 pub mod compat;
+pub mod encoder;
 pub mod endpoint;
 pub mod frame_map;
 pub mod gamma;

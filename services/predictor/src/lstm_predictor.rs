@@ -1,5 +1,6 @@
 //! The LSTM behind the `EndPointPredictor` interface.
 
+use crate::encoder::Encoder;
 use crate::endpoint::{EndPoint, EndPointPredictor, TrackInput};
 use crate::lstm::cell::{LstmStep, Precision};
 use crate::lstm::kernels::Isa;
@@ -10,6 +11,7 @@ use crate::model::Model;
 pub struct LstmPredictor {
     model: Model,
     step: LstmStep,
+    encoder: Encoder,
     id: u64,
 }
 
@@ -22,15 +24,22 @@ impl LstmPredictor {
     /// Prepares `model` for stepping with its matrix stored in `precision`.
     pub fn with_precision(model: Model, precision: Precision) -> Self {
         let step = LstmStep::with_precision(&model.weights, precision);
-        let id = model.id();
-        LstmPredictor { model, step, id }
+        Self::assemble(model, step)
     }
 
     /// As `with_precision` with the `isa` kernel, or `None` where this CPU cannot run it.
     pub fn with_kernel(model: Model, precision: Precision, isa: Isa) -> Option<Self> {
         let step = LstmStep::with_kernel(&model.weights, precision, isa)?;
-        let id = model.id();
-        Some(LstmPredictor { model, step, id })
+        Some(Self::assemble(model, step))
+    }
+
+    fn assemble(model: Model, step: LstmStep) -> Self {
+        LstmPredictor {
+            id: model.id(),
+            encoder: Encoder::new(&model.meta),
+            model,
+            step,
+        }
     }
 
     /// The step's matrix kernel.
@@ -47,12 +56,13 @@ impl LstmPredictor {
 impl EndPointPredictor for LstmPredictor {
     fn reset(&mut self) {
         self.step.reset();
+        self.encoder.reset();
     }
 
     fn step(&mut self, s: &TrackInput) -> EndPoint {
-        let x = self.model.meta.normalisation.encode(s);
+        let x = self.encoder.encode(s);
         let out = self.step.step(&x);
-        self.model.meta.normalisation.decode(out, s)
+        self.encoder.decode(out, s)
     }
 
     fn model_id(&self) -> u64 {

@@ -13,6 +13,7 @@
 //!   crossing row itself), and the time still to go before the crossing, in seconds, both
 //!   from the sample's own position and time.
 
+use crate::encoder::PhysicsPrior;
 use crate::endpoint::{EndPoint, TrackInput};
 use crate::lstm::LstmWeights;
 use evcatch_geometry::{Direction, SetupConfig};
@@ -106,8 +107,11 @@ pub struct ModelMeta {
     /// The geometry it was trained in (direction, interception column, table row, scale);
     /// files from before these keys were written were all trained in the default lab.
     pub geometry: SetupConfig,
-    /// Input and output encoding.
+    /// Input and output encoding of x, y and dt.
     pub normalisation: Normalisation,
+    /// The physics baseline a physics-informed model corrects (two more inputs, and outputs
+    /// that are corrections to it; see `encoder`); `None` for the seed's plain LSTM.
+    pub prior: Option<PhysicsPrior>,
     /// How it was trained (data, seed, epochs, losses, time), free-form JSON.
     pub manifest: serde_json::Value,
 }
@@ -200,9 +204,25 @@ impl Model {
                 )));
             }
         }
-        if input != 3 || output != 2 {
+        let prior: Option<PhysicsPrior> = match meta.get("physics_prior") {
+            Some(j) => {
+                let p: PhysicsPrior = serde_json::from_str(j)
+                    .map_err(|e| err(format!("metadata `physics_prior`: {e}")))?;
+                p.validate()
+                    .map_err(|(k, m)| err(format!("metadata `physics_prior` {k}: {m}")))?;
+                Some(p)
+            }
+            None => None,
+        };
+        let inputs = if prior.is_some() { 5 } else { 3 };
+        if input != inputs || output != 2 {
             return Err(err(format!(
-                "the model maps {input} inputs to {output} outputs; evcatch needs 3 → 2"
+                "the model maps {input} inputs to {output} outputs; evcatch needs {inputs} → 2{}",
+                if prior.is_some() {
+                    " with a physics prior"
+                } else {
+                    ""
+                }
             )));
         }
         let mut it = tensors.into_iter().map(|(_, v)| v);
@@ -279,6 +299,7 @@ impl Model {
                 sampling,
                 geometry,
                 normalisation,
+                prior,
                 manifest,
             },
         })
@@ -333,6 +354,12 @@ impl Model {
             "normalisation".to_string(),
             serde_json::to_string(&self.meta.normalisation).map_err(|e| e.to_string())?,
         );
+        if let Some(p) = &self.meta.prior {
+            meta.insert(
+                "physics_prior".to_string(),
+                serde_json::to_string(p).map_err(|e| e.to_string())?,
+            );
+        }
         meta.insert("manifest".to_string(), self.meta.manifest.to_string());
         safetensors::serialize(views, Some(meta)).map_err(|e| e.to_string())
     }
@@ -371,6 +398,7 @@ mod tests {
                 sampling: "events".into(),
                 geometry: SetupConfig::default(),
                 normalisation: Normalisation::default(),
+                prior: None,
                 manifest: serde_json::json!({"epochs": 3}),
             },
         }
@@ -383,6 +411,23 @@ mod tests {
         let back = Model::from_bytes("mem", &bytes).expect("loads");
         assert_eq!(back, m);
         assert_eq!(back.id(), m.id());
+    }
+
+    #[test]
+    fn a_physics_informed_model_round_trips_and_needs_its_five_inputs() {
+        let mut m = model();
+        m.meta.prior = Some(crate::encoder::PhysicsPrior::new(
+            crate::physics::PhysicsConfig::default(),
+        ));
+        // Three inputs with a prior: refused when loaded.
+        let e = Model::from_bytes("m", &m.to_bytes().expect("serialises")).expect_err("3 inputs");
+        assert!(e.to_string().contains("needs 5"), "{e}");
+        m.weights = LstmWeights::init(5, 6, 2, 1);
+        let back = Model::from_bytes("m", &m.to_bytes().expect("serialises")).expect("loads");
+        assert_eq!(back, m);
+        // Five inputs without one: refused too.
+        m.meta.prior = None;
+        assert!(Model::from_bytes("m", &m.to_bytes().expect("serialises")).is_err());
     }
 
     #[test]

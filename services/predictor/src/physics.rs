@@ -27,7 +27,7 @@
 //! data arrives. The fitted state at the newest sample is then flown forward in closed form,
 //! bouncing at the bounce row, until x reaches the interception column.
 
-use serde::Deserialize;
+use serde::{Deserialize, Serialize};
 
 use crate::endpoint::{EndPoint, EndPointPredictor, TrackInput};
 use evcatch_geometry::{InterceptionLine, SetupConfig};
@@ -48,7 +48,7 @@ const LEARN_MAX_COUNT: f64 = 8.0;
 const MIN_VX_PX_S: f64 = 1.0;
 
 /// Settings of the physics predictor.
-#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct PhysicsConfig {
     /// Gravity in the image, px/s² (+y is down); unset: 9.81 m/s² × `[setup] px_per_m`.
@@ -126,6 +126,16 @@ impl Default for PhysicsConfig {
 }
 
 impl PhysicsConfig {
+    /// These settings with the values left to the lab (gravity, bounce row) filled in from
+    /// `setup`: what a predictor of this lab runs, written out.
+    pub fn resolved(&self, setup: &SetupConfig) -> Self {
+        PhysicsConfig {
+            gravity_px_s2: Some(self.gravity_px_s2.unwrap_or_else(|| setup.gravity_px_s2())),
+            bounce_row_px: Some(self.bounce_row_px.unwrap_or_else(|| setup.bounce_row_px())),
+            ..self.clone()
+        }
+    }
+
     /// Returns `(key, problem)` for the first invalid value.
     pub fn validate(&self) -> Result<(), (&'static str, String)> {
         for (k, v, lo, hi) in [

@@ -2,10 +2,11 @@
 //! with exponential learning-rate decay, global gradient clipping, validation every epoch and
 //! best-model keeping.
 
+use crate::encoder::Encoder;
 use crate::labelled::Labelled;
 use crate::lstm::LstmWeights;
-use crate::lstm::train::{Adam, Batch, Cache, Sequence, backward, clip_grad_norm, forward};
-use crate::model::Normalisation;
+use crate::lstm::train::{Adam, Batch, Cache, Loss, Sequence, backward, clip_grad_norm, forward};
+use crate::model::ModelMeta;
 use rand::SeedableRng;
 use rand::seq::SliceRandom;
 
@@ -28,6 +29,8 @@ pub struct TrainConfig {
     pub seed: u64,
     /// Threads per batch (the batch is split between them).
     pub threads: usize,
+    /// How errors are scored (training and validation alike).
+    pub loss: Loss,
 }
 
 impl Default for TrainConfig {
@@ -41,7 +44,21 @@ impl Default for TrainConfig {
             clip: 1.0,
             seed: 1,
             threads: 2,
+            loss: Loss::Mse,
         }
+    }
+}
+
+/// The loss a model of this kind trains with: the seed's MSE for a plain model; for a
+/// physics-informed one a Huber loss a tenth of a correction unit wide (about 1 px and 2 ms
+/// early on), nearly an absolute error: its targets are heavy-tailed (the physics before its
+/// first fit, a bounce nobody could see coming), and the end-point errors are judged by
+/// their medians.
+pub fn loss_for(meta: &ModelMeta) -> Loss {
+    if meta.prior.is_some() {
+        Loss::Huber(0.1)
+    } else {
+        Loss::Mse
     }
 }
 
@@ -60,13 +77,18 @@ pub struct EpochReport {
     pub seconds: f64,
 }
 
-/// Turns labelled trajectories into normalised sequences (targets at every step).
-pub fn sequences(items: &[Labelled], norm: &Normalisation) -> Vec<Sequence> {
+/// Turns labelled trajectories into the model's sequences (inputs and targets at every step),
+/// through the same `Encoder` the run-time predictor uses. The trajectories are encoded in
+/// order by one encoder, as a live predictor meets them.
+pub fn sequences(items: &[Labelled], meta: &ModelMeta) -> Vec<Sequence> {
+    let mut enc = Encoder::new(meta);
+    let n_in = enc.inputs();
     items
         .iter()
         .map(|l| {
+            enc.reset();
             let mut s = Sequence {
-                inputs: Vec::with_capacity(3 * l.samples.len()),
+                inputs: Vec::with_capacity(n_in * l.samples.len()),
                 targets: Vec::with_capacity(2 * l.samples.len()),
             };
             for (k, p) in l.samples.iter().enumerate() {
@@ -74,13 +96,26 @@ pub fn sequences(items: &[Labelled], norm: &Normalisation) -> Vec<Sequence> {
                 if k == 0 {
                     p.dt_us = 0;
                 }
-                s.inputs.extend_from_slice(&norm.encode(&p));
+                s.inputs.extend_from_slice(&enc.encode(&p)[..n_in]);
                 s.targets
-                    .extend_from_slice(&norm.target(&p, l.y_f_px, l.t_f_us));
+                    .extend_from_slice(&enc.target(&p, l.y_f_px, l.t_f_us));
             }
             s
         })
         .collect()
+}
+
+/// Fresh weights for a model of `meta`'s inputs. A physics-informed model starts with a zero
+/// head: its first answer is the physics baseline's, and training moves it only where the
+/// validation loss says the correction pays.
+pub fn fresh_weights(meta: &ModelMeta, hidden: usize, seed: u64) -> LstmWeights {
+    let inputs = Encoder::new(meta).inputs();
+    let mut w = LstmWeights::init(inputs, hidden, 2, seed);
+    if meta.prior.is_some() {
+        w.head_weight.iter_mut().for_each(|v| *v = 0.0);
+        w.head_bias.iter_mut().for_each(|v| *v = 0.0);
+    }
+    w
 }
 
 /// Batches of similar length (sorted by length, cut every `size`): little padding.
@@ -95,6 +130,7 @@ fn batch_grad(
     w: &LstmWeights,
     seqs: &[&Sequence],
     threads: usize,
+    loss: Loss,
     caches: &mut [Cache],
 ) -> (f64, LstmWeights, usize) {
     let parts: Vec<&[&Sequence]> = seqs
@@ -106,7 +142,7 @@ fn batch_grad(
             .zip(caches.iter_mut())
             .map(|(part, cache)| {
                 s.spawn(move || {
-                    let b = Batch::new(part, 3, 2);
+                    let b = Batch::new(part, w.input, w.output).with_loss(loss);
                     let loss = forward(w, &b, cache);
                     let mut g = LstmWeights::zeros(w.input, w.hidden, w.output);
                     backward(w, &b, cache, &mut g);
@@ -138,33 +174,34 @@ fn batch_grad(
 }
 
 /// Mean loss over `seqs` (validation).
-pub fn evaluate(w: &LstmWeights, seqs: &[Sequence], batch: usize) -> f64 {
+pub fn evaluate(w: &LstmWeights, seqs: &[Sequence], batch: usize, loss: Loss) -> f64 {
     let mut cache = Cache::default();
     let (mut sum, mut n) = (0.0, 0usize);
     for b in buckets(seqs, batch) {
         let refs: Vec<&Sequence> = b.iter().map(|&i| &seqs[i]).collect();
-        let bt = Batch::new(&refs, 3, 2);
+        let bt = Batch::new(&refs, w.input, w.output).with_loss(loss);
         sum += forward(w, &bt, &mut cache) * bt.valid as f64;
         n += bt.valid;
     }
     if n == 0 { f64::NAN } else { sum / n as f64 }
 }
 
-/// Trains from `init` (or fresh weights); returns the weights of the best validation epoch
-/// and every epoch's report. `progress` is called after each epoch.
+/// Trains from `init` (a base model, or `fresh_weights`); returns the weights of the best
+/// validation epoch (the start counts as epoch 0) and every epoch's report. `progress` is
+/// called after each epoch.
 pub fn train(
     train: &[Sequence],
     val: &[Sequence],
     cfg: &TrainConfig,
-    init: Option<LstmWeights>,
+    init: LstmWeights,
     mut progress: impl FnMut(&EpochReport),
 ) -> (LstmWeights, Vec<EpochReport>) {
-    let mut w = init.unwrap_or_else(|| LstmWeights::init(3, cfg.hidden, 2, cfg.seed));
+    let mut w = init;
     let mut adam = Adam::new(&w, cfg.lr);
     let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(cfg.seed);
     let mut order = buckets(train, cfg.batch);
     let mut caches: Vec<Cache> = (0..cfg.threads.max(1)).map(|_| Cache::default()).collect();
-    let mut best = (evaluate(&w, val, cfg.batch), w.clone());
+    let mut best = (evaluate(&w, val, cfg.batch, cfg.loss), w.clone());
     let mut reports = vec![];
     for epoch in 1..=cfg.epochs {
         let start = std::time::Instant::now();
@@ -172,7 +209,7 @@ pub fn train(
         let (mut sum, mut n) = (0.0, 0usize);
         for b in &order {
             let refs: Vec<&Sequence> = b.iter().map(|&i| &train[i]).collect();
-            let (loss, mut g, valid) = batch_grad(&w, &refs, cfg.threads, &mut caches);
+            let (loss, mut g, valid) = batch_grad(&w, &refs, cfg.threads, cfg.loss, &mut caches);
             if !loss.is_finite() {
                 continue;
             }
@@ -181,7 +218,7 @@ pub fn train(
             sum += loss * valid as f64;
             n += valid;
         }
-        let val_loss = evaluate(&w, val, cfg.batch);
+        let val_loss = evaluate(&w, val, cfg.batch, cfg.loss);
         let r = EpochReport {
             epoch,
             train_loss: sum / n.max(1) as f64,
@@ -240,12 +277,22 @@ mod tests {
             .collect()
     }
 
+    fn plain() -> ModelMeta {
+        ModelMeta {
+            sampling: "events".into(),
+            geometry: Default::default(),
+            normalisation: Default::default(),
+            prior: None,
+            manifest: serde_json::Value::Null,
+        }
+    }
+
     #[test]
     fn training_learns_a_simple_end_point_and_keeps_the_best_epoch() {
-        let norm = Normalisation::default();
+        let meta = plain();
         let (tr, va) = (
-            sequences(&lines(96, 1), &norm),
-            sequences(&lines(32, 2), &norm),
+            sequences(&lines(96, 1), &meta),
+            sequences(&lines(32, 2), &meta),
         );
         let cfg = TrainConfig {
             hidden: 16,
@@ -256,10 +303,11 @@ mod tests {
             clip: 1.0,
             seed: 3,
             threads: 2,
+            loss: Loss::Mse,
         };
-        let before = evaluate(&LstmWeights::init(3, 16, 2, 3), &va, 16);
-        let (w, reports) = train(&tr, &va, &cfg, None, |_| {});
-        let after = evaluate(&w, &va, 16);
+        let before = evaluate(&LstmWeights::init(3, 16, 2, 3), &va, 16, Loss::Mse);
+        let (w, reports) = train(&tr, &va, &cfg, fresh_weights(&meta, 16, 3), |_| {});
+        let after = evaluate(&w, &va, 16, Loss::Mse);
         assert_eq!(reports.len(), 15);
         assert!(after < before * 0.2, "validation loss {before} → {after}");
         let best = reports
@@ -274,13 +322,12 @@ mod tests {
 
     #[test]
     fn a_split_batch_has_the_gradient_of_the_whole_batch() {
-        let norm = Normalisation::default();
-        let seqs = sequences(&lines(6, 4), &norm);
+        let seqs = sequences(&lines(6, 4), &plain());
         let refs: Vec<&Sequence> = seqs.iter().collect();
         let w = LstmWeights::init(3, 8, 2, 1);
         let mut caches: Vec<Cache> = (0..2).map(|_| Cache::default()).collect();
-        let (l1, g1, _) = batch_grad(&w, &refs, 1, &mut caches);
-        let (l2, g2, _) = batch_grad(&w, &refs, 2, &mut caches);
+        let (l1, g1, _) = batch_grad(&w, &refs, 1, Loss::Mse, &mut caches);
+        let (l2, g2, _) = batch_grad(&w, &refs, 2, Loss::Mse, &mut caches);
         assert!((l1 - l2).abs() < 1e-6);
         for (a, b) in g1.params().iter().zip(g2.params()) {
             for (x, y) in a.iter().zip(b.iter()) {

@@ -30,6 +30,43 @@ impl Sequence {
     }
 }
 
+/// How an output's error `d` is scored (summed over outputs, averaged over valid steps).
+#[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize)]
+pub enum Loss {
+    /// `d²`.
+    #[default]
+    Mse,
+    /// `d²` for `|d| ≤ δ`, `δ(2|d| − δ)` beyond (Huber, scaled to equal the MSE near 0): a
+    /// few wild targets — the physics prior before its first fit — pull with a bounded
+    /// force, so the typical throw decides the weights.
+    Huber(f32),
+}
+
+impl Loss {
+    /// The score of one error.
+    fn value(self, d: f64) -> f64 {
+        match self {
+            Loss::Mse => d * d,
+            Loss::Huber(delta) => {
+                let (a, delta) = (d.abs(), delta as f64);
+                if a <= delta {
+                    d * d
+                } else {
+                    delta * (2.0 * a - delta)
+                }
+            }
+        }
+    }
+
+    /// d(score)/d(d) / 2.
+    fn half_slope(self, d: f32) -> f32 {
+        match self {
+            Loss::Mse => d,
+            Loss::Huber(delta) => d.clamp(-delta, delta),
+        }
+    }
+}
+
 /// A padded, time-major batch: `x` [T, B, I], `y` [T, B, O], `mask` [T, B].
 #[derive(Debug, Clone, Default)]
 pub struct Batch {
@@ -45,6 +82,8 @@ pub struct Batch {
     pub mask: Vec<f32>,
     /// Real steps in the batch.
     pub valid: usize,
+    /// How its errors are scored.
+    pub loss: Loss,
 }
 
 impl Batch {
@@ -59,6 +98,7 @@ impl Batch {
             y: vec![0.0; t * b * output],
             mask: vec![0.0; t * b],
             valid: 0,
+            loss: Loss::Mse,
         };
         for (j, s) in seqs.iter().enumerate() {
             for k in 0..s.len(input) {
@@ -72,6 +112,12 @@ impl Batch {
             }
         }
         batch
+    }
+
+    /// The batch scored with `loss`.
+    pub fn with_loss(mut self, loss: Loss) -> Self {
+        self.loss = loss;
+        self
     }
 }
 
@@ -155,7 +201,7 @@ impl Cache {
     }
 }
 
-/// Forward pass over `batch`; returns the masked MSE (mean over valid step × output pairs).
+/// Forward pass over `batch`; returns its masked loss (mean over valid step × output pairs).
 pub fn forward(w: &LstmWeights, batch: &Batch, cache: &mut Cache) -> f64 {
     let (i_n, h_n, o_n) = (w.input, w.hidden, w.output);
     let (t_n, b_n) = (batch.steps, batch.size);
@@ -240,7 +286,7 @@ pub fn forward(w: &LstmWeights, batch: &Batch, cache: &mut Cache) -> f64 {
             if m > 0.0 {
                 for o in 0..o_n {
                     let d = (out[j * o_n + o] - batch.y[(t * b_n + j) * o_n + o]) as f64;
-                    sq += d * d;
+                    sq += batch.loss.value(d);
                 }
             }
         }
@@ -271,8 +317,11 @@ pub fn backward(w: &LstmWeights, batch: &Batch, cache: &Cache, grad: &mut LstmWe
         for j in 0..b_n {
             let m = batch.mask[t * b_n + j];
             for o in 0..o_n {
-                d_out[j * o_n + o] =
-                    m * scale * (out[j * o_n + o] - batch.y[(t * b_n + j) * o_n + o]);
+                d_out[j * o_n + o] = m
+                    * scale
+                    * batch
+                        .loss
+                        .half_slope(out[j * o_n + o] - batch.y[(t * b_n + j) * o_n + o]);
             }
         }
         let h_t = &cache.h[(t + 1) * b_n * h_n..(t + 2) * b_n * h_n];
@@ -463,13 +512,25 @@ mod tests {
         (w, seqs)
     }
 
-    #[test]
-    fn gradients_match_central_finite_differences() {
+    fn check_gradients(loss: Loss) {
         let (w, seqs) = tiny();
         let refs: Vec<&Sequence> = seqs.iter().collect();
-        let batch = Batch::new(&refs, 3, 2);
+        let batch = Batch::new(&refs, 3, 2).with_loss(loss);
         let mut cache = Cache::default();
         forward(&w, &batch, &mut cache);
+        if let Loss::Huber(delta) = loss {
+            let beyond = cache
+                .out
+                .iter()
+                .zip(&batch.y)
+                .zip(batch.mask.iter().flat_map(|m| [m, m]))
+                .filter(|((o, y), m)| **m > 0.0 && (*o - *y).abs() > delta)
+                .count();
+            assert!(
+                beyond > 0,
+                "the test must reach the linear part of the loss"
+            );
+        }
         let mut g = LstmWeights::zeros(3, 4, 2);
         backward(&w, &batch, &cache, &mut g);
         let eps = 1e-2f32;
@@ -484,10 +545,20 @@ mod tests {
                 let an = g.params()[p][k] as f64;
                 assert!(
                     (fd - an).abs() <= 2e-3 + 2e-2 * an.abs(),
-                    "param {p}[{k}]: finite difference {fd}, backprop {an}"
+                    "{loss:?} param {p}[{k}]: finite difference {fd}, backprop {an}"
                 );
             }
         }
+    }
+
+    #[test]
+    fn gradients_match_central_finite_differences() {
+        check_gradients(Loss::Mse);
+    }
+
+    #[test]
+    fn huber_gradients_match_central_finite_differences() {
+        check_gradients(Loss::Huber(0.3));
     }
 
     #[test]
