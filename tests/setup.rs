@@ -123,3 +123,116 @@ fn a_right_to_left_lab_is_set_up_from_its_recorded_session() {
     }
     sb.finish();
 }
+
+/// Closed-form throws of a right-to-left lab at `px_per_m`, bouncing on `table_row` (ball
+/// centre one radius above it) with restitution `e` and tangential loss `loss`, sampled every
+/// 2 ms with ±0.3 px of deterministic jitter, as another tracker would write them.
+fn closed_form_tracks(n: usize, px_per_m: f64, table_row: f64, e: f64, loss: f64) -> String {
+    let g = 9.81 * px_per_m;
+    let bounce_row = table_row - 0.025 * px_per_m;
+    let mut csv = String::from("trajectory,t_us,x_px,y_px\n");
+    for k in 0..n {
+        let f = k as f64 / n as f64;
+        let (mut x, mut y) = (300.0, bounce_row - (0.25 + 0.3 * f) * px_per_m);
+        let (mut vx, mut vy) = (-(1.6 + 0.8 * f) * px_per_m, (-0.5 + f) * px_per_m);
+        let t0 = 3_000_000 * k as i64;
+        let dt = 0.0005;
+        for step in 0.. {
+            if x < 5.0 {
+                break;
+            }
+            if step % 4 == 0 {
+                let jitter = 0.3 * ((step as f64 * 1.7 + k as f64).sin());
+                csv.push_str(&format!(
+                    "{},{},{:.3},{:.3}\n",
+                    k + 1,
+                    t0 + (step as f64 * dt * 1e6) as i64,
+                    x + jitter,
+                    y - jitter
+                ));
+            }
+            x += vx * dt;
+            vy += g * dt;
+            y += vy * dt;
+            if y > bounce_row && vy > 0.0 {
+                y = bounce_row - (y - bounce_row) * e;
+                vy = -e * vy;
+                vx *= 1.0 - loss;
+            }
+        }
+    }
+    csv
+}
+
+/// `--tracks` from another tracker and no calibration: the geometry comes back from the closed
+/// form it was drawn from, the predictor is set up, and no calibration is written.
+#[test]
+fn a_lab_is_set_up_from_track_csvs_alone() {
+    let mut sb = Sandbox::new("");
+    let tracks = sb.dir.join("tracks.csv");
+    std::fs::write(&tracks, closed_form_tracks(16, 190.0, 170.0, 0.8, 0.1)).expect("write");
+    let out = sb.dir.join("lab");
+    let mut setup = sb.evcatch();
+    setup
+        .arg("setup")
+        .arg("--tracks")
+        .arg(&tracks)
+        .args(["--interception-x", "25", "--models"])
+        .arg(sb.dir.join("no-models"))
+        .arg("--out")
+        .arg(&out);
+    let done = sb.run(setup, Duration::from_secs(300));
+    assert!(done.status.success(), "{}", done.stderr);
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("setup.json")).expect("setup.json"))
+            .expect("JSON");
+    let lab = &report["setup"];
+    assert_eq!(lab["direction"], "right-to-left", "{report}");
+    let px_per_m = lab["px_per_m"].as_f64().expect("px_per_m");
+    let table = lab["table_row_px"].as_f64().expect("table_row_px");
+    assert!((px_per_m - 190.0).abs() < 190.0 * 0.02, "px/m {px_per_m}");
+    assert!((table - 170.0).abs() < 2.0, "table row {table}");
+    let e = report["inferred"]["restitution"]["mean"]
+        .as_f64()
+        .expect("e");
+    assert!((e - 0.8).abs() < 0.05, "restitution {e}");
+    let loss = report["inferred"]["tangential_loss"]["mean"]
+        .as_f64()
+        .expect("loss");
+    assert!((loss - 0.1).abs() < 0.05, "tangential loss {loss}");
+    assert!(report["calibration"].is_null(), "{report}");
+    assert!(!out.join("calibration.toml").exists());
+    let cfg = out.join("evcatch.toml");
+    let mut check = sb.evcatch();
+    check.arg("config").arg(&cfg);
+    let checked = sb.run(check, Duration::from_secs(30));
+    assert!(checked.status.success(), "{}", checked.stderr);
+
+    // Mixed directions in one session: one line, exit 2.
+    let mixed = sb.dir.join("mixed.csv");
+    let mut text = closed_form_tracks(10, 190.0, 170.0, 0.8, 0.1);
+    for line in closed_form_tracks(10, 190.0, 170.0, 0.8, 0.1)
+        .lines()
+        .skip(1)
+    {
+        // The same throws mirrored (left to right), as trajectories 101…
+        let v: Vec<&str> = line.split(',').collect();
+        let (id, t, x, y) = (v[0].parse::<u32>().unwrap_or(0), v[1], v[2], v[3]);
+        let x: f64 = x.parse().unwrap_or(0.0);
+        text.push_str(&format!("{},{t},{:.3},{y}\n", id + 100, 50.0 + (300.0 - x)));
+    }
+    std::fs::write(&mixed, text).expect("write");
+    let dir = sb.dir.join("bad");
+    let mut c = sb.evcatch();
+    c.arg("setup")
+        .arg("--tracks")
+        .arg(&mixed)
+        .args(["--interception-x", "150", "--out"])
+        .arg(&dir);
+    let f = sb.run(c, Duration::from_secs(120));
+    assert_eq!(f.status.code(), Some(2), "{}", f.stderr);
+    let last = f.stderr_lines().last().copied().unwrap_or_default();
+    assert!(last.contains("direction"), "{}", f.stderr);
+    assert!(!dir.exists());
+    sb.finish();
+}

@@ -11,6 +11,7 @@ use evcatch_camera::CameraConfig;
 use evcatch_camera::source::{Chunk, EventSource, SimSource};
 use evcatch_geometry::{InterceptionLine, SetupConfig};
 use evcatch_predictor::endpoint::TrackInput;
+use evcatch_predictor::frame_map::FrameMap;
 use evcatch_predictor::labelled::Labelled;
 use evcatch_tracker::TrackerConfig;
 use evcatch_tracker::TrackerCore;
@@ -300,4 +301,14 @@ mod tests {
         assert_eq!(back[0].samples.len(), sets[0][0].samples.len());
         let _ = std::fs::remove_dir_all(&dir);
     }
+}
+
+/// A labelled trajectory of a lab in a model's frame.
+pub fn map_labelled(map: &FrameMap, mut l: Labelled) -> Labelled {
+    for s in &mut l.samples {
+        s.x_px = map.x(s.x_px);
+        s.y_px = map.y(s.y_px);
+    }
+    l.y_f_px = map.y(l.y_f_px);
+    l
 }

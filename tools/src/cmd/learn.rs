@@ -5,16 +5,21 @@ use crate::progress::Progress;
 use evcatch_camera::CameraConfig;
 use evcatch_camera::source::{Chunk, EventSource, ReplaySource};
 use evcatch_geometry::{InterceptionLine, SetupConfig};
-use evcatch_pipeline::dataset::{MultiTracker, simulate, split_units};
+use evcatch_pipeline::dataset::{MultiTracker, map_labelled, simulate, split_units};
+use evcatch_pipeline::randomise::{LabRanges, draw_lab};
+use evcatch_predictor::encoder::PhysicsPrior;
 use evcatch_predictor::endpoint::TrackInput;
 use evcatch_predictor::frame_map::FrameMap;
 use evcatch_predictor::labelled::{Labelled, read_csv, write_csv};
 use evcatch_predictor::lstm::cell::Precision;
+use evcatch_predictor::lstm::train::Loss;
 use evcatch_predictor::model::{Model, ModelMeta, Normalisation};
 use evcatch_predictor::session::Session;
 use evcatch_predictor::shell::PredictorConfig;
 use evcatch_predictor::spec::{BuiltPredictor, PredictorSpec, SpecError};
-use evcatch_predictor::training::{EpochReport, TrainConfig, sequences, train};
+use evcatch_predictor::training::{
+    EpochReport, TrainConfig, fresh_weights, loss_for, sequences, train,
+};
 use evcatch_tracker::TrackerConfig;
 use evcatch_tracker::config::SamplingName;
 use ipc_schema::Sampling;
@@ -62,6 +67,12 @@ pub struct DatasetArgs {
     /// Worker threads (default: every core).
     #[arg(long)]
     threads: Option<usize>,
+    /// Domain randomisation: every work unit of throws is rendered in a lab drawn from its
+    /// seed (direction, interception column, table row, scale, roll, lens, bounce
+    /// statistics; `evcatch_pipeline::randomise`), and labelled in the config's `[setup]`
+    /// frame through the same map a running model serves other labs with.
+    #[arg(long)]
+    randomise_labs: bool,
 }
 
 const SAMPLINGS: [Sampling; 3] = [Sampling::Events, Sampling::Events33Hz, Sampling::Events10Hz];
@@ -84,7 +95,8 @@ pub fn dataset(a: DatasetArgs) -> Result<(), CliError> {
         .max(1);
     std::fs::create_dir_all(&a.out).map_err(|e| other(format!("{}: {e}", a.out.display())))?;
     let start = std::time::Instant::now();
-    let mut manifest = serde_json::json!({ "seed": a.seed, "samplings": SAMPLINGS.map(|s| s.as_str()), "splits": {} });
+    let mut manifest = serde_json::json!({ "seed": a.seed, "samplings": SAMPLINGS.map(|s| s.as_str()), "splits": {},
+        "randomised_labs": a.randomise_labs });
     for (split_idx, (name, n)) in [("train", a.train), ("val", a.val), ("test", a.test)]
         .into_iter()
         .enumerate()
@@ -104,9 +116,28 @@ pub fn dataset(a: DatasetArgs) -> Result<(), CliError> {
                             break;
                         }
                         let (seed, throws) = units[k];
-                        let r = simulate(&cam, &setup, &trk, &SAMPLINGS, seed, throws, |d| {
-                            progress.inc(u64::from(d))
-                        });
+                        let r = if a.randomise_labs {
+                            let lab = draw_lab(&cam, &setup, &LabRanges::default(), seed);
+                            let map = FrameMap::between(&lab.setup, &setup);
+                            simulate(
+                                &lab.camera,
+                                &lab.setup,
+                                &trk,
+                                &SAMPLINGS,
+                                seed,
+                                throws,
+                                |d| progress.inc(u64::from(d)),
+                            )
+                            .map(|per| {
+                                per.into_iter()
+                                    .map(|v| v.into_iter().map(|l| map_labelled(&map, l)).collect())
+                                    .collect()
+                            })
+                        } else {
+                            simulate(&cam, &setup, &trk, &SAMPLINGS, seed, throws, |d| {
+                                progress.inc(u64::from(d))
+                            })
+                        };
                         if let Ok(mut slot) = results[k].lock() {
                             *slot = Some(r);
                         }
@@ -201,6 +232,19 @@ pub struct TrainArgs {
     /// Microseconds per input unit of dt (default 100 000).
     #[arg(long)]
     dt_scale_us: Option<f64>,
+    /// Physics-informed: the model also sees the physics baseline's answer (the config's
+    /// `[predictor.physics]` in the dataset's geometry) and learns a correction to it,
+    /// starting from it (a zero head).
+    #[arg(long)]
+    physics_prior: bool,
+    /// Score errors with a Huber loss of this width (in output units; 0: the MSE). Default:
+    /// the model kind's (MSE for a plain model, 0.1 for a physics-informed one).
+    #[arg(long)]
+    huber_delta: Option<f64>,
+    /// Deployment config whose `[setup]` (the dataset's geometry) and `[predictor.physics]`
+    /// to use (default: the checkout's deploy/evcatch.toml, else built-in defaults).
+    #[arg(long, short)]
+    config: Option<PathBuf>,
 }
 
 fn check_train_args(epochs: usize, lr: f64, decay: f64) -> Result<(), CliError> {
@@ -280,6 +324,7 @@ pub fn fit_model(
         clip: 1.0,
         seed: 1,
         threads: o.threads,
+        loss: loss_for(&meta),
     };
     fit(train_set, val_set, &cfg, init, meta, out, what)
 }
@@ -293,8 +338,7 @@ fn fit(
     out: &Path,
     what: &str,
 ) -> Result<(), CliError> {
-    let norm = meta.normalisation;
-    let (tr, va) = (sequences(train_set, &norm), sequences(val_set, &norm));
+    let (tr, va) = (sequences(train_set, &meta), sequences(val_set, &meta));
     if tr.is_empty() || va.is_empty() {
         return Err(CliError::Other(format!(
             "{what}: no training or validation trajectories"
@@ -309,7 +353,8 @@ fn fit(
     );
     let start = std::time::Instant::now();
     let progress = Progress::new(what, "epochs", cfg.epochs as u64);
-    let (w, reports) = train(&tr, &va, cfg, init.map(|m| m.weights), |r| {
+    let init = init.map_or_else(|| fresh_weights(&meta, cfg.hidden, cfg.seed), |m| m.weights);
+    let (w, reports) = train(&tr, &va, cfg, init, |r| {
         progress.println(&format!(
             "{what}: epoch {:>3}  train {:.3e}  val {:.3e}  lr {:.2e}  {:.1} s",
             r.epoch, r.train_loss, r.val_loss, r.lr, r.seconds
@@ -348,7 +393,7 @@ pub fn train_cmd(a: TrainArgs) -> Result<(), CliError> {
     if a.limit > 0 {
         tr.truncate(a.limit);
     }
-    let cfg = TrainConfig {
+    let mut cfg = TrainConfig {
         hidden: a.hidden,
         epochs: a.epochs,
         batch: a.batch,
@@ -357,6 +402,7 @@ pub fn train_cmd(a: TrainArgs) -> Result<(), CliError> {
         clip: 1.0,
         seed: a.seed,
         threads: a.threads,
+        loss: Loss::Mse,
     };
     let ds_manifest: serde_json::Value = std::fs::read_to_string(a.data.join("manifest.json"))
         .ok()
@@ -380,13 +426,35 @@ pub fn train_cmd(a: TrainArgs) -> Result<(), CliError> {
         }
         normalisation.dt_scale_us = v;
     }
+    // The dataset's geometry (its manifest would name another if it had one).
+    let geometry = configs(&a.config)?.1;
+    let prior = if a.physics_prior {
+        let pc: PredictorConfig = super::load_config(a.config.clone())?.section("predictor")?;
+        let prior = PhysicsPrior::new(pc.physics.resolved(&geometry));
+        prior
+            .validate()
+            .map_err(|(k, m)| CliError::Usage(format!("[predictor.physics] {k}: {m}")))?;
+        Some(prior)
+    } else {
+        None
+    };
     let meta = ModelMeta {
         sampling: s.as_str().into(),
-        // The dataset's geometry (its manifest would name another if it had one).
-        geometry: configs(&None)?.1,
+        geometry,
         normalisation,
+        prior,
         manifest: serde_json::json!({ "kind": "simulation", "dataset": a.data.display().to_string(), "dataset_manifest": ds_manifest,
             "command": std::env::args().collect::<Vec<_>>().join(" ") }),
+    };
+    cfg.loss = match a.huber_delta {
+        None => loss_for(&meta),
+        Some(d) if d == 0.0 => Loss::Mse,
+        Some(d) if d.is_finite() && d > 0.0 => Loss::Huber(d as f32),
+        Some(d) => {
+            return Err(CliError::Usage(format!(
+                "--huber-delta {d} must be positive, or 0 for the MSE"
+            )));
+        }
     };
     fit(&tr, &va, &cfg, None, meta, &a.out, "train")
 }
@@ -524,7 +592,9 @@ pub fn finetune(a: FinetuneArgs) -> Result<(), CliError> {
     crate::output::refuse_inputs(&a.out, &[&inputs[..], &[a.model.as_path()]].concat())?;
     let base = Model::load(&a.model).map_err(other)?;
     let s = sampling(&base.meta.sampling)?;
-    let mut setup: SetupConfig = super::load_config(a.config.clone())?.section("setup")?;
+    let file = super::load_config(a.config.clone())?;
+    let mut setup: SetupConfig = file.section("setup")?;
+    let lab_physics = file.section::<PredictorConfig>("predictor")?.physics;
     if let Some(x) = a.interception_x {
         setup.interception_x_px = x;
         setup
@@ -561,22 +631,18 @@ pub fn finetune(a: FinetuneArgs) -> Result<(), CliError> {
         clip: 1.0,
         seed: 1,
         threads: a.threads,
+        loss: loss_for(&base.meta),
     };
     let mut meta = base.meta.clone();
+    // A physics-informed model corrects the lab's physics (`[predictor.physics]`), seen in
+    // its frame.
+    if let Some(p) = &mut meta.prior {
+        p.physics = map.physics(&lab_physics);
+    }
     meta.manifest = serde_json::json!({ "kind": "finetune", "base_model": a.model.display().to_string(), "base_manifest": base.meta.manifest,
         "data": a.recordings.iter().chain(&a.tracks).map(|p| p.display().to_string()).collect::<Vec<_>>(),
         "command": std::env::args().collect::<Vec<_>>().join(" ") });
     fit(&tr, &va, &cfg, Some(base), meta, &a.out, "finetune")
-}
-
-/// A labelled trajectory of a lab in a model's frame.
-pub fn map_labelled(map: &FrameMap, mut l: Labelled) -> Labelled {
-    for s in &mut l.samples {
-        s.x_px = map.x(s.x_px);
-        s.y_px = map.y(s.y_px);
-    }
-    l.y_f_px = map.y(l.y_f_px);
-    l
 }
 
 /// Reads `trajectory,t_us,x_px,y_px` (dt computed per trajectory; rows of several

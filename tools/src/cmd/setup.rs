@@ -6,12 +6,11 @@
 //! throws held out of all fitting; and writes a complete deployment config with a report.
 
 use super::CliError;
-use super::learn::{
-    FitOptions, TRACK_FILE_ID_STRIDE, fit_model, label_tracks, map_labelled, read_track_csv,
-};
+use super::learn::{FitOptions, TRACK_FILE_ID_STRIDE, fit_model, label_tracks, read_track_csv};
 use evcatch_camera::source::{Chunk, EventSource, ReplaySource};
 use evcatch_geometry::{Direction, InterceptionLine, SetupConfig};
 use evcatch_pipeline::dataset::MultiTracker;
+use evcatch_pipeline::dataset::map_labelled;
 use evcatch_pipeline::session_fit::{SessionFit, TrackPoint3, fit_session};
 use evcatch_planner::calibration::{Pair, fit_best, read_pairs_csv};
 use evcatch_predictor::accuracy::{Accuracy, measure};
@@ -510,12 +509,17 @@ fn write_setup(
             held_out,
         });
     }
-    // Learned: each shipped model as it is (through the frame map) and fine-tuned here.
-    for (s, items) in &session.labelled {
-        let base_path = a.models.join(format!("{s}.safetensors"));
+    // Learned: each shipped model of both kinds (the seed's plain LSTM and the
+    // physics-informed one, `-pi`) as it is (through the frame map) and fine-tuned here.
+    for ((s, items), (kind, kind_name)) in session
+        .labelled
+        .iter()
+        .flat_map(|si| [(si, ("", "lstm")), (si, ("-pi", "lstm+physics"))])
+    {
+        let base_path = a.models.join(format!("{s}{kind}.safetensors"));
         let Ok(base) = Model::load(&base_path) else {
             eprintln!(
-                "setup: {} not found: no learned candidate for {s}",
+                "setup: {} not found: no {kind_name} candidate for {s}",
                 base_path.display()
             );
             continue;
@@ -529,7 +533,7 @@ fn write_setup(
         };
         let mut p = shipped.build(setup).map_err(other)?.predictor;
         candidates.push(Candidate {
-            name: format!("lstm {s} (shipped)"),
+            name: format!("{kind_name} {s} (shipped)"),
             sampling: Some(*s),
             file: None,
             held_out: BTreeMap::from([(*s, measure(p.as_mut(), &held))]),
@@ -538,9 +542,13 @@ fn write_setup(
         let map_items = |v: Vec<Labelled>| -> Vec<Labelled> {
             v.into_iter().map(|l| map_labelled(&map, l)).collect()
         };
-        let file = format!("models/{s}.safetensors");
+        let file = format!("models/{s}{kind}.safetensors");
         let out = dir.join(&file);
         let mut meta = base.meta.clone();
+        // A physics-informed model corrects this lab's fitted physics, seen in its frame.
+        if let Some(p) = &mut meta.prior {
+            p.physics = map.physics(physics);
+        }
         meta.manifest = serde_json::json!({ "kind": "setup", "base_model": base_path.display().to_string(),
             "base_manifest": base.meta.manifest, "lab": setup_json(setup), "throws": fit.len() });
         let hidden = base.weights.hidden;
@@ -566,7 +574,7 @@ fn write_setup(
         };
         let mut p = tuned.build(setup).map_err(other)?.predictor;
         candidates.push(Candidate {
-            name: format!("lstm {s} (fine-tuned here)"),
+            name: format!("{kind_name} {s} (fine-tuned here)"),
             sampling: Some(*s),
             file: Some(file),
             held_out: BTreeMap::from([(*s, measure(p.as_mut(), &held))]),

@@ -55,7 +55,9 @@ pub struct EvalArgs {
     #[arg(long, default_value = "models")]
     models: PathBuf,
     /// Folder of the LSTMs for the field sessions, named `<sampling>.safetensors` (e.g. the
-    /// `models/` of an `evcatch setup` folder; default: `--models` with the `-field` files).
+    /// `models/` of an `evcatch setup` folder; default: the `models/` beside the `-c` config
+    /// when it holds `events.safetensors` — a set-up lab's — else `--models` with the
+    /// `-field` files).
     #[arg(long)]
     field_models: Option<PathBuf>,
     /// Deployment config (default: deploy/evcatch.toml when present, else built-in defaults).
@@ -71,7 +73,17 @@ const EVENT_SAMPLINGS: [&str; 3] = ["events", "events33hz", "events10hz"];
 /// Frame samplings (simulation only: the field recordings have no frames).
 const FRAME_SAMPLINGS: [&str; 2] = ["frames60hz", "frames30hz"];
 /// Predictors compared.
-const PREDICTORS: [&str; 2] = [PHYSICS, "lstm"];
+const PREDICTORS: [&str; 3] = [PHYSICS, LSTM, LSTM_PHYSICS];
+/// The seed's plain LSTM (x, y, dt), `models/<sampling>.safetensors`.
+const LSTM: &str = "lstm";
+/// The physics-informed LSTM (a learned correction to the physics baseline),
+/// `models/<sampling>-pi.safetensors`.
+const LSTM_PHYSICS: &str = "lstm+physics";
+
+/// The file-name suffix of a learned predictor's models.
+fn kind_suffix(predictor: &str) -> &'static str {
+    if predictor == LSTM_PHYSICS { "-pi" } else { "" }
+}
 /// Strategies compared.
 const STRATEGIES: [Strategy; 3] = [Strategy::Conv, Strategy::Dec, Strategy::ClosedLoop];
 
@@ -163,7 +175,10 @@ pub fn run(a: EvalArgs) -> Result<(), CliError> {
         physics,
         lab,
         models: a.models.clone(),
-        field_models: a.field_models.clone(),
+        field_models: a
+            .field_models
+            .clone()
+            .or_else(|| setup_models(a.config.as_deref())),
         precision: predictor.precision,
     };
     let setup = Setup {
@@ -177,19 +192,15 @@ pub fn run(a: EvalArgs) -> Result<(), CliError> {
         file,
     };
     for s in EVENT_SAMPLINGS {
-        for suffix in ["", "-field"] {
-            let p = match (&setup.predictors.field_models, suffix) {
-                (Some(dir), "-field") => dir.join(format!("{s}.safetensors")),
-                _ => setup
-                    .predictors
-                    .models
-                    .join(format!("{s}{suffix}.safetensors")),
-            };
-            if (suffix.is_empty() || a.field.is_some()) && !p.exists() {
-                return Err(CliError::Other(format!(
-                    "{}: no such model (--models names the folder of the shipped LSTMs)",
-                    p.display()
-                )));
+        for kind in [LSTM, LSTM_PHYSICS] {
+            for field in [false, true] {
+                let p = setup.predictors.model_path(kind, s, field);
+                if (!field || a.field.is_some()) && !p.exists() {
+                    return Err(CliError::Other(format!(
+                        "{}: no such model (--models names the folder of the shipped LSTMs)",
+                        p.display()
+                    )));
+                }
             }
         }
     }
@@ -264,10 +275,14 @@ pub fn run(a: EvalArgs) -> Result<(), CliError> {
         ),
         None => None,
     };
-    let deployed = if setup.predictor.spec(&setup.file).is_physics() {
-        PHYSICS
-    } else {
-        "lstm"
+    let deployed = match setup.predictor.spec(&setup.file) {
+        evcatch_predictor::spec::PredictorSpec::Lstm { path, .. } => {
+            match evcatch_predictor::model::Model::load(&path) {
+                Ok(m) if m.meta.prior.is_some() => LSTM_PHYSICS,
+                _ => LSTM,
+            }
+        }
+        _ => PHYSICS,
     };
     let decision = setup.planner.decision();
     let context = serde_json::json!({
@@ -363,7 +378,31 @@ fn run_jobs(setup: &Setup, jobs: &[Job], threads: usize) -> Result<Vec<PassResul
     }
 }
 
+/// The models an `evcatch setup` folder wrote beside its config, if `config` is one.
+fn setup_models(config: Option<&Path>) -> Option<PathBuf> {
+    let dir = config?.parent()?.join("models");
+    dir.join("events.safetensors").is_file().then_some(dir)
+}
+
 impl VariantPredictors {
+    /// The model file of a learned predictor for a sampling (frames use the 33 Hz one;
+    /// `field` picks the fine-tuned file).
+    fn model_path(&self, predictor: &str, sampling: &str, field: bool) -> PathBuf {
+        let model = if sampling.starts_with("frames") {
+            "events33hz"
+        } else {
+            sampling
+        };
+        let kind = kind_suffix(predictor);
+        match (&self.field_models, field) {
+            (Some(dir), true) => dir.join(format!("{model}{kind}.safetensors")),
+            (_, field) => self.models.join(format!(
+                "{model}{kind}{}.safetensors",
+                if field { "-field" } else { "" }
+            )),
+        }
+    }
+
     /// The predictor of one variant: the physics baseline with the deployment's settings, or
     /// the LSTM of the sampling (frames use the 33 Hz one; `field` picks the fine-tuned file).
     fn build(
@@ -378,18 +417,7 @@ impl VariantPredictors {
                 &self.lab,
             )));
         }
-        let model = if sampling.starts_with("frames") {
-            "events33hz"
-        } else {
-            sampling
-        };
-        let path = match (&self.field_models, field) {
-            (Some(dir), true) => dir.join(format!("{model}.safetensors")),
-            (_, field) => self.models.join(format!(
-                "{model}{}.safetensors",
-                if field { "-field" } else { "" }
-            )),
-        };
+        let path = self.model_path(predictor, sampling, field);
         evcatch_predictor::spec::PredictorSpec::Lstm {
             path,
             precisions: vec![self.precision.reproducible()],

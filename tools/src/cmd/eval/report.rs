@@ -331,7 +331,7 @@ pub fn print(summary: &Value) {
         }
         println!("{name}: {} throws", block["test_throws"]);
         println!(
-            "{:<11} {:<10} {:>7} {:>7} {:>12} {:>24}",
+            "{:<13} {:<10} {:>7} {:>7} {:>12} {:>24}",
             "predictor", "sampling", "conv", "dec", "closed-loop", "late (seed's / robot's)"
         );
         for p in PREDICTORS {
@@ -346,7 +346,7 @@ pub fn print(summary: &Value) {
                         _ => String::new(),
                     };
                     println!(
-                        "{:<11} {:<10} {:>7} {:>7} {:>12} {:>24}",
+                        "{:<13} {:<10} {:>7} {:>7} {:>12} {:>24}",
                         p,
                         s,
                         pct(&row["conv"]),
