@@ -164,6 +164,26 @@ fn hostile_inputs_get_the_documented_exit_code_and_one_line() {
             "",
         ),
         case(
+            "convert -o /dev/null --format",
+            &[
+                "convert",
+                &d("small.txt"),
+                "/dev/null",
+                "--sensor",
+                "304x240",
+                "--format",
+                "evt3",
+            ],
+            0,
+            "",
+        ),
+        case(
+            "simulate --out /dev/null without a format",
+            &["simulate", "--throws", "1", "--out", "/dev/null"],
+            2,
+            "--format",
+        ),
+        case(
             "track REC -o REC",
             &[
                 "track",

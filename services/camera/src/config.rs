@@ -174,15 +174,7 @@ impl Validate for CameraConfig {
                 format!("{} is outside 10..=1000000", self.batch_us),
             ));
         }
-        if !(self.speed.is_finite() && (0.0..=1000.0).contains(&self.speed)) {
-            return Err((
-                "speed",
-                format!(
-                    "{} is outside 0..=1000 (0 = as fast as possible)",
-                    self.speed
-                ),
-            ));
-        }
+        evcatch_runtime::limits::check_playback_speed(self.speed).map_err(|m| ("speed", m))?;
         // Nested keys are reported with their path; `Validate` wants a static key, so the
         // message carries the dotted path.
         if let Err((k, m)) = self.sim.validate() {

@@ -59,9 +59,58 @@ pub fn check_gamma_n(n: usize) -> Result<(), String> {
     }
 }
 
+/// Range of a playback speed factor other than 0 (`[camera.replay] speed`, `probe play
+/// --rate`): 1 is the recorded timing, 0 means as fast as possible.
+pub const PLAYBACK_SPEED: std::ops::RangeInclusive<f64> = 1e-3..=1000.0;
+
+/// Range of a sample rate, Hz (`probe pub --rate`).
+pub const SAMPLE_RATE_HZ: std::ops::RangeInclusive<f64> = 1e-3..=1e6;
+
+/// A playback speed factor: 0 (as fast as possible) or within [`PLAYBACK_SPEED`].
+pub fn check_playback_speed(v: f64) -> Result<(), String> {
+    if v == 0.0 || PLAYBACK_SPEED.contains(&v) {
+        Ok(())
+    } else {
+        Err(format!(
+            "{v} is neither 0 (as fast as possible) nor in {}..={}",
+            PLAYBACK_SPEED.start(),
+            PLAYBACK_SPEED.end()
+        ))
+    }
+}
+
+/// A sample rate, Hz, within [`SAMPLE_RATE_HZ`].
+pub fn check_sample_rate_hz(v: f64) -> Result<(), String> {
+    if SAMPLE_RATE_HZ.contains(&v) {
+        Ok(())
+    } else {
+        Err(format!(
+            "{v} Hz is outside {}..={}",
+            SAMPLE_RATE_HZ.start(),
+            SAMPLE_RATE_HZ.end()
+        ))
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn rates_and_speeds_refuse_nan_negative_and_absurd_values() {
+        for ok in [0.0, 1e-3, 1.0, 1000.0] {
+            assert!(check_playback_speed(ok).is_ok(), "{ok}");
+        }
+        for bad in [f64::NAN, -1.0, 1e-4, 1001.0, f64::INFINITY] {
+            assert!(check_playback_speed(bad).is_err(), "{bad}");
+        }
+        for ok in [1e-3, 1000.0, 1e6] {
+            assert!(check_sample_rate_hz(ok).is_ok(), "{ok}");
+        }
+        for bad in [0.0, f64::NAN, -5.0, 2e6, f64::INFINITY] {
+            assert!(check_sample_rate_hz(bad).is_err(), "{bad}");
+        }
+    }
 
     #[test]
     fn bounds_reject_what_the_hostile_sweep_found() {

@@ -150,7 +150,12 @@ pub fn info(addr: &NetworkAddress, seconds: f64, json: bool) -> Result<(), CliEr
 /// time (or until Ctrl-C), reconnecting as the camera service does; the file holds the
 /// sensor's own timestamps. Events of a later connection older than the newest written are
 /// dropped and counted (a file must stay in time order).
-pub fn record(addr: &NetworkAddress, output: &Path, duration: Option<f64>) -> Result<(), CliError> {
+pub fn record(
+    addr: &NetworkAddress,
+    output: &Path,
+    format: evcatch_camera::formats::Format,
+    duration: Option<f64>,
+) -> Result<(), CliError> {
     if let Some(d) = duration
         && !(d.is_finite() && d > 0.0 && d <= 30.0 * 86_400.0)
     {
@@ -170,7 +175,7 @@ pub fn record(addr: &NetworkAddress, output: &Path, duration: Option<f64>) -> Re
     let LiveMsg::Connected { sensor, .. } = first_connection(&rx, addr, time_left())? else {
         return Err(CliError::Other(format!("{addr}: no stream header")));
     };
-    let (atomic, mut w) = open_writer(output, sensor, &[])?;
+    let (atomic, mut w) = open_writer(output, format, sensor, &[])?;
     // Ctrl-C ends the recording: what arrived until then is written.
     atomic.finish_on_signal();
     let mut filter = SensorFilter::new(sensor);

@@ -211,26 +211,40 @@ pub fn info(a: InfoArgs) -> Result<(), CliError> {
 }
 
 /// The output format of `path`, checked before any work (a usage error, exit 2).
-fn output_format(path: &Path) -> Result<evcatch_camera::formats::Format, CliError> {
-    match format_from_extension(path) {
-        _ if path.to_str().and_then(NetworkAddress::parse).is_some() => Err(CliError::Usage(
-            format!("{}: a live stream can be read, not written", path.display()),
-        )),
-        // Every format the readers know has a writer.
-        Some(f) => Ok(f),
-        None => Err(CliError::Usage(format!(
-            "{}: unknown output extension (use .aedat4, .txt/.ecd, .raw/.evt2, .evt3 or .log)",
+/// The names `--format` takes.
+pub(super) const FORMAT_NAMES: [&str; 5] = ["aedat4", "evt2", "evt3", "ecd", "yarp"];
+
+/// The format to write `path` in: `named` (`--format`) when given — a device, a pipe or `-`
+/// has no extension to go by — else the extension's.
+pub(super) fn output_format(
+    path: &Path,
+    named: Option<&str>,
+) -> Result<evcatch_camera::formats::Format, CliError> {
+    if path.to_str().and_then(NetworkAddress::parse).is_some() {
+        return Err(CliError::Usage(format!(
+            "{}: a live stream can be read, not written",
             path.display()
-        ))),
+        )));
     }
+    if let Some(n) = named {
+        return evcatch_camera::formats::Format::from_name(n)
+            .ok_or_else(|| CliError::Usage(format!("unknown --format {n:?}")));
+    }
+    // Every format the readers know has a writer.
+    format_from_extension(path).ok_or_else(|| {
+        CliError::Usage(format!(
+            "{}: unknown output extension (use .aedat4, .txt/.ecd, .raw/.evt2, .evt3 or .log, or --format)",
+            path.display()
+        ))
+    })
 }
 
 pub(super) fn open_writer(
     path: &Path,
+    format: evcatch_camera::formats::Format,
     sensor: SensorSize,
     inputs: &[&Path],
 ) -> Result<(Output, Box<dyn EventWriter>), CliError> {
-    let format = output_format(path)?;
     let mut out = Output::create(path, inputs)?;
     let w = writer_for(format, out.detached_writer()?, sensor)
         .map_err(|e| CliError::Other(format!("{}: {e}", path.display())))?;
@@ -244,8 +258,11 @@ pub struct ConvertArgs {
     /// unix:PATH.
     input: PathBuf,
     /// Output recording (format from the extension: .aedat4, .txt/.ecd, .raw/.evt2, .evt3,
-    /// .log).
+    /// .log; or `--format`), a device, a pipe, or `-` for stdout.
     output: PathBuf,
+    /// Output format, whatever the output's name (required for `-`, devices and pipes).
+    #[arg(long, value_parser = FORMAT_NAMES)]
+    format: Option<String>,
     /// Sensor size for inputs without a header (ECD, YARP), e.g. 304x240.
     #[arg(long, value_name = "WxH")]
     sensor: Option<String>,
@@ -267,7 +284,8 @@ pub fn convert(a: ConvertArgs) -> Result<(), CliError> {
                     .into(),
             ));
         }
-        return super::live::record(&addr, &a.output, a.duration);
+        let format = output_format(&a.output, a.format.as_deref())?;
+        return super::live::record(&addr, &a.output, format, a.duration);
     }
     if a.duration.is_some() {
         return Err(CliError::Usage(
@@ -275,7 +293,7 @@ pub fn convert(a: ConvertArgs) -> Result<(), CliError> {
         ));
     }
     let sensor = a.sensor.as_deref().map(parse_sensor).transpose()?;
-    output_format(&a.output)?;
+    let format = output_format(&a.output, a.format.as_deref())?;
     crate::output::refuse_inputs(&a.output, &[&a.input])?;
     let reader = ReaderOptions {
         channel: parse_channel(a.channel.as_deref())?,
@@ -285,7 +303,7 @@ pub fn convert(a: ConvertArgs) -> Result<(), CliError> {
     for n in src.notes() {
         eprintln!("convert: {n}");
     }
-    let (atomic, mut w) = open_writer(&a.output, src.sensor(), &[&a.input])?;
+    let (atomic, mut w) = open_writer(&a.output, format, src.sensor(), &[&a.input])?;
     let mut t = src.start_us().map_err(source_err)?;
     let mut chunk = Chunk::default();
     let mut count = 0u64;
@@ -355,6 +373,13 @@ pub struct SimulateArgs {
     /// Camera roll, degrees (a camera that is not level).
     #[arg(long)]
     roll_deg: Option<f64>,
+    /// Render a lab drawn from this seed (direction, interception column, table row, scale,
+    /// roll, lens, bounce statistics; printed on stderr), then the flags above on top.
+    #[arg(long)]
+    random_lab: Option<u64>,
+    /// Output format, whatever `--out`'s name (required for `-`, devices and pipes).
+    #[arg(long, value_parser = FORMAT_NAMES)]
+    format: Option<String>,
 }
 
 /// Header of a truth CSV: the field recordings' columns, plus the ball's height at the
@@ -377,7 +402,7 @@ pub fn simulate(a: SimulateArgs) -> Result<(), CliError> {
     for o in &outputs {
         crate::output::refuse_inputs(o, &inputs)?;
     }
-    output_format(&a.out)?;
+    let format = output_format(&a.out, a.format.as_deref())?;
     let file = super::load_config(a.config.clone())?;
     // Every section is checked, as `run` would: a bad section elsewhere is an error (the
     // files it names are not: this may be the recording it will replay).
@@ -386,6 +411,29 @@ pub fn simulate(a: SimulateArgs) -> Result<(), CliError> {
     }
     let mut cfg: CameraConfig = file.section("camera")?;
     let mut setup: SetupConfig = file.section("setup")?;
+    if let Some(seed) = a.random_lab {
+        let lab = evcatch_pipeline::randomise::draw_lab(
+            &cfg,
+            &setup,
+            &evcatch_pipeline::randomise::LabRanges::default(),
+            seed,
+        );
+        (cfg, setup) = (lab.camera, lab.setup);
+        let d = &cfg.sim.distribution;
+        eprintln!(
+            "simulate: lab {seed}: {}, interception column {}, table row {}, {:.1} px/m, roll {:.2}°, k1 {:.3}, restitution {:.2}–{:.2}, tangential loss {:.2}–{:.2}",
+            setup.direction.as_str(),
+            setup.interception_x_px,
+            setup.table_row_px,
+            setup.px_per_m,
+            cfg.sim.lens.roll_deg,
+            cfg.sim.lens.k1,
+            d.restitution[0],
+            d.restitution[1],
+            d.tangential_loss[0],
+            d.tangential_loss[1]
+        );
+    }
     if let Some(d) = &a.direction {
         setup.direction = Direction::from_name(d)
             .ok_or_else(|| CliError::Usage(format!("unknown --direction {d:?}")))?;
@@ -413,7 +461,7 @@ pub fn simulate(a: SimulateArgs) -> Result<(), CliError> {
         cfg.sim.seed = s;
     }
     let mut src = SimSource::new(&cfg, &setup).map_err(source_err)?;
-    let (atomic, mut w) = open_writer(&a.out, src.sensor(), &inputs)?;
+    let (atomic, mut w) = open_writer(&a.out, format, src.sensor(), &inputs)?;
     let mut chunk = Chunk::default();
     let mut t = 0;
     let mut reported = 0;

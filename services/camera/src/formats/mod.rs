@@ -52,6 +52,19 @@ impl Format {
             Format::YarpAe => "yarp",
         }
     }
+
+    /// The format of a `name()`.
+    pub fn from_name(name: &str) -> Option<Format> {
+        [
+            Format::Aedat4,
+            Format::Evt2,
+            Format::Evt3,
+            Format::Ecd,
+            Format::YarpAe,
+        ]
+        .into_iter()
+        .find(|f| f.name() == name)
+    }
 }
 
 /// A sensor size in pixels.

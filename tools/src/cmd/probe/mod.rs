@@ -210,11 +210,8 @@ pub fn run(cmd: ProbeCmd) -> Result<(), CliError> {
             wait,
             config,
         } => {
-            if !(rate == 0.0 || (1e-3..=1e6).contains(&rate)) {
-                return Err(CliError::Usage(format!(
-                    "--rate must be 0 (as fast as possible) or in 0.001..=1e6, got {rate}"
-                )));
-            }
+            evcatch_runtime::limits::check_playback_speed(rate)
+                .map_err(|m| CliError::Usage(format!("--rate: {m}")))?;
             let o = bag::PlayOpts {
                 rate,
                 looped,
@@ -265,11 +262,8 @@ pub fn run(cmd: ProbeCmd) -> Result<(), CliError> {
             wait,
             config,
         } => {
-            if !(rate.is_finite() && rate > 0.0) {
-                return Err(CliError::Usage(format!(
-                    "--rate must be positive, got {rate}"
-                )));
-            }
+            evcatch_runtime::limits::check_sample_rate_hz(rate)
+                .map_err(|m| CliError::Usage(format!("--rate: {m}")))?;
             let p = PubOpts {
                 count,
                 period: seconds("1 / --rate", 1.0 / rate)?,
