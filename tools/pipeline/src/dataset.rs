@@ -141,6 +141,19 @@ pub fn split_units(seed: u64, split: u64, throws: u32) -> Vec<(u64, u32)> {
         .collect()
 }
 
+/// The fast split's throws: horizontal speeds up to 4.6 m/s (the seed's lab throws reach
+/// 3.4), crossing after as little as 0.25 s, and a noisier sensor (three times the
+/// background activity, twice the contrast-threshold spread, twice the hot pixels).
+pub fn fast_throws(camera: &mut CameraConfig) {
+    let d = &mut camera.sim.distribution;
+    d.speed_x_mps[1] = 4.6;
+    d.duration_s[0] = 0.25;
+    let e = &mut camera.sim.sensor;
+    e.background_rate_hz *= 3.0;
+    e.contrast_sigma *= 2.0;
+    e.hot_pixels *= 2;
+}
+
 /// The camera of one work unit: `camera` with the unit's seed and throw count, and short
 /// pauses between throws — still longer than the tracker's reset, so each throw is a fresh
 /// detection and no time is spent simulating empty seconds.

@@ -7,6 +7,7 @@
 use evcatch_camera::CameraConfig;
 use evcatch_pipeline::dataset::simulate;
 use evcatch_predictor::accuracy;
+use evcatch_predictor::encoder::Encoder;
 use evcatch_predictor::labelled::{Labelled, read_csv};
 use evcatch_predictor::lstm::cell::{LstmStep, Precision};
 use evcatch_predictor::lstm::kernels::Isa;
@@ -17,6 +18,8 @@ use ipc_schema::Sampling;
 use std::path::Path;
 
 const MODELS: [&str; 3] = ["events", "events33hz", "events10hz"];
+/// The file suffixes of the two learned kinds: the seed's plain LSTM, the physics-informed one.
+const KINDS: [&str; 2] = ["", "-pi"];
 const SAMPLINGS: [Sampling; 3] = [Sampling::Events, Sampling::Events33Hz, Sampling::Events10Hz];
 
 /// Worst and mean |Δ| against f32 over every step of every track.
@@ -55,13 +58,18 @@ fn reduced_precisions_stay_within_half_a_pixel_and_half_a_millisecond_of_f32_on_
 {
     let sets = tracks();
     let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/../../models");
-    for (name, items) in MODELS.iter().zip(&sets) {
+    for ((model_name, items), kind) in MODELS
+        .iter()
+        .zip(&sets)
+        .flat_map(|m| KINDS.iter().map(move |k| (m, k)))
+    {
+        let name = format!("{model_name}{kind}");
         let path = Path::new(dir).join(format!("{name}.safetensors"));
         let Ok(model) = Model::load(&path) else {
             eprintln!("{}: not present, skipped", path.display());
             continue;
         };
-        let norm = model.meta.normalisation;
+        let mut enc = Encoder::new(&model.meta);
         let mut reference = LstmStep::with_precision(&model.weights, Precision::F32);
         // Every kernel of each reduced precision that this CPU runs (forced in turn).
         let mut reduced: Vec<(LstmStep, Diff)> = [Precision::F16, Precision::I16]
@@ -72,18 +80,21 @@ fn reduced_precisions_stay_within_half_a_pixel_and_half_a_millisecond_of_f32_on_
             .collect();
         for l in items {
             reference.reset();
+            enc.reset();
             reduced.iter_mut().for_each(|(s, _)| s.reset());
             for (k, s) in l.samples.iter().enumerate() {
                 let mut s = *s;
                 if k == 0 {
                     s.dt_us = 0;
                 }
-                let x = norm.encode(&s);
-                let want = reference.step(&x).to_vec();
+                // One encoding (and physics step) per sample, decoded for each step's output.
+                let x = enc.encode(&s);
+                let x = &x[..enc.inputs()];
+                let want = enc.decode(reference.step(x), &s);
                 for (step, d) in reduced.iter_mut() {
-                    let got = step.step(&x);
-                    let px = (got[0] - want[0]).abs() as f64 * norm.out_y_scale;
-                    let us = (got[1] - want[1]).abs() as f64 * norm.out_t_scale_us;
+                    let got = enc.decode(step.step(x), &s);
+                    let px = (got.y_f_px - want.y_f_px).abs();
+                    let us = (got.t_f_us - want.t_f_us).abs() as f64;
                     d.steps += 1;
                     d.max_px = d.max_px.max(px);
                     d.sum_px += px;

@@ -73,6 +73,10 @@ pub struct DatasetArgs {
     /// frame through the same map a running model serves other labs with.
     #[arg(long)]
     randomise_labs: bool,
+    /// The fast split: throws up to 4.6 m/s and a noisier sensor
+    /// (`evcatch_pipeline::dataset::fast_throws`).
+    #[arg(long)]
+    fast: bool,
 }
 
 const SAMPLINGS: [Sampling; 3] = [Sampling::Events, Sampling::Events33Hz, Sampling::Events10Hz];
@@ -88,7 +92,10 @@ fn configs(path: &Option<PathBuf>) -> Result<(CameraConfig, SetupConfig, Tracker
 
 /// Simulates and labels the three splits.
 pub fn dataset(a: DatasetArgs) -> Result<(), CliError> {
-    let (cam, setup, trk) = configs(&a.config)?;
+    let (mut cam, setup, trk) = configs(&a.config)?;
+    if a.fast {
+        evcatch_pipeline::dataset::fast_throws(&mut cam);
+    }
     let threads = a
         .threads
         .unwrap_or_else(|| std::thread::available_parallelism().map_or(2, |n| n.get()))
@@ -96,7 +103,7 @@ pub fn dataset(a: DatasetArgs) -> Result<(), CliError> {
     std::fs::create_dir_all(&a.out).map_err(|e| other(format!("{}: {e}", a.out.display())))?;
     let start = std::time::Instant::now();
     let mut manifest = serde_json::json!({ "seed": a.seed, "samplings": SAMPLINGS.map(|s| s.as_str()), "splits": {},
-        "randomised_labs": a.randomise_labs });
+        "randomised_labs": a.randomise_labs, "fast": a.fast });
     for (split_idx, (name, n)) in [("train", a.train), ("val", a.val), ("test", a.test)]
         .into_iter()
         .enumerate()

@@ -16,10 +16,16 @@ use super::python::{INSTALL_HINT, PythonArg};
 use super::report::{Row, Section};
 use super::stats::{Summary, summarize};
 use crate::cmd::CliError;
+use evcatch_geometry::SetupConfig;
+use evcatch_predictor::encoder::PhysicsPrior;
+use evcatch_predictor::endpoint::{EndPointPredictor, TrackInput};
 use evcatch_predictor::lstm::LstmWeights;
 use evcatch_predictor::lstm::cell::{LstmStep, Precision};
 use evcatch_predictor::lstm::kernels::Isa;
 use evcatch_predictor::lstm::select::{ISA_ENV, KernelChoice};
+use evcatch_predictor::lstm_predictor::LstmPredictor;
+use evcatch_predictor::model::{Model, ModelMeta, Normalisation};
+use evcatch_predictor::physics::PhysicsConfig;
 use evcatch_runtime::monotonic_ns;
 
 /// Options of `evcatch bench lstm`.
@@ -190,7 +196,21 @@ fn measure(a: &LstmArgs) -> Result<Outcome, CliError> {
     let rounds = a.rounds.max(1);
     let per_round = a.steps.div_ceil(rounds);
     let mut sink = 0.0f32;
-    for _ in 0..rounds {
+    // The shipped kind of model as the service steps it: the physics baseline, then the i16
+    // LSTM on its five inputs, then the decoding.
+    let mut informed = physics_informed(a.hidden);
+    let informed_floor = Floor {
+        bytes: informed.0.weight_bytes(),
+        bandwidth: read_bandwidth(informed.0.weight_bytes(), informed.0.kernel(), 30_000_000),
+    };
+    let mut informed_lat = Vec::with_capacity(a.steps);
+    for round in 0..rounds {
+        for k in 0..per_round {
+            let s = ballistic_sample(round * per_round + k);
+            let t0 = monotonic_ns();
+            sink += informed.1.step(&s).y_f_px as f32;
+            informed_lat.push((monotonic_ns() - t0) as f64);
+        }
         for (step, lat) in variants.iter_mut() {
             let mut x = [0.3f32, 0.5, 0.03];
             for _ in 0..400 {
@@ -204,7 +224,7 @@ fn measure(a: &LstmArgs) -> Result<Outcome, CliError> {
             }
         }
     }
-    let ours: Vec<(String, Summary, Floor)> = variants
+    let mut ours: Vec<(String, Summary, Floor)> = variants
         .iter_mut()
         .zip(floors)
         .map(|((step, lat), floor)| {
@@ -219,6 +239,14 @@ fn measure(a: &LstmArgs) -> Result<Outcome, CliError> {
             )
         })
         .collect();
+    ours.push((
+        format!(
+            "physics-informed (physics step + i16 {} LSTM on 5 inputs)",
+            informed.0.kernel().name()
+        ),
+        summarize(&mut informed_lat),
+        informed_floor,
+    ));
     let script = concat!(env!("CARGO_MANIFEST_DIR"), "/py/bench_lstm_torch.py");
     let out = a
         .python
@@ -253,6 +281,40 @@ fn measure(a: &LstmArgs) -> Result<Outcome, CliError> {
         base,
         l2,
     })
+}
+
+/// A physics-informed predictor of hidden size `h` (random weights: the time does not depend
+/// on their values) with the service's default precision, and its step's matrix for the
+/// floor.
+fn physics_informed(h: usize) -> (LstmStep, LstmPredictor) {
+    let meta = ModelMeta {
+        sampling: "events".into(),
+        geometry: SetupConfig::default(),
+        normalisation: Normalisation::default(),
+        prior: Some(PhysicsPrior::new(
+            PhysicsConfig::default().resolved(&SetupConfig::default()),
+        )),
+        manifest: serde_json::Value::Null,
+    };
+    let weights = LstmWeights::init(5, h, 2, 1);
+    let step = LstmStep::with_precision(&weights, Precision::I16);
+    let model = Model { weights, meta };
+    (step, LstmPredictor::with_precision(model, Precision::I16))
+}
+
+/// Sample `k` of an endless series of closed-form throws (150 samples of 4 ms each, a new
+/// trajectory id each): what the physics step works through live.
+fn ballistic_sample(k: usize) -> TrackInput {
+    let (traj, j) = (k / 150, k % 150);
+    let t = j as f64 * 0.004;
+    TrackInput {
+        trajectory: traj as u32,
+        t_us: (traj as i64) * 2_000_000 + (t * 1e6) as i64,
+        dt_us: if j == 0 { 0 } else { 4000 },
+        x_px: 10.0 + 500.0 * t,
+        y_px: 80.0 + 40.0 * t + 0.5 * 1962.0 * t * t,
+        sampling: ipc_schema::Sampling::Events,
+    }
 }
 
 /// Measures with `a` and returns the rows of the combined report: p50 (with the speed-up

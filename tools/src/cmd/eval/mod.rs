@@ -66,6 +66,10 @@ pub struct EvalArgs {
     /// Worker threads (default: every core).
     #[arg(long)]
     threads: Option<usize>,
+    /// Evaluate the fast split instead of the seed's throws: up to 4.6 m/s with a noisier
+    /// sensor (`evcatch_pipeline::dataset::fast_throws`; `evcatch dataset --fast` makes it).
+    #[arg(long)]
+    fast: bool,
 }
 
 /// Event samplings of the LSTMs and of the accuracy curves.
@@ -186,7 +190,13 @@ pub fn run(a: EvalArgs) -> Result<(), CliError> {
         tracker,
         planner: file.section("planner")?,
         franka: file.section("franka")?,
-        camera: file.section("camera")?,
+        camera: {
+            let mut c: CameraConfig = file.section("camera")?;
+            if a.fast {
+                evcatch_pipeline::dataset::fast_throws(&mut c);
+            }
+            c
+        },
         predictor,
         predictors,
         file,
@@ -294,6 +304,7 @@ pub fn run(a: EvalArgs) -> Result<(), CliError> {
         "home_height_m": setup.franka.motion.home_height_m,
         "lstm_for_frames": "events33hz (no frame-rate LSTM is trained)",
         "field_sessions": a.field.as_ref().map(|_| a.field_sessions.clone()),
+        "throws": if a.fast { "fast: up to 4.6 m/s, noisier sensor" } else { "the seed's" },
     });
     let field_view = field_curves.as_ref().map(|c| (&field, c));
     let seed_dec = report::LatestStart::Seed {
