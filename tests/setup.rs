@@ -156,7 +156,7 @@ fn closed_form_tracks(n: usize, px_per_m: f64, table_row: f64, e: f64, loss: f64
             y += vy * dt;
             if y > bounce_row && vy > 0.0 {
                 y = bounce_row - (y - bounce_row) * e;
-                vy = -e * vy;
+                vy *= -e;
                 vx *= 1.0 - loss;
             }
         }

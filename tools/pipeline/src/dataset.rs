@@ -198,6 +198,16 @@ pub fn simulate(
     Ok(mt.label())
 }
 
+/// A labelled trajectory of a lab in a model's frame.
+pub fn map_labelled(map: &FrameMap, mut l: Labelled) -> Labelled {
+    for s in &mut l.samples {
+        s.x_px = map.x(s.x_px);
+        s.y_px = map.y(s.y_px);
+    }
+    l.y_f_px = map.y(l.y_f_px);
+    l
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -314,14 +324,4 @@ mod tests {
         assert_eq!(back[0].samples.len(), sets[0][0].samples.len());
         let _ = std::fs::remove_dir_all(&dir);
     }
-}
-
-/// A labelled trajectory of a lab in a model's frame.
-pub fn map_labelled(map: &FrameMap, mut l: Labelled) -> Labelled {
-    for s in &mut l.samples {
-        s.x_px = map.x(s.x_px);
-        s.y_px = map.y(s.y_px);
-    }
-    l.y_f_px = map.y(l.y_f_px);
-    l
 }

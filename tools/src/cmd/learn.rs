@@ -455,7 +455,7 @@ pub fn train_cmd(a: TrainArgs) -> Result<(), CliError> {
     };
     cfg.loss = match a.huber_delta {
         None => loss_for(&meta),
-        Some(d) if d == 0.0 => Loss::Mse,
+        Some(0.0) => Loss::Mse,
         Some(d) if d.is_finite() && d > 0.0 => Loss::Huber(d as f32),
         Some(d) => {
             return Err(CliError::Usage(format!(

@@ -198,7 +198,16 @@ fn measure(a: &LstmArgs) -> Result<Outcome, CliError> {
     let mut sink = 0.0f32;
     // The shipped kind of model as the service steps it: the physics baseline, then the i16
     // LSTM on its five inputs, then the decoding.
-    let mut informed = physics_informed(a.hidden);
+    let informed_isa = a
+        .isa
+        .resolve(Precision::I16)
+        .map_err(|e| CliError::Usage(format!("--isa {}: {e}", a.isa.name())))?;
+    let mut informed = physics_informed(a.hidden, informed_isa).ok_or_else(|| {
+        CliError::Usage(format!(
+            "this CPU cannot run the {} kernel",
+            informed_isa.name()
+        ))
+    })?;
     let informed_floor = Floor {
         bytes: informed.0.weight_bytes(),
         bandwidth: read_bandwidth(informed.0.weight_bytes(), informed.0.kernel(), 30_000_000),
@@ -284,9 +293,9 @@ fn measure(a: &LstmArgs) -> Result<Outcome, CliError> {
 }
 
 /// A physics-informed predictor of hidden size `h` (random weights: the time does not depend
-/// on their values) with the service's default precision, and its step's matrix for the
-/// floor.
-fn physics_informed(h: usize) -> (LstmStep, LstmPredictor) {
+/// on their values) with the service's default precision on the `isa` kernel, and its step's
+/// matrix for the floor; `None` where this CPU cannot run that kernel.
+fn physics_informed(h: usize, isa: Isa) -> Option<(LstmStep, LstmPredictor)> {
     let meta = ModelMeta {
         sampling: "events".into(),
         geometry: SetupConfig::default(),
@@ -297,9 +306,12 @@ fn physics_informed(h: usize) -> (LstmStep, LstmPredictor) {
         manifest: serde_json::Value::Null,
     };
     let weights = LstmWeights::init(5, h, 2, 1);
-    let step = LstmStep::with_precision(&weights, Precision::I16);
+    let step = LstmStep::with_kernel(&weights, Precision::I16, isa)?;
     let model = Model { weights, meta };
-    (step, LstmPredictor::with_precision(model, Precision::I16))
+    Some((
+        step,
+        LstmPredictor::with_kernel(model, Precision::I16, isa)?,
+    ))
 }
 
 /// Sample `k` of an endless series of closed-form throws (150 samples of 4 ms each, a new
