@@ -7,6 +7,35 @@
 use crate::harness::Sandbox;
 use std::time::Duration;
 
+/// Runs `evcatch setup SOURCES… --out OUT` with no learned models to fine-tune (a folder
+/// without them: the physics candidates only, which keeps the debug build fast; the learned
+/// path is the same code `finetune` runs), checks it succeeded and found a right-to-left lab,
+/// and returns its `setup.json` with the inferred px/m and table row.
+fn set_up(
+    sb: &mut Sandbox,
+    sources: &[&std::ffi::OsStr],
+    out: &std::path::Path,
+) -> (serde_json::Value, f64, f64) {
+    let mut setup = sb.evcatch();
+    setup
+        .arg("setup")
+        .args(sources)
+        .arg("--models")
+        .arg(sb.dir.join("no-models"))
+        .arg("--out")
+        .arg(out);
+    let done = sb.run(setup, Duration::from_secs(300));
+    assert!(done.status.success(), "{}", done.stderr);
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("setup.json")).expect("setup.json"))
+            .expect("JSON");
+    let lab = &report["setup"];
+    assert_eq!(lab["direction"], "right-to-left", "{report}");
+    let px_per_m = lab["px_per_m"].as_f64().expect("px_per_m");
+    let table = lab["table_row_px"].as_f64().expect("table_row_px");
+    (report, px_per_m, table)
+}
+
 #[test]
 fn a_right_to_left_lab_is_set_up_from_its_recorded_session() {
     let mut sb = Sandbox::new("");
@@ -37,28 +66,18 @@ fn a_right_to_left_lab_is_set_up_from_its_recorded_session() {
     let made = sb.run(sim, Duration::from_secs(120));
     assert!(made.status.success(), "{}", made.stderr);
 
-    // No learned models to fine-tune (a folder without them): the physics candidates only,
-    // which keeps the debug build fast; the learned path is the same code `finetune` runs.
     let out = sb.dir.join("lab");
-    let mut setup = sb.evcatch();
-    setup
-        .arg("setup")
-        .arg(&rec)
-        .arg("--calibration")
-        .arg(&pairs)
-        .args(["--interception-x", "30", "--models"])
-        .arg(sb.dir.join("no-models"))
-        .arg("--out")
-        .arg(&out);
-    let done = sb.run(setup, Duration::from_secs(300));
-    assert!(done.status.success(), "{}", done.stderr);
-    let report: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(out.join("setup.json")).expect("setup.json"))
-            .expect("JSON");
-    let lab = &report["setup"];
-    assert_eq!(lab["direction"], "right-to-left", "{report}");
-    let px_per_m = lab["px_per_m"].as_f64().expect("px_per_m");
-    let table = lab["table_row_px"].as_f64().expect("table_row_px");
+    let (report, px_per_m, table) = set_up(
+        &mut sb,
+        &[
+            rec.as_os_str(),
+            "--calibration".as_ref(),
+            pairs.as_os_str(),
+            "--interception-x".as_ref(),
+            "30".as_ref(),
+        ],
+        &out,
+    );
     // The simulator's geometry, within what a perspective lens and the tracker's centroid
     // allow (the first lab's 200 px/m and row 222 come back as 200.9 and 223.2).
     assert!((px_per_m - 180.0).abs() < 180.0 * 0.03, "px/m {px_per_m}");
@@ -172,24 +191,16 @@ fn a_lab_is_set_up_from_track_csvs_alone() {
     let tracks = sb.dir.join("tracks.csv");
     std::fs::write(&tracks, closed_form_tracks(16, 190.0, 170.0, 0.8, 0.1)).expect("write");
     let out = sb.dir.join("lab");
-    let mut setup = sb.evcatch();
-    setup
-        .arg("setup")
-        .arg("--tracks")
-        .arg(&tracks)
-        .args(["--interception-x", "25", "--models"])
-        .arg(sb.dir.join("no-models"))
-        .arg("--out")
-        .arg(&out);
-    let done = sb.run(setup, Duration::from_secs(300));
-    assert!(done.status.success(), "{}", done.stderr);
-    let report: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(out.join("setup.json")).expect("setup.json"))
-            .expect("JSON");
-    let lab = &report["setup"];
-    assert_eq!(lab["direction"], "right-to-left", "{report}");
-    let px_per_m = lab["px_per_m"].as_f64().expect("px_per_m");
-    let table = lab["table_row_px"].as_f64().expect("table_row_px");
+    let (report, px_per_m, table) = set_up(
+        &mut sb,
+        &[
+            "--tracks".as_ref(),
+            tracks.as_os_str(),
+            "--interception-x".as_ref(),
+            "25".as_ref(),
+        ],
+        &out,
+    );
     assert!((px_per_m - 190.0).abs() < 190.0 * 0.02, "px/m {px_per_m}");
     assert!((table - 170.0).abs() < 2.0, "table row {table}");
     let e = report["inferred"]["restitution"]["mean"]
