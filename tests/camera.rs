@@ -114,3 +114,55 @@ fn a_replayed_recording_arrives_event_for_event() {
     drop(ipc);
     sb.finish();
 }
+
+/// A recording with a 27-hour time jump replayed at the recorded pace: the jump is a gap the
+/// camera skips, so the events after it arrive in seconds, not a day later.
+#[test]
+fn a_time_jump_in_a_paced_replay_is_skipped_not_waited_for() {
+    let mut sb = Sandbox::new("");
+    let rec = sb.write(
+        "jump.txt",
+        "0.000001 10 10 1\n0.000002 11 10 1\n100000.0 12 10 1\n100000.000001 13 10 0\n",
+    );
+    let base = std::fs::read_to_string(&sb.config).expect("config");
+    let cfg = sb.write(
+        "jump.toml",
+        &format!("{base}[camera]\nsource = \"replay\"\nspeed = 1\n[camera.replay]\nfile = \"{}\"\nsensor = [304, 240]\n", rec.display()),
+    );
+    let ipc = sb.ipc("test-jump");
+    let inbox = ipc.events_inbox().expect("inbox");
+    let mut cmd = sb.evcatch();
+    cmd.args(["service", "camera", "--config"]).arg(&cfg);
+    let cam = sb.spawn(cmd);
+    let mut got = vec![];
+    let start = Instant::now();
+    while got.len() < 4 && start.elapsed() < Duration::from_secs(60) {
+        while let Some(()) = inbox
+            .receive_batch(|_, ev| got.extend(ev.iter().map(|e| (e.t_us, e.x))))
+            .expect("rx")
+        {}
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    sb.signal(cam, libc::SIGTERM);
+    let done = sb.wait(cam, Duration::from_secs(10));
+    assert!(done.status.success(), "{}", done.stderr);
+    assert_eq!(
+        got,
+        vec![
+            (1, 10),
+            (2, 11),
+            (100_000_000_000, 12),
+            (100_000_000_001, 13)
+        ],
+        "every event, the ones after the jump included: {}",
+        done.stderr
+    );
+    assert!(
+        done.stderr.contains("time jump"),
+        "the skip is logged: {}",
+        done.stderr
+    );
+    drop(inbox);
+    drop(ipc);
+    sb.finish();
+}

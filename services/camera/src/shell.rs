@@ -4,7 +4,7 @@
 use crate::config::{CameraConfig, Source};
 use crate::formats::SensorFilter;
 use crate::live::{LiveBatcher, LiveInput, LiveMsg, LiveReceiver};
-use crate::source::{Chunk, open_source, skip_gap, skip_settled_gap};
+use crate::source::{Chunk, open_source, skip_gap, skip_long_gap};
 use evcatch_runtime::{ServiceContext, ServiceError, ServiceShell, monotonic_ns};
 use ipc_schema::channels::{Frames, TruthCh};
 use ipc_schema::{
@@ -78,7 +78,6 @@ impl ServiceShell for CameraShell {
         let mut chunk = Chunk::default();
         let mut live = true;
         let mut skipped_us = 0i64;
-        let mut quiet_since = t0;
         tracing::info!(?config.source, width = sensor.width, height = sensor.height, speed = config.speed, "camera source open");
         ctx.run_timed(|counters| {
             if !live {
@@ -148,20 +147,18 @@ impl ServiceShell for CameraShell {
                 }
                 counters.dropped = source.dropped();
                 next_end += batch_us;
-                if !chunk.events.is_empty() {
-                    quiet_since = next_end - batch_us;
-                } else {
-                    // A time jump in a recording is a gap: once the subscribers have seen
-                    // SETTLE_US without events, the rest is skipped in one step, and not
-                    // waited for on the wall clock either.
+                if chunk.events.is_empty() {
+                    // A time jump in a recording is a gap, skipped in one step: the next
+                    // batch carries the later time (the subscribers' timeouts run on batch
+                    // times, and a flood of empty batches would only push real ones out of
+                    // slow readers' queues). As fast as possible, every gap; paced by the
+                    // wall clock, a gap longer than any lost-ball timeout, keeping a short
+                    // real pause (`skip_long_gap`).
                     let from = next_end - batch_us;
-                    // As fast as possible, the next batch simply carries the later time: the
-                    // subscribers' timeouts run on batch times, and a flood of empty batches
-                    // would only push real ones out of slow readers' queues.
                     let to = if config.speed == 0.0 {
                         skip_gap(source.as_mut(), from, batch_us)
                     } else {
-                        skip_settled_gap(source.as_mut(), from, batch_us, quiet_since)
+                        skip_long_gap(source.as_mut(), from, batch_us)
                     }
                     .map_err(|e| ServiceError::Runtime(e.to_string()))?;
                     if to > from {

@@ -114,6 +114,29 @@ pub fn skip_settled_gap(
     skip_gap(src, t_us, window_us)
 }
 
+/// Real time a paced replay keeps of a skipped gap, µs: the pause between two throws a robot
+/// needs to return home in, whatever the recording's gap.
+pub const KEPT_PAUSE_US: i64 = 2_000_000;
+
+/// [`skip_gap`] for a replay paced by the wall clock: a gap of at least [`SETTLE_US`] is
+/// crossed at once, up to [`KEPT_PAUSE_US`] before the next event (the batch that crosses it
+/// carries the later data time, so consumers' lost-ball timeouts, which run on data time,
+/// expire as if the gap had passed); shorter pauses are replayed as they were recorded.
+/// Waiting `SETTLE_US` on the wall clock first would stall a live replay for a minute.
+pub fn skip_long_gap(
+    src: &mut dyn EventSource,
+    t_us: i64,
+    window_us: i64,
+) -> Result<i64, SourceError> {
+    Ok(match src.next_event_us()? {
+        Some(next) if window_us > 0 && next.saturating_sub(t_us) >= SETTLE_US => {
+            let to = next - KEPT_PAUSE_US;
+            t_us + (to - t_us) / window_us * window_us
+        }
+        _ => t_us,
+    })
+}
+
 /// The simulator as a source; it ends when its configured throws are done (never for 0).
 #[derive(Debug)]
 pub struct SimSource {
@@ -562,6 +585,26 @@ mod tests {
             steps >= SETTLE_US / window,
             "skipped before settling: {steps} steps"
         );
+        // A paced replay crosses the long gap at once, keeping KEPT_PAUSE_US of it, on the
+        // grid; a pause shorter than SETTLE_US is not skipped.
+        let mut src = ReplaySource::open(&path, Some(sensor)).expect("opens");
+        let t = src.start_us().expect("start") + window;
+        chunk.clear();
+        src.fill(t, &mut chunk).expect("reads");
+        let to = skip_long_gap(&mut src, t, window).expect("peeks");
+        assert_eq!((to - t) % window, 0, "windows stay on the grid");
+        let next = 100_000_000_000_000;
+        assert!(
+            next - to >= KEPT_PAUSE_US && next - to < KEPT_PAUSE_US + window,
+            "{to}"
+        );
+        let short = dir.join("pause.txt");
+        std::fs::write(&short, "0.000001 10 10 1\n3.0 12 10 1\n").expect("write");
+        let mut src = ReplaySource::open(&short, Some(sensor)).expect("opens");
+        let t = src.start_us().expect("start") + window;
+        chunk.clear();
+        src.fill(t, &mut chunk).expect("reads");
+        assert_eq!(skip_long_gap(&mut src, t, window).expect("peeks"), t);
         let _ = std::fs::remove_dir_all(&dir);
     }
 }
