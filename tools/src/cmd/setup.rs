@@ -71,6 +71,9 @@ const SAMPLINGS: [Sampling; 3] = [Sampling::Events, Sampling::Events33Hz, Sampli
 const MIN_RUN_PX: f64 = 40.0;
 /// Fewest crossing throws a session must hold.
 const MIN_THROWS: usize = 8;
+/// How much lower a learned candidate's held-out score must be than the best physics
+/// candidate's for setup to choose it.
+const LEARNED_MARGIN: f64 = 0.10;
 
 fn other(e: impl std::fmt::Display) -> CliError {
     CliError::Other(e.to_string())
@@ -290,6 +293,34 @@ fn held_out_split(items: &[Labelled], every: usize) -> (Vec<Labelled>, Vec<Label
         }
     }
     (fit, held)
+}
+
+/// The choice between the best physics and the best learned candidate (held-out score,
+/// index): the learned one must win clearly — a few held-out throws cannot tell a small
+/// difference from noise, and the physics baseline has a handful of fitted numbers against a
+/// network's hundreds of thousands. Returns the score, the index and a note for the reason.
+fn choose(
+    physics: Option<(f64, usize)>,
+    learned: Option<(f64, usize)>,
+) -> Result<(f64, usize, String), CliError> {
+    Ok(match (physics, learned) {
+        (Some((p, _)), Some((l, li))) if l < p * (1.0 - LEARNED_MARGIN) => (l, li, String::new()),
+        (Some((p, pi)), Some((l, _))) => (
+            p,
+            pi,
+            format!(
+                "; the best learned candidate ({l:.2} px) is not {:.0} % better",
+                LEARNED_MARGIN * 100.0
+            ),
+        ),
+        (Some((p, pi)), None) => (p, pi, String::new()),
+        (None, Some((l, li))) => (l, li, String::new()),
+        (None, None) => {
+            return Err(other(
+                "no candidate could be measured on the held-out throws",
+            ));
+        }
+    })
 }
 
 /// Runs the setup.
@@ -588,13 +619,27 @@ fn write_setup(
         .filter_map(|(i, c)| c.held_out.get(deployed_sampling).map(|acc| (score(acc), i)))
         .filter(|(s, _)| s.is_finite())
         .collect();
-    let &(best_score, best) = scored
-        .iter()
-        .min_by(|x, y| x.0.total_cmp(&y.0))
-        .ok_or_else(|| other("no candidate could be measured on the held-out throws"))?;
+    // Physics (no sampling of its own) against the models fine-tuned here (written into the
+    // folder); the shipped models are measured for comparison only, as the lab would get them
+    // without a setup.
+    let best_of = |learned: bool| {
+        scored
+            .iter()
+            .filter(|(_, i)| {
+                let c = &candidates[*i];
+                if learned {
+                    c.file.is_some()
+                } else {
+                    c.sampling.is_none()
+                }
+            })
+            .min_by(|x, y| x.0.total_cmp(&y.0))
+            .copied()
+    };
+    let (best_score, best, margin_note) = choose(best_of(false), best_of(true))?;
     let chosen = &candidates[best];
     let why = format!(
-        "lowest mean of the median end-point errors at 50/75/90 % of the held-out `{deployed_sampling}` throws: {best_score:.2} px"
+        "lowest mean of the median end-point errors at 50/75/90 % of the held-out `{deployed_sampling}` throws: {best_score:.2} px{margin_note}"
     );
     eprintln!("setup: chose {} ({why})", chosen.name);
 
@@ -679,4 +724,29 @@ fn setup_json(s: &SetupConfig) -> serde_json::Value {
         "px_per_m": s.px_per_m,
         "ball_radius_m": s.ball_radius_m,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_learned_candidate_is_chosen_only_when_it_wins_by_the_margin() {
+        // 17 % better: learned.
+        let (s, i, note) = choose(Some((0.83, 1)), Some((0.69, 7))).expect("a choice");
+        assert_eq!((s, i), (0.69, 7));
+        assert!(note.is_empty());
+        // 7 % better: physics, and the reason says why.
+        let (s, i, note) = choose(Some((2.26, 0)), Some((2.10, 9))).expect("a choice");
+        assert_eq!((s, i), (2.26, 0));
+        assert!(note.contains("not 10 % better"), "{note}");
+        // Worse: physics; only one kind measured: that one; none: an error.
+        assert_eq!(
+            choose(Some((1.0, 0)), Some((1.5, 3))).expect("a choice").1,
+            0
+        );
+        assert_eq!(choose(None, Some((1.5, 3))).expect("a choice").1, 3);
+        assert_eq!(choose(Some((1.0, 2)), None).expect("a choice").1, 2);
+        assert!(choose(None, None).is_err());
+    }
 }
