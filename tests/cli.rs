@@ -283,10 +283,12 @@ fn eval_writes_the_summary_keys_the_figures_and_refuses_bad_input() {
                     .is_some_and(|r| (0.0..=1.0).contains(&r)),
                 "{k} {st}: {s}"
             );
-            assert!(
-                s["by_predictor"]["lstm"]["success"][k][st].is_number(),
-                "{k} {st}: {s}"
-            );
+            for learned in ["lstm", "lstm+physics"] {
+                assert!(
+                    s["by_predictor"][learned]["success"][k][st].is_number(),
+                    "{learned} {k} {st}: {s}"
+                );
+            }
         }
     }
     for f in [
@@ -294,13 +296,15 @@ fn eval_writes_the_summary_keys_the_figures_and_refuses_bad_input() {
         "fig3_t_error_sim_lstm.png",
         "fig4_tconv_tdec_sim_physics.png",
         "fig8_success_sim_lstm.png",
+        "fig3_y_error_sim_lstm+physics.png",
     ] {
         let bytes = std::fs::read(out.join(f)).unwrap_or_else(|e| panic!("{f}: {e}"));
         assert_eq!(&bytes[1..4], b"PNG", "{f}");
     }
     let csv = std::fs::read_to_string(out.join("throws.csv")).expect("throws.csv");
-    // 4 throws × 5 samplings × 3 strategies × 2 predictors, plus the header.
-    assert_eq!(csv.lines().count(), 1 + 4 * 5 * 3 * 2);
+    // 4 throws × 5 samplings × 3 strategies × 3 predictors (physics, the seed's LSTM, the
+    // physics-informed one), plus the header.
+    assert_eq!(csv.lines().count(), 1 + 4 * 5 * 3 * 3);
     assert!(std::fs::read_dir(&out).expect("out").all(|f| {
         !f.expect("entry")
             .file_name()
