@@ -166,3 +166,41 @@ fn a_time_jump_in_a_paced_replay_is_skipped_not_waited_for() {
     drop(ipc);
     sb.finish();
 }
+
+/// A first camera starts its clock when its first subscriber is there: a tracker that comes up
+/// a second after the camera still gets the recording from its first event.
+#[test]
+fn a_replay_waits_for_its_first_subscriber() {
+    let mut sb = Sandbox::new("");
+    let rec = sb.write(
+        "early.txt",
+        "0.000001 10 10 1\n0.000002 11 10 1\n0.2 12 10 1\n0.4 13 10 0\n",
+    );
+    let base = std::fs::read_to_string(&sb.config).expect("config");
+    let cfg = sb.write(
+        "early.toml",
+        &format!("{base}[camera]\nsource = \"replay\"\nspeed = 1\n[camera.replay]\nfile = \"{}\"\nsensor = [304, 240]\n", rec.display()),
+    );
+    let mut cmd = sb.evcatch();
+    cmd.args(["service", "camera", "--config"]).arg(&cfg);
+    let cam = sb.spawn(cmd);
+    std::thread::sleep(Duration::from_millis(1500));
+    let ipc = sb.ipc("test-late");
+    let inbox = ipc.events_inbox().expect("inbox");
+    let mut got = vec![];
+    let start = Instant::now();
+    while got.len() < 4 && start.elapsed() < Duration::from_secs(30) {
+        while let Some(()) = inbox
+            .receive_batch(|_, ev| got.extend(ev.iter().map(|e| e.x)))
+            .expect("rx")
+        {}
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    sb.signal(cam, libc::SIGTERM);
+    let done = sb.wait(cam, Duration::from_secs(10));
+    assert!(done.status.success(), "{}", done.stderr);
+    assert_eq!(got, vec![10, 11, 12, 13], "every event from the first on");
+    drop(inbox);
+    drop(ipc);
+    sb.finish();
+}

@@ -19,6 +19,9 @@ pub const MAX_EVENTS_PER_SAMPLE: usize = 1 << 16;
 #[derive(Debug)]
 pub struct CameraShell;
 
+/// Longest a first camera waits for its first events subscriber before its clock starts.
+const SUBSCRIBER_WAIT: Duration = Duration::from_secs(5);
+
 impl ServiceShell for CameraShell {
     const KIND: ServiceKind = ServiceKind::Camera;
     type Config = CameraConfig;
@@ -70,7 +73,12 @@ impl ServiceShell for CameraShell {
         let t0 = source
             .start_us()
             .map_err(|e| ServiceError::Runtime(e.to_string()))?;
-        let wall0 = Instant::now();
+        // The first generation's clock starts when the first events subscriber (the tracker)
+        // is there, or after SUBSCRIBER_WAIT: started side by side, the camera would otherwise
+        // replay the first few hundred ms of a recording to nobody. A restarted camera's
+        // subscribers are already there.
+        let mut wall0: Option<Instant> = None;
+        let wait_until = Instant::now() + SUBSCRIBER_WAIT;
         let batch_us = config.batch_us;
         let mut next_end = t0 + batch_us;
         let mut sequence = 0u64;
@@ -83,6 +91,16 @@ impl ServiceShell for CameraShell {
             if !live {
                 return Ok(None);
             }
+            let wall0 = match wall0 {
+                Some(w) => w,
+                None if generation == 0
+                    && events.subscriber_count() == 0
+                    && Instant::now() < wait_until =>
+                {
+                    return Ok(Some(Instant::now() + Duration::from_millis(2)));
+                }
+                None => *wall0.insert(Instant::now()),
+            };
             // Data time the wall clock has reached (speed 0: everything, one batch per call).
             let due = |end: i64, skipped: i64| -> Option<Instant> {
                 (config.speed > 0.0).then(|| {
