@@ -62,6 +62,54 @@ fn the_simulated_camera_publishes_ordered_batches_and_truth() {
     sb.finish();
 }
 
+/// Replays `rec` through a camera service at `speed`, subscribing before it starts or, with
+/// `late`, that long after; collects events until `n` arrived (or 60 s) and stops the camera.
+/// Returns the events and the camera's stderr.
+fn replay_through_camera(
+    sb: &mut Sandbox,
+    rec: &std::path::Path,
+    speed: f64,
+    late: Option<Duration>,
+    n: usize,
+) -> (Vec<ipc_schema::Event>, String) {
+    let base = std::fs::read_to_string(&sb.config).expect("config");
+    let cfg = sb.write(
+        "replay.toml",
+        &format!("{base}[camera]\nsource = \"replay\"\nspeed = {speed:?}\n[camera.replay]\nfile = \"{}\"\nsensor = [304, 240]\n", rec.display()),
+    );
+    let mut cmd = sb.evcatch();
+    cmd.args(["service", "camera", "--config"]).arg(&cfg);
+    let early = late.is_none().then(|| {
+        let ipc = sb.ipc("test-replay");
+        let inbox = ipc.events_inbox().expect("inbox");
+        (ipc, inbox)
+    });
+    let cam = sb.spawn(cmd);
+    if let Some(d) = late {
+        std::thread::sleep(d);
+    }
+    let (ipc, inbox) = early.unwrap_or_else(|| {
+        let ipc = sb.ipc("test-replay");
+        let inbox = ipc.events_inbox().expect("inbox");
+        (ipc, inbox)
+    });
+    let mut got = vec![];
+    let start = Instant::now();
+    while got.len() < n && start.elapsed() < Duration::from_secs(60) {
+        while let Some(()) = inbox
+            .receive_batch(|_, ev| got.extend_from_slice(ev))
+            .expect("rx")
+        {}
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    sb.signal(cam, libc::SIGTERM);
+    let done = sb.wait(cam, Duration::from_secs(10));
+    assert!(done.status.success(), "{}", done.stderr);
+    drop(inbox);
+    drop(ipc);
+    (got, done.stderr)
+}
+
 #[test]
 fn a_replayed_recording_arrives_event_for_event() {
     let mut sb = Sandbox::new("");
@@ -85,33 +133,13 @@ fn a_replayed_recording_arrives_event_for_event() {
             )
         })
         .collect();
-    let base = std::fs::read_to_string(&sb.config).expect("config");
-    let cfg = sb.write(
-        "replay.toml",
-        &format!("{base}[camera]\nsource = \"replay\"\nspeed = 5\n[camera.replay]\nfile = \"{}\"\nsensor = [304, 240]\n", rec.display()),
-    );
-    let mut cmd = sb.evcatch();
-    cmd.args(["service", "camera", "--config"]).arg(&cfg);
-    // Subscribe before the camera starts so no batch is missed.
-    let ipc = sb.ipc("test-replay");
-    let inbox = ipc.events_inbox().expect("inbox");
-    let cam = sb.spawn(cmd);
-    let mut got = vec![];
-    let start = Instant::now();
-    while got.len() < expected.len() && start.elapsed() < Duration::from_secs(30) {
-        while let Some(()) = inbox
-            .receive_batch(|_, ev| got.extend(ev.iter().map(|e| (e.t_us, e.x, e.y, e.polarity))))
-            .expect("rx")
-        {}
-        std::thread::sleep(Duration::from_millis(1));
-    }
-    sb.signal(cam, libc::SIGTERM);
-    let done = sb.wait(cam, Duration::from_secs(10));
-    assert!(done.status.success(), "{}", done.stderr);
+    let (events, _) = replay_through_camera(&mut sb, &rec, 5.0, None, expected.len());
+    let got: Vec<(i64, u16, u16, u8)> = events
+        .iter()
+        .map(|e| (e.t_us, e.x, e.y, e.polarity))
+        .collect();
     assert_eq!(got.len(), expected.len());
     assert!(got == expected, "the live stream equals the file");
-    drop(inbox);
-    drop(ipc);
     sb.finish();
 }
 
@@ -124,28 +152,8 @@ fn a_time_jump_in_a_paced_replay_is_skipped_not_waited_for() {
         "jump.txt",
         "0.000001 10 10 1\n0.000002 11 10 1\n100000.0 12 10 1\n100000.000001 13 10 0\n",
     );
-    let base = std::fs::read_to_string(&sb.config).expect("config");
-    let cfg = sb.write(
-        "jump.toml",
-        &format!("{base}[camera]\nsource = \"replay\"\nspeed = 1\n[camera.replay]\nfile = \"{}\"\nsensor = [304, 240]\n", rec.display()),
-    );
-    let ipc = sb.ipc("test-jump");
-    let inbox = ipc.events_inbox().expect("inbox");
-    let mut cmd = sb.evcatch();
-    cmd.args(["service", "camera", "--config"]).arg(&cfg);
-    let cam = sb.spawn(cmd);
-    let mut got = vec![];
-    let start = Instant::now();
-    while got.len() < 4 && start.elapsed() < Duration::from_secs(60) {
-        while let Some(()) = inbox
-            .receive_batch(|_, ev| got.extend(ev.iter().map(|e| (e.t_us, e.x))))
-            .expect("rx")
-        {}
-        std::thread::sleep(Duration::from_millis(1));
-    }
-    sb.signal(cam, libc::SIGTERM);
-    let done = sb.wait(cam, Duration::from_secs(10));
-    assert!(done.status.success(), "{}", done.stderr);
+    let (events, stderr) = replay_through_camera(&mut sb, &rec, 1.0, None, 4);
+    let got: Vec<(i64, u16)> = events.iter().map(|e| (e.t_us, e.x)).collect();
     assert_eq!(
         got,
         vec![
@@ -154,16 +162,9 @@ fn a_time_jump_in_a_paced_replay_is_skipped_not_waited_for() {
             (100_000_000_000, 12),
             (100_000_000_001, 13)
         ],
-        "every event, the ones after the jump included: {}",
-        done.stderr
+        "every event, the ones after the jump included: {stderr}"
     );
-    assert!(
-        done.stderr.contains("time jump"),
-        "the skip is logged: {}",
-        done.stderr
-    );
-    drop(inbox);
-    drop(ipc);
+    assert!(stderr.contains("time jump"), "the skip is logged: {stderr}");
     sb.finish();
 }
 
@@ -176,31 +177,9 @@ fn a_replay_waits_for_its_first_subscriber() {
         "early.txt",
         "0.000001 10 10 1\n0.000002 11 10 1\n0.2 12 10 1\n0.4 13 10 0\n",
     );
-    let base = std::fs::read_to_string(&sb.config).expect("config");
-    let cfg = sb.write(
-        "early.toml",
-        &format!("{base}[camera]\nsource = \"replay\"\nspeed = 1\n[camera.replay]\nfile = \"{}\"\nsensor = [304, 240]\n", rec.display()),
-    );
-    let mut cmd = sb.evcatch();
-    cmd.args(["service", "camera", "--config"]).arg(&cfg);
-    let cam = sb.spawn(cmd);
-    std::thread::sleep(Duration::from_millis(1500));
-    let ipc = sb.ipc("test-late");
-    let inbox = ipc.events_inbox().expect("inbox");
-    let mut got = vec![];
-    let start = Instant::now();
-    while got.len() < 4 && start.elapsed() < Duration::from_secs(30) {
-        while let Some(()) = inbox
-            .receive_batch(|_, ev| got.extend(ev.iter().map(|e| e.x)))
-            .expect("rx")
-        {}
-        std::thread::sleep(Duration::from_millis(1));
-    }
-    sb.signal(cam, libc::SIGTERM);
-    let done = sb.wait(cam, Duration::from_secs(10));
-    assert!(done.status.success(), "{}", done.stderr);
+    let (events, _) =
+        replay_through_camera(&mut sb, &rec, 1.0, Some(Duration::from_millis(1500)), 4);
+    let got: Vec<u16> = events.iter().map(|e| e.x).collect();
     assert_eq!(got, vec![10, 11, 12, 13], "every event from the first on");
-    drop(inbox);
-    drop(ipc);
     sb.finish();
 }
