@@ -75,9 +75,7 @@ impl PhysicsPrior {
         }
         self.physics.validate()
     }
-}
 
-impl PhysicsPrior {
     /// The share of the correction scales that applies with the physics answer `base` for
     /// sample `s`: the time still to go over the horizon, in [`MIN_CORRECTION_SHARE`], 1].
     fn share(&self, s: &TrackInput, base: &EndPoint) -> f64 {

@@ -47,6 +47,11 @@ impl LstmPredictor {
         self.step.kernel()
     }
 
+    /// The parameter bytes one step reads (see `LstmStep::weight_bytes`).
+    pub fn weight_bytes(&self) -> usize {
+        self.step.weight_bytes()
+    }
+
     /// The model.
     pub fn model(&self) -> &Model {
         &self.model

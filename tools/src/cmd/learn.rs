@@ -123,28 +123,26 @@ pub fn dataset(a: DatasetArgs) -> Result<(), CliError> {
                             break;
                         }
                         let (seed, throws) = units[k];
-                        let r = if a.randomise_labs {
-                            let lab = draw_lab(&cam, &setup, &LabRanges::default(), seed);
-                            let map = FrameMap::between(&lab.setup, &setup);
-                            simulate(
-                                &lab.camera,
-                                &lab.setup,
-                                &trk,
-                                &SAMPLINGS,
-                                seed,
-                                throws,
-                                |d| progress.inc(u64::from(d)),
-                            )
-                            .map(|per| {
-                                per.into_iter()
-                                    .map(|v| v.into_iter().map(|l| map_labelled(&map, l)).collect())
-                                    .collect()
-                            })
-                        } else {
-                            simulate(&cam, &setup, &trk, &SAMPLINGS, seed, throws, |d| {
+                        // A randomised unit renders its own lab and is labelled in the
+                        // config's frame; otherwise the config's lab as it is.
+                        let lab = a
+                            .randomise_labs
+                            .then(|| draw_lab(&cam, &setup, &LabRanges::default(), seed));
+                        let (unit_cam, unit_setup) = lab
+                            .as_ref()
+                            .map_or((&cam, &setup), |l| (&l.camera, &l.setup));
+                        let map = lab.as_ref().map(|l| FrameMap::between(&l.setup, &setup));
+                        let r =
+                            simulate(unit_cam, unit_setup, &trk, &SAMPLINGS, seed, throws, |d| {
                                 progress.inc(u64::from(d))
                             })
-                        };
+                            .map(|per| match &map {
+                                Some(m) => per
+                                    .into_iter()
+                                    .map(|v| v.into_iter().map(|l| map_labelled(m, l)).collect())
+                                    .collect(),
+                                None => per,
+                            });
                         if let Ok(mut slot) = results[k].lock() {
                             *slot = Some(r);
                         }

@@ -209,15 +209,15 @@ fn measure(a: &LstmArgs) -> Result<Outcome, CliError> {
         ))
     })?;
     let informed_floor = Floor {
-        bytes: informed.0.weight_bytes(),
-        bandwidth: read_bandwidth(informed.0.weight_bytes(), informed.0.kernel(), 30_000_000),
+        bytes: informed.weight_bytes(),
+        bandwidth: read_bandwidth(informed.weight_bytes(), informed.kernel(), 30_000_000),
     };
     let mut informed_lat = Vec::with_capacity(a.steps);
     for round in 0..rounds {
         for k in 0..per_round {
             let s = ballistic_sample(round * per_round + k);
             let t0 = monotonic_ns();
-            sink += informed.1.step(&s).y_f_px as f32;
+            sink += informed.step(&s).y_f_px as f32;
             informed_lat.push((monotonic_ns() - t0) as f64);
         }
         for (step, lat) in variants.iter_mut() {
@@ -251,7 +251,7 @@ fn measure(a: &LstmArgs) -> Result<Outcome, CliError> {
     ours.push((
         format!(
             "physics-informed (physics step + i16 {} LSTM on 5 inputs)",
-            informed.0.kernel().name()
+            informed.kernel().name()
         ),
         summarize(&mut informed_lat),
         informed_floor,
@@ -293,9 +293,9 @@ fn measure(a: &LstmArgs) -> Result<Outcome, CliError> {
 }
 
 /// A physics-informed predictor of hidden size `h` (random weights: the time does not depend
-/// on their values) with the service's default precision on the `isa` kernel, and its step's
-/// matrix for the floor; `None` where this CPU cannot run that kernel.
-fn physics_informed(h: usize, isa: Isa) -> Option<(LstmStep, LstmPredictor)> {
+/// on their values) with the service's default precision on the `isa` kernel; `None` where
+/// this CPU cannot run that kernel.
+fn physics_informed(h: usize, isa: Isa) -> Option<LstmPredictor> {
     let meta = ModelMeta {
         sampling: "events".into(),
         geometry: SetupConfig::default(),
@@ -305,13 +305,11 @@ fn physics_informed(h: usize, isa: Isa) -> Option<(LstmStep, LstmPredictor)> {
         )),
         manifest: serde_json::Value::Null,
     };
-    let weights = LstmWeights::init(5, h, 2, 1);
-    let step = LstmStep::with_kernel(&weights, Precision::I16, isa)?;
-    let model = Model { weights, meta };
-    Some((
-        step,
-        LstmPredictor::with_kernel(model, Precision::I16, isa)?,
-    ))
+    let model = Model {
+        weights: LstmWeights::init(5, h, 2, 1),
+        meta,
+    };
+    LstmPredictor::with_kernel(model, Precision::I16, isa)
 }
 
 /// Sample `k` of an endless series of closed-form throws (150 samples of 4 ms each, a new
