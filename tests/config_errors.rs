@@ -63,6 +63,11 @@ const CASES: &[(&str, &str, &[&str])] = &[
         &["[planner] gamma_star_px_s"],
     ),
     (
+        "pass-through beyond the range",
+        "[planner]\npass_through_max_m = 2.0\n",
+        &["[planner] pass_through_max_m", "0–1 m"],
+    ),
+    (
         "unreachable line",
         "[franka.line]\nx_m = 3.0\n",
         &["[franka] line", "not reachable"],

@@ -23,6 +23,9 @@ pub struct PlannerConfig {
     pub margin_s: f64,
     /// closed-loop: re-target when the target moves by more than this, m.
     pub retarget_threshold_m: f64,
+    /// closed-loop: when stopping at the target would be late, pass through it at the
+    /// predicted crossing and stop at most this far beyond, m (0: always stop at the target).
+    pub pass_through_max_m: f64,
     /// Pixel→height calibration: a `calibration.toml` or a pairs CSV (relative to the config
     /// file), or `sim`: fitted to pairs rendered through the simulated camera of `[camera.sim]`.
     pub calibration: String,
@@ -38,6 +41,7 @@ impl Default for PlannerConfig {
             gamma_star_px_s: d.gamma_star_px_s,
             margin_s: d.margin_s,
             retarget_threshold_m: d.retarget_threshold_m,
+            pass_through_max_m: d.pass_through_max_m,
             calibration: "sim".into(),
             wait: None,
         }
@@ -52,6 +56,7 @@ impl PlannerConfig {
             gamma_star_px_s: self.gamma_star_px_s,
             margin_s: self.margin_s,
             retarget_threshold_m: self.retarget_threshold_m,
+            pass_through_max_m: self.pass_through_max_m,
         }
     }
 }

@@ -4,5 +4,6 @@
 pub mod calibration;
 pub mod config;
 pub mod convergence;
+pub mod intercept;
 pub mod plan;
 pub mod shell;

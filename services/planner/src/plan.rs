@@ -10,13 +10,16 @@
 //!   has seen its N samples) set t̂_dec.
 //! - `closed-loop` (the seed's proposed future work): start at t_conv (or at t̂_dec if that comes
 //!   first) and re-target on every later prediction that moves the target by more than a
-//!   threshold, time-optimally from the current state; the driver checks every limit.
+//!   threshold, time-optimally from the current state; the driver checks every limit. When
+//!   stopping at the target would be late, the move passes through it at t̂_F and stops beyond
+//!   (`intercept`).
 //!
 //! Heights come from ŷ_F through the pixel→height calibration; a target outside the gripper's
 //! range is clamped and reported as infeasible.
 
 use crate::calibration::CalibrationModel;
 use crate::convergence::ConvergenceTest;
+use crate::intercept::intercept;
 use evcatch_panda::motion::MotionModel;
 use evcatch_panda::profile::{AxisState, Profile};
 use ipc_schema::{CommandKind, Prediction, RobotState, Strategy};
@@ -24,6 +27,10 @@ use serde::Deserialize;
 
 /// A plan is feasible when the gripper is this close to its target at t̂_F, m.
 pub const REACH_TOLERANCE_M: f64 = 0.01;
+
+/// A move passing through its target is re-planned when t̂_F moves by more than this, µs
+/// (1 ms at the arm's 0.9 m/s is under a millimetre).
+pub const RETIME_THROUGH_US: i64 = 1_000;
 
 /// `[planner]` settings of the decision rules.
 #[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
@@ -38,6 +45,9 @@ pub struct DecisionConfig {
     pub margin_s: f64,
     /// closed-loop: re-target when the target moves by more than this, m.
     pub retarget_threshold_m: f64,
+    /// closed-loop: when stopping at the target would be late, pass through it and stop at
+    /// most this far beyond, m (0: always stop at the target).
+    pub pass_through_max_m: f64,
 }
 
 impl Default for DecisionConfig {
@@ -47,6 +57,7 @@ impl Default for DecisionConfig {
             gamma_star_px_s: 100.0,
             margin_s: 0.02,
             retarget_threshold_m: 0.002,
+            pass_through_max_m: 0.1,
         }
     }
 }
@@ -64,6 +75,13 @@ impl DecisionConfig {
             return Err((
                 "margin_s",
                 format!("{} must be within 0–1 s", self.margin_s),
+            ));
+        }
+        if !(self.pass_through_max_m.is_finite() && (0.0..=1.0).contains(&self.pass_through_max_m))
+        {
+            return Err((
+                "pass_through_max_m",
+                format!("{} must be within 0–1 m", self.pass_through_max_m),
             ));
         }
         if !(self.retarget_threshold_m.is_finite() && self.retarget_threshold_m >= 0.0) {
@@ -152,10 +170,13 @@ pub struct ThrowReport {
     pub y_f_px: Option<f64>,
     /// t̂_F of the prediction used, µs.
     pub t_f_us: Option<i64>,
-    /// Final gripper target, m.
+    /// Final gripper target (the height the gripper must be at at t̂_F), m.
     pub z_target_m: Option<f64>,
-    /// When the gripper reaches its final target, µs.
+    /// When the gripper comes to rest (at its target, or beyond it when passing through), µs.
     pub t_arrive_us: Option<i64>,
+    /// Whether the last command passes the target at t̂_F in motion and stops beyond it
+    /// (closed-loop, when stopping at the target would be late).
+    pub through: bool,
     /// Whether the planned motion is inside the range and within 1 cm of its target at t̂_F.
     pub feasible: bool,
     /// Why not, when not feasible.
@@ -225,6 +246,7 @@ impl Planner {
                     t_f_us: None,
                     z_target_m: None,
                     t_arrive_us: None,
+                    through: false,
                     feasible: false,
                     reason: "no decision".into(),
                     commands: 0,
@@ -282,30 +304,57 @@ impl Planner {
             CommandKind::Move
         } else if strategy == Strategy::ClosedLoop && p.t_us < p.t_f_us {
             let current = throw.report.z_target_m.unwrap_or(robot.position);
-            if (target - current).abs() <= self.config.retarget_threshold_m {
+            // A move passing through is timed to t̂_F (a later crossing would find the gripper
+            // past the target), so a new t̂_F re-plans it too; a move to rest at the target
+            // does not care when the ball comes.
+            let retimed = throw.report.through
+                && throw
+                    .report
+                    .t_f_us
+                    .is_some_and(|t| (p.t_f_us - t).abs() > RETIME_THROUGH_US);
+            if (target - current).abs() <= self.config.retarget_threshold_m && !retimed {
                 return None;
             }
             CommandKind::Retarget
         } else {
             return None;
         };
-        let profile = self.model.profile(strategy, robot, target).ok()?;
+        let t_go_s = (p.t_f_us - p.t_us) as f64 * 1e-6;
+        // closed-loop passes through the target when stopping there would be late; the seed's
+        // strategies move to rest at the target, as the seed did.
+        let (profile, stop_z_m, through) = if strategy == Strategy::ClosedLoop {
+            let beyond = self.config.pass_through_max_m;
+            let i = intercept(&self.model, robot, target, t_go_s, beyond).ok()?;
+            (Profile::JerkLimited(i.profile), i.stop_z_m, i.through)
+        } else {
+            (
+                self.model.profile(strategy, robot, target).ok()?,
+                target,
+                false,
+            )
+        };
         let arrival = p.t_us + (profile.duration() * 1e6).round() as i64;
         // Feasible: inside the range, and the gripper within 1 cm of the target at t̂_F (a
         // late re-target by a millimetre "arrives" after t̂_F but is already there).
-        let at_crossing = profile.sample((p.t_f_us - p.t_us) as f64 * 1e-6).position;
+        let at_crossing = profile.sample(t_go_s).position;
         let short_m = (at_crossing - target).abs();
         let r = &mut throw.report;
         r.y_f_px = Some(p.y_f_px);
         r.t_f_us = Some(p.t_f_us);
         r.z_target_m = Some(target);
         r.t_arrive_us = Some(arrival);
+        r.through = through;
         r.commands += 1;
         r.feasible = inside && short_m <= REACH_TOLERANCE_M;
         r.reason = if !inside {
             format!(
                 "target {:.3} m outside the gripper's range (clamped)",
                 self.calibration.height_m(p.y_f_px)
+            )
+        } else if short_m > REACH_TOLERANCE_M && through {
+            format!(
+                "{:.1} cm short of the target at the predicted crossing, even passing through it",
+                short_m * 100.0
             )
         } else if short_m > REACH_TOLERANCE_M {
             format!(
@@ -320,7 +369,7 @@ impl Planner {
             kind,
             strategy,
             trajectory: p.trajectory,
-            target_z_m: target,
+            target_z_m: stop_z_m,
             start_time_us: p.t_us,
             arrival_time_us: arrival,
         })
@@ -536,6 +585,63 @@ mod tests {
         for w in cmds.windows(2) {
             assert!((w[1].target_z_m - w[0].target_z_m).abs() > 0.002);
         }
+    }
+
+    #[test]
+    fn a_late_closed_loop_move_passes_through_and_is_retimed_with_the_crossing() {
+        // 100 ms before the crossing the target is 5 cm above the gripper at rest. At this
+        // planner's 13 m/s² a move to rest takes 2·√(0.05/13) = 124 ms, so it must pass through
+        // (accelerating throughout covers 13·0.1²/2 = 6.5 cm).
+        let aim_row = 222.0 - 200.0 * 0.375;
+        let late = PredictionIn {
+            trajectory: 1,
+            t_us: 700_000,
+            y_f_px: aim_row,
+            t_f_us: 800_000,
+            gamma: 1.0,
+        };
+        let mut p = planner(Strategy::ClosedLoop);
+        let first = run(&mut p, &[late]);
+        assert_eq!(first.len(), 1);
+        let stop = first[0].target_z_m;
+        assert!(
+            stop > 0.375 + 1e-4 && stop <= 0.375 + 0.1 + 1e-9,
+            "stop {stop}"
+        );
+        let r = p.current().expect("a throw").clone();
+        assert!(r.through && r.feasible, "{r:?}");
+        assert!((r.z_target_m.expect("aimed") - 0.375).abs() < 1e-12);
+        // The same aim with the same crossing sends nothing; a crossing 5 ms later re-plans.
+        let same = PredictionIn {
+            t_us: 702_000,
+            ..late
+        };
+        assert!(run(&mut p, &[same]).is_empty());
+        let later = PredictionIn {
+            t_us: 704_000,
+            t_f_us: 805_000,
+            ..late
+        };
+        assert_eq!(run(&mut p, &[later]).len(), 1);
+        // Without passing through, the move stops at the target, late (a·(0.124 − 0.1)²/2 =
+        // 3.7 mm short at the crossing, within the 1 cm of feasibility).
+        let mut stopping = Planner::new(
+            DecisionConfig {
+                strategy: Strategy::ClosedLoop,
+                gamma_star_px_s: 50.0,
+                pass_through_max_m: 0.0,
+                ..DecisionConfig::default()
+            },
+            {
+                let mc = MotionConfig::default();
+                MotionModel::new(mc, mc.limits())
+            },
+            calib(),
+        );
+        let c = run(&mut stopping, &[late]);
+        assert!((c[0].target_z_m - 0.375).abs() < 1e-12);
+        let r = stopping.current().expect("a throw");
+        assert!(!r.through && r.t_arrive_us > Some(800_000), "{r:?}");
     }
 
     #[test]
