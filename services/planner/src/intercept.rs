@@ -51,7 +51,7 @@ pub fn intercept(
         profile: plain,
         through: false,
     };
-    if !(t_go_s > 0.0) {
+    if t_go_s.is_nan() || t_go_s <= 0.0 {
         return Ok(rest_at_target);
     }
     if short.abs() <= PASS_TOLERANCE_M {

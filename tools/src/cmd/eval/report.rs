@@ -378,6 +378,7 @@ mod tests {
                 t_f_us: Some(1_000_000),
                 z_target_m: Some(0.1),
                 t_arrive_us: Some(900_000),
+                through: false,
                 feasible: true,
                 reason: String::new(),
                 commands: 1,
