@@ -15,7 +15,9 @@
 //!   target height and start time bit for bit — because the planner decides from predictions
 //!   alone while the robot waits at home (every first move) and, once it has moved,
 //!   re-targets on predictions alone. A first move's arrival time is equal too: it is planned
-//!   from rest at home in both.
+//!   from rest at home in both. The exception is the stop height of a re-target that passes
+//!   through its target (closed-loop, when stopping there would be late): like the arrival
+//!   below, it depends on the state the move starts from.
 //!
 //! A re-target's **arrival time** cannot be equal, and no fixed tolerance bounds it: it is
 //! planned from the robot's state at that moment, which offline is the simulated robot at the
@@ -24,9 +26,9 @@
 //! sample) rather than at the sample's data time. The time-optimal jerk-limited duration is not
 //! a smooth function of that state: a few ms of lateness moved arrivals by 40–90 ms on a loaded
 //! machine (the median is a few ms). So the test checks what is exact: every live re-target's
-//! arrival is what the planner core computes from a robot state the driver really published
-//! just before it; and where the robot ends up does not depend on timing: the live gripper
-//! settles on each throw's final target (the same as offline, bit for bit).
+//! arrival and stop height are what the planner core computes from a robot state the driver
+//! really published just before it; and the live gripper settles on each throw's final
+//! target.
 //!
 //! The camera runs at real time (`speed = 1`): `speed = 0` would publish the recording in a
 //! fraction of a second, beyond the 64-batch queue of a tracker on a loaded machine, and a
@@ -37,7 +39,7 @@
 
 use crate::harness::Sandbox;
 use evcatch_planner::config::PlannerConfig;
-use evcatch_planner::plan::{Command, planning_state};
+use evcatch_planner::plan::{Command, PredictionIn, planning_state};
 use evcatch_runtime::ConfigFile;
 use ipc_schema::channels::{Commands, HealthCh, Predictions, RobotStates, Track};
 use ipc_schema::{
@@ -203,11 +205,14 @@ fn compare_predictions(live: &[Prediction], offline: &[Prediction]) {
 }
 
 /// Commands: equal decisions; arrivals as the doc comment says. `states` is every robot state
-/// the driver published, in order; `planner` recomputes a re-target's arrival from one.
+/// the driver published, in order; `planner` recomputes a re-target's arrival — and, for one
+/// that passes through its target, its stop height — from one, answering the prediction of
+/// `predictions` the command answers.
 fn compare_commands(
     live: &[RobotCommand],
     offline: &[RobotCommand],
     states: &[RobotState],
+    predictions: &[Prediction],
     planner: &evcatch_planner::plan::Planner,
 ) {
     assert_eq!(live.len(), offline.len(), "commands live / offline");
@@ -219,10 +224,16 @@ fn compare_commands(
             && l.trajectory_id & TRAJECTORY_MASK == o.trajectory_id
             && l.kind == o.kind
             && l.strategy == o.strategy
-            && l.target_z_m.to_bits() == o.target_z_m.to_bits()
             && l.start_time_us == o.start_time_us
             && l.stamp.data_time_us == o.stamp.data_time_us;
-        assert!(same, "command differs:\n live    {l:?}\n offline {o:?}");
+        // A re-target that passes through its target stops beyond it, as far as the state it
+        // starts from needs (checked below, with its arrival); every other command stops at
+        // ŷ_F's height, whatever the timing.
+        let same_target = l.target_z_m.to_bits() == o.target_z_m.to_bits();
+        assert!(
+            same && (same_target || l.kind == CommandKind::Retarget as u8),
+            "command differs:\n live    {l:?}\n offline {o:?}"
+        );
         if l.kind == CommandKind::Move as u8 {
             assert_eq!(
                 l.arrival_time_us, o.arrival_time_us,
@@ -234,14 +245,23 @@ fn compare_commands(
         // the newest one, unless it had not read that yet. Find the one whose planned motion
         // gives the live arrival exactly.
         let request = Command::from_payload(l).expect("a valid command");
+        let answered = predictions
+            .iter()
+            .find(|p| p.stamp.data_time_us == l.stamp.data_time_us)
+            .map(PredictionIn::from)
+            .expect("every command answers a prediction");
         let before = states.partition_point(|s| s.stamp.publish_time_ns < l.stamp.publish_time_ns);
         let window = &states[before.saturating_sub(RECENT_STATES)..before];
         let back = window.iter().rev().position(|s| {
-            planning_state(s)
-                .and_then(|robot| planner.profile_for(&request, &robot))
-                .is_some_and(|p| {
+            planning_state(s).is_some_and(|robot| {
+                let arrival = planner.profile_for(&request, &robot).is_some_and(|p| {
                     l.start_time_us + (p.duration() * 1e6).round() as i64 == l.arrival_time_us
-                })
+                });
+                let stop = planner
+                    .command_target(&answered, &robot)
+                    .is_some_and(|z| z.to_bits() == l.target_z_m.to_bits());
+                arrival && stop
+            })
         });
         let used = back.is_some();
         deepest = deepest.max(back.unwrap_or(0));
@@ -252,13 +272,13 @@ fn compare_commands(
             .any(|w| w[1].sequence != w[0].sequence + 1);
         assert!(
             used || gap,
-            "no robot state the driver published gives the live arrival of {l:?}"
+            "no robot state the driver published gives the live arrival and stop of {l:?}"
         );
         unverifiable += usize::from(!used);
         diffs_us.push((l.arrival_time_us - o.arrival_time_us).abs());
     }
-    // Where the robot ends up does not depend on timing: the live gripper settles on each
-    // throw's final target (it waits there before going home).
+    // The live gripper settles on each throw's final target (it waits there before going
+    // home).
     let mut finals: BTreeMap<u32, f64> = BTreeMap::new();
     for c in live {
         finals.insert(c.trajectory_id, c.target_z_m);
@@ -432,7 +452,13 @@ fn a_replaying_deployment_publishes_what_evcatch_replay_computes() {
     let setup: evcatch_geometry::SetupConfig = file.section("setup").expect("[setup]");
     let (planner, _) =
         evcatch_planner::shell::planner_for(&file, &planner_cfg, &setup).expect("the planner");
-    compare_commands(&live.commands, &offline.commands, &robot, &planner);
+    compare_commands(
+        &live.commands,
+        &offline.commands,
+        &robot,
+        &live.predictions,
+        &planner,
+    );
     eprintln!(
         "live = offline: {} track samples, {} predictions, {} commands",
         live.track.len(),

@@ -32,6 +32,11 @@ pub const REACH_TOLERANCE_M: f64 = 0.01;
 /// (1 ms at the arm's 0.9 m/s is under a millimetre).
 pub const RETIME_THROUGH_US: i64 = 1_000;
 
+/// … within this of the predicted crossing, µs (t̂_F keeps moving by a few ms early on, and
+/// re-timing then would multiply the commands for moves that mostly stop at their target; a
+/// move passing through earlier is re-timed once inside it).
+pub const RETIME_HORIZON_US: i64 = 300_000;
+
 /// `[planner]` settings of the decision rules.
 #[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -305,9 +310,12 @@ impl Planner {
         } else if strategy == Strategy::ClosedLoop && p.t_us < p.t_f_us {
             let current = throw.report.z_target_m.unwrap_or(robot.position);
             // A move passing through is timed to t̂_F (a later crossing would find the gripper
-            // past the target), so a new t̂_F re-plans it too; a move to rest at the target
-            // does not care when the ball comes.
-            let retimed = throw.report.through
+            // past the target), so a new t̂_F re-plans it too. Any move is re-planned then, not
+            // only one passing through: whether a move passes through depends on the robot's
+            // state, and the planner decides when to send from predictions alone, so a live
+            // deployment sends the commands `evcatch replay` computes. (A move to rest at the
+            // target re-planned from its own state goes on as it was.)
+            let retimed = p.t_f_us - p.t_us <= RETIME_HORIZON_US
                 && throw
                     .report
                     .t_f_us
@@ -320,19 +328,8 @@ impl Planner {
             return None;
         };
         let t_go_s = (p.t_f_us - p.t_us) as f64 * 1e-6;
-        // closed-loop passes through the target when stopping there would be late; the seed's
-        // strategies move to rest at the target, as the seed did.
-        let (profile, stop_z_m, through) = if strategy == Strategy::ClosedLoop {
-            let beyond = self.config.pass_through_max_m;
-            let i = intercept(&self.model, robot, target, t_go_s, beyond).ok()?;
-            (Profile::JerkLimited(i.profile), i.stop_z_m, i.through)
-        } else {
-            (
-                self.model.profile(strategy, robot, target).ok()?,
-                target,
-                false,
-            )
-        };
+        let (profile, stop_z_m, through) =
+            plan_move(&self.config, &self.model, robot, target, t_go_s)?;
         let arrival = p.t_us + (profile.duration() * 1e6).round() as i64;
         // Feasible: inside the range, and the gripper within 1 cm of the target at t̂_F (a
         // late re-target by a millimetre "arrives" after t̂_F but is already there).
@@ -375,6 +372,15 @@ impl Planner {
         })
     }
 
+    /// The height a command answering `p` sends the gripper to from `robot` (ŷ_F's height,
+    /// or beyond it when passing through), without changing the planner: for checks that
+    /// replay a live planner's decisions from the robot states it saw.
+    pub fn command_target(&self, p: &PredictionIn, robot: &AxisState) -> Option<f64> {
+        let (target, _) = self.model.clamp(self.calibration.height_m(p.y_f_px));
+        let t_go_s = (p.t_f_us - p.t_us) as f64 * 1e-6;
+        plan_move(&self.config, &self.model, robot, target, t_go_s).map(|(_, stop, _)| stop)
+    }
+
     /// Closes the throw in progress (its report joins `take_finished`).
     pub fn finish(&mut self) {
         if let Some(mut t) = self.throw.take() {
@@ -402,6 +408,26 @@ impl Planner {
     /// that simulate the robot themselves.
     pub fn profile_for(&self, c: &Command, robot: &AxisState) -> Option<Profile> {
         self.model.profile(c.strategy, robot, c.target_z_m).ok()
+    }
+}
+
+/// The move to `target` from `robot`, `t_go_s` before the crossing: the profile, the height it
+/// stops at and whether it passes through the target on the way. closed-loop passes through
+/// when stopping at the target would be late; the seed's strategies move to rest at the target,
+/// as the seed did.
+fn plan_move(
+    config: &DecisionConfig,
+    model: &MotionModel,
+    robot: &AxisState,
+    target: f64,
+    t_go_s: f64,
+) -> Option<(Profile, f64, bool)> {
+    if config.strategy == Strategy::ClosedLoop {
+        let i = intercept(model, robot, target, t_go_s, config.pass_through_max_m).ok()?;
+        Some((Profile::JerkLimited(i.profile), i.stop_z_m, i.through))
+    } else {
+        let profile = model.profile(config.strategy, robot, target).ok()?;
+        Some((profile, target, false))
     }
 }
 
@@ -610,6 +636,11 @@ mod tests {
         );
         let r = p.current().expect("a throw").clone();
         assert!(r.through && r.feasible, "{r:?}");
+        assert_eq!(
+            p.command_target(&late, &AxisState::at_rest(0.325)),
+            Some(stop),
+            "what a replay of the live decision computes"
+        );
         assert!((r.z_target_m.expect("aimed") - 0.375).abs() < 1e-12);
         // The same aim with the same crossing sends nothing; a crossing 5 ms later re-plans.
         let same = PredictionIn {
@@ -642,6 +673,36 @@ mod tests {
         assert!((c[0].target_z_m - 0.375).abs() < 1e-12);
         let r = stopping.current().expect("a throw");
         assert!(!r.through && r.t_arrive_us > Some(800_000), "{r:?}");
+    }
+
+    #[test]
+    fn a_new_crossing_time_re_plans_only_near_the_crossing() {
+        // Decided from predictions alone: 0.5 s out a 5 ms later t̂_F changes nothing; inside
+        // the last 0.3 s it re-plans, whether or not the move passes through.
+        let first = PredictionIn {
+            trajectory: 1,
+            t_us: 300_000,
+            y_f_px: 222.0 - 200.0 * 0.30,
+            t_f_us: 800_000,
+            gamma: 1.0,
+        };
+        let mut p = planner(Strategy::ClosedLoop);
+        assert_eq!(run(&mut p, &[first]).len(), 1);
+        let early = PredictionIn {
+            t_us: 310_000,
+            t_f_us: 805_000,
+            ..first
+        };
+        assert!(run(&mut p, &[early]).is_empty());
+        let late = PredictionIn {
+            t_us: 600_000,
+            t_f_us: 812_000,
+            ..first
+        };
+        let c = run(&mut p, &[late]);
+        assert_eq!(c.len(), 1);
+        assert_eq!(c[0].kind, CommandKind::Retarget);
+        assert!(!p.current().expect("a throw").through);
     }
 
     #[test]
