@@ -28,9 +28,9 @@ use serde::Deserialize;
 /// A plan is feasible when the gripper is this close to its target at t̂_F, m.
 pub const REACH_TOLERANCE_M: f64 = 0.01;
 
-/// A move passing through its target is re-planned when t̂_F moves by more than this, µs
-/// (1 ms at the arm's 0.9 m/s is under a millimetre).
-pub const RETIME_THROUGH_US: i64 = 1_000;
+/// A closed-loop move is re-planned when t̂_F moves by more than this, µs: a move passing
+/// through its target is timed to t̂_F (1 ms at the arm's 0.9 m/s is under a millimetre).
+pub const RETIME_US: i64 = 1_000;
 
 /// … within this of the predicted crossing, µs (t̂_F keeps moving by a few ms early on, and
 /// re-timing then would multiply the commands for moves that mostly stop at their target; a
@@ -319,7 +319,7 @@ impl Planner {
                 && throw
                     .report
                     .t_f_us
-                    .is_some_and(|t| (p.t_f_us - t).abs() > RETIME_THROUGH_US);
+                    .is_some_and(|t| (p.t_f_us - t).abs() > RETIME_US);
             if (target - current).abs() <= self.config.retarget_threshold_m && !retimed {
                 return None;
             }
