@@ -1,13 +1,15 @@
 //! Interception in motion: the closed-loop move that puts the gripper at the target at the
 //! predicted crossing even when a move that comes to rest there cannot make it in time.
 //!
-//! A time-optimal move to rest at the target spends half its time braking, so from rest it
-//! covers only a·T²/4 in T; passing through the target and stopping beyond it covers up to
-//! a·T²/2. Late re-targets (the last bounce seen 150–250 ms before the crossing, the target
-//! 4–8 cm away at this arm's joint-safe 2.6 m/s²) are exactly where that factor of two decides
-//! the catch. The move is still an ordinary time-optimal move to rest, only at a stop height
-//! beyond the target inside the line's range, so the driver executes and checks it like any
-//! other; only the planner knows it aims short of the stop.
+//! A time-optimal move to rest at the target brakes over its last part; when it would reach
+//! the target after the crossing, the gripper is still short at the crossing by what that
+//! braking costs. Passing through the target and stopping beyond it skips the braking: from
+//! rest it covers up to a·T²/2 in T. That is worth a few catches in a hundred, not more: the
+//! late re-targets that decide the misses (the last bounce seen 150–250 ms before the crossing,
+//! the target 4–8 cm away at this arm's joint-safe 2.6 m/s²) mostly need more than
+//! accelerating throughout gives. The move is an ordinary time-optimal move to rest, only at a
+//! stop height beyond the target inside the line's range, so the driver executes and checks it
+//! like any other; only the planner knows it aims short of the stop.
 
 use evcatch_panda::motion::MotionModel;
 use evcatch_panda::profile::{AxisState, JerkLimited, ProfileError};
@@ -51,10 +53,7 @@ pub fn intercept(
         profile: plain,
         through: false,
     };
-    if t_go_s.is_nan() || t_go_s <= 0.0 {
-        return Ok(rest_at_target);
-    }
-    if short.abs() <= PASS_TOLERANCE_M {
+    if t_go_s.is_nan() || t_go_s <= 0.0 || short.abs() <= PASS_TOLERANCE_M {
         return Ok(rest_at_target);
     }
     // The side the move to rest falls short on: beyond the target in that direction.
