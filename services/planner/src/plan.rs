@@ -465,11 +465,15 @@ mod tests {
     }
 
     fn planner(strategy: Strategy) -> Planner {
-        let cfg = DecisionConfig {
+        planner_with(DecisionConfig {
             strategy,
             gamma_star_px_s: 50.0,
             ..DecisionConfig::default()
-        };
+        })
+    }
+
+    /// A planner deciding with `cfg`, on the unbounded line's limits and `calib`.
+    fn planner_with(cfg: DecisionConfig) -> Planner {
         let mc = MotionConfig::default();
         Planner::new(cfg, MotionModel::new(mc, mc.limits()), calib())
     }
@@ -656,19 +660,12 @@ mod tests {
         assert_eq!(run(&mut p, &[later]).len(), 1);
         // Without passing through, the move stops at the target, late (a·(0.124 − 0.1)²/2 =
         // 3.7 mm short at the crossing, within the 1 cm of feasibility).
-        let mut stopping = Planner::new(
-            DecisionConfig {
-                strategy: Strategy::ClosedLoop,
-                gamma_star_px_s: 50.0,
-                pass_through_max_m: 0.0,
-                ..DecisionConfig::default()
-            },
-            {
-                let mc = MotionConfig::default();
-                MotionModel::new(mc, mc.limits())
-            },
-            calib(),
-        );
+        let mut stopping = planner_with(DecisionConfig {
+            strategy: Strategy::ClosedLoop,
+            gamma_star_px_s: 50.0,
+            pass_through_max_m: 0.0,
+            ..DecisionConfig::default()
+        });
         let c = run(&mut stopping, &[late]);
         assert!((c[0].target_z_m - 0.375).abs() < 1e-12);
         let r = stopping.current().expect("a throw");
