@@ -217,10 +217,11 @@ impl JerkLimited {
         input.current_velocity[0] = from.velocity;
         input.current_acceleration[0] = from.acceleration;
         input.target_position[0] = target;
-        // A state already over a limit would make the generator refuse; the caller checks limits
-        // on the executed samples, so the bound here only has to admit the current state.
-        input.max_velocity[0] = limits.velocity.max(from.velocity.abs());
-        input.max_acceleration[0] = limits.acceleration.max(from.acceleration.abs());
+        // A state already over a bound (a re-target from a move planned with faster bounds)
+        // gets Ruckig's brake pre-trajectory back inside them; the bounds are never raised to
+        // admit it, since the whole move would then run with them, where the joints may not.
+        input.max_velocity[0] = limits.velocity;
+        input.max_acceleration[0] = limits.acceleration;
         input.max_jerk[0] = limits.jerk;
         input.minimum_duration = min_duration.filter(|d| *d > 0.0);
         let mut otg = Ruckig::<1, ThrowErrorHandler>::new(None, 1e-3);
@@ -386,6 +387,48 @@ mod tests {
                     .expect("valid in this test")
                     .duration()
         );
+    }
+
+    /// A start above the bounds (a re-target from a move planned with faster ones) is braked
+    /// back inside them at full jerk: the acceleration is within its bound after
+    /// (a₀ − a_max) / j_max (closed form), the velocity after its own brake, and the move
+    /// ends at rest on the target.
+    #[test]
+    fn a_state_above_the_bounds_is_braked_inside_them_not_admitted() {
+        let l = AxisLimits {
+            velocity: 0.88,
+            acceleration: 2.58,
+            jerk: 574.0,
+        };
+        let from = AxisState {
+            position: 0.3,
+            velocity: -0.5,
+            acceleration: 4.0,
+        };
+        // Every sample from `t0` to the end is within the bounds.
+        let within_from = |j: &JerkLimited, t0: f64| {
+            let mut t = t0;
+            while t < j.duration() {
+                let s = j.sample(t);
+                assert!(s.acceleration.abs() <= l.acceleration + 1e-6, "{t}: {s:?}");
+                assert!(s.velocity.abs() <= l.velocity + 1e-6, "{t}: {s:?}");
+                t += 1e-3;
+            }
+        };
+        let j = JerkLimited::plan(from, 0.1, &l, None).expect("valid in this test");
+        within_from(&j, (4.0 - l.acceleration) / l.jerk + 1e-4);
+        let fast = AxisState {
+            position: 0.5,
+            velocity: -1.2,
+            acceleration: 0.0,
+        };
+        let j = JerkLimited::plan(fast, 0.2, &l, None).expect("valid in this test");
+        // Braking 0.32 m/s at no more than a_max takes at least 0.32 / a_max.
+        let t_v = (1.2 - l.velocity) / l.acceleration;
+        assert!(j.sample(0.5 * t_v).velocity.abs() > l.velocity);
+        within_from(&j, t_v + 2.0 * l.acceleration / l.jerk);
+        let end = j.sample(j.duration() + 1e-3);
+        assert!((end.position - 0.2).abs() < 1e-9 && end.velocity == 0.0);
     }
 
     #[test]
