@@ -2,6 +2,7 @@
 //! motion model whose bounds are tightened until the hardest moves of the configured range fit
 //! every joint limit.
 
+use crate::agility::Agility;
 use crate::ik::{IkError, VerticalLine};
 use crate::limits::JointLimits;
 use crate::line_path::LinePath;
@@ -33,5 +34,17 @@ pub fn capability(
         .map_err(|(k, m)| CapabilityError::Config(k, m))?;
     let path = LinePath::new(line)?;
     let limits = path.joint_safe_limits(&motion.limits(), &JointLimits::PANDA, JOINT_HEADROOM);
-    Ok((MotionModel::new(*motion, limits), path))
+    let mut model = MotionModel::new(*motion, limits);
+    if motion.per_move_limits {
+        model = model.with_agility(Agility::new(
+            &path,
+            &JointLimits::PANDA,
+            JOINT_HEADROOM,
+            motion.limits(),
+            limits,
+            motion.height_min_m,
+            motion.height_max_m,
+        ));
+    }
+    Ok((model, path))
 }

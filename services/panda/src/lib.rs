@@ -4,6 +4,7 @@
 //! (the bounds both plan with) and the `[franka]` config section. A crate of its own so that
 //! the planner need not depend on the driver service.
 
+pub mod agility;
 pub mod capability;
 pub mod config;
 pub mod ik;

@@ -2,9 +2,11 @@
 //! profile each strategy moves with. The planner uses the same model to compute t̂_dec, so its
 //! "latest start" is the robot's real capability from its current state.
 
+use crate::agility::Agility;
 use crate::profile::{AxisLimits, AxisState, JerkLimited, Profile, ProfileError, Quintic};
 use ipc_schema::{CommandKind, RobotCommand, Stamp, Strategy};
 use serde::Deserialize;
+use std::sync::Arc;
 
 /// The motion settings of the gripper line (`[franka.motion]`).
 #[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
@@ -28,6 +30,9 @@ pub struct MotionConfig {
     pub max_jerk_mps3: f64,
     /// After a motion, wait this long at the target, then go home, s.
     pub return_home_after_s: f64,
+    /// Plan each move with the fastest bounds its own joints allow (tabulated at start, every
+    /// move checked), instead of only the bounds of the range's hardest moves.
+    pub per_move_limits: bool,
 }
 
 impl Default for MotionConfig {
@@ -41,6 +46,7 @@ impl Default for MotionConfig {
             max_acceleration_mps2: 13.0,
             max_jerk_mps3: 6500.0,
             return_home_after_s: 0.3,
+            per_move_limits: true,
         }
     }
 }
@@ -113,17 +119,29 @@ impl MotionConfig {
 }
 
 /// The gripper line's capability: which profile a strategy moves with, and how long it takes.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone)]
 pub struct MotionModel {
     config: MotionConfig,
     limits: AxisLimits,
+    /// Per-move bounds, when the line's joints are known (`capability`).
+    agility: Option<Arc<Agility>>,
 }
 
 impl MotionModel {
     /// The model of `config`, moving within `limits` (the config's bounds, possibly tightened
     /// to what the joints allow along the line).
     pub fn new(config: MotionConfig, limits: AxisLimits) -> Self {
-        MotionModel { config, limits }
+        MotionModel {
+            config,
+            limits,
+            agility: None,
+        }
+    }
+
+    /// This model, planning each move with the bounds of `agility` where they are faster.
+    pub fn with_agility(mut self, agility: Agility) -> Self {
+        self.agility = Some(Arc::new(agility));
+        self
     }
 
     /// The config.
@@ -131,7 +149,8 @@ impl MotionModel {
         &self.config
     }
 
-    /// The bounds the profiles respect.
+    /// The line's uniform bounds: every move respects them, or its own faster joint-checked
+    /// bounds with per-move limits (and the seed's quintic, the brake of an abort, always these).
     pub fn limits(&self) -> AxisLimits {
         self.limits
     }
@@ -151,8 +170,13 @@ impl MotionModel {
         Quintic::rest_to_rest(from, to, seed.max(shortest).max(1e-3))
     }
 
-    /// The time-optimal jerk-limited motion from `from` to rest at `to`.
+    /// The time-optimal jerk-limited motion from `from` to rest at `to`: with the move's own
+    /// bounds when per-move limits are on and that move passes the joint check, else with the
+    /// line's uniform bounds.
     pub fn fastest(&self, from: &AxisState, to: f64) -> Result<JerkLimited, ProfileError> {
+        if let Some(p) = self.agility.as_ref().and_then(|a| a.fastest(from, to)) {
+            return Ok(p);
+        }
         JerkLimited::plan(*from, to, &self.limits, None)
     }
 
