@@ -4,7 +4,7 @@
 
 use crate::com::ComTracker;
 use crate::config::TrackerConfig;
-use crate::prefilter::Prefilter;
+use crate::prefilter::{Prefilter, PrefilterConfig};
 use crate::sampling::{Sampler, TrackPoint};
 use evcatch_geometry::InterceptionLine;
 use ipc_schema::{Event, Sampling};
@@ -17,6 +17,8 @@ pub struct TrackerCore {
     /// The first is the output's sampling; more make one pass serve several (datasets).
     samplers: Vec<Sampler>,
     filtered: u64,
+    /// The correlation test of detection (`detection_correlation_us`), when on.
+    detection: Option<Prefilter>,
 }
 
 impl TrackerCore {
@@ -47,6 +49,14 @@ impl TrackerCore {
                 .map(|&s| Sampler::new(s, cfg.com.delta_px))
                 .collect(),
             filtered: 0,
+            detection: (cfg.prefilter.detection_correlation_us > 0).then(|| {
+                let only_correlation = PrefilterConfig {
+                    refractory_us: 0,
+                    correlation_us: cfg.prefilter.detection_correlation_us,
+                    detection_correlation_us: 0,
+                };
+                Prefilter::new(only_correlation, width, height)
+            }),
         }
     }
 
@@ -55,7 +65,7 @@ impl TrackerCore {
         self.samplers[0].mode()
     }
 
-    /// Events removed by the pre-filters so far.
+    /// Events removed by the pre-filters so far (the detection filter's included).
     pub fn filtered(&self) -> u64 {
         self.filtered
     }
@@ -74,6 +84,15 @@ impl TrackerCore {
         let active = self.pre.is_active();
         for e in events {
             if active && !self.pre.keep(e) {
+                self.filtered += 1;
+                continue;
+            }
+            // The detection filter sees every event (its memory must stay current), but only
+            // drops one while no ball is tracked.
+            if let Some(d) = self.detection.as_mut()
+                && !d.keep(e)
+                && !self.com.is_tracking()
+            {
                 self.filtered += 1;
                 continue;
             }

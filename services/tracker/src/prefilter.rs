@@ -14,6 +14,12 @@ pub struct PrefilterConfig {
     /// Drop an event when none of its 8 neighbours fired less than this ago, µs (0 = off).
     /// Removes isolated background activity.
     pub correlation_us: i64,
+    /// The same test for detection only, µs (0 = off): while no trajectory is tracked, an
+    /// event none of whose neighbours fired less than this ago is not counted; a tracked ball
+    /// sees every event. Background activity spread over the sensor inflates the spread of a
+    /// detection batch until no batch is compact, while inside the tracking ROI it hardly
+    /// matters — and the models were trained on unfiltered tracks.
+    pub detection_correlation_us: i64,
 }
 
 impl PrefilterConfig {
@@ -22,6 +28,7 @@ impl PrefilterConfig {
         for (k, v) in [
             ("refractory_us", self.refractory_us),
             ("correlation_us", self.correlation_us),
+            ("detection_correlation_us", self.detection_correlation_us),
         ] {
             if !(0..=10_000_000).contains(&v) {
                 return Err((k, format!("{v} is outside 0..=10000000")));
@@ -122,6 +129,7 @@ mod tests {
             PrefilterConfig {
                 refractory_us: 50_000,
                 correlation_us: 0,
+                detection_correlation_us: 0,
             },
             10,
             10,
@@ -140,6 +148,7 @@ mod tests {
             PrefilterConfig {
                 refractory_us: 0,
                 correlation_us: 50_000,
+                detection_correlation_us: 0,
             },
             10,
             10,

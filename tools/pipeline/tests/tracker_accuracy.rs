@@ -126,6 +126,7 @@ fn hot_pixels_heavy_background_activity_and_a_second_blob_do_not_derail_it() {
         prefilter: evcatch_tracker::prefilter::PrefilterConfig {
             refractory_us: 0,
             correlation_us: 5_000,
+            detection_correlation_us: 0,
         },
         ..Default::default()
     };
@@ -174,12 +175,49 @@ fn hot_pixels_heavy_background_activity_and_a_second_blob_do_not_derail_it() {
     // The distractor may be tracked as its own (spurious) trajectory, but never inside a throw.
 }
 
+/// The fast split's sensor (three times the background activity, twice the contrast spread
+/// and the hot pixels) and throws: unfiltered, detection batches of 300 events are too spread
+/// out by the noise to detect some balls at all; with the correlation test on detection only,
+/// every throw is tracked once, within 1.5 px of the simulator's truth.
+#[test]
+fn a_noisy_sensor_needs_the_detection_filter_and_it_tracks_every_throw() {
+    let mut cam = CameraConfig::default();
+    evcatch_pipeline::dataset::fast_throws(&mut cam);
+    cam.sim.throws = 25;
+    cam.sim.seed = 778;
+    cam.sim.distribution.gap_s = [1.2, 1.5];
+    let run = |detection_correlation_us: i64| {
+        let (mut src, refs) = simulated(cam.clone());
+        let cfg = TrackerConfig {
+            prefilter: evcatch_tracker::prefilter::PrefilterConfig {
+                detection_correlation_us,
+                ..Default::default()
+            },
+            ..Default::default()
+        };
+        evaluate(&track(&mut src, &cfg, |_| {}), &refs)
+    };
+    let (off, on) = (run(0), run(1_000));
+    eprintln!(
+        "fast-split sensor: unfiltered {}/{} once; detection filter {}/{} once, {} spurious, RMSE {:.3} px",
+        off.detected_once, off.throws, on.detected_once, on.throws, on.spurious, on.rmse_px
+    );
+    assert!(off.detected_once < off.throws, "the noise no longer hurts");
+    assert_eq!(
+        on.detected_once, on.throws,
+        "missed {:?}, split {:?}",
+        on.missed, on.split
+    );
+    assert!(on.rmse_px <= 1.5, "RMSE {}", on.rmse_px);
+}
+
 #[test]
 fn events_outside_the_sensor_are_ignored_without_harm() {
     let cfg = TrackerConfig {
         prefilter: evcatch_tracker::prefilter::PrefilterConfig {
             refractory_us: 1,
             correlation_us: 0,
+            detection_correlation_us: 0,
         },
         ..Default::default()
     };
