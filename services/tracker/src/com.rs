@@ -14,6 +14,12 @@ use ipc_schema::Event;
 use serde::Deserialize;
 use std::collections::VecDeque;
 
+/// A blob is detected only when its centre lies this many of its own spreads (the larger σ of
+/// the batch events inside the ROI) inside the view: a ball still entering is cut by the border, and its
+/// centroid sits off the ball's centre — the first samples of a trajectory would carry that
+/// bias into the prediction (2σ ≈ 1.4 radii of a rim of events).
+pub const EDGE_SIGMAS: f64 = 2.0;
+
 /// Tracker parameters (the seed's defaults).
 #[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -112,6 +118,8 @@ pub struct ComTracker {
     cfg: ComConfig,
     /// Crossing it ends a trajectory; a blob already past it is not a new throw.
     line: InterceptionLine,
+    /// The sensor's width and height, px, when known: a blob cut by its border waits.
+    view: Option<(f64, f64)>,
     state: State,
     batch: Vec<(f64, f64, i64)>,
     queue: VecDeque<(f32, f32, i64)>,
@@ -130,6 +138,7 @@ impl ComTracker {
         ComTracker {
             cfg,
             line,
+            view: None,
             state: State::Detecting,
             batch: Vec::with_capacity(cfg.n_events),
             queue: VecDeque::with_capacity(cfg.n_events + 1),
@@ -140,6 +149,13 @@ impl ComTracker {
             anchor: (0.0, 0.0),
             emitted_first: false,
         }
+    }
+
+    /// This tracker on a `width` × `height` sensor: a blob is detected only once it is clear
+    /// of the border ([`EDGE_SIGMAS`]).
+    pub fn in_view(mut self, width: u16, height: u16) -> Self {
+        self.view = Some((width as f64, height as f64));
+        self
     }
 
     /// The configuration.
@@ -201,7 +217,7 @@ impl ComTracker {
         let sigma = (vx / n).sqrt().max((vy / n).sqrt());
         let compact = self.cfg.k * sigma < self.cfg.roi_px / 2.0;
         // A compact blob beyond the interception line is a ball that already crossed.
-        if compact && !self.line.crossed(mx) {
+        if compact && !self.line.crossed(mx) && self.clear_of_border(mx, my) {
             self.trajectory += 1;
             self.state = State::Tracking;
             self.queue.clear();
@@ -220,6 +236,33 @@ impl ComTracker {
             self.emitted_first = false;
         }
         self.batch.clear();
+    }
+
+    /// Whether the blob of the batch around (mx, my) is inside the view by [`EDGE_SIGMAS`]
+    /// of its own spread (always, when the view is unknown).
+    fn clear_of_border(&self, mx: f64, my: f64) -> bool {
+        let Some((w, h)) = self.view else {
+            return true;
+        };
+        let half = self.cfg.roi_px / 2.0;
+        let (mut n, mut vx, mut vy) = (0.0, 0.0, 0.0);
+        for &(x, y, _) in &self.batch {
+            let (dx, dy) = (x - mx, y - my);
+            if dx.abs() < half && dy.abs() < half {
+                n += 1.0;
+                vx += dx * dx;
+                vy += dy * dy;
+            }
+        }
+        if n == 0.0 {
+            return false;
+        }
+        // Pixel x covers [x, x + 1): the centre is at +0.5, as the tracked centre is.
+        let (cx, cy) = (mx + 0.5, my + 0.5);
+        // The ball is round: its larger spread measures it, since a ball half in view shows
+        // its full height but a sliver of its width.
+        let m = EDGE_SIGMAS * (vx / n).max(vy / n).sqrt();
+        cx - m >= 0.0 && cx + m <= w && cy - m >= 0.0 && cy + m <= h
     }
 
     #[inline]
@@ -309,6 +352,52 @@ mod tests {
                 )
             })
             .collect()
+    }
+
+    /// The part inside the view (x ≥ 0) of the rim of a disc of radius `r` at (cx, cy): 32
+    /// events spread evenly over the visible arc (a ball entering shows only that).
+    fn visible_rim(t_us: i64, cx: f64, cy: f64, r: f64) -> Vec<Event> {
+        let arc: Vec<(f64, f64)> = (0..256)
+            .map(|k| {
+                let a = k as f64 / 256.0 * std::f64::consts::TAU;
+                (cx + r * a.cos(), cy + r * a.sin())
+            })
+            .filter(|(x, _)| *x >= 0.0)
+            .collect();
+        (0..32)
+            .map(|k| {
+                let (x, y) = arc[k * arc.len() / 32];
+                ev(t_us + k as i64, x as u16, y as u16)
+            })
+            .collect()
+    }
+
+    #[test]
+    fn a_ball_cut_by_the_border_is_detected_once_it_is_in_view() {
+        let cfg = ComConfig {
+            n_events: 64,
+            ..Default::default()
+        };
+        let feed = |t: &mut ComTracker, cx: f64, t0: i64| {
+            let mut got = vec![];
+            for k in 0..2 {
+                for e in visible_rim(t0 + k * 100, cx, 120.0, 5.0) {
+                    t.push(&e, &mut |c| got.push(c));
+                }
+            }
+            t.is_tracking()
+        };
+        // Half a ball at the left border: its centroid would sit 2 px off the ball's centre.
+        let mut t = ComTracker::new(cfg, ltr(290.0)).in_view(304, 240);
+        assert!(!feed(&mut t, 0.5, 0), "a ball half in view is not detected");
+        assert!(!feed(&mut t, 4.0, 1000), "nor one 4 px in, a radius of 5");
+        assert!(feed(&mut t, 12.0, 2000), "a ball wholly in view is");
+        // Without a known view (the seed's tracker) the half ball starts a trajectory.
+        let mut seed = ComTracker::new(cfg, ltr(290.0));
+        assert!(feed(&mut seed, 0.5, 0));
+        // The same at the bottom border.
+        let mut t = ComTracker::new(cfg, ltr(290.0)).in_view(304, 123);
+        assert!(!feed(&mut t, 100.0, 0), "cut by the bottom row");
     }
 
     #[test]

@@ -43,7 +43,18 @@ impl TrackerCore {
         );
         TrackerCore {
             pre: Prefilter::new(cfg.prefilter, width, height),
-            com: ComTracker::new(cfg.com, line),
+            com: {
+                // With the detection filter, a ball is detected on its first events — while it is
+                // still entering the view — so it also waits for the ball to be clear of the
+                // border; without it, noise in the batch already holds detection back (the
+                // seed's tracker, which the shipped models were trained on).
+                let com = ComTracker::new(cfg.com, line);
+                if cfg.prefilter.detection_correlation_us > 0 {
+                    com.in_view(width, height)
+                } else {
+                    com
+                }
+            },
             samplers: samplings
                 .iter()
                 .map(|&s| Sampler::new(s, cfg.com.delta_px))

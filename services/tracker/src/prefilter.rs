@@ -18,7 +18,8 @@ pub struct PrefilterConfig {
     /// event none of whose neighbours fired less than this ago is not counted; a tracked ball
     /// sees every event. Background activity spread over the sensor inflates the spread of a
     /// detection batch until no batch is compact, while inside the tracking ROI it hardly
-    /// matters — and the models were trained on unfiltered tracks.
+    /// matters — and the models were trained on unfiltered tracks. Detection then also waits
+    /// for a ball entering the view to be clear of its border (`ComTracker::in_view`).
     pub detection_correlation_us: i64,
 }
 
