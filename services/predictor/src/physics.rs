@@ -666,7 +666,18 @@ impl PhysicsPredictor {
         let cur = self.arcs.len() - 1;
         let start = self.arcs[cur].start;
         let p = self.peak;
-        if !(p > start && p < i && yp - ya >= h && yi <= yp - h && yp >= self.row - window) {
+        if !(p > start && p < i && yp - ya >= h && yi <= yp - h) {
+            return;
+        }
+        // The lowest sample is only as close to the bounce row as the sampling allows: the
+        // ball bounced within one interval of it, at about the speed of the steps around it
+        // (10 Hz: 50 px at 500 px/s, beyond the window; at event rate a few px).
+        let reach = [p - 1, p + 1]
+            .iter()
+            .filter_map(|&k| self.samples.get(k))
+            .map(|s| (s.y - yp).abs())
+            .fold(0.0, f64::max);
+        if yp < self.row - window.max(reach) {
             return;
         }
         // Which side of the bounce is the peak sample on? Fit the arc without it: if that
@@ -1206,6 +1217,39 @@ mod tests {
             "before the bounce: {ey:.2} px, {:.2} ms",
             et * 1e3
         );
+    }
+
+    /// At 10 Hz the samples around a bounce are 50 ms from it: the lowest one is 25 px above
+    /// the bounce row, beyond the 20 px window, yet the ball bounced. The bounce must be found
+    /// (the window reaches as far as the ball moves between samples) and the arc after it
+    /// predict the closed-form crossing.
+    #[test]
+    fn physics_sparse_sampling_finds_a_bounce_far_from_the_row() {
+        let th = Throw {
+            x0: 0.0,
+            y0: 100.0,
+            vx: 350.0,
+            vy: -181.4,
+            g: 1962.0,
+            row: 217.0,
+            e: vec![0.8],
+            loss: 0.1,
+        };
+        let t_b = th.arcs()[1].t;
+        assert!((t_b - 0.45).abs() < 2e-3, "bounce at {t_b}");
+        let truth = th.crossing(290.0);
+        let samples = th.periodic(0.1, 290.0);
+        let lowest = samples.iter().map(|s| s.2).fold(f64::MIN, f64::max);
+        let cfg = PhysicsConfig::default();
+        assert!(
+            lowest < 217.0 - cfg.bounce_window_px,
+            "lowest sample at {lowest}"
+        );
+        let mut p = PhysicsPredictor::new(cfg, &SetupConfig::default());
+        let eps = run(&mut p, &samples);
+        assert_eq!(p.bounces(), 1);
+        let (ey, et) = errors(eps.last().expect("predictions"), truth);
+        assert!(ey < 2.0 && et < 5e-3, "{ey:.2} px, {:.2} ms", et * 1e3);
     }
 
     /// The same closed-form flight seen by a camera on the other side of the table (columns
