@@ -136,14 +136,9 @@ impl Agility {
         ]
     }
 
-    /// The bounds for a move from `from` to `to`: the smallest time scale of the tabulated
-    /// moves between the grid heights around each end; None when that is no faster than the
-    /// uniform bounds (or both ends sit on one grid height: no move is tabulated there).
-    pub fn limits_for(&self, from: f64, to: f64) -> Option<AxisLimits> {
-        self.scale_for(from, to).map(|k| self.limits(k))
-    }
-
-    /// The time scale of `limits_for`.
+    /// The time scale for a move from `from` to `to`: the smallest of the tabulated moves
+    /// between the grid heights around each end; None when its bounds are no faster than the
+    /// uniform ones (or both ends sit on one grid height: no move is tabulated there).
     fn scale_for(&self, from: f64, to: f64) -> Option<f64> {
         let n = self.heights.len();
         let k = self
@@ -183,11 +178,6 @@ impl Agility {
                 self.plan_checked(from, to, &self.uniform.time_scaled(*f), &self.full)
             })
         })
-    }
-
-    /// Whether `profile` keeps every joint within its headroom-scaled limits.
-    pub fn fits(&self, profile: &Profile) -> bool {
-        self.path.check(profile, CHECK_DT_S, &self.joints).is_ok()
     }
 }
 
@@ -310,7 +300,7 @@ mod tests {
                     .is_ok()
             );
         }
-        assert!(a.limits_for(0.02, 0.02).is_none());
-        assert!(a.limits_for(0.02, 0.3).is_some());
+        assert!(a.scale_for(0.02, 0.02).is_none());
+        assert!(a.scale_for(0.02, 0.3).is_some());
     }
 }
