@@ -53,6 +53,11 @@ const CASES: &[(&str, &str, &[&str])] = &[
         &["[planner]", "sometimes"],
     ),
     (
+        "a per-sampling predictor for an unknown sampling",
+        "[predictor.per_sampling]\nevents5hz = \"physics\"\n",
+        &["[predictor] per_sampling", "events5hz"],
+    ),
+    (
         "unknown strategy",
         "[planner]\nstrategy = \"later\"\n",
         &["[planner] strategy", "later"],
@@ -194,6 +199,46 @@ fn syntax_errors_and_missing_files_name_the_place() {
         &["cannot read"],
         "missing",
     );
+    sb.finish();
+}
+
+/// A `per_sampling` model must fit its key's sampling, and `model` the tracker's unless an
+/// entry overrides it there: a 10 Hz deployment may keep an events model as `model`.
+#[test]
+fn per_sampling_models_are_checked_against_the_sampling_they_serve() {
+    let mut sb = Sandbox::new("");
+    let base = std::fs::read_to_string(&sb.config).expect("read base config");
+    let models = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../models");
+    let m = |f: &str| models.join(f).display().to_string();
+    let wrong = sb.write(
+        "wrong.toml",
+        &format!(
+            "{base}[predictor.per_sampling]\nevents10hz = \"{}\"\n",
+            m("events33hz.safetensors")
+        ),
+    );
+    assert_one_line_exit_2(
+        &mut sb,
+        &["config"],
+        &wrong,
+        &[
+            "[predictor] per_sampling.events10hz",
+            "trained for `events33hz`",
+        ],
+        "a 33 Hz model for 10 Hz",
+    );
+    let fits = sb.write(
+        "fits.toml",
+        &format!(
+            "{base}[tracker]\nsampling = \"events10hz\"\n[predictor]\nmodel = \"{}\"\n[predictor.per_sampling]\nevents10hz = \"{}\"\n",
+            m("events.safetensors"),
+            m("events10hz-pi.safetensors")
+        ),
+    );
+    let mut cmd = sb.evcatch();
+    cmd.arg("config").arg(&fits);
+    let done = sb.run(cmd, Duration::from_secs(20));
+    assert!(done.status.success(), "{}", done.stderr);
     sb.finish();
 }
 

@@ -8,13 +8,15 @@ use crate::physics::PhysicsConfig;
 use crate::sample_check::SampleCheck;
 use crate::session::Session;
 use crate::spec::{PredictorSpec, SpecError};
+use evcatch_runtime::ConfigError;
 use evcatch_runtime::control::{PREDICTOR_MODEL_ENV as MODEL_ENV, SWAP_STANDBY_ENV as STANDBY_ENV};
 use evcatch_runtime::{
     Flow, ServiceContext, ServiceError, ServiceShell, Validate, WaitMode, monotonic_ns,
 };
 use ipc_schema::channels::{Predictions, SwapOrders, Track};
-use ipc_schema::{Prediction, ServiceKind};
+use ipc_schema::{Prediction, Sampling, ServiceKind};
 use serde::Deserialize;
+use std::collections::BTreeMap;
 
 /// `precision` as written in the config.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
@@ -56,6 +58,10 @@ pub struct PredictorConfig {
     /// A model file (.safetensors, relative to the config file), or `physics` for the
     /// ballistic baseline.
     pub model: String,
+    /// The predictor for one `[tracker] sampling` (`events10hz = "…"`), in place of `model`:
+    /// the best predictor differs by sampling (the physics baseline converges late at 10 Hz),
+    /// and a learned model answers only the sampling it was trained for.
+    pub per_sampling: BTreeMap<String, String>,
     /// Weight storage of the run-time step: `f16` (half the memory traffic; predictions within
     /// a few hundredths of a pixel of f32), `i16` (as much traffic as f16, faster and closer
     /// to f32), `f32`, or `auto`: the faster of i16 and f16 on this CPU, timed at load.
@@ -75,6 +81,9 @@ impl Default for PredictorConfig {
     fn default() -> Self {
         PredictorConfig {
             model: "physics".into(),
+            // Empty: model files are named relative to a config file, which the built-in
+            // defaults do not have (deploy/evcatch.toml names the shipped ones).
+            per_sampling: BTreeMap::new(),
             precision: PrecisionName::I16,
             kernel: KernelChoice::Auto,
             gamma_n: None,
@@ -85,10 +94,18 @@ impl Default for PredictorConfig {
 }
 
 impl PredictorConfig {
-    /// The predictor this section names (model paths relative to the config file).
-    pub fn spec(&self, file: &evcatch_runtime::ConfigFile) -> PredictorSpec {
+    /// The model (or `physics`) this section names for the tracker's `sampling`.
+    pub fn model_for(&self, sampling: Sampling) -> &str {
+        self.per_sampling
+            .get(sampling.as_str())
+            .unwrap_or(&self.model)
+    }
+
+    /// The predictor this section names for the tracker's `sampling` (model paths relative
+    /// to the config file).
+    pub fn spec(&self, file: &evcatch_runtime::ConfigFile, sampling: Sampling) -> PredictorSpec {
         let mut spec = PredictorSpec::parse(
-            &self.model,
+            self.model_for(sampling),
             self.precision.reproducible(),
             &self.physics,
             |p| file.resolve(p),
@@ -109,7 +126,27 @@ impl Validate for PredictorConfig {
         if self.model.trim().is_empty() {
             return Err(("model", "must be a model file or `physics`".into()));
         }
-        if self.model != "physics" {
+        for (name, model) in &self.per_sampling {
+            if Sampling::from_name(name).is_none() {
+                return Err((
+                    "per_sampling",
+                    format!(
+                        "unknown sampling `{name}` (full, events, events33hz, events10hz, frames60hz, frames30hz)"
+                    ),
+                ));
+            }
+            if model.trim().is_empty() {
+                return Err((
+                    "per_sampling",
+                    format!("{name}: must be a model file or `physics`"),
+                ));
+            }
+        }
+        let learned = std::iter::once(&self.model).chain(self.per_sampling.values());
+        if learned
+            .into_iter()
+            .any(|m| m.trim() != crate::spec::PHYSICS)
+        {
             for p in self.precision.candidates() {
                 self.kernel.resolve(*p).map_err(|e| ("kernel", e))?;
             }
@@ -120,6 +157,17 @@ impl Validate for PredictorConfig {
         self.physics
             .validate()
             .map_err(|(k, m)| ("physics", format!("{k}: {m}")))
+    }
+}
+
+/// The sampling the deployment's tracker publishes (`[tracker] sampling`, `events` when
+/// unset), read without the tracker's crate: it picks `per_sampling`'s predictor.
+pub fn tracker_sampling(file: &evcatch_runtime::ConfigFile) -> Result<Sampling, ConfigError> {
+    match file.value_at("tracker.sampling") {
+        None => Ok(Sampling::Events),
+        Some(v) => v.as_str().and_then(Sampling::from_name).ok_or_else(|| {
+            file.value_error("tracker", "sampling", format!("unknown sampling {v}"))
+        }),
     }
 }
 
@@ -152,9 +200,11 @@ impl ServiceShell for PredictorShell {
         // A hot-swap may replace the model of the config.
         if let Ok(m) = std::env::var(MODEL_ENV) {
             config.model = m;
+            // The swap names the one model to serve, whatever the sampling.
+            config.per_sampling.clear();
         }
         let standby = std::env::var(STANDBY_ENV).is_ok_and(|v| v == "1");
-        let spec = config.spec(&ctx.file);
+        let spec = config.spec(&ctx.file, tracker_sampling(&ctx.file)?);
         let setup: evcatch_geometry::SetupConfig = ctx.file.section("setup")?;
         // A missing, truncated or unfitting model is the config's fault: exit 2, which systemd
         // and the supervisor do not restart into a loop.
@@ -274,5 +324,57 @@ impl ServiceShell for PredictorShell {
             Ok(Flow::Continue)
         })?;
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn file(text: &str) -> evcatch_runtime::ConfigFile {
+        evcatch_runtime::ConfigFile::parse(std::path::Path::new("/lab/evcatch.toml"), text)
+            .expect("parses")
+    }
+
+    #[test]
+    fn the_tracker_sampling_picks_the_per_sampling_model_else_model() {
+        let f = file(
+            "[tracker]\nsampling = \"events10hz\"\n[predictor.per_sampling]\nevents10hz = \"m/ten.safetensors\"\n",
+        );
+        let cfg: PredictorConfig = f.section("predictor").expect("valid");
+        let sampling = tracker_sampling(&f).expect("a sampling");
+        assert_eq!(sampling, Sampling::Events10Hz);
+        match cfg.spec(&f, sampling) {
+            PredictorSpec::Lstm { path, .. } => {
+                assert_eq!(path, std::path::Path::new("/lab/m/ten.safetensors"))
+            }
+            other => panic!("the 10 Hz entry, not {other:?}"),
+        }
+        assert!(cfg.spec(&f, Sampling::Events).is_physics());
+        assert_eq!(
+            tracker_sampling(&file("")).expect("default"),
+            Sampling::Events
+        );
+    }
+
+    #[test]
+    fn bad_per_sampling_entries_and_tracker_samplings_are_refused() {
+        for (text, key) in [
+            (
+                "[predictor.per_sampling]\nevents5hz = \"physics\"\n",
+                "per_sampling",
+            ),
+            (
+                "[predictor.per_sampling]\nevents10hz = \" \"\n",
+                "per_sampling",
+            ),
+        ] {
+            let e = file(text)
+                .section::<PredictorConfig>("predictor")
+                .expect_err(text);
+            assert!(e.to_string().contains(key), "{e}");
+        }
+        let e = tracker_sampling(&file("[tracker]\nsampling = 3\n")).expect_err("a number");
+        assert!(e.to_string().contains("[tracker] sampling"), "{e}");
     }
 }

@@ -94,10 +94,19 @@ mod tests {
         differ.extend(same::<evcatch_geometry::SetupConfig>(&file, "setup"));
         differ.extend(same::<evcatch_camera::CameraConfig>(&file, "camera"));
         differ.extend(same::<evcatch_tracker::TrackerConfig>(&file, "tracker"));
-        differ.extend(same::<evcatch_predictor::shell::PredictorConfig>(
-            &file,
-            "predictor",
-        ));
+        // The other key that names files: the models of samplings other than the default
+        // tracker's. Built in there are none (the verbs run outside the checkout, without
+        // the models), so the default run (`events`) computes the same with either.
+        let mut predictor: evcatch_predictor::shell::PredictorConfig =
+            file.section("predictor").expect("parses");
+        assert!(!predictor.per_sampling.contains_key("events"));
+        for m in predictor.per_sampling.values() {
+            assert!(m.starts_with("../models/"), "a shipped model: {m}");
+        }
+        predictor.per_sampling.clear();
+        if predictor != Default::default() {
+            differ.push(format!("[predictor] {predictor:?}"));
+        }
         differ.extend(same::<evcatch_planner::config::PlannerConfig>(
             &file, "planner",
         ));

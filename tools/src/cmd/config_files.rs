@@ -51,8 +51,41 @@ fn sensor(file: &ConfigFile) -> Result<Option<(u16, u16)>, CliError> {
 
 /// How the deployment's tracker samples.
 fn tracker_sampling(file: &ConfigFile) -> Result<ipc_schema::Sampling, CliError> {
-    let trk: evcatch_tracker::TrackerConfig = file.section("tracker")?;
-    Ok(trk.sampling.0)
+    Ok(evcatch_predictor::shell::tracker_sampling(file)?)
+}
+
+/// Every model `[predictor]` names loads, and fits the sampling it would serve: `model` the
+/// tracker's (unless `per_sampling` overrides it there), each `per_sampling` entry its key's.
+fn check_predictor_models(file: &ConfigFile) -> Result<(), CliError> {
+    let pred: evcatch_predictor::shell::PredictorConfig = file.section("predictor")?;
+    let tracker = tracker_sampling(file)?;
+    let default_serves = (!pred.per_sampling.contains_key(tracker.as_str())).then_some(tracker);
+    let entries = pred.per_sampling.iter().map(|(k, m)| {
+        (
+            format!("per_sampling.{k}"),
+            m,
+            ipc_schema::Sampling::from_name(k),
+        )
+    });
+    for (key, model, serves) in
+        std::iter::once(("model".to_string(), &pred.model, default_serves)).chain(entries)
+    {
+        let spec = evcatch_predictor::spec::PredictorSpec::parse(
+            model,
+            pred.precision.reproducible(),
+            &pred.physics,
+            |p| file.resolve(p),
+        );
+        let evcatch_predictor::spec::PredictorSpec::Lstm { path, .. } = spec else {
+            continue;
+        };
+        let fail = |e: String| value(file, "predictor", &key, format!("{}: {e}", path.display()));
+        let m = evcatch_predictor::model::Model::load(&path).map_err(|e| fail(e.to_string()))?;
+        if let Some(s) = serves {
+            evcatch_predictor::compat::check_model(&m.meta, s).map_err(fail)?;
+        }
+    }
+    Ok(())
 }
 
 /// Checks every file `file` names and the sections' agreement.
@@ -68,19 +101,7 @@ pub fn check_files(file: &ConfigFile) -> Result<(), CliError> {
         let on = sensor.map_or(String::new(), |(w, h)| format!(" ({w}x{h} sensor)"));
         value(file, "setup", k, format!("{m}{on}"))
     })?;
-    let pred: evcatch_predictor::shell::PredictorConfig = file.section("predictor")?;
-    if let evcatch_predictor::spec::PredictorSpec::Lstm { path, .. } = pred.spec(file) {
-        let m = evcatch_predictor::model::Model::load(&path)
-            .map_err(|e| value(file, "predictor", "model", e.to_string()))?;
-        evcatch_predictor::compat::check_model(&m.meta, tracker_sampling(file)?).map_err(|e| {
-            value(
-                file,
-                "predictor",
-                "model",
-                format!("{}: {e}", path.display()),
-            )
-        })?;
-    }
+    check_predictor_models(file)?;
     let plan: evcatch_planner::config::PlannerConfig = file.section("planner")?;
     if plan.calibration != "sim" {
         let path = file.resolve(Path::new(&plan.calibration));

@@ -15,7 +15,7 @@ use evcatch_predictor::lstm::cell::Precision;
 use evcatch_predictor::lstm::train::Loss;
 use evcatch_predictor::model::{Model, ModelMeta, Normalisation};
 use evcatch_predictor::session::Session;
-use evcatch_predictor::shell::PredictorConfig;
+use evcatch_predictor::shell::{PredictorConfig, tracker_sampling};
 use evcatch_predictor::spec::{BuiltPredictor, PredictorSpec, SpecError};
 use evcatch_predictor::training::{
     EpochReport, TrainConfig, fresh_weights, loss_for, sequences, train,
@@ -729,13 +729,14 @@ pub fn setup_from(
     Ok(setup)
 }
 
-/// The predictor `--model`/`--precision` name, defaulting to the config's `[predictor]`; a
-/// CLI model path is taken as given (relative to the working directory), a config's relative
-/// to the config file.
+/// The predictor `--model`/`--precision` name, defaulting to the config's `[predictor]` for
+/// the tracker's `sampling`; a CLI model path is taken as given (relative to the working
+/// directory), a config's relative to the config file.
 pub fn spec_from(
     file: &evcatch_runtime::ConfigFile,
     model: Option<&str>,
     precision: Option<&str>,
+    sampling: Sampling,
 ) -> Result<PredictorSpec, CliError> {
     let cfg: PredictorConfig = file.section("predictor")?;
     Ok(match model {
@@ -747,7 +748,7 @@ pub fn spec_from(
             PredictorSpec::parse(m, p, &cfg.physics, Path::to_path_buf)
         }
         None => {
-            let mut spec = cfg.spec(file);
+            let mut spec = cfg.spec(file, sampling);
             // Offline verbs stay reproducible: one precision, never timed (`auto` → i16).
             if let PredictorSpec::Lstm { precisions, .. } = &mut spec {
                 *precisions = vec![match precision {
@@ -785,7 +786,12 @@ pub fn predict(a: PredictArgs) -> Result<(), CliError> {
         .transpose()?;
     let file = super::load_config(a.config.clone())?;
     let setup = setup_from(&file, a.interception_x)?;
-    let spec = spec_from(&file, a.model.as_deref(), a.precision.as_deref())?;
+    let spec = spec_from(
+        &file,
+        a.model.as_deref(),
+        a.precision.as_deref(),
+        tracker_sampling(&file)?,
+    )?;
     let built = predictor(&spec, &setup)?;
     // A track CSV does not say how it was sampled: a learned model's own sampling (what it
     // expects), else spatial sampling, sets γ's window.
@@ -849,7 +855,7 @@ pub fn accuracy(a: AccuracyArgs) -> Result<(), CliError> {
     let file = super::load_config(a.config.clone())?;
     for m in &a.model {
         let setup = setup_from(&file, None)?;
-        let spec = spec_from(&file, Some(m), a.precision.as_deref())?;
+        let spec = spec_from(&file, Some(m), a.precision.as_deref(), Sampling::Events)?;
         let built = predictor(&spec, &setup)?;
         let mut p = built.predictor;
         let own = built.sampling.unwrap_or(Sampling::Events);

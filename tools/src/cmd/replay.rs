@@ -90,7 +90,16 @@ pub fn run(a: ReplayArgs) -> Result<(), CliError> {
             .into_owned();
     }
     let setup = super::learn::setup_from(&file, a.interception_x)?;
-    let spec = super::learn::spec_from(&file, a.model.as_deref(), None)?;
+    // The config's predictor for the sampling asked, else for the tracker's.
+    let asked = match &a.sampling {
+        Some(s) => {
+            SamplingName::try_from(s.clone())
+                .map_err(CliError::Usage)?
+                .0
+        }
+        None => tracker.sampling.0,
+    };
+    let spec = super::learn::spec_from(&file, a.model.as_deref(), None, asked)?;
     let built = super::learn::predictor(&spec, &setup)?;
     let model = spec.label();
     // The baseline answers whatever the tracker samples; a learned model gets its own.

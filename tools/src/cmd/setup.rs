@@ -20,7 +20,7 @@ use evcatch_predictor::lstm::cell::Precision;
 use evcatch_predictor::model::Model;
 use evcatch_predictor::physics::PhysicsConfig;
 use evcatch_predictor::shell::PredictorConfig;
-use evcatch_predictor::spec::PredictorSpec;
+use evcatch_predictor::spec::{PHYSICS, PredictorSpec};
 use evcatch_tracker::TrackerConfig;
 use ipc_schema::Sampling;
 use std::collections::BTreeMap;
@@ -323,6 +323,57 @@ fn choose(
     })
 }
 
+/// The candidate chosen for one sampling.
+struct Choice {
+    /// The sampling (`events`, `events33hz`, `events10hz`).
+    sampling: &'static str,
+    /// Its index among the candidates.
+    index: usize,
+    /// Why, for the log and setup.json.
+    why: String,
+}
+
+/// The best candidate on the held-out throws of `sampling`: physics (no sampling of its own)
+/// against the models fine-tuned here (written into the folder); the shipped models are
+/// measured for comparison only, as the lab would get them without a setup. `None` when no
+/// candidate has a finite score there.
+fn choose_for(
+    candidates: &[Candidate],
+    sampling: &'static str,
+) -> Result<Option<Choice>, CliError> {
+    let scored: Vec<(f64, usize)> = candidates
+        .iter()
+        .enumerate()
+        .filter_map(|(i, c)| c.held_out.get(sampling).map(|acc| (score(acc), i)))
+        .filter(|(s, _)| s.is_finite())
+        .collect();
+    if scored.is_empty() {
+        return Ok(None);
+    }
+    let best_of = |learned: bool| {
+        scored
+            .iter()
+            .filter(|(_, i)| {
+                let c = &candidates[*i];
+                if learned {
+                    c.file.is_some()
+                } else {
+                    c.sampling.is_none()
+                }
+            })
+            .min_by(|x, y| x.0.total_cmp(&y.0))
+            .copied()
+    };
+    let (best_score, index, margin_note) = choose(best_of(false), best_of(true))?;
+    Ok(Some(Choice {
+        sampling,
+        index,
+        why: format!(
+            "lowest mean of the median end-point errors at 50/75/90 % of the held-out `{sampling}` throws: {best_score:.2} px{margin_note}"
+        ),
+    }))
+}
+
 /// Runs the setup.
 pub fn run(a: SetupArgs) -> Result<(), CliError> {
     let started = std::time::Instant::now();
@@ -452,7 +503,7 @@ pub fn run(a: SetupArgs) -> Result<(), CliError> {
         &setup,
         &fitted,
         &physics,
-        &predictor_cfg,
+        (&predictor_cfg, tracker.sampling.0),
         pairs.as_deref(),
         &tmp,
     );
@@ -506,7 +557,7 @@ fn write_setup(
     setup: &SetupConfig,
     fitted: &SessionFit,
     physics: &PhysicsConfig,
-    predictor_cfg: &PredictorConfig,
+    (predictor_cfg, tracker_sampling): (&PredictorConfig, Sampling),
     pairs: Option<&[Pair]>,
     dir: &Path,
 ) -> Result<(), CliError> {
@@ -611,37 +662,48 @@ fn write_setup(
             held_out: BTreeMap::from([(*s, measure(p.as_mut(), &held))]),
         });
     }
-    // The choice, for the sampling the deployment's tracker runs.
-    let deployed_sampling = Sampling::Events.as_str();
-    let scored: Vec<(f64, usize)> = candidates
-        .iter()
-        .enumerate()
-        .filter_map(|(i, c)| c.held_out.get(deployed_sampling).map(|acc| (score(acc), i)))
-        .filter(|(s, _)| s.is_finite())
-        .collect();
-    // Physics (no sampling of its own) against the models fine-tuned here (written into the
-    // folder); the shipped models are measured for comparison only, as the lab would get them
-    // without a setup.
-    let best_of = |learned: bool| {
-        scored
-            .iter()
-            .filter(|(_, i)| {
-                let c = &candidates[*i];
-                if learned {
-                    c.file.is_some()
-                } else {
-                    c.sampling.is_none()
-                }
-            })
-            .min_by(|x, y| x.0.total_cmp(&y.0))
-            .copied()
+    // The choice for every sampling measured: `model` serves the deployment tracker's,
+    // `per_sampling` the others where their best differs.
+    // (A tracker sampling the session does not label — frames — deploys the `events` choice.)
+    let deployed_sampling = Some(tracker_sampling.as_str())
+        .filter(|s| session.labelled.contains_key(s))
+        .unwrap_or(Sampling::Events.as_str());
+    let mut choices = vec![];
+    for sampling in session.labelled.keys().copied() {
+        if let Some(c) = choose_for(&candidates, sampling)? {
+            choices.push(c);
+        }
+    }
+    let Some(main) = choices.iter().position(|c| c.sampling == deployed_sampling) else {
+        return Err(other(format!(
+            "no candidate could be measured on the held-out `{deployed_sampling}` throws"
+        )));
     };
-    let (best_score, best, margin_note) = choose(best_of(false), best_of(true))?;
-    let chosen = &candidates[best];
-    let why = format!(
-        "lowest mean of the median end-point errors at 50/75/90 % of the held-out `{deployed_sampling}` throws: {best_score:.2} px{margin_note}"
+    let main = choices.remove(main);
+    eprintln!(
+        "setup: chose {} ({})",
+        candidates[main.index].name, main.why
     );
-    eprintln!("setup: chose {} ({why})", chosen.name);
+    let model_of = |c: &Choice| {
+        candidates[c.index]
+            .file
+            .clone()
+            .unwrap_or_else(|| PHYSICS.into())
+    };
+    let model = model_of(&main);
+    // Another sampling gets an entry when its best differs, and always when `model` is a
+    // learned file (trained for the tracker's sampling only).
+    let per_sampling: Vec<(&Choice, String)> = choices
+        .iter()
+        .map(|c| (c, model_of(c)))
+        .filter(|(_, m)| *m != model || model != PHYSICS)
+        .collect();
+    for (c, _) in &per_sampling {
+        eprintln!(
+            "setup: at {} chose {} ({})",
+            c.sampling, candidates[c.index].name, c.why
+        );
+    }
 
     // Calibration.
     let calibration = match pairs {
@@ -667,14 +729,17 @@ fn write_setup(
         setup.px_per_m,
         setup.ball_radius_m
     ));
-    let model = match &chosen.file {
-        Some(f) => f.clone(),
-        None => "physics".into(),
-    };
     text.push_str(&format!(
         "[predictor]\nmodel = \"{model}\"\nprecision = \"{}\"\n\n",
         format!("{:?}", predictor_cfg.precision).to_lowercase()
     ));
+    if !per_sampling.is_empty() {
+        text.push_str("[predictor.per_sampling]\n");
+        for (c, m) in &per_sampling {
+            text.push_str(&format!("{} = \"{m}\"\n", c.sampling));
+        }
+        text.push('\n');
+    }
     text.push_str(&format!(
         "[predictor.physics]\ngravity_px_s2 = {:.3}\nbounce_row_px = {:.3}\nrestitution = {:.4}\nrestitution_sigma = {:.4}\ntangential_loss = {:.4}\ntangential_loss_sigma = {:.4}\n\n",
         fitted.gravity_px_s2,
@@ -706,7 +771,9 @@ fn write_setup(
             "file": "calibration.toml", "model": c.model.name(),
             "pairs": pairs.map_or(0, <[Pair]>::len) })),
         "candidates": candidates,
-        "chosen": { "name": chosen.name, "model": model, "why": why },
+        "chosen": { "sampling": main.sampling, "name": candidates[main.index].name, "model": model, "why": main.why },
+        "per_sampling": per_sampling.iter().map(|(c, m)| serde_json::json!({
+            "sampling": c.sampling, "name": candidates[c.index].name, "model": m, "why": c.why })).collect::<Vec<_>>(),
     });
     std::fs::write(
         dir.join("setup.json"),

@@ -285,15 +285,7 @@ pub fn run(a: EvalArgs) -> Result<(), CliError> {
         ),
         None => None,
     };
-    let deployed = match setup.predictor.spec(&setup.file) {
-        evcatch_predictor::spec::PredictorSpec::Lstm { path, .. } => {
-            match evcatch_predictor::model::Model::load(&path) {
-                Ok(m) if m.meta.prior.is_some() => LSTM_PHYSICS,
-                _ => LSTM,
-            }
-        }
-        _ => PHYSICS,
-    };
+    let deployed = deployed_kinds(&setup);
     let decision = setup.planner.decision();
     let context = serde_json::json!({
         "seed": a.seed,
@@ -312,7 +304,7 @@ pub fn run(a: EvalArgs) -> Result<(), CliError> {
         v_mps: 0.6 / setup.franka.motion.quintic_60cm_s,
     };
     let summary = report::summary(
-        deployed,
+        &deployed,
         &sim,
         &sim_curves,
         field_view,
@@ -387,6 +379,27 @@ fn run_jobs(setup: &Setup, jobs: &[Job], threads: usize) -> Result<Vec<PassResul
         Some(e) => Err(other(e)),
         None => Ok(out),
     }
+}
+
+/// The predictor kind the config deploys at each sampling (frames run the 33 Hz LSTM's kind).
+fn deployed_kinds(setup: &Setup) -> report::Deployed {
+    let kind = |s: &str| {
+        let sampling = Sampling::from_name(s).unwrap_or(Sampling::Events);
+        match setup.predictor.spec(&setup.file, sampling) {
+            evcatch_predictor::spec::PredictorSpec::Lstm { path, .. } => {
+                match evcatch_predictor::model::Model::load(&path) {
+                    Ok(m) if m.meta.prior.is_some() => LSTM_PHYSICS,
+                    _ => LSTM,
+                }
+            }
+            _ => PHYSICS,
+        }
+    };
+    EVENT_SAMPLINGS
+        .iter()
+        .chain(&FRAME_SAMPLINGS)
+        .map(|&s| (s, kind(s)))
+        .collect()
 }
 
 /// The models an `evcatch setup` folder wrote beside its config, if `config` is one.

@@ -6,6 +6,7 @@ use super::{EVENT_SAMPLINGS, FRAME_SAMPLINGS, PREDICTORS, STRATEGIES};
 use evcatch_pipeline::replay::ThrowResult;
 use evcatch_predictor::accuracy::{Curve, curve};
 use evcatch_predictor::labelled::Labelled;
+use evcatch_predictor::spec::PHYSICS;
 use ipc_schema::Strategy;
 use serde_json::{Map, Value, json};
 use std::collections::BTreeMap;
@@ -145,6 +146,15 @@ fn at(c: &Curve, f: f64) -> Option<&evcatch_predictor::accuracy::CurvePoint> {
     c.points.iter().find(|p| (p.fraction - f).abs() < 1e-9)
 }
 
+/// The keys of a predictor's block, each a table by sampling.
+const BLOCK_KEYS: [&str; 5] = [
+    "not_converged_in_time",
+    "not_converged_in_time_robot",
+    "success",
+    "y_error_px_at",
+    "t_error_ms_at",
+];
+
 /// The summary keys of one predictor on one dataset.
 fn predictor_block(
     d: &Dataset,
@@ -185,13 +195,17 @@ fn predictor_block(
             t_at.insert(s.into(), Value::Object(t));
         }
     }
-    json!({ "not_converged_in_time": late, "not_converged_in_time_robot": late_robot, "success": success, "y_error_px_at": y_at, "t_error_ms_at": t_at })
+    json!({ BLOCK_KEYS[0]: late, BLOCK_KEYS[1]: late_robot, BLOCK_KEYS[2]: success, BLOCK_KEYS[3]: y_at, BLOCK_KEYS[4]: t_at })
 }
 
-/// One dataset's block: the deployed predictor's keys at the top, both predictors under
-/// `by_predictor`.
+/// The predictor kind the deployment runs at each sampling (`[predictor] per_sampling`, else
+/// `model`).
+pub type Deployed = BTreeMap<&'static str, &'static str>;
+
+/// One dataset's block: the deployed predictors' keys at the top (each sampling's from the
+/// predictor deployed there), every predictor under `by_predictor`.
 fn dataset_block(
-    deployed: &'static str,
+    deployed: &Deployed,
     d: &Dataset,
     curves: &Curves,
     samplings: &[&'static str],
@@ -201,10 +215,15 @@ fn dataset_block(
     for p in PREDICTORS {
         by.insert(p.into(), predictor_block(d, curves, p, samplings, seed));
     }
-    let mut top = match by.get(deployed) {
-        Some(Value::Object(m)) => m.clone(),
-        _ => Map::new(),
-    };
+    let mut top = Map::new();
+    for key in BLOCK_KEYS {
+        let mut per = Map::new();
+        for &s in samplings {
+            let kind = deployed.get(s).copied().unwrap_or(PHYSICS);
+            per.insert(s.into(), by[kind][key][s].clone());
+        }
+        top.insert(key.into(), Value::Object(per));
+    }
     top.insert("test_throws".into(), json!(d.test_throws()));
     top.insert("predictor".into(), json!(deployed));
     top.insert("by_predictor".into(), Value::Object(by));
@@ -242,7 +261,7 @@ fn targets(sim: &Value, field: Option<&Value>) -> Value {
 /// summary.json: the simulated split's keys at the top level, then `field`, `targets` and the
 /// settings that produced them.
 pub fn summary(
-    deployed: &'static str,
+    deployed: &Deployed,
     sim: &Dataset,
     sim_curves: &Curves,
     field: Option<(&Dataset, &Curves)>,
