@@ -816,4 +816,60 @@ mod tests {
         assert_eq!(choose(Some((1.0, 2)), None).expect("a choice").1, 2);
         assert!(choose(None, None).is_err());
     }
+
+    fn candidate(
+        name: &str,
+        sampling: Option<&'static str>,
+        file: bool,
+        scores: &[(&'static str, f64)],
+    ) -> Candidate {
+        let acc = |m: f64| Accuracy {
+            trajectories: 15,
+            y_error_px: [m; 4],
+            t_error_ms: [1.0; 4],
+            y_median_px: [m; 4],
+        };
+        Candidate {
+            name: name.into(),
+            sampling,
+            file: file.then(|| format!("models/{name}.safetensors")),
+            held_out: scores.iter().map(|&(s, m)| (s, acc(m))).collect(),
+        }
+    }
+
+    #[test]
+    fn each_sampling_gets_its_own_choice() {
+        let cands = [
+            candidate(
+                "physics",
+                None,
+                false,
+                &[("events", 1.0), ("events10hz", 9.0)],
+            ),
+            candidate("events-pi", Some("events"), true, &[("events", 0.95)]),
+            candidate(
+                "events10hz-pi (shipped)",
+                Some("events10hz"),
+                false,
+                &[("events10hz", 1.0)],
+            ),
+            candidate(
+                "events10hz-pi",
+                Some("events10hz"),
+                true,
+                &[("events10hz", 2.0)],
+            ),
+        ];
+        // events: the learned model is only 5 % better, physics stays.
+        let e = choose_for(&cands, "events").expect("ok").expect("a choice");
+        assert_eq!(e.index, 0, "{}", e.why);
+        // 10 Hz: the model fine-tuned here wins; the shipped one is never chosen.
+        let t = choose_for(&cands, "events10hz")
+            .expect("ok")
+            .expect("a choice");
+        assert_eq!(t.index, 3, "{}", t.why);
+        assert!(t.why.contains("events10hz"));
+        // A sampling nothing was measured at has no choice.
+        assert!(choose_for(&cands, "events33hz").expect("ok").is_none());
+    }
 }
