@@ -5,7 +5,7 @@ use ipc_schema::Event;
 use serde::Deserialize;
 
 /// `[tracker.prefilter]`.
-#[derive(Debug, Clone, Copy, PartialEq, Default, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct PrefilterConfig {
     /// Drop an event when the same pixel fired with the same polarity less than this ago, µs
@@ -14,14 +14,31 @@ pub struct PrefilterConfig {
     /// Drop an event when none of its 8 neighbours fired less than this ago, µs (0 = off).
     /// Removes isolated background activity.
     pub correlation_us: i64,
-    /// The same test for detection only, µs (0 = off): while no trajectory is tracked, an
-    /// event none of whose neighbours fired less than this ago is not counted; a tracked ball
-    /// sees every event. Background activity spread over the sensor inflates the spread of a
-    /// detection batch until no batch is compact, while inside the tracking ROI it hardly
-    /// matters — and the models were trained on unfiltered tracks. Detection then also waits
-    /// for a ball entering the view to be clear of its border (`ComTracker::in_view`).
+    /// The same test for detection only, µs (0 = off; default 1 ms): while no trajectory is
+    /// tracked, an event none of whose neighbours fired less than this ago is not counted; a
+    /// tracked ball sees every event. Background activity spread over the sensor inflates the
+    /// spread of a detection batch until no batch is compact, while inside the tracking ROI it
+    /// hardly matters. Detection then also waits for a ball entering the view to be clear of
+    /// its border (`ComTracker::in_view`).
     pub detection_correlation_us: i64,
 }
+
+impl Default for PrefilterConfig {
+    fn default() -> Self {
+        PrefilterConfig {
+            refractory_us: 0,
+            correlation_us: 0,
+            // On by default: on a noisy sensor (the fast split's) it lifted closed-loop
+            // catches from 61 to 86 %, and on the clean split and the field it keeps or adds
+            // the baseline's (README, Results).
+            detection_correlation_us: DEFAULT_DETECTION_CORRELATION_US,
+        }
+    }
+}
+
+/// The default of `detection_correlation_us`, µs: a ball's edge fires its neighbours within
+/// tens of µs, background activity (≈ 1 Hz a pixel) almost never within 1 ms.
+pub const DEFAULT_DETECTION_CORRELATION_US: i64 = 1000;
 
 impl PrefilterConfig {
     /// Returns `(key, problem)` for the first invalid value.
