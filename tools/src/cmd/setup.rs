@@ -276,6 +276,9 @@ struct Candidate {
     sampling: Option<&'static str>,
     file: Option<String>,
     held_out: BTreeMap<&'static str, Accuracy>,
+    /// A physics candidate's settings: what `[predictor.physics]` holds if it is chosen.
+    #[serde(skip)]
+    physics: Option<PhysicsConfig>,
 }
 
 /// Mean of the median errors at 50/75/90 % (what decides: the late estimates drive the robot).
@@ -333,6 +336,23 @@ struct Choice {
     why: String,
 }
 
+/// Which physics candidates a choice may take: any, or only the one already written (one
+/// `[predictor.physics]` serves every sampling).
+#[derive(Debug, Clone, Copy)]
+enum PhysicsChoice {
+    Any,
+    Only(usize),
+}
+
+impl PhysicsChoice {
+    fn allows(self, index: usize) -> bool {
+        match self {
+            PhysicsChoice::Any => true,
+            PhysicsChoice::Only(i) => i == index,
+        }
+    }
+}
+
 /// The best candidate on the held-out throws of `sampling`: physics (no sampling of its own)
 /// against the models fine-tuned here (written into the folder); the shipped models are
 /// measured for comparison only, as the lab would get them without a setup. `None` when no
@@ -340,6 +360,7 @@ struct Choice {
 fn choose_for(
     candidates: &[Candidate],
     sampling: &'static str,
+    physics: PhysicsChoice,
 ) -> Result<Option<Choice>, CliError> {
     let scored: Vec<(f64, usize)> = candidates
         .iter()
@@ -358,7 +379,7 @@ fn choose_for(
                 if learned {
                     c.file.is_some()
                 } else {
-                    c.sampling.is_none()
+                    c.physics.is_some() && physics.allows(*i)
                 }
             })
             .min_by(|x, y| x.0.total_cmp(&y.0))
@@ -589,6 +610,7 @@ fn write_setup(
             sampling: None,
             file: None,
             held_out,
+            physics: Some(cfg),
         });
     }
     // Learned: each shipped model of both kinds (the seed's plain LSTM and the
@@ -619,6 +641,7 @@ fn write_setup(
             sampling: Some(*s),
             file: None,
             held_out: BTreeMap::from([(*s, measure(p.as_mut(), &held))]),
+            physics: None,
         });
         let (tr, va) = held_out_split(&fit, 5);
         let map_items = |v: Vec<Labelled>| -> Vec<Labelled> {
@@ -660,6 +683,7 @@ fn write_setup(
             sampling: Some(*s),
             file: Some(file),
             held_out: BTreeMap::from([(*s, measure(p.as_mut(), &held))]),
+            physics: None,
         });
     }
     // The choice for every sampling measured: `model` serves the deployment tracker's,
@@ -668,22 +692,39 @@ fn write_setup(
     let deployed_sampling = Some(tracker_sampling.as_str())
         .filter(|s| session.labelled.contains_key(s))
         .unwrap_or(Sampling::Events.as_str());
-    let mut choices = vec![];
-    for sampling in session.labelled.keys().copied() {
-        if let Some(c) = choose_for(&candidates, sampling)? {
-            choices.push(c);
-        }
-    }
-    let Some(main) = choices.iter().position(|c| c.sampling == deployed_sampling) else {
-        return Err(other(format!(
-            "no candidate could be measured on the held-out `{deployed_sampling}` throws"
-        )));
-    };
-    let main = choices.remove(main);
+    // The tracker's sampling first: its choice fixes `[predictor.physics]` (a physics
+    // candidate's settings, else the fitted ones a physics-informed model corrects), and the
+    // other samplings weigh physics as written.
+    let main =
+        choose_for(&candidates, deployed_sampling, PhysicsChoice::Any)?.ok_or_else(|| {
+            other(format!(
+                "no candidate could be measured on the held-out `{deployed_sampling}` throws"
+            ))
+        })?;
     eprintln!(
         "setup: chose {} ({})",
         candidates[main.index].name, main.why
     );
+    let written = match &candidates[main.index].physics {
+        Some(_) => main.index,
+        None => candidates
+            .iter()
+            .position(|c| c.physics.as_ref() == Some(physics))
+            .ok_or_else(|| other("no fitted physics candidate"))?,
+    };
+    let written_physics = candidates[written]
+        .physics
+        .clone()
+        .unwrap_or_else(|| physics.clone());
+    let mut choices = vec![];
+    for sampling in session.labelled.keys().copied() {
+        if sampling == deployed_sampling {
+            continue;
+        }
+        if let Some(c) = choose_for(&candidates, sampling, PhysicsChoice::Only(written))? {
+            choices.push(c);
+        }
+    }
     let model_of = |c: &Choice| {
         candidates[c.index]
             .file
@@ -740,14 +781,22 @@ fn write_setup(
         }
         text.push('\n');
     }
+    // Gravity and the bounce row unset: the lab's `[setup]` gives them.
+    text.push_str("[predictor.physics]\n");
+    for (key, v) in [
+        ("gravity_px_s2", written_physics.gravity_px_s2),
+        ("bounce_row_px", written_physics.bounce_row_px),
+    ] {
+        if let Some(v) = v {
+            text.push_str(&format!("{key} = {v:.3}\n"));
+        }
+    }
     text.push_str(&format!(
-        "[predictor.physics]\ngravity_px_s2 = {:.3}\nbounce_row_px = {:.3}\nrestitution = {:.4}\nrestitution_sigma = {:.4}\ntangential_loss = {:.4}\ntangential_loss_sigma = {:.4}\n\n",
-        fitted.gravity_px_s2,
-        fitted.bounce_row_px,
-        physics.restitution,
-        physics.restitution_sigma,
-        physics.tangential_loss,
-        physics.tangential_loss_sigma
+        "restitution = {:.4}\nrestitution_sigma = {:.4}\ntangential_loss = {:.4}\ntangential_loss_sigma = {:.4}\n\n",
+        written_physics.restitution,
+        written_physics.restitution_sigma,
+        written_physics.tangential_loss,
+        written_physics.tangential_loss_sigma
     ));
     if calibration.is_some() {
         text.push_str("[planner]\ncalibration = \"calibration.toml\"\n\n");
@@ -834,6 +883,7 @@ mod tests {
             sampling,
             file: file.then(|| format!("models/{name}.safetensors")),
             held_out: scores.iter().map(|&(s, m)| (s, acc(m))).collect(),
+            physics: sampling.is_none().then(PhysicsConfig::default),
         }
     }
 
@@ -841,10 +891,16 @@ mod tests {
     fn each_sampling_gets_its_own_choice() {
         let cands = [
             candidate(
-                "physics",
+                "physics (fitted)",
                 None,
                 false,
                 &[("events", 1.0), ("events10hz", 9.0)],
+            ),
+            candidate(
+                "physics (geometry)",
+                None,
+                false,
+                &[("events", 1.2), ("events10hz", 2.1)],
             ),
             candidate("events-pi", Some("events"), true, &[("events", 0.95)]),
             candidate(
@@ -861,15 +917,27 @@ mod tests {
             ),
         ];
         // events: the learned model is only 5 % better, physics stays.
-        let e = choose_for(&cands, "events").expect("ok").expect("a choice");
-        assert_eq!(e.index, 0, "{}", e.why);
-        // 10 Hz: the model fine-tuned here wins; the shipped one is never chosen.
-        let t = choose_for(&cands, "events10hz")
+        let e = choose_for(&cands, "events", PhysicsChoice::Any)
             .expect("ok")
             .expect("a choice");
-        assert_eq!(t.index, 3, "{}", t.why);
+        assert_eq!(e.index, 0, "{}", e.why);
+        // 10 Hz, weighed against the physics written for events: the model fine-tuned here
+        // wins; the shipped one is never chosen.
+        let t = choose_for(&cands, "events10hz", PhysicsChoice::Only(0))
+            .expect("ok")
+            .expect("a choice");
+        assert_eq!(t.index, 4, "{}", t.why);
         assert!(t.why.contains("events10hz"));
+        // Were any physics allowed, the geometry-only one would be within the margin.
+        let any = choose_for(&cands, "events10hz", PhysicsChoice::Any)
+            .expect("ok")
+            .expect("a choice");
+        assert_eq!(any.index, 1, "{}", any.why);
         // A sampling nothing was measured at has no choice.
-        assert!(choose_for(&cands, "events33hz").expect("ok").is_none());
+        assert!(
+            choose_for(&cands, "events33hz", PhysicsChoice::Any)
+                .expect("ok")
+                .is_none()
+        );
     }
 }
