@@ -89,3 +89,23 @@ fn the_physics_informed_model_answers_its_samplings_samples_as_a_service() {
         assert!(p.y_f_px.is_finite(), "{p:?}");
     }
 }
+
+/// `[predictor.per_sampling]` as a service: with the tracker at 10 Hz the service runs the
+/// entry's model, not `model` (physics, which would answer every sample), so only the
+/// pattern's 10 Hz samples are answered, with the model's id.
+#[test]
+fn the_per_sampling_model_of_the_trackers_sampling_is_the_one_served() {
+    let model = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../models/events10hz-pi.safetensors"
+    );
+    let got = predictions_of(&format!(
+        "[tracker]\nsampling = \"events10hz\"\n[predictor]\nmodel = \"physics\"\n[predictor.per_sampling]\nevents10hz = \"{model}\"\n"
+    ));
+    let ten = ipc_schema::Sampling::Events10Hz as u8;
+    let expected: Vec<u64> = (0..60).filter(|&i| (i % 6) as u8 == ten).collect();
+    assert!(!expected.is_empty());
+    let answered: Vec<u64> = got.iter().map(|p| p.track_sequence).collect();
+    assert_eq!(answered, expected, "one answer per 10 Hz sample, in order");
+    assert!(got.iter().all(|p| p.model_id != 0), "the model's id");
+}
