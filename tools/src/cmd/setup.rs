@@ -279,6 +279,9 @@ struct Candidate {
     /// A physics candidate's settings: what `[predictor.physics]` holds if it is chosen.
     #[serde(skip)]
     physics: Option<PhysicsConfig>,
+    /// A shipped model's file, copied to `file` in the folder if it is chosen.
+    #[serde(skip)]
+    copy_from: Option<PathBuf>,
 }
 
 /// Mean of the median errors at 50/75/90 % (what decides: the late estimates drive the robot).
@@ -354,9 +357,8 @@ impl PhysicsChoice {
 }
 
 /// The best candidate on the held-out throws of `sampling`: physics (no sampling of its own)
-/// against the models fine-tuned here (written into the folder); the shipped models are
-/// measured for comparison only, as the lab would get them without a setup. `None` when no
-/// candidate has a finite score there.
+/// against the learned models with a file, shipped (through the frame map) and fine-tuned
+/// here. `None` when no candidate has a finite score there.
 fn choose_for(
     candidates: &[Candidate],
     sampling: &'static str,
@@ -611,6 +613,7 @@ fn write_setup(
             file: None,
             held_out,
             physics: Some(cfg),
+            copy_from: None,
         });
     }
     // Learned: each shipped model of both kinds (the seed's plain LSTM and the
@@ -636,12 +639,15 @@ fn write_setup(
             kernel: Default::default(),
         };
         let mut p = shipped.build(setup).map_err(other)?.predictor;
+        // Also a choice: a few dozen throws can make fine-tuning worse than none (at 10 Hz a
+        // throw has a dozen samples), and the held-out throws tell.
         candidates.push(Candidate {
             name: format!("{kind_name} {s} (shipped)"),
             sampling: Some(*s),
-            file: None,
+            file: Some(format!("models/{s}{kind}.shipped.safetensors")),
             held_out: BTreeMap::from([(*s, measure(p.as_mut(), &held))]),
             physics: None,
+            copy_from: Some(base_path.clone()),
         });
         let (tr, va) = held_out_split(&fit, 5);
         let map_items = |v: Vec<Labelled>| -> Vec<Labelled> {
@@ -684,6 +690,7 @@ fn write_setup(
             file: Some(file),
             held_out: BTreeMap::from([(*s, measure(p.as_mut(), &held))]),
             physics: None,
+            copy_from: None,
         });
     }
     // The choice for every sampling measured: `model` serves the deployment tracker's,
@@ -744,6 +751,14 @@ fn write_setup(
             "setup: at {} chose {} ({})",
             c.sampling, candidates[c.index].name, c.why
         );
+    }
+    // A chosen shipped model goes into the folder, so that it is complete on its own.
+    for c in std::iter::once(&main).chain(per_sampling.iter().map(|(c, _)| *c)) {
+        let cand = &candidates[c.index];
+        if let (Some(from), Some(file)) = (&cand.copy_from, &cand.file) {
+            std::fs::copy(from, dir.join(file))
+                .map_err(|e| other(format!("{} → {file}: {e}", from.display())))?;
+        }
     }
 
     // Calibration.
@@ -884,6 +899,7 @@ mod tests {
             file: file.then(|| format!("models/{name}.safetensors")),
             held_out: scores.iter().map(|&(s, m)| (s, acc(m))).collect(),
             physics: sampling.is_none().then(PhysicsConfig::default),
+            copy_from: None,
         }
     }
 
@@ -900,14 +916,14 @@ mod tests {
                 "physics (geometry)",
                 None,
                 false,
-                &[("events", 1.2), ("events10hz", 2.1)],
+                &[("events", 1.2), ("events10hz", 1.6)],
             ),
             candidate("events-pi", Some("events"), true, &[("events", 0.95)]),
             candidate(
                 "events10hz-pi (shipped)",
                 Some("events10hz"),
-                false,
-                &[("events10hz", 1.0)],
+                true,
+                &[("events10hz", 1.5)],
             ),
             candidate(
                 "events10hz-pi",
@@ -915,20 +931,27 @@ mod tests {
                 true,
                 &[("events10hz", 2.0)],
             ),
+            candidate(
+                "events10hz (measured only)",
+                Some("events10hz"),
+                false,
+                &[("events10hz", 0.5)],
+            ),
         ];
         // events: the learned model is only 5 % better, physics stays.
         let e = choose_for(&cands, "events", PhysicsChoice::Any)
             .expect("ok")
             .expect("a choice");
         assert_eq!(e.index, 0, "{}", e.why);
-        // 10 Hz, weighed against the physics written for events: the model fine-tuned here
-        // wins; the shipped one is never chosen.
+        // 10 Hz, weighed against the physics written for events: the best learned model
+        // with a file wins (here the shipped one, better than fine-tuned); a candidate
+        // without a file is never chosen.
         let t = choose_for(&cands, "events10hz", PhysicsChoice::Only(0))
             .expect("ok")
             .expect("a choice");
-        assert_eq!(t.index, 4, "{}", t.why);
+        assert_eq!(t.index, 3, "{}", t.why);
         assert!(t.why.contains("events10hz"));
-        // Were any physics allowed, the geometry-only one would be within the margin.
+        // Were any physics allowed, the geometry-only one (1.6) would be within the margin.
         let any = choose_for(&cands, "events10hz", PhysicsChoice::Any)
             .expect("ok")
             .expect("a choice");

@@ -27,6 +27,7 @@ use evcatch_runtime::ConfigFile;
 use evcatch_tracker::TrackerConfig;
 use ipc_schema::{Sampling, Strategy};
 use passes::{ChainParts, PassResult, Variant, run_pass};
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::sync::Mutex;
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -154,6 +155,10 @@ struct VariantPredictors {
     models: PathBuf,
     /// The field sessions' LSTMs as `<sampling>.safetensors`, when not `models`' `-field` ones.
     field_models: Option<PathBuf>,
+    /// With `field_models`: the config's own model files by (sampling, kind suffix), which the
+    /// field sessions run in place of the folder's `<sampling><kind>.safetensors` (a set-up
+    /// lab may deploy a shipped model it measured better than its fine-tuned one).
+    field_deployed: BTreeMap<(&'static str, &'static str), PathBuf>,
     precision: PrecisionName,
 }
 
@@ -175,14 +180,20 @@ pub fn run(a: EvalArgs) -> Result<(), CliError> {
     physics
         .validate()
         .map_err(|(k, m)| CliError::Usage(format!("[predictor.physics] {k}: {m}")))?;
+    let field_models = a
+        .field_models
+        .clone()
+        .or_else(|| setup_models(a.config.as_deref()));
+    let field_deployed = match field_models {
+        Some(_) => deployed_files(&file, &predictor),
+        None => BTreeMap::new(),
+    };
     let predictors = VariantPredictors {
         physics,
         lab,
         models: a.models.clone(),
-        field_models: a
-            .field_models
-            .clone()
-            .or_else(|| setup_models(a.config.as_deref())),
+        field_models,
+        field_deployed,
         precision: predictor.precision,
     };
     let setup = Setup {
@@ -381,6 +392,27 @@ fn run_jobs(setup: &Setup, jobs: &[Job], threads: usize) -> Result<Vec<PassResul
     }
 }
 
+/// The learned model files the config deploys, by (sampling, kind suffix).
+fn deployed_files(
+    file: &ConfigFile,
+    predictor: &PredictorConfig,
+) -> BTreeMap<(&'static str, &'static str), PathBuf> {
+    let mut out = BTreeMap::new();
+    for s in EVENT_SAMPLINGS {
+        let sampling = Sampling::from_name(s).unwrap_or(Sampling::Events);
+        if let evcatch_predictor::spec::PredictorSpec::Lstm { path, .. } =
+            predictor.spec(file, sampling)
+        {
+            let kind = match evcatch_predictor::model::Model::load(&path) {
+                Ok(m) if m.meta.prior.is_some() => kind_suffix(LSTM_PHYSICS),
+                _ => kind_suffix(LSTM),
+            };
+            out.insert((s, kind), path);
+        }
+    }
+    out
+}
+
 /// The predictor kind the config deploys at each sampling (frames run the 33 Hz LSTM's kind).
 fn deployed_kinds(setup: &Setup) -> report::Deployed {
     let kind = |s: &str| {
@@ -419,7 +451,11 @@ impl VariantPredictors {
         };
         let kind = kind_suffix(predictor);
         match (&self.field_models, field) {
-            (Some(dir), true) => dir.join(format!("{model}{kind}.safetensors")),
+            (Some(dir), true) => self
+                .field_deployed
+                .get(&(model, kind))
+                .cloned()
+                .unwrap_or_else(|| dir.join(format!("{model}{kind}.safetensors"))),
             (_, field) => self.models.join(format!(
                 "{model}{kind}{}.safetensors",
                 if field { "-field" } else { "" }
@@ -568,5 +604,44 @@ fn run_job(setup: &Setup, job: &Job) -> Result<PassResult, String> {
             )
             .map_err(|e| format!("field-{session}: {e}"))
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A set-up lab's field sessions run the files its config deploys; where it deploys none of
+    /// a kind, the folder's; the simulated split always `--models`'.
+    #[test]
+    fn a_set_up_labs_field_sessions_run_the_models_its_config_names() {
+        let v = VariantPredictors {
+            physics: Default::default(),
+            lab: Default::default(),
+            models: "shipped".into(),
+            field_models: Some("lab/models".into()),
+            field_deployed: BTreeMap::from([(
+                ("events10hz", "-pi"),
+                PathBuf::from("lab/models/events10hz-pi.shipped.safetensors"),
+            )]),
+            precision: PrecisionName::I16,
+        };
+        let path = |p, s, f| v.model_path(p, s, f);
+        assert_eq!(
+            path(LSTM_PHYSICS, "events10hz", true),
+            Path::new("lab/models/events10hz-pi.shipped.safetensors")
+        );
+        assert_eq!(
+            path(LSTM, "events10hz", true),
+            Path::new("lab/models/events10hz.safetensors")
+        );
+        assert_eq!(
+            path(LSTM_PHYSICS, "events10hz", false),
+            Path::new("shipped/events10hz-pi.safetensors")
+        );
+        assert_eq!(
+            path(LSTM_PHYSICS, "frames60hz", true),
+            Path::new("lab/models/events33hz-pi.safetensors")
+        );
     }
 }
