@@ -142,11 +142,8 @@ impl Validate for PredictorConfig {
                 ));
             }
         }
-        let learned = std::iter::once(&self.model).chain(self.per_sampling.values());
-        if learned
-            .into_iter()
-            .any(|m| m.trim() != crate::spec::PHYSICS)
-        {
+        let mut named = std::iter::once(&self.model).chain(self.per_sampling.values());
+        if named.any(|m| m.trim() != crate::spec::PHYSICS) {
             for p in self.precision.candidates() {
                 self.kernel.resolve(*p).map_err(|e| ("kernel", e))?;
             }
