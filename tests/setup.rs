@@ -14,6 +14,7 @@ use std::time::Duration;
 fn set_up(
     sb: &mut Sandbox,
     sources: &[&std::ffi::OsStr],
+    models: &std::path::Path,
     out: &std::path::Path,
 ) -> (serde_json::Value, f64, f64) {
     let mut setup = sb.evcatch();
@@ -21,7 +22,7 @@ fn set_up(
         .arg("setup")
         .args(sources)
         .arg("--models")
-        .arg(sb.dir.join("no-models"))
+        .arg(models)
         .arg("--out")
         .arg(out);
     let done = sb.run(setup, Duration::from_secs(300));
@@ -67,6 +68,15 @@ fn a_right_to_left_lab_is_set_up_from_its_recorded_session() {
     assert!(made.status.success(), "{}", made.stderr);
 
     let out = sb.dir.join("lab");
+    // One shipped model, the quickest to fine-tune: a shipped and a fine-tuned candidate.
+    let models = sb.dir.join("models");
+    std::fs::create_dir_all(&models).expect("models folder");
+    std::fs::copy(
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../models/events10hz-pi.safetensors"),
+        models.join("events10hz-pi.safetensors"),
+    )
+    .expect("copy a shipped model");
     let (report, px_per_m, table) = set_up(
         &mut sb,
         &[
@@ -76,6 +86,7 @@ fn a_right_to_left_lab_is_set_up_from_its_recorded_session() {
             "--interception-x".as_ref(),
             "30".as_ref(),
         ],
+        &models,
         &out,
     );
     // The simulator's geometry, within what a perspective lens and the tracker's centroid
@@ -95,6 +106,22 @@ fn a_right_to_left_lab_is_set_up_from_its_recorded_session() {
             .is_some_and(|c| c.len() >= 2)
     );
     assert!(report["chosen"]["why"].as_str().is_some());
+    // Every file setup.json names is in the folder (a shipped candidate is copied only when
+    // chosen), and both kinds of learned candidate were measured.
+    let cands = report["candidates"].as_array().expect("candidates");
+    for c in cands {
+        if let Some(f) = c["file"].as_str() {
+            assert!(out.join(f).is_file(), "{f} named but not written");
+        }
+    }
+    for name in ["events10hz (shipped)", "events10hz (fine-tuned here)"] {
+        assert!(
+            cands
+                .iter()
+                .any(|c| c["name"].as_str().is_some_and(|n| n.ends_with(name))),
+            "a candidate `… {name}`: {cands:?}"
+        );
+    }
 
     let cfg = out.join("evcatch.toml");
     let mut check = sb.evcatch();
@@ -191,6 +218,7 @@ fn a_lab_is_set_up_from_track_csvs_alone() {
     let tracks = sb.dir.join("tracks.csv");
     std::fs::write(&tracks, closed_form_tracks(16, 190.0, 170.0, 0.8, 0.1)).expect("write");
     let out = sb.dir.join("lab");
+    let no_models = sb.dir.join("no-models");
     let (report, px_per_m, table) = set_up(
         &mut sb,
         &[
@@ -199,6 +227,7 @@ fn a_lab_is_set_up_from_track_csvs_alone() {
             "--interception-x".as_ref(),
             "25".as_ref(),
         ],
+        &no_models,
         &out,
     );
     assert!((px_per_m - 190.0).abs() < 190.0 * 0.02, "px/m {px_per_m}");

@@ -752,12 +752,20 @@ fn write_setup(
             c.sampling, candidates[c.index].name, c.why
         );
     }
-    // A chosen shipped model goes into the folder, so that it is complete on its own.
-    for c in std::iter::once(&main).chain(per_sampling.iter().map(|(c, _)| *c)) {
-        let cand = &candidates[c.index];
-        if let (Some(from), Some(file)) = (&cand.copy_from, &cand.file) {
+    // A chosen shipped model goes into the folder, so that it is complete on its own; the
+    // others are not copied, and setup.json names no file for them.
+    let chosen: Vec<usize> = std::iter::once(main.index)
+        .chain(per_sampling.iter().map(|(c, _)| c.index))
+        .collect();
+    for (i, cand) in candidates.iter_mut().enumerate() {
+        let (Some(from), Some(file)) = (&cand.copy_from, &cand.file) else {
+            continue;
+        };
+        if chosen.contains(&i) {
             std::fs::copy(from, dir.join(file))
                 .map_err(|e| other(format!("{} → {file}: {e}", from.display())))?;
+        } else {
+            cand.file = None;
         }
     }
 
