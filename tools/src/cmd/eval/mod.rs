@@ -626,22 +626,37 @@ mod tests {
             )]),
             precision: PrecisionName::I16,
         };
-        let path = |p, s, f| v.model_path(p, s, f);
-        assert_eq!(
-            path(LSTM_PHYSICS, "events10hz", true),
-            Path::new("lab/models/events10hz-pi.shipped.safetensors")
-        );
-        assert_eq!(
-            path(LSTM, "events10hz", true),
-            Path::new("lab/models/events10hz.safetensors")
-        );
-        assert_eq!(
-            path(LSTM_PHYSICS, "events10hz", false),
-            Path::new("shipped/events10hz-pi.safetensors")
-        );
-        assert_eq!(
-            path(LSTM_PHYSICS, "frames60hz", true),
-            Path::new("lab/models/events33hz-pi.safetensors")
-        );
+        for (kind, sampling, field, want) in [
+            (
+                LSTM_PHYSICS,
+                "events10hz",
+                true,
+                "lab/models/events10hz-pi.shipped.safetensors",
+            ),
+            (
+                LSTM,
+                "events10hz",
+                true,
+                "lab/models/events10hz.safetensors",
+            ),
+            (
+                LSTM_PHYSICS,
+                "events10hz",
+                false,
+                "shipped/events10hz-pi.safetensors",
+            ),
+            (
+                LSTM_PHYSICS,
+                "frames60hz",
+                true,
+                "lab/models/events33hz-pi.safetensors",
+            ),
+        ] {
+            assert_eq!(
+                v.model_path(kind, sampling, field),
+                Path::new(want),
+                "{kind} {sampling} field {field}"
+            );
+        }
     }
 }
