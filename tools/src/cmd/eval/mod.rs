@@ -392,45 +392,48 @@ fn run_jobs(setup: &Setup, jobs: &[Job], threads: usize) -> Result<Vec<PassResul
     }
 }
 
+/// The learned model the config deploys at `sampling` and its kind (`lstm` or
+/// `lstm+physics`, from the model's metadata), or `None` for the physics baseline.
+fn deployed_model(
+    file: &ConfigFile,
+    predictor: &PredictorConfig,
+    sampling: &str,
+) -> Option<(PathBuf, &'static str)> {
+    let sampling = Sampling::from_name(sampling).unwrap_or(Sampling::Events);
+    match predictor.spec(file, sampling) {
+        evcatch_predictor::spec::PredictorSpec::Lstm { path, .. } => {
+            let kind = match evcatch_predictor::model::Model::load(&path) {
+                Ok(m) if m.meta.prior.is_some() => LSTM_PHYSICS,
+                _ => LSTM,
+            };
+            Some((path, kind))
+        }
+        _ => None,
+    }
+}
+
 /// The learned model files the config deploys, by (sampling, kind suffix).
 fn deployed_files(
     file: &ConfigFile,
     predictor: &PredictorConfig,
 ) -> BTreeMap<(&'static str, &'static str), PathBuf> {
-    let mut out = BTreeMap::new();
-    for s in EVENT_SAMPLINGS {
-        let sampling = Sampling::from_name(s).unwrap_or(Sampling::Events);
-        if let evcatch_predictor::spec::PredictorSpec::Lstm { path, .. } =
-            predictor.spec(file, sampling)
-        {
-            let kind = match evcatch_predictor::model::Model::load(&path) {
-                Ok(m) if m.meta.prior.is_some() => kind_suffix(LSTM_PHYSICS),
-                _ => kind_suffix(LSTM),
-            };
-            out.insert((s, kind), path);
-        }
-    }
-    out
+    EVENT_SAMPLINGS
+        .iter()
+        .filter_map(|&s| {
+            deployed_model(file, predictor, s).map(|(path, kind)| ((s, kind_suffix(kind)), path))
+        })
+        .collect()
 }
 
 /// The predictor kind the config deploys at each sampling (frames run the 33 Hz LSTM's kind).
 fn deployed_kinds(setup: &Setup) -> report::Deployed {
-    let kind = |s: &str| {
-        let sampling = Sampling::from_name(s).unwrap_or(Sampling::Events);
-        match setup.predictor.spec(&setup.file, sampling) {
-            evcatch_predictor::spec::PredictorSpec::Lstm { path, .. } => {
-                match evcatch_predictor::model::Model::load(&path) {
-                    Ok(m) if m.meta.prior.is_some() => LSTM_PHYSICS,
-                    _ => LSTM,
-                }
-            }
-            _ => PHYSICS,
-        }
-    };
     EVENT_SAMPLINGS
         .iter()
         .chain(&FRAME_SAMPLINGS)
-        .map(|&s| (s, kind(s)))
+        .map(|&s| {
+            let kind = deployed_model(&setup.file, &setup.predictor, s).map_or(PHYSICS, |(_, k)| k);
+            (s, kind)
+        })
         .collect()
 }
 
