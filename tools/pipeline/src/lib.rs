@@ -3,6 +3,7 @@
 //! depend on each other) so that the live binaries link only their own core.
 
 pub mod dataset;
+pub mod labelled_loop;
 pub mod randomise;
 pub mod replay;
 pub mod session_fit;

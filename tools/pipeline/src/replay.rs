@@ -78,6 +78,9 @@ pub enum FrontEnd {
     /// The frame baseline (the tracker's frame front end), at the sampling of the frame
     /// camera's rate.
     Frames(FrameFrontEnd, Sampling),
+    /// A track made beforehand, at this sampling, handed in by
+    /// [`RunningChain::feed_track`] (chunks fed to it only move the robot's clock).
+    Recorded(Sampling),
 }
 
 impl FrontEnd {
@@ -85,7 +88,7 @@ impl FrontEnd {
     pub fn sampling(&self) -> Sampling {
         match self {
             FrontEnd::Events(t) => t.sampling(),
-            FrontEnd::Frames(_, s) => *s,
+            FrontEnd::Frames(_, s) | FrontEnd::Recorded(s) => *s,
         }
     }
 }
@@ -203,12 +206,7 @@ impl RunningChain {
         t_end_us: i64,
         observer: &mut dyn FnMut(&WireSample),
     ) {
-        if t_end_us - self.t_us > GAP_US {
-            // A time jump in the data: the robot settles as after the data's end, then its
-            // clock jumps over the gap instead of ticking through it.
-            self.advance_robot(self.t_us + TAIL_US);
-            self.chain.robot.set_clock(t_end_us - WINDOW_US);
-        }
+        self.skip_gap(t_end_us);
         self.points.clear();
         let points = &mut self.points;
         match &mut self.chain.front {
@@ -227,7 +225,32 @@ impl RunningChain {
                     }
                 }
             }
+            FrontEnd::Recorded(_) => {}
         }
+        self.step_points(t_end_us, observer);
+    }
+
+    /// Feeds track `points` made beforehand (in time order, none at or after `t_end_us`) and
+    /// runs the robot to `t_end_us`: each point is answered when it exists, as the tracker's
+    /// would be.
+    pub fn feed_track(&mut self, points: &[TrackPoint], t_end_us: i64) {
+        self.skip_gap(t_end_us);
+        self.points.clear();
+        self.points.extend(points.iter().map(|p| (*p, p.t_us)));
+        self.step_points(t_end_us, &mut |_| {});
+    }
+
+    /// A time jump in the data: the robot settles as after the data's end, then its clock
+    /// jumps over the gap instead of ticking through it.
+    fn skip_gap(&mut self, t_end_us: i64) {
+        if t_end_us - self.t_us > GAP_US {
+            self.advance_robot(self.t_us + TAIL_US);
+            self.chain.robot.set_clock(t_end_us - WINDOW_US);
+        }
+    }
+
+    /// Steps the points collected for this window, then runs the robot to its end.
+    fn step_points(&mut self, t_end_us: i64, observer: &mut dyn FnMut(&WireSample)) {
         for i in 0..self.points.len() {
             let (p, available_us) = self.points[i];
             self.step(&p, available_us, observer);
