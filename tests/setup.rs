@@ -114,6 +114,20 @@ fn a_right_to_left_lab_is_set_up_from_its_recorded_session() {
             assert!(out.join(f).is_file(), "{f} named but not written");
         }
     }
+    // With calibration pairs every candidate was also run in the closed loop on the held-out
+    // throws (every 4th of 14: 3) of each sampling it was measured at, and the choice says
+    // how many it caught.
+    for c in cands {
+        let (acc, caught) = (&c["held_out"], &c["held_out_catches"]);
+        let samplings: Vec<&String> = acc.as_object().expect("held_out").keys().collect();
+        assert!(!samplings.is_empty(), "{c}");
+        for s in samplings {
+            assert_eq!(caught[s]["judged"], 3, "{s}: {c}");
+            assert!(caught[s]["caught"].as_u64().is_some_and(|k| k <= 3), "{c}");
+        }
+    }
+    let why = report["chosen"]["why"].as_str().unwrap_or_default();
+    assert!(why.contains("caught in the closed loop"), "{why}");
     for name in ["events10hz (shipped)", "events10hz (fine-tuned here)"] {
         assert!(
             cands
@@ -242,6 +256,10 @@ fn a_lab_is_set_up_from_track_csvs_alone() {
     assert!((loss - 0.1).abs() < 0.05, "tangential loss {loss}");
     assert!(report["calibration"].is_null(), "{report}");
     assert!(!out.join("calibration.toml").exists());
+    // No calibration, no closed loop: the choice is by the end-point errors alone.
+    for c in report["candidates"].as_array().expect("candidates") {
+        assert!(c.get("held_out_catches").is_none(), "{c}");
+    }
     let cfg = out.join("evcatch.toml");
     let mut check = sb.evcatch();
     check.arg("config").arg(&cfg);

@@ -8,11 +8,15 @@
 use super::CliError;
 use super::learn::{FitOptions, TRACK_FILE_ID_STRIDE, fit_model, label_tracks, read_track_csv};
 use evcatch_camera::source::{Chunk, EventSource, ReplaySource};
+use evcatch_franka::sim_robot::{SimPanda, capability};
 use evcatch_geometry::{Direction, InterceptionLine, SetupConfig};
 use evcatch_pipeline::dataset::MultiTracker;
 use evcatch_pipeline::dataset::map_labelled;
+use evcatch_pipeline::labelled_loop::{Catches, LoopParts, catches};
 use evcatch_pipeline::session_fit::{SessionFit, TrackPoint3, fit_session};
-use evcatch_planner::calibration::{Pair, fit_best, read_pairs_csv};
+use evcatch_planner::calibration::{Calibration, CalibrationModel, Pair, fit_best, read_pairs_csv};
+use evcatch_planner::config::PlannerConfig;
+use evcatch_planner::plan::Planner;
 use evcatch_predictor::accuracy::{Accuracy, measure};
 use evcatch_predictor::frame_map::FrameMap;
 use evcatch_predictor::labelled::Labelled;
@@ -276,6 +280,9 @@ struct Candidate {
     sampling: Option<&'static str>,
     file: Option<String>,
     held_out: BTreeMap<&'static str, Accuracy>,
+    /// The held-out throws' closed-loop catches per sampling (with calibration pairs).
+    #[serde(skip_serializing_if = "BTreeMap::is_empty")]
+    held_out_catches: BTreeMap<&'static str, Catches>,
     /// A physics candidate's settings: what `[predictor.physics]` holds if it is chosen.
     #[serde(skip)]
     physics: Option<PhysicsConfig>,
@@ -301,26 +308,57 @@ fn held_out_split(items: &[Labelled], every: usize) -> (Vec<Labelled>, Vec<Label
     (fit, held)
 }
 
-/// The choice between the best physics and the best learned candidate (held-out score,
-/// index): the learned one must win clearly — a few held-out throws cannot tell a small
-/// difference from noise, and the physics baseline has a handful of fitted numbers against a
-/// network's hundreds of thousands. Returns the score, the index and a note for the reason.
+/// How a candidate did on the held-out throws of one sampling.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Standing {
+    /// Closed-loop catches (`None` without calibration pairs: no loop to run).
+    caught: Option<usize>,
+    /// The end-point score (`score`), px.
+    score: f64,
+    /// Its index among the candidates.
+    index: usize,
+}
+
+impl Standing {
+    /// More catches first, then the lower score.
+    fn better_than(&self, o: &Standing) -> bool {
+        match self.caught.cmp(&o.caught) {
+            std::cmp::Ordering::Equal => self.score < o.score,
+            c => c == std::cmp::Ordering::Greater,
+        }
+    }
+}
+
+/// The choice between the best physics and the best learned candidate: the one that catches
+/// more of the held-out throws in the closed loop; with as many catches (or no loop), the
+/// learned one must have the clearly lower end-point score — a few held-out throws cannot
+/// tell a small difference from noise, and the physics baseline has a handful of fitted
+/// numbers against a network's hundreds of thousands. Returns the winner and a note for the
+/// reason.
 fn choose(
-    physics: Option<(f64, usize)>,
-    learned: Option<(f64, usize)>,
-) -> Result<(f64, usize, String), CliError> {
+    physics: Option<Standing>,
+    learned: Option<Standing>,
+) -> Result<(Standing, String), CliError> {
     Ok(match (physics, learned) {
-        (Some((p, _)), Some((l, li))) if l < p * (1.0 - LEARNED_MARGIN) => (l, li, String::new()),
-        (Some((p, pi)), Some((l, _))) => (
+        (Some(p), Some(l)) if l.caught > p.caught => (l, String::new()),
+        (Some(p), Some(l)) if l.caught < p.caught => (
             p,
-            pi,
             format!(
-                "; the best learned candidate ({l:.2} px) is not {:.0} % better",
+                "; the best learned candidate catches {}",
+                l.caught.unwrap_or_default()
+            ),
+        ),
+        (Some(p), Some(l)) if l.score < p.score * (1.0 - LEARNED_MARGIN) => (l, String::new()),
+        (Some(p), Some(l)) => (
+            p,
+            format!(
+                "; the best learned candidate ({:.2} px) is not {:.0} % better",
+                l.score,
                 LEARNED_MARGIN * 100.0
             ),
         ),
-        (Some((p, pi)), None) => (p, pi, String::new()),
-        (None, Some((l, li))) => (l, li, String::new()),
+        (Some(p), None) => (p, String::new()),
+        (None, Some(l)) => (l, String::new()),
         (None, None) => {
             return Err(other(
                 "no candidate could be measured on the held-out throws",
@@ -364,11 +402,17 @@ fn choose_for(
     sampling: &'static str,
     physics: PhysicsChoice,
 ) -> Result<Option<Choice>, CliError> {
-    let scored: Vec<(f64, usize)> = candidates
+    let scored: Vec<Standing> = candidates
         .iter()
         .enumerate()
-        .filter_map(|(i, c)| c.held_out.get(sampling).map(|acc| (score(acc), i)))
-        .filter(|(s, _)| s.is_finite())
+        .filter_map(|(index, c)| {
+            c.held_out.get(sampling).map(|acc| Standing {
+                caught: c.held_out_catches.get(sampling).map(|k| k.caught),
+                score: score(acc),
+                index,
+            })
+        })
+        .filter(|s| s.score.is_finite())
         .collect();
     if scored.is_empty() {
         return Ok(None);
@@ -376,24 +420,38 @@ fn choose_for(
     let best_of = |learned: bool| {
         scored
             .iter()
-            .filter(|(_, i)| {
-                let c = &candidates[*i];
+            .filter(|s| {
+                let c = &candidates[s.index];
                 if learned {
                     c.file.is_some()
                 } else {
-                    c.physics.is_some() && physics.allows(*i)
+                    c.physics.is_some() && physics.allows(s.index)
                 }
             })
-            .min_by(|x, y| x.0.total_cmp(&y.0))
-            .copied()
+            .fold(None, |best: Option<Standing>, s| match best {
+                Some(b) if !s.better_than(&b) => Some(b),
+                _ => Some(*s),
+            })
     };
-    let (best_score, index, margin_note) = choose(best_of(false), best_of(true))?;
+    let (best, margin_note) = choose(best_of(false), best_of(true))?;
+    let judged = candidates[best.index]
+        .held_out_catches
+        .get(sampling)
+        .map(|k| k.judged);
+    let why = match (best.caught, judged) {
+        (Some(c), Some(n)) => format!(
+            "{c} of {n} held-out `{sampling}` throws caught in the closed loop, mean of the median end-point errors at 50/75/90 % {:.2} px{margin_note}",
+            best.score
+        ),
+        _ => format!(
+            "lowest mean of the median end-point errors at 50/75/90 % of the held-out `{sampling}` throws: {:.2} px{margin_note}",
+            best.score
+        ),
+    };
     Ok(Some(Choice {
         sampling,
-        index,
-        why: format!(
-            "lowest mean of the median end-point errors at 50/75/90 % of the held-out `{sampling}` throws: {best_score:.2} px{margin_note}"
-        ),
+        index: best.index,
+        why,
     }))
 }
 
@@ -520,6 +578,15 @@ pub fn run(a: SetupArgs) -> Result<(), CliError> {
     let _ = std::fs::remove_dir_all(&tmp);
     std::fs::create_dir_all(tmp.join("models"))
         .map_err(|e| other(format!("{}: {e}", tmp.display())))?;
+    // The calibration, and with it the closed loop the candidates are judged in.
+    let calibration = match &pairs {
+        Some(p) => Some(fit_best(p).map_err(|e| CliError::Usage(e.to_string()))?),
+        None => None,
+    };
+    let loop_parts = match &calibration {
+        Some(c) => Some(loop_parts(&base, &franka, c.model)?),
+        None => None,
+    };
     let result = write_setup(
         &a,
         &session,
@@ -527,7 +594,8 @@ pub fn run(a: SetupArgs) -> Result<(), CliError> {
         &fitted,
         &physics,
         (&predictor_cfg, tracker.sampling.0),
-        pairs.as_deref(),
+        pairs.as_deref().zip(calibration.as_ref()),
+        loop_parts.as_ref(),
         &tmp,
     );
     let result = result.and_then(|()| {
@@ -547,6 +615,22 @@ pub fn run(a: SetupArgs) -> Result<(), CliError> {
         a.out.join("evcatch.toml").display()
     );
     Ok(())
+}
+
+/// The deployment's planner (its `[planner]` with the lab's calibration) and simulated robot
+/// (its `[franka]`), which judge the candidates on the held-out throws.
+fn loop_parts(
+    base: &evcatch_runtime::ConfigFile,
+    franka: &evcatch_franka::config::FrankaConfig,
+    calibration: CalibrationModel,
+) -> Result<LoopParts, CliError> {
+    let planner: PlannerConfig = base.section("planner")?;
+    let (model, _) = capability(&franka.line(), &franka.motion).map_err(other)?;
+    Ok(LoopParts {
+        planner: Planner::new(planner.decision(), model, calibration),
+        robot: SimPanda::new(&franka.line(), &franka.motion, 0).map_err(other)?,
+        calibration,
+    })
 }
 
 /// Reads and checks the calibration pairs: they must span the robot's range.
@@ -581,10 +665,25 @@ fn write_setup(
     fitted: &SessionFit,
     physics: &PhysicsConfig,
     (predictor_cfg, tracker_sampling): (&PredictorConfig, Sampling),
-    pairs: Option<&[Pair]>,
+    calibration: Option<(&[Pair], &Calibration)>,
+    loop_parts: Option<&LoopParts>,
     dir: &Path,
 ) -> Result<(), CliError> {
     let precision: Precision = predictor_cfg.precision.reproducible();
+    // A candidate's held-out catches at `sampling`, through a fresh predictor of `spec`.
+    let caught = |spec: &PredictorSpec,
+                  sampling: &'static str,
+                  held: &[Labelled]|
+     -> Result<BTreeMap<&'static str, Catches>, CliError> {
+        let (Some(parts), Some(s)) = (loop_parts, Sampling::from_name(sampling)) else {
+            return Ok(BTreeMap::new());
+        };
+        let p = spec.build(setup).map_err(other)?.predictor;
+        Ok(BTreeMap::from([(
+            sampling,
+            catches(parts, s, p, predictor_cfg.gamma_n, held),
+        )]))
+    };
     let mut candidates: Vec<Candidate> = vec![];
     // Physics: the setup's geometry with the default priors, and with the fitted ones.
     for (name, cfg) in [
@@ -598,20 +697,20 @@ fn write_setup(
         ),
         ("physics (fitted priors)", physics.clone()),
     ] {
-        let mut held_out = BTreeMap::new();
+        let (mut held_out, mut held_out_catches) = (BTreeMap::new(), BTreeMap::new());
+        let spec = PredictorSpec::Physics(cfg.clone());
         for (s, items) in &session.labelled {
             let (_, held) = held_out_split(items, a.hold_out_every);
-            let mut p = PredictorSpec::Physics(cfg.clone())
-                .build(setup)
-                .map_err(other)?
-                .predictor;
+            let mut p = spec.build(setup).map_err(other)?.predictor;
             held_out.insert(*s, measure(p.as_mut(), &held));
+            held_out_catches.extend(caught(&spec, s, &held)?);
         }
         candidates.push(Candidate {
             name: name.into(),
             sampling: None,
             file: None,
             held_out,
+            held_out_catches,
             physics: Some(cfg),
             copy_from: None,
         });
@@ -646,6 +745,7 @@ fn write_setup(
             sampling: Some(*s),
             file: Some(format!("models/{s}{kind}.shipped.safetensors")),
             held_out: BTreeMap::from([(*s, measure(p.as_mut(), &held))]),
+            held_out_catches: caught(&shipped, s, &held)?,
             physics: None,
             copy_from: Some(base_path.clone()),
         });
@@ -689,6 +789,7 @@ fn write_setup(
             sampling: Some(*s),
             file: Some(file),
             held_out: BTreeMap::from([(*s, measure(p.as_mut(), &held))]),
+            held_out_catches: caught(&tuned, s, &held)?,
             physics: None,
             copy_from: None,
         });
@@ -769,16 +870,10 @@ fn write_setup(
         }
     }
 
-    // Calibration.
-    let calibration = match pairs {
-        Some(p) => {
-            let c = fit_best(p).map_err(|e| CliError::Usage(e.to_string()))?;
-            std::fs::write(dir.join("calibration.toml"), c.to_toml())
-                .map_err(|e| other(format!("calibration.toml: {e}")))?;
-            Some(c)
-        }
-        None => None,
-    };
+    if let Some((_, c)) = calibration {
+        std::fs::write(dir.join("calibration.toml"), c.to_toml())
+            .map_err(|e| other(format!("calibration.toml: {e}")))?;
+    }
 
     // The deployment config.
     let mut text = String::from(
@@ -839,9 +934,8 @@ fn write_setup(
         "throws": session.full.len(),
         "held_out_every": a.hold_out_every,
         "sources": a.recordings.iter().chain(&a.tracks).map(|p| p.display().to_string()).collect::<Vec<_>>(),
-        "calibration": calibration.as_ref().map(|c| serde_json::json!({
-            "file": "calibration.toml", "model": c.model.name(),
-            "pairs": pairs.map_or(0, <[Pair]>::len) })),
+        "calibration": calibration.map(|(pairs, c)| serde_json::json!({
+            "file": "calibration.toml", "model": c.model.name(), "pairs": pairs.len() })),
         "candidates": candidates,
         "chosen": { "sampling": main.sampling, "name": candidates[main.index].name, "model": model, "why": main.why },
         "per_sampling": per_sampling.iter().map(|(c, m)| serde_json::json!({
@@ -869,24 +963,78 @@ fn setup_json(s: &SetupConfig) -> serde_json::Value {
 mod tests {
     use super::*;
 
+    fn standing(caught: Option<usize>, score: f64, index: usize) -> Option<Standing> {
+        Some(Standing {
+            caught,
+            score,
+            index,
+        })
+    }
+
     #[test]
     fn a_learned_candidate_is_chosen_only_when_it_wins_by_the_margin() {
-        // 17 % better: learned.
-        let (s, i, note) = choose(Some((0.83, 1)), Some((0.69, 7))).expect("a choice");
-        assert_eq!((s, i), (0.69, 7));
+        let pick = |p, l| choose(p, l).expect("a choice");
+        // No closed loop: 17 % better, learned.
+        let (w, note) = pick(standing(None, 0.83, 1), standing(None, 0.69, 7));
+        assert_eq!((w.score, w.index), (0.69, 7));
         assert!(note.is_empty());
         // 7 % better: physics, and the reason says why.
-        let (s, i, note) = choose(Some((2.26, 0)), Some((2.10, 9))).expect("a choice");
-        assert_eq!((s, i), (2.26, 0));
+        let (w, note) = pick(standing(None, 2.26, 0), standing(None, 2.10, 9));
+        assert_eq!((w.score, w.index), (2.26, 0));
         assert!(note.contains("not 10 % better"), "{note}");
         // Worse: physics; only one kind measured: that one; none: an error.
         assert_eq!(
-            choose(Some((1.0, 0)), Some((1.5, 3))).expect("a choice").1,
+            pick(standing(None, 1.0, 0), standing(None, 1.5, 3)).0.index,
             0
         );
-        assert_eq!(choose(None, Some((1.5, 3))).expect("a choice").1, 3);
-        assert_eq!(choose(Some((1.0, 2)), None).expect("a choice").1, 2);
+        assert_eq!(pick(None, standing(None, 1.5, 3)).0.index, 3);
+        assert_eq!(pick(standing(None, 1.0, 2), None).0.index, 2);
         assert!(choose(None, None).is_err());
+    }
+
+    #[test]
+    fn catches_decide_before_the_end_point_score() {
+        let pick = |p, l| choose(p, l).expect("a choice");
+        // One more catch beats a worse score, and one fewer a better one.
+        assert_eq!(
+            pick(standing(Some(12), 1.0, 0), standing(Some(13), 1.5, 4))
+                .0
+                .index,
+            4
+        );
+        let (w, note) = pick(standing(Some(13), 1.5, 0), standing(Some(12), 0.5, 4));
+        assert_eq!(w.index, 0);
+        assert!(note.contains("catches 12"), "{note}");
+        // As many catches: the score with the margin, as without a loop.
+        assert_eq!(
+            pick(standing(Some(13), 1.0, 0), standing(Some(13), 0.95, 4))
+                .0
+                .index,
+            0
+        );
+        assert_eq!(
+            pick(standing(Some(13), 1.0, 0), standing(Some(13), 0.8, 4))
+                .0
+                .index,
+            4
+        );
+        // Within a kind: the most catches, then the lowest score.
+        let a = Standing {
+            caught: Some(3),
+            score: 2.0,
+            index: 0,
+        };
+        let b = Standing {
+            caught: Some(4),
+            score: 9.0,
+            index: 1,
+        };
+        let c = Standing {
+            caught: Some(4),
+            score: 8.0,
+            index: 2,
+        };
+        assert!(b.better_than(&a) && c.better_than(&b) && !a.better_than(&c));
     }
 
     fn candidate(
@@ -906,6 +1054,7 @@ mod tests {
             sampling,
             file: file.then(|| format!("models/{name}.safetensors")),
             held_out: scores.iter().map(|&(s, m)| (s, acc(m))).collect(),
+            held_out_catches: BTreeMap::new(),
             physics: sampling.is_none().then(PhysicsConfig::default),
             copy_from: None,
         }
