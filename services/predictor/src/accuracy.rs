@@ -22,12 +22,46 @@ pub struct Accuracy {
 
 /// Runs `predictor` over every trajectory (reset before each) and measures.
 pub fn measure(predictor: &mut dyn EndPointPredictor, items: &[Labelled]) -> Accuracy {
-    let c = curve(predictor, items, &AT);
-    Accuracy {
-        trajectories: c.trajectories,
-        y_error_px: [0, 1, 2, 3].map(|j| c.points[j].y_mean_px),
-        t_error_ms: [0, 1, 2, 3].map(|j| c.points[j].t_mean_ms),
-        y_median_px: [0, 1, 2, 3].map(|j| c.points[j].y_median_px),
+    let mut e = Errors::default();
+    e.add(predictor, items);
+    e.accuracy()
+}
+
+/// Absolute errors at the fractions of `AT`, gathered over several runs (one per predictor
+/// fitted without a part of the throws, measured on that part) into one `Accuracy`.
+#[derive(Debug, Clone, Default)]
+pub struct Errors {
+    y_px: [Vec<f64>; 4],
+    t_ms: [Vec<f64>; 4],
+    trajectories: usize,
+}
+
+impl Errors {
+    /// Adds `predictor`'s errors on `items` (reset before each trajectory).
+    pub fn add(&mut self, predictor: &mut dyn EndPointPredictor, items: &[Labelled]) {
+        let (ey, et, n) = errors_at(predictor, items, &AT);
+        for j in 0..AT.len() {
+            self.y_px[j].extend(&ey[j]);
+            self.t_ms[j].extend(&et[j]);
+        }
+        self.trajectories += n;
+    }
+
+    /// Means and medians over everything added.
+    pub fn accuracy(&self) -> Accuracy {
+        let mean = |v: &[f64]| {
+            if v.is_empty() {
+                f64::NAN
+            } else {
+                v.iter().sum::<f64>() / v.len() as f64
+            }
+        };
+        Accuracy {
+            trajectories: self.trajectories,
+            y_error_px: [0, 1, 2, 3].map(|j| mean(&self.y_px[j])),
+            t_error_ms: [0, 1, 2, 3].map(|j| mean(&self.t_ms[j])),
+            y_median_px: [0, 1, 2, 3].map(|j| median(&self.y_px[j])),
+        }
     }
 }
 
@@ -65,33 +99,7 @@ pub fn curve(
     items: &[Labelled],
     fractions: &[f64],
 ) -> Curve {
-    let mut ey: Vec<Vec<f64>> = vec![vec![]; fractions.len()];
-    let mut et: Vec<Vec<f64>> = vec![vec![]; fractions.len()];
-    let mut n = 0;
-    for l in items {
-        if l.samples.is_empty() {
-            continue;
-        }
-        predictor.reset();
-        let preds: Vec<_> = l
-            .samples
-            .iter()
-            .enumerate()
-            .map(|(k, s)| {
-                let mut s = *s;
-                if k == 0 {
-                    s.dt_us = 0;
-                }
-                predictor.step(&s)
-            })
-            .collect();
-        for (j, f) in fractions.iter().enumerate() {
-            let k = ((f * preds.len() as f64).ceil() as usize).clamp(1, preds.len()) - 1;
-            ey[j].push((preds[k].y_f_px - l.y_f_px).abs());
-            et[j].push((preds[k].t_f_us - l.t_f_us).abs() as f64 / 1e3);
-        }
-        n += 1;
-    }
+    let (ey, et, n) = errors_at(predictor, items, fractions);
     let stats = |v: &[f64]| {
         if v.is_empty() {
             return (f64::NAN, f64::NAN);
@@ -121,6 +129,43 @@ pub fn curve(
         trajectories: n,
         points,
     }
+}
+
+/// Per fraction, every trajectory's |ŷ_F − y_F| (px) and |t̂_F − t_F| (ms) at sample ⌈f·n⌉,
+/// and how many trajectories had samples.
+fn errors_at(
+    predictor: &mut dyn EndPointPredictor,
+    items: &[Labelled],
+    fractions: &[f64],
+) -> (Vec<Vec<f64>>, Vec<Vec<f64>>, usize) {
+    let mut ey: Vec<Vec<f64>> = vec![vec![]; fractions.len()];
+    let mut et: Vec<Vec<f64>> = vec![vec![]; fractions.len()];
+    let mut n = 0;
+    for l in items {
+        if l.samples.is_empty() {
+            continue;
+        }
+        predictor.reset();
+        let preds: Vec<_> = l
+            .samples
+            .iter()
+            .enumerate()
+            .map(|(k, s)| {
+                let mut s = *s;
+                if k == 0 {
+                    s.dt_us = 0;
+                }
+                predictor.step(&s)
+            })
+            .collect();
+        for (j, f) in fractions.iter().enumerate() {
+            let k = ((f * preds.len() as f64).ceil() as usize).clamp(1, preds.len()) - 1;
+            ey[j].push((preds[k].y_f_px - l.y_f_px).abs());
+            et[j].push((preds[k].t_f_us - l.t_f_us).abs() as f64 / 1e3);
+        }
+        n += 1;
+    }
+    (ey, et, n)
 }
 
 /// The median (NaN for none).
@@ -180,6 +225,41 @@ mod tests {
         // 25 % → sample 0 (y 0), 50 % → 1, 75 % → 2, 90 % → 3.
         assert_eq!(a.y_error_px, [3.0, 2.0, 1.0, 0.0]);
         assert_eq!(a.t_error_ms, [4.0, 3.0, 2.0, 1.0]);
+    }
+
+    #[test]
+    fn errors_gathered_in_parts_have_the_medians_of_the_whole() {
+        // Flat trajectories ending 1, 2, 3 and 10 rows below their samples: the median of the
+        // four is 2.5, which neither half's median (1.5 and 6.5) nor their mean (4) gives.
+        let mk = |id: u32, y_f: f64| Labelled {
+            trajectory: id,
+            samples: (0..4)
+                .map(|k| TrackInput {
+                    trajectory: id,
+                    t_us: k * 1000,
+                    dt_us: 1000,
+                    x_px: k as f64,
+                    y_px: 0.0,
+                    sampling: ipc_schema::Sampling::Events,
+                })
+                .collect(),
+            y_f_px: y_f,
+            t_f_us: 3000,
+        };
+        let mut e = Errors::default();
+        e.add(&mut Current, &[mk(1, 1.0), mk(2, 10.0)]);
+        e.add(&mut Current, &[mk(3, 2.0), mk(4, 3.0)]);
+        let a = e.accuracy();
+        assert_eq!(a.trajectories, 4);
+        assert_eq!(a.y_median_px, [2.5; 4]);
+        assert_eq!(a.y_error_px, [4.0; 4]);
+        assert_eq!(
+            a,
+            measure(
+                &mut Current,
+                &[mk(1, 1.0), mk(2, 10.0), mk(3, 2.0), mk(4, 3.0)]
+            )
+        );
     }
 
     #[test]
