@@ -114,18 +114,22 @@ fn a_right_to_left_lab_is_set_up_from_its_recorded_session() {
             assert!(out.join(f).is_file(), "{f} named but not written");
         }
     }
-    // With calibration pairs every candidate was also run in the closed loop on the held-out
-    // throws (every 4th of 14: 3) of each sampling it was measured at, and the choice says
-    // how many it caught.
+    // Every throw was held out once (four folds), and with calibration pairs every candidate
+    // also ran in the closed loop on the held-out throws of each sampling it was measured at;
+    // the choice says how many it caught.
+    assert_eq!(report["folds"], 4, "{report}");
     for c in cands {
         let (acc, caught) = (&c["held_out"], &c["held_out_catches"]);
         let samplings: Vec<&String> = acc.as_object().expect("held_out").keys().collect();
         assert!(!samplings.is_empty(), "{c}");
         for s in samplings {
-            assert_eq!(caught[s]["judged"], 3, "{s}: {c}");
-            assert!(caught[s]["caught"].as_u64().is_some_and(|k| k <= 3), "{c}");
+            assert_eq!(acc[s]["trajectories"], 14, "{s}: {c}");
+            assert_eq!(caught[s]["judged"], 14, "{s}: {c}");
+            assert!(caught[s]["caught"].as_u64().is_some_and(|k| k <= 14), "{c}");
         }
     }
+    // The folds' models are gone; the deployable ones are in models/.
+    assert!(!out.join(".folds").exists());
     let why = report["chosen"]["why"].as_str().unwrap_or_default();
     assert!(why.contains("caught in the closed loop"), "{why}");
     for name in ["events10hz (shipped)", "events10hz (fine-tuned here)"] {
@@ -162,11 +166,15 @@ fn a_right_to_left_lab_is_set_up_from_its_recorded_session() {
     );
 
     // Bad sessions: one line, exit 2, no folder.
-    let cases: [(&[&str], &str); 3] = [
+    let cases: [(&[&str], &str); 4] = [
         (&["--interception-x", "5000"], "--interception-x"),
         (
             &["--interception-x", "150", "--hold-out-every", "1"],
             "hold-out",
+        ),
+        (
+            &["--interception-x", "30", "--hold-out-every", "8"],
+            "every fold needs two throws",
         ),
         (&["--interception-x", "300"], "no throw crosses"),
     ];

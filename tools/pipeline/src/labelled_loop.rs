@@ -25,7 +25,7 @@ use ipc_schema::Sampling;
 const BETWEEN_THROWS_US: i64 = 5_000_000;
 
 /// What the closed loop made of a set of throws.
-#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
 pub struct Catches {
     /// Throws the gripper touched.
     pub caught: usize,
@@ -33,6 +33,34 @@ pub struct Catches {
     pub judged: usize,
     /// Mean |gripper − ball| height at the crossings judged, m.
     pub mean_abs_error_z_m: f64,
+    /// Per throw given, in order: caught (a throw not judged counts as missed), so that two
+    /// predictors can be compared throw by throw.
+    #[serde(skip)]
+    pub hits: Vec<bool>,
+}
+
+impl Catches {
+    /// Both sets of throws together (setup's folds).
+    pub fn plus(&self, o: &Catches) -> Catches {
+        let judged = self.judged + o.judged;
+        let sum = |c: &Catches| {
+            if c.judged == 0 {
+                0.0
+            } else {
+                c.mean_abs_error_z_m * c.judged as f64
+            }
+        };
+        Catches {
+            caught: self.caught + o.caught,
+            judged,
+            mean_abs_error_z_m: if judged == 0 {
+                f64::NAN
+            } else {
+                (sum(self) + sum(o)) / judged as f64
+            },
+            hits: [&self.hits[..], &o.hits[..]].concat(),
+        }
+    }
 }
 
 /// Everything of the chain but the predictor.
@@ -56,21 +84,27 @@ pub fn catches(
     items: &[Labelled],
 ) -> Catches {
     let outcome = run(parts, sampling, predictor, gamma_n, items);
-    let judged: Vec<(bool, f64)> = outcome
-        .throws
-        .iter()
-        .filter(|t| t.throw.is_some())
-        .filter_map(|t| Some((t.hit?, t.error_z_m?)))
-        .collect();
-    let n = judged.len();
+    // The truth throws are numbered by their index in `items`.
+    let mut hits = vec![false; items.len()];
+    let mut errors = vec![];
+    for t in &outcome.throws {
+        if let (Some(i), Some(hit), Some(e)) = (t.throw, t.hit, t.error_z_m)
+            && let Some(h) = hits.get_mut(i as usize)
+        {
+            *h = hit;
+            errors.push(e.abs());
+        }
+    }
+    let n = errors.len();
     Catches {
-        caught: judged.iter().filter(|(hit, _)| *hit).count(),
+        caught: hits.iter().filter(|h| **h).count(),
         judged: n,
         mean_abs_error_z_m: if n == 0 {
             f64::NAN
         } else {
-            judged.iter().map(|(_, e)| e.abs()).sum::<f64>() / n as f64
+            errors.iter().sum::<f64>() / n as f64
         },
+        hits,
     }
 }
 

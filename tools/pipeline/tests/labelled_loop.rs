@@ -78,7 +78,13 @@ fn a_flight_the_physics_predicts_is_caught_and_the_same_flight_labelled_elsewher
     assert_eq!((c.caught, c.judged), (2, 2), "{c:?}");
     assert!(c.mean_abs_error_z_m < 0.01, "{c:?}");
     let wrong = [flight(1, 1_000_000, 150.0, 60.0)];
-    let c = catches(&parts(), Sampling::Events, physics(), None, &wrong);
-    assert_eq!((c.caught, c.judged), (0, 1), "{c:?}");
-    assert!((c.mean_abs_error_z_m - 0.3).abs() < 0.02, "{c:?}");
+    let w = catches(&parts(), Sampling::Events, physics(), None, &wrong);
+    assert_eq!((w.caught, w.judged), (0, 1), "{w:?}");
+    assert!((w.mean_abs_error_z_m - 0.3).abs() < 0.02, "{w:?}");
+    // Counted together: 2 of 3, the mean over all three.
+    let all = c.plus(&w);
+    assert_eq!((all.caught, all.judged), (2, 3));
+    assert_eq!(all.hits, [true, true, false]);
+    let mean = (2.0 * c.mean_abs_error_z_m + w.mean_abs_error_z_m) / 3.0;
+    assert!((all.mean_abs_error_z_m - mean).abs() < 1e-12);
 }

@@ -3,7 +3,9 @@
 //! direction of travel, the image gravity and so the scale, the bounce and table rows, the
 //! restitution and tangential loss; fits the physics baseline's priors; fine-tunes the learned
 //! models in that geometry; fits the calibration; measures every candidate predictor on
-//! throws held out of all fitting; and writes a complete deployment config with a report.
+//! throws held out of all fitting (in folds, so that every throw is held out once), by its
+//! end-point errors and, with a calibration, by its catches in the closed loop; and writes a
+//! complete deployment config (fitted on every throw) with a report.
 
 use super::CliError;
 use super::learn::{FitOptions, TRACK_FILE_ID_STRIDE, fit_model, label_tracks, read_track_csv};
@@ -17,7 +19,7 @@ use evcatch_pipeline::session_fit::{SessionFit, TrackPoint3, fit_session};
 use evcatch_planner::calibration::{Calibration, CalibrationModel, Pair, fit_best, read_pairs_csv};
 use evcatch_planner::config::PlannerConfig;
 use evcatch_planner::plan::Planner;
-use evcatch_predictor::accuracy::{Accuracy, measure};
+use evcatch_predictor::accuracy::{Accuracy, Errors};
 use evcatch_predictor::frame_map::FrameMap;
 use evcatch_predictor::labelled::Labelled;
 use evcatch_predictor::lstm::cell::Precision;
@@ -59,7 +61,8 @@ pub struct SetupArgs {
     /// Where the models to fine-tune are (`events.safetensors`, …).
     #[arg(long, default_value = "models")]
     models: PathBuf,
-    /// Every k-th throw is held out of all fitting and measures the candidates.
+    /// The candidates are measured in k folds: each time every k-th throw (from the first,
+    /// the second, …) is held out of all fitting, so every throw is held out once.
     #[arg(long, default_value_t = 4)]
     hold_out_every: usize,
     /// Fine-tuning epochs per model.
@@ -279,6 +282,10 @@ struct Candidate {
     name: String,
     sampling: Option<&'static str>,
     file: Option<String>,
+    /// Every fold's held-out errors per sampling, gathered.
+    #[serde(skip)]
+    errors: BTreeMap<&'static str, Errors>,
+    /// The accuracy of `errors`.
     held_out: BTreeMap<&'static str, Accuracy>,
     /// The held-out throws' closed-loop catches per sampling (with calibration pairs).
     #[serde(skip_serializing_if = "BTreeMap::is_empty")]
@@ -289,6 +296,89 @@ struct Candidate {
     /// A shipped model's file, copied to `file` in the folder if it is chosen.
     #[serde(skip)]
     copy_from: Option<PathBuf>,
+    /// A fine-tuned candidate's base model, fine-tuned on every throw into `file` at the end.
+    #[serde(skip)]
+    tune_from: Option<PathBuf>,
+}
+
+impl Candidate {
+    /// A candidate not measured yet.
+    fn new(name: String, sampling: Option<&'static str>, file: Option<String>) -> Self {
+        Candidate {
+            name,
+            sampling,
+            file,
+            errors: BTreeMap::new(),
+            held_out: BTreeMap::new(),
+            held_out_catches: BTreeMap::new(),
+            physics: None,
+            copy_from: None,
+            tune_from: None,
+        }
+    }
+}
+
+/// The lab as fitted from some of the session's throws.
+struct Lab {
+    /// What the fit found.
+    fitted: SessionFit,
+    /// The geometry.
+    setup: SetupConfig,
+    /// The physics baseline's fitted priors.
+    physics: PhysicsConfig,
+}
+
+/// Fits the geometry and the physics priors to `tracks` (`what` names them in errors).
+fn fit_lab(
+    tracks: &[Vec<TrackPoint3>],
+    column: f64,
+    direction: Direction,
+    (base_setup, base_physics): (&SetupConfig, &PhysicsConfig),
+    sensor: Option<(u16, u16)>,
+    what: &str,
+) -> Result<Lab, CliError> {
+    let fitted: SessionFit =
+        fit_session(tracks).map_err(|e| CliError::Usage(format!("{what}: {e}")))?;
+    let setup = SetupConfig {
+        interception_x_px: column,
+        direction,
+        table_row_px: fitted.bounce_row_px + base_setup.ball_radius_m * fitted.px_per_m,
+        px_per_m: fitted.px_per_m,
+        ball_radius_m: base_setup.ball_radius_m,
+    };
+    setup
+        .check(sensor)
+        .map_err(|(k, m)| CliError::Usage(format!("{what}: inferred {k}: {m}")))?;
+    let physics = PhysicsConfig {
+        gravity_px_s2: Some(fitted.gravity_px_s2),
+        bounce_row_px: Some(fitted.bounce_row_px),
+        restitution: fitted.restitution.mean.clamp(0.05, 1.0),
+        restitution_sigma: fitted.restitution.sd.max(0.03),
+        tangential_loss: fitted.tangential_loss.mean.clamp(0.0, 0.9),
+        tangential_loss_sigma: fitted.tangential_loss.sd.max(0.02),
+        ..base_physics.clone()
+    };
+    physics
+        .validate()
+        .map_err(|(k, m)| CliError::Other(format!("{what}: fitted physics {k}: {m}")))?;
+    Ok(Lab {
+        fitted,
+        setup,
+        physics,
+    })
+}
+
+/// Fold `f` of `k`: (the rest, every k-th item from the f-th).
+fn split_fold<T: Clone>(items: &[T], k: usize, f: usize) -> (Vec<T>, Vec<T>) {
+    let (mut rest, mut fold) = (vec![], vec![]);
+    for (i, l) in items.iter().enumerate() {
+        if i % k == f {
+            fold.push(l.clone())
+        } else {
+            rest.push(l.clone())
+        }
+    }
+    (rest, fold)
 }
 
 /// Mean of the median errors at 50/75/90 % (what decides: the late estimates drive the robot).
@@ -296,56 +386,77 @@ fn score(a: &Accuracy) -> f64 {
     (a.y_median_px[1] + a.y_median_px[2] + a.y_median_px[3]) / 3.0
 }
 
-fn held_out_split(items: &[Labelled], every: usize) -> (Vec<Labelled>, Vec<Labelled>) {
-    let (mut fit, mut held) = (vec![], vec![]);
-    for (i, l) in items.iter().enumerate() {
-        if i % every == every - 1 {
-            held.push(l.clone())
-        } else {
-            fit.push(l.clone())
-        }
-    }
-    (fit, held)
-}
-
 /// How a candidate did on the held-out throws of one sampling.
 #[derive(Debug, Clone, Copy, PartialEq)]
-struct Standing {
-    /// Closed-loop catches (`None` without calibration pairs: no loop to run).
-    caught: Option<usize>,
+struct Standing<'a> {
+    /// Closed-loop catches per held-out throw (`None` without calibration pairs: no loop to
+    /// run); every candidate of a sampling is judged on the same throws in the same order.
+    hits: Option<&'a [bool]>,
     /// The end-point score (`score`), px.
     score: f64,
     /// Its index among the candidates.
     index: usize,
 }
 
-impl Standing {
-    /// More catches first, then the lower score.
-    fn better_than(&self, o: &Standing) -> bool {
-        match self.caught.cmp(&o.caught) {
-            std::cmp::Ordering::Equal => self.score < o.score,
-            c => c == std::cmp::Ordering::Greater,
+impl Standing<'_> {
+    fn caught(&self) -> Option<usize> {
+        self.hits.map(|h| h.iter().filter(|c| **c).count())
+    }
+
+    /// Whether this one catches significantly more of the same throws than `o`: McNemar's
+    /// test (with continuity correction, 5 %) on the throws only one of the two catches. A
+    /// throw or two either way is what another draw of throws would change.
+    fn catches_more_than(&self, o: &Standing) -> bool {
+        let (Some(a), Some(b)) = (self.hits, o.hits) else {
+            return false;
+        };
+        let (mut only_a, mut only_b) = (0usize, 0usize);
+        for (x, y) in a.iter().zip(b) {
+            match (x, y) {
+                (true, false) => only_a += 1,
+                (false, true) => only_b += 1,
+                _ => {}
+            }
         }
+        only_a > only_b
+            && ((only_a - only_b) as f64 - 1.0).powi(2) / (only_a + only_b) as f64 > CHI2_5_PERCENT
     }
 }
 
+/// The χ² (1 degree of freedom) a paired difference must exceed to count, at 5 %.
+const CHI2_5_PERCENT: f64 = 3.841;
+
+/// The best of one kind: the lowest score among those that do not catch significantly fewer
+/// throws than the kind's best catcher.
+fn best_of_kind<'a>(pool: &[Standing<'a>]) -> Option<Standing<'a>> {
+    let top = pool.iter().max_by(|a, b| {
+        a.caught()
+            .cmp(&b.caught())
+            .then(b.score.total_cmp(&a.score))
+    })?;
+    pool.iter()
+        .filter(|s| !top.catches_more_than(s))
+        .min_by(|a, b| a.score.total_cmp(&b.score))
+        .copied()
+}
+
 /// The choice between the best physics and the best learned candidate: the one that catches
-/// more of the held-out throws in the closed loop; with as many catches (or no loop), the
-/// learned one must have the clearly lower end-point score — a few held-out throws cannot
+/// significantly more of the held-out throws in the closed loop; otherwise (or with no loop)
+/// the learned one only with the clearly lower end-point score — the held-out throws cannot
 /// tell a small difference from noise, and the physics baseline has a handful of fitted
 /// numbers against a network's hundreds of thousands. Returns the winner and a note for the
 /// reason.
-fn choose(
-    physics: Option<Standing>,
-    learned: Option<Standing>,
-) -> Result<(Standing, String), CliError> {
+fn choose<'a>(
+    physics: Option<Standing<'a>>,
+    learned: Option<Standing<'a>>,
+) -> Result<(Standing<'a>, String), CliError> {
     Ok(match (physics, learned) {
-        (Some(p), Some(l)) if l.caught > p.caught => (l, String::new()),
-        (Some(p), Some(l)) if l.caught < p.caught => (
+        (Some(p), Some(l)) if l.catches_more_than(&p) => (l, String::new()),
+        (Some(p), Some(l)) if p.catches_more_than(&l) => (
             p,
             format!(
-                "; the best learned candidate catches {}",
-                l.caught.unwrap_or_default()
+                "; the best learned candidate catches significantly fewer ({})",
+                l.caught().unwrap_or_default()
             ),
         ),
         (Some(p), Some(l)) if l.score < p.score * (1.0 - LEARNED_MARGIN) => (l, String::new()),
@@ -407,7 +518,7 @@ fn choose_for(
         .enumerate()
         .filter_map(|(index, c)| {
             c.held_out.get(sampling).map(|acc| Standing {
-                caught: c.held_out_catches.get(sampling).map(|k| k.caught),
+                hits: c.held_out_catches.get(sampling).map(|k| &k.hits[..]),
                 score: score(acc),
                 index,
             })
@@ -417,7 +528,7 @@ fn choose_for(
     if scored.is_empty() {
         return Ok(None);
     }
-    let best_of = |learned: bool| {
+    let of_kind = |learned: bool| -> Vec<Standing> {
         scored
             .iter()
             .filter(|s| {
@@ -428,17 +539,15 @@ fn choose_for(
                     c.physics.is_some() && physics.allows(s.index)
                 }
             })
-            .fold(None, |best: Option<Standing>, s| match best {
-                Some(b) if !s.better_than(&b) => Some(b),
-                _ => Some(*s),
-            })
+            .copied()
+            .collect()
     };
-    let (best, margin_note) = choose(best_of(false), best_of(true))?;
+    let (best, margin_note) = choose(best_of_kind(&of_kind(false)), best_of_kind(&of_kind(true)))?;
     let judged = candidates[best.index]
         .held_out_catches
         .get(sampling)
         .map(|k| k.judged);
-    let why = match (best.caught, judged) {
+    let why = match (best.caught(), judged) {
         (Some(c), Some(n)) => format!(
             "{c} of {n} held-out `{sampling}` throws caught in the closed loop, mean of the median end-point errors at 50/75/90 % {:.2} px{margin_note}",
             best.score
@@ -515,32 +624,40 @@ pub fn run(a: SetupArgs) -> Result<(), CliError> {
             "too few throws: {n_throws} cross the column, at least {MIN_THROWS} are needed"
         )));
     }
+    let k = a.hold_out_every;
+    if k > n_throws / 2 {
+        return Err(CliError::Usage(format!(
+            "--hold-out-every {k}: every fold needs two throws, so at most {} for {n_throws} throws",
+            n_throws / 2
+        )));
+    }
     eprintln!(
-        "setup: {n_throws} throws, travelling {}; fitting the physics on {} of them",
+        "setup: {n_throws} throws, travelling {}; fitting on all of them, and {k} times without every {k}-th to measure the candidates",
         session.direction.as_str(),
-        n_throws - n_throws / a.hold_out_every
     );
 
-    // 2. Geometry and bounces, from the throws not held out.
-    let fit_tracks: Vec<Vec<TrackPoint3>> = session
-        .full
-        .iter()
-        .enumerate()
-        .filter(|(i, _)| i % a.hold_out_every != a.hold_out_every - 1)
-        .map(|(_, t)| t.clone())
-        .collect();
-    let fitted: SessionFit =
-        fit_session(&fit_tracks).map_err(|e| CliError::Usage(format!("the session: {e}")))?;
-    let setup = SetupConfig {
-        interception_x_px: a.interception_x,
-        direction: session.direction,
-        table_row_px: fitted.bounce_row_px + base_setup.ball_radius_m * fitted.px_per_m,
-        px_per_m: fitted.px_per_m,
-        ball_radius_m: base_setup.ball_radius_m,
+    // 2. Geometry and bounces: from every throw for the deployment, and per fold.
+    let base_physics = &predictor_cfg.physics;
+    let lab_of = |tracks: &[Vec<TrackPoint3>], what: &str| {
+        fit_lab(
+            tracks,
+            a.interception_x,
+            session.direction,
+            (&base_setup, base_physics),
+            session.sensor,
+            what,
+        )
     };
-    setup
-        .check(session.sensor)
-        .map_err(|(k, m)| CliError::Usage(format!("inferred {k}: {m}")))?;
+    let lab = lab_of(&session.full, "the session")?;
+    let folds: Vec<Lab> = (0..k)
+        .map(|f| {
+            lab_of(
+                &split_fold(&session.full, k, f).0,
+                &format!("fold {}", f + 1),
+            )
+        })
+        .collect::<Result<_, _>>()?;
+    let (fitted, setup) = (&lab.fitted, &lab.setup);
     eprintln!(
         "setup: gravity {:.0} px/s² → {:.1} px/m; bounce row {:.1} → table row {:.1}; restitution {:.2} ± {:.2}; tangential loss {:.2} ± {:.2} ({} arcs, {} bounces)",
         fitted.gravity_px_s2,
@@ -554,18 +671,6 @@ pub fn run(a: SetupArgs) -> Result<(), CliError> {
         fitted.arcs,
         fitted.bounces
     );
-    let physics = PhysicsConfig {
-        gravity_px_s2: Some(fitted.gravity_px_s2),
-        bounce_row_px: Some(fitted.bounce_row_px),
-        restitution: fitted.restitution.mean.clamp(0.05, 1.0),
-        restitution_sigma: fitted.restitution.sd.max(0.03),
-        tangential_loss: fitted.tangential_loss.mean.clamp(0.0, 0.9),
-        tangential_loss_sigma: fitted.tangential_loss.sd.max(0.02),
-        ..predictor_cfg.physics.clone()
-    };
-    physics
-        .validate()
-        .map_err(|(k, m)| CliError::Other(format!("fitted physics {k}: {m}")))?;
 
     // 3. Write into a temporary folder beside the target, moved in complete.
     let tmp = a.out.with_file_name(format!(
@@ -590,9 +695,7 @@ pub fn run(a: SetupArgs) -> Result<(), CliError> {
     let result = write_setup(
         &a,
         &session,
-        &setup,
-        &fitted,
-        &physics,
+        (&lab, &folds),
         (&predictor_cfg, tracker.sampling.0),
         pairs.as_deref().zip(calibration.as_ref()),
         loop_parts.as_ref(),
@@ -615,6 +718,63 @@ pub fn run(a: SetupArgs) -> Result<(), CliError> {
         a.out.join("evcatch.toml").display()
     );
     Ok(())
+}
+
+/// Fine-tunes the model at `base_path` on the lab's `items` (every 5th validates), in `lab`'s
+/// geometry seen through the lab→model map, into `out`.
+fn tune(
+    base_path: &Path,
+    items: &[Labelled],
+    lab: &Lab,
+    a: &SetupArgs,
+    out: &Path,
+    what: &str,
+) -> Result<(), CliError> {
+    let base =
+        Model::load(base_path).map_err(|e| other(format!("{}: {e}", base_path.display())))?;
+    let map = FrameMap::between(&lab.setup, &base.meta.geometry);
+    let (tr, va) = split_fold(items, 5, 4);
+    let map_items = |v: Vec<Labelled>| -> Vec<Labelled> {
+        v.into_iter().map(|l| map_labelled(&map, l)).collect()
+    };
+    let mut meta = base.meta.clone();
+    // A physics-informed model corrects this lab's fitted physics, seen in its frame.
+    if let Some(p) = &mut meta.prior {
+        p.physics = map.physics(&lab.physics);
+    }
+    meta.manifest = serde_json::json!({ "kind": "setup", "base_model": base_path.display().to_string(),
+        "base_manifest": base.meta.manifest, "lab": setup_json(&lab.setup), "throws": items.len() });
+    if let Some(parent) = out.parent() {
+        std::fs::create_dir_all(parent).map_err(|e| other(format!("{}: {e}", parent.display())))?;
+    }
+    let hidden = base.weights.hidden;
+    fit_model(
+        &map_items(tr),
+        &map_items(va),
+        &FitOptions {
+            hidden,
+            epochs: a.epochs,
+            lr: 0.002,
+            lr_decay: 0.85,
+            threads: a.threads,
+        },
+        Some(base),
+        meta,
+        out,
+        what,
+    )
+}
+
+/// "1st", "2nd", "3rd", "4th", …
+fn ordinal(n: usize) -> String {
+    let suffix = match (n % 10, n % 100) {
+        (1, 11) | (2, 12) | (3, 13) => "th",
+        (1, _) => "st",
+        (2, _) => "nd",
+        (3, _) => "rd",
+        _ => "th",
+    };
+    format!("{n}{suffix}")
 }
 
 /// The deployment's planner (its `[planner]` with the lab's calibration) and simulated robot
@@ -661,138 +821,136 @@ fn check_pairs(
 fn write_setup(
     a: &SetupArgs,
     session: &Session,
-    setup: &SetupConfig,
-    fitted: &SessionFit,
-    physics: &PhysicsConfig,
+    (lab, folds): (&Lab, &[Lab]),
     (predictor_cfg, tracker_sampling): (&PredictorConfig, Sampling),
     calibration: Option<(&[Pair], &Calibration)>,
     loop_parts: Option<&LoopParts>,
     dir: &Path,
 ) -> Result<(), CliError> {
+    let (setup, fitted, physics) = (&lab.setup, &lab.fitted, &lab.physics);
     let precision: Precision = predictor_cfg.precision.reproducible();
-    // A candidate's held-out catches at `sampling`, through a fresh predictor of `spec`.
-    let caught = |spec: &PredictorSpec,
-                  sampling: &'static str,
-                  held: &[Labelled]|
-     -> Result<BTreeMap<&'static str, Catches>, CliError> {
-        let (Some(parts), Some(s)) = (loop_parts, Sampling::from_name(sampling)) else {
-            return Ok(BTreeMap::new());
-        };
-        let p = spec.build(setup).map_err(other)?.predictor;
-        Ok(BTreeMap::from([(
-            sampling,
-            catches(parts, s, p, predictor_cfg.gamma_n, held),
-        )]))
+    let lstm = |path: PathBuf| PredictorSpec::Lstm {
+        path,
+        precisions: vec![precision],
+        kernel: Default::default(),
     };
+    let geometry_only = PhysicsConfig {
+        gravity_px_s2: None,
+        bounce_row_px: None,
+        ..predictor_cfg.physics.clone()
+    };
+    let k = folds.len();
+    let fold_dir = dir.join(".folds");
     let mut candidates: Vec<Candidate> = vec![];
-    // Physics: the setup's geometry with the default priors, and with the fitted ones.
-    for (name, cfg) in [
-        (
-            "physics (geometry only)",
-            PhysicsConfig {
-                gravity_px_s2: None,
-                bounce_row_px: None,
-                ..predictor_cfg.physics.clone()
-            },
-        ),
-        ("physics (fitted priors)", physics.clone()),
-    ] {
-        let (mut held_out, mut held_out_catches) = (BTreeMap::new(), BTreeMap::new());
-        let spec = PredictorSpec::Physics(cfg.clone());
-        for (s, items) in &session.labelled {
-            let (_, held) = held_out_split(items, a.hold_out_every);
-            let mut p = spec.build(setup).map_err(other)?.predictor;
-            held_out.insert(*s, measure(p.as_mut(), &held));
-            held_out_catches.extend(caught(&spec, s, &held)?);
+    for (f, fold_lab) in folds.iter().enumerate() {
+        eprintln!(
+            "setup: fold {}/{k}: measuring every candidate on every {k}-th throw from the {}",
+            f + 1,
+            ordinal(f + 1)
+        );
+        // A candidate's errors and catches on this fold's held-out throws, through a fresh
+        // predictor of `spec` in this fold's geometry; `fresh` makes it in the first fold.
+        let mut at = 0usize;
+        let mut record = |at: usize,
+                          fresh: &dyn Fn() -> Candidate,
+                          sampling: &'static str,
+                          spec: &PredictorSpec,
+                          held: &[Labelled]|
+         -> Result<(), CliError> {
+            if candidates.len() == at {
+                candidates.push(fresh());
+            }
+            let c = &mut candidates[at];
+            let mut p = spec.build(&fold_lab.setup).map_err(other)?.predictor;
+            c.errors.entry(sampling).or_default().add(p.as_mut(), held);
+            if let (Some(parts), Some(s)) = (loop_parts, Sampling::from_name(sampling)) {
+                let p = spec.build(&fold_lab.setup).map_err(other)?.predictor;
+                let got = catches(parts, s, p, predictor_cfg.gamma_n, held);
+                let sum = match c.held_out_catches.get(sampling) {
+                    Some(before) => before.plus(&got),
+                    None => got,
+                };
+                c.held_out_catches.insert(sampling, sum);
+            }
+            Ok(())
+        };
+        // Physics: the setup's geometry with the default priors, and with the fitted ones.
+        for (name, cfg, deployed) in [
+            ("physics (geometry only)", &geometry_only, &geometry_only),
+            ("physics (fitted priors)", &fold_lab.physics, physics),
+        ] {
+            let spec = PredictorSpec::Physics(cfg.clone());
+            let fresh = || Candidate {
+                physics: Some(deployed.clone()),
+                ..Candidate::new(name.into(), None, None)
+            };
+            for (s, items) in &session.labelled {
+                record(at, &fresh, s, &spec, &split_fold(items, k, f).1)?;
+            }
+            at += 1;
         }
-        candidates.push(Candidate {
-            name: name.into(),
-            sampling: None,
-            file: None,
-            held_out,
-            held_out_catches,
-            physics: Some(cfg),
-            copy_from: None,
-        });
+        // Learned: each shipped model of both kinds (the seed's plain LSTM and the
+        // physics-informed one, `-pi`) as it is (through the frame map) and fine-tuned here.
+        for ((s, items), (kind, kind_name)) in session
+            .labelled
+            .iter()
+            .flat_map(|si| [(si, ("", "lstm")), (si, ("-pi", "lstm+physics"))])
+        {
+            let base_path = a.models.join(format!("{s}{kind}.safetensors"));
+            if !base_path.is_file() {
+                if f == 0 {
+                    eprintln!(
+                        "setup: {} not found: no {kind_name} candidate for {s}",
+                        base_path.display()
+                    );
+                }
+                continue;
+            }
+            let (fit, held) = split_fold(items, k, f);
+            // Also a choice: a few dozen throws can make fine-tuning worse than none (at
+            // 10 Hz a throw has a dozen samples), and the held-out throws tell.
+            let shipped = || Candidate {
+                copy_from: Some(base_path.clone()),
+                ..Candidate::new(
+                    format!("{kind_name} {s} (shipped)"),
+                    Some(*s),
+                    Some(format!("models/{s}{kind}.shipped.safetensors")),
+                )
+            };
+            record(at, &shipped, s, &lstm(base_path.clone()), &held)?;
+            at += 1;
+            let out = fold_dir.join(format!("{}/{s}{kind}.safetensors", f + 1));
+            tune(
+                &base_path,
+                &fit,
+                fold_lab,
+                a,
+                &out,
+                &format!("setup fold {}/{k}", f + 1),
+            )?;
+            let tuned = || Candidate {
+                tune_from: Some(base_path.clone()),
+                ..Candidate::new(
+                    format!("{kind_name} {s} (fine-tuned here)"),
+                    Some(*s),
+                    Some(format!("models/{s}{kind}.safetensors")),
+                )
+            };
+            record(at, &tuned, s, &lstm(out), &held)?;
+            at += 1;
+        }
     }
-    // Learned: each shipped model of both kinds (the seed's plain LSTM and the
-    // physics-informed one, `-pi`) as it is (through the frame map) and fine-tuned here.
-    for ((s, items), (kind, kind_name)) in session
-        .labelled
-        .iter()
-        .flat_map(|si| [(si, ("", "lstm")), (si, ("-pi", "lstm+physics"))])
-    {
-        let base_path = a.models.join(format!("{s}{kind}.safetensors"));
-        let Ok(base) = Model::load(&base_path) else {
-            eprintln!(
-                "setup: {} not found: no {kind_name} candidate for {s}",
-                base_path.display()
-            );
+    let _ = std::fs::remove_dir_all(&fold_dir);
+    for c in &mut candidates {
+        c.held_out = c.errors.iter().map(|(s, e)| (*s, e.accuracy())).collect();
+    }
+    // The fine-tuned candidates' deployable models: fine-tuned on every throw.
+    for c in &candidates {
+        let (Some(base), Some(file), Some(s)) = (&c.tune_from, &c.file, c.sampling) else {
             continue;
         };
-        let (fit, held) = held_out_split(items, a.hold_out_every);
-        let map = FrameMap::between(setup, &base.meta.geometry);
-        let shipped = PredictorSpec::Lstm {
-            path: base_path.clone(),
-            precisions: vec![precision],
-            kernel: Default::default(),
-        };
-        let mut p = shipped.build(setup).map_err(other)?.predictor;
-        // Also a choice: a few dozen throws can make fine-tuning worse than none (at 10 Hz a
-        // throw has a dozen samples), and the held-out throws tell.
-        candidates.push(Candidate {
-            name: format!("{kind_name} {s} (shipped)"),
-            sampling: Some(*s),
-            file: Some(format!("models/{s}{kind}.shipped.safetensors")),
-            held_out: BTreeMap::from([(*s, measure(p.as_mut(), &held))]),
-            held_out_catches: caught(&shipped, s, &held)?,
-            physics: None,
-            copy_from: Some(base_path.clone()),
-        });
-        let (tr, va) = held_out_split(&fit, 5);
-        let map_items = |v: Vec<Labelled>| -> Vec<Labelled> {
-            v.into_iter().map(|l| map_labelled(&map, l)).collect()
-        };
-        let file = format!("models/{s}{kind}.safetensors");
-        let out = dir.join(&file);
-        let mut meta = base.meta.clone();
-        // A physics-informed model corrects this lab's fitted physics, seen in its frame.
-        if let Some(p) = &mut meta.prior {
-            p.physics = map.physics(physics);
-        }
-        meta.manifest = serde_json::json!({ "kind": "setup", "base_model": base_path.display().to_string(),
-            "base_manifest": base.meta.manifest, "lab": setup_json(setup), "throws": fit.len() });
-        let hidden = base.weights.hidden;
-        fit_model(
-            &map_items(tr),
-            &map_items(va),
-            &FitOptions {
-                hidden,
-                epochs: a.epochs,
-                lr: 0.002,
-                lr_decay: 0.85,
-                threads: a.threads,
-            },
-            Some(base),
-            meta,
-            &out,
-            "setup",
-        )?;
-        let tuned = PredictorSpec::Lstm {
-            path: out,
-            precisions: vec![precision],
-            kernel: Default::default(),
-        };
-        let mut p = tuned.build(setup).map_err(other)?.predictor;
-        candidates.push(Candidate {
-            name: format!("{kind_name} {s} (fine-tuned here)"),
-            sampling: Some(*s),
-            file: Some(file),
-            held_out: BTreeMap::from([(*s, measure(p.as_mut(), &held))]),
-            held_out_catches: caught(&tuned, s, &held)?,
-            physics: None,
-            copy_from: None,
-        });
+        let items = session.labelled.get(s).map_or(&[][..], Vec::as_slice);
+        tune(base, items, lab, a, &dir.join(file), "setup")?;
     }
     // The choice for every sampling measured: `model` serves the deployment tracker's,
     // `per_sampling` the others where their best differs.
@@ -932,7 +1090,7 @@ fn write_setup(
         "setup": setup_json(setup),
         "inferred": fitted,
         "throws": session.full.len(),
-        "held_out_every": a.hold_out_every,
+        "folds": folds.len(),
         "sources": a.recordings.iter().chain(&a.tracks).map(|p| p.display().to_string()).collect::<Vec<_>>(),
         "calibration": calibration.map(|(pairs, c)| serde_json::json!({
             "file": "calibration.toml", "model": c.model.name(), "pairs": pairs.len() })),
@@ -963,12 +1121,8 @@ fn setup_json(s: &SetupConfig) -> serde_json::Value {
 mod tests {
     use super::*;
 
-    fn standing(caught: Option<usize>, score: f64, index: usize) -> Option<Standing> {
-        Some(Standing {
-            caught,
-            score,
-            index,
-        })
+    fn standing(hits: Option<&[bool]>, score: f64, index: usize) -> Option<Standing<'_>> {
+        Some(Standing { hits, score, index })
     }
 
     #[test]
@@ -992,49 +1146,98 @@ mod tests {
         assert!(choose(None, None).is_err());
     }
 
+    /// `n` throws of which those in `caught` were caught.
+    fn hits(n: usize, caught: impl Fn(usize) -> bool) -> Vec<bool> {
+        (0..n).map(caught).collect()
+    }
+
     #[test]
-    fn catches_decide_before_the_end_point_score() {
+    fn significantly_more_catches_decide_before_the_end_point_score() {
         let pick = |p, l| choose(p, l).expect("a choice");
-        // One more catch beats a worse score, and one fewer a better one.
+        // 40 throws. Physics misses the first 8, the learned model the last 1: 8 against 1
+        // discordant throws, χ² = (7 − 1)² / 9 = 4 > 3.84 — the learned one, whatever the score.
+        let (p, l) = (hits(40, |i| i >= 8), hits(40, |i| i < 39));
         assert_eq!(
-            pick(standing(Some(12), 1.0, 0), standing(Some(13), 1.5, 4))
+            pick(standing(Some(&p), 1.0, 0), standing(Some(&l), 1.5, 4))
                 .0
                 .index,
             4
         );
-        let (w, note) = pick(standing(Some(13), 1.5, 0), standing(Some(12), 0.5, 4));
+        let (w, note) = pick(standing(Some(&l), 1.5, 0), standing(Some(&p), 0.5, 4));
         assert_eq!(w.index, 0);
-        assert!(note.contains("catches 12"), "{note}");
-        // As many catches: the score with the margin, as without a loop.
+        assert!(note.contains("significantly fewer (32)"), "{note}");
+        // 7 against 1 (χ² = 25 / 8 = 3.1) is not enough: the score with its margin decides.
+        let p7 = hits(40, |i| i >= 7);
         assert_eq!(
-            pick(standing(Some(13), 1.0, 0), standing(Some(13), 0.95, 4))
+            pick(standing(Some(&p7), 1.0, 0), standing(Some(&l), 0.95, 4))
                 .0
                 .index,
             0
         );
         assert_eq!(
-            pick(standing(Some(13), 1.0, 0), standing(Some(13), 0.8, 4))
+            pick(standing(Some(&p7), 1.0, 0), standing(Some(&l), 0.8, 4))
                 .0
                 .index,
             4
         );
-        // Within a kind: the most catches, then the lowest score.
-        let a = Standing {
-            caught: Some(3),
-            score: 2.0,
+        // Nor do the totals alone: 20 each, on different throws, is a tie.
+        let (a, b) = (hits(40, |i| i % 2 == 0), hits(40, |i| i % 2 == 1));
+        let sa = Standing {
+            hits: Some(&a),
+            score: 1.0,
             index: 0,
         };
-        let b = Standing {
-            caught: Some(4),
-            score: 9.0,
+        let sb = Standing {
+            hits: Some(&b),
+            score: 1.0,
             index: 1,
         };
-        let c = Standing {
-            caught: Some(4),
-            score: 8.0,
-            index: 2,
-        };
-        assert!(b.better_than(&a) && c.better_than(&b) && !a.better_than(&c));
+        assert!(!sa.catches_more_than(&sb) && !sb.catches_more_than(&sa));
+        // Within a kind: the lowest score among those not significantly behind the best
+        // catcher — here the one with a catch fewer and the better score.
+        let (top, close, far) = (
+            hits(40, |_| true),
+            hits(40, |i| i != 0),
+            hits(40, |i| i >= 10),
+        );
+        let pool = [
+            Standing {
+                hits: Some(&top),
+                score: 3.0,
+                index: 0,
+            },
+            Standing {
+                hits: Some(&close),
+                score: 2.0,
+                index: 1,
+            },
+            Standing {
+                hits: Some(&far),
+                score: 1.0,
+                index: 2,
+            },
+        ];
+        assert_eq!(best_of_kind(&pool).map(|s| s.index), Some(1));
+        assert_eq!(best_of_kind(&[]), None);
+    }
+
+    #[test]
+    fn every_item_is_held_out_in_exactly_one_fold() {
+        let items: Vec<u32> = (0..10).collect();
+        let mut seen = vec![];
+        for f in 0..4 {
+            let (rest, fold) = split_fold(&items, 4, f);
+            assert_eq!(rest.len() + fold.len(), 10);
+            assert!(fold.iter().all(|i| !rest.contains(i)));
+            seen.extend(fold);
+        }
+        seen.sort();
+        assert_eq!(seen, items);
+        assert_eq!(split_fold(&items, 4, 1).1, vec![1, 5, 9]);
+        assert_eq!(
+            [1, 2, 3, 4, 11, 12, 13, 21, 22, 23].map(ordinal).join(" "),
+            "1st 2nd 3rd 4th 11th 12th 13th 21st 22nd 23rd"
+        );
     }
 
     fn candidate(
@@ -1050,13 +1253,13 @@ mod tests {
             y_median_px: [m; 4],
         };
         Candidate {
-            name: name.into(),
-            sampling,
-            file: file.then(|| format!("models/{name}.safetensors")),
             held_out: scores.iter().map(|&(s, m)| (s, acc(m))).collect(),
-            held_out_catches: BTreeMap::new(),
             physics: sampling.is_none().then(PhysicsConfig::default),
-            copy_from: None,
+            ..Candidate::new(
+                name.into(),
+                sampling,
+                file.then(|| format!("models/{name}.safetensors")),
+            )
         }
     }
 
