@@ -203,6 +203,26 @@ mod tests {
         }
     }
 
+    /// A trajectory of `n` samples on row 0, 1 ms apart, crossing on row `y_f` as the last
+    /// sample is taken.
+    fn flat(id: u32, n: i64, y_f: f64) -> Labelled {
+        Labelled {
+            trajectory: id,
+            samples: (0..n)
+                .map(|k| TrackInput {
+                    trajectory: id,
+                    t_us: k * 1000,
+                    dt_us: 1000,
+                    x_px: k as f64,
+                    y_px: 0.0,
+                    sampling: ipc_schema::Sampling::Events,
+                })
+                .collect(),
+            y_f_px: y_f,
+            t_f_us: (n - 1) * 1000,
+        }
+    }
+
     #[test]
     fn errors_are_taken_at_the_fraction_of_each_trajectory() {
         let samples: Vec<TrackInput> = (0..4)
@@ -231,21 +251,7 @@ mod tests {
     fn errors_gathered_in_parts_have_the_medians_of_the_whole() {
         // Flat trajectories ending 1, 2, 3 and 10 rows below their samples: the median of the
         // four is 2.5, which neither half's median (1.5 and 6.5) nor their mean (4) gives.
-        let mk = |id: u32, y_f: f64| Labelled {
-            trajectory: id,
-            samples: (0..4)
-                .map(|k| TrackInput {
-                    trajectory: id,
-                    t_us: k * 1000,
-                    dt_us: 1000,
-                    x_px: k as f64,
-                    y_px: 0.0,
-                    sampling: ipc_schema::Sampling::Events,
-                })
-                .collect(),
-            y_f_px: y_f,
-            t_f_us: 3000,
-        };
+        let mk = |id, y_f| flat(id, 4, y_f);
         let mut e = Errors::default();
         e.add(&mut Current, &[mk(1, 1.0), mk(2, 10.0)]);
         e.add(&mut Current, &[mk(3, 2.0), mk(4, 3.0)]);
@@ -266,21 +272,7 @@ mod tests {
     fn the_curve_gives_mean_and_spread_over_trajectories() {
         // Two flat trajectories ending 2 and 6 rows below their samples: at every fraction
         // the errors are 2 and 6 → mean 4, population std 2.
-        let mk = |id: u32, y_f: f64| Labelled {
-            trajectory: id,
-            samples: (0..10)
-                .map(|k| TrackInput {
-                    trajectory: id,
-                    t_us: k * 1000,
-                    dt_us: 1000,
-                    x_px: k as f64,
-                    y_px: 0.0,
-                    sampling: ipc_schema::Sampling::Events,
-                })
-                .collect(),
-            y_f_px: y_f,
-            t_f_us: 9000,
-        };
+        let mk = |id, y_f| flat(id, 10, y_f);
         let c = curve(&mut Current, &[mk(1, 2.0), mk(2, 6.0)], &[0.1, 1.0]);
         assert_eq!(c.trajectories, 2);
         assert_eq!((c.points[0].y_mean_px, c.points[0].y_std_px), (4.0, 2.0));
