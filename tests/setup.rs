@@ -130,6 +130,17 @@ fn a_right_to_left_lab_is_set_up_from_its_recorded_session() {
     }
     // The folds' models are gone; the deployable ones are in models/.
     assert!(!out.join(".folds").exists());
+    // The waiting heights tried with the chosen predictor, every held-out throw at each: the
+    // configured 0.28 m among them, and the one chosen is one of them.
+    let home = &report["home"];
+    let tried = home["tried"].as_array().expect("tried");
+    assert!(tried.len() >= 3, "{home}");
+    assert!(tried.iter().all(|t| t["catches"]["judged"] == 14), "{home}");
+    assert_eq!(home["configured_m"], 0.28, "{home}");
+    assert!(
+        tried.iter().any(|t| t["home_height_m"] == home["chosen_m"]),
+        "{home}"
+    );
     let why = report["chosen"]["why"].as_str().unwrap_or_default();
     assert!(why.contains("caught in the closed loop"), "{why}");
     for name in ["events10hz (shipped)", "events10hz (fine-tuned here)"] {

@@ -6,6 +6,7 @@ use super::{CliError, other};
 use evcatch_pipeline::labelled_loop::Catches;
 use evcatch_predictor::accuracy::{Accuracy, Errors};
 use evcatch_predictor::physics::PhysicsConfig;
+use evcatch_predictor::spec::PredictorSpec;
 use std::collections::BTreeMap;
 use std::path::PathBuf;
 
@@ -40,6 +41,9 @@ pub(super) struct Candidate {
     /// A fine-tuned candidate's base model, fine-tuned on every throw into `file` at the end.
     #[serde(skip)]
     pub(super) tune_from: Option<PathBuf>,
+    /// The predictor it was in each fold (fitted without that fold's throws).
+    #[serde(skip)]
+    pub(super) fold_specs: Vec<PredictorSpec>,
 }
 
 impl Candidate {
@@ -55,6 +59,7 @@ impl Candidate {
             physics: None,
             copy_from: None,
             tune_from: None,
+            fold_specs: vec![],
         }
     }
 }
@@ -85,20 +90,26 @@ impl Standing<'_> {
     /// test (with continuity correction, 5 %) on the throws only one of the two catches. A
     /// throw or two either way is what another draw of throws would change.
     fn catches_more_than(&self, o: &Standing) -> bool {
-        let (Some(a), Some(b)) = (self.hits, o.hits) else {
-            return false;
-        };
-        let (mut only_a, mut only_b) = (0usize, 0usize);
-        for (x, y) in a.iter().zip(b) {
-            match (x, y) {
-                (true, false) => only_a += 1,
-                (false, true) => only_b += 1,
-                _ => {}
-            }
+        match (self.hits, o.hits) {
+            (Some(a), Some(b)) => catches_significantly_more(a, b),
+            _ => false,
         }
-        only_a > only_b
-            && ((only_a - only_b) as f64 - 1.0).powi(2) / (only_a + only_b) as f64 > CHI2_5_PERCENT
     }
+}
+
+/// Whether the hits `a` are significantly more than `b` on the same throws: McNemar's test
+/// (with continuity correction, 5 %) on the throws only one of the two catches.
+pub(super) fn catches_significantly_more(a: &[bool], b: &[bool]) -> bool {
+    let (mut only_a, mut only_b) = (0usize, 0usize);
+    for (x, y) in a.iter().zip(b) {
+        match (x, y) {
+            (true, false) => only_a += 1,
+            (false, true) => only_b += 1,
+            _ => {}
+        }
+    }
+    only_a > only_b
+        && ((only_a - only_b) as f64 - 1.0).powi(2) / (only_a + only_b) as f64 > CHI2_5_PERCENT
 }
 
 /// The χ² (1 degree of freedom) a paired difference must exceed to count, at 5 %.

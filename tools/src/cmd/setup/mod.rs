@@ -8,21 +8,19 @@
 //! complete deployment config (fitted on every throw) with a report.
 
 mod choice;
+mod home;
 mod lab;
 
 use super::CliError;
 use super::learn::{FitOptions, TRACK_FILE_ID_STRIDE, fit_model, label_tracks, read_track_csv};
 use choice::{Candidate, Choice, PhysicsChoice, choose_for};
 use evcatch_camera::source::{Chunk, EventSource, ReplaySource};
-use evcatch_franka::sim_robot::{SimPanda, capability};
 use evcatch_geometry::{Direction, InterceptionLine, SetupConfig};
 use evcatch_pipeline::dataset::MultiTracker;
 use evcatch_pipeline::dataset::map_labelled;
-use evcatch_pipeline::labelled_loop::{LoopParts, catches};
+use evcatch_pipeline::labelled_loop::catches;
 use evcatch_pipeline::session_fit::TrackPoint3;
-use evcatch_planner::calibration::{Calibration, CalibrationModel, Pair, fit_best, read_pairs_csv};
-use evcatch_planner::config::PlannerConfig;
-use evcatch_planner::plan::Planner;
+use evcatch_planner::calibration::{Calibration, Pair, fit_best, read_pairs_csv};
 use evcatch_predictor::frame_map::FrameMap;
 use evcatch_predictor::labelled::Labelled;
 use evcatch_predictor::lstm::cell::Precision;
@@ -31,6 +29,7 @@ use evcatch_predictor::physics::PhysicsConfig;
 use evcatch_predictor::shell::PredictorConfig;
 use evcatch_predictor::spec::{PHYSICS, PredictorSpec};
 use evcatch_tracker::TrackerConfig;
+use home::{LoopSource, choose_home};
 use ipc_schema::Sampling;
 use lab::{Lab, fit_lab, ordinal, split_fold};
 use std::collections::BTreeMap;
@@ -400,17 +399,18 @@ pub fn run(a: SetupArgs) -> Result<(), CliError> {
         Some(p) => Some(fit_best(p).map_err(|e| CliError::Usage(e.to_string()))?),
         None => None,
     };
-    let loop_parts = match &calibration {
-        Some(c) => Some(loop_parts(&base, &franka, c.model)?),
-        None => None,
-    };
+    let loop_source = calibration.as_ref().map(|c| LoopSource {
+        base: &base,
+        franka: &franka,
+        calibration: c.model,
+    });
     let result = write_setup(
         &a,
         &session,
         (&lab, &folds),
         (&predictor_cfg, tracker.sampling.0),
         pairs.as_deref().zip(calibration.as_ref()),
-        loop_parts.as_ref(),
+        loop_source.as_ref(),
         &tmp,
     );
     let result = result.and_then(|()| {
@@ -477,22 +477,6 @@ fn tune(
     )
 }
 
-/// The deployment's planner (its `[planner]` with the lab's calibration) and simulated robot
-/// (its `[franka]`), which judge the candidates on the held-out throws.
-fn loop_parts(
-    base: &evcatch_runtime::ConfigFile,
-    franka: &evcatch_franka::config::FrankaConfig,
-    calibration: CalibrationModel,
-) -> Result<LoopParts, CliError> {
-    let planner: PlannerConfig = base.section("planner")?;
-    let (model, _) = capability(&franka.line(), &franka.motion).map_err(other)?;
-    Ok(LoopParts {
-        planner: Planner::new(planner.decision(), model, calibration),
-        robot: SimPanda::new(&franka.line(), &franka.motion, 0).map_err(other)?,
-        calibration,
-    })
-}
-
 /// Reads and checks the calibration pairs: they must span the robot's range.
 fn check_pairs(
     path: &Path,
@@ -524,9 +508,11 @@ fn write_setup(
     (lab, folds): (&Lab, &[Lab]),
     (predictor_cfg, tracker_sampling): (&PredictorConfig, Sampling),
     calibration: Option<(&[Pair], &Calibration)>,
-    loop_parts: Option<&LoopParts>,
+    loop_source: Option<&LoopSource>,
     dir: &Path,
 ) -> Result<(), CliError> {
+    let loop_parts = loop_source.map(|l| l.parts(l.home_m())).transpose()?;
+    let loop_parts = loop_parts.as_ref();
     let (setup, fitted, physics) = (&lab.setup, &lab.fitted, &lab.physics);
     let precision: Precision = predictor_cfg.precision.reproducible();
     let lstm = |path: PathBuf| PredictorSpec::Lstm {
@@ -561,6 +547,9 @@ fn write_setup(
                 candidates.push(fresh());
             }
             let c = &mut candidates[at];
+            if c.fold_specs.len() == f {
+                c.fold_specs.push(spec.clone());
+            }
             let mut p = spec.build(&fold_lab.setup).map_err(other)?.predictor;
             c.errors.entry(sampling).or_default().add(p.as_mut(), held);
             if let (Some(parts), Some(s)) = (loop_parts, Sampling::from_name(sampling)) {
@@ -640,7 +629,6 @@ fn write_setup(
             at += 1;
         }
     }
-    let _ = std::fs::remove_dir_all(&fold_dir);
     for c in &mut candidates {
         c.held_out = c.errors.iter().map(|(s, e)| (*s, e.accuracy())).collect();
     }
@@ -671,6 +659,32 @@ fn write_setup(
         "setup: chose {} ({})",
         candidates[main.index].name, main.why
     );
+    // Where the gripper waits, with that choice (its fold models are still there).
+    let home = match loop_source {
+        Some(source) => {
+            let items = session.labelled.get(deployed_sampling);
+            let h = choose_home(
+                source,
+                &candidates[main.index],
+                (deployed_sampling, items.map_or(&[][..], Vec::as_slice)),
+                folds,
+                predictor_cfg.gamma_n,
+            )?;
+            eprintln!(
+                "setup: the gripper waits at {:.2} m (configured {:.2} m; held-out catches {})",
+                h.chosen_m,
+                h.configured_m,
+                h.tried
+                    .iter()
+                    .map(|t| format!("{:.2} m {}", t.home_height_m, t.catches.caught))
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            );
+            Some(h)
+        }
+        None => None,
+    };
+    let _ = std::fs::remove_dir_all(&fold_dir);
     let written = match &candidates[main.index].physics {
         Some(_) => main.index,
         None => candidates
@@ -777,6 +791,12 @@ fn write_setup(
     if calibration.is_some() {
         text.push_str("[planner]\ncalibration = \"calibration.toml\"\n\n");
     }
+    if let Some(h) = home.as_ref().filter(|h| h.chosen_m != h.configured_m) {
+        text.push_str(&format!(
+            "[franka.motion]\nhome_height_m = {:.3}\n\n",
+            h.chosen_m
+        ));
+    }
     if let Some((w, h)) = session.sensor {
         text.push_str(&format!("[camera.replay]\nsensor = [{w}, {h}]\n"));
     }
@@ -795,6 +815,7 @@ fn write_setup(
         "calibration": calibration.map(|(pairs, c)| serde_json::json!({
             "file": "calibration.toml", "model": c.model.name(), "pairs": pairs.len() })),
         "candidates": candidates,
+        "home": home,
         "chosen": { "sampling": main.sampling, "name": candidates[main.index].name, "model": model, "why": main.why },
         "per_sampling": per_sampling.iter().map(|(c, m)| serde_json::json!({
             "sampling": c.sampling, "name": candidates[c.index].name, "model": m, "why": c.why })).collect::<Vec<_>>(),
