@@ -10,13 +10,13 @@ use std::time::Duration;
 /// Runs `evcatch setup SOURCES… --out OUT` with no learned models to fine-tune (a folder
 /// without them: the physics candidates only, which keeps the debug build fast; the learned
 /// path is the same code `finetune` runs), checks it succeeded and found a right-to-left lab,
-/// and returns its `setup.json` with the inferred px/m and table row.
+/// and returns its `setup.json` with the inferred px/m and table row, and what it printed.
 fn set_up(
     sb: &mut Sandbox,
     sources: &[&std::ffi::OsStr],
     models: &std::path::Path,
     out: &std::path::Path,
-) -> (serde_json::Value, f64, f64) {
+) -> (serde_json::Value, f64, f64, String) {
     let mut setup = sb.evcatch();
     setup
         .arg("setup")
@@ -34,7 +34,7 @@ fn set_up(
     assert_eq!(lab["direction"], "right-to-left", "{report}");
     let px_per_m = lab["px_per_m"].as_f64().expect("px_per_m");
     let table = lab["table_row_px"].as_f64().expect("table_row_px");
-    (report, px_per_m, table)
+    (report, px_per_m, table, done.stderr)
 }
 
 #[test]
@@ -77,7 +77,10 @@ fn a_right_to_left_lab_is_set_up_from_its_recorded_session() {
         models.join("events10hz-pi.safetensors"),
     )
     .expect("copy a shipped model");
-    let (report, px_per_m, table) = set_up(
+    // A truncated model is no candidate, said once, and the setup goes on.
+    let shipped = std::fs::read(models.join("events10hz-pi.safetensors")).expect("read");
+    std::fs::write(models.join("events33hz-pi.safetensors"), &shipped[..1000]).expect("write");
+    let (report, px_per_m, table, said) = set_up(
         &mut sb,
         &[
             rec.as_os_str(),
@@ -128,6 +131,12 @@ fn a_right_to_left_lab_is_set_up_from_its_recorded_session() {
             assert!(caught[s]["caught"].as_u64().is_some_and(|k| k <= 14), "{c}");
         }
     }
+    assert_eq!(
+        said.matches("no lstm+physics candidate for events33hz")
+            .count(),
+        1,
+        "{said}"
+    );
     // The folds' models are gone; the deployable ones are in models/.
     assert!(!out.join(".folds").exists());
     // The waiting heights tried with the chosen predictor, every held-out throw at each: the
@@ -252,7 +261,7 @@ fn a_lab_is_set_up_from_track_csvs_alone() {
     std::fs::write(&tracks, closed_form_tracks(16, 190.0, 170.0, 0.8, 0.1)).expect("write");
     let out = sb.dir.join("lab");
     let no_models = sb.dir.join("no-models");
-    let (report, px_per_m, table) = set_up(
+    let (report, px_per_m, table, _) = set_up(
         &mut sb,
         &[
             "--tracks".as_ref(),

@@ -343,8 +343,9 @@ pub fn run(a: SetupArgs) -> Result<(), CliError> {
         )));
     }
     eprintln!(
-        "setup: {n_throws} throws, travelling {}; fitting on all of them, and {k} times without every {k}-th to measure the candidates",
+        "setup: {n_throws} throws, travelling {}; fitting on all of them, and {k} times without every {} to measure the candidates",
         session.direction.as_str(),
+        ordinal(k),
     );
 
     // 2. Geometry and bounces: from every throw for the deployment, and per fold.
@@ -530,8 +531,9 @@ fn write_setup(
     let mut candidates: Vec<Candidate> = vec![];
     for (f, fold_lab) in folds.iter().enumerate() {
         eprintln!(
-            "setup: fold {}/{k}: measuring every candidate on every {k}-th throw from the {}",
+            "setup: fold {}/{k}: measuring every candidate on every {} throw from the {}",
             f + 1,
+            ordinal(k),
             ordinal(f + 1)
         );
         // A candidate's errors and catches on this fold's held-out throws, through a fresh
@@ -586,12 +588,10 @@ fn write_setup(
             .flat_map(|si| [(si, ("", "lstm")), (si, ("-pi", "lstm+physics"))])
         {
             let base_path = a.models.join(format!("{s}{kind}.safetensors"));
-            if !base_path.is_file() {
+            // A model missing or unreadable is no candidate (said once), in every fold alike.
+            if let Err(e) = Model::load(&base_path) {
                 if f == 0 {
-                    eprintln!(
-                        "setup: {} not found: no {kind_name} candidate for {s}",
-                        base_path.display()
-                    );
+                    eprintln!("setup: {e}: no {kind_name} candidate for {s}");
                 }
                 continue;
             }
