@@ -49,17 +49,10 @@ impl Errors {
 
     /// Means and medians over everything added.
     pub fn accuracy(&self) -> Accuracy {
-        let mean = |v: &[f64]| {
-            if v.is_empty() {
-                f64::NAN
-            } else {
-                v.iter().sum::<f64>() / v.len() as f64
-            }
-        };
         Accuracy {
             trajectories: self.trajectories,
-            y_error_px: [0, 1, 2, 3].map(|j| mean(&self.y_px[j])),
-            t_error_ms: [0, 1, 2, 3].map(|j| mean(&self.t_ms[j])),
+            y_error_px: [0, 1, 2, 3].map(|j| mean_std(&self.y_px[j]).0),
+            t_error_ms: [0, 1, 2, 3].map(|j| mean_std(&self.t_ms[j]).0),
             y_median_px: [0, 1, 2, 3].map(|j| median(&self.y_px[j])),
         }
     }
@@ -100,21 +93,12 @@ pub fn curve(
     fractions: &[f64],
 ) -> Curve {
     let (ey, et, n) = errors_at(predictor, items, fractions);
-    let stats = |v: &[f64]| {
-        if v.is_empty() {
-            return (f64::NAN, f64::NAN);
-        }
-        let m = v.iter().sum::<f64>() / v.len() as f64;
-        (
-            m,
-            (v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / v.len() as f64).sqrt(),
-        )
-    };
     let points = fractions
         .iter()
         .enumerate()
         .map(|(j, &fraction)| {
-            let ((y_mean_px, y_std_px), (t_mean_ms, t_std_ms)) = (stats(&ey[j]), stats(&et[j]));
+            let ((y_mean_px, y_std_px), (t_mean_ms, t_std_ms)) =
+                (mean_std(&ey[j]), mean_std(&et[j]));
             CurvePoint {
                 fraction,
                 y_mean_px,
@@ -166,6 +150,18 @@ fn errors_at(
         n += 1;
     }
     (ey, et, n)
+}
+
+/// The mean and population standard deviation (NaN for none).
+fn mean_std(v: &[f64]) -> (f64, f64) {
+    if v.is_empty() {
+        return (f64::NAN, f64::NAN);
+    }
+    let m = v.iter().sum::<f64>() / v.len() as f64;
+    (
+        m,
+        (v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / v.len() as f64).sqrt(),
+    )
 }
 
 /// The median (NaN for none).

@@ -109,7 +109,7 @@ pub fn catches(
 }
 
 /// The replay behind [`catches`]: one outcome row per throw with a sample.
-pub fn run(
+fn run(
     parts: &LoopParts,
     sampling: Sampling,
     predictor: Box<dyn EndPointPredictor + Send>,
