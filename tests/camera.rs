@@ -64,7 +64,9 @@ fn the_simulated_camera_publishes_ordered_batches_and_truth() {
 
 /// Replays `rec` through a camera service at `speed`, subscribing before it starts or, with
 /// `late`, that long after; collects events until `n` arrived (or 60 s) and stops the camera.
-/// Returns the events and the camera's stderr.
+/// A recording in the sandbox is named relative to the config's folder, and the camera runs
+/// in `/` (as under systemd): the path must resolve against the config, not the working
+/// directory. Returns the events and the camera's stderr.
 fn replay_through_camera(
     sb: &mut Sandbox,
     rec: &std::path::Path,
@@ -75,10 +77,12 @@ fn replay_through_camera(
     let base = std::fs::read_to_string(&sb.config).expect("config");
     let cfg = sb.write(
         "replay.toml",
-        &format!("{base}[camera]\nsource = \"replay\"\nspeed = {speed:?}\n[camera.replay]\nfile = \"{}\"\nsensor = [304, 240]\n", rec.display()),
+        &format!("{base}[camera]\nsource = \"replay\"\nspeed = {speed:?}\n[camera.replay]\nfile = \"{}\"\nsensor = [304, 240]\n", rec.strip_prefix(&sb.dir).unwrap_or(rec).display()),
     );
     let mut cmd = sb.evcatch();
-    cmd.args(["service", "camera", "--config"]).arg(&cfg);
+    cmd.args(["service", "camera", "--config"])
+        .arg(&cfg)
+        .current_dir("/");
     let early = late.is_none().then(|| {
         let ipc = sb.ipc("test-replay");
         let inbox = ipc.events_inbox().expect("inbox");

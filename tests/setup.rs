@@ -256,7 +256,11 @@ fn closed_form_tracks(n: usize, px_per_m: f64, table_row: f64, e: f64, loss: f64
 /// form it was drawn from, the predictor is set up, and no calibration is written.
 #[test]
 fn a_lab_is_set_up_from_track_csvs_alone() {
-    let mut sb = Sandbox::new("");
+    // The base config's own settings, and its relative paths, must survive into the lab's.
+    let mut sb = Sandbox::new(
+        "[franka.motion]\nmax_velocity_mps = 1.5\n[camera.replay]\nfile = \"rec.evt3\"\n",
+    );
+    let base = sb.config.clone();
     let tracks = sb.dir.join("tracks.csv");
     std::fs::write(&tracks, closed_form_tracks(16, 190.0, 170.0, 0.8, 0.1)).expect("write");
     let out = sb.dir.join("lab");
@@ -268,6 +272,8 @@ fn a_lab_is_set_up_from_track_csvs_alone() {
             tracks.as_os_str(),
             "--interception-x".as_ref(),
             "25".as_ref(),
+            "--config".as_ref(),
+            base.as_os_str(),
         ],
         &no_models,
         &out,
@@ -293,6 +299,21 @@ fn a_lab_is_set_up_from_track_csvs_alone() {
     check.arg("config").arg(&cfg);
     let checked = sb.run(check, Duration::from_secs(30));
     assert!(checked.status.success(), "{}", checked.stderr);
+    let written = evcatch_runtime::ConfigFile::load(&cfg).expect("the lab's config");
+    let at = |p: &str| written.value_at(p).cloned();
+    assert_eq!(
+        at("franka.motion.max_velocity_mps"),
+        Some(toml::Value::Float(1.5))
+    );
+    assert_eq!(
+        at("deployment.instance").and_then(|v| v.as_str().map(String::from)),
+        Some(sb.instance.clone())
+    );
+    let rec = sb.dir.join("rec.evt3");
+    assert_eq!(
+        at("camera.replay.file").and_then(|v| v.as_str().map(String::from)),
+        Some(rec.display().to_string())
+    );
 
     // Mixed directions in one session: one line, exit 2.
     let mixed = sb.dir.join("mixed.csv");

@@ -49,6 +49,9 @@ impl ServiceShell for CameraShell {
         let throw_base = (generation & 0xFFFF) << 16;
         config.sim.seed = config.sim.seed.wrapping_add(generation as u64);
         let setup: evcatch_geometry::SetupConfig = ctx.file.section("setup")?;
+        // Like every path in the file, relative to its folder (a service under systemd runs
+        // in `/`, not where the file is).
+        config.replay.file = config.replay.file.map(|p| ctx.file.resolve(&p));
         // A recording that cannot be opened is the config's fault (exit 2).
         let mut source = open_source(&config, &setup).map_err(|e| match e {
             crate::source::SourceError::Sim(_) => ServiceError::Runtime(e.to_string()),

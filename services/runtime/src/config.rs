@@ -71,7 +71,7 @@ pub trait Validate {
 #[derive(Debug, Clone)]
 pub struct ConfigFile {
     path: PathBuf,
-    table: toml::Table,
+    pub(crate) table: toml::Table,
 }
 
 impl ConfigFile {

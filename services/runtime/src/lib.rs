@@ -7,6 +7,7 @@
 
 pub mod clock;
 pub mod config;
+pub mod config_paths;
 pub mod control;
 pub mod heartbeat;
 pub mod ipc;

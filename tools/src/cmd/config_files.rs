@@ -27,8 +27,8 @@ fn sensor(file: &ConfigFile) -> Result<Option<(u16, u16)>, CliError> {
         Source::Sim => Ok(Some((cam.sim.lens.width, cam.sim.lens.height))),
         Source::Network(_) | Source::Usb(_) => Ok(cam.replay.sensor.map(|[w, h]| (w, h))),
         Source::Replay => {
-            // The camera service opens the path as written.
-            let Some(path) = &cam.replay.file else {
+            // Relative to the file's folder, as the camera service opens it.
+            let Some(path) = cam.replay.file.as_deref().map(|p| file.resolve(p)) else {
                 return Err(value(file, "camera", "replay", "needs a file".into()));
             };
             let override_ = cam
@@ -39,7 +39,7 @@ fn sensor(file: &ConfigFile) -> Result<Option<(u16, u16)>, CliError> {
                     height: h,
                 });
             let bad = |e: String| value(file, "camera", "replay.file", e);
-            let mut src = evcatch_camera::ReplaySource::open(path, override_)
+            let mut src = evcatch_camera::ReplaySource::open(&path, override_)
                 .map_err(|e| bad(e.to_string()))?;
             use evcatch_camera::EventSource;
             src.start_us().map_err(|e| bad(e.to_string()))?;

@@ -5,11 +5,13 @@
 //! models in that geometry; fits the calibration; measures every candidate predictor on
 //! throws held out of all fitting (in folds, so that every throw is held out once), by its
 //! end-point errors and, with a calibration, by its catches in the closed loop; and writes a
-//! complete deployment config (fitted on every throw) with a report.
+//! complete deployment config (fitted on every throw; the base config with setup's choices
+//! over it, `lab_config`) with a report.
 
 mod choice;
 mod home;
 mod lab;
+mod lab_config;
 
 use super::CliError;
 use super::learn::{FitOptions, TRACK_FILE_ID_STRIDE, fit_model, label_tracks, read_track_csv};
@@ -32,6 +34,7 @@ use evcatch_tracker::TrackerConfig;
 use home::{LoopSource, choose_home};
 use ipc_schema::Sampling;
 use lab::{Lab, fit_lab, ordinal, split_fold};
+use lab_config::{LabDecisions, lab_config_text};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
@@ -58,7 +61,8 @@ pub struct SetupArgs {
     #[arg(long, short)]
     out: PathBuf,
     /// Base deployment config (default: the checkout's deploy/evcatch.toml, else built-in
-    /// defaults): its tracker, predictor settings and robot range.
+    /// defaults): its tracker, predictor settings and robot range are used, and the lab's
+    /// config is this one with setup's choices written over it.
     #[arg(long, short)]
     config: Option<PathBuf>,
     /// Where the models to fine-tune are (`events.safetensors`, …).
@@ -411,7 +415,7 @@ pub fn run(a: SetupArgs) -> Result<(), CliError> {
         (&lab, &folds),
         (&predictor_cfg, tracker.sampling.0),
         pairs.as_deref().zip(calibration.as_ref()),
-        loop_source.as_ref(),
+        (&base, loop_source.as_ref()),
         &tmp,
     );
     let result = result.and_then(|()| {
@@ -509,7 +513,7 @@ fn write_setup(
     (lab, folds): (&Lab, &[Lab]),
     (predictor_cfg, tracker_sampling): (&PredictorConfig, Sampling),
     calibration: Option<(&[Pair], &Calibration)>,
-    loop_source: Option<&LoopSource>,
+    (base, loop_source): (&evcatch_runtime::ConfigFile, Option<&LoopSource>),
     dir: &Path,
 ) -> Result<(), CliError> {
     let loop_parts = loop_source.map(|l| l.parts(l.home_m())).transpose()?;
@@ -747,59 +751,26 @@ fn write_setup(
             .map_err(|e| other(format!("calibration.toml: {e}")))?;
     }
 
-    // The deployment config.
-    let mut text = String::from(
-        "# Written by `evcatch setup`: this lab's geometry, predictor and calibration. Sections\n\
-         # not listed have their defaults; check with `evcatch config`.\n\n",
-    );
-    text.push_str(&format!(
-        "[setup]\ninterception_x_px = {:?}\ndirection = \"{}\"\ntable_row_px = {:.3}\npx_per_m = {:.3}\nball_radius_m = {:?}\n\n",
-        setup.interception_x_px,
-        setup.direction.as_str(),
-        setup.table_row_px,
-        setup.px_per_m,
-        setup.ball_radius_m
-    ));
-    text.push_str(&format!(
-        "[predictor]\nmodel = \"{model}\"\nprecision = \"{}\"\n\n",
-        format!("{:?}", predictor_cfg.precision).to_lowercase()
-    ));
-    if !per_sampling.is_empty() {
-        text.push_str("[predictor.per_sampling]\n");
-        for (c, m) in &per_sampling {
-            text.push_str(&format!("{} = \"{m}\"\n", c.sampling));
-        }
-        text.push('\n');
-    }
-    // Gravity and the bounce row unset: the lab's `[setup]` gives them.
-    text.push_str("[predictor.physics]\n");
-    for (key, v) in [
-        ("gravity_px_s2", written_physics.gravity_px_s2),
-        ("bounce_row_px", written_physics.bounce_row_px),
-    ] {
-        if let Some(v) = v {
-            text.push_str(&format!("{key} = {v:.3}\n"));
-        }
-    }
-    text.push_str(&format!(
-        "restitution = {:.4}\nrestitution_sigma = {:.4}\ntangential_loss = {:.4}\ntangential_loss_sigma = {:.4}\n\n",
-        written_physics.restitution,
-        written_physics.restitution_sigma,
-        written_physics.tangential_loss,
-        written_physics.tangential_loss_sigma
-    ));
-    if calibration.is_some() {
-        text.push_str("[planner]\ncalibration = \"calibration.toml\"\n\n");
-    }
-    if let Some(h) = home.as_ref().filter(|h| h.chosen_m != h.configured_m) {
-        text.push_str(&format!(
-            "[franka.motion]\nhome_height_m = {:.3}\n\n",
-            h.chosen_m
-        ));
-    }
-    if let Some((w, h)) = session.sensor {
-        text.push_str(&format!("[camera.replay]\nsensor = [{w}, {h}]\n"));
-    }
+    // The deployment config: the base with what setup decided written over it.
+    let text = lab_config_text(
+        base,
+        &LabDecisions {
+            setup,
+            model: &model,
+            per_sampling: per_sampling
+                .iter()
+                .map(|(c, m)| (c.sampling.to_string(), m.clone()))
+                .collect(),
+            physics: &written_physics,
+            calibration: calibration.is_some(),
+            home_height_m: home
+                .as_ref()
+                .filter(|h| h.chosen_m != h.configured_m)
+                .map(|h| h.chosen_m),
+            sensor: session.sensor,
+        },
+    )
+    .map_err(|e| other(format!("evcatch.toml: {e}")))?;
     let cfg_path = dir.join("evcatch.toml");
     std::fs::write(&cfg_path, &text).map_err(|e| other(format!("{}: {e}", cfg_path.display())))?;
     // What it wrote must be a valid deployment config.
