@@ -377,3 +377,64 @@ fn replay_judges_the_same_system_with_the_checkout_config_and_without() {
     );
     sb.finish();
 }
+
+/// `evcatch accuracy --json` prints JSON lines only, and a model after the first carries its
+/// paired comparison with the first on the same throws: the same predictor twice differs by
+/// exactly 0, an interval of one point, at every fraction.
+#[test]
+fn accuracy_compares_later_models_with_the_first_on_the_same_throws() {
+    let mut sb = Sandbox::new("");
+    // Closed-form flights without a bounce (g = 1962 px/s², 600 px/s), labelled where they
+    // cross the default column x = 290.
+    let mut csv = String::from("trajectory,t_us,dt_us,x_px,y_px,y_f_px,t_f_us\n");
+    for k in 0..12 {
+        let (vy, y0) = (-150.0 + 20.0 * k as f64, 80.0 + 3.0 * k as f64);
+        let y = |t: f64| y0 + vy * t + 0.5 * 1962.0 * t * t;
+        let t_f = (290.0 - 10.0) / 600.0;
+        let mut prev = 0i64;
+        for i in 0..120 {
+            let t = i as f64 * 0.003;
+            let t_us = (t * 1e6).round() as i64;
+            let x = 10.0 + 600.0 * t;
+            if x >= 290.0 {
+                break;
+            }
+            let dt = if i == 0 { 0 } else { t_us - prev };
+            prev = t_us;
+            csv.push_str(&format!(
+                "{},{t_us},{dt},{x:.3},{:.3},{:.3},{}\n",
+                k + 1,
+                y(t),
+                y(t_f),
+                (t_f * 1e6).round() as i64
+            ));
+        }
+    }
+    let data = sb.write("flights.csv", &csv);
+    let mut cmd = sb.evcatch();
+    cmd.args(["accuracy", "--model", "physics", "physics", "--json"])
+        .arg(&data);
+    let done = sb.run(cmd, Duration::from_secs(60));
+    assert!(done.status.success(), "{}", done.stderr);
+    let lines: Vec<serde_json::Value> = done
+        .stdout
+        .lines()
+        .map(|l| serde_json::from_str(l).expect("every line is JSON"))
+        .collect();
+    assert_eq!(lines.len(), 2, "{}", done.stdout);
+    assert!(lines[0].get("versus").is_none(), "{}", lines[0]);
+    assert_eq!(lines[1]["accuracy"]["trajectories"], 12, "{}", lines[1]);
+    let diffs = lines[1]["versus"]["median_difference"]
+        .as_array()
+        .expect("four fractions");
+    assert_eq!(diffs.len(), 4);
+    for d in diffs {
+        assert_eq!(d["px"], 0.0, "{d}");
+        assert_eq!(d["interval_px"], serde_json::json!([0.0, 0.0]), "{d}");
+        assert_eq!(
+            (d["b_ahead"].as_u64(), d["b_behind"].as_u64()),
+            (Some(0), Some(0))
+        );
+    }
+    sb.finish();
+}

@@ -47,6 +47,20 @@ impl Errors {
         self.trajectories += n;
     }
 
+    /// The |ŷ_F − y_F| of every throw added, px, at fraction `AT[j]`, in the order added.
+    pub fn y_px_at(&self, j: usize) -> &[f64] {
+        &self.y_px[j]
+    }
+
+    /// Adds one throw's |ŷ_F − y_F| at the four fractions (tests of what reads them).
+    #[cfg(test)]
+    pub(crate) fn push_y(&mut self, y_px: &[f64; 4]) {
+        for (v, e) in self.y_px.iter_mut().zip(y_px) {
+            v.push(*e);
+        }
+        self.trajectories += 1;
+    }
+
     /// Means and medians over everything added.
     pub fn accuracy(&self) -> Accuracy {
         Accuracy {
@@ -164,8 +178,8 @@ fn mean_std(v: &[f64]) -> (f64, f64) {
     )
 }
 
-/// The median (NaN for none).
-fn median(v: &[f64]) -> f64 {
+/// The median of the finite values (NaN for none).
+pub(crate) fn median(v: &[f64]) -> f64 {
     let mut s: Vec<f64> = v.iter().copied().filter(|x| x.is_finite()).collect();
     if s.is_empty() {
         return f64::NAN;

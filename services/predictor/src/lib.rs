@@ -12,6 +12,7 @@ pub mod labelled;
 pub mod lstm;
 pub mod lstm_predictor;
 pub mod model;
+pub mod paired;
 pub mod physics;
 pub mod sample_check;
 pub mod session;

@@ -848,11 +848,16 @@ pub fn accuracy(a: AccuracyArgs) -> Result<(), CliError> {
     if a.data.is_empty() {
         return Err(CliError::Usage("give a dataset CSV or recordings".into()));
     }
-    println!(
-        "{:<44} {:>6} | mean |ŷ_F − y_F| px at 25/50/75/90 % | mean |t̂_F − t_F| ms at 25/50/75/90 %",
-        "model", "n"
-    );
+    if !a.json {
+        println!(
+            "{:<44} {:>6} | mean |ŷ_F − y_F| px at 25/50/75/90 % | mean |t̂_F − t_F| ms at 25/50/75/90 %",
+            "model", "n"
+        );
+    }
     let file = super::load_config(a.config.clone())?;
+    // The first model's errors, throw by throw: each later model measured on the same throws
+    // is compared with it.
+    let mut first: Option<(&str, Sampling, evcatch_predictor::accuracy::Errors)> = None;
     for m in &a.model {
         let setup = setup_from(&file, None)?;
         let spec = spec_from(&file, Some(m), a.precision.as_deref(), Sampling::Events)?;
@@ -873,12 +878,21 @@ pub fn accuracy(a: AccuracyArgs) -> Result<(), CliError> {
         } else {
             label_recordings(&a.data, s, &setup)?
         };
-        let acc = evcatch_predictor::accuracy::measure(p.as_mut(), &items);
+        let mut errors = evcatch_predictor::accuracy::Errors::default();
+        errors.add(p.as_mut(), &items);
+        let acc = errors.accuracy();
+        let versus = first.as_ref().and_then(|(name, fs, fe)| {
+            (*fs == s)
+                .then(|| evcatch_predictor::paired::compare_y(fe, &errors, 1))
+                .flatten()
+                .map(|d| (*name, d))
+        });
         if a.json {
-            println!(
-                "{}",
-                serde_json::json!({"model": m, "sampling": s.as_str(), "accuracy": acc})
-            );
+            let mut line = serde_json::json!({"model": m, "sampling": s.as_str(), "accuracy": acc});
+            if let Some((name, d)) = &versus {
+                line["versus"] = serde_json::json!({ "model": name, "median_difference": d });
+            }
+            println!("{line}");
         } else {
             let f = |v: [f64; 4]| {
                 v.iter()
@@ -893,7 +907,34 @@ pub fn accuracy(a: AccuracyArgs) -> Result<(), CliError> {
                 f(acc.y_error_px),
                 f(acc.t_error_ms)
             );
+            if let Some((name, d)) = &versus {
+                println!("{}", versus_line(name, d));
+            }
+        }
+        if first.is_none() {
+            first = Some((m.as_str(), s, errors));
         }
     }
     Ok(())
+}
+
+/// The table's line under a model compared with the first: its median error less the first's
+/// at each fraction, with the 95 % interval, marked `*` where the interval excludes 0.
+fn versus_line(first: &str, d: &[evcatch_predictor::paired::MedianDifference; 4]) -> String {
+    let cells: Vec<String> = d
+        .iter()
+        .map(|x| {
+            format!(
+                "{:+.2} [{:+.2}, {:+.2}]{}",
+                x.px,
+                x.interval_px[0],
+                x.interval_px[1],
+                if x.significant() { "*" } else { "" }
+            )
+        })
+        .collect();
+    format!(
+        "  median − {first}'s, px, 95 % interval (* outside it): {}",
+        cells.join(" | ")
+    )
 }
