@@ -198,11 +198,7 @@ fn replay_of_a_simulated_recording_reports_every_throw_as_json() {
             .arg(&toml);
         let done = sb.run(r, Duration::from_secs(60));
         assert!(done.status.success(), "{}", done.stderr);
-        let lines: Vec<serde_json::Value> = done
-            .stdout
-            .lines()
-            .map(|l| serde_json::from_str(l).expect("JSON line"))
-            .collect();
+        let lines = done.stdout_json();
         let (summary, throws) = lines.split_last().expect("summary");
         assert_eq!(summary["summary"], true);
         assert_eq!(summary["throws"], 3, "{summary}");
@@ -416,11 +412,7 @@ fn accuracy_compares_later_models_with_the_first_on_the_same_throws() {
         .arg(&data);
     let done = sb.run(cmd, Duration::from_secs(60));
     assert!(done.status.success(), "{}", done.stderr);
-    let lines: Vec<serde_json::Value> = done
-        .stdout
-        .lines()
-        .map(|l| serde_json::from_str(l).expect("every line is JSON"))
-        .collect();
+    let lines = done.stdout_json();
     assert_eq!(lines.len(), 2, "{}", done.stdout);
     assert!(lines[0].get("versus").is_none(), "{}", lines[0]);
     assert_eq!(lines[1]["accuracy"]["trajectories"], 12, "{}", lines[1]);

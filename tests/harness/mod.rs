@@ -54,6 +54,14 @@ impl Finished {
             .filter(|l| !l.trim().is_empty())
             .collect()
     }
+
+    /// Every stdout line parsed as JSON (a line that is not fails the test, naming it).
+    pub fn stdout_json(&self) -> Vec<serde_json::Value> {
+        self.stdout
+            .lines()
+            .map(|l| serde_json::from_str(l).unwrap_or_else(|e| panic!("not JSON ({e}): {l}")))
+            .collect()
+    }
 }
 
 impl Sandbox {
