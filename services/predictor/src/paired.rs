@@ -4,7 +4,7 @@
 //! half a pixel from one session to the next; an interval that holds 0 says the data cannot
 //! tell them apart.
 
-use crate::accuracy::{AT, Errors, median};
+use crate::accuracy::{Errors, median};
 use rand::{Rng, SeedableRng};
 
 /// Resamples of the bootstrap: the 2.5 / 97.5 % quantiles move by under 0.05 px between seeds
@@ -48,7 +48,6 @@ pub fn compare_y(a: &Errors, b: &Errors, seed: u64) -> Option<[MedianDifference;
         }
         *o = difference(ea, eb, seed.wrapping_add(j as u64));
     }
-    debug_assert_eq!(out.len(), AT.len());
     Some(out)
 }
 
