@@ -405,6 +405,22 @@ fn hostile_inputs_get_the_documented_exit_code_and_one_line() {
             "--val-every",
         ),
         case(
+            "finetune --val-recordings 1 of one input",
+            &[
+                "finetune",
+                "--model",
+                &e33,
+                "--tracks",
+                &d("interleaved.csv"),
+                "--val-recordings",
+                "1",
+                "-o",
+                &d("ft.safetensors"),
+            ],
+            2,
+            "--val-recordings",
+        ),
+        case(
             "finetune --threads 0",
             &[
                 "finetune",

@@ -186,22 +186,35 @@ pub fn evaluate(w: &LstmWeights, seqs: &[Sequence], batch: usize, loss: Loss) ->
     if n == 0 { f64::NAN } else { sum / n as f64 }
 }
 
-/// Trains from `init` (a base model, or `fresh_weights`); returns the weights of the best
-/// validation epoch (the start counts as epoch 0) and every epoch's report. `progress` is
-/// called after each epoch.
+/// What [`train`] returns.
+#[derive(Debug, Clone)]
+pub struct Trained {
+    /// The weights of the best validation epoch (the start counts as epoch 0).
+    pub weights: LstmWeights,
+    /// Every epoch's report.
+    pub reports: Vec<EpochReport>,
+    /// The starting weights' validation loss.
+    pub start_val_loss: f64,
+    /// The epoch `weights` are from (0: no epoch beat the start).
+    pub best_epoch: usize,
+}
+
+/// Trains from `init` (a base model, or `fresh_weights`), keeping the best validation epoch.
+/// `progress` is called after each epoch.
 pub fn train(
     train: &[Sequence],
     val: &[Sequence],
     cfg: &TrainConfig,
     init: LstmWeights,
     mut progress: impl FnMut(&EpochReport),
-) -> (LstmWeights, Vec<EpochReport>) {
+) -> Trained {
     let mut w = init;
     let mut adam = Adam::new(&w, cfg.lr);
     let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(cfg.seed);
     let mut order = buckets(train, cfg.batch);
     let mut caches: Vec<Cache> = (0..cfg.threads.max(1)).map(|_| Cache::default()).collect();
-    let mut best = (evaluate(&w, val, cfg.batch, cfg.loss), w.clone());
+    let start_val_loss = evaluate(&w, val, cfg.batch, cfg.loss);
+    let mut best = (start_val_loss, w.clone(), 0);
     let mut reports = vec![];
     for epoch in 1..=cfg.epochs {
         let start = std::time::Instant::now();
@@ -227,13 +240,18 @@ pub fn train(
             seconds: start.elapsed().as_secs_f64(),
         };
         if val_loss < best.0 {
-            best = (val_loss, w.clone());
+            best = (val_loss, w.clone(), epoch);
         }
         progress(&r);
         reports.push(r);
         adam.lr *= cfg.lr_decay;
     }
-    (best.1, reports)
+    Trained {
+        weights: best.1,
+        reports,
+        start_val_loss,
+        best_epoch: best.2,
+    }
 }
 
 #[cfg(test)]
@@ -306,9 +324,12 @@ mod tests {
             loss: Loss::Mse,
         };
         let before = evaluate(&LstmWeights::init(3, 16, 2, 3), &va, 16, Loss::Mse);
-        let (w, reports) = train(&tr, &va, &cfg, fresh_weights(&meta, 16, 3), |_| {});
-        let after = evaluate(&w, &va, 16, Loss::Mse);
+        let t = train(&tr, &va, &cfg, fresh_weights(&meta, 16, 3), |_| {});
+        let (w, reports) = (&t.weights, &t.reports);
+        let after = evaluate(w, &va, 16, Loss::Mse);
         assert_eq!(reports.len(), 15);
+        assert!((t.start_val_loss - before).abs() < 1e-12);
+        assert!(t.best_epoch > 0);
         assert!(after < before * 0.2, "validation loss {before} → {after}");
         let best = reports
             .iter()
@@ -318,6 +339,23 @@ mod tests {
             (after - best).abs() < 1e-9,
             "the best epoch's weights are returned"
         );
+
+        // From those weights, steps far too large only make it worse: no epoch beats the
+        // start, and the start is what comes back.
+        let wild = TrainConfig {
+            epochs: 2,
+            lr: 1.0,
+            ..cfg
+        };
+        let again = train(&tr, &va, &wild, w.clone(), |_| {});
+        assert!(
+            again
+                .reports
+                .iter()
+                .all(|r| r.val_loss > again.start_val_loss)
+        );
+        assert_eq!(again.best_epoch, 0);
+        assert_eq!(again.weights.params(), w.params());
     }
 
     #[test]

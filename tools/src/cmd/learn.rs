@@ -359,7 +359,7 @@ fn fit(
     let start = std::time::Instant::now();
     let progress = Progress::new(what, "epochs", cfg.epochs as u64);
     let init = init.map_or_else(|| fresh_weights(&meta, cfg.hidden, cfg.seed), |m| m.weights);
-    let (w, reports) = train(&tr, &va, cfg, init, |r| {
+    let trained = train(&tr, &va, cfg, init, |r| {
         progress.println(&format!(
             "{what}: epoch {:>3}  train {:.3e}  val {:.3e}  lr {:.2e}  {:.1} s",
             r.epoch, r.train_loss, r.val_loss, r.lr, r.seconds
@@ -367,20 +367,33 @@ fn fit(
         progress.inc(1);
     });
     progress.finish();
-    let best = reports
-        .iter()
-        .map(|r| r.val_loss)
-        .fold(f64::INFINITY, f64::min);
+    let reports = trained.reports;
+    let best = match trained.best_epoch {
+        0 => trained.start_val_loss,
+        e => reports[e - 1].val_loss,
+    };
     let mut meta = meta;
     meta.manifest["train_seconds"] = serde_json::json!(start.elapsed().as_secs_f64());
     meta.manifest["best_val_loss"] = serde_json::json!(best);
+    meta.manifest["start_val_loss"] = serde_json::json!(trained.start_val_loss);
+    meta.manifest["best_epoch"] = serde_json::json!(trained.best_epoch);
     meta.manifest["config"] = serde_json::to_value(cfg).map_err(other)?;
     meta.manifest["epochs_report"] = serde_json::to_value(&reports).map_err(other)?;
-    let model = Model { weights: w, meta };
+    let model = Model {
+        weights: trained.weights,
+        meta,
+    };
     model.save(out).map_err(other)?;
     write_curve(out, &reports)?;
+    let which = match trained.best_epoch {
+        0 => format!("no epoch beat the starting model (validation loss {best:.4e}): it is kept"),
+        e => format!(
+            "best validation loss {best:.4e} at epoch {e} (the start: {:.4e})",
+            trained.start_val_loss
+        ),
+    };
     eprintln!(
-        "{what}: best validation loss {best:.4e} → {} ({:.0} s)",
+        "{what}: {which} → {} ({:.0} s)",
         out.display(),
         start.elapsed().as_secs_f64()
     );
@@ -494,12 +507,78 @@ pub struct FinetuneArgs {
     /// Learning-rate factor per epoch.
     #[arg(long, default_value_t = 0.85)]
     lr_decay: f64,
-    /// Every k-th trajectory is held out for validation.
-    #[arg(long, default_value_t = 10)]
-    val_every: usize,
+    /// Hold out every k-th trajectory for validation instead of whole recordings (default
+    /// with fewer than 4 inputs: every 10th).
+    #[arg(long)]
+    val_every: Option<usize>,
+    /// Hold out the last N recordings (or track CSVs) whole for validation: the validation loss
+    /// then measures sessions the model has not seen (a camera's roll and lens differ a little
+    /// between sessions), and when no epoch beats the starting model there, the starting model
+    /// is what is saved. Default with 4 inputs or more: the last quarter (rounded up).
+    #[arg(long, conflicts_with = "val_every")]
+    val_recordings: Option<usize>,
     /// Threads per batch.
     #[arg(long, default_value_t = 2)]
     threads: usize,
+}
+
+/// Which of a fine-tune's trajectories validate.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum ValidationSplit {
+    /// Every k-th trajectory.
+    EveryKth(usize),
+    /// The inputs (recordings or track CSVs) from this index on, whole.
+    InputsFrom(usize),
+}
+
+impl ValidationSplit {
+    /// The split the flags ask for, or by default: whole sessions when there are 4 inputs or
+    /// more (a deployed model meets sessions it was not tuned on, and throws held out of the
+    /// sessions it was tuned on flatter it: fine-tuned on field 00–05, the 33 Hz model's loss
+    /// on held-out throws fell every epoch while on sessions 06–07 it rose from the first),
+    /// else every 10th throw.
+    fn choose(
+        every: Option<usize>,
+        recordings: Option<usize>,
+        inputs: usize,
+    ) -> Result<Self, CliError> {
+        match (every, recordings) {
+            (Some(k), _) => {
+                super::in_range("--val-every", k, 2..=1_000_000)?;
+                Ok(Self::EveryKth(k))
+            }
+            (None, Some(n)) if n == 0 || n >= inputs => Err(CliError::Usage(format!(
+                "--val-recordings {n}: give 1 to {} (of {inputs} inputs, at least one trains)",
+                inputs.saturating_sub(1)
+            ))),
+            (None, Some(n)) => Ok(Self::InputsFrom(inputs - n)),
+            (None, None) if inputs >= 4 => Ok(Self::InputsFrom(inputs - inputs.div_ceil(4))),
+            (None, None) => Ok(Self::EveryKth(10)),
+        }
+    }
+
+    /// Whether the `i`-th trajectory, from input `input`, validates.
+    fn validates(&self, i: usize, input: usize) -> bool {
+        match *self {
+            Self::EveryKth(k) => i % k == k - 1,
+            Self::InputsFrom(first) => input >= first,
+        }
+    }
+
+    /// The progress line's words.
+    fn describe(&self, inputs: &[&Path]) -> String {
+        match *self {
+            Self::EveryKth(k) => format!("one throw in {k}"),
+            Self::InputsFrom(first) => format!(
+                "whole recordings, held out of training: {}",
+                inputs[first..]
+                    .iter()
+                    .map(|p| p.display().to_string())
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            ),
+        }
+    }
 }
 
 /// Labels the trajectories of recordings of the lab `setup` with the tracker (sampling `s`).
@@ -527,7 +606,7 @@ pub fn label_recordings(
         }
         let mut items = mt.label().into_iter().next().unwrap_or_default();
         for l in &mut items {
-            l.trajectory += k as u32 * 10_000;
+            l.trajectory += k as u32 * TRACK_FILE_ID_STRIDE;
         }
         progress.println(&format!(
             "finetune: {}: {} labelled trajectories",
@@ -586,8 +665,9 @@ pub fn finetune(a: FinetuneArgs) -> Result<(), CliError> {
             "give recordings or --tracks, not both, not neither".into(),
         ));
     }
-    super::in_range("--val-every", a.val_every, 2..=1_000_000)?;
     super::in_range("--threads", a.threads, 1..=1024)?;
+    let n_inputs = a.recordings.len() + a.tracks.len();
+    let split = ValidationSplit::choose(a.val_every, a.val_recordings, n_inputs)?;
     let inputs: Vec<&Path> = a
         .recordings
         .iter()
@@ -618,10 +698,11 @@ pub fn finetune(a: FinetuneArgs) -> Result<(), CliError> {
         .into_iter()
         .map(|l| map_labelled(&map, l))
         .collect();
-    let every = a.val_every;
+    eprintln!("finetune: validating on {}", split.describe(&inputs));
     let (mut tr, mut va) = (vec![], vec![]);
     for (i, l) in items.into_iter().enumerate() {
-        if i % every == every - 1 {
+        let input = (l.trajectory / TRACK_FILE_ID_STRIDE) as usize;
+        if split.validates(i, input) {
             va.push(l)
         } else {
             tr.push(l)
@@ -937,4 +1018,31 @@ fn versus_line(first: &str, d: &[evcatch_predictor::paired::MedianDifference; 4]
         "  median − {first}'s, px, 95 % interval (* outside it): {}",
         cells.join(" | ")
     )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::ValidationSplit;
+
+    #[test]
+    fn fine_tuning_validates_on_whole_sessions_when_there_are_enough() {
+        use ValidationSplit::*;
+        let c = ValidationSplit::choose;
+        assert_eq!(c(None, None, 8).ok(), Some(InputsFrom(6)));
+        assert_eq!(c(None, None, 5).ok(), Some(InputsFrom(3)));
+        assert_eq!(c(None, None, 4).ok(), Some(InputsFrom(3)));
+        assert_eq!(c(None, None, 3).ok(), Some(EveryKth(10)));
+        assert_eq!(c(Some(5), None, 8).ok(), Some(EveryKth(5)));
+        assert_eq!(c(None, Some(1), 2).ok(), Some(InputsFrom(1)));
+        for bad in [
+            c(None, Some(2), 2),
+            c(None, Some(0), 5),
+            c(Some(1), None, 8),
+        ] {
+            assert!(bad.is_err());
+        }
+        let s = InputsFrom(6);
+        assert!(!s.validates(0, 5) && s.validates(0, 6) && s.validates(99, 7));
+        assert!(EveryKth(10).validates(9, 0) && !EveryKth(10).validates(10, 0));
+    }
 }
