@@ -534,8 +534,9 @@ enum ValidationSplit {
 impl ValidationSplit {
     /// The split the flags ask for, or by default: whole sessions when there are 4 inputs or
     /// more (a deployed model meets sessions it was not tuned on, and throws held out of the
-    /// sessions it was tuned on flatter it: fine-tuned on field 00–05, the 33 Hz model's loss
-    /// on held-out throws fell every epoch while on sessions 06–07 it rose from the first),
+    /// sessions it was tuned on flatter it: fine-tuned on field sessions, the 33 Hz model's
+    /// loss on throws held out of them fell every epoch, while on sessions 06–07 held out
+    /// whole it rose from the first),
     /// else every 10th throw.
     fn choose(
         every: Option<usize>,
