@@ -263,7 +263,29 @@ fn eval_writes_the_summary_keys_the_figures_and_refuses_bad_input() {
                 s["y_error_px_at"][k][f].as_f64().is_some_and(|v| v >= 0.0),
                 "{k} {f}: {s}"
             );
+            // Each learned predictor against physics on the same 4 throws: a difference, an
+            // interval, and every throw ahead, behind or tied.
+            for learned in ["lstm", "lstm+physics"] {
+                let d = &s["by_predictor"][learned]["y_median_vs_physics_px_at"][k][f];
+                let (px, lo, hi) = (
+                    d["px"].as_f64(),
+                    d["interval_px"][0].as_f64(),
+                    d["interval_px"][1].as_f64(),
+                );
+                assert!(
+                    matches!((px, lo, hi), (Some(p), Some(l), Some(h)) if p.is_finite() && l <= h),
+                    "{learned} {k} {f}: {d}"
+                );
+                let counted = d["learned_ahead"].as_u64().unwrap_or(99)
+                    + d["learned_behind"].as_u64().unwrap_or(99);
+                assert!(counted <= 4, "{learned} {k} {f}: {d}");
+            }
         }
+        assert!(
+            s["by_predictor"]["physics"]
+                .get("y_median_vs_physics_px_at")
+                .is_none()
+        );
     }
     for k in [
         "events",

@@ -29,7 +29,7 @@ pub fn measure(predictor: &mut dyn EndPointPredictor, items: &[Labelled]) -> Acc
 
 /// Absolute errors at the fractions of `AT`, gathered over several runs (one per predictor
 /// fitted without a part of the throws, measured on that part) into one `Accuracy`.
-#[derive(Debug, Clone, Default)]
+#[derive(Debug, Clone, Default, PartialEq)]
 pub struct Errors {
     y_px: [Vec<f64>; 4],
     t_ms: [Vec<f64>; 4],
@@ -96,6 +96,10 @@ pub struct Curve {
     pub trajectories: usize,
     /// One point per requested fraction.
     pub points: Vec<CurvePoint>,
+    /// Every trajectory's errors at the fractions of `AT`, when the requested fractions hold
+    /// them (else empty): for paired comparisons between curves of the same throws.
+    #[serde(skip)]
+    pub errors: Errors,
 }
 
 /// Runs `predictor` over every trajectory (reset before each) and takes the absolute errors
@@ -123,9 +127,22 @@ pub fn curve(
             }
         })
         .collect();
+    let mut errors = Errors::default();
+    let found: Vec<usize> = AT
+        .iter()
+        .filter_map(|a| fractions.iter().position(|f| (f - a).abs() < 1e-9))
+        .collect();
+    if found.len() == AT.len() {
+        for (k, &j) in found.iter().enumerate() {
+            errors.y_px[k] = ey[j].clone();
+            errors.t_ms[k] = et[j].clone();
+        }
+        errors.trajectories = n;
+    }
     Curve {
         trajectories: n,
         points,
+        errors,
     }
 }
 
@@ -300,5 +317,13 @@ mod tests {
                 .y_mean_px
                 .is_nan()
         );
+        // Without the fractions of AT among its points a curve keeps no per-throw errors;
+        // with them, the same errors a measurement gathers.
+        assert_eq!(c.errors, Errors::default());
+        let items = [mk(1, 2.0), mk(2, 6.0), flat(3, 7, 1.0)];
+        let with_at = curve(&mut Current, &items, &[0.1, 0.25, 0.5, 0.75, 0.9, 1.0]);
+        let mut e = Errors::default();
+        e.add(&mut Current, &items);
+        assert_eq!(with_at.errors, e);
     }
 }

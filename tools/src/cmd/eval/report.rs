@@ -179,8 +179,8 @@ fn predictor_block(
         }
         success.insert(s.into(), Value::Object(row));
     }
-    let (mut late, mut late_robot, mut y_at, mut t_at) =
-        (Map::new(), Map::new(), Map::new(), Map::new());
+    let (mut late, mut late_robot, mut y_at, mut t_at, mut vs_physics) =
+        (Map::new(), Map::new(), Map::new(), Map::new(), Map::new());
     for s in EVENT_SAMPLINGS {
         late.insert(s.into(), json!(d.convergence(p, s, seed).1));
         late_robot.insert(s.into(), json!(d.convergence(p, s, LatestStart::Robot).1));
@@ -193,9 +193,39 @@ fn predictor_block(
             }
             y_at.insert(s.into(), Value::Object(y));
             t_at.insert(s.into(), Value::Object(t));
+            if let Some(d) = versus_physics(curves, p, s, c) {
+                vs_physics.insert(s.into(), d);
+            }
         }
     }
-    json!({ BLOCK_KEYS[0]: late, BLOCK_KEYS[1]: late_robot, BLOCK_KEYS[2]: success, BLOCK_KEYS[3]: y_at, BLOCK_KEYS[4]: t_at })
+    let mut block = json!({ BLOCK_KEYS[0]: late, BLOCK_KEYS[1]: late_robot, BLOCK_KEYS[2]: success, BLOCK_KEYS[3]: y_at, BLOCK_KEYS[4]: t_at });
+    if !vs_physics.is_empty() {
+        block[VERSUS_PHYSICS] = Value::Object(vs_physics);
+    }
+    block
+}
+
+/// A learned predictor's key: its median |ŷ_F − y_F| less the physics baseline's on the same
+/// throws at 25/50/75/90 %, with the paired bootstrap 95 % interval (`evcatch accuracy`'s).
+pub const VERSUS_PHYSICS: &str = "y_median_vs_physics_px_at";
+
+/// `p`'s comparison with physics at sampling `s`, by fraction (None for physics itself, or
+/// without per-throw errors).
+fn versus_physics(curves: &Curves, p: &str, s: &'static str, c: &Curve) -> Option<Value> {
+    if p == PHYSICS {
+        return None;
+    }
+    let physics = curves.get(&(PHYSICS, s))?;
+    let diffs = evcatch_predictor::paired::compare_y(&physics.errors, &c.errors, 1)?;
+    let mut by = Map::new();
+    for (f, d) in ["25", "50", "75", "90"].iter().zip(diffs) {
+        by.insert(
+            (*f).into(),
+            json!({ "px": round(d.px, 2), "interval_px": [round(d.interval_px[0], 2), round(d.interval_px[1], 2)],
+                "learned_ahead": d.b_ahead, "learned_behind": d.b_behind, "significant": d.significant() }),
+        );
+    }
+    Some(Value::Object(by))
 }
 
 /// The predictor kind the deployment runs at each sampling (`[predictor] per_sampling`, else
