@@ -58,6 +58,10 @@ fn hostile_inputs_get_the_documented_exit_code_and_one_line() {
         "trajectory,t_us,x_px,y_px\n1,0,10,20\n2,5000,200,20\n1,10000,20,22\n2,15000,210,22\n1,20000,30,25\n",
     );
     sb.write("huge.csv", "trajectory,t_us,x_px,y_px\n1,0,1e30,20\n");
+    sb.write(
+        "big-ids.csv",
+        "trajectory,t_us,x_px,y_px\n4294967295,0,10,20\n4294967295,5000,20,22\n",
+    );
     let truth_head = "throw,t_start_us,t_cross_us,y_cross_px,x_cross_px,duration_s,speed_mps\n";
     sb.write(
         "dup.truth.csv",
@@ -419,6 +423,21 @@ fn hostile_inputs_get_the_documented_exit_code_and_one_line() {
             ],
             2,
             "--val-recordings",
+        ),
+        case(
+            "finetune on two track files, one with an id past the per-file offset",
+            &[
+                "finetune",
+                "--model",
+                &e33,
+                "--tracks",
+                &d("interleaved.csv"),
+                &d("big-ids.csv"),
+                "-o",
+                &d("ft.safetensors"),
+            ],
+            2,
+            "below 10000",
         ),
         case(
             "finetune --threads 0",

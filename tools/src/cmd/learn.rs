@@ -625,11 +625,22 @@ pub fn label_recordings(
 pub const TRACK_FILE_ID_STRIDE: u32 = 10_000;
 
 /// Labels the trajectories of track CSVs at `line` (ids offset by [`TRACK_FILE_ID_STRIDE`]
-/// per file).
+/// per file; with several files, ids at or above it are refused: they would collide).
 pub fn label_tracks(paths: &[PathBuf], line: &InterceptionLine) -> Result<Vec<Labelled>, CliError> {
     let mut all = vec![];
     for (k, p) in paths.iter().enumerate() {
+        let offset = u32::try_from(k)
+            .ok()
+            .and_then(|k| k.checked_mul(TRACK_FILE_ID_STRIDE))
+            .ok_or_else(|| CliError::Usage(format!("{}: too many track files", p.display())))?;
         for (traj, pts) in read_track_csv(p)? {
+            if paths.len() > 1 && traj >= TRACK_FILE_ID_STRIDE {
+                return Err(CliError::Usage(format!(
+                    "{}: trajectory {traj}: with several track files, trajectory ids must be \
+                     below {TRACK_FILE_ID_STRIDE} (each file's are offset by that much)",
+                    p.display()
+                )));
+            }
             let full: Vec<evcatch_tracker::TrackPoint> = pts
                 .iter()
                 .map(|s| evcatch_tracker::TrackPoint {
@@ -646,7 +657,7 @@ pub fn label_tracks(paths: &[PathBuf], line: &InterceptionLine) -> Result<Vec<La
                 let samples: Vec<TrackInput> = pts.into_iter().filter(|s| s.t_us < t_f).collect();
                 if samples.len() >= 3 {
                     all.push(Labelled {
-                        trajectory: traj + k as u32 * TRACK_FILE_ID_STRIDE,
+                        trajectory: traj + offset,
                         samples,
                         y_f_px: y_f,
                         t_f_us: t_f,
