@@ -452,3 +452,33 @@ fn accuracy_compares_later_models_with_the_first_on_the_same_throws() {
     }
     sb.finish();
 }
+
+/// `evcatch accuracy` (like `finetune`) tracks recordings with the deployment's `[tracker]`:
+/// a coarser spatial sampling gives other samples, so other errors, on the same throws.
+#[test]
+fn accuracy_tracks_recordings_with_the_configs_tracker() {
+    let mut sb = Sandbox::new("");
+    let rec = sb.dir.join("sim.evt3");
+    let mut sim = sb.evcatch();
+    sim.args(["simulate", "--throws", "3", "--seed", "5", "--out"])
+        .arg(&rec);
+    let made = sb.run(sim, Duration::from_secs(60));
+    assert!(made.status.success(), "{}", made.stderr);
+    let coarse = sb.write("coarse.toml", "[tracker.com]\ndelta_px = 8.0\n");
+    let mut errors = vec![];
+    for cfg in [None, Some(&coarse)] {
+        let mut cmd = sb.evcatch();
+        cmd.args(["accuracy", "--model", "physics", "--json"])
+            .arg(&rec);
+        if let Some(c) = cfg {
+            cmd.arg("-c").arg(c);
+        }
+        let done = sb.run(cmd, Duration::from_secs(60));
+        assert!(done.status.success(), "{}", done.stderr);
+        let line = done.stdout_json().remove(0);
+        assert_eq!(line["accuracy"]["trajectories"], 3, "{line}");
+        errors.push(line["accuracy"]["y_error_px"].clone());
+    }
+    assert_ne!(errors[0], errors[1], "the config's tracker was not used");
+    sb.finish();
+}

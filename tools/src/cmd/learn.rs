@@ -582,19 +582,20 @@ impl ValidationSplit {
     }
 }
 
-/// Labels the trajectories of recordings of the lab `setup` with the tracker (sampling `s`).
+/// Labels the trajectories of recordings of the lab `setup` with the deployment's tracker
+/// (`trk`, sampling `s`): a model is tuned and measured on the tracks it will be served.
 pub fn label_recordings(
     paths: &[PathBuf],
     s: Sampling,
     setup: &SetupConfig,
+    trk: &TrackerConfig,
 ) -> Result<Vec<Labelled>, CliError> {
-    let trk = TrackerConfig::default();
     let mut all = vec![];
     let progress = Progress::new("labelling", "recordings", paths.len() as u64);
     for (k, p) in paths.iter().enumerate() {
         let mut src = ReplaySource::open(p, None).map_err(other)?;
         let sz = src.sensor();
-        let mut mt = MultiTracker::new(&trk, setup.line(), sz.width, sz.height, &[s]);
+        let mut mt = MultiTracker::new(trk, setup.line(), sz.width, sz.height, &[s]);
         let (mut chunk, mut t) = (Chunk::default(), src.start_us().map_err(other)?);
         loop {
             chunk.clear();
@@ -699,7 +700,7 @@ pub fn finetune(a: FinetuneArgs) -> Result<(), CliError> {
             .map_err(|(k, m)| CliError::Usage(format!("--interception-x: {k}: {m}")))?;
     }
     let lab_items = if a.tracks.is_empty() {
-        label_recordings(&a.recordings, s, &setup)?
+        label_recordings(&a.recordings, s, &setup, &file.section("tracker")?)?
     } else {
         label_tracks(&a.tracks, &setup.line())?
     };
@@ -969,7 +970,7 @@ pub fn accuracy(a: AccuracyArgs) -> Result<(), CliError> {
             }
             all
         } else {
-            label_recordings(&a.data, s, &setup)?
+            label_recordings(&a.data, s, &setup, &file.section("tracker")?)?
         };
         let mut errors = evcatch_predictor::accuracy::Errors::default();
         errors.add(p.as_mut(), &items);
