@@ -261,8 +261,11 @@ fn a_lab_is_set_up_from_track_csvs_alone() {
         "[franka.motion]\nmax_velocity_mps = 1.5\n[camera.replay]\nfile = \"rec.evt3\"\n",
     );
     let base = sb.config.clone();
+    // Two sessions' track files, the candidates measured holding out each one whole.
     let tracks = sb.dir.join("tracks.csv");
     std::fs::write(&tracks, closed_form_tracks(16, 190.0, 170.0, 0.8, 0.1)).expect("write");
+    let more = sb.dir.join("more.csv");
+    std::fs::write(&more, closed_form_tracks(12, 190.0, 170.0, 0.78, 0.1)).expect("write");
     let out = sb.dir.join("lab");
     let no_models = sb.dir.join("no-models");
     let (report, px_per_m, table, _) = set_up(
@@ -270,8 +273,10 @@ fn a_lab_is_set_up_from_track_csvs_alone() {
         &[
             "--tracks".as_ref(),
             tracks.as_os_str(),
+            more.as_os_str(),
             "--interception-x".as_ref(),
             "25".as_ref(),
+            "--hold-out-recordings".as_ref(),
             "--config".as_ref(),
             base.as_os_str(),
         ],
@@ -290,6 +295,14 @@ fn a_lab_is_set_up_from_track_csvs_alone() {
     assert!((loss - 0.1).abs() < 0.05, "tangential loss {loss}");
     assert!(report["calibration"].is_null(), "{report}");
     assert!(!out.join("calibration.toml").exists());
+    assert_eq!(
+        (&report["folds"], &report["folds_by"]),
+        (&serde_json::json!(2), &serde_json::json!("recording")),
+        "{report}"
+    );
+    for c in report["candidates"].as_array().expect("candidates") {
+        assert_eq!(c["held_out"]["events"]["trajectories"], 28, "{c}");
+    }
     // No calibration, no closed loop: the choice is by the end-point errors alone.
     for c in report["candidates"].as_array().expect("candidates") {
         assert!(c.get("held_out_catches").is_none(), "{c}");

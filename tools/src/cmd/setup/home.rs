@@ -5,7 +5,8 @@
 //! and moves away from the configured one only when another catches significantly more.
 
 use super::choice::{Candidate, catches_significantly_more};
-use super::lab::{Lab, split_fold};
+use super::folds::Folds;
+use super::lab::Lab;
 use super::{CliError, other};
 use evcatch_franka::config::FrankaConfig;
 use evcatch_franka::sim_robot::{SimPanda, capability};
@@ -76,7 +77,7 @@ pub(super) fn choose_home(
     source: &LoopSource,
     chosen: &Candidate,
     (sampling, items): (&'static str, &[Labelled]),
-    folds: &[Lab],
+    (folds, split): (&[Lab], &Folds),
     gamma_n: Option<usize>,
 ) -> Result<Home, CliError> {
     let configured_m = source.home_m();
@@ -97,7 +98,7 @@ pub(super) fn choose_home(
         let parts = source.parts(home_height_m)?;
         let mut all: Option<Catches> = None;
         for (f, (lab, spec)) in folds.iter().zip(&chosen.fold_specs).enumerate() {
-            let held = split_fold(items, folds.len(), f).1;
+            let held = split.split(items, |l| l.trajectory, f).1;
             let p = spec.build(&lab.setup).map_err(other)?.predictor;
             let got = catches(&parts, s, p, gamma_n, &held);
             all = Some(all.map_or_else(|| got.clone(), |a| a.plus(&got)));

@@ -3,12 +3,14 @@
 //! direction of travel, the image gravity and so the scale, the bounce and table rows, the
 //! restitution and tangential loss; fits the physics baseline's priors; fine-tunes the learned
 //! models in that geometry; fits the calibration; measures every candidate predictor on
-//! throws held out of all fitting (in folds, so that every throw is held out once), by its
+//! throws held out of all fitting (in folds, so that every throw is held out once: every k-th
+//! throw, or whole recordings, `folds`), by its
 //! end-point errors and, with a calibration, by its catches in the closed loop; and writes a
 //! complete deployment config (fitted on every throw; the base config with setup's choices
 //! over it, `lab_config`) with a report.
 
 mod choice;
+mod folds;
 mod home;
 mod lab;
 mod lab_config;
@@ -31,6 +33,7 @@ use evcatch_predictor::physics::PhysicsConfig;
 use evcatch_predictor::shell::PredictorConfig;
 use evcatch_predictor::spec::{PHYSICS, PredictorSpec};
 use evcatch_tracker::TrackerConfig;
+use folds::{FoldBy, Folds};
 use home::{LoopSource, choose_home};
 use ipc_schema::Sampling;
 use lab::{Lab, fit_lab, ordinal, split_fold};
@@ -72,6 +75,11 @@ pub struct SetupArgs {
     /// the second, …) is held out of all fitting, so every throw is held out once.
     #[arg(long, default_value_t = 4)]
     hold_out_every: usize,
+    /// Measure the candidates with one fold per recording (or track file) instead, each held
+    /// out whole: how a predictor does on a session it was not fitted on (needs two or more,
+    /// each leaving enough throws to fit on).
+    #[arg(long, conflicts_with = "hold_out_every")]
+    hold_out_recordings: bool,
     /// Fine-tuning epochs per model.
     #[arg(long, default_value_t = 8)]
     epochs: usize,
@@ -92,11 +100,18 @@ fn other(e: impl std::fmt::Display) -> CliError {
 /// Labelled trajectories per sampling name.
 type BySampling = BTreeMap<&'static str, Vec<Labelled>>;
 
+/// Trajectory ids of the k-th recording are offset by k times this.
+const RECORDING_ID_STRIDE: u32 = 100_000;
+
 /// The session's throws: full-rate tracks (for the physics fit) and labelled trajectories per
 /// sampling, in throw order.
 struct Session {
     direction: Direction,
     full: Vec<Vec<TrackPoint3>>,
+    /// The trajectory id of each of `full` (its labels' id at every sampling).
+    full_ids: Vec<u32>,
+    /// Ids of the k-th input (recording or track file) are offset by k times this.
+    id_stride: u32,
     labelled: BySampling,
     sensor: Option<(u16, u16)>,
 }
@@ -109,7 +124,7 @@ fn from_recordings(
     sensor: Option<(u16, u16)>,
 ) -> Result<Session, CliError> {
     let dirs = [Direction::LeftToRight, Direction::RightToLeft];
-    let mut per_dir: Vec<(Vec<Vec<TrackPoint3>>, BySampling)> =
+    let mut per_dir: Vec<(Vec<u32>, Vec<Vec<TrackPoint3>>, BySampling)> =
         vec![Default::default(), Default::default()];
     let mut size = None;
     for (k, p) in paths.iter().enumerate() {
@@ -174,33 +189,37 @@ fn from_recordings(
             let crossing: std::collections::HashSet<u32> =
                 labels[0].iter().map(|l| l.trajectory).collect();
             by.retain(|t, _| crossing.contains(t));
-            per_dir[d].0.extend(by.into_values());
+            let offset = k as u32 * RECORDING_ID_STRIDE;
+            per_dir[d].0.extend(by.keys().map(|t| t + offset));
+            per_dir[d].1.extend(by.into_values());
             for (s, mut items) in SAMPLINGS.iter().zip(labels) {
                 for l in &mut items {
-                    l.trajectory += k as u32 * 100_000;
+                    l.trajectory += offset;
                 }
-                per_dir[d].1.entry(s.as_str()).or_default().extend(items);
+                per_dir[d].2.entry(s.as_str()).or_default().extend(items);
             }
         }
         eprintln!(
             "setup: {}: {} / {} throws cross column {column} left-to-right / right-to-left",
             p.display(),
             per_dir[0]
-                .1
+                .2
                 .get(Sampling::Events.as_str())
                 .map_or(0, Vec::len),
             per_dir[1]
-                .1
+                .2
                 .get(Sampling::Events.as_str())
                 .map_or(0, Vec::len)
         );
     }
-    let counts = [per_dir[0].0.len(), per_dir[1].0.len()];
+    let counts = [per_dir[0].1.len(), per_dir[1].1.len()];
     let d = choose_direction(counts, column)?;
-    let (full, labelled) = per_dir.swap_remove(d);
+    let (full_ids, full, labelled) = per_dir.swap_remove(d);
     Ok(Session {
         direction: dirs[d],
         full,
+        full_ids,
+        id_stride: RECORDING_ID_STRIDE,
         labelled,
         sensor: size,
     })
@@ -263,17 +282,21 @@ fn from_tracks(paths: &[PathBuf], column: f64) -> Result<Session, CliError> {
     };
     let labelled = label_tracks(paths, &line)?;
     let keep: std::collections::HashSet<u32> = labelled.iter().map(|l| l.trajectory).collect();
-    let full = trajs
+    // label_tracks refused ids that would overflow or collide with the offset.
+    let (full_ids, full): (Vec<u32>, Vec<Vec<TrackPoint3>>) = trajs
         .into_iter()
-        .filter(|(k, id, _)| keep.contains(&(id + *k as u32 * TRACK_FILE_ID_STRIDE)))
-        .map(|(_, _, pts)| pts.iter().map(|s| (s.t_us, s.x_px, s.y_px)).collect())
-        .collect();
+        .map(|(k, id, pts)| (id + k as u32 * TRACK_FILE_ID_STRIDE, pts))
+        .filter(|(id, _)| keep.contains(id))
+        .map(|(id, pts)| (id, pts.iter().map(|s| (s.t_us, s.x_px, s.y_px)).collect()))
+        .unzip();
     let mut by = BTreeMap::new();
     // Tracks from elsewhere are taken as they were sampled (like the 2-px `events` sampling).
     by.insert(Sampling::Events.as_str(), labelled);
     Ok(Session {
         direction: dirs[d],
         full,
+        full_ids,
+        id_stride: TRACK_FILE_ID_STRIDE,
         labelled: by,
         sensor: None,
     })
@@ -339,17 +362,37 @@ pub fn run(a: SetupArgs) -> Result<(), CliError> {
             "too few throws: {n_throws} cross the column, at least {MIN_THROWS} are needed"
         )));
     }
-    let k = a.hold_out_every;
-    if k > n_throws / 2 {
-        return Err(CliError::Usage(format!(
-            "--hold-out-every {k}: every fold needs two throws, so at most {} for {n_throws} throws",
-            n_throws / 2
-        )));
-    }
+    let split = if a.hold_out_recordings {
+        let inputs = a.recordings.len() + a.tracks.len();
+        let stride = session.id_stride;
+        // Each recording held out must leave enough throws to fit the lab on.
+        (inputs >= 2)
+            .then(|| Folds::by_recording(&session.full_ids, |id| id / stride, (2, MIN_THROWS)))
+            .flatten()
+            .ok_or_else(|| {
+                CliError::Usage(format!(
+                    "--hold-out-recordings: needs two recordings or more, each with two throws \
+                     crossing and leaving {MIN_THROWS} to fit on"
+                ))
+            })?
+    } else {
+        let k = a.hold_out_every;
+        if k > n_throws / 2 {
+            return Err(CliError::Usage(format!(
+                "--hold-out-every {k}: every fold needs two throws, so at most {} for {n_throws} throws",
+                n_throws / 2
+            )));
+        }
+        Folds::by_throw(&session.full_ids, k)
+    };
+    let k = split.len();
     eprintln!(
-        "setup: {n_throws} throws, travelling {}; fitting on all of them, and {k} times without every {} to measure the candidates",
+        "setup: {n_throws} throws, travelling {}; fitting on all of them, and {k} times without {} to measure the candidates",
         session.direction.as_str(),
-        ordinal(k),
+        match split.by() {
+            FoldBy::Recording => "one recording".to_string(),
+            FoldBy::Throw => format!("every {}", ordinal(k)),
+        },
     );
 
     // 2. Geometry and bounces: from every throw for the deployment, and per fold.
@@ -365,12 +408,16 @@ pub fn run(a: SetupArgs) -> Result<(), CliError> {
         )
     };
     let lab = lab_of(&session.full, "the session")?;
+    let indices: Vec<usize> = (0..n_throws).collect();
     let folds: Vec<Lab> = (0..k)
         .map(|f| {
-            lab_of(
-                &split_fold(&session.full, k, f).0,
-                &format!("fold {}", f + 1),
-            )
+            let rest: Vec<Vec<TrackPoint3>> = split
+                .split(&indices, |&i| session.full_ids[i], f)
+                .0
+                .into_iter()
+                .map(|i| session.full[i].clone())
+                .collect();
+            lab_of(&rest, &format!("fold {}", f + 1))
         })
         .collect::<Result<_, _>>()?;
     let (fitted, setup) = (&lab.fitted, &lab.setup);
@@ -412,7 +459,7 @@ pub fn run(a: SetupArgs) -> Result<(), CliError> {
     let result = write_setup(
         &a,
         &session,
-        (&lab, &folds),
+        (&lab, &folds, &split),
         (&predictor_cfg, tracker.sampling.0),
         pairs.as_deref().zip(calibration.as_ref()),
         (&base, loop_source.as_ref()),
@@ -510,7 +557,7 @@ fn check_pairs(
 fn write_setup(
     a: &SetupArgs,
     session: &Session,
-    (lab, folds): (&Lab, &[Lab]),
+    (lab, folds, split): (&Lab, &[Lab], &Folds),
     (predictor_cfg, tracker_sampling): (&PredictorConfig, Sampling),
     calibration: Option<(&[Pair], &Calibration)>,
     (base, loop_source): (&evcatch_runtime::ConfigFile, Option<&LoopSource>),
@@ -580,7 +627,13 @@ fn write_setup(
                 ..Candidate::new(name.into(), None, None)
             };
             for (s, items) in &session.labelled {
-                record(at, &fresh, s, &spec, &split_fold(items, k, f).1)?;
+                record(
+                    at,
+                    &fresh,
+                    s,
+                    &spec,
+                    &split.split(items, |l| l.trajectory, f).1,
+                )?;
             }
             at += 1;
         }
@@ -599,7 +652,7 @@ fn write_setup(
                 }
                 continue;
             }
-            let (fit, held) = split_fold(items, k, f);
+            let (fit, held) = split.split(items, |l| l.trajectory, f);
             // Also a choice: a few dozen throws can make fine-tuning worse than none (at
             // 10 Hz a throw has a dozen samples), and the held-out throws tell.
             let shipped = || Candidate {
@@ -671,7 +724,7 @@ fn write_setup(
                 source,
                 &candidates[main.index],
                 (deployed_sampling, items.map_or(&[][..], Vec::as_slice)),
-                folds,
+                (folds, split),
                 predictor_cfg.gamma_n,
             )?;
             eprintln!(
@@ -782,6 +835,7 @@ fn write_setup(
         "inferred": fitted,
         "throws": session.full.len(),
         "folds": folds.len(),
+        "folds_by": split.by().as_str(),
         "sources": a.recordings.iter().chain(&a.tracks).map(|p| p.display().to_string()).collect::<Vec<_>>(),
         "calibration": calibration.map(|(pairs, c)| serde_json::json!({
             "file": "calibration.toml", "model": c.model.name(), "pairs": pairs.len() })),
