@@ -117,12 +117,7 @@ fn replay_through_camera(
 #[test]
 fn a_replayed_recording_arrives_event_for_event() {
     let mut sb = Sandbox::new("");
-    let rec = sb.dir.join("rec.txt");
-    let mut sim = sb.evcatch();
-    sim.args(["simulate", "--throws", "1", "--seed", "5", "--out"])
-        .arg(&rec);
-    let made = sb.run(sim, Duration::from_secs(60));
-    assert!(made.status.success(), "{}", made.stderr);
+    let rec = sb.simulate("rec.txt", (1, 5), &[]);
     let text = std::fs::read_to_string(&rec).expect("recording");
     let expected: Vec<(i64, u16, u16, u8)> = text
         .lines()

@@ -354,14 +354,12 @@ fn eval_writes_the_summary_keys_the_figures_and_refuses_bad_input() {
 #[test]
 fn replay_judges_the_same_system_with_the_checkout_config_and_without() {
     let mut sb = Sandbox::new("");
-    let rec = sb.dir.join("sim.evt3");
     let truth = sb.dir.join("sim.truth.csv");
-    let mut sim = sb.evcatch();
-    sim.args(["simulate", "--throws", "3", "--seed", "11", "--out"])
-        .arg(&rec)
-        .arg("--truth")
-        .arg(&truth);
-    assert!(sb.run(sim, Duration::from_secs(60)).status.success());
+    let rec = sb.simulate(
+        "sim.evt3",
+        (3, 11),
+        &["--truth".as_ref(), truth.as_os_str()],
+    );
     let checkout = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
     let deploy = checkout.join("deploy/evcatch.toml");
     let elsewhere = sb.dir.clone();
@@ -458,12 +456,7 @@ fn accuracy_compares_later_models_with_the_first_on_the_same_throws() {
 #[test]
 fn accuracy_tracks_recordings_with_the_configs_tracker() {
     let mut sb = Sandbox::new("");
-    let rec = sb.dir.join("sim.evt3");
-    let mut sim = sb.evcatch();
-    sim.args(["simulate", "--throws", "3", "--seed", "5", "--out"])
-        .arg(&rec);
-    let made = sb.run(sim, Duration::from_secs(60));
-    assert!(made.status.success(), "{}", made.stderr);
+    let rec = sb.simulate("sim.evt3", (3, 5), &[]);
     let coarse = sb.write("coarse.toml", "[tracker.com]\ndelta_px = 8.0\n");
     let mut errors = vec![];
     for cfg in [None, Some(&coarse)] {

@@ -80,13 +80,7 @@ fn free_port() -> u16 {
 /// A known recording: one simulated throw written as AEDAT 4.0 by evcatch (dv-processing reads
 /// it back in the server, so the file itself is checked by the other implementation too).
 fn recording(sb: &mut Sandbox) -> PathBuf {
-    let rec = sb.dir.join("rec.aedat4");
-    let mut sim = sb.evcatch();
-    sim.args(["simulate", "--throws", "1", "--seed", "11", "--out"])
-        .arg(&rec);
-    let made = sb.run(sim, Duration::from_secs(60));
-    assert!(made.status.success(), "{}", made.stderr);
-    rec
+    sb.simulate("rec.aedat4", (1, 11), &[])
 }
 
 fn serve(sb: &mut Sandbox, script: &Path, rec: &Path, port: u16) -> usize {

@@ -101,6 +101,26 @@ impl Sandbox {
         c
     }
 
+    /// Simulates `throws` throws (seed `seed`) into the sandbox file `name` (its extension
+    /// the format), with `extra` arguments (`--truth`, `-c`, …), and returns its path.
+    pub fn simulate(
+        &mut self,
+        name: &str,
+        (throws, seed): (u32, u64),
+        extra: &[&std::ffi::OsStr],
+    ) -> PathBuf {
+        let rec = self.dir.join(name);
+        let mut sim = self.evcatch();
+        sim.arg("simulate")
+            .args(["--throws", &throws.to_string(), "--seed", &seed.to_string()])
+            .arg("--out")
+            .arg(&rec)
+            .args(extra);
+        let made = self.run(sim, Duration::from_secs(60));
+        assert!(made.status.success(), "simulate: {}", made.stderr);
+        rec
+    }
+
     /// Writes another file into the sandbox and returns its path.
     pub fn write(&self, name: &str, text: &str) -> PathBuf {
         let p = self.dir.join(name);
