@@ -14,8 +14,11 @@ pub struct LabDecisions<'a> {
     pub setup: &'a SetupConfig,
     /// `[predictor] model`: a file in the folder, or `physics`.
     pub model: &'a str,
-    /// `[predictor.per_sampling]` (replaced whole; none: the table is removed).
+    /// `[predictor.per_sampling]` entries setup chose.
     pub per_sampling: Vec<(String, String)>,
+    /// The samplings setup measured: the base's entries for them are replaced (or removed:
+    /// `model` serves them), the base's entries for others kept.
+    pub measured: Vec<String>,
     /// The fitted physics priors (`[predictor.physics]`: these keys set, the base's others kept).
     pub physics: &'a PhysicsConfig,
     /// Whether the folder has a `calibration.toml` for the planner.
@@ -64,13 +67,15 @@ pub fn lab_config_text(base: &ConfigFile, d: &LabDecisions) -> Result<String, to
 
     let predictor = table_mut(&mut t, &["predictor"]);
     predictor.insert("model".into(), Value::String(d.model.into()));
-    predictor.remove("per_sampling");
-    if !d.per_sampling.is_empty() {
-        let per: Table = d
-            .per_sampling
-            .iter()
-            .map(|(k, m)| (k.clone(), Value::String(m.clone())))
-            .collect();
+    let mut per = match predictor.remove("per_sampling") {
+        Some(Value::Table(t)) => t,
+        _ => Table::new(),
+    };
+    per.retain(|k, _| !d.measured.iter().any(|m| m == k));
+    for (k, m) in &d.per_sampling {
+        per.insert(k.clone(), Value::String(m.clone()));
+    }
+    if !per.is_empty() {
         predictor.insert("per_sampling".into(), Value::Table(per));
     }
     let physics = table_mut(predictor, &["physics"]);
@@ -151,6 +156,7 @@ mod tests {
              [setup]\ninterception_x_px = 290.0\n\
              [predictor]\nmodel = \"../m/old.safetensors\"\nprecision = \"f16\"\n\
              [predictor.per_sampling]\nevents10hz = \"../m/old10.safetensors\"\n\
+             frames60hz = \"../m/f60.safetensors\"\n\
              [predictor.physics]\ngravity_px_s2 = 1900.0\nfit_gravity = false\n\
              [franka.motion]\nmax_velocity_mps = 1.5\n",
         )
@@ -166,6 +172,9 @@ mod tests {
                 setup: &lab(),
                 model: "physics",
                 per_sampling: vec![("events10hz".into(), "events10hz-pi.safetensors".into())],
+                measured: ["events", "events33hz", "events10hz"]
+                    .map(String::from)
+                    .to_vec(),
                 physics: &physics,
                 calibration: true,
                 home_height_m: None,
@@ -188,13 +197,18 @@ mod tests {
             at("franka.motion.max_velocity_mps"),
             Some(Value::Float(1.5))
         );
-        // Written over: the old per-sampling entry and gravity are gone, not merged.
+        // Written over: the measured sampling's old entry and gravity are gone, not merged.
         assert_eq!(at("setup.direction"), s("right-to-left"));
         assert_eq!(at("setup.table_row_px"), Some(Value::Float(170.123)));
         assert_eq!(at("predictor.model"), s("physics"));
         assert_eq!(
             at("predictor.per_sampling.events10hz"),
             s("events10hz-pi.safetensors")
+        );
+        // A sampling setup did not measure keeps the base's entry.
+        assert_eq!(
+            at("predictor.per_sampling.frames60hz"),
+            s("/labs/base/../m/f60.safetensors")
         );
         assert_eq!(at("predictor.physics.gravity_px_s2"), None);
         assert_eq!(
@@ -214,6 +228,7 @@ mod tests {
                 setup: &lab(),
                 model: "events-pi.safetensors",
                 per_sampling: vec![],
+                measured: vec!["events".into()],
                 physics: &PhysicsConfig::default(),
                 calibration: false,
                 home_height_m: Some(0.33),

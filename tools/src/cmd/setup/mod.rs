@@ -814,6 +814,7 @@ fn write_setup(
                 .iter()
                 .map(|(c, m)| (c.sampling.to_string(), m.clone()))
                 .collect(),
+            measured: session.labelled.keys().map(|s| s.to_string()).collect(),
             physics: &written_physics,
             calibration: calibration.is_some(),
             home_height_m: home
