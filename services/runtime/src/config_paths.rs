@@ -48,11 +48,6 @@ pub const PATH_KEYS: &[PathKey] = &[
 ];
 
 impl ConfigFile {
-    /// The parsed table, as written.
-    pub fn table(&self) -> &toml::Table {
-        &self.table
-    }
-
     /// The table with every relative path of [`PATH_KEYS`] made absolute against this file's
     /// folder (itself made absolute against the working directory), so that the table, written
     /// anywhere, names the same files. Values of the wrong type are left for the section's

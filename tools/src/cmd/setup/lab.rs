@@ -1,5 +1,5 @@
 //! The lab as `evcatch setup` fits it from some of a session's throws (all of them for the
-//! deployment, all but a fold's to measure the candidates), and the folds.
+//! deployment, all but a fold's to measure the candidates).
 
 use super::CliError;
 use evcatch_geometry::{Direction, SetupConfig};
@@ -56,19 +56,6 @@ pub(super) fn fit_lab(
     })
 }
 
-/// Fold `f` of `k`: (the rest, every k-th item from the f-th).
-pub(super) fn split_fold<T: Clone>(items: &[T], k: usize, f: usize) -> (Vec<T>, Vec<T>) {
-    let (mut rest, mut fold) = (vec![], vec![]);
-    for (i, l) in items.iter().enumerate() {
-        if i % k == f {
-            fold.push(l.clone())
-        } else {
-            rest.push(l.clone())
-        }
-    }
-    (rest, fold)
-}
-
 /// "1st", "2nd", "3rd", "4th", …
 pub(super) fn ordinal(n: usize) -> String {
     let suffix = match (n % 10, n % 100) {
@@ -86,18 +73,7 @@ mod tests {
     use super::*;
 
     #[test]
-    fn every_item_is_held_out_in_exactly_one_fold() {
-        let items: Vec<u32> = (0..10).collect();
-        let mut seen = vec![];
-        for f in 0..4 {
-            let (rest, fold) = split_fold(&items, 4, f);
-            assert_eq!(rest.len() + fold.len(), 10);
-            assert!(fold.iter().all(|i| !rest.contains(i)));
-            seen.extend(fold);
-        }
-        seen.sort();
-        assert_eq!(seen, items);
-        assert_eq!(split_fold(&items, 4, 1).1, vec![1, 5, 9]);
+    fn ordinals_read_as_english() {
         assert_eq!(
             [1, 2, 3, 4, 11, 12, 13, 21, 22, 23].map(ordinal).join(" "),
             "1st 2nd 3rd 4th 11th 12th 13th 21st 22nd 23rd"

@@ -36,7 +36,7 @@ use evcatch_tracker::TrackerConfig;
 use folds::{FoldBy, Folds};
 use home::{LoopSource, choose_home};
 use ipc_schema::Sampling;
-use lab::{Lab, fit_lab, ordinal, split_fold};
+use lab::{Lab, fit_lab, ordinal};
 use lab_config::{LabDecisions, lab_config_text};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -497,7 +497,8 @@ fn tune(
     let base =
         Model::load(base_path).map_err(|e| other(format!("{}: {e}", base_path.display())))?;
     let map = FrameMap::between(&lab.setup, &base.meta.geometry);
-    let (tr, va) = split_fold(items, 5, 4);
+    let ids: Vec<u32> = items.iter().map(|l| l.trajectory).collect();
+    let (tr, va) = Folds::by_throw(&ids, 5).split(items, |l| l.trajectory, 4);
     let map_items = |v: Vec<Labelled>| -> Vec<Labelled> {
         v.into_iter().map(|l| map_labelled(&map, l)).collect()
     };
