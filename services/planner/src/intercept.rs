@@ -37,7 +37,9 @@ pub struct Intercept {
 ///
 /// Only a gripper at rest or already moving towards the target passes through: one moving away
 /// must first turn round, and a farther stop would only make it turn faster and leave it far
-/// from home for the next throw.
+/// from home for the next throw. (Letting it pass through as well cost catches everywhere
+/// `evcatch eval` looks: physics at events 93.5 → 90.3 % of field 08–09, 33 Hz 90.3 → 85.5 %,
+/// simulated 10 Hz 46.0 → 44.0 %; none gained.)
 pub fn intercept(
     model: &MotionModel,
     from: &AxisState,
