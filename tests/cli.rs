@@ -448,6 +448,21 @@ fn accuracy_compares_later_models_with_the_first_on_the_same_throws() {
             (Some(0), Some(0))
         );
     }
+    // A broken later model is one error before any line: no half table.
+    let broken = sb.write("broken.safetensors", "not a model");
+    let mut cmd = sb.evcatch();
+    cmd.args(["accuracy", "--model", "physics"])
+        .arg(&broken)
+        .arg("--")
+        .arg(&data);
+    let done = sb.run(cmd, Duration::from_secs(60));
+    assert_eq!(done.status.code(), Some(1), "{}", done.stderr);
+    assert_eq!(done.stdout, "", "printed before the error");
+    assert!(
+        done.stderr.contains("broken.safetensors"),
+        "{}",
+        done.stderr
+    );
     sb.finish();
 }
 

@@ -440,6 +440,19 @@ fn hostile_inputs_get_the_documented_exit_code_and_one_line() {
             "below 10000",
         ),
         case(
+            "accuracy of a 33 Hz model on 10 Hz tracks",
+            &[
+                "accuracy",
+                &d("interleaved.csv"),
+                "--model",
+                &e33,
+                "--sampling",
+                "events10hz",
+            ],
+            2,
+            "answers only its own sampling",
+        ),
+        case(
             "finetune --threads 0",
             &[
                 "finetune",

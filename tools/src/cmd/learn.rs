@@ -940,29 +940,43 @@ pub struct AccuracyArgs {
 /// Mean end-point error at 25/50/75/90 % of each trajectory, per model.
 pub fn accuracy(a: AccuracyArgs) -> Result<(), CliError> {
     if a.data.is_empty() {
-        return Err(CliError::Usage("give a dataset CSV or recordings".into()));
-    }
-    if !a.json {
-        println!(
-            "{:<44} {:>6} | mean |ŷ_F − y_F| px at 25/50/75/90 % | mean |t̂_F − t_F| ms at 25/50/75/90 %",
-            "model", "n"
-        );
+        return Err(CliError::Usage(
+            "give a dataset CSV or recordings (before `--model`, or after `--`: `--model` takes \
+             every value up to it)"
+                .into(),
+        ));
     }
     let file = super::load_config(a.config.clone())?;
-    // The first model's errors, throw by throw: each later model measured on the same throws
-    // is compared with it.
-    let mut first: Option<(&str, Sampling, evcatch_predictor::accuracy::Errors)> = None;
+    let setup = setup_from(&file, None)?;
+    let forced = a.sampling.as_deref().map(sampling).transpose()?;
+    // Every model is built and every sampling's trajectories labelled before a line is
+    // printed: a bad model or recording is one error, not half a table.
+    let mut runs = vec![];
     for m in &a.model {
-        let setup = setup_from(&file, None)?;
         let spec = spec_from(&file, Some(m), a.precision.as_deref(), Sampling::Events)?;
         let built = predictor(&spec, &setup)?;
-        let mut p = built.predictor;
-        let own = built.sampling.unwrap_or(Sampling::Events);
-        let s = sampling(a.sampling.as_deref().unwrap_or(own.as_str()))?;
-        let csv = a
-            .data
-            .iter()
-            .all(|d| d.extension().is_some_and(|e| e == "csv"));
+        let s = match (built.sampling, forced) {
+            (Some(own), Some(f)) if own != f => {
+                return Err(CliError::Usage(format!(
+                    "--model {m}: trained for `{}` samples, not --sampling {} (a learned model \
+                     answers only its own sampling)",
+                    own.as_str(),
+                    f.as_str()
+                )));
+            }
+            (own, f) => f.or(own).unwrap_or(Sampling::Events),
+        };
+        runs.push((m, s, built.predictor));
+    }
+    let csv = a
+        .data
+        .iter()
+        .all(|d| d.extension().is_some_and(|e| e == "csv"));
+    let mut labelled: Vec<(Sampling, Vec<Labelled>)> = vec![];
+    for &(_, s, _) in &runs {
+        if labelled.iter().any(|(l, _)| *l == s) {
+            continue;
+        }
         let items = if csv {
             let mut all = vec![];
             for d in &a.data {
@@ -972,8 +986,25 @@ pub fn accuracy(a: AccuracyArgs) -> Result<(), CliError> {
         } else {
             label_recordings(&a.data, s, &setup, &file.section("tracker")?)?
         };
+        labelled.push((s, items));
+    }
+    if !a.json {
+        println!(
+            "{:<44} {:>6} | mean |ŷ_F − y_F| px at 25/50/75/90 % | mean |t̂_F − t_F| ms at 25/50/75/90 %",
+            "model", "n"
+        );
+    }
+    // The first model's errors, throw by throw: each later model measured on the same throws
+    // is compared with it.
+    let mut first: Option<(&str, Sampling, evcatch_predictor::accuracy::Errors)> = None;
+    for (m, s, mut p) in runs {
+        let items = labelled
+            .iter()
+            .find(|(l, _)| *l == s)
+            .map(|(_, items)| items.as_slice())
+            .unwrap_or_default();
         let mut errors = evcatch_predictor::accuracy::Errors::default();
-        errors.add(p.as_mut(), &items);
+        errors.add(p.as_mut(), items);
         let acc = errors.accuracy();
         let versus = first.as_ref().and_then(|(name, fs, fe)| {
             (*fs == s)
