@@ -217,8 +217,15 @@ pub fn run(a: EvalArgs) -> Result<(), CliError> {
             for field in [false, true] {
                 let p = setup.predictors.model_path(kind, s, field);
                 if (!field || a.field.is_some()) && !p.exists() {
+                    let which = if field && setup.predictors.field_models.is_some() {
+                        "--field-models (or a set-up lab's models/ beside its -c config) names \
+                         the folder of the field sessions' LSTMs"
+                    } else {
+                        "--models names the folder of the shipped LSTMs, default models/ in \
+                         the working directory"
+                    };
                     return Err(CliError::Other(format!(
-                        "{}: no such model (--models names the folder of the shipped LSTMs)",
+                        "{}: no such model ({which})",
                         p.display()
                     )));
                 }
