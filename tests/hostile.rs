@@ -493,6 +493,23 @@ fn hostile_inputs_get_the_documented_exit_code_and_one_line() {
             "extension",
         ),
         case(
+            "setup -c with a bad [planner]",
+            &[
+                "setup",
+                &d("small.txt"),
+                "--sensor",
+                "304x240",
+                "--interception-x",
+                "290",
+                "--out",
+                &d("lab"),
+                "-c",
+                &bad_planner,
+            ],
+            2,
+            "planner",
+        ),
+        case(
             "simulate -c with a bad [planner]",
             &[
                 "simulate",
@@ -549,7 +566,7 @@ fn hostile_inputs_get_the_documented_exit_code_and_one_line() {
             .count()
             >= 3
     );
-    for never in ["x.txt", "s.txt", "ft.safetensors"] {
+    for never in ["x.txt", "s.txt", "ft.safetensors", "lab"] {
         assert!(!sb.dir.join(never).exists(), "{never} was written");
     }
     sb.finish();

@@ -333,6 +333,9 @@ pub fn run(a: SetupArgs) -> Result<(), CliError> {
         )));
     }
     let base = super::load_config(a.config.clone())?;
+    // The lab's config is the base with setup's choices over it: a section of the base the
+    // services would refuse is refused now, not after the minutes of fitting.
+    super::config::check_sections(&base)?;
     let tracker: TrackerConfig = base.section("tracker")?;
     let predictor_cfg: PredictorConfig = base.section("predictor")?;
     let franka: evcatch_franka::config::FrankaConfig = base.section("franka")?;
