@@ -625,6 +625,34 @@ fn outputs_follow_symlinks_keep_hard_links_and_report_a_full_device() {
         let done = sb.run(c, Duration::from_secs(30));
         assert_eq!(done.status.code(), Some(1), "{}", done.stderr);
     }
+    // Replay's sample dump and a trained model follow a link to a device and write it: the
+    // link is never replaced by a file (as root, a rename onto /dev/full replaced the device).
+    let sim = sb.simulate("sim.evt3", (3, 4), &[]);
+    if Path::new("/dev/full").exists() {
+        let full = sb.dir.join("full.jsonl");
+        std::os::unix::fs::symlink("/dev/full", &full).expect("symlink");
+        let mut c = sb.evcatch();
+        c.arg("replay").arg(&sim).arg("--dump-samples").arg(&full);
+        let done = sb.run(c, Duration::from_secs(60));
+        assert_eq!(done.status.code(), Some(1), "{}", done.stderr);
+        assert!(done.stderr.contains("No space left"), "{}", done.stderr);
+        assert!(std::fs::symlink_metadata(&full).expect("link").is_symlink());
+    }
+    let null = sb.dir.join("null.safetensors");
+    std::os::unix::fs::symlink("/dev/null", &null).expect("symlink");
+    let mut c = sb.evcatch();
+    c.args(["finetune", "--epochs", "1", "--val-every", "2", "--model"])
+        .arg(model("events10hz-pi.safetensors"))
+        .arg("--out")
+        .arg(&null)
+        .arg(&sim);
+    let done = sb.run(c, Duration::from_secs(120));
+    assert!(done.status.success(), "{}", done.stderr);
+    assert!(std::fs::symlink_metadata(&null).expect("link").is_symlink());
+    assert!(
+        !sb.dir.join("null.loss.csv").exists(),
+        "no curve beside a device"
+    );
     assert!(temporaries(&sb.dir).is_empty());
     sb.finish();
 }

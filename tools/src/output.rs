@@ -65,6 +65,13 @@ fn identity(path: &Path) -> Option<(u64, u64)> {
     std::fs::metadata(path).ok().map(|m| (m.dev(), m.ino()))
 }
 
+/// Whether `path` is written as a file of its own (absent or regular, after following links):
+/// not `-` nor a device or pipe, beside which no companion files belong.
+pub fn is_file_output(path: &Path) -> bool {
+    path.as_os_str() != "-"
+        && follow_links(path).is_ok_and(|t| std::fs::metadata(t).map_or(true, |m| m.is_file()))
+}
+
 /// Refuses `output` when it is the same file as one of `inputs` (following links), before any
 /// work is done.
 pub fn refuse_inputs(output: &Path, inputs: &[&Path]) -> Result<(), CliError> {
@@ -318,6 +325,20 @@ impl Write for Output {
         match &mut self.file {
             Some(f) => f.flush(),
             None => std::io::stdout().flush(),
+        }
+    }
+}
+
+/// MCAP's writer seeks back over what it wrote; a temporary or a device seeks, a pipe or
+/// standard output says it cannot.
+impl std::io::Seek for Output {
+    fn seek(&mut self, pos: std::io::SeekFrom) -> std::io::Result<u64> {
+        match &mut self.file {
+            Some(f) => f.seek(pos),
+            None => Err(std::io::Error::new(
+                std::io::ErrorKind::Unsupported,
+                "standard output cannot seek",
+            )),
         }
     }
 }

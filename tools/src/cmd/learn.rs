@@ -383,8 +383,11 @@ fn fit(
         weights: trained.weights,
         meta,
     };
-    model.save(out).map_err(other)?;
-    write_curve(out, &reports)?;
+    crate::output::write_file(out, &model.to_bytes().map_err(other)?, &[])?;
+    // The loss curve goes beside a model file; a model written to a device has none.
+    if crate::output::is_file_output(out) {
+        write_curve(out, &reports)?;
+    }
     let which = match trained.best_epoch {
         0 => format!("no epoch beat the starting model (validation loss {best:.4e}): it is kept"),
         e => format!(

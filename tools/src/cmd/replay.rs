@@ -159,7 +159,7 @@ pub fn run(a: ReplayArgs) -> Result<(), CliError> {
     let outcome = match &a.dump_samples {
         None => chain.run(&mut src, &truth),
         Some(path) => {
-            let mut dump = dump::Dump::create(path)?;
+            let mut dump = dump::Dump::create(path, &a.recording)?;
             let outcome = chain.run_observed(&mut src, &truth, &mut |s| dump.write(s));
             dump.finish(outcome.is_ok())?;
             outcome

@@ -33,7 +33,6 @@ use ipc_schema::Event;
 use ipc_schema::layout::Layout;
 use serde_json::{Map, Value, json};
 use std::collections::BTreeMap;
-use std::io::BufWriter;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
@@ -223,64 +222,46 @@ pub fn resolve_channels(names: &[String]) -> Result<Vec<Kind>, CliError> {
     Ok(out)
 }
 
-/// `FILE.<pid>.partial`: two recorders of one file never share a temporary.
-fn partial_path(out: &Path) -> PathBuf {
-    let mut p = out.as_os_str().to_owned();
-    p.push(format!(".{}.partial", std::process::id()));
-    PathBuf::from(p)
-}
-
-type McapWriter = mcap::Writer<BufWriter<std::fs::File>>;
+type McapWriter = mcap::Writer<crate::output::Output>;
 
 fn mcap_err(path: &Path) -> impl Fn(mcap::McapError) -> CliError + '_ {
     move |e| CliError::Other(format!("{}: {e}", path.display()))
 }
 
-/// Records channels into an MCAP file until `--count`, `--duration` or Ctrl-C.
+/// Records channels into an MCAP file until `--count`, `--duration` or Ctrl-C (by the output
+/// rules of `crate::output`: a failed or interrupted-by-error recording leaves no file).
 pub fn record(ipc: &Ipc, names: &[String], o: RecordOpts) -> Result<(), CliError> {
     let kinds = resolve_channels(names)?;
     let taps: Vec<Box<dyn Tap>> = kinds
         .iter()
         .map(|k| open_tap(ipc, k.channel))
         .collect::<Result<_, _>>()?;
-    let partial = partial_path(&o.out);
-    let result = record_into(ipc, &kinds, &taps, &partial, &o);
-    match result {
-        Ok(counts) => {
-            std::fs::rename(&partial, &o.out).map_err(|e| {
-                let _ = std::fs::remove_file(&partial);
-                CliError::Other(format!("{}: {e}", o.out.display()))
-            })?;
-            let total: u64 = counts.iter().sum();
-            let per: Vec<String> = kinds
-                .iter()
-                .zip(&counts)
-                .map(|(k, n)| format!("{}: {n}", k.channel))
-                .collect();
-            eprintln!(
-                "recorded {total} message(s) ({}) to {}",
-                per.join(", "),
-                o.out.display()
-            );
-            Ok(())
-        }
-        Err(e) => {
-            let _ = std::fs::remove_file(&partial);
-            Err(e)
-        }
-    }
+    let out = crate::output::Output::create(&o.out, &[])?;
+    // Ctrl-C ends the recording, which is then completed and kept.
+    out.finish_on_signal();
+    let counts = record_into(ipc, &kinds, &taps, out, &o)?;
+    let total: u64 = counts.iter().sum();
+    let per: Vec<String> = kinds
+        .iter()
+        .zip(&counts)
+        .map(|(k, n)| format!("{}: {n}", k.channel))
+        .collect();
+    eprintln!(
+        "recorded {total} message(s) ({}) to {}",
+        per.join(", "),
+        o.out.display()
+    );
+    Ok(())
 }
 
 fn record_into(
     ipc: &Ipc,
     kinds: &[Kind],
     taps: &[Box<dyn Tap>],
-    partial: &Path,
+    out: crate::output::Output,
     o: &RecordOpts,
 ) -> Result<Vec<u64>, CliError> {
-    let file = std::fs::File::create(partial)
-        .map_err(|e| CliError::Other(format!("{}: {e}", partial.display())))?;
-    let err = mcap_err(partial);
+    let err = mcap_err(&o.out);
     let mut w: McapWriter = mcap::WriteOptions::new()
         .compression(None)
         .library(format!(
@@ -288,7 +269,7 @@ fn record_into(
             env!("CARGO_PKG_VERSION"),
             mcap::LIBRARY_IDENTIFIER
         ))
-        .create(BufWriter::new(file))
+        .create(out)
         .map_err(&err)?;
     w.write_metadata(&mcap::records::Metadata {
         name: "evcatch".into(),
@@ -368,12 +349,7 @@ fn record_into(
         },
     )?;
     w.finish().map_err(&err)?;
-    let file = w
-        .into_inner()
-        .into_inner()
-        .map_err(|e| CliError::Other(format!("{}: {}", partial.display(), e.error())))?;
-    file.sync_all()
-        .map_err(|e| CliError::Other(format!("{}: {e}", partial.display())))?;
+    w.into_inner().commit()?;
     Ok(counts)
 }
 

@@ -5,19 +5,20 @@
 
 use crate::cmd::CliError;
 use crate::decode::decode;
+use crate::output::Output;
 use evcatch_pipeline::replay::WireSample;
 use ipc_schema::channels::{Channel, Commands, Predictions, Track};
 use serde_json::{Map, Value};
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
-/// A dump being written: to `<FILE>.partial` beside the target, renamed when complete, so a
-/// failed replay never leaves a half-written FILE.
+/// A dump being written by the output rules of `crate::output` (a temporary renamed into
+/// place when the replay succeeds, a device written directly), so a failed replay never
+/// leaves a half-written FILE.
 pub struct Dump {
-    path: PathBuf,
-    partial: PathBuf,
-    out: std::io::BufWriter<std::fs::File>,
+    out: Output,
     error: Option<std::io::Error>,
+    path: PathBuf,
 }
 
 /// One payload as a JSON line: `{"channel": NAME, …fields}`.
@@ -34,18 +35,12 @@ fn line(sample: &WireSample) -> Value {
 }
 
 impl Dump {
-    /// Starts a dump to `path`.
-    pub fn create(path: &Path) -> Result<Dump, CliError> {
-        let mut name = path.as_os_str().to_owned();
-        name.push(".partial");
-        let partial = PathBuf::from(name);
-        let file = std::fs::File::create(&partial)
-            .map_err(|e| CliError::Other(format!("{}: {e}", path.display())))?;
+    /// Starts a dump to `path`, refused when it is the recording itself.
+    pub fn create(path: &Path, recording: &Path) -> Result<Dump, CliError> {
         Ok(Dump {
-            path: path.to_owned(),
-            partial,
-            out: std::io::BufWriter::new(file),
+            out: Output::create(path, &[recording])?,
             error: None,
+            path: path.to_owned(),
         })
     }
 
@@ -59,22 +54,10 @@ impl Dump {
     }
 
     /// Completes the file (`ok`: the replay succeeded), or removes it.
-    pub fn finish(mut self, ok: bool) -> Result<(), CliError> {
-        let result = match self.error.take() {
-            Some(e) => Err(e),
-            None => self.out.flush(),
-        };
-        drop(self.out);
-        let result = result.and_then(|()| {
-            if ok {
-                std::fs::rename(&self.partial, &self.path)
-            } else {
-                Ok(())
-            }
-        });
-        if !ok || result.is_err() {
-            let _ = std::fs::remove_file(&self.partial);
+    pub fn finish(self, ok: bool) -> Result<(), CliError> {
+        if let Some(e) = self.error {
+            return Err(CliError::Other(format!("{}: {e}", self.path.display())));
         }
-        result.map_err(|e| CliError::Other(format!("{}: {e}", self.path.display())))
+        if ok { self.out.commit() } else { Ok(()) }
     }
 }
