@@ -493,6 +493,22 @@ fn hostile_inputs_get_the_documented_exit_code_and_one_line() {
             "extension",
         ),
         case(
+            "dataset of no throws",
+            &[
+                "dataset",
+                "--out",
+                &d("ds"),
+                "--train",
+                "0",
+                "--val",
+                "0",
+                "--test",
+                "0",
+            ],
+            2,
+            "nothing to make",
+        ),
+        case(
             "setup -c with a bad [planner]",
             &[
                 "setup",
@@ -566,7 +582,7 @@ fn hostile_inputs_get_the_documented_exit_code_and_one_line() {
             .count()
             >= 3
     );
-    for never in ["x.txt", "s.txt", "ft.safetensors", "lab"] {
+    for never in ["x.txt", "s.txt", "ft.safetensors", "lab", "ds"] {
         assert!(!sb.dir.join(never).exists(), "{never} was written");
     }
     sb.finish();

@@ -399,9 +399,10 @@ impl OutputDir {
         &self.tmp
     }
 
-    /// Puts the complete folder in place. Into an existing folder, each file is renamed into
-    /// place (other files there are kept), the file named `last` at the end: a reader that
-    /// finds `last` new finds every other file new.
+    /// Puts the complete folder in place. Into an existing folder, each entry is renamed into
+    /// place (a file or folder of the same name replaced, other entries kept), the one named
+    /// `last` at the end and its old version removed first: a reader that finds `last` finds
+    /// every other entry of the same run.
     pub fn commit(mut self, last: Option<&str>) -> Result<(), CliError> {
         let err = |e: std::io::Error| io_err(&self.target, e);
         let empty = std::fs::read_dir(&self.target).map_or(true, |mut d| d.next().is_none());
@@ -416,8 +417,16 @@ impl OutputDir {
                 .filter_map(|e| e.ok().map(|e| e.file_name()))
                 .collect();
             names.sort_by_key(|n| (last.is_some_and(|l| n.as_os_str() == l), n.clone()));
+            if let Some(l) = last {
+                remove_any(&self.target.join(l));
+            }
             for n in names {
-                std::fs::rename(self.tmp.join(&n), self.target.join(&n)).map_err(err)?;
+                let to = self.target.join(&n);
+                // rename() replaces a file but not a non-empty folder.
+                if to.is_dir() {
+                    std::fs::remove_dir_all(&to).map_err(err)?;
+                }
+                std::fs::rename(self.tmp.join(&n), to).map_err(err)?;
             }
             let _ = std::fs::remove_dir_all(&self.tmp);
         }
@@ -563,6 +572,20 @@ mod tests {
         assert_eq!(
             std::fs::read_to_string(out.join("summary.json")).expect("read"),
             "new"
+        );
+        assert_eq!(entries(&d), vec!["eval"]);
+        // A folder inside (a dataset's split) is replaced whole, not merged into.
+        std::fs::create_dir(out.join("train")).expect("mkdir");
+        std::fs::write(out.join("train/old.csv"), "old").expect("write");
+        let o = OutputDir::create(&out).expect("creates a third time");
+        std::fs::create_dir(o.dir().join("train")).expect("mkdir");
+        std::fs::write(o.dir().join("train/events.csv"), "new").expect("write");
+        o.commit(Some("summary.json")).expect("replaces the folder");
+        assert_eq!(entries(&out.join("train")), vec!["events.csv"]);
+        assert!(out.join("mine.txt").exists() && out.join("new.json").exists());
+        assert!(
+            !out.join("summary.json").exists(),
+            "the old summary does not describe the new files"
         );
         assert_eq!(entries(&d), vec!["eval"]);
         let _ = std::fs::remove_dir_all(&d);

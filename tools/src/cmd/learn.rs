@@ -92,6 +92,11 @@ fn configs(path: &Option<PathBuf>) -> Result<(CameraConfig, SetupConfig, Tracker
 
 /// Simulates and labels the three splits.
 pub fn dataset(a: DatasetArgs) -> Result<(), CliError> {
+    if [a.train, a.val, a.test].iter().all(|&n| n == 0) {
+        return Err(CliError::Usage(
+            "--train, --val and --test are all 0: nothing to make".into(),
+        ));
+    }
     let (mut cam, setup, trk) = configs(&a.config)?;
     if a.fast {
         evcatch_pipeline::dataset::fast_throws(&mut cam);
@@ -100,7 +105,9 @@ pub fn dataset(a: DatasetArgs) -> Result<(), CliError> {
         .threads
         .unwrap_or_else(|| std::thread::available_parallelism().map_or(2, |n| n.get()))
         .max(1);
-    std::fs::create_dir_all(&a.out).map_err(|e| other(format!("{}: {e}", a.out.display())))?;
+    // Built beside the target and put in place when complete, the manifest last: an
+    // interrupted run leaves the previous dataset whole, never one split of each.
+    let out = crate::output::OutputDir::create(&a.out)?;
     let start = std::time::Instant::now();
     let mut manifest = serde_json::json!({ "seed": a.seed, "samplings": SAMPLINGS.map(|s| s.as_str()), "splits": {},
         "randomised_labs": a.randomise_labs, "fast": a.fast });
@@ -151,7 +158,7 @@ pub fn dataset(a: DatasetArgs) -> Result<(), CliError> {
             }
         });
         progress.finish();
-        let split_dir = a.out.join(name);
+        let split_dir = out.dir().join(name);
         std::fs::create_dir_all(&split_dir)
             .map_err(|e| other(format!("{}: {e}", split_dir.display())))?;
         let mut per_sampling: Vec<Vec<Labelled>> = vec![vec![]; SAMPLINGS.len()];
@@ -181,11 +188,14 @@ pub fn dataset(a: DatasetArgs) -> Result<(), CliError> {
         manifest["splits"][name] = serde_json::json!({ "throws": n, "per_sampling": counts });
     }
     manifest["seconds"] = serde_json::json!(start.elapsed().as_secs_f64());
-    std::fs::write(
-        a.out.join("manifest.json"),
-        serde_json::to_string_pretty(&manifest).map_err(other)?,
-    )
-    .map_err(other)?;
+    crate::output::write_file(
+        &out.dir().join("manifest.json"),
+        serde_json::to_string_pretty(&manifest)
+            .map_err(other)?
+            .as_bytes(),
+        &[],
+    )?;
+    out.commit(Some("manifest.json"))?;
     eprintln!(
         "dataset: done in {:.0} s → {}",
         start.elapsed().as_secs_f64(),
