@@ -364,13 +364,18 @@ impl Model {
         safetensors::serialize(views, Some(meta)).map_err(|e| e.to_string())
     }
 
-    /// Writes the model (to a temporary file renamed into place: never half-written).
+    /// Writes the model to a regular file (a temporary renamed into place: never
+    /// half-written). A device, a symlink or a folder is refused, since the rename would
+    /// replace it; the CLI writes models by its output rules instead, which handle those.
     pub fn save(&self, path: &Path) -> Result<(), ModelError> {
         let name = path.display().to_string();
         let err = |m: String| ModelError {
             path: name.clone(),
             message: m,
         };
+        if std::fs::symlink_metadata(path).is_ok_and(|m| !m.is_file()) {
+            return Err(err("not a regular file: refusing to replace it".into()));
+        }
         let bytes = self.to_bytes().map_err(err)?;
         let tmp = path.with_extension(format!("safetensors.{}.partial", std::process::id()));
         std::fs::write(&tmp, bytes)
@@ -402,6 +407,21 @@ mod tests {
                 manifest: serde_json::json!({"epochs": 3}),
             },
         }
+    }
+
+    #[test]
+    fn a_device_or_link_is_not_replaced() {
+        // A link (to a device, say) stays a link; the test never points one at a real device,
+        // so a regression cannot replace one.
+        let dir = std::env::temp_dir().join(format!("evcatch-model-link-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).expect("temp dir");
+        let link = dir.join("m.safetensors");
+        let _ = std::fs::remove_file(&link);
+        std::os::unix::fs::symlink(dir.join("elsewhere"), &link).expect("symlink");
+        let err = model().save(&link).expect_err("refused");
+        assert!(err.to_string().contains("not a regular file"), "{err}");
+        assert!(std::fs::symlink_metadata(&link).is_ok_and(|m| m.is_symlink()));
+        let _ = std::fs::remove_dir_all(&dir);
     }
 
     #[test]
