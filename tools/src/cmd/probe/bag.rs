@@ -19,7 +19,8 @@
 //!   `evcatch.layout` = `name:offset:size:c_type;…`), give the little-endian `#[repr(C)]`
 //!   layout with every offset; a metadata record `evcatch` states the clocks.
 //!
-//! The file is written to `FILE.partial` and renamed when complete, also on Ctrl-C.
+//! The file is written by the output rules of `crate::output` (a temporary renamed into place
+//! when complete, also on Ctrl-C; a device written directly).
 
 use super::CliError;
 use super::tap::{Kind, Sink, Tap, from_bytes, known_channels, open_sink, open_tap, type_name_of};

@@ -438,15 +438,10 @@ pub fn run(a: SetupArgs) -> Result<(), CliError> {
         fitted.bounces
     );
 
-    // 3. Write into a temporary folder beside the target, moved in complete.
-    let tmp = a.out.with_file_name(format!(
-        ".{}.setup-{}",
-        a.out
-            .file_name()
-            .map_or("setup".into(), |n| n.to_string_lossy().into_owned()),
-        std::process::id()
-    ));
-    let _ = std::fs::remove_dir_all(&tmp);
+    // 3. Write into a temporary folder beside the target, moved in complete (and removed on
+    // an error or Ctrl-C).
+    let out = crate::output::OutputDir::create(&a.out)?;
+    let tmp = out.dir().to_path_buf();
     std::fs::create_dir_all(tmp.join("models"))
         .map_err(|e| other(format!("{}: {e}", tmp.display())))?;
     // The calibration, and with it the closed loop the candidates are judged in.
@@ -468,16 +463,8 @@ pub fn run(a: SetupArgs) -> Result<(), CliError> {
         (&base, loop_source.as_ref()),
         &tmp,
     );
-    let result = result.and_then(|()| {
-        if a.out.exists() {
-            std::fs::remove_dir(&a.out).map_err(|e| other(format!("{}: {e}", a.out.display())))?;
-        }
-        std::fs::rename(&tmp, &a.out).map_err(|e| other(format!("{}: {e}", a.out.display())))
-    });
-    if result.is_err() {
-        let _ = std::fs::remove_dir_all(&tmp);
-    }
     result?;
+    out.commit(None)?;
     eprintln!(
         "setup: wrote {} in {:.0} s; run with -c {}",
         a.out.display(),
