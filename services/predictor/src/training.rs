@@ -5,7 +5,9 @@
 use crate::encoder::Encoder;
 use crate::labelled::Labelled;
 use crate::lstm::LstmWeights;
-use crate::lstm::train::{Adam, Batch, Cache, Loss, Sequence, backward, clip_grad_norm, forward};
+use crate::lstm::train::{
+    Adam, Batch, Cache, Loss, Sequence, State, backward, clip_grad_norm, forward,
+};
 use crate::model::ModelMeta;
 use rand::SeedableRng;
 use rand::seq::SliceRandom;
@@ -31,6 +33,9 @@ pub struct TrainConfig {
     pub threads: usize,
     /// How errors are scored (training and validation alike).
     pub loss: Loss,
+    /// Truncated BPTT: longer batches are trained in windows of this many steps, one update
+    /// each, the state carried from window to window (0: whole sequences).
+    pub tbptt: usize,
 }
 
 impl Default for TrainConfig {
@@ -45,6 +50,7 @@ impl Default for TrainConfig {
             seed: 1,
             threads: 2,
             loss: Loss::Mse,
+            tbptt: 0,
         }
     }
 }
@@ -125,28 +131,39 @@ fn buckets(seqs: &[Sequence], size: usize) -> Vec<Vec<usize>> {
     idx.chunks(size.max(1)).map(|c| c.to_vec()).collect()
 }
 
-/// Loss and gradient of one batch, the batch split across `threads` threads.
-fn batch_grad(
-    w: &LstmWeights,
-    seqs: &[&Sequence],
-    threads: usize,
-    loss: Loss,
-    caches: &mut [Cache],
-) -> (f64, LstmWeights, usize) {
-    let parts: Vec<&[&Sequence]> = seqs
-        .chunks(seqs.len().div_ceil(threads.max(1)).max(1))
-        .collect();
-    let results: Vec<(f64, LstmWeights, usize)> = std::thread::scope(|s| {
+/// The sequences of one batch split into a part per thread.
+fn parts(seqs: &[&Sequence], threads: usize, w: &LstmWeights, loss: Loss) -> Vec<Batch> {
+    seqs.chunks(seqs.len().div_ceil(threads.max(1)).max(1))
+        .map(|part| Batch::new(part, w.input, w.output).with_loss(loss))
+        .collect()
+}
+
+/// What one update's batch gave: its mean loss, the gradient of that mean, the valid steps,
+/// and each part's state after its last step (where a next window starts).
+struct Step {
+    loss: f64,
+    grad: LstmWeights,
+    valid: usize,
+    finals: Vec<State>,
+}
+
+/// Loss and gradient of a batch given as parts, one thread each.
+fn parts_grad(w: &LstmWeights, parts: &[Batch], caches: &mut [Cache]) -> Step {
+    let results: Vec<(f64, LstmWeights, usize, State)> = std::thread::scope(|s| {
         let handles: Vec<_> = parts
             .iter()
             .zip(caches.iter_mut())
-            .map(|(part, cache)| {
+            .map(|(b, cache)| {
                 s.spawn(move || {
-                    let b = Batch::new(part, w.input, w.output).with_loss(loss);
-                    let loss = forward(w, &b, cache);
+                    let loss = forward(w, b, cache);
                     let mut g = LstmWeights::zeros(w.input, w.hidden, w.output);
-                    backward(w, &b, cache, &mut g);
-                    (loss, g, b.valid)
+                    backward(w, b, cache, &mut g);
+                    (
+                        loss,
+                        g,
+                        b.valid,
+                        cache.final_state(b.steps, b.size, w.hidden),
+                    )
                 })
             })
             .collect();
@@ -154,7 +171,8 @@ fn batch_grad(
             .into_iter()
             .map(|h| {
                 h.join().unwrap_or_else(|_| {
-                    (f64::NAN, LstmWeights::zeros(w.input, w.hidden, w.output), 0)
+                    let zero = LstmWeights::zeros(w.input, w.hidden, w.output);
+                    (f64::NAN, zero, 0, (vec![], vec![]))
                 })
             })
             .collect()
@@ -163,14 +181,36 @@ fn batch_grad(
     let total: usize = results.iter().map(|r| r.2).sum();
     let mut g = LstmWeights::zeros(w.input, w.hidden, w.output);
     let mut loss = 0.0;
-    for (l, gp, n) in &results {
-        let f = *n as f32 / total.max(1) as f32;
-        loss += l * *n as f64 / total.max(1) as f64;
+    let mut finals = vec![];
+    for (l, gp, n, last) in results {
+        let f = n as f32 / total.max(1) as f32;
+        if n > 0 {
+            loss += l * n as f64 / total as f64;
+        }
         for (a, b) in g.params_mut().into_iter().zip(gp.params()) {
             a.iter_mut().zip(b.iter()).for_each(|(x, y)| *x += f * y);
         }
+        finals.push(last);
     }
-    (loss, g, total)
+    Step {
+        loss,
+        grad: g,
+        valid: total,
+        finals,
+    }
+}
+
+/// Loss and gradient of one batch, the batch split across `threads` threads.
+#[cfg(test)]
+fn batch_grad(
+    w: &LstmWeights,
+    seqs: &[&Sequence],
+    threads: usize,
+    loss: Loss,
+    caches: &mut [Cache],
+) -> (f64, LstmWeights, usize) {
+    let step = parts_grad(w, &parts(seqs, threads, w, loss), caches);
+    (step.loss, step.grad, step.valid)
 }
 
 /// Mean loss over `seqs` (validation).
@@ -222,14 +262,30 @@ pub fn train(
         let (mut sum, mut n) = (0.0, 0usize);
         for b in &order {
             let refs: Vec<&Sequence> = b.iter().map(|&i| &train[i]).collect();
-            let (loss, mut g, valid) = batch_grad(&w, &refs, cfg.threads, cfg.loss, &mut caches);
-            if !loss.is_finite() {
-                continue;
+            let whole = parts(&refs, cfg.threads, &w, cfg.loss);
+            let steps = whole.iter().map(|p| p.steps).max().unwrap_or(0);
+            let window = if cfg.tbptt == 0 { steps } else { cfg.tbptt };
+            let mut states = vec![(vec![], vec![]); whole.len()];
+            for from in (0..steps.max(1)).step_by(window.max(1)) {
+                let mut step = if window >= steps {
+                    parts_grad(&w, &whole, &mut caches)
+                } else {
+                    let windows: Vec<Batch> = whole
+                        .iter()
+                        .zip(&states)
+                        .map(|(p, st)| p.window(from, from + window, st.clone()))
+                        .collect();
+                    parts_grad(&w, &windows, &mut caches)
+                };
+                states = step.finals;
+                if step.valid == 0 || !step.loss.is_finite() {
+                    continue;
+                }
+                clip_grad_norm(&mut step.grad, cfg.clip);
+                adam.step(&mut w, &step.grad);
+                sum += step.loss * step.valid as f64;
+                n += step.valid;
             }
-            clip_grad_norm(&mut g, cfg.clip);
-            adam.step(&mut w, &g);
-            sum += loss * valid as f64;
-            n += valid;
         }
         let val_loss = evaluate(&w, val, cfg.batch, cfg.loss);
         let r = EpochReport {
@@ -322,6 +378,7 @@ mod tests {
             seed: 3,
             threads: 2,
             loss: Loss::Mse,
+            tbptt: 0,
         };
         let before = evaluate(&LstmWeights::init(3, 16, 2, 3), &va, 16, Loss::Mse);
         let t = train(&tr, &va, &cfg, fresh_weights(&meta, 16, 3), |_| {});
@@ -356,6 +413,53 @@ mod tests {
         );
         assert_eq!(again.best_epoch, 0);
         assert_eq!(again.weights.params(), w.params());
+    }
+
+    #[test]
+    fn truncated_bptt_trains_in_windows_and_a_window_as_long_as_the_batch_is_plain_bptt() {
+        let meta = plain();
+        let (tr, va) = (
+            sequences(&lines(64, 5), &meta),
+            sequences(&lines(16, 6), &meta),
+        );
+        let cfg = TrainConfig {
+            hidden: 12,
+            epochs: 4,
+            batch: 16,
+            lr: 0.01,
+            lr_decay: 0.9,
+            clip: 1.0,
+            seed: 2,
+            threads: 2,
+            loss: Loss::Mse,
+            tbptt: 0,
+        };
+        let start = fresh_weights(&meta, 12, 2);
+        let plain_run = train(&tr, &va, &cfg, start.clone(), |_| {});
+        // The sequences have 20 steps: a window of 20 (or more) is one window a batch.
+        let long = train(
+            &tr,
+            &va,
+            &TrainConfig { tbptt: 20, ..cfg },
+            start.clone(),
+            |_| {},
+        );
+        assert_eq!(long.weights.params(), plain_run.weights.params());
+        // Windows of 5 steps: four updates a batch, a different path, and it learns.
+        let short = train(
+            &tr,
+            &va,
+            &TrainConfig { tbptt: 5, ..cfg },
+            start.clone(),
+            |_| {},
+        );
+        assert_ne!(short.weights.params(), plain_run.weights.params());
+        let last = short.reports.last().expect("epochs").val_loss;
+        assert!(
+            last < 0.5 * short.start_val_loss,
+            "{} → {last}",
+            short.start_val_loss
+        );
     }
 
     #[test]

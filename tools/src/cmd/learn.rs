@@ -240,6 +240,10 @@ pub struct TrainArgs {
     /// Use at most this many training trajectories (0 = all).
     #[arg(long, default_value_t = 0)]
     limit: usize,
+    /// Truncated BPTT: train batches longer than this many steps in windows of it, one update
+    /// per window, the state carried across (0: whole sequences, one update per batch).
+    #[arg(long, default_value_t = 0)]
+    tbptt: usize,
     /// Pixels per input unit for x and y (default 304 and 240: the sensor). A smaller scale
     /// makes the small per-step moves of densely sampled tracks visible to the network.
     #[arg(long)]
@@ -340,6 +344,7 @@ pub fn fit_model(
         seed: 1,
         threads: o.threads,
         loss: loss_for(&meta),
+        tbptt: 0,
     };
     fit(train_set, val_set, &cfg, init, meta, out, what)
 }
@@ -434,6 +439,7 @@ pub fn train_cmd(a: TrainArgs) -> Result<(), CliError> {
         seed: a.seed,
         threads: a.threads,
         loss: Loss::Mse,
+        tbptt: a.tbptt,
     };
     let ds_manifest: serde_json::Value = std::fs::read_to_string(a.data.join("manifest.json"))
         .ok()
@@ -744,6 +750,7 @@ pub fn finetune(a: FinetuneArgs) -> Result<(), CliError> {
         seed: 1,
         threads: a.threads,
         loss: loss_for(&base.meta),
+        tbptt: 0,
     };
     let mut meta = base.meta.clone();
     // A physics-informed model corrects the lab's physics (`[predictor.physics]`), seen in

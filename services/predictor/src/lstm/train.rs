@@ -67,6 +67,9 @@ impl Loss {
     }
 }
 
+/// Hidden and cell state of every sequence of a batch, [B, H] each.
+pub type State = (Vec<f32>, Vec<f32>);
+
 /// A padded, time-major batch: `x` [T, B, I], `y` [T, B, O], `mask` [T, B].
 #[derive(Debug, Clone, Default)]
 pub struct Batch {
@@ -84,6 +87,10 @@ pub struct Batch {
     pub valid: usize,
     /// How its errors are scored.
     pub loss: Loss,
+    /// Hidden and cell state before the first step, [B, H] each (empty: zero). A window of a
+    /// longer batch (truncated BPTT) starts where the previous window ended; no gradient
+    /// flows back into it.
+    pub initial: State,
 }
 
 impl Batch {
@@ -99,6 +106,7 @@ impl Batch {
             mask: vec![0.0; t * b],
             valid: 0,
             loss: Loss::Mse,
+            initial: (vec![], vec![]),
         };
         for (j, s) in seqs.iter().enumerate() {
             for k in 0..s.len(input) {
@@ -118,6 +126,28 @@ impl Batch {
     pub fn with_loss(mut self, loss: Loss) -> Self {
         self.loss = loss;
         self
+    }
+
+    /// Steps `from..to` of the batch (clamped to its length), starting from `initial` (the
+    /// state after step `from − 1`, e.g. [`Cache::final_state`] of the previous window).
+    pub fn window(&self, from: usize, to: usize, initial: State) -> Batch {
+        let (to, b) = (to.min(self.steps), self.size);
+        let from = from.min(to);
+        let (i_n, o_n) = (
+            self.x.len() / (self.steps * b).max(1),
+            self.y.len() / (self.steps * b).max(1),
+        );
+        let mask = self.mask[from * b..to * b].to_vec();
+        Batch {
+            steps: to - from,
+            size: b,
+            x: self.x[from * b * i_n..to * b * i_n].to_vec(),
+            y: self.y[from * b * o_n..to * b * o_n].to_vec(),
+            valid: mask.iter().filter(|m| **m > 0.0).count(),
+            mask,
+            loss: self.loss,
+            initial,
+        }
     }
 }
 
@@ -199,6 +229,13 @@ impl Cache {
         let r = (t + 1) * size + b;
         &self.c[r * hidden..(r + 1) * hidden]
     }
+
+    /// (hidden, cell) of every sequence after the last of `steps` steps of a batch of `size`:
+    /// where the next window of the same sequences starts.
+    pub fn final_state(&self, steps: usize, size: usize, hidden: usize) -> State {
+        let r = steps * size * hidden..(steps + 1) * size * hidden;
+        (self.h[r.clone()].to_vec(), self.c[r].to_vec())
+    }
 }
 
 /// Forward pass over `batch`; returns its masked loss (mean over valid step × output pairs).
@@ -211,8 +248,14 @@ pub fn forward(w: &LstmWeights, batch: &Batch, cache: &mut Cache) -> f64 {
     cache.h.resize((t_n + 1) * b_n * h_n, 0.0);
     cache.tanh_c.resize(t_n * b_n * h_n, 0.0);
     cache.out.resize(t_n * b_n * o_n, 0.0);
-    cache.c[..b_n * h_n].iter_mut().for_each(|v| *v = 0.0);
-    cache.h[..b_n * h_n].iter_mut().for_each(|v| *v = 0.0);
+    let (h0, c0) = &batch.initial;
+    if h0.len() == b_n * h_n && c0.len() == b_n * h_n {
+        cache.h[..b_n * h_n].copy_from_slice(h0);
+        cache.c[..b_n * h_n].copy_from_slice(c0);
+    } else {
+        cache.c[..b_n * h_n].iter_mut().for_each(|v| *v = 0.0);
+        cache.h[..b_n * h_n].iter_mut().for_each(|v| *v = 0.0);
+    }
     let bias: Vec<f32> = w
         .bias_ih
         .iter()
@@ -515,9 +558,14 @@ mod tests {
     fn check_gradients(loss: Loss) {
         let (w, seqs) = tiny();
         let refs: Vec<&Sequence> = seqs.iter().collect();
-        let batch = Batch::new(&refs, 3, 2).with_loss(loss);
+        check_batch_gradients(&w, &Batch::new(&refs, 3, 2).with_loss(loss));
+    }
+
+    /// backward's gradient of `batch`'s loss against central finite differences of forward.
+    fn check_batch_gradients(w: &LstmWeights, batch: &Batch) {
+        let loss = batch.loss;
         let mut cache = Cache::default();
-        forward(&w, &batch, &mut cache);
+        forward(w, batch, &mut cache);
         if let Loss::Huber(delta) = loss {
             let beyond = cache
                 .out
@@ -532,7 +580,7 @@ mod tests {
             );
         }
         let mut g = LstmWeights::zeros(3, 4, 2);
-        backward(&w, &batch, &cache, &mut g);
+        backward(w, batch, &cache, &mut g);
         let eps = 1e-2f32;
         for p in 0..6 {
             for k in 0..w.params()[p].len() {
@@ -540,7 +588,7 @@ mod tests {
                 a.params_mut()[p][k] += eps;
                 let mut b = w.clone();
                 b.params_mut()[p][k] -= eps;
-                let fd = (forward(&a, &batch, &mut cache) - forward(&b, &batch, &mut cache))
+                let fd = (forward(&a, batch, &mut cache) - forward(&b, batch, &mut cache))
                     / (2.0 * eps as f64);
                 let an = g.params()[p][k] as f64;
                 assert!(
@@ -559,6 +607,39 @@ mod tests {
     #[test]
     fn huber_gradients_match_central_finite_differences() {
         check_gradients(Loss::Huber(0.3));
+    }
+
+    #[test]
+    fn a_window_carries_the_state_and_its_gradient_stops_at_the_window() {
+        let (w, seqs) = tiny();
+        let refs: Vec<&Sequence> = seqs.iter().collect();
+        let batch = Batch::new(&refs, 3, 2);
+        let mut whole = Cache::default();
+        let loss_all = forward(&w, &batch, &mut whole);
+        // Steps 0–1, then 2–4 from the state after step 1: the same outputs as one pass.
+        let first = batch.window(0, 2, (vec![], vec![]));
+        let mut c1 = Cache::default();
+        let l1 = forward(&w, &first, &mut c1);
+        let second = batch.window(2, 10, c1.final_state(2, batch.size, 4));
+        assert_eq!((second.steps, first.valid + second.valid), (3, batch.valid));
+        let mut c2 = Cache::default();
+        let l2 = forward(&w, &second, &mut c2);
+        for t in 0..batch.steps {
+            for j in 0..batch.size {
+                let (c, tw) = if t < 2 { (&c1, t) } else { (&c2, t - 2) };
+                let a = whole.output(t, j, batch.size, 2);
+                let b = c.output(tw, j, batch.size, 2);
+                assert!(
+                    a.iter().zip(b).all(|(x, y)| (x - y).abs() < 1e-6),
+                    "step {t}, sequence {j}"
+                );
+            }
+        }
+        let mean = (l1 * first.valid as f64 + l2 * second.valid as f64) / batch.valid as f64;
+        assert!((mean - loss_all).abs() < 1e-9);
+        // The second window's gradient is that of its own loss with its starting state held
+        // fixed (truncated BPTT), against finite differences.
+        check_batch_gradients(&w, &second);
     }
 
     #[test]
