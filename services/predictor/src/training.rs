@@ -138,63 +138,79 @@ fn parts(seqs: &[&Sequence], threads: usize, w: &LstmWeights, loss: Loss) -> Vec
         .collect()
 }
 
-/// What one update's batch gave: its mean loss, the gradient of that mean, the valid steps,
-/// and each part's state after its last step (where a next window starts).
+/// What one update's batch gave: its mean loss, the valid steps, and each part's state after
+/// its last step (where a next window starts); the gradient of the mean is in the
+/// workspace's `sum`.
 struct Step {
     loss: f64,
-    grad: LstmWeights,
     valid: usize,
     finals: Vec<State>,
 }
 
-/// Loss and gradient of a batch given as parts, one thread each.
-fn parts_grad(w: &LstmWeights, parts: &[Batch], caches: &mut [Cache]) -> Step {
-    let results: Vec<(f64, LstmWeights, usize, State)> = std::thread::scope(|s| {
+/// Buffers of the training loop, made once: a forward cache and a gradient per thread and the
+/// batch's summed gradient. Reused rather than allocated per update, since a fresh 2 MB
+/// gradient is fresh pages to fault in (on 2 cores half the time went to the kernel with
+/// truncated BPTT's four updates a batch).
+struct Workspace {
+    caches: Vec<Cache>,
+    grads: Vec<LstmWeights>,
+    sum: LstmWeights,
+}
+
+impl Workspace {
+    fn new(w: &LstmWeights, threads: usize) -> Self {
+        let zero = || LstmWeights::zeros(w.input, w.hidden, w.output);
+        Workspace {
+            caches: (0..threads.max(1)).map(|_| Cache::default()).collect(),
+            grads: (0..threads.max(1)).map(|_| zero()).collect(),
+            sum: zero(),
+        }
+    }
+}
+
+fn zero_fill(g: &mut LstmWeights) {
+    for p in g.params_mut() {
+        p.fill(0.0);
+    }
+}
+
+/// Loss and gradient (into `ws.sum`) of a batch given as parts, one thread each.
+fn parts_grad(w: &LstmWeights, parts: &[Batch], ws: &mut Workspace) -> Step {
+    let results: Vec<(f64, usize, State)> = std::thread::scope(|s| {
         let handles: Vec<_> = parts
             .iter()
-            .zip(caches.iter_mut())
-            .map(|(b, cache)| {
+            .zip(ws.caches.iter_mut().zip(ws.grads.iter_mut()))
+            .map(|(b, (cache, g))| {
                 s.spawn(move || {
                     let loss = forward(w, b, cache);
-                    let mut g = LstmWeights::zeros(w.input, w.hidden, w.output);
-                    backward(w, b, cache, &mut g);
-                    (
-                        loss,
-                        g,
-                        b.valid,
-                        cache.final_state(b.steps, b.size, w.hidden),
-                    )
+                    zero_fill(g);
+                    backward(w, b, cache, g);
+                    (loss, b.valid, cache.final_state(b.steps, b.size, w.hidden))
                 })
             })
             .collect();
         handles
             .into_iter()
-            .map(|h| {
-                h.join().unwrap_or_else(|_| {
-                    let zero = LstmWeights::zeros(w.input, w.hidden, w.output);
-                    (f64::NAN, zero, 0, (vec![], vec![]))
-                })
-            })
+            .map(|h| h.join().unwrap_or((f64::NAN, 0, (vec![], vec![]))))
             .collect()
     });
     // Each part's gradient is of its own mean; weight them back into the mean of the batch.
-    let total: usize = results.iter().map(|r| r.2).sum();
-    let mut g = LstmWeights::zeros(w.input, w.hidden, w.output);
+    let total: usize = results.iter().map(|r| r.1).sum();
+    zero_fill(&mut ws.sum);
     let mut loss = 0.0;
     let mut finals = vec![];
-    for (l, gp, n, last) in results {
+    for ((l, n, last), gp) in results.into_iter().zip(&ws.grads) {
         let f = n as f32 / total.max(1) as f32;
         if n > 0 {
             loss += l * n as f64 / total as f64;
         }
-        for (a, b) in g.params_mut().into_iter().zip(gp.params()) {
+        for (a, b) in ws.sum.params_mut().into_iter().zip(gp.params()) {
             a.iter_mut().zip(b.iter()).for_each(|(x, y)| *x += f * y);
         }
         finals.push(last);
     }
     Step {
         loss,
-        grad: g,
         valid: total,
         finals,
     }
@@ -207,10 +223,10 @@ fn batch_grad(
     seqs: &[&Sequence],
     threads: usize,
     loss: Loss,
-    caches: &mut [Cache],
+    ws: &mut Workspace,
 ) -> (f64, LstmWeights, usize) {
-    let step = parts_grad(w, &parts(seqs, threads, w, loss), caches);
-    (step.loss, step.grad, step.valid)
+    let step = parts_grad(w, &parts(seqs, threads, w, loss), ws);
+    (step.loss, ws.sum.clone(), step.valid)
 }
 
 /// Mean loss over `seqs` (validation).
@@ -252,7 +268,7 @@ pub fn train(
     let mut adam = Adam::new(&w, cfg.lr);
     let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(cfg.seed);
     let mut order = buckets(train, cfg.batch);
-    let mut caches: Vec<Cache> = (0..cfg.threads.max(1)).map(|_| Cache::default()).collect();
+    let mut ws = Workspace::new(&w, cfg.threads);
     let start_val_loss = evaluate(&w, val, cfg.batch, cfg.loss);
     let mut best = (start_val_loss, w.clone(), 0);
     let mut reports = vec![];
@@ -267,22 +283,22 @@ pub fn train(
             let window = if cfg.tbptt == 0 { steps } else { cfg.tbptt };
             let mut states = vec![(vec![], vec![]); whole.len()];
             for from in (0..steps.max(1)).step_by(window.max(1)) {
-                let mut step = if window >= steps {
-                    parts_grad(&w, &whole, &mut caches)
+                let step = if window >= steps {
+                    parts_grad(&w, &whole, &mut ws)
                 } else {
                     let windows: Vec<Batch> = whole
                         .iter()
                         .zip(&states)
                         .map(|(p, st)| p.window(from, from + window, st.clone()))
                         .collect();
-                    parts_grad(&w, &windows, &mut caches)
+                    parts_grad(&w, &windows, &mut ws)
                 };
                 states = step.finals;
                 if step.valid == 0 || !step.loss.is_finite() {
                     continue;
                 }
-                clip_grad_norm(&mut step.grad, cfg.clip);
-                adam.step(&mut w, &step.grad);
+                clip_grad_norm(&mut ws.sum, cfg.clip);
+                adam.step(&mut w, &ws.sum);
                 sum += step.loss * step.valid as f64;
                 n += step.valid;
             }
@@ -361,13 +377,20 @@ mod tests {
         }
     }
 
+    /// Training and validation sequences of a plain model: straight lines drawn from `seed`
+    /// and `seed + 1`.
+    fn line_sets(train: usize, val: usize, seed: u64) -> (Vec<Sequence>, Vec<Sequence>) {
+        let meta = plain();
+        (
+            sequences(&lines(train, seed), &meta),
+            sequences(&lines(val, seed + 1), &meta),
+        )
+    }
+
     #[test]
     fn training_learns_a_simple_end_point_and_keeps_the_best_epoch() {
         let meta = plain();
-        let (tr, va) = (
-            sequences(&lines(96, 1), &meta),
-            sequences(&lines(32, 2), &meta),
-        );
+        let (tr, va) = line_sets(96, 32, 1);
         let cfg = TrainConfig {
             hidden: 16,
             epochs: 15,
@@ -418,21 +441,14 @@ mod tests {
     #[test]
     fn truncated_bptt_trains_in_windows_and_a_window_as_long_as_the_batch_is_plain_bptt() {
         let meta = plain();
-        let (tr, va) = (
-            sequences(&lines(64, 5), &meta),
-            sequences(&lines(16, 6), &meta),
-        );
+        let (tr, va) = line_sets(64, 16, 5);
         let cfg = TrainConfig {
             hidden: 12,
             epochs: 4,
             batch: 16,
-            lr: 0.01,
             lr_decay: 0.9,
-            clip: 1.0,
             seed: 2,
-            threads: 2,
-            loss: Loss::Mse,
-            tbptt: 0,
+            ..TrainConfig::default()
         };
         let start = fresh_weights(&meta, 12, 2);
         let plain_run = train(&tr, &va, &cfg, start.clone(), |_| {});
@@ -467,9 +483,9 @@ mod tests {
         let seqs = sequences(&lines(6, 4), &plain());
         let refs: Vec<&Sequence> = seqs.iter().collect();
         let w = LstmWeights::init(3, 8, 2, 1);
-        let mut caches: Vec<Cache> = (0..2).map(|_| Cache::default()).collect();
-        let (l1, g1, _) = batch_grad(&w, &refs, 1, Loss::Mse, &mut caches);
-        let (l2, g2, _) = batch_grad(&w, &refs, 2, Loss::Mse, &mut caches);
+        let mut ws = Workspace::new(&w, 2);
+        let (l1, g1, _) = batch_grad(&w, &refs, 1, Loss::Mse, &mut ws);
+        let (l2, g2, _) = batch_grad(&w, &refs, 2, Loss::Mse, &mut ws);
         assert!((l1 - l2).abs() < 1e-6);
         for (a, b) in g1.params().iter().zip(g2.params()) {
             for (x, y) in a.iter().zip(b.iter()) {
