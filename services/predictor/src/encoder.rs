@@ -9,16 +9,20 @@
 //! baseline, and keeping the best validation epoch means it ends no worse on its validation
 //! set; what it learns is where the hand-written model is wrong (lens, perspective, bounce
 //! spread, the first samples before a fit is possible).
+//!
+//! Either kind may also see input deltas (normalisation `delta_scale_px`): the move since
+//! the previous sample, two inputs after (x, y, dt).
 
 use crate::endpoint::{EndPoint, EndPointPredictor, TrackInput};
 use crate::model::{ModelMeta, Normalisation};
 use crate::physics::{PhysicsConfig, PhysicsPredictor};
 use serde::{Deserialize, Serialize};
 
-/// Most inputs a model takes: (x, y, dt) and, with a physics prior, the physics answer.
-pub const MAX_INPUTS: usize = 5;
-/// Physics features are clamped to ± this many units: an extrapolation that has not settled
-/// (one sample, a ball nearly still) must not saturate the gates.
+/// Most inputs a model takes: (x, y, dt), with deltas (dx, dy), and with a physics prior the
+/// physics answer.
+pub const MAX_INPUTS: usize = 7;
+/// Physics and delta features are clamped to ± this many units: an extrapolation that has not
+/// settled (one sample, a ball nearly still) or a jump in the track must not saturate the gates.
 const FEATURE_LIMIT: f32 = 8.0;
 /// The correction never shrinks below this fraction of its scale, however close the crossing.
 const MIN_CORRECTION_SHARE: f64 = 0.02;
@@ -88,6 +92,16 @@ impl PhysicsPrior {
     }
 }
 
+/// `d / scale` as an input, within ± [`FEATURE_LIMIT`] (0 when not finite).
+fn bounded(d: f64, scale: f64) -> f32 {
+    let f = (d / scale) as f32;
+    if f.is_finite() {
+        f.clamp(-FEATURE_LIMIT, FEATURE_LIMIT)
+    } else {
+        0.0
+    }
+}
+
 /// Turns samples into model inputs and model outputs into end points, for one model.
 #[derive(Debug, Clone)]
 pub struct Encoder {
@@ -95,6 +109,8 @@ pub struct Encoder {
     prior: Option<(PhysicsPrior, PhysicsPredictor)>,
     /// The physics answer to the newest encoded sample (with a prior).
     base: Option<EndPoint>,
+    /// The previous sample's (x, y) in this trajectory, px (with deltas).
+    previous: Option<(f64, f64)>,
 }
 
 impl Encoder {
@@ -109,12 +125,13 @@ impl Encoder {
                 )
             }),
             base: None,
+            previous: None,
         }
     }
 
-    /// Inputs per step the model takes: 3, or 5 with a physics prior.
+    /// Inputs per step the model takes: 3, two more with deltas, two more with a prior.
     pub fn inputs(&self) -> usize {
-        if self.prior.is_some() { 5 } else { 3 }
+        self.norm.inputs() + if self.prior.is_some() { 2 } else { 0 }
     }
 
     /// Forgets the trajectory in flight (the physics keeps what it learned of the bounce row,
@@ -124,24 +141,25 @@ impl Encoder {
             p.reset();
         }
         self.base = None;
+        self.previous = None;
     }
 
     /// The inputs for sample `s` (the first `inputs()` are used); steps the physics.
     pub fn encode(&mut self, s: &TrackInput) -> [f32; MAX_INPUTS] {
         let [x, y, dt] = self.norm.encode(s);
-        let mut v = [x, y, dt, 0.0, 0.0];
+        let mut v = [x, y, dt, 0.0, 0.0, 0.0, 0.0];
+        let mut next = 3;
+        if let Some(scale) = self.norm.delta_scale_px {
+            let (px, py) = self.previous.unwrap_or((s.x_px, s.y_px));
+            v[3] = bounded(s.x_px - px, scale);
+            v[4] = bounded(s.y_px - py, scale);
+            self.previous = Some((s.x_px, s.y_px));
+            next = 5;
+        }
         if let Some((prior, physics)) = &mut self.prior {
             let e = physics.step(s);
-            let feature = |d: f64, scale: f64| {
-                let f = (d / scale) as f32;
-                if f.is_finite() {
-                    f.clamp(-FEATURE_LIMIT, FEATURE_LIMIT)
-                } else {
-                    0.0
-                }
-            };
-            v[3] = feature(e.y_f_px - s.y_px, prior.feature_y_scale_px);
-            v[4] = feature((e.t_f_us - s.t_us) as f64, prior.feature_t_scale_us);
+            v[next] = bounded(e.y_f_px - s.y_px, prior.feature_y_scale_px);
+            v[next + 1] = bounded((e.t_f_us - s.t_us) as f64, prior.feature_t_scale_us);
             self.base = Some(e);
         }
         v
@@ -229,6 +247,48 @@ mod tests {
             let back = enc.decode(&tgt, &s);
             assert!((back.y_f_px - y_f).abs() < 1e-3 && (back.t_f_us - t_f).abs() <= 1);
         }
+    }
+
+    #[test]
+    fn deltas_are_the_moves_since_the_previous_sample_and_come_before_the_physics() {
+        let mut m = meta(Some(PhysicsPrior::new(PhysicsConfig::default())));
+        m.normalisation.delta_scale_px = Some(2.0);
+        let mut enc = Encoder::new(&m);
+        let mut physics = PhysicsPredictor::new(PhysicsConfig::default(), &SetupConfig::default());
+        assert_eq!(enc.inputs(), 7);
+        for k in 0..20 {
+            let s = flight(k);
+            let x = enc.encode(&s);
+            // x = 20 + 600 t: 2.4 px a step, 1.2 units; y from the closed form.
+            let (dx, dy) = if k == 0 {
+                (0.0, 0.0)
+            } else {
+                let p = flight(k - 1);
+                (s.x_px - p.x_px, s.y_px - p.y_px)
+            };
+            assert!(
+                (x[3] as f64 - dx / 2.0).abs() < 1e-5,
+                "sample {k}: {}",
+                x[3]
+            );
+            assert!(
+                (x[4] as f64 - dy / 2.0).abs() < 1e-5,
+                "sample {k}: {}",
+                x[4]
+            );
+            let want = physics.step(&s);
+            let fy = (((want.y_f_px - s.y_px) / 30.0) as f32).clamp(-FEATURE_LIMIT, FEATURE_LIMIT);
+            assert!((x[5] - fy).abs() < 1e-6, "sample {k}");
+        }
+        assert!((enc.encode(&flight(20))[3] - 1.2).abs() < 1e-5);
+        // A reset starts the next trajectory from no move.
+        enc.reset();
+        let x = enc.encode(&flight(7));
+        assert_eq!((x[3], x[4]), (0.0, 0.0));
+        // A jump (a track switching to another blob) is bounded like the physics features.
+        let mut far = flight(8);
+        far.x_px += 1e4;
+        assert_eq!(enc.encode(&far)[3], FEATURE_LIMIT);
     }
 
     #[test]

@@ -7,7 +7,9 @@
 //! `lstm` and an `nn.Linear(H, 2)` named `head`, so a model trained in PyTorch loads unchanged.
 //!
 //! Encoding (metadata `normalisation`, JSON; defaults shown):
-//! - inputs x/`x_scale` (304), y/`y_scale` (240), dt/`dt_scale_us` (100 000 µs: 1 = 100 ms);
+//! - inputs x/`x_scale` (304), y/`y_scale` (240), dt/`dt_scale_us` (100 000 µs: 1 = 100 ms),
+//!   and with `delta_scale_px` set the move since the previous sample, (Δx, Δy)/`delta_scale_px`
+//!   (absent: the seed's three inputs);
 //! - outputs [(ŷ_F − y)/`out_y_scale` (240), (t̂_F − t)/`out_t_scale_us` (10⁶ µs)]: the rows
 //!   the ball still has to travel to its crossing (`residual_y = true`; with `false`, the
 //!   crossing row itself), and the time still to go before the crossing, in seconds, both
@@ -44,6 +46,12 @@ pub struct Normalisation {
     /// corrections instead of absolute rows.
     #[serde(default)]
     pub residual_y: bool,
+    /// Input deltas: inputs 3 and 4 are the move since the trajectory's previous sample,
+    /// (x − x₋₁)/this and (y − y₋₁)/this px (0 at a trajectory's first sample), so the
+    /// network reads the velocity directly instead of differencing absolute positions in its
+    /// state. `None` (the seed's model): three inputs.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub delta_scale_px: Option<f64>,
 }
 
 impl Default for Normalisation {
@@ -55,11 +63,17 @@ impl Default for Normalisation {
             out_y_scale: 240.0,
             out_t_scale_us: 1e6,
             residual_y: true,
+            delta_scale_px: None,
         }
     }
 }
 
 impl Normalisation {
+    /// Inputs per step this encoding makes: (x, y, dt), and with deltas (dx, dy).
+    pub fn inputs(&self) -> usize {
+        if self.delta_scale_px.is_some() { 5 } else { 3 }
+    }
+
     /// The model input of one sample.
     #[inline]
     pub fn encode(&self, s: &TrackInput) -> [f32; 3] {
@@ -214,15 +228,35 @@ impl Model {
             }
             None => None,
         };
-        let inputs = if prior.is_some() { 5 } else { 3 };
+        let normalisation: Normalisation = match meta.get("normalisation") {
+            Some(j) => serde_json::from_str(j)
+                .map_err(|e| err(format!("metadata `normalisation`: {e}")))?,
+            None => return Err(err("no `normalisation` metadata".into())),
+        };
+        for (k, v) in [
+            ("x_scale", normalisation.x_scale),
+            ("y_scale", normalisation.y_scale),
+            ("dt_scale_us", normalisation.dt_scale_us),
+            ("out_y_scale", normalisation.out_y_scale),
+            ("out_t_scale_us", normalisation.out_t_scale_us),
+        ]
+        .into_iter()
+        .chain(normalisation.delta_scale_px.map(|v| ("delta_scale_px", v)))
+        {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(err(format!("normalisation {k} = {v} must be positive")));
+            }
+        }
+        let inputs = normalisation.inputs() + if prior.is_some() { 2 } else { 0 };
         if input != inputs || output != 2 {
+            let with = match (normalisation.delta_scale_px.is_some(), prior.is_some()) {
+                (false, false) => "",
+                (true, false) => " with input deltas",
+                (false, true) => " with a physics prior",
+                (true, true) => " with input deltas and a physics prior",
+            };
             return Err(err(format!(
-                "the model maps {input} inputs to {output} outputs; evcatch needs {inputs} → 2{}",
-                if prior.is_some() {
-                    " with a physics prior"
-                } else {
-                    ""
-                }
+                "the model maps {input} inputs to {output} outputs; evcatch needs {inputs} → 2{with}"
             )));
         }
         let mut it = tensors.into_iter().map(|(_, v)| v);
@@ -239,22 +273,6 @@ impl Model {
             head_bias: next(),
         };
         weights.check().map_err(err)?;
-        let normalisation: Normalisation = match meta.get("normalisation") {
-            Some(j) => serde_json::from_str(j)
-                .map_err(|e| err(format!("metadata `normalisation`: {e}")))?,
-            None => return Err(err("no `normalisation` metadata".into())),
-        };
-        for (k, v) in [
-            ("x_scale", normalisation.x_scale),
-            ("y_scale", normalisation.y_scale),
-            ("dt_scale_us", normalisation.dt_scale_us),
-            ("out_y_scale", normalisation.out_y_scale),
-            ("out_t_scale_us", normalisation.out_t_scale_us),
-        ] {
-            if !(v.is_finite() && v > 0.0) {
-                return Err(err(format!("normalisation {k} = {v} must be positive")));
-            }
-        }
         let sampling = meta
             .get("sampling")
             .cloned()
@@ -448,6 +466,35 @@ mod tests {
         // Five inputs without one: refused too.
         m.meta.prior = None;
         assert!(Model::from_bytes("m", &m.to_bytes().expect("serialises")).is_err());
+    }
+
+    #[test]
+    fn a_model_with_input_deltas_round_trips_and_needs_two_more_inputs() {
+        let mut m = model();
+        m.meta.normalisation.delta_scale_px = Some(2.0);
+        let e = Model::from_bytes("m", &m.to_bytes().expect("serialises")).expect_err("3 inputs");
+        assert!(
+            e.to_string().contains("needs 5") && e.to_string().contains("deltas"),
+            "{e}"
+        );
+        m.weights = LstmWeights::init(5, 6, 2, 1);
+        let back = Model::from_bytes("m", &m.to_bytes().expect("serialises")).expect("loads");
+        assert_eq!(back, m);
+        // With a prior too: seven.
+        m.meta.prior = Some(crate::encoder::PhysicsPrior::new(
+            crate::physics::PhysicsConfig::default(),
+        ));
+        let e = Model::from_bytes("m", &m.to_bytes().expect("serialises")).expect_err("5 inputs");
+        assert!(e.to_string().contains("needs 7"), "{e}");
+        m.weights = LstmWeights::init(7, 6, 2, 1);
+        assert_eq!(
+            Model::from_bytes("m", &m.to_bytes().expect("serialises")).ok(),
+            Some(m.clone())
+        );
+        // A scale that is not a positive number is refused.
+        m.meta.normalisation.delta_scale_px = Some(0.0);
+        let e = Model::from_bytes("m", &m.to_bytes().expect("serialises")).expect_err("scale 0");
+        assert!(e.to_string().contains("delta_scale_px"), "{e}");
     }
 
     #[test]

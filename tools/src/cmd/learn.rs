@@ -251,6 +251,10 @@ pub struct TrainArgs {
     /// Microseconds per input unit of dt (default 100 000).
     #[arg(long)]
     dt_scale_us: Option<f64>,
+    /// Input deltas: two more inputs, the move since the previous sample in units of this
+    /// many pixels (about one step of the sampling: 2 for `events`).
+    #[arg(long)]
+    delta_scale_px: Option<f64>,
     /// Physics-informed: the model also sees the physics baseline's answer (the config's
     /// `[predictor.physics]` in the dataset's geometry) and learns a correction to it,
     /// starting from it (a zero head).
@@ -462,6 +466,14 @@ pub fn train_cmd(a: TrainArgs) -> Result<(), CliError> {
             )));
         }
         normalisation.dt_scale_us = v;
+    }
+    if let Some(v) = a.delta_scale_px {
+        if !(v.is_finite() && v > 0.0) {
+            return Err(CliError::Usage(format!(
+                "--delta-scale-px {v} must be positive"
+            )));
+        }
+        normalisation.delta_scale_px = Some(v);
     }
     // The dataset's geometry (its manifest would name another if it had one).
     let geometry = configs(&a.config)?.1;
@@ -992,19 +1004,24 @@ pub fn accuracy(a: AccuracyArgs) -> Result<(), CliError> {
         .data
         .iter()
         .all(|d| d.extension().is_some_and(|e| e == "csv"));
+    // A dataset CSV is already labelled at one sampling: read once, it serves every model.
+    let from_csv = if csv {
+        let mut all = vec![];
+        for d in &a.data {
+            all.extend(read_csv(d).map_err(other)?);
+        }
+        Some(all)
+    } else {
+        None
+    };
     let mut labelled: Vec<(Sampling, Vec<Labelled>)> = vec![];
     for &(_, s, _) in &runs {
         if labelled.iter().any(|(l, _)| *l == s) {
             continue;
         }
-        let items = if csv {
-            let mut all = vec![];
-            for d in &a.data {
-                all.extend(read_csv(d).map_err(other)?);
-            }
-            all
-        } else {
-            label_recordings(&a.data, s, &setup, &file.section("tracker")?)?
+        let items = match &from_csv {
+            Some(all) => all.clone(),
+            None => label_recordings(&a.data, s, &setup, &file.section("tracker")?)?,
         };
         labelled.push((s, items));
     }
