@@ -8,8 +8,10 @@
 //!   temporary is complete, so every link sees the new contents.
 //! - Anything else (a device such as `/dev/null`, a pipe) is opened and written directly; the
 //!   node is never replaced.
-//! - An output that is one of the verb's inputs, or two outputs of one verb that are the same
-//!   file, are refused before any work (a usage error).
+//! - An output that is one of the verb's inputs (named, or read through its config: the config,
+//!   the models, calibration and iceoryx2 files it names, files found beside a recording) or
+//!   lies inside an input folder, or two outputs of one verb that are the same file, are
+//!   refused before any work (a usage error).
 //! - A temporary is removed on failure, on drop, and on SIGINT/SIGTERM (the process then exits
 //!   with 130); a full disk shows as the write, flush or sync error of the file.
 //!
@@ -25,6 +27,8 @@ use std::path::{Path, PathBuf};
 use std::sync::Mutex;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 
+/// Files and folders this process reads ([`note_input`]).
+static READ: Mutex<Vec<PathBuf>> = Mutex::new(Vec::new());
 /// Temporaries (files and folders) that exist right now; removed by the signal hook.
 static LIVE: Mutex<Vec<PathBuf>> = Mutex::new(Vec::new());
 /// Distinguishes the temporaries of one process.
@@ -72,26 +76,88 @@ pub fn is_file_output(path: &Path) -> bool {
         && follow_links(path).is_ok_and(|t| std::fs::metadata(t).map_or(true, |m| m.is_file()))
 }
 
-/// Refuses `output` when it is the same file as one of `inputs` (following links), before any
-/// work is done.
+/// Records that this process reads `path` (a config, a file it names, a model, a recording,
+/// a file found beside one, a dataset folder): every later output is refused when it is that
+/// file or lies inside that folder. The verb that knows its inputs says so where it reads
+/// them, so an output is checked against inputs it never named on the command line.
+pub fn note_input(path: &Path) {
+    if let Ok(mut read) = READ.lock() {
+        read.push(path.to_owned());
+    }
+}
+
+/// `path` made absolute with its folder's links resolved (the file itself need not exist).
+fn resolved(path: &Path) -> Option<PathBuf> {
+    let abs = std::path::absolute(path).ok()?;
+    match (abs.parent(), abs.file_name()) {
+        (Some(dir), Some(name)) => Some(
+            std::fs::canonicalize(dir)
+                .map(|d| d.join(name))
+                .unwrap_or(abs.clone()),
+        ),
+        _ => Some(abs),
+    }
+}
+
+/// Refuses `output` when it is the same file as one of `inputs` or of what the process has
+/// read ([`note_input`]; following links), or lies inside a folder it reads, before any work
+/// is done.
 pub fn refuse_inputs(output: &Path, inputs: &[&Path]) -> Result<(), CliError> {
     if output.as_os_str() == "-" {
         return Ok(());
     }
+    let target = follow_links(output)?;
     let out_id = identity(output);
-    let out_abs = std::path::absolute(follow_links(output)?).ok();
-    for input in inputs {
+    let out_abs = std::path::absolute(&target).ok();
+    let out_real = resolved(&target);
+    let read: Vec<PathBuf> = READ.lock().map(|r| r.clone()).unwrap_or_default();
+    let noted = read.iter().map(PathBuf::as_path);
+    for input in inputs.iter().copied().chain(noted) {
         let same_file = out_id.is_some() && out_id == identity(input);
         let same_name = out_abs.is_some() && out_abs == std::path::absolute(input).ok();
-        if same_file || same_name {
+        let inside = std::fs::metadata(input).is_ok_and(|m| m.is_dir())
+            && match (&out_real, std::fs::canonicalize(input)) {
+                (Some(o), Ok(dir)) => o.starts_with(dir),
+                _ => false,
+            };
+        if same_file || same_name || inside {
             return Err(CliError::Usage(format!(
-                "output {} is the input {}: refusing to overwrite it",
+                "output {} is {} {}: refusing to overwrite it",
                 output.display(),
+                if inside && !same_file {
+                    "inside the input folder"
+                } else {
+                    "the input"
+                },
                 input.display()
             )));
         }
     }
     Ok(())
+}
+
+/// Checks, before a long job, that `path` can take an output: not an input, not a folder, its
+/// folder present (what [`Output::create`] would only find out at the end).
+pub fn preflight(path: &Path) -> Result<(), CliError> {
+    refuse_inputs(path, &[])?;
+    if path.as_os_str() == "-" {
+        return Ok(());
+    }
+    let target = follow_links(path)?;
+    if target.is_dir() {
+        return Err(CliError::Usage(format!(
+            "{}: is a directory",
+            path.display()
+        )));
+    }
+    match target.parent().filter(|p| !p.as_os_str().is_empty()) {
+        Some(dir) if !dir.is_dir() => Err(CliError::Usage(format!(
+            "{}: folder {} does not exist",
+            path.display(),
+            dir.display()
+        ))),
+        _ => Ok(()),
+    }
 }
 
 /// Refuses two outputs of one verb that are the same file (the later would silently win).
@@ -217,12 +283,16 @@ impl Output {
             });
         }
         let tmp = temporary_beside(&target);
+        // Known to the signal hook before it exists: a signal the moment it appears removes it.
+        register(&tmp);
         let f = std::fs::OpenOptions::new()
             .write(true)
             .create_new(true)
             .open(&tmp)
-            .map_err(|e| io_err(path, e))?;
-        register(&tmp);
+            .map_err(|e| {
+                unregister(&tmp);
+                io_err(path, e)
+            })?;
         if let Some(m) = &meta {
             // The replacement keeps the permissions of the file it replaces.
             let _ = f.set_permissions(m.permissions());
@@ -374,6 +444,7 @@ pub struct OutputDir {
 impl OutputDir {
     /// Creates the temporary folder for `path`.
     pub fn create(path: &Path) -> Result<OutputDir, CliError> {
+        refuse_inputs(path, &[])?;
         let target = follow_links(path)?;
         if target.exists() && !target.is_dir() {
             return Err(CliError::Usage(format!(
@@ -385,8 +456,11 @@ impl OutputDir {
             std::fs::create_dir_all(parent).map_err(|e| io_err(path, e))?;
         }
         let tmp = temporary_beside(&target);
-        std::fs::create_dir(&tmp).map_err(|e| io_err(path, e))?;
         register(&tmp);
+        std::fs::create_dir(&tmp).map_err(|e| {
+            unregister(&tmp);
+            io_err(path, e)
+        })?;
         Ok(OutputDir {
             target,
             tmp,

@@ -4,7 +4,7 @@
 //! started from.
 
 use crate::config::ConfigFile;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 /// A key whose value is a file path, relative to the config's folder when not absolute.
 #[derive(Debug, Clone, Copy)]
@@ -54,9 +54,23 @@ impl ConfigFile {
     /// own check to report.
     pub fn table_with_absolute_paths(&self) -> toml::Table {
         let mut table = self.table.clone();
+        self.each_path(&mut table, |p, s| *s = p.to_string_lossy().into_owned());
+        table
+    }
+
+    /// Every file or folder this config names (made absolute): what a tool reads through it,
+    /// and so must never write over.
+    pub fn named_paths(&self) -> Vec<PathBuf> {
+        let mut paths = vec![];
+        self.each_path(&mut self.table.clone(), |p, _| paths.push(p));
+        paths
+    }
+
+    /// Calls `f` with the absolute path and the value of every [`PATH_KEYS`] entry of `table`.
+    fn each_path(&self, table: &mut toml::Table, mut f: impl FnMut(PathBuf, &mut String)) {
         for k in PATH_KEYS {
             let (parent, last) = k.key.rsplit_once('.').expect("dotted key");
-            let Some(t) = table_at(&mut table, parent) else {
+            let Some(t) = table_at(table, parent) else {
                 continue;
             };
             let names: Vec<String> = if last == "*" {
@@ -69,12 +83,10 @@ impl ConfigFile {
                     && !k.words.contains(&s.as_str())
                 {
                     let p = self.resolve(Path::new(s.as_str()));
-                    let p = std::path::absolute(&p).unwrap_or(p);
-                    *s = p.to_string_lossy().into_owned();
+                    f(std::path::absolute(&p).unwrap_or(p), s);
                 }
             }
         }
-        table
     }
 }
 
@@ -123,6 +135,21 @@ mod tests {
         assert_eq!(at("camera.replay.file"), "/data/r.aedat4");
         assert_eq!(at("supervisor.exec.tracker"), "/etc/evcatch/bin/t");
         assert_eq!(at("tracker.sampling"), "events");
+        // The files it names, for the tools that must not write over them: words are none.
+        let named: Vec<String> = f
+            .named_paths()
+            .iter()
+            .map(|p| p.to_string_lossy().into_owned())
+            .collect();
+        assert_eq!(
+            named,
+            [
+                "/etc/evcatch/iox.toml",
+                "/data/r.aedat4",
+                "/etc/evcatch/../m/a.safetensors",
+                "/etc/evcatch/bin/t"
+            ]
+        );
     }
 
     #[test]

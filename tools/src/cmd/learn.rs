@@ -101,10 +101,7 @@ pub fn dataset(a: DatasetArgs) -> Result<(), CliError> {
     if a.fast {
         evcatch_pipeline::dataset::fast_throws(&mut cam);
     }
-    let threads = a
-        .threads
-        .unwrap_or_else(|| std::thread::available_parallelism().map_or(2, |n| n.get()))
-        .max(1);
+    let threads = super::worker_threads(a.threads, usize::MAX)?;
     // Built beside the target and put in place when complete, the manifest last: an
     // interrupted run leaves the previous dataset whole, never one split of each.
     let out = crate::output::OutputDir::create(&a.out)?;
@@ -121,42 +118,37 @@ pub fn dataset(a: DatasetArgs) -> Result<(), CliError> {
         let progress = Progress::new(&format!("dataset {name}"), "throws", u64::from(n));
         type Slot = std::sync::Mutex<Option<Result<Vec<Vec<Labelled>>, String>>>;
         let results: Vec<Slot> = (0..chunks).map(|_| std::sync::Mutex::new(None)).collect();
-        std::thread::scope(|s| {
-            for _ in 0..threads {
-                s.spawn(|| {
-                    loop {
-                        let k = next.fetch_add(1, Ordering::SeqCst);
-                        if k >= chunks {
-                            break;
-                        }
-                        let (seed, throws) = units[k];
-                        // A randomised unit renders its own lab and is labelled in the
-                        // config's frame; otherwise the config's lab as it is.
-                        let lab = a
-                            .randomise_labs
-                            .then(|| draw_lab(&cam, &setup, &LabRanges::default(), seed));
-                        let (unit_cam, unit_setup) = lab
-                            .as_ref()
-                            .map_or((&cam, &setup), |l| (&l.camera, &l.setup));
-                        let map = lab.as_ref().map(|l| FrameMap::between(&l.setup, &setup));
-                        let r =
-                            simulate(unit_cam, unit_setup, &trk, &SAMPLINGS, seed, throws, |d| {
-                                progress.inc(u64::from(d))
-                            })
-                            .map(|per| match &map {
-                                Some(m) => per
-                                    .into_iter()
-                                    .map(|v| v.into_iter().map(|l| map_labelled(m, l)).collect())
-                                    .collect(),
-                                None => per,
-                            });
-                        if let Ok(mut slot) = results[k].lock() {
-                            *slot = Some(r);
-                        }
-                    }
+        super::run_workers(threads.min(chunks.max(1)), || {
+            loop {
+                let k = next.fetch_add(1, Ordering::SeqCst);
+                if k >= chunks {
+                    break;
+                }
+                let (seed, throws) = units[k];
+                // A randomised unit renders its own lab and is labelled in the
+                // config's frame; otherwise the config's lab as it is.
+                let lab = a
+                    .randomise_labs
+                    .then(|| draw_lab(&cam, &setup, &LabRanges::default(), seed));
+                let (unit_cam, unit_setup) = lab
+                    .as_ref()
+                    .map_or((&cam, &setup), |l| (&l.camera, &l.setup));
+                let map = lab.as_ref().map(|l| FrameMap::between(&l.setup, &setup));
+                let r = simulate(unit_cam, unit_setup, &trk, &SAMPLINGS, seed, throws, |d| {
+                    progress.inc(u64::from(d))
+                })
+                .map(|per| match &map {
+                    Some(m) => per
+                        .into_iter()
+                        .map(|v| v.into_iter().map(|l| map_labelled(m, l)).collect())
+                        .collect(),
+                    None => per,
                 });
+                if let Ok(mut slot) = results[k].lock() {
+                    *slot = Some(r);
+                }
             }
-        });
+        })?;
         progress.finish();
         let split_dir = out.dir().join(name);
         std::fs::create_dir_all(&split_dir)
@@ -283,8 +275,16 @@ fn check_train_args(epochs: usize, lr: f64, decay: f64) -> Result<(), CliError> 
     Ok(())
 }
 
+/// The loss curve's files beside model `out`: CSV and PNG.
+fn curve_files(out: &Path) -> [PathBuf; 2] {
+    [
+        out.with_extension("loss.csv"),
+        out.with_extension("loss.png"),
+    ]
+}
+
 fn write_curve(out: &Path, reports: &[EpochReport]) -> Result<(), CliError> {
-    let csv = out.with_extension("loss.csv");
+    let [csv, png] = curve_files(out);
     let mut text = String::from("epoch,train_loss,val_loss,lr,seconds\n");
     for r in reports {
         text.push_str(&format!(
@@ -311,7 +311,7 @@ fn write_curve(out: &Path, reports: &[EpochReport]) -> Result<(), CliError> {
                 .collect(),
         ),
     ];
-    super::plot::line_chart(&out.with_extension("loss.png"), &series, 480, 300).map_err(other)
+    super::plot::line_chart(&png, &series, 480, 300).map_err(other)
 }
 
 /// How `evcatch setup` fine-tunes a model (the rest as `finetune` does).
@@ -362,6 +362,12 @@ fn fit(
     out: &Path,
     what: &str,
 ) -> Result<(), CliError> {
+    crate::output::preflight(out)?;
+    if crate::output::is_file_output(out) {
+        for curve in curve_files(out) {
+            crate::output::preflight(&curve)?;
+        }
+    }
     let (tr, va) = (sequences(train_set, &meta), sequences(val_set, &meta));
     if tr.is_empty() || va.is_empty() {
         return Err(CliError::Other(format!(
@@ -426,7 +432,11 @@ fn fit(
 pub fn train_cmd(a: TrainArgs) -> Result<(), CliError> {
     check_train_args(a.epochs, a.lr, a.lr_decay)?;
     super::in_range("--threads", a.threads, 1..=1024)?;
+    super::in_range("--hidden", a.hidden, 1..=2048)?;
+    super::in_range("--batch", a.batch, 1..=65536)?;
     let s = sampling(&a.sampling)?;
+    crate::output::note_input(&a.data);
+    crate::output::preflight(&a.out)?;
     let mut tr =
         read_csv(&a.data.join("train").join(format!("{}.csv", s.as_str()))).map_err(other)?;
     let va = read_csv(&a.data.join("val").join(format!("{}.csv", s.as_str()))).map_err(other)?;
@@ -642,7 +652,7 @@ pub fn label_recordings(
             l.trajectory += k as u32 * TRACK_FILE_ID_STRIDE;
         }
         progress.println(&format!(
-            "finetune: {}: {} labelled trajectories",
+            "labelling: {}: {} labelled trajectories",
             p.display(),
             items.len()
         ));
@@ -865,7 +875,7 @@ pub fn spec_from(
     sampling: Sampling,
 ) -> Result<PredictorSpec, CliError> {
     let cfg: PredictorConfig = file.section("predictor")?;
-    Ok(match model {
+    let spec = match model {
         Some(m) => {
             let p = match precision {
                 Some(p) => precision_arg(p)?,
@@ -884,7 +894,11 @@ pub fn spec_from(
             }
             spec
         }
-    })
+    };
+    if let PredictorSpec::Lstm { path, .. } = &spec {
+        crate::output::note_input(path);
+    }
+    Ok(spec)
 }
 
 /// Builds `spec` for the lab `setup` (a learned model trained elsewhere answers through its

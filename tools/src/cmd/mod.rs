@@ -39,12 +39,26 @@ pub enum CliError {
     Other(String),
 }
 
+/// `text` with every control character escaped (`\n`, `\u{1b}`): an error that quotes a
+/// damaged file's bytes stays one line and sends the terminal no escape sequences.
+fn one_line(text: &str) -> String {
+    text.chars()
+        .map(|c| {
+            if c.is_control() {
+                c.escape_default().to_string()
+            } else {
+                c.to_string()
+            }
+        })
+        .collect()
+}
+
 /// Prints one error line and maps it to the exit code.
 pub fn report(r: Result<(), CliError>) -> ExitCode {
     match r {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("evcatch: error: {e}");
+            eprintln!("evcatch: error: {}", one_line(&e.to_string()));
             ExitCode::from(match e {
                 CliError::Config(_) | CliError::Usage(_) => 2,
                 _ => 1,
@@ -64,6 +78,42 @@ pub fn seconds_arg(what: &str, s: f64) -> Result<std::time::Duration, String> {
         ));
     }
     std::time::Duration::try_from_secs_f64(s).map_err(|e| format!("{what}: {e}"))
+}
+
+/// Worker threads for `jobs` units of work: `--threads` (1..=1024) or every core, never more
+/// than there are units.
+pub fn worker_threads(flag: Option<usize>, jobs: usize) -> Result<usize, CliError> {
+    let n = match flag {
+        Some(n) => in_range("--threads", n, 1..=1024)?,
+        None => std::thread::available_parallelism().map_or(2, |n| n.get()),
+    };
+    Ok(n.clamp(1, jobs.max(1)))
+}
+
+/// Runs `work` on `threads` scoped workers that share the units through a counter of their
+/// own: when the system refuses a thread, the ones started do the work (a refused first
+/// thread is an error, not a panic).
+pub fn run_workers<F: Fn() + Sync>(threads: usize, work: F) -> Result<(), CliError> {
+    let mut refused = None;
+    let started = std::thread::scope(|s| {
+        let mut started = 0;
+        for _ in 0..threads {
+            match std::thread::Builder::new().spawn_scoped(s, &work) {
+                Ok(_) => started += 1,
+                Err(e) => {
+                    refused = Some(e);
+                    break;
+                }
+            }
+        }
+        started
+    });
+    match (started, refused) {
+        (0, Some(e)) => Err(CliError::Other(format!(
+            "cannot start a worker thread: {e}"
+        ))),
+        _ => Ok(()),
+    }
 }
 
 /// An integer option within `range` (the bound the config applies to the same quantity).
@@ -98,9 +148,25 @@ pub fn load_config(
     explicit: Option<std::path::PathBuf>,
 ) -> Result<evcatch_runtime::ConfigFile, CliError> {
     Ok(match default_config(explicit) {
-        Some(p) => evcatch_runtime::ConfigFile::load(&p)?,
+        Some(p) => {
+            let file = evcatch_runtime::ConfigFile::load(&p)?;
+            // The files it names are noted where a verb reads them (a model when the predictor
+            // is built, the calibration by replay): training a model the deployment names is
+            // no overwrite of an input.
+            crate::output::note_input(file.path());
+            file
+        }
         None => evcatch_runtime::ConfigFile::defaults(),
     })
+}
+
+/// Marks a deployment's config and every file it names as inputs no output of a tool on the
+/// live deployment may replace (its services read them).
+fn note_config(file: &evcatch_runtime::ConfigFile) {
+    crate::output::note_input(file.path());
+    for p in file.named_paths() {
+        crate::output::note_input(&p);
+    }
 }
 
 /// Opens an IPC node for a CLI tool on the deployment in `config`.
@@ -113,6 +179,7 @@ pub fn tool_ipc(
         generation: 0,
     };
     let (file, dep) = evcatch_runtime::service::load_config(&args)?;
+    note_config(&file);
     evcatch_runtime::logging::init("warn", role);
     evcatch_runtime::signals::install().map_err(CliError::Other)?;
     Ok(evcatch_runtime::Ipc::new(
@@ -126,4 +193,19 @@ pub fn tool_ipc(
 /// a half-written file under the real name.
 pub fn write_atomic(path: &std::path::Path, bytes: &[u8]) -> Result<(), CliError> {
     crate::output::write_file(path, bytes, &[])
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn an_error_quoting_control_bytes_stays_one_plain_line() {
+        let quoted = "header `% geometry 304x240\u{1b}]0;pwned\u{7}\u{1b}[2J`\nnext\tline";
+        let line = super::one_line(quoted);
+        assert!(!line.chars().any(char::is_control), "{line}");
+        assert_eq!(
+            line,
+            "header `% geometry 304x240\\u{1b}]0;pwned\\u{7}\\u{1b}[2J`\\nnext\\tline"
+        );
+        assert_eq!(super::one_line("ok: γ 0.5 — fine"), "ok: γ 0.5 — fine");
+    }
 }

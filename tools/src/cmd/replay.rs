@@ -121,6 +121,13 @@ pub fn run(a: ReplayArgs) -> Result<(), CliError> {
         .truth
         .clone()
         .or_else(|| Some(beside(&a.recording, ".truth.csv")).filter(|p| p.exists()));
+    crate::output::note_input(&a.recording);
+    for p in truth_path.iter().chain(&calibration) {
+        crate::output::note_input(p);
+    }
+    if planner_cfg.calibration != "sim" {
+        crate::output::note_input(&file.resolve(std::path::Path::new(&planner_cfg.calibration)));
+    }
     let truth = match &truth_path {
         Some(p) => read_truth(p).map_err(CliError::Other)?,
         None => vec![],

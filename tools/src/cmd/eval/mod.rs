@@ -277,10 +277,7 @@ pub fn run(a: EvalArgs) -> Result<(), CliError> {
     // Built beside the target and moved in when complete: never a half-filled folder.
     let out_dir = crate::output::OutputDir::create(&a.out)?;
     let out = out_dir.dir().to_owned();
-    let threads = a
-        .threads
-        .unwrap_or_else(|| std::thread::available_parallelism().map_or(2, |n| n.get()))
-        .clamp(1, jobs.len());
+    let threads = super::worker_threads(a.threads, jobs.len())?;
     let results = run_jobs(&setup, &jobs, threads)?;
     let mut sim = report::Dataset::default();
     let mut field = report::Dataset::default();
@@ -359,27 +356,23 @@ fn run_jobs(setup: &Setup, jobs: &[Job], threads: usize) -> Result<Vec<PassResul
     let progress = Progress::new("eval", "passes", jobs.len() as u64);
     let slots: Vec<Mutex<Option<Result<PassResult, String>>>> =
         jobs.iter().map(|_| Mutex::new(None)).collect();
-    std::thread::scope(|s| {
-        for _ in 0..threads {
-            s.spawn(|| {
-                loop {
-                    let k = next.fetch_add(1, Ordering::SeqCst);
-                    if k >= jobs.len() {
-                        break;
-                    }
-                    let r = run_job(setup, &jobs[k]);
-                    let failed = r.is_err();
-                    if let Ok(mut slot) = slots[k].lock() {
-                        *slot = Some(r);
-                    }
-                    if failed {
-                        next.store(jobs.len(), Ordering::SeqCst);
-                    }
-                    progress.inc(1);
-                }
-            });
+    super::run_workers(threads, || {
+        loop {
+            let k = next.fetch_add(1, Ordering::SeqCst);
+            if k >= jobs.len() {
+                break;
+            }
+            let r = run_job(setup, &jobs[k]);
+            let failed = r.is_err();
+            if let Ok(mut slot) = slots[k].lock() {
+                *slot = Some(r);
+            }
+            if failed {
+                next.store(jobs.len(), Ordering::SeqCst);
+            }
+            progress.inc(1);
         }
-    });
+    })?;
     progress.finish();
     let mut out = vec![];
     let mut first_error = None;
