@@ -8,6 +8,12 @@ use ipc_schema::{CommandKind, RobotCommand, Stamp, Strategy};
 use serde::Deserialize;
 use std::sync::Arc;
 
+/// The gripper's heights stay within this of the table, m: the Panda reaches 0.855 m, so a
+/// range beyond it is a typo (and its tables would grow with it).
+const HEIGHT_REACH_M: f64 = 2.0;
+/// Longest full-range quintic, s.
+const MAX_QUINTIC_S: f64 = 60.0;
+
 /// The motion settings of the gripper line (`[franka.motion]`).
 #[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -65,6 +71,24 @@ impl MotionConfig {
                 return Err((k, format!("{v} must be a positive number")));
             }
         }
+        // Floors far below any arm that could catch a ball: slower settings only make every
+        // move's plan and simulation take hours.
+        if self.quintic_60cm_s > MAX_QUINTIC_S {
+            return Err((
+                "quintic_60cm_s",
+                format!("{} must be at most {MAX_QUINTIC_S} s", self.quintic_60cm_s),
+            ));
+        }
+        let floors = [
+            ("max_velocity_mps", self.max_velocity_mps, 0.01),
+            ("max_acceleration_mps2", self.max_acceleration_mps2, 0.1),
+            ("max_jerk_mps3", self.max_jerk_mps3, 1.0),
+        ];
+        for (k, v, floor) in floors {
+            if v < floor {
+                return Err((k, format!("{v} must be at least {floor}")));
+            }
+        }
         let limits = [
             ("max_velocity_mps", self.max_velocity_mps, 1.7),
             ("max_acceleration_mps2", self.max_acceleration_mps2, 13.0),
@@ -86,6 +110,15 @@ impl MotionConfig {
                 "height_max_m",
                 format!(
                     "range {}–{} m is empty or not finite",
+                    self.height_min_m, self.height_max_m
+                ),
+            ));
+        }
+        if self.height_min_m < -HEIGHT_REACH_M || self.height_max_m > HEIGHT_REACH_M {
+            return Err((
+                "height_max_m",
+                format!(
+                    "range {}–{} m leaves ±{HEIGHT_REACH_M} m of the table: beyond the arm's reach",
                     self.height_min_m, self.height_max_m
                 ),
             ));
@@ -268,6 +301,25 @@ impl MotionRequest {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn settings_no_arm_could_have_are_refused_by_name() {
+        let bad = |f: fn(&mut MotionConfig)| {
+            let mut c = MotionConfig::default();
+            f(&mut c);
+            c.validate().err().map(|(k, _)| k)
+        };
+        assert_eq!(bad(|_| {}), None);
+        assert_eq!(bad(|c| c.height_max_m = 1e17), Some("height_max_m"));
+        assert_eq!(bad(|c| c.height_min_m = -5.0), Some("height_max_m"));
+        assert_eq!(bad(|c| c.quintic_60cm_s = 1e10), Some("quintic_60cm_s"));
+        assert_eq!(bad(|c| c.max_velocity_mps = 1e-9), Some("max_velocity_mps"));
+        assert_eq!(
+            bad(|c| c.max_acceleration_mps2 = 1e-9),
+            Some("max_acceleration_mps2")
+        );
+        assert_eq!(bad(|c| c.max_jerk_mps3 = 1e-9), Some("max_jerk_mps3"));
+    }
 
     #[test]
     fn the_seed_quintic_takes_1_1_s_for_60_cm_and_less_for_shorter_moves() {

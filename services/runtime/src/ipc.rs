@@ -98,6 +98,16 @@ pub fn iceoryx2_config(
         Some(p) => {
             let path = file.resolve(p);
             let text = path.to_string_lossy().to_string();
+            // iceoryx2 (0.10) reads the file's bytes into a `String` unchecked: a file that is
+            // not UTF-8 must be refused here, or its parser panics on it.
+            let bytes = std::fs::read(&path).map_err(|e| {
+                IpcError::Setup(format!("cannot read iceoryx2 config `{text}`: {e}"))
+            })?;
+            if let Err(e) = std::str::from_utf8(&bytes) {
+                return Err(IpcError::Setup(format!(
+                    "iceoryx2 config `{text}` is not UTF-8 text ({e})"
+                )));
+            }
             let fp = FilePath::new(text.as_bytes())
                 .map_err(|e| IpcError::Setup(format!("iceoryx2_config `{text}`: {e:?}")))?;
             iceoryx2::config::Config::from_file(&fp).map_err(|e| {

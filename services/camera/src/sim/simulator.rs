@@ -109,7 +109,7 @@ pub enum SimError {
     Config(String, String),
     /// The distribution's acceptance ranges admit (almost) no throw.
     #[error(
-        "no throw satisfies the distribution's ranges after {0} draws; widen [camera.sim.distribution]"
+        "no throw satisfies the distribution's ranges in {0} draws or several seconds of flights; widen [camera.sim.distribution]"
     )]
     NoThrow(u32),
 }

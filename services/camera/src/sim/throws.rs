@@ -147,7 +147,14 @@ impl Throw {
     }
 }
 
-/// Draws throws until one satisfies every acceptance range (at most `tries`).
+/// Most trajectory steps one draw may fly over all its tries (about 1000 five-second flights,
+/// seconds of work): a distribution that accepts (almost) nothing — a zero-length duration
+/// range, a ball too slow to cross, a lens that folds the view — ends in `None` instead of
+/// hours of flying rejected throws.
+const DRAW_BUDGET_STEPS: usize = 50_000_000;
+
+/// Draws throws until one satisfies every acceptance range (at most `tries`, and at most
+/// [`DRAW_BUDGET_STEPS`] flown).
 #[allow(clippy::too_many_arguments)]
 pub fn draw_throw(
     rng: &mut impl Rng,
@@ -166,7 +173,11 @@ pub fn draw_throw(
             rng.random_range(r[0]..r[1])
         }
     };
+    let mut flown = 0usize;
     for _ in 0..tries {
+        if flown > DRAW_BUDGET_STEPS {
+            return None;
+        }
         let z0 = u(dist.start_height_m, rng);
         let vx = u(dist.speed_x_mps, rng);
         let vz = u(dist.speed_z_mps, rng);
@@ -176,17 +187,17 @@ pub fn draw_throw(
                 tangential_loss: u(dist.tangential_loss, rng),
             })
             .collect();
-        if let Some(t) = simulate(
-            physics,
-            camera,
+        let flight = Flight {
             z0,
             vx,
             vz,
-            &bounces,
+            bounces: &bounces,
             interception_u,
-            id,
-            t_start_us,
-        ) && (dist.bounces[0]..=dist.bounces[1]).contains(&t.bounces_before_crossing)
+            latest_cross_s: dist.duration_s[1],
+            most_bounces: dist.bounces[1],
+        };
+        if let Some(t) = simulate(physics, camera, &flight, id, t_start_us, &mut flown)
+            && (dist.bounces[0]..=dist.bounces[1]).contains(&t.bounces_before_crossing)
             && (dist.end_height_m[0]..=dist.end_height_m[1]).contains(&t.z_cross_m)
             && (dist.duration_s[0]..=dist.duration_s[1]).contains(&t.time_to_cross_s())
         {
@@ -196,19 +207,38 @@ pub fn draw_throw(
     None
 }
 
-/// Flies one throw from the left edge of the view until the ball has left it on the right.
-#[allow(clippy::too_many_arguments)]
-fn simulate(
-    physics: &BallPhysics,
-    camera: &Camera,
+/// One drawn throw's start and the column it must cross.
+struct Flight<'a> {
     z0: f64,
     vx: f64,
     vz: f64,
-    bounces: &[Bounce],
+    bounces: &'a [Bounce],
     interception_u: f64,
+    /// A throw that has not crossed by then is rejected anyway: its flight stops there, s.
+    latest_cross_s: f64,
+    /// Likewise a throw that bounced more often before crossing.
+    most_bounces: u32,
+}
+
+/// Flies one throw from the left edge of the view until the ball has left it on the right,
+/// adding its steps to `flown`.
+fn simulate(
+    physics: &BallPhysics,
+    camera: &Camera,
+    flight: &Flight,
     id: u32,
     t_start_us: i64,
+    flown: &mut usize,
 ) -> Option<Throw> {
+    let Flight {
+        z0,
+        vx,
+        vz,
+        bounces,
+        interception_u,
+        latest_cross_s,
+        most_bounces,
+    } = *flight;
     let r = physics.radius_m;
     let width = camera.config().width as f64;
     // Start where the ball's right edge touches the image's left edge.
@@ -226,6 +256,10 @@ fn simulate(
     let mut prev_u = camera.project_ball(s.x, s.z, r)?.0;
     let max_steps = (5.0 / TRAJECTORY_STEP_S) as usize;
     for step in 1..=max_steps {
+        *flown += 1;
+        if cross.is_none() && step as f64 * TRAJECTORY_STEP_S > latest_cross_s + TRAJECTORY_STEP_S {
+            return None;
+        }
         let b = bounces.get(n_bounce).copied().unwrap_or(Bounce {
             restitution: 0.5,
             tangential_loss: 0.2,
@@ -233,6 +267,11 @@ fn simulate(
         let (next, bounced) = physics.step(&s, TRAJECTORY_STEP_S, b);
         if bounced {
             n_bounce += 1;
+            // A bounce step bisects for the contact: ~40 steps' work.
+            *flown += 40;
+            if cross.is_none() && n_bounce > most_bounces as usize {
+                return None;
+            }
         }
         let (un, vn, rp) = camera.project_ball(next.x, next.z, r)?;
         if vn < rp {
@@ -275,6 +314,31 @@ mod tests {
     use super::*;
     use evcatch_geometry::camera_model::LensConfig;
     use rand::SeedableRng;
+
+    #[test]
+    fn a_distribution_that_accepts_nothing_ends_in_none_within_the_flight_budget() {
+        let cam = Camera::new(
+            LensConfig::default(),
+            &evcatch_geometry::SetupConfig::default(),
+        );
+        let phys = BallPhysics::default();
+        let mut rng = rand_pcg::Pcg64Mcg::seed_from_u64(7);
+        // A ball too slow to cross flies to the duration's end each draw: the step budget,
+        // not the million tries, ends the draw. A dead ball (no restitution) rolls with a
+        // bounce every step: it is dropped at the third.
+        for dist in [
+            ThrowDistribution {
+                speed_x_mps: [1e-9, 1e-9],
+                ..Default::default()
+            },
+            ThrowDistribution {
+                restitution: [0.0, 0.0],
+                ..Default::default()
+            },
+        ] {
+            assert!(draw_throw(&mut rng, &dist, &phys, &cam, 290.0, 0, 0, 1_000_000).is_none());
+        }
+    }
 
     #[test]
     fn accepted_throws_satisfy_every_range_and_are_reproducible() {
