@@ -24,6 +24,9 @@ pub const MAX_INPUTS: usize = 7;
 /// Physics and delta features are clamped to ± this many units: an extrapolation that has not
 /// settled (one sample, a ball nearly still) or a jump in the track must not saturate the gates.
 const FEATURE_LIMIT: f32 = 8.0;
+/// Largest scale of any input or output unit (px or µs): a model file whose metadata scales
+/// an output by more answers rows and times beyond any lab.
+pub const MAX_SCALE: f64 = 1e9;
 /// The correction never shrinks below this fraction of its scale, however close the crossing.
 const MIN_CORRECTION_SHARE: f64 = 0.02;
 
@@ -73,8 +76,8 @@ impl PhysicsPrior {
             ("correction_t_scale_us", self.correction_t_scale_us),
             ("correction_horizon_us", self.correction_horizon_us),
         ] {
-            if !(v.is_finite() && v > 0.0) {
-                return Err((k, format!("{v} must be positive")));
+            if !(v.is_finite() && v > 0.0 && v <= MAX_SCALE) {
+                return Err((k, format!("{v} must be positive, at most {MAX_SCALE:e}")));
             }
         }
         self.physics.validate()
@@ -189,7 +192,7 @@ impl Encoder {
                 let dt = out.get(1).copied().unwrap_or(0.0) as f64 * k * p.correction_t_scale_us;
                 EndPoint {
                     y_f_px: b.y_f_px + dy,
-                    t_f_us: b.t_f_us + dt.round() as i64,
+                    t_f_us: b.t_f_us.saturating_add(dt.round() as i64),
                 }
             }
             _ => self.norm.decode(out, s),

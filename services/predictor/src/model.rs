@@ -108,7 +108,7 @@ impl Normalisation {
         let tau = out.get(1).copied().unwrap_or(0.0) as f64 * self.out_t_scale_us;
         EndPoint {
             y_f_px: y,
-            t_f_us: s.t_us + tau.round() as i64,
+            t_f_us: s.t_us.saturating_add(tau.round() as i64),
         }
     }
 }
@@ -243,8 +243,11 @@ impl Model {
         .into_iter()
         .chain(normalisation.delta_scale_px.map(|v| ("delta_scale_px", v)))
         {
-            if !(v.is_finite() && v > 0.0) {
-                return Err(err(format!("normalisation {k} = {v} must be positive")));
+            if !(v.is_finite() && v > 0.0 && v <= crate::encoder::MAX_SCALE) {
+                return Err(err(format!(
+                    "normalisation {k} = {v} must be positive, at most {:e}",
+                    crate::encoder::MAX_SCALE
+                )));
             }
         }
         let inputs = normalisation.inputs() + if prior.is_some() { 2 } else { 0 };

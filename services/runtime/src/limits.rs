@@ -46,6 +46,21 @@ pub fn check_track_point(x: f64, y: f64) -> Result<(), String> {
     }
 }
 
+/// Largest |time| of a track sample, µs (about 3000 years): cameras stamp from their start or
+/// from the Unix epoch (1.7·10¹⁵ µs today); sums and differences of such times never overflow.
+pub const MAX_TRACK_TIME_US: i64 = 100_000_000_000_000_000;
+
+/// A track sample's time: within ±[`MAX_TRACK_TIME_US`].
+pub fn check_track_time(t_us: i64) -> Result<(), String> {
+    if (-MAX_TRACK_TIME_US..=MAX_TRACK_TIME_US).contains(&t_us) {
+        Ok(())
+    } else {
+        Err(format!(
+            "time {t_us} µs is beyond ±{MAX_TRACK_TIME_US} µs (3000 years)"
+        ))
+    }
+}
+
 /// `[predictor] gamma_n` and `--gamma-n`.
 pub fn check_gamma_n(n: usize) -> Result<(), String> {
     if GAMMA_N.contains(&n) {

@@ -47,6 +47,7 @@ pub fn parse_track_csv(text: &str) -> Result<Vec<(u32, Vec<TrackRow>)>, String> 
         let x_px: f64 = f[2].parse().map_err(|_| bad())?;
         let y_px: f64 = f[3].parse().map_err(|_| bad())?;
         evcatch_runtime::limits::check_track_point(x_px, y_px)
+            .and_then(|()| evcatch_runtime::limits::check_track_time(t_us))
             .map_err(|m| format!("line {n}: {m}"))?;
         let k = *index.entry(traj).or_insert_with(|| {
             out.push((traj, vec![]));
@@ -94,6 +95,8 @@ mod tests {
             ("1,100,10\n", "line 2"),
             ("1,200,10,20\n1,100,10,20\n", "line 3"),
             ("x,100,10,20\n", "line 2"),
+            ("1,9223372036854775000,10,20\n", "line 2"),
+            ("1,-9223372036854775808,10,20\n", "line 2"),
         ] {
             let e = parse_track_csv(&format!("{h}{body}")).expect_err(body);
             assert!(e.starts_with(line), "{body:?}: {e}");

@@ -59,6 +59,11 @@ pub const CSV_HEADER: &str = "pixel_y,robot_z_m";
 /// The `format` tag of a calibration TOML; another value is refused.
 pub const FORMAT: &str = "evcatch-calibration/1";
 
+/// Most pairs a file may hold.
+const MAX_PAIRS: usize = 5000;
+/// Largest |height| a pair may give, m.
+const MAX_HEIGHT_M: f64 = 10.0;
+
 /// Reads a pairs CSV (see the module doc) and checks it can determine a model.
 pub fn read_pairs_csv(path: &Path) -> Result<Vec<Pair>, CalibrationError> {
     let text = std::fs::read_to_string(path).map_err(|source| CalibrationError::Read {
@@ -130,10 +135,23 @@ pub fn parse_pairs_csv(text: &str, origin: &str) -> Result<Vec<Pair>, Calibratio
                 format!("pixel_y {pixel_y} is outside every supported sensor (0..={rows})"),
             ));
         }
-        pairs.push(Pair {
-            pixel_y,
-            robot_z_m: number("robot_z_m", fields[1])?,
-        });
+        let robot_z_m = number("robot_z_m", fields[1])?;
+        // The gripper works within a metre or two of the table.
+        if robot_z_m.abs() > MAX_HEIGHT_M {
+            return Err(csv_err(
+                line,
+                format!("robot_z_m {robot_z_m} is beyond ±{MAX_HEIGHT_M} m of the table"),
+            ));
+        }
+        if pairs.len() == MAX_PAIRS {
+            return Err(csv_err(
+                line,
+                format!(
+                    "more than {MAX_PAIRS} pairs (a calibration needs tens; leave-one-out over more takes minutes)"
+                ),
+            ));
+        }
+        pairs.push(Pair { pixel_y, robot_z_m });
     }
     check_pairs(&pairs, origin)?;
     Ok(pairs)

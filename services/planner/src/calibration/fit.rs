@@ -13,6 +13,9 @@ const MIN_PAIRS: usize = 4;
 /// Three coefficients need three distinct abscissae (and ordinates) to be determined.
 const MIN_DISTINCT: usize = 3;
 
+/// Rows closer than this are one row, px: a calibration reads rows to a tenth of a pixel at
+/// best, and rows 10⁻⁷ px apart would "determine" a model of any steepness.
+const SAME_ROW_PX: f64 = 0.01;
 /// Heights closer than this are the same robot set point (a text round trip may perturb them).
 const SAME_HEIGHT_M: f64 = 1e-9;
 
@@ -47,7 +50,7 @@ pub(super) fn check_pairs(pairs: &[Pair], origin: &str) -> Result<(), Calibratio
             pairs.len()
         )));
     }
-    let rows = count_distinct(pairs.iter().map(|p| p.pixel_y), 0.0);
+    let rows = count_distinct(pairs.iter().map(|p| p.pixel_y), SAME_ROW_PX);
     if rows < MIN_DISTINCT {
         return Err(data_err(format!(
             "need at least {MIN_DISTINCT} distinct pixel rows, found {rows}"
@@ -113,7 +116,7 @@ fn evaluate(model: CalibrationModel, pairs: &[Pair]) -> Fit {
 /// Fits without the public checks, so cross-validation folds (which may hold only two heights)
 /// still get a model when the maths allows one.
 fn fit_model(kind: ModelKind, pairs: &[Pair]) -> Result<CalibrationModel, String> {
-    let rows = count_distinct(pairs.iter().map(|p| p.pixel_y), 0.0);
+    let rows = count_distinct(pairs.iter().map(|p| p.pixel_y), SAME_ROW_PX);
     if rows < MIN_DISTINCT {
         return Err(format!(
             "need at least {MIN_DISTINCT} distinct pixel rows, found {rows}"

@@ -361,11 +361,18 @@ pub struct Recorded {
     pub channel: usize,
     /// Receive time at recording, ns.
     pub log_time: u64,
+    /// When it is played, ns after the first message: the log times with every pause longer
+    /// than [`LONGEST_PAUSE_NS`] shortened to it.
+    pub play_ns: u64,
     /// The payload (the header for event batches), `Kind::size` bytes.
     pub bytes: Vec<u8>,
     /// The events of a batch.
     pub events: Option<Vec<Event>>,
 }
+
+/// Longest pause `probe play` reproduces, ns: a longer one (a corrupt `log_time`, a recording
+/// resumed hours later) plays as this, the way a time jump in an event recording is a gap.
+pub const LONGEST_PAUSE_NS: u64 = 1_000_000_000;
 
 /// A whole MCAP file, checked against this build's types.
 #[derive(Debug)]
@@ -374,6 +381,8 @@ pub struct Recording {
     pub kinds: Vec<Kind>,
     /// Every message, by log time.
     pub messages: Vec<Recorded>,
+    /// Pauses longer than [`LONGEST_PAUSE_NS`], shortened to it.
+    pub shortened_pauses: usize,
 }
 
 /// Checks that a recorded channel is one of ours with this build's schema.
@@ -517,12 +526,35 @@ pub fn load(path: &Path) -> Result<Recording, CliError> {
         messages.push(Recorded {
             channel: idx,
             log_time: m.log_time,
+            play_ns: 0,
             bytes,
             events,
         });
     }
     messages.sort_by_key(|m| m.log_time);
-    Ok(Recording { kinds, messages })
+    let shortened_pauses = schedule(&mut messages);
+    Ok(Recording {
+        kinds,
+        messages,
+        shortened_pauses,
+    })
+}
+
+/// Sets every message's play time from the log times (sorted), pauses longer than
+/// [`LONGEST_PAUSE_NS`] shortened to it; returns how many were.
+fn schedule(messages: &mut [Recorded]) -> usize {
+    let (mut shortened, mut at) = (0, 0u64);
+    let mut previous = messages.first().map_or(0, |m| m.log_time);
+    for m in messages {
+        let pause = m.log_time - previous;
+        if pause > LONGEST_PAUSE_NS {
+            shortened += 1;
+        }
+        at += pause.min(LONGEST_PAUSE_NS);
+        m.play_ns = at;
+        previous = m.log_time;
+    }
+    shortened
 }
 
 /// Options of `probe play`.
@@ -576,13 +608,12 @@ pub fn play(ipc: &Ipc, rec: &Recording, o: PlayOpts) -> Result<(), CliError> {
         }
         std::thread::sleep(Duration::from_millis(5));
     }
-    let t0 = rec.messages.first().map_or(0, |m| m.log_time);
     let mut published = 0u64;
     'outer: loop {
         let begin = Instant::now();
         for m in &rec.messages {
             if o.rate > 0.0 {
-                let due = begin + Duration::from_secs_f64((m.log_time - t0) as f64 * 1e-9 / o.rate);
+                let due = begin + Duration::from_secs_f64(m.play_ns as f64 * 1e-9 / o.rate);
                 if !sleep_until(due) {
                     break 'outer;
                 }
@@ -604,11 +635,18 @@ pub fn play(ipc: &Ipc, rec: &Recording, o: PlayOpts) -> Result<(), CliError> {
     }
     let names: Vec<&str> = rec.kinds.iter().map(|k| k.channel).collect();
     eprintln!(
-        "played {published} message(s) on {}",
+        "played {published} message(s) on {}{}",
         if names.is_empty() {
             "no channel".to_string()
         } else {
             names.join(", ")
+        },
+        match rec.shortened_pauses {
+            0 => String::new(),
+            n => format!(
+                " ({n} pause(s) longer than {} s played as {0} s)",
+                LONGEST_PAUSE_NS as f64 * 1e-9
+            ),
         }
     );
     Ok(())
@@ -617,6 +655,36 @@ pub fn play(ipc: &Ipc, rec: &Recording, o: PlayOpts) -> Result<(), CliError> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_pause_longer_than_a_second_plays_as_one_second() {
+        let at = |log_time: u64| Recorded {
+            channel: 0,
+            log_time,
+            play_ns: 0,
+            bytes: vec![],
+            events: None,
+        };
+        // A message stamped 0 (sorted first) and one ~30 years on: neither waits for long.
+        let mut m = vec![
+            at(0),
+            at(5_000_000_000_000),
+            at(5_000_000_400_000),
+            at(u64::MAX),
+        ];
+        assert_eq!(schedule(&mut m), 2);
+        let play: Vec<u64> = m.iter().map(|m| m.play_ns).collect();
+        assert_eq!(
+            play,
+            [
+                0,
+                LONGEST_PAUSE_NS,
+                LONGEST_PAUSE_NS + 400_000,
+                2 * LONGEST_PAUSE_NS + 400_000
+            ]
+        );
+        assert_eq!(schedule(&mut []), 0);
+    }
 
     #[test]
     fn every_channel_round_trips_through_json() {
