@@ -82,6 +82,10 @@ impl ServiceShell for CameraShell {
         // subscribers are already there.
         let mut wall0: Option<Instant> = None;
         let wait_until = Instant::now() + SUBSCRIBER_WAIT;
+        // A subscriber is counted as soon as its port exists, which can be a moment before the
+        // publisher can reach its queue: the clock starts one tick after it is first seen,
+        // with the connections updated, so the first batch is not sent to nobody.
+        let mut subscriber_seen = false;
         let batch_us = config.batch_us;
         let mut next_end = t0 + batch_us;
         let mut sequence = 0u64;
@@ -96,10 +100,11 @@ impl ServiceShell for CameraShell {
             }
             let wall0 = match wall0 {
                 Some(w) => w,
-                None if generation == 0
-                    && events.subscriber_count() == 0
-                    && Instant::now() < wait_until =>
-                {
+                None if generation == 0 && !subscriber_seen && Instant::now() < wait_until => {
+                    if events.subscriber_count() > 0 {
+                        subscriber_seen = true;
+                        events.update_connections()?;
+                    }
                     return Ok(Some(Instant::now() + Duration::from_millis(2)));
                 }
                 None => *wall0.insert(Instant::now()),
