@@ -6,6 +6,7 @@
 //! temporary is ever left behind.
 
 use crate::harness::Sandbox;
+use crate::harness::cases::{case, run_cases};
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
@@ -27,23 +28,6 @@ fn temporaries(dir: &Path) -> Vec<String> {
         .map(|e| e.file_name().to_string_lossy().into_owned())
         .filter(|n| n.contains("partial"))
         .collect()
-}
-
-/// One row: arguments, expected exit code, and text the error line must contain.
-struct Case {
-    what: &'static str,
-    args: Vec<String>,
-    code: i32,
-    says: &'static str,
-}
-
-fn case(what: &'static str, args: &[&str], code: i32, says: &'static str) -> Case {
-    Case {
-        what,
-        args: args.iter().map(|s| s.to_string()).collect(),
-        code,
-        says,
-    }
 }
 
 #[test]
@@ -540,30 +524,10 @@ fn hostile_inputs_get_the_documented_exit_code_and_one_line() {
             "planner",
         ),
     ];
-    let mut failures = vec![];
-    for c in &cases {
-        let mut cmd = sb.evcatch();
-        cmd.args(&c.args);
-        let done = sb.run(cmd, Duration::from_secs(30));
-        let code = done.status.code();
-        let lines = done.stderr_lines();
-        let ok = code == Some(c.code)
-            && !done.stderr.contains("panicked")
-            && (c.code == 0
-                || (lines.len() == 1
-                    && lines[0].starts_with("evcatch: error:")
-                    && lines[0].contains(c.says)));
-        if !ok {
-            failures.push(format!(
-                "{}: exit {code:?}, stderr:\n{}",
-                c.what, done.stderr
-            ));
-        }
+    let failures = run_cases(&mut sb, &cases, Duration::from_secs(30), |sb, c| {
         let left = temporaries(&sb.dir);
-        if !left.is_empty() {
-            failures.push(format!("{}: left {left:?}", c.what));
-        }
-    }
+        (!left.is_empty()).then(|| format!("{}: left {left:?}", c.what))
+    });
     assert!(failures.is_empty(), "{}", failures.join("\n"));
     // What the successful rows wrote.
     let null = std::fs::metadata("/dev/null").expect("exists");

@@ -5,6 +5,8 @@
 //! folder under a fresh temporary directory, and its own deployment instance, so tests run in
 //! parallel without seeing each other and never touch /tmp/iceoryx2.
 
+pub mod cases;
+
 use evcatch_runtime::{ConfigFile, DeploymentConfig, Ipc};
 use std::io::Read;
 use std::path::{Path, PathBuf};
