@@ -231,6 +231,12 @@ fn outputs_never_replace_what_a_verb_reads_and_absurd_settings_end_cleanly() {
             "not UTF-8",
         ),
         case(
+            "accuracy on a header-only dataset CSV",
+            &["accuracy", &ds_train_arg, "--model", "physics"],
+            1,
+            "no labelled trajectories",
+        ),
+        case(
             "predict a track at i64::MAX µs",
             &["predict", "--model", &d("m.safetensors"), &d("late.csv")],
             1,

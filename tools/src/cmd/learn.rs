@@ -1037,6 +1037,17 @@ pub fn accuracy(a: AccuracyArgs) -> Result<(), CliError> {
             Some(all) => all.clone(),
             None => label_recordings(&a.data, s, &setup, &file.section("tracker")?)?,
         };
+        if items.is_empty() {
+            return Err(CliError::Other(format!(
+                "no labelled trajectories at `{}` in {}",
+                s.as_str(),
+                a.data
+                    .iter()
+                    .map(|d| d.display().to_string())
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            )));
+        }
         labelled.push((s, items));
     }
     if !a.json {

@@ -172,7 +172,15 @@ pub fn run(a: ReplayArgs) -> Result<(), CliError> {
             outcome
         }
     }
-    .map_err(|e| CliError::Other(format!("{}: {e}", a.recording.display())))?;
+    .map_err(|e| {
+        // A read error already names the recording; others get its name once.
+        let (name, e) = (a.recording.display().to_string(), e.to_string());
+        CliError::Other(if e.starts_with(&name) {
+            e
+        } else {
+            format!("{name}: {e}")
+        })
+    })?;
     print(
         &a,
         &outcome,
