@@ -74,6 +74,13 @@ pub fn read_csv(path: &Path) -> Result<Vec<Labelled>, String> {
         if !(x.is_finite() && y.is_finite() && yf.is_finite()) || dt < 0 {
             return Err(bad());
         }
+        let at = |m: String| format!("{}: line {}: {m}", path.display(), i + 1);
+        use evcatch_runtime::limits::{check_track_point, check_track_time};
+        check_track_point(x, y)
+            .and_then(|()| check_track_point(x, yf))
+            .and_then(|()| check_track_time(t))
+            .and_then(|()| check_track_time(tf))
+            .map_err(at)?;
         let s = TrackInput {
             trajectory: traj,
             t_us: t,
@@ -83,7 +90,19 @@ pub fn read_csv(path: &Path) -> Result<Vec<Labelled>, String> {
             sampling: ipc_schema::Sampling::Events,
         };
         match out.last_mut() {
-            Some(l) if l.trajectory == traj => l.samples.push(s),
+            Some(l) if l.trajectory == traj => {
+                // One trajectory, one label, and its samples in time order.
+                if (l.y_f_px, l.t_f_us) != (yf, tf) {
+                    return Err(at(format!(
+                        "trajectory {traj}'s label changes to ({yf}, {tf}) from ({}, {})",
+                        l.y_f_px, l.t_f_us
+                    )));
+                }
+                if l.samples.last().is_some_and(|p| t < p.t_us) {
+                    return Err(at(format!("time goes backwards in trajectory {traj}")));
+                }
+                l.samples.push(s)
+            }
             _ => out.push(Labelled {
                 trajectory: traj,
                 samples: vec![s],
@@ -93,4 +112,51 @@ pub fn read_csv(path: &Path) -> Result<Vec<Labelled>, String> {
         }
     }
     Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn read(body: &str) -> Result<Vec<Labelled>, String> {
+        let dir = std::env::temp_dir().join(format!("evcatch-labelled-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).expect("dir");
+        let path = dir.join(format!("{}.csv", body.len()));
+        std::fs::write(&path, format!("{HEADER}\n{body}")).expect("write");
+        let r = read_csv(&path);
+        let _ = std::fs::remove_dir_all(&dir);
+        r
+    }
+
+    #[test]
+    fn a_labelled_csv_groups_trajectories_and_refuses_what_would_mislead_training() {
+        let ok =
+            read("1,0,0,10,20,150,500000\n1,5000,5000,20,22,150,500000\n2,9000,0,5,5,90,700000\n")
+                .expect("valid");
+        assert_eq!(ok.len(), 2);
+        assert_eq!(
+            (ok[0].samples.len(), ok[0].y_f_px, ok[1].t_f_us),
+            (2, 150.0, 700_000)
+        );
+        // (rows, the line the error names, what it says)
+        for (body, line, says) in [
+            (
+                "1,5000,0,10,20,150,500000\n1,0,0,20,22,150,500000\n",
+                3,
+                "backwards",
+            ),
+            (
+                "1,0,0,10,20,150,500000\n1,5000,5000,20,22,151,500000\n",
+                3,
+                "label changes",
+            ),
+            ("1,0,0,10,20,1e30,500000\n", 2, "further outside"),
+            ("1,9223372036854775000,0,10,20,150,500000\n", 2, "beyond"),
+            ("1,0,0,10,20,150,-9223372036854775808\n", 2, "beyond"),
+        ] {
+            let e = read(body).expect_err(body);
+            let named = e.contains(&format!("line {line}:"));
+            assert!(named && e.contains(says), "{body:?}: {e}");
+        }
+    }
 }
