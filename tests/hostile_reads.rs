@@ -199,6 +199,14 @@ fn outputs_never_replace_what_a_verb_reads_and_absurd_settings_end_cleanly() {
             "--threads",
         ),
         case(
+            "dataset --out a folder that is no dataset",
+            &[
+                "dataset", "--out", &ds_arg, "--train", "1", "--val", "1", "--test", "1",
+            ],
+            2,
+            "holds no dataset",
+        ),
+        case(
             "config: a line 1e17 m high",
             &["config", &reach],
             2,

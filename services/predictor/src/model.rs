@@ -24,6 +24,9 @@ use serde::{Deserialize, Serialize};
 use std::collections::HashMap;
 use std::path::Path;
 
+/// Most hidden units a model may have (`train --hidden` allows 2048; the seed's is 350).
+pub const MAX_HIDDEN: usize = 4096;
+
 /// Format tag in the metadata; a file without it (or another version) is refused.
 pub const FORMAT: &str = "evcatch-lstm/1";
 
@@ -202,6 +205,11 @@ impl Model {
             )));
         }
         let (hidden, input) = (ih[0] / 4, ih[1]);
+        if !(1..=MAX_HIDDEN).contains(&hidden) {
+            return Err(err(format!(
+                "{hidden} hidden units: evcatch runs 1..={MAX_HIDDEN}"
+            )));
+        }
         let output = tensors[4].0.first().copied().unwrap_or(0);
         let want: [Vec<usize>; 6] = [
             vec![4 * hidden, input],
@@ -514,6 +522,11 @@ mod tests {
             e.to_string().contains("3 → 2") || e.to_string().contains("outputs"),
             "{e}"
         );
+        // No hidden units.
+        let mut w = model();
+        w.weights = LstmWeights::init(3, 0, 2, 1);
+        let e = Model::from_bytes("m", &w.to_bytes().expect("serialises")).expect_err("hidden 0");
+        assert!(e.to_string().contains("0 hidden units"), "{e}");
         // NaN weights.
         let mut w = model();
         w.weights.weight_hh[3] = f32::NAN;

@@ -104,6 +104,15 @@ pub fn dataset(a: DatasetArgs) -> Result<(), CliError> {
     let threads = super::worker_threads(a.threads, usize::MAX)?;
     // Built beside the target and put in place when complete, the manifest last: an
     // interrupted run leaves the previous dataset whole, never one split of each.
+    // Its train/val/test folders are replaced whole: only in an empty folder or a dataset.
+    let foreign = std::fs::read_dir(&a.out).is_ok_and(|mut d| d.next().is_some())
+        && !a.out.join("manifest.json").is_file();
+    if foreign {
+        return Err(CliError::Usage(format!(
+            "--out {}: a folder that holds no dataset (no manifest.json); give a new or empty one",
+            a.out.display()
+        )));
+    }
     let out = crate::output::OutputDir::create(&a.out)?;
     let start = std::time::Instant::now();
     let mut manifest = serde_json::json!({ "seed": a.seed, "samplings": SAMPLINGS.map(|s| s.as_str()), "splits": {},
