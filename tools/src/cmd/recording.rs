@@ -341,7 +341,7 @@ pub struct SimulateArgs {
     /// Number of throws.
     #[arg(long, default_value_t = 10)]
     throws: u32,
-    /// Output recording (.txt/.ecd, .raw/.evt2, .evt3).
+    /// Output recording (format from the extension: .aedat4, .txt/.ecd, .raw/.evt2, .evt3, .log).
     #[arg(long, short)]
     out: PathBuf,
     /// Also write the throws' truth as CSV.
