@@ -268,3 +268,26 @@ fn outputs_never_replace_what_a_verb_reads_and_absurd_settings_end_cleanly() {
     }
     sb.finish();
 }
+
+/// A simulated camera whose distribution admits no throw fails the same way every time: the
+/// run stops with 2 and the camera's one line, instead of restarting it for ever.
+#[test]
+fn a_camera_that_can_draw_no_throw_stops_the_run_as_a_config_error() {
+    let mut sb = Sandbox::new("");
+    let text = std::fs::read_to_string(&sb.config).expect("sandbox config");
+    let config = sb.write(
+        "never.toml",
+        &format!("{text}[camera.sim.distribution]\nduration_s = [0.0, 0.0]\n"),
+    );
+    let mut run = sb.evcatch();
+    run.args(["run", "--duration", "20", "-c"]).arg(&config);
+    let done = sb.run(run, Duration::from_secs(60));
+    assert_eq!(done.status.code(), Some(2), "{}", done.stderr);
+    assert!(
+        done.stderr.contains("no throw satisfies"),
+        "{}",
+        done.stderr
+    );
+    assert!(!done.stderr.contains("restarting in"), "{}", done.stderr);
+    sb.finish();
+}

@@ -53,8 +53,25 @@ impl ServiceShell for CameraShell {
         // in `/`, not where the file is).
         config.replay.file = config.replay.file.map(|p| ctx.file.resolve(&p));
         // A recording that cannot be opened is the config's fault (exit 2).
+        // A simulated throw distribution that admits no throw is the config's fault too: it
+        // fails the same way however often it is restarted.
+        let config_path = ctx.file.path().to_owned();
+        let source_error = move |e: crate::source::SourceError| -> ServiceError {
+            match e {
+                crate::source::SourceError::Sim(crate::sim::simulator::SimError::NoThrow(_)) => {
+                    evcatch_runtime::ConfigError::Value {
+                        path: config_path.clone(),
+                        section: "camera".into(),
+                        key: "sim.distribution".into(),
+                        message: e.to_string(),
+                    }
+                    .into()
+                }
+                _ => ServiceError::Runtime(e.to_string()),
+            }
+        };
         let mut source = open_source(&config, &setup).map_err(|e| match e {
-            crate::source::SourceError::Sim(_) => ServiceError::Runtime(e.to_string()),
+            crate::source::SourceError::Sim(_) => source_error(e),
             _ => ctx
                 .file
                 .value_error("camera", "replay.file", e.to_string())
@@ -119,9 +136,7 @@ impl ServiceShell for CameraShell {
             let mut batches = 0;
             while due(next_end, skipped_us).is_none_or(|d| d <= Instant::now()) {
                 chunk.clear();
-                live = source
-                    .fill(next_end, &mut chunk)
-                    .map_err(|e| ServiceError::Runtime(e.to_string()))?;
+                live = source.fill(next_end, &mut chunk).map_err(&source_error)?;
                 if base_us != 0 {
                     chunk.events.iter_mut().for_each(|e| e.t_us += base_us);
                 }
