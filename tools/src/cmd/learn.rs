@@ -271,6 +271,16 @@ pub struct TrainArgs {
     config: Option<PathBuf>,
 }
 
+/// An optional scale flag: when given, a positive number.
+fn positive_scale(flag: &str, v: Option<f64>) -> Result<Option<f64>, CliError> {
+    match v {
+        Some(v) if !(v.is_finite() && v > 0.0) => {
+            Err(CliError::Usage(format!("{flag} {v} must be positive")))
+        }
+        v => Ok(v),
+    }
+}
+
 fn check_train_args(epochs: usize, lr: f64, decay: f64) -> Result<(), CliError> {
     if epochs == 0 {
         return Err(CliError::Usage("--epochs must be at least 1".into()));
@@ -469,31 +479,14 @@ pub fn train_cmd(a: TrainArgs) -> Result<(), CliError> {
         .and_then(|t| serde_json::from_str(&t).ok())
         .unwrap_or(serde_json::Value::Null);
     let mut normalisation = Normalisation::default();
-    if let Some(v) = a.input_scale_px {
-        if !(v.is_finite() && v > 0.0) {
-            return Err(CliError::Usage(format!(
-                "--input-scale-px {v} must be positive"
-            )));
-        }
+    if let Some(v) = positive_scale("--input-scale-px", a.input_scale_px)? {
         normalisation.x_scale = v;
         normalisation.y_scale = v;
     }
-    if let Some(v) = a.dt_scale_us {
-        if !(v.is_finite() && v > 0.0) {
-            return Err(CliError::Usage(format!(
-                "--dt-scale-us {v} must be positive"
-            )));
-        }
+    if let Some(v) = positive_scale("--dt-scale-us", a.dt_scale_us)? {
         normalisation.dt_scale_us = v;
     }
-    if let Some(v) = a.delta_scale_px {
-        if !(v.is_finite() && v > 0.0) {
-            return Err(CliError::Usage(format!(
-                "--delta-scale-px {v} must be positive"
-            )));
-        }
-        normalisation.delta_scale_px = Some(v);
-    }
+    normalisation.delta_scale_px = positive_scale("--delta-scale-px", a.delta_scale_px)?;
     // The dataset's geometry (its manifest would name another if it had one).
     let geometry = configs(&a.config)?.1;
     let prior = if a.physics_prior {
