@@ -710,6 +710,27 @@ fn a_second_run_of_an_instance_says_who_runs_it() {
 }
 
 #[test]
+fn clean_removes_the_lock_a_killed_supervisor_left() {
+    let mut sb = Sandbox::new("");
+    let root = sb.dir.join("iox2");
+    std::fs::create_dir_all(&root).expect("root");
+    // What a SIGKILLed `evcatch run` leaves: its lock file, held by nobody.
+    let lock = root.join(format!("{}{}.supervisor.lock", sb.prefix, sb.instance));
+    std::fs::write(&lock, "4242\n").expect("stale lock");
+    let mut clean = sb.evcatch();
+    clean.args(["clean", "-c"]).arg(&sb.config);
+    let done = sb.run(clean, Duration::from_secs(30));
+    assert!(done.status.success(), "{}", done.stderr);
+    assert!(
+        done.stdout.contains("stale supervisor lock removed"),
+        "{}",
+        done.stdout
+    );
+    assert!(!lock.exists());
+    sb.finish();
+}
+
+#[test]
 fn a_service_that_exits_with_a_config_error_stops_the_run_instead_of_looping() {
     let mut sb = Sandbox::new("");
     let script = sb.write(

@@ -44,25 +44,32 @@ pub fn acquire(root: &Path, prefix: &str, instance: &str) -> Result<Option<Insta
         return Ok(None);
     }
     std::fs::create_dir_all(root).map_err(|e| format!("{}: {e}", root.display()))?;
-    let mut f = std::fs::OpenOptions::new()
-        .read(true)
-        .write(true)
-        .create(true)
-        .truncate(false)
-        .open(&path)
-        .map_err(|e| format!("{}: {e}", path.display()))?;
-    // SAFETY: flock on a descriptor this function owns; no memory is involved.
-    let r = unsafe { libc::flock(f.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) };
-    if r != 0 {
-        let mut text = String::new();
-        let _ = f.read_to_string(&mut text);
-        let pid = text.trim();
-        return Err(if pid.is_empty() {
-            format!("a deployment named {instance} is already running")
-        } else {
-            format!("a deployment named {instance} is already running (pid {pid})")
-        });
-    }
+    let mut f = loop {
+        let mut f = std::fs::OpenOptions::new()
+            .read(true)
+            .write(true)
+            .create(true)
+            .truncate(false)
+            .open(&path)
+            .map_err(|e| format!("{}: {e}", path.display()))?;
+        // SAFETY: flock on a descriptor this function owns; no memory is involved.
+        let r = unsafe { libc::flock(f.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) };
+        if r != 0 {
+            let mut text = String::new();
+            let _ = f.read_to_string(&mut text);
+            let pid = text.trim();
+            return Err(if pid.is_empty() {
+                format!("a deployment named {instance} is already running")
+            } else {
+                format!("a deployment named {instance} is already running (pid {pid})")
+            });
+        }
+        // `evcatch clean` may have removed a stale file between the open and the lock: a lock
+        // on that unlinked file guards nothing, so open the name again.
+        if same_file(&f, &path) {
+            break f;
+        }
+    };
     f.set_len(0)
         .and_then(|_| f.rewind())
         .and_then(|_| writeln!(f, "{}", std::process::id()))
@@ -70,6 +77,38 @@ pub fn acquire(root: &Path, prefix: &str, instance: &str) -> Result<Option<Insta
         .map_err(|e| format!("{}: {e}", path.display()))?;
     *here = Some(path.clone());
     Ok(Some(InstanceLock { path, _file: f }))
+}
+
+fn same_file(f: &std::fs::File, path: &Path) -> bool {
+    use std::os::unix::fs::MetadataExt;
+    match (f.metadata(), std::fs::metadata(path)) {
+        (Ok(a), Ok(b)) => a.dev() == b.dev() && a.ino() == b.ino(),
+        _ => false,
+    }
+}
+
+/// Removes the lock file of `instance` when no live process holds it (a supervisor killed with
+/// SIGKILL leaves the file, unlocked); `Ok(true)` when a stale file was removed. A held lock is
+/// left alone: that deployment is running.
+pub fn remove_stale(root: &Path, prefix: &str, instance: &str) -> Result<bool, String> {
+    let path = lock_path(root, prefix, instance);
+    let f = match std::fs::OpenOptions::new()
+        .read(true)
+        .write(true)
+        .open(&path)
+    {
+        Ok(f) => f,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(false),
+        Err(e) => return Err(format!("{}: {e}", path.display())),
+    };
+    // SAFETY: flock on a descriptor this function owns; no memory is involved.
+    if unsafe { libc::flock(f.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) } != 0 {
+        return Ok(false);
+    }
+    // Removed while locked, so a `run` starting now either locked it first (and this returned
+    // above) or opens a fresh file after this removal.
+    std::fs::remove_file(&path).map_err(|e| format!("{}: {e}", path.display()))?;
+    Ok(true)
 }
 
 /// Takes the lock of the deployment `file`/`dep` describe.
@@ -103,6 +142,27 @@ mod tests {
         drop(first);
         assert!(!lock_path(&root, "t_", "one").exists());
         assert!(acquire(&root, "t_", "one").expect("free again").is_some());
+        let _ = std::fs::remove_dir_all(&root);
+    }
+
+    #[test]
+    fn only_a_lock_file_nobody_holds_is_removed_as_stale() {
+        // Without `acquire`: its process-wide slot is the other test's.
+        let root = std::env::temp_dir().join(format!("evcatch-stale-{}", std::process::id()));
+        std::fs::create_dir_all(&root).expect("root");
+        assert!(!remove_stale(&root, "t_", "two").expect("no file"));
+        let path = lock_path(&root, "t_", "two");
+        std::fs::write(&path, "12345\n").expect("write");
+        let holder = std::fs::File::open(&path).expect("open");
+        // SAFETY: flock on a descriptor this test owns.
+        let r = unsafe { libc::flock(holder.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) };
+        assert_eq!(r, 0);
+        assert!(!remove_stale(&root, "t_", "two").expect("held"));
+        assert!(path.exists(), "a running deployment's lock stays");
+        // What a SIGKILLed supervisor leaves: the file, with no lock on it.
+        drop(holder);
+        assert!(remove_stale(&root, "t_", "two").expect("stale"));
+        assert!(!path.exists());
         let _ = std::fs::remove_dir_all(&root);
     }
 }
