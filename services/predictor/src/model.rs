@@ -185,6 +185,21 @@ impl Model {
             Some(other) => return Err(err(format!("format `{other}`, expected `{FORMAT}`"))),
             None => return Err(err(format!("no `format` metadata (expected `{FORMAT}`)"))),
         }
+        // A tensor evcatch does not read means a different network (a second layer, a
+        // projection) whose outputs these six alone would not reproduce.
+        let mut extra: Vec<&str> = st
+            .names()
+            .into_iter()
+            .filter(|n| !NAMES.contains(n))
+            .collect();
+        if !extra.is_empty() {
+            extra.sort_unstable();
+            return Err(err(format!(
+                "tensor `{}` is not part of the 1-layer LSTM + linear head evcatch runs ({})",
+                extra[0],
+                NAMES.join(", ")
+            )));
+        }
         let mut tensors = Vec::with_capacity(6);
         for name in NAMES {
             let t = st
@@ -288,6 +303,12 @@ impl Model {
             .get("sampling")
             .cloned()
             .ok_or_else(|| err("no `sampling` metadata".into()))?;
+        if ipc_schema::Sampling::from_name(&sampling).is_none() {
+            return Err(err(format!(
+                "unknown `sampling` {sampling:?} in the metadata (events, events33hz, events10hz, \
+                 frames30hz, frames60hz)"
+            )));
+        }
         let interception_x_px = meta
             .get("interception_x_px")
             .and_then(|v| v.parse::<f64>().ok())
@@ -532,6 +553,37 @@ mod tests {
         w.weights.weight_hh[3] = f32::NAN;
         let e = Model::from_bytes("m", &w.to_bytes().expect("serialises")).expect_err("NaN");
         assert!(e.to_string().contains("NaN"), "{e}");
+        // A sampling no service publishes.
+        let mut w = model();
+        w.meta.sampling = "events5hz".into();
+        let e = Model::from_bytes("m", &w.to_bytes().expect("serialises")).expect_err("sampling");
+        assert!(
+            e.to_string().contains("unknown `sampling` \"events5hz\""),
+            "{e}"
+        );
+        // A second layer's tensor beside the six evcatch reads.
+        let st = SafeTensors::deserialize(&bytes).expect("parses");
+        let (_, header) = SafeTensors::read_metadata(&bytes).expect("header");
+        let extra = [0u8; 8];
+        let mut views: Vec<(String, TensorView)> = NAMES
+            .iter()
+            .map(|n| {
+                let t = st.tensor(n).expect("tensor");
+                let v = TensorView::new(t.dtype(), t.shape().to_vec(), t.data()).expect("view");
+                (n.to_string(), v)
+            })
+            .collect();
+        views.push((
+            "lstm.weight_ih_l1".into(),
+            TensorView::new(Dtype::F32, vec![2], &extra).expect("view"),
+        ));
+        let two = safetensors::serialize(views, header.metadata().clone()).expect("two layers");
+        let e = Model::from_bytes("m", &two).expect_err("extra tensor");
+        assert!(
+            e.to_string()
+                .contains("tensor `lstm.weight_ih_l1` is not part"),
+            "{e}"
+        );
         // Missing metadata.
         let raw =
             safetensors::serialize(Vec::<(String, TensorView)>::new(), None).expect("empty file");
