@@ -48,6 +48,16 @@ const CASES: &[(&str, &str, &[&str])] = &[
         &["services", "unknown service `robot`"],
     ),
     (
+        "no service at all",
+        "[supervisor]\nservices = []\n",
+        &["services", "no service to start"],
+    ),
+    (
+        "a table above the image",
+        "[setup]\ntable_row_px = -1\n",
+        &["[setup] table_row_px", "outside"],
+    ),
+    (
         "bad wait mode",
         "[planner]\nwait = \"sometimes\"\n",
         &["[planner]", "sometimes"],
@@ -172,6 +182,18 @@ fn a_service_started_alone_checks_its_own_section_and_the_deployment() {
         &p,
         &["[deployment] instance"],
         "instance",
+    );
+    // `EnvFilter` takes a bare typo as a target name, which would log nothing.
+    let p = sb.write(
+        "l.toml",
+        &base.replace("tick_ms = 10\n", "tick_ms = 10\nlog = \"inof\"\n"),
+    );
+    assert_one_line_exit_2(
+        &mut sb,
+        &["service", "planner", "--config"],
+        &p,
+        &["[deployment] log", "`inof` is not a level"],
+        "log typo",
     );
     sb.finish();
 }

@@ -151,7 +151,9 @@ impl SetupConfig {
         )
         .map_err(|m| ("interception_x_px", m))?;
         for (k, v, lo, hi) in [
-            ("table_row_px", self.table_row_px, -4096.0, 8192.0),
+            // Image rows grow downwards and the ball flies above the table: a table at or above
+            // the image's top row would put every visible ball under it.
+            ("table_row_px", self.table_row_px, 1.0, 8192.0),
             ("px_per_m", self.px_per_m, 1.0, 1e5),
             ("ball_radius_m", self.ball_radius_m, 1e-3, 1.0),
         ] {
@@ -210,5 +212,12 @@ mod tests {
             ..s
         };
         assert!(far.check(Some((304, 240))).is_err());
+        for row in [-1.0, 0.0, f64::NAN] {
+            let above = SetupConfig {
+                table_row_px: row,
+                ..s
+            };
+            assert_eq!(above.check(None).map_err(|(k, _)| k), Err("table_row_px"));
+        }
     }
 }

@@ -288,6 +288,28 @@ impl Default for DeploymentConfig {
     }
 }
 
+/// Levels a bare log directive may name.
+const LOG_LEVELS: [&str; 6] = ["off", "error", "warn", "info", "debug", "trace"];
+
+/// A `log` filter `EnvFilter` parses and whose bare directives are levels: `EnvFilter` reads a
+/// bare `inof` as "everything of target `inof`", which silences the whole deployment for a typo.
+fn check_log_filter(filter: &str) -> Result<(), String> {
+    if tracing_subscriber::EnvFilter::try_new(filter).is_err() {
+        return Err(format!(
+            "`{filter}` is not a log filter (try info, debug, warn)"
+        ));
+    }
+    for d in filter.split(',').map(str::trim).filter(|d| !d.is_empty()) {
+        if !d.contains('=') && !LOG_LEVELS.contains(&d.to_ascii_lowercase().as_str()) {
+            return Err(format!(
+                "`{d}` is not a level ({}); a target takes one: `{d}=debug`",
+                LOG_LEVELS.join(", ")
+            ));
+        }
+    }
+    Ok(())
+}
+
 impl Validate for DeploymentConfig {
     fn validate(&self) -> Result<(), (&'static str, String)> {
         let ok_name = |s: &str| {
@@ -322,12 +344,32 @@ impl Validate for DeploymentConfig {
         if !(1..=1_000).contains(&self.tick_ms) {
             return Err(("tick_ms", format!("{} is outside 1..=1000", self.tick_ms)));
         }
-        if tracing_subscriber::EnvFilter::try_new(&self.log).is_err() {
-            return Err((
-                "log",
-                format!("`{}` is not a log filter (try info, debug, warn)", self.log),
-            ));
-        }
+        check_log_filter(&self.log).map_err(|m| ("log", m))?;
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::check_log_filter;
+
+    #[test]
+    fn a_log_filter_takes_levels_and_target_levels_but_no_bare_word() {
+        for ok in [
+            "info",
+            "WARN",
+            "warn,evcatch_planner=debug",
+            "off",
+            "info,iceoryx2=warn",
+        ] {
+            assert!(check_log_filter(ok).is_ok(), "{ok}");
+        }
+        let e = check_log_filter("inof").expect_err("typo");
+        assert!(
+            e.contains("`inof` is not a level") && e.contains("`inof=debug`"),
+            "{e}"
+        );
+        assert!(check_log_filter("info,evcatch_tracker").is_err());
+        assert!(check_log_filter("x=notalevel").is_err());
     }
 }

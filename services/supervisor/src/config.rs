@@ -71,6 +71,12 @@ fn known_service(s: &str) -> Result<ServiceKind, String> {
 
 impl Validate for SupervisorConfig {
     fn validate(&self) -> Result<(), (&'static str, String)> {
+        if self.services.is_empty() {
+            return Err((
+                "services",
+                "no service to start (camera, tracker, predictor, planner, franka)".into(),
+            ));
+        }
         let mut seen = vec![];
         for s in &self.services {
             let k = known_service(s).map_err(|m| ("services", m))?;
@@ -104,5 +110,22 @@ impl Validate for SupervisorConfig {
             }
         }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_supervisor_with_nothing_to_start_is_refused() {
+        assert!(SupervisorConfig::default().validate().is_ok());
+        let none = SupervisorConfig {
+            services: vec![],
+            ..SupervisorConfig::default()
+        };
+        let (key, m) = none.validate().expect_err("empty");
+        assert_eq!(key, "services");
+        assert!(m.contains("no service to start"), "{m}");
     }
 }
