@@ -29,6 +29,9 @@ pub fn run(a: CalibrateArgs) -> Result<(), CliError> {
     Calibration::from_toml_str(&text, &a.pairs.display().to_string())
         .map_err(|e| CliError::Other(format!("the fit is unusable: {e}")))?;
     println!("{}", cal.summary());
+    if let Some(w) = cal.doubt() {
+        eprintln!("calibrate: warning: {w}");
+    }
     if let Some(out) = &a.out {
         super::write_atomic(out, text.as_bytes())?;
         eprintln!("calibrate: {} → {}", a.pairs.display(), out.display());

@@ -625,6 +625,31 @@ mod tests {
     }
 
     #[test]
+    fn a_fit_as_noisy_as_the_catch_budget_is_doubted_and_a_good_one_is_not() {
+        let pairs = |sigma: f64| {
+            let mut noise = Noise(11);
+            (0..60)
+                .map(|i| {
+                    let y = 100.0 + 2.0 * i as f64;
+                    Pair {
+                        pixel_y: y,
+                        robot_z_m: 1.0 - 0.004 * y + sigma * noise.gauss(),
+                    }
+                })
+                .collect::<Vec<_>>()
+        };
+        assert_eq!(fit_best(&pairs(0.5e-3)).expect("fits").doubt(), None);
+        let w = fit_best(&pairs(0.03))
+            .expect("fits")
+            .doubt()
+            .expect("3 cm of noise is doubtful");
+        assert!(
+            w.contains("error is") && w.contains("check the pairs"),
+            "{w}"
+        );
+    }
+
+    #[test]
     fn recovers_a_pinhole_homography_and_prefers_it() {
         let cam = steep_camera();
         let (p, q, r) = cam.pqr();

@@ -215,6 +215,9 @@ pub enum CalibrationError {
     },
 }
 
+/// A calibration error above this is reported as doubtful (the field's fits are under 2 mm).
+pub const DOUBTFUL_ERROR_M: f64 = 0.01;
+
 impl Calibration {
     /// The height (m above the table) at image row `pixel_y`, from the chosen model.
     #[inline]
@@ -225,6 +228,26 @@ impl Calibration {
     /// Whether `pixel_y` lies within the calibrated rows (outside them the model extrapolates).
     pub fn in_range(&self, pixel_y: f64) -> bool {
         (self.valid_pixel_range[0]..=self.valid_pixel_range[1]).contains(&pixel_y)
+    }
+
+    /// A warning when the chosen model's error (cross-validated, else its residual) exceeds
+    /// [`DOUBTFUL_ERROR_M`]: heights that wrong spend most of the 3.5 cm a catch allows, which
+    /// usually means pairs from two setups, a unit slip (mm for m) or a mistyped row.
+    pub fn doubt(&self) -> Option<String> {
+        let f = self.fits.iter().find(|f| f.model == self.model.kind())?;
+        let (what, e) = match f.cv_rms_m {
+            Some(cv) => ("cross-validated", cv),
+            None => ("rms", f.rms_m),
+        };
+        (e.is_nan() || e > DOUBTFUL_ERROR_M).then(|| {
+            format!(
+                "the {} fit's {what} error is {:.1} mm, more than {:.0} mm of the 35 mm a catch \
+                 allows: check the pairs (one setup, metres, rows as the tracker reports them)",
+                f.model.name(),
+                e * 1e3,
+                DOUBTFUL_ERROR_M * 1e3
+            )
+        })
     }
 
     /// A few lines for a human: both models' residuals and which one is used, and why.

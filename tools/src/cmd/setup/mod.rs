@@ -449,6 +449,9 @@ pub fn run(a: SetupArgs) -> Result<(), CliError> {
         Some(p) => Some(fit_best(p).map_err(|e| CliError::Usage(e.to_string()))?),
         None => None,
     };
+    if let Some(w) = calibration.as_ref().and_then(Calibration::doubt) {
+        eprintln!("setup: warning: calibration: {w}");
+    }
     let loop_source = calibration.as_ref().map(|c| LoopSource {
         base: &base,
         franka: &franka,
