@@ -38,7 +38,8 @@ pub fn write_csv(out: &mut impl Write, items: &[Labelled]) -> std::io::Result<()
 
 /// Reads a dataset CSV back; one error line naming the line on bad input.
 pub fn read_csv(path: &Path) -> Result<Vec<Labelled>, String> {
-    let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
+    let text = evcatch_runtime::input::read_to_string(path, evcatch_runtime::input::MAX_DATA_BYTES)
+        .map_err(|e| format!("{}: {e}", path.display()))?;
     let mut lines = text.lines().enumerate();
     if lines.next().map(|(_, h)| h.trim()) != Some(HEADER) {
         return Err(format!(

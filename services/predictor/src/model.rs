@@ -358,10 +358,11 @@ impl Model {
     /// Loads a model file.
     pub fn load(path: &Path) -> Result<Self, ModelError> {
         let name = path.display().to_string();
-        let bytes = std::fs::read(path).map_err(|e| ModelError {
-            path: name.clone(),
-            message: format!("cannot read: {e}"),
-        })?;
+        let bytes = evcatch_runtime::input::read(path, evcatch_runtime::input::MAX_DATA_BYTES)
+            .map_err(|e| ModelError {
+                path: name.clone(),
+                message: format!("cannot read: {e}"),
+            })?;
         Self::from_bytes(&name, &bytes)
     }
 

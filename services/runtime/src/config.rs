@@ -77,10 +77,12 @@ pub struct ConfigFile {
 impl ConfigFile {
     /// Reads and parses `path`.
     pub fn load(path: &Path) -> Result<Self, ConfigError> {
-        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
-            path: path.to_owned(),
-            source,
-        })?;
+        let text = crate::input::read_to_string(path, crate::input::MAX_CONFIG_BYTES).map_err(
+            |source| ConfigError::Read {
+                path: path.to_owned(),
+                source,
+            },
+        )?;
         Self::parse(path, &text)
     }
 
@@ -333,6 +335,15 @@ impl Validate for DeploymentConfig {
             return Err((
                 "iceoryx2_prefix",
                 format!("`{p}` must be 1–32 characters of A–Z a–z 0–9 _ -"),
+            ));
+        }
+        if let Some(r) = &self.iceoryx2_root
+            && r.as_os_str().is_empty()
+        {
+            // iceoryx2 would put its `nodes/` and `services/` folders under `/`.
+            return Err((
+                "iceoryx2_root",
+                "is empty (a folder such as \"/tmp/iceoryx2\")".into(),
             ));
         }
         if !(1..=60_000).contains(&self.heartbeat_ms) {

@@ -100,7 +100,7 @@ pub fn iceoryx2_config(
             let text = path.to_string_lossy().to_string();
             // iceoryx2 (0.10) reads the file's bytes into a `String` unchecked: a file that is
             // not UTF-8 must be refused here, or its parser panics on it.
-            let bytes = std::fs::read(&path).map_err(|e| {
+            let bytes = crate::input::read(&path, crate::input::MAX_CONFIG_BYTES).map_err(|e| {
                 IpcError::Setup(format!("cannot read iceoryx2 config `{text}`: {e}"))
             })?;
             if let Err(e) = std::str::from_utf8(&bytes) {
@@ -121,7 +121,21 @@ pub fn iceoryx2_config(
             .map_err(|e| IpcError::Setup(format!("iceoryx2_prefix `{prefix}`: {e:?}")))?;
     }
     if let Some(root) = &dep.iceoryx2_root {
-        let mut text = file.resolve(root).to_string_lossy().to_string();
+        let resolved = file.resolve(root);
+        // iceoryx2 creates the root's missing folders itself; a file in the way would only
+        // show as an `InternalError` when the first node is created.
+        if let Some(blocker) = resolved
+            .ancestors()
+            .find(|a| a.exists())
+            .filter(|a| !a.is_dir())
+        {
+            return Err(IpcError::Setup(format!(
+                "iceoryx2_root `{}`: `{}` is not a folder",
+                resolved.display(),
+                blocker.display()
+            )));
+        }
+        let mut text = resolved.to_string_lossy().to_string();
         if !text.ends_with('/') {
             text.push('/');
         }
@@ -147,7 +161,12 @@ impl Ipc {
             .config(&config)
             .signal_handling_mode(SignalHandlingMode::Disabled)
             .create::<Svc>()
-            .map_err(|e| IpcError::Setup(format!("cannot create node `{node_name}`: {e:?}")))?;
+            .map_err(|e| {
+                IpcError::Setup(format!(
+                    "cannot create node `{node_name}` under iceoryx2 root `{}`: {e:?}",
+                    config.global.root_path()
+                ))
+            })?;
         Ok(Ipc {
             node: std::mem::ManuallyDrop::new(node),
             instance: dep.instance.clone(),

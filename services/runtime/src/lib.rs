@@ -10,6 +10,7 @@ pub mod config;
 pub mod config_paths;
 pub mod control;
 pub mod heartbeat;
+pub mod input;
 pub mod ipc;
 pub mod limits;
 pub mod logging;

@@ -24,6 +24,12 @@ pub fn install() -> Result<(), String> {
             }
         })
         .map_err(|e| format!("cannot install the SIGINT/SIGTERM handler: {e}"));
+        // A write past `ulimit -f` then fails with EFBIG, an error the output rules clean up
+        // after, instead of SIGXFSZ killing the process with its temporaries left behind.
+        // SAFETY: setting a signal's disposition to SIG_IGN touches no memory of ours.
+        unsafe {
+            libc::signal(libc::SIGXFSZ, libc::SIG_IGN);
+        }
         INSTALLED.store(result.is_ok(), Ordering::SeqCst);
     });
     result

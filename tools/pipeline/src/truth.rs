@@ -8,6 +8,7 @@ pub use evcatch_camera::truth_csv::{TruthThrow, parse_truth};
 
 /// Reads a truth CSV by its header's column names; any bad row is an error naming the line.
 pub fn read_truth(path: &Path) -> Result<Vec<TruthThrow>, String> {
-    let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
+    let text = evcatch_runtime::input::read_to_string(path, evcatch_runtime::input::MAX_DATA_BYTES)
+        .map_err(|e| format!("{}: {e}", path.display()))?;
     parse_truth(&text).map_err(|e| format!("{}: {e}", path.display()))
 }

@@ -91,9 +91,14 @@ fn check_predictor_models(file: &ConfigFile) -> Result<(), CliError> {
 /// Checks every file `file` names and the sections' agreement.
 pub fn check_files(file: &ConfigFile) -> Result<(), CliError> {
     let dep: DeploymentConfig = file.section("deployment")?;
-    if dep.iceoryx2_config.is_some() {
+    if dep.iceoryx2_config.is_some() || dep.iceoryx2_root.is_some() {
+        let key = if dep.iceoryx2_config.is_some() {
+            "iceoryx2_config"
+        } else {
+            "iceoryx2_root"
+        };
         evcatch_runtime::ipc::iceoryx2_config(file, &dep)
-            .map_err(|e| value(file, "deployment", "iceoryx2_config", e.to_string()))?;
+            .map_err(|e| value(file, "deployment", key, e.to_string()))?;
     }
     let sensor = sensor(file)?;
     let setup: evcatch_geometry::SetupConfig = file.section("setup")?;

@@ -28,8 +28,9 @@ fn generated() -> String {
 /// Prints the schema.
 pub fn run(a: SchemaArgs) -> Result<(), CliError> {
     if let Some(path) = a.write {
-        let text = std::fs::read_to_string(&path)
-            .map_err(|e| CliError::Other(format!("{}: {e}", path.display())))?;
+        let text =
+            evcatch_runtime::input::read_to_string(&path, evcatch_runtime::input::MAX_CONFIG_BYTES)
+                .map_err(|e| CliError::Other(format!("{}: {e}", path.display())))?;
         let head = text.split_once(MARKER).map(|(h, _)| h).ok_or_else(|| {
             CliError::Usage(format!("{} has no marker line `{MARKER}`", path.display()))
         })?;

@@ -213,7 +213,7 @@ pub struct Opened {
 pub fn open_reader_with(path: &Path, options: &ReaderOptions) -> Result<Opened, FormatError> {
     let format = detect_file(path)?;
     let open_input = || -> Result<Box<dyn Read>, FormatError> {
-        let file = std::fs::File::open(path).map_err(|e| FormatError::io(0, &e))?;
+        let file = evcatch_runtime::input::open(path).map_err(|e| FormatError::io(0, &e))?;
         Ok(Box::new(std::io::BufReader::with_capacity(1 << 16, file)))
     };
     let mut notes = Vec::new();
@@ -256,7 +256,7 @@ pub fn open_reader_with(path: &Path, options: &ReaderOptions) -> Result<Opened, 
 
 /// The format of the file at `path`, from its first bytes.
 fn detect_file(path: &Path) -> Result<Format, FormatError> {
-    let mut f = std::fs::File::open(path).map_err(|e| FormatError::io(0, &e))?;
+    let mut f = evcatch_runtime::input::open(path).map_err(|e| FormatError::io(0, &e))?;
     let mut head = vec![0u8; 4096];
     let mut n = 0;
     while n < head.len() {
@@ -280,7 +280,7 @@ fn detect_file(path: &Path) -> Result<Format, FormatError> {
 /// Opens a recording, detecting its format from its first bytes (a YARP log: the left camera).
 pub fn open_reader(path: &Path) -> Result<Box<dyn EventReader>, FormatError> {
     let format = detect_file(path)?;
-    let file = std::fs::File::open(path).map_err(|e| FormatError::io(0, &e))?;
+    let file = evcatch_runtime::input::open(path).map_err(|e| FormatError::io(0, &e))?;
     let input = std::io::BufReader::with_capacity(1 << 16, file);
     reader_for(format, Box::new(input))
 }

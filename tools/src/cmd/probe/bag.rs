@@ -492,7 +492,8 @@ impl Recording {
 /// Reads and checks a whole recording: any problem is one error naming the file.
 pub fn load(path: &Path) -> Result<Recording, CliError> {
     let fail = |what: String| CliError::Other(format!("{}: {what}", path.display()));
-    let buf = std::fs::read(path).map_err(|e| fail(e.to_string()))?;
+    let buf = evcatch_runtime::input::read(path, evcatch_runtime::input::MAX_DATA_BYTES)
+        .map_err(|e| fail(e.to_string()))?;
     if !buf.starts_with(mcap::MAGIC) {
         return Err(fail("not an MCAP file (no MCAP magic at the start)".into()));
     }
