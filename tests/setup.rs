@@ -215,7 +215,13 @@ fn a_right_to_left_lab_is_set_up_from_its_recorded_session() {
 /// Closed-form throws of a right-to-left lab at `px_per_m`, bouncing on `table_row` (ball
 /// centre one radius above it) with restitution `e` and tangential loss `loss`, sampled every
 /// 2 ms with ±0.3 px of deterministic jitter, as another tracker would write them.
-fn closed_form_tracks(n: usize, px_per_m: f64, table_row: f64, e: f64, loss: f64) -> String {
+pub(crate) fn closed_form_tracks(
+    n: usize,
+    px_per_m: f64,
+    table_row: f64,
+    e: f64,
+    loss: f64,
+) -> String {
     let g = 9.81 * px_per_m;
     let bounce_row = table_row - 0.025 * px_per_m;
     let mut csv = String::from("trajectory,t_us,x_px,y_px\n");
@@ -268,6 +274,7 @@ fn a_lab_is_set_up_from_track_csvs_alone() {
     std::fs::write(&more, closed_form_tracks(12, 190.0, 170.0, 0.78, 0.1)).expect("write");
     let out = sb.dir.join("lab");
     let no_models = sb.dir.join("no-models");
+    std::fs::create_dir_all(&no_models).expect("an empty models folder");
     let (report, px_per_m, table, _) = set_up(
         &mut sb,
         &[

@@ -12,6 +12,7 @@ mod config_errors;
 mod deployment;
 mod faults;
 mod hostile;
+mod hostile_files;
 mod hostile_reads;
 mod live;
 mod offline_live;

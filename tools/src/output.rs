@@ -160,6 +160,21 @@ pub fn preflight(path: &Path) -> Result<(), CliError> {
     }
 }
 
+/// Checks, before a long run, that the output folder `path` can be made: not an input, and
+/// no file where one of its missing ancestors would go ([`OutputDir::create`] makes those).
+pub fn preflight_dir(path: &Path) -> Result<(), CliError> {
+    refuse_inputs(path, &[])?;
+    let target = follow_links(path)?;
+    match target.ancestors().skip(1).find(|a| a.exists()) {
+        Some(a) if !a.is_dir() => Err(CliError::Usage(format!(
+            "{}: {} is a file, not a folder",
+            path.display(),
+            a.display()
+        ))),
+        _ => Ok(()),
+    }
+}
+
 /// Refuses two outputs of one verb that are the same file (the later would silently win).
 pub fn refuse_same_outputs(outputs: &[&Path]) -> Result<(), CliError> {
     for (i, a) in outputs.iter().enumerate() {

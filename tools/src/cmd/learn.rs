@@ -281,9 +281,18 @@ fn positive_scale(flag: &str, v: Option<f64>) -> Result<Option<f64>, CliError> {
     }
 }
 
+/// Most epochs a training or fine-tuning run may ask for (the shipped recipes use 8–40; a
+/// typo such as 1e9 would otherwise run for years).
+pub const MAX_EPOCHS: usize = 10_000;
+
 fn check_train_args(epochs: usize, lr: f64, decay: f64) -> Result<(), CliError> {
     if epochs == 0 {
         return Err(CliError::Usage("--epochs must be at least 1".into()));
+    }
+    if epochs > MAX_EPOCHS {
+        return Err(CliError::Usage(format!(
+            "--epochs {epochs} is outside 1..={MAX_EPOCHS}"
+        )));
     }
     if !(lr.is_finite() && lr > 0.0 && lr < 1.0 && decay.is_finite() && decay > 0.0 && decay <= 1.0)
     {
@@ -474,10 +483,13 @@ pub fn train_cmd(a: TrainArgs) -> Result<(), CliError> {
         loss: Loss::Mse,
         tbptt: a.tbptt,
     };
-    let ds_manifest: serde_json::Value = std::fs::read_to_string(a.data.join("manifest.json"))
-        .ok()
-        .and_then(|t| serde_json::from_str(&t).ok())
-        .unwrap_or(serde_json::Value::Null);
+    let ds_manifest: serde_json::Value = evcatch_runtime::input::read_to_string(
+        &a.data.join("manifest.json"),
+        evcatch_runtime::input::MAX_CONFIG_BYTES,
+    )
+    .ok()
+    .and_then(|t| serde_json::from_str(&t).ok())
+    .unwrap_or(serde_json::Value::Null);
     let mut normalisation = Normalisation::default();
     if let Some(v) = positive_scale("--input-scale-px", a.input_scale_px)? {
         normalisation.x_scale = v;
@@ -791,7 +803,8 @@ pub fn finetune(a: FinetuneArgs) -> Result<(), CliError> {
 /// Reads `trajectory,t_us,x_px,y_px` (dt computed per trajectory; rows of several
 /// trajectories may be interleaved).
 pub fn read_track_csv(p: &Path) -> Result<Vec<(u32, Vec<TrackInput>)>, CliError> {
-    let text = std::fs::read_to_string(p).map_err(|e| other(format!("{}: {e}", p.display())))?;
+    let text = evcatch_runtime::input::read_to_string(p, evcatch_runtime::input::MAX_DATA_BYTES)
+        .map_err(|e| other(format!("{}: {e}", p.display())))?;
     let tracks = evcatch_tracker::track_csv::parse_track_csv(&text)
         .map_err(|e| other(format!("{}: {e}", p.display())))?;
     Ok(tracks

@@ -433,6 +433,9 @@ pub(super) fn collect(a: &FormatsArgs) -> Result<Section, CliError> {
 
 /// Runs every recording benchmark and prints the table.
 pub fn run(a: FormatsArgs) -> Result<(), CliError> {
+    // 0 throws would mean "throw for ever" to the simulator.
+    crate::cmd::in_range("--throws", a.throws, 1..=1_000)?;
+    crate::cmd::in_range("--events", a.events, 1..=200_000_000)?;
     let (rows, skipped) = measure(&a)?;
     for s in &skipped {
         eprintln!("{s}");

@@ -8,7 +8,7 @@
 
 use super::report::{Row, Section};
 use super::stats::{Summary, summarize};
-use crate::cmd::CliError;
+use crate::cmd::{CliError, in_range};
 use evcatch_runtime::wait_loop::{self, Flow};
 use evcatch_runtime::{ConfigFile, DeploymentConfig, Ipc, WaitMode, monotonic_ns};
 use iceoryx2::prelude::*;
@@ -588,6 +588,9 @@ pub(super) fn collect(a: &IpcArgs) -> Result<Section, CliError> {
 
 /// Runs both modes, both sides, and prints the comparison.
 pub fn run(a: IpcArgs) -> Result<(), CliError> {
+    in_range("--iterations", a.iterations, 1..=100_000_000)?;
+    in_range("--waitset-iterations", a.waitset_iterations, 1..=10_000_000)?;
+    in_range("--warmup", a.warmup, 0..=10_000_000)?;
     evcatch_runtime::logging::init("warn", "bench");
     let rows = measure(&a)?;
     if a.json {

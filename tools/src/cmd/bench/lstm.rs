@@ -381,6 +381,13 @@ pub(super) fn collect(a: &LstmArgs) -> Result<Section, CliError> {
 /// Runs the step benchmark and the PyTorch baseline (when PyTorch is installed) and prints
 /// them.
 pub fn run(a: LstmArgs) -> Result<(), CliError> {
+    crate::cmd::in_range(
+        "--hidden",
+        a.hidden,
+        1..=evcatch_predictor::model::MAX_HIDDEN,
+    )?;
+    crate::cmd::in_range("--steps", a.steps, 1..=100_000_000)?;
+    crate::cmd::in_range("--rounds", a.rounds, 1..=1_000)?;
     let Outcome {
         rounds,
         sink,

@@ -172,6 +172,7 @@ pub(super) fn collect(a: &TrackerArgs) -> Result<Section, CliError> {
 
 /// Runs the benchmark and prints it.
 pub fn run(a: TrackerArgs) -> Result<(), CliError> {
+    crate::cmd::in_range("--passes", a.passes, 1..=1_000)?;
     let o = measure(&a)?;
     for n in &o.notes {
         eprintln!("{n}");

@@ -130,9 +130,17 @@ fn from_recordings(
     for (k, p) in paths.iter().enumerate() {
         let sz =
             sensor.map(|(width, height)| evcatch_camera::formats::SensorSize { width, height });
-        let mut src =
-            ReplaySource::open(p, sz).map_err(|e| other(format!("{}: {e}", p.display())))?;
+        // The source's errors name the recording.
+        let mut src = ReplaySource::open(p, sz).map_err(other)?;
         let s = src.sensor();
+        if let Some((w, h)) = size.filter(|&(w, h)| (w, h) != (s.width, s.height)) {
+            return Err(CliError::Usage(format!(
+                "{} is {}x{} but the recordings before it are {w}x{h}: one lab is one camera",
+                p.display(),
+                s.width,
+                s.height
+            )));
+        }
         size = Some((s.width, s.height));
         if column >= s.width as f64 {
             return Err(CliError::Usage(format!(
@@ -141,6 +149,7 @@ fn from_recordings(
                 p.display()
             )));
         }
+        let before = [per_dir[0].1.len(), per_dir[1].1.len()];
         let mut trackers: Vec<MultiTracker> = dirs
             .iter()
             .map(|&direction| {
@@ -155,9 +164,7 @@ fn from_recordings(
         loop {
             chunk.clear();
             t += 100_000;
-            let more = src
-                .fill(t, &mut chunk)
-                .map_err(|e| other(format!("{}: {e}", p.display())))?;
+            let more = src.fill(t, &mut chunk).map_err(other)?;
             for m in &mut trackers {
                 m.push(&chunk.events);
             }
@@ -202,14 +209,8 @@ fn from_recordings(
         eprintln!(
             "setup: {}: {} / {} throws cross column {column} left-to-right / right-to-left",
             p.display(),
-            per_dir[0]
-                .2
-                .get(Sampling::Events.as_str())
-                .map_or(0, Vec::len),
-            per_dir[1]
-                .2
-                .get(Sampling::Events.as_str())
-                .map_or(0, Vec::len)
+            per_dir[0].1.len() - before[0],
+            per_dir[1].1.len() - before[1],
         );
     }
     let counts = [per_dir[0].1.len(), per_dir[1].1.len()];
@@ -223,6 +224,29 @@ fn from_recordings(
         labelled,
         sensor: size,
     })
+}
+
+/// Refuses a recording or track file given twice (under any spelling, or a link to it): its
+/// throws would sit in the held-out folds and, as copies, in the folds fitted, which makes
+/// every candidate look better than it is.
+fn refuse_duplicates<'p>(paths: impl Iterator<Item = &'p PathBuf>) -> Result<(), CliError> {
+    use std::os::unix::fs::MetadataExt;
+    let mut seen: Vec<((u64, u64), &PathBuf)> = vec![];
+    for p in paths {
+        let Ok(m) = std::fs::metadata(p) else {
+            continue; // reported by the reader, with its own words
+        };
+        let id = (m.dev(), m.ino());
+        if let Some((_, first)) = seen.iter().find(|(i, _)| *i == id) {
+            return Err(CliError::Usage(format!(
+                "{} and {} are the same file: give each recording once",
+                first.display(),
+                p.display()
+            )));
+        }
+        seen.push((id, p));
+    }
+    Ok(())
 }
 
 /// The direction most throws cross the column in; refuses a session of both.
@@ -321,17 +345,17 @@ pub fn run(a: SetupArgs) -> Result<(), CliError> {
             "--hold-out-every must be at least 2".into(),
         ));
     }
-    if a.epochs == 0 || a.threads == 0 {
-        return Err(CliError::Usage(
-            "--epochs and --threads must be at least 1".into(),
-        ));
-    }
+    super::in_range("--epochs", a.epochs, 1..=super::learn::MAX_EPOCHS)?;
+    super::in_range("--threads", a.threads, 1..=1024)?;
     if a.out.exists() && std::fs::read_dir(&a.out).map_or(true, |mut d| d.next().is_some()) {
         return Err(CliError::Usage(format!(
             "{} exists and is not empty: set up into a new folder",
             a.out.display()
         )));
     }
+    // Where the folder will be made, checked before the minutes of fitting.
+    crate::output::preflight_dir(&a.out)?;
+    refuse_duplicates(a.recordings.iter().chain(&a.tracks))?;
     let base = super::load_config(a.config.clone())?;
     // The lab's config is the base with setup's choices over it: a section of the base the
     // services would refuse is refused now, not after the minutes of fitting.
@@ -388,6 +412,16 @@ pub fn run(a: SetupArgs) -> Result<(), CliError> {
         }
         Folds::by_throw(&session.full_ids, k)
     };
+    // After the session's own errors, before the fitting and fine-tuning: the default is
+    // relative to the working folder, and a wrong one would silently fit physics alone.
+    if !a.models.is_dir() {
+        return Err(CliError::Usage(format!(
+            "--models {}: no such folder (setup fine-tunes the shipped models: run it from the \
+             checkout, or give the folder; an empty one sets up the physics baseline only)",
+            a.models.display()
+        )));
+    }
+
     let k = split.len();
     eprintln!(
         "setup: {n_throws} throws, travelling {}; fitting on all of them, and {k} times without {} to measure the candidates",

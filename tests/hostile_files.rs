@@ -1,0 +1,203 @@
+//! The third hostile sweep: special files where a file is read (a FIFO with no writer blocked
+//! `open` for ever; /dev/zero was read until memory ran out), flags with no upper bound that
+//! panicked, aborted or ran for ever, iceoryx2 roots that cannot be a folder, and `setup`
+//! inputs that fitted one lab over two cameras or one recording twice. Each row must end with
+//! its code and one `evcatch: error:` line within the harness's timeout.
+
+use crate::harness::Sandbox;
+use crate::harness::cases::{case, run_cases};
+use std::path::Path;
+use std::time::Duration;
+
+fn mkfifo(path: &Path) {
+    let c = std::ffi::CString::new(path.to_str().expect("utf-8 path")).expect("no NUL");
+    // SAFETY: mkfifo on a NUL-terminated path in the sandbox.
+    assert_eq!(unsafe { libc::mkfifo(c.as_ptr(), 0o600) }, 0, "mkfifo");
+}
+
+#[test]
+fn special_files_unbounded_flags_and_impossible_roots_end_with_one_line() {
+    let mut sb = Sandbox::new("");
+    let d = |name: &str| sb.dir.join(name).display().to_string();
+    mkfifo(&sb.dir.join("fifo"));
+    let track = "trajectory,t_us,x_px,y_px\n1,0,10,20\n1,5000,20,22\n1,10000,30,25\n";
+    sb.write("t.csv", track);
+    sb.write("afile", "x\n");
+    let base = std::fs::read_to_string(&sb.config).expect("sandbox config");
+    let root = |name: &str, root: &str| {
+        // The sandbox's own root line replaced (a second key would be a TOML error).
+        let text: String = base
+            .lines()
+            .map(|l| {
+                if l.starts_with("iceoryx2_root") {
+                    format!("iceoryx2_root = \"{root}\"\n")
+                } else {
+                    format!("{l}\n")
+                }
+            })
+            .collect();
+        sb.write(name, &text).display().to_string()
+    };
+    let empty_root = root("empty-root.toml", "");
+    let file_root = root("file-root.toml", &format!("{}/iox2", d("afile")));
+    let named_fifo = sb
+        .write(
+            "fifo-model.toml",
+            &format!("{base}[predictor]\nmodel = \"fifo\"\n"),
+        )
+        .display()
+        .to_string();
+    let models = sb.dir.join("models");
+    std::fs::create_dir_all(&models).expect("models folder");
+    let setup = |extra: &[&str]| -> Vec<String> {
+        let mut v: Vec<String> = ["setup", "--interception-x", "290", "--models"]
+            .iter()
+            .map(|s| s.to_string())
+            .chain([models.display().to_string()])
+            .collect();
+        v.extend(extra.iter().map(|s| s.to_string()));
+        v
+    };
+    let fifo = d("fifo");
+    let t = d("t.csv");
+    let mut rows = vec![
+        case("a FIFO as recording", &["info", &fifo], 1, "pipe or socket"),
+        case("a FIFO as config", &["config", &fifo], 2, "pipe or socket"),
+        case(
+            "/dev/zero as config",
+            &["config", "/dev/zero"],
+            2,
+            "is a device",
+        ),
+        case(
+            "a FIFO as model",
+            &["predict", &t, "--model", &fifo],
+            1,
+            "pipe or socket",
+        ),
+        case(
+            "a FIFO named as the config's model",
+            &["config", &named_fifo],
+            2,
+            "pipe or socket",
+        ),
+        case(
+            "a FIFO as calibration pairs",
+            &["calibrate", &fifo],
+            1,
+            "pipe or socket",
+        ),
+        case(
+            "/dev/urandom as track CSV",
+            &["predict", "/dev/urandom", "--model", "physics"],
+            1,
+            "is a device",
+        ),
+        case(
+            "an empty iceoryx2 root",
+            &["config", &empty_root],
+            2,
+            "iceoryx2_root",
+        ),
+        case(
+            "an iceoryx2 root under a file",
+            &["config", &file_root],
+            2,
+            "is not a folder",
+        ),
+        case(
+            "bench formats --throws 0 (for ever, to the simulator)",
+            &[
+                "bench",
+                "formats",
+                "--throws",
+                "0",
+                "--python",
+                "/bin/false",
+            ],
+            2,
+            "--throws",
+        ),
+        case(
+            "bench lstm --hidden 100000",
+            &[
+                "bench",
+                "lstm",
+                "--hidden",
+                "100000",
+                "--python",
+                "/bin/false",
+            ],
+            2,
+            "--hidden",
+        ),
+        case(
+            "bench ipc --iterations u64::MAX",
+            &["bench", "ipc", "--iterations", "18446744073709551615"],
+            2,
+            "--iterations",
+        ),
+    ];
+    let out = d("lab");
+    for (what, extra, says) in [
+        (
+            "setup --threads 100000",
+            vec!["--tracks", &t, "--threads", "100000", "--out", &out],
+            "--threads",
+        ),
+        (
+            "setup --epochs 1e9",
+            vec!["--tracks", &t, "--epochs", "1000000000", "--out", &out],
+            "--epochs",
+        ),
+        (
+            "setup with one track file twice",
+            vec!["--tracks", &t, &t, "--out", &out],
+            "the same file",
+        ),
+        (
+            "setup --out under a file",
+            vec!["--tracks", &t, "--out", &format!("{t}/lab")],
+            "is a file, not a folder",
+        ),
+    ] {
+        rows.push(crate::harness::cases::Case {
+            what,
+            args: setup(&extra),
+            code: 2,
+            says,
+        });
+    }
+    // Checked once the throws are read (their errors come first), before any fitting.
+    let throws = sb
+        .write(
+            "throws.csv",
+            &crate::setup::closed_form_tracks(16, 190.0, 170.0, 0.8, 0.1),
+        )
+        .display()
+        .to_string();
+    rows.push(case(
+        "setup from a models folder that is not there",
+        &[
+            "setup",
+            "--tracks",
+            &throws,
+            "--interception-x",
+            "25",
+            "--models",
+            &d("no-models"),
+            "--out",
+            &out,
+        ],
+        2,
+        "no such folder",
+    ));
+    let failures = run_cases(&mut sb, &rows, Duration::from_secs(60), |_, _| None);
+    assert!(failures.is_empty(), "{}", failures.join("\n"));
+    assert!(!sb.dir.join("lab").exists(), "setup wrote its folder");
+    assert_eq!(
+        std::fs::read_to_string(sb.dir.join("t.csv")).expect("read"),
+        track
+    );
+    sb.finish();
+}
