@@ -65,7 +65,7 @@ pub fn run(a: TrackArgs) -> Result<(), CliError> {
     let reference = match &a.reference {
         Some(p) => Some(
             parse_reference(
-                &std::fs::read_to_string(p)
+                &evcatch_runtime::input::read_to_string(p, evcatch_runtime::input::MAX_DATA_BYTES)
                     .map_err(|e| CliError::Other(format!("{}: {e}", p.display())))?,
             )
             .map_err(|e| CliError::Other(format!("{}: {e}", p.display())))?,
@@ -80,12 +80,14 @@ pub fn run(a: TrackArgs) -> Result<(), CliError> {
     let mut chunk = Chunk::default();
     let mut t = src.start_us().map_err(|e| CliError::Other(e.to_string()))?;
     let mut quiet_since = t;
+    let mut delivered = 0u64;
     loop {
         chunk.clear();
         t += 10_000;
         let more = src
             .fill(t, &mut chunk)
             .map_err(|e| CliError::Other(e.to_string()))?;
+        delivered += chunk.events.len() as u64;
         core.push_events(&chunk.events, &mut |p| points.push(p));
         core.advance(t, &mut |p| points.push(p));
         if !more {
@@ -98,6 +100,20 @@ pub fn run(a: TrackArgs) -> Result<(), CliError> {
             t = evcatch_camera::source::skip_settled_gap(&mut src, t, 10_000, quiet_since)
                 .map_err(|e| CliError::Other(e.to_string()))?;
         }
+    }
+    // A `--sensor` too small for an ECD or YARP file drops its events; without a word the
+    // CSV would just come out empty.
+    let skipped: u64 = src.report().skipped.iter().map(|(_, n)| n).sum();
+    if delivered == 0 && src.dropped() + skipped > 0 {
+        return Err(CliError::Other(format!(
+            "{}: all {} events were dropped (outside the {width}x{height} sensor or out of time \
+             order): check --sensor",
+            a.recording.display(),
+            src.dropped() + skipped
+        )));
+    }
+    for (what, n) in src.report().skipped {
+        eprintln!("track: skipped {n} {what}");
     }
     let mut text = String::from("trajectory,t_us,x_px,y_px\n");
     for p in &points {

@@ -398,6 +398,9 @@ struct EchoOpts {
     timeout: Option<Duration>,
 }
 
+/// How long `echo` waits in silence before it says that nothing arrives.
+const QUIET_NOTE_AFTER: Duration = Duration::from_secs(3);
+
 /// Runs the wait loop until `count` samples were printed, a timeout, or Ctrl-C.
 fn echo_loop(
     listener: Option<&iceoryx2::port::listener::Listener<evcatch_runtime::ipc::Svc>>,
@@ -405,13 +408,22 @@ fn echo_loop(
     mut drain: impl FnMut() -> Result<u64, CliError>,
 ) -> Result<(), CliError> {
     let start = Instant::now();
-    let mut seen = 0;
+    let (mut seen, mut said) = (0, false);
     let exit = wait_loop::run(
         &[listener],
         WaitMode::Waitset,
         Duration::from_millis(20),
         || {
             seen += drain()?;
+            // Like `ros2 topic echo` it waits for a publisher; but not without a word.
+            if seen == 0 && !said && start.elapsed() > QUIET_NOTE_AFTER {
+                eprintln!(
+                    "probe: nothing received in {} s: is the deployment running with this \
+                     config? (waiting; --timeout S gives up)",
+                    QUIET_NOTE_AFTER.as_secs()
+                );
+                said = true;
+            }
             if opts.count.is_some_and(|c| seen >= c) {
                 return Ok(Flow::Stop);
             }
