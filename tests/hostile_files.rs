@@ -7,6 +7,7 @@
 use crate::harness::Sandbox;
 use crate::harness::cases::{case, run_cases};
 use std::path::Path;
+use std::process::Command;
 use std::time::Duration;
 
 fn mkfifo(path: &Path) {
@@ -199,5 +200,34 @@ fn special_files_unbounded_flags_and_impossible_roots_end_with_one_line() {
         std::fs::read_to_string(sb.dir.join("t.csv")).expect("read"),
         track
     );
+    sb.finish();
+}
+
+/// A write past the shell's file-size limit (`ulimit -f`) used to kill the process with
+/// SIGXFSZ, its temporary left behind; now the write fails, and the output rules clean up.
+#[test]
+fn a_write_past_the_file_size_limit_fails_and_leaves_no_temporary() {
+    let mut sb = Sandbox::new("");
+    let rec = sb.simulate("s.aedat4", (2, 3), &[]);
+    let out = sb.dir.join("big.evt3");
+    let mut sh = Command::new("sh");
+    // 64 kB: far less than two throws of events.
+    sh.arg("-c")
+        .arg("ulimit -f 128; exec \"$0\" convert \"$1\" \"$2\"")
+        .arg(env!("CARGO_BIN_EXE_evcatch"))
+        .arg(&rec)
+        .arg(&out);
+    let done = sb.run(sh, Duration::from_secs(60));
+    assert_eq!(done.status.code(), Some(1), "{}", done.stderr);
+    let lines = done.stderr_lines();
+    assert_eq!(lines.len(), 1, "{}", done.stderr);
+    assert!(lines[0].starts_with("evcatch: error:"), "{}", done.stderr);
+    let left: Vec<String> = std::fs::read_dir(&sb.dir)
+        .expect("sandbox")
+        .flatten()
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .filter(|n| n.contains("partial") || n == "big.evt3")
+        .collect();
+    assert!(left.is_empty(), "left {left:?}");
     sb.finish();
 }
