@@ -193,6 +193,15 @@ fn special_files_unbounded_flags_and_impossible_roots_end_with_one_line() {
         2,
         "no such folder",
     ));
+    // A bad `--calibration` is the file's error, not the config's `[planner] calibration`.
+    let rec = sb.simulate("r.evt3", (1, 5), &[]).display().to_string();
+    let bad_cal = sb.write("bad.calib.csv", "garbage\n").display().to_string();
+    rows.push(case(
+        "replay --calibration of a file that is no calibration",
+        &["replay", &rec, "--calibration", &bad_cal],
+        1,
+        "bad.calib.csv: line 1: expected the header",
+    ));
     let failures = run_cases(&mut sb, &rows, Duration::from_secs(60), |_, _| None);
     assert!(failures.is_empty(), "{}", failures.join("\n"));
     assert!(!sb.dir.join("lab").exists(), "setup wrote its folder");

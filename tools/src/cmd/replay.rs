@@ -84,6 +84,10 @@ pub fn run(a: ReplayArgs) -> Result<(), CliError> {
         .clone()
         .or_else(|| Some(beside(&a.recording, ".calib.csv")).filter(|p| p.exists()));
     if let Some(c) = &calibration {
+        // Read here first so that its errors name the file given (or found), not the config's
+        // `[planner] calibration` it replaces.
+        evcatch_planner::calibration::Calibration::load(c)
+            .map_err(|e| CliError::Other(e.to_string()))?;
         planner_cfg.calibration = std::path::absolute(c)
             .map_err(|e| CliError::Other(format!("{}: {e}", c.display())))?
             .to_string_lossy()

@@ -42,8 +42,8 @@ type Loaded = (String, Vec<Vec<Event>>, u16, u16);
 fn load(a: &TrackerArgs, notes: &mut Vec<String>) -> Result<Loaded, CliError> {
     let mut src: Box<dyn EventSource> = if a.recording.exists() {
         Box::new(
-            ReplaySource::open(&a.recording, None)
-                .map_err(|e| CliError::Other(format!("{}: {e}", a.recording.display())))?,
+            // The source's errors name the recording.
+            ReplaySource::open(&a.recording, None).map_err(|e| CliError::Other(e.to_string()))?,
         )
     } else {
         let mut cfg = CameraConfig::default();
