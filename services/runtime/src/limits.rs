@@ -19,6 +19,16 @@ pub fn check_sensor(width: u16, height: u16) -> Result<(), String> {
     }
 }
 
+/// `v` as an error line quotes it: as `Display` writes it, unless that runs past 24
+/// characters (f64's `Display` spells 1e300 with 301 digits), then in exponent form.
+pub fn show(v: impl std::fmt::Display) -> String {
+    let s = v.to_string();
+    match s.parse::<f64>() {
+        Ok(x) if s.len() > 24 => format!("{x:e}"),
+        _ => s,
+    }
+}
+
 /// The interception column, px: strictly inside a sensor `width` wide (the largest supported
 /// sensor when the width is not known yet).
 pub fn check_interception_x(x: f64, width: Option<u16>) -> Result<(), String> {
@@ -26,7 +36,10 @@ pub fn check_interception_x(x: f64, width: Option<u16>) -> Result<(), String> {
     if x.is_finite() && x > 0.0 && x < w {
         Ok(())
     } else {
-        Err(format!("{x} is outside the sensor's columns (0, {w})"))
+        Err(format!(
+            "{} is outside the sensor's columns (0, {w})",
+            show(x)
+        ))
     }
 }
 
@@ -41,7 +54,9 @@ pub fn check_track_point(x: f64, y: f64) -> Result<(), String> {
         Ok(())
     } else {
         Err(format!(
-            "({x}, {y}) px is further outside the image than any sensor ({w}x{h}) is wide"
+            "({}, {}) px is further outside the image than any sensor ({w}x{h}) is wide",
+            show(x),
+            show(y)
         ))
     }
 }
@@ -125,6 +140,20 @@ mod tests {
         for bad in [0.0, f64::NAN, -5.0, 2e6, f64::INFINITY] {
             assert!(check_sample_rate_hz(bad).is_err(), "{bad}");
         }
+    }
+
+    #[test]
+    fn long_numbers_are_quoted_in_exponent_form_and_others_as_written() {
+        assert_eq!(show(1e300), "1e300");
+        assert_eq!(show(1e-300), "1e-300");
+        assert_eq!(show(0.25), "0.25");
+        assert_eq!(show(u64::MAX), "18446744073709551615");
+        assert_eq!(show(f64::NAN), "NaN");
+        assert!(
+            check_interception_x(1e300, None)
+                .unwrap_err()
+                .starts_with("1e300 is outside")
+        );
     }
 
     #[test]

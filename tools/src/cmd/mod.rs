@@ -74,7 +74,8 @@ pub const MAX_SECONDS: f64 = 1e9;
 pub fn seconds_arg(what: &str, s: f64) -> Result<std::time::Duration, String> {
     if !(s.is_finite() && (0.0..=MAX_SECONDS).contains(&s)) {
         return Err(format!(
-            "{what} must be a number of seconds in 0..={MAX_SECONDS:e}, got {s}"
+            "{what} must be a number of seconds in 0..={MAX_SECONDS:e}, got {}",
+            evcatch_runtime::limits::show(s)
         ));
     }
     std::time::Duration::try_from_secs_f64(s).map_err(|e| format!("{what}: {e}"))
@@ -126,7 +127,8 @@ pub fn in_range<T: PartialOrd + std::fmt::Display + Copy>(
         Ok(v)
     } else {
         Err(CliError::Usage(format!(
-            "{what} {v} is outside {}..={}",
+            "{what} {} is outside {}..={}",
+            evcatch_runtime::limits::show(v),
             range.start(),
             range.end()
         )))

@@ -37,7 +37,7 @@ pub fn run(a: RunArgs) -> ExitCode {
         let d = match super::seconds_arg("--duration", d) {
             Ok(d) if !d.is_zero() => d,
             Ok(_) => {
-                eprintln!("evcatch: error: --duration must be a positive number of seconds");
+                eprintln!("evcatch: error: --duration must be more than 0 seconds, got 0");
                 return ExitCode::from(2);
             }
             Err(e) => {

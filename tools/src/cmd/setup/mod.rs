@@ -337,7 +337,7 @@ pub fn run(a: SetupArgs) -> Result<(), CliError> {
     if !(a.interception_x.is_finite() && (0.0..=4096.0).contains(&a.interception_x)) {
         return Err(CliError::Usage(format!(
             "--interception-x {} must be a column of the sensor",
-            a.interception_x
+            evcatch_runtime::limits::show(a.interception_x)
         )));
     }
     if a.hold_out_every < 2 {
