@@ -64,14 +64,19 @@ const MAX_PAIRS: usize = 5000;
 /// Largest |height| a pair may give, m.
 const MAX_HEIGHT_M: f64 = 10.0;
 
+/// The text of a calibration file (pairs CSV or TOML), a regular file of config size.
+fn read_text(path: &Path) -> Result<String, CalibrationError> {
+    evcatch_runtime::input::read_to_string(path, evcatch_runtime::input::MAX_CONFIG_BYTES).map_err(
+        |source| CalibrationError::Read {
+            path: path.to_path_buf(),
+            source,
+        },
+    )
+}
+
 /// Reads a pairs CSV (see the module doc) and checks it can determine a model.
 pub fn read_pairs_csv(path: &Path) -> Result<Vec<Pair>, CalibrationError> {
-    let text =
-        evcatch_runtime::input::read_to_string(path, evcatch_runtime::input::MAX_CONFIG_BYTES)
-            .map_err(|source| CalibrationError::Read {
-                path: path.to_path_buf(),
-                source,
-            })?;
+    let text = read_text(path)?;
     parse_pairs_csv(&text, &path.display().to_string())
 }
 
@@ -384,12 +389,7 @@ impl Calibration {
     /// [`fit_best`](super::fit_best). The kind is told by content; the `.csv` extension only
     /// decides for a file that looks like neither.
     pub fn load(path: &Path) -> Result<Calibration, CalibrationError> {
-        let text =
-            evcatch_runtime::input::read_to_string(path, evcatch_runtime::input::MAX_CONFIG_BYTES)
-                .map_err(|source| CalibrationError::Read {
-                    path: path.to_path_buf(),
-                    source,
-                })?;
+        let text = read_text(path)?;
         let origin = path.display().to_string();
         let Some(first) = text.lines().map(clean_line).find(|l| !l.is_empty()) else {
             return Err(CalibrationError::Data {
