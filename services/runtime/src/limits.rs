@@ -151,7 +151,7 @@ mod tests {
         assert_eq!(show(f64::NAN), "NaN");
         assert!(
             check_interception_x(1e300, None)
-                .unwrap_err()
+                .expect_err("1e300 is no column")
                 .starts_with("1e300 is outside")
         );
     }
