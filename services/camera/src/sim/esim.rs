@@ -56,6 +56,10 @@ impl Default for EsimConfig {
     }
 }
 
+/// Most events per second all hot pixels together may fire (a real sensor's whole bandwidth
+/// is of this order).
+const MAX_HOT_EVENTS_PER_S: f64 = 1e7;
+
 impl EsimConfig {
     /// Returns `(key, problem)` for the first invalid value.
     pub fn validate(&self) -> Result<(), (&'static str, String)> {
@@ -63,7 +67,9 @@ impl EsimConfig {
             ("contrast_on", self.contrast_on, 0.01, 5.0),
             ("contrast_off", self.contrast_off, 0.01, 5.0),
             ("contrast_sigma", self.contrast_sigma, 0.0, 1.0),
-            ("background_rate_hz", self.background_rate_hz, 0.0, 1e4),
+            // Per pixel: real sensors show 0.01–1 Hz; 100 Hz over a 640x480 sensor is 3·10⁷
+            // events/s, more than the simulated camera renders in real time.
+            ("background_rate_hz", self.background_rate_hz, 0.0, 100.0),
             ("hot_pixel_rate_hz", self.hot_pixel_rate_hz, 0.0, 1e6),
             ("max_step_px", self.max_step_px, 0.01, 10.0),
             ("ball_intensity", self.ball_intensity, 1e-3, 1.0),
@@ -89,6 +95,17 @@ impl EsimConfig {
             return Err((
                 "hot_pixels",
                 format!("{} is more than 10000", self.hot_pixels),
+            ));
+        }
+        // Each step's noise is held in memory at once: 10⁴ pixels at 10⁶ Hz asked 10 GB.
+        let hot_rate = self.hot_pixels as f64 * self.hot_pixel_rate_hz;
+        if hot_rate > MAX_HOT_EVENTS_PER_S {
+            return Err((
+                "hot_pixel_rate_hz",
+                format!(
+                    "{} hot pixels at {} Hz are {hot_rate:e} events/s, more than {MAX_HOT_EVENTS_PER_S:e}",
+                    self.hot_pixels, self.hot_pixel_rate_hz
+                ),
             ));
         }
         Ok(())

@@ -82,10 +82,18 @@ impl ThrowDistribution {
         if self.bounces[0] > self.bounces[1] || self.bounces[1] > 4 {
             return Err(("bounces", format!("{:?} must be lo ≤ hi ≤ 4", self.bounces)));
         }
-        if self.duration_s[1] > 5.0 || self.gap_s[0] < 0.0 {
+        if self.duration_s[1] > 5.0 {
+            return Err(("duration_s", "durations above 5 s are not supported".into()));
+        }
+        // Beyond an hour between throws the simulated clock (µs in an i64) is no longer the
+        // concern, the session is: 10⁹ throws of 1e18 s gaps overflowed it.
+        if self.gap_s[0] < 0.0 || self.gap_s[1] > 3600.0 {
             return Err((
-                "duration_s",
-                "durations above 5 s or negative gaps are not supported".into(),
+                "gap_s",
+                format!(
+                    "[{}, {}] must lie within 0..=3600 s",
+                    self.gap_s[0], self.gap_s[1]
+                ),
             ));
         }
         Ok(())
