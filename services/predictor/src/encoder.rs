@@ -27,6 +27,9 @@ const FEATURE_LIMIT: f32 = 8.0;
 /// Largest scale of any input or output unit (px or µs): a model file whose metadata scales
 /// an output by more answers rows and times beyond any lab.
 pub const MAX_SCALE: f64 = 1e9;
+/// Smallest such scale: below a thousandth of a px or µs the scaled inputs leave f32's range
+/// (a 1e-300 px input scale trained to NaN).
+pub const MIN_SCALE: f64 = 1e-3;
 /// The correction never shrinks below this fraction of its scale, however close the crossing.
 const MIN_CORRECTION_SHARE: f64 = 0.02;
 
@@ -76,8 +79,8 @@ impl PhysicsPrior {
             ("correction_t_scale_us", self.correction_t_scale_us),
             ("correction_horizon_us", self.correction_horizon_us),
         ] {
-            if !(v.is_finite() && v > 0.0 && v <= MAX_SCALE) {
-                return Err((k, format!("{v} must be positive, at most {MAX_SCALE:e}")));
+            if !(v.is_finite() && (MIN_SCALE..=MAX_SCALE).contains(&v)) {
+                return Err((k, format!("{v} is outside {MIN_SCALE:e}..={MAX_SCALE:e}")));
             }
         }
         self.physics.validate()

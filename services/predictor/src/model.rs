@@ -266,10 +266,10 @@ impl Model {
         .into_iter()
         .chain(normalisation.delta_scale_px.map(|v| ("delta_scale_px", v)))
         {
-            if !(v.is_finite() && v > 0.0 && v <= crate::encoder::MAX_SCALE) {
+            use crate::encoder::{MAX_SCALE, MIN_SCALE};
+            if !(v.is_finite() && (MIN_SCALE..=MAX_SCALE).contains(&v)) {
                 return Err(err(format!(
-                    "normalisation {k} = {v} must be positive, at most {:e}",
-                    crate::encoder::MAX_SCALE
+                    "normalisation {k} = {v} is outside {MIN_SCALE:e}..={MAX_SCALE:e}"
                 )));
             }
         }

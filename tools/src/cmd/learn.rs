@@ -97,6 +97,11 @@ pub fn dataset(a: DatasetArgs) -> Result<(), CliError> {
             "--train, --val and --test are all 0: nothing to make".into(),
         ));
     }
+    // The shipped recipe uses 5000 throws; a million is days of simulation (u32::MAX asked
+    // for 7 GB of result slots up front).
+    for (what, n) in [("--train", a.train), ("--val", a.val), ("--test", a.test)] {
+        super::in_range(what, n, 0..=1_000_000)?;
+    }
     let (mut cam, setup, trk) = configs(&a.config)?;
     if a.fast {
         evcatch_pipeline::dataset::fast_throws(&mut cam);
@@ -274,8 +279,18 @@ pub struct TrainArgs {
 /// An optional scale flag: when given, a positive number.
 fn positive_scale(flag: &str, v: Option<f64>) -> Result<Option<f64>, CliError> {
     match v {
-        Some(v) if !(v.is_finite() && v > 0.0) => {
-            Err(CliError::Usage(format!("{flag} {v} must be positive")))
+        Some(v)
+            if !(v.is_finite()
+                && (evcatch_predictor::encoder::MIN_SCALE
+                    ..=evcatch_predictor::encoder::MAX_SCALE)
+                    .contains(&v)) =>
+        {
+            Err(CliError::Usage(format!(
+                "{flag} {} is outside {:e}..={:e}",
+                evcatch_runtime::limits::show(v),
+                evcatch_predictor::encoder::MIN_SCALE,
+                evcatch_predictor::encoder::MAX_SCALE
+            )))
         }
         v => Ok(v),
     }
@@ -425,6 +440,13 @@ fn fit(
         0 => trained.start_val_loss,
         e => reports[e - 1].val_loss,
     };
+    // A model whose validation loss is not a number answers NaN: nothing is written.
+    if !best.is_finite() || trained.weights.check().is_err() {
+        return Err(CliError::Other(format!(
+            "{what}: training diverged (validation loss {best:e}); no model written — check \
+             the scales and the learning rate"
+        )));
+    }
     let mut meta = meta;
     meta.manifest["train_seconds"] = serde_json::json!(start.elapsed().as_secs_f64());
     meta.manifest["best_val_loss"] = serde_json::json!(best);
@@ -522,10 +544,12 @@ pub fn train_cmd(a: TrainArgs) -> Result<(), CliError> {
     cfg.loss = match a.huber_delta {
         None => loss_for(&meta),
         Some(0.0) => Loss::Mse,
-        Some(d) if d.is_finite() && d > 0.0 => Loss::Huber(d as f32),
+        // Within f32's comfortable range: 1e-300 became 0 as f32, and the loss NaN.
+        Some(d) if d.is_finite() && (1e-6..=1e6).contains(&d) => Loss::Huber(d as f32),
         Some(d) => {
             return Err(CliError::Usage(format!(
-                "--huber-delta {d} must be positive, or 0 for the MSE"
+                "--huber-delta {} must be in 1e-6..=1e6, or 0 for the MSE",
+                evcatch_runtime::limits::show(d)
             )));
         }
     };
