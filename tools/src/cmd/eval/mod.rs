@@ -170,8 +170,16 @@ fn other(e: impl std::fmt::Display) -> CliError {
 pub fn run(a: EvalArgs) -> Result<(), CliError> {
     let started = std::time::Instant::now();
     let file = super::load_config(a.config.clone())?;
-    if a.throws == 0 {
-        return Err(CliError::Usage("--throws must be at least 1".into()));
+    super::in_range("--throws", a.throws, 1..=100_000)?;
+    if let Some(s) = a
+        .field_sessions
+        .iter()
+        .enumerate()
+        .find_map(|(i, s)| a.field_sessions[..i].contains(s).then_some(s))
+    {
+        return Err(CliError::Usage(format!(
+            "--field-sessions names {s} twice: each session is counted once"
+        )));
     }
     let tracker: TrackerConfig = file.section("tracker")?;
     let predictor: PredictorConfig = file.section("predictor")?;
