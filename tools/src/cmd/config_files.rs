@@ -31,15 +31,21 @@ fn sensor(file: &ConfigFile) -> Result<Option<(u16, u16)>, CliError> {
             let Some(path) = cam.replay.file.as_deref().map(|p| file.resolve(p)) else {
                 return Err(value(file, "camera", "replay", "needs a file".into()));
             };
-            let override_ = cam
-                .replay
-                .sensor
-                .map(|[w, h]| evcatch_camera::formats::SensorSize {
-                    width: w,
-                    height: h,
-                });
+            // With the service's own options: a YARP channel on another format fails here.
+            let options = evcatch_camera::source::ReplayOptions {
+                sensor: cam
+                    .replay
+                    .sensor
+                    .map(|[w, h]| evcatch_camera::formats::SensorSize {
+                        width: w,
+                        height: h,
+                    }),
+                reader: evcatch_camera::formats::ReaderOptions {
+                    channel: cam.replay.channel,
+                },
+            };
             let bad = |e: String| value(file, "camera", "replay.file", e);
-            let mut src = evcatch_camera::ReplaySource::open(&path, override_)
+            let mut src = evcatch_camera::ReplaySource::open_with(&path, &options)
                 .map_err(|e| bad(e.to_string()))?;
             use evcatch_camera::EventSource;
             src.start_us().map_err(|e| bad(e.to_string()))?;
@@ -107,8 +113,17 @@ pub fn check_files(file: &ConfigFile) -> Result<(), CliError> {
         value(file, "setup", k, format!("{m}{on}"))
     })?;
     check_predictor_models(file)?;
+    check_supervision(file, &dep)?;
     let plan: evcatch_planner::config::PlannerConfig = file.section("planner")?;
-    if plan.calibration != "sim" {
+    if plan.calibration == "sim" {
+        // Rendered through the simulator's lens as the planner will: a lens that sees no
+        // calibration height would stop the planner after every service had started.
+        let cam: evcatch_camera::CameraConfig = file.section("camera")?;
+        evcatch_planner::config::load_calibration("sim", &cam.sim.lens, &setup, |p| {
+            file.resolve(p)
+        })
+        .map_err(|e| value(file, "planner", "calibration", e.to_string()))?;
+    } else {
         let path = file.resolve(Path::new(&plan.calibration));
         let cal = evcatch_planner::calibration::Calibration::load(&path)
             .map_err(|e| value(file, "planner", "calibration", e.to_string()))?;
@@ -124,6 +139,43 @@ pub fn check_files(file: &ConfigFile) -> Result<(), CliError> {
                     "{}: its pairs cover rows {lo}..{hi}, outside the {width}x{height} sensor",
                     path.display()
                 ),
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// The supervisor's settings that only make sense together with the deployment's: a deadline
+/// that a healthy service's heartbeats can meet, and executables that exist.
+fn check_supervision(file: &ConfigFile, dep: &DeploymentConfig) -> Result<(), CliError> {
+    let sup: evcatch_supervisor::config::SupervisorConfig = file.section("supervisor")?;
+    // Three periods: a heartbeat may be a period late under load without the service being
+    // hung (a deadline of 1 ms killed every service of a healthy deployment).
+    let least = 3 * dep.heartbeat_ms;
+    if sup.heartbeat_deadline_ms < least {
+        return Err(value(
+            file,
+            "supervisor",
+            "heartbeat_deadline_ms",
+            format!(
+                "{} ms is less than 3 × [deployment] heartbeat_ms ({} ms): healthy services \
+                 would be killed as hung",
+                sup.heartbeat_deadline_ms, dep.heartbeat_ms
+            ),
+        ));
+    }
+    for (service, exec) in &sup.exec {
+        let path = file.resolve(Path::new(exec));
+        let runnable = std::fs::metadata(&path).is_ok_and(|m| {
+            use std::os::unix::fs::PermissionsExt;
+            m.is_file() && m.permissions().mode() & 0o111 != 0
+        });
+        if !runnable {
+            return Err(value(
+                file,
+                "supervisor",
+                "exec",
+                format!("{service}: {} is not an executable file", path.display()),
             ));
         }
     }

@@ -18,6 +18,21 @@ pub struct RunArgs {
     throws: Option<u32>,
 }
 
+/// `--throws N` on a simulated camera that draws fewer would wait for ever on sensor noise.
+fn check_throws_to_come(file: &evcatch_runtime::ConfigFile, n: u32) -> Result<(), super::CliError> {
+    let cam: evcatch_camera::CameraConfig = file.section("camera")?;
+    if matches!(cam.source, evcatch_camera::config::Source::Sim)
+        && cam.sim.throws != 0
+        && n > cam.sim.throws
+    {
+        return Err(super::CliError::Usage(format!(
+            "--throws {n}: the simulated camera draws only {} ([camera.sim] throws)",
+            cam.sim.throws
+        )));
+    }
+    Ok(())
+}
+
 /// Runs the supervisor in this process; it starts the services as child processes.
 pub fn run(a: RunArgs) -> ExitCode {
     if let Some(n) = a.throws {
@@ -59,6 +74,9 @@ pub fn run(a: RunArgs) -> ExitCode {
         .map_err(super::CliError::from)
         .and_then(|(file, dep)| {
             super::config::check(&file)?;
+            if let Some(n) = a.throws {
+                check_throws_to_come(&file, n)?;
+            }
             // A second `run` of the instance: one line, before anything is logged.
             evcatch_supervisor::instance_lock::acquire_for(&file, &dep)
                 .map_err(super::CliError::Other)
