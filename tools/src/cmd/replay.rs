@@ -112,6 +112,13 @@ pub fn run(a: ReplayArgs) -> Result<(), CliError> {
         None => tracker.sampling.0.as_str().to_string(),
     });
     let sampling = SamplingName::try_from(sampling_name.clone()).map_err(CliError::Usage)?;
+    // `--sampling S --model M`: a model answers only the sampling it was trained for.
+    if let Some(s) = built.sampling.filter(|&s| s != sampling.0) {
+        return Err(CliError::Usage(format!(
+            "{model} was trained for `{}` samples, not the `{sampling_name}` asked",
+            s.as_str()
+        )));
+    }
     if !matches!(
         sampling.0,
         Sampling::Events | Sampling::Events33Hz | Sampling::Events10Hz | Sampling::Full
