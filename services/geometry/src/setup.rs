@@ -161,6 +161,20 @@ impl SetupConfig {
                 return Err((k, format!("{v} is outside {lo}..={hi}")));
             }
         }
+        // The table may lie below the image's bottom edge (a camera looking up at the
+        // throws), but not more than an image height below it: at row 8192 of a 240-row
+        // sensor every throw was simulated out of view and reported as thrown.
+        if let Some((_, h)) = sensor
+            && self.table_row_px > 2.0 * f64::from(h)
+        {
+            return Err((
+                "table_row_px",
+                format!(
+                    "{} is more than an image height below a {h}-row sensor",
+                    self.table_row_px
+                ),
+            ));
+        }
         Ok(())
     }
 }
@@ -212,6 +226,12 @@ mod tests {
             ..s
         };
         assert!(far.check(Some((304, 240))).is_err());
+        let low = SetupConfig {
+            table_row_px: 481.0,
+            ..s
+        };
+        assert!(low.check(Some((304, 240))).is_err());
+        assert!(low.check(Some((640, 480))).is_ok());
         for row in [-1.0, 0.0, f64::NAN] {
             let above = SetupConfig {
                 table_row_px: row,
