@@ -337,6 +337,8 @@ pub fn convert(a: ConvertArgs) -> Result<(), CliError> {
 
 /// Options of `evcatch simulate`.
 #[derive(clap::Args)]
+// A roll of −10° or a column given as −… must parse as a number, not as a flag.
+#[command(allow_negative_numbers = true)]
 pub struct SimulateArgs {
     /// Number of throws.
     #[arg(long, default_value_t = 10)]
