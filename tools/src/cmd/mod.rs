@@ -42,7 +42,8 @@ pub enum CliError {
 /// `text` with every control character escaped (`\n`, `\u{1b}`): an error that quotes a
 /// damaged file's bytes stays one line and sends the terminal no escape sequences.
 fn one_line(text: &str) -> String {
-    text.chars()
+    let plain: String = text
+        .chars()
         .map(|c| {
             if c.is_control() {
                 c.escape_default().to_string()
@@ -50,7 +51,32 @@ fn one_line(text: &str) -> String {
                 c.to_string()
             }
         })
-        .collect()
+        .collect();
+    compact_numbers(&plain)
+}
+
+/// Rewrites runs of digits (and a decimal point) longer than 24 characters in exponent form:
+/// the many messages that quote a value with f64's `Display` spell 1e300 with 301 digits.
+fn compact_numbers(text: &str) -> String {
+    let mut out = String::with_capacity(text.len());
+    let mut run = String::new();
+    let flush = |run: &mut String, out: &mut String| {
+        match run.parse::<f64>() {
+            Ok(x) if run.len() > 24 => out.push_str(&format!("{x:e}")),
+            _ => out.push_str(run),
+        }
+        run.clear();
+    };
+    for c in text.chars() {
+        if c.is_ascii_digit() || (c == '.' && !run.is_empty() && !run.contains('.')) {
+            run.push(c);
+        } else {
+            flush(&mut run, &mut out);
+            out.push(c);
+        }
+    }
+    flush(&mut run, &mut out);
+    out
 }
 
 /// Prints one error line and maps it to the exit code.
@@ -199,6 +225,21 @@ pub fn write_atomic(path: &std::path::Path, bytes: &[u8]) -> Result<(), CliError
 
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn long_numbers_in_an_error_line_are_written_in_exponent_form() {
+        let huge = format!("speed {} is outside 0..=100", 1e300);
+        assert_eq!(super::one_line(&huge), "speed 1e300 is outside 0..=100");
+        let tiny = format!("scale {} too small", 1e-300);
+        assert_eq!(super::one_line(&tiny), "scale 1e-300 too small");
+        // Ordinary numbers, versions and addresses stay as they are.
+        for keep in [
+            "u64 18446744073709551615 at 10.0.0.2:7 v1.2.3",
+            "0.25 and 1e9",
+        ] {
+            assert_eq!(super::one_line(keep), keep);
+        }
+    }
+
     #[test]
     fn an_error_quoting_control_bytes_stays_one_plain_line() {
         let quoted = "header `% geometry 304x240\u{1b}]0;pwned\u{7}\u{1b}[2J`\nnext\tline";
