@@ -1037,6 +1037,8 @@ pub fn accuracy(a: AccuracyArgs) -> Result<(), CliError> {
     // Every model is built and every sampling's trajectories labelled before a line is
     // printed: a bad model or recording is one error, not half a table.
     let mut runs = vec![];
+    // The learned models and their own samplings (the baseline answers any).
+    let mut learned: Vec<(&String, Sampling)> = vec![];
     for m in &a.model {
         let spec = spec_from(&file, Some(m), a.precision.as_deref(), Sampling::Events)?;
         let built = predictor(&spec, &setup)?;
@@ -1051,6 +1053,9 @@ pub fn accuracy(a: AccuracyArgs) -> Result<(), CliError> {
             }
             (own, f) => f.or(own).unwrap_or(Sampling::Events),
         };
+        if let Some(own) = built.sampling {
+            learned.push((m, own));
+        }
         runs.push((m, s, built.predictor));
     }
     let csv = a
@@ -1060,7 +1065,27 @@ pub fn accuracy(a: AccuracyArgs) -> Result<(), CliError> {
     // A dataset CSV is already labelled at one sampling: read once, it serves every model.
     let from_csv = if csv {
         let mut all = vec![];
-        for d in &a.data {
+        for (i, d) in a.data.iter().enumerate() {
+            if a.data[..i].contains(d) {
+                return Err(CliError::Usage(format!(
+                    "{} is given twice: its trajectories would count twice",
+                    d.display()
+                )));
+            }
+            // `evcatch dataset` names each CSV by its sampling: a model of another one
+            // would be scored on samples it never answers (1 s time errors, exit 0).
+            let named = d
+                .file_stem()
+                .and_then(|s| s.to_str())
+                .and_then(Sampling::from_name);
+            if let Some((m, s)) = named.and_then(|n| learned.iter().find(|(_, s)| *s != n)) {
+                return Err(CliError::Usage(format!(
+                    "--model {m} answers `{}` samples, but {} holds `{}` ones",
+                    s.as_str(),
+                    d.display(),
+                    named.map_or("", |n| n.as_str())
+                )));
+            }
             all.extend(read_csv(d).map_err(other)?);
         }
         Some(all)
