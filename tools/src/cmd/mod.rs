@@ -39,6 +39,18 @@ pub enum CliError {
     Other(String),
 }
 
+impl From<evcatch_runtime::ServiceError> for CliError {
+    /// A service core's error keeps its kind: a config error still exits 2.
+    fn from(e: evcatch_runtime::ServiceError) -> Self {
+        use evcatch_runtime::ServiceError;
+        match e {
+            ServiceError::Config(c) => CliError::Config(c),
+            ServiceError::Ipc(i) => CliError::Ipc(i),
+            ServiceError::Runtime(m) => CliError::Other(m),
+        }
+    }
+}
+
 /// `text` with every control character escaped (`\n`, `\u{1b}`): an error that quotes a
 /// damaged file's bytes stays one line and sends the terminal no escape sequences.
 fn one_line(text: &str) -> String {

@@ -161,7 +161,7 @@ pub fn run(a: ReplayArgs) -> Result<(), CliError> {
             ))
         })?;
     let (planner, calibration) =
-        planner_for(&file, &planner_cfg, &setup).map_err(|e| CliError::Other(e.to_string()))?;
+        planner_for(&file, &planner_cfg, &setup).map_err(CliError::from)?;
     let robot = SimPanda::new(&franka.line(), &franka.motion, 0)
         .map_err(|e| CliError::Other(e.to_string()))?;
     let chain = Chain {
