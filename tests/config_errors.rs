@@ -58,6 +58,25 @@ const CASES: &[(&str, &str, &[&str])] = &[
         &["[setup] table_row_px", "outside"],
     ),
     (
+        // The sandbox's heartbeat is 20 ms: a 30 ms deadline kills healthy services.
+        "a heartbeat deadline shorter than three heartbeats",
+        "[supervisor]\nheartbeat_deadline_ms = 30\n",
+        &[
+            "[supervisor] heartbeat_deadline_ms",
+            "3 × [deployment] heartbeat_ms",
+        ],
+    ),
+    (
+        "an exec that does not exist",
+        "[supervisor.exec]\npredictor = \"/nonexistent/evcatch-predictor\"\n",
+        &["[supervisor] exec", "not an executable file"],
+    ),
+    (
+        "a lens that sees no calibration height",
+        "[camera.sim.lens]\nroll_deg = 45.0\npitch_deg = 45.0\nyaw_deg = 45.0\n",
+        &["[planner] calibration"],
+    ),
+    (
         "bad wait mode",
         "[planner]\nwait = \"sometimes\"\n",
         &["[planner]", "sometimes"],

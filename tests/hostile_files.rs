@@ -19,7 +19,8 @@ fn mkfifo(path: &Path) {
 #[test]
 fn special_files_unbounded_flags_and_impossible_roots_end_with_one_line() {
     let mut sb = Sandbox::new("");
-    let d = |name: &str| sb.dir.join(name).display().to_string();
+    let dir = sb.dir.clone();
+    let d = |name: &str| dir.join(name).display().to_string();
     mkfifo(&sb.dir.join("fifo"));
     let track = "trajectory,t_us,x_px,y_px\n1,0,10,20\n1,5000,20,22\n1,10000,30,25\n";
     sb.write("t.csv", track);
@@ -202,8 +203,121 @@ fn special_files_unbounded_flags_and_impossible_roots_end_with_one_line() {
         1,
         "bad.calib.csv: line 1: expected the header",
     ));
+    // The fourth sweep: settings and counts that aborted, hung or answered for the wrong data.
+    let one_throw = sb
+        .write("one.toml", &format!("{base}[camera.sim]\nthrows = 1\n"))
+        .display()
+        .to_string();
+    let hot = sb
+        .write(
+            "hot.toml",
+            &format!("{base}[camera.sim.sensor]\nhot_pixels = 10000\nhot_pixel_rate_hz = 1e6\n"),
+        )
+        .display()
+        .to_string();
+    let events_model = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../models/events.safetensors")
+        .display()
+        .to_string();
+    let ten_hz_model = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../models/events10hz.safetensors")
+        .display()
+        .to_string();
+    let events_csv = sb
+        .write(
+            "events.csv",
+            "trajectory,t_us,dt_us,x_px,y_px,y_f_px,t_f_us\n1,0,0,10,20,100,500000\n",
+        )
+        .display()
+        .to_string();
+    rows.extend([
+        case(
+            "run --throws beyond the simulated camera's",
+            &["run", "-c", &one_throw, "--throws", "3"],
+            2,
+            "draws only 1",
+        ),
+        case(
+            "hot pixels beyond any sensor's bandwidth",
+            &[
+                "simulate",
+                "-c",
+                &hot,
+                "--throws",
+                "1",
+                "--out",
+                &d("hot.aedat4"),
+            ],
+            2,
+            "hot_pixel_rate_hz",
+        ),
+        case(
+            "a table far below the image",
+            &[
+                "simulate",
+                "--table-row",
+                "8000",
+                "--throws",
+                "1",
+                "--out",
+                &d("low.aedat4"),
+            ],
+            2,
+            "table_row_px",
+        ),
+        case(
+            "replay --sampling of another model's",
+            &[
+                "replay",
+                &rec,
+                "--sampling",
+                "events10hz",
+                "--model",
+                &events_model,
+            ],
+            2,
+            "trained for `events` samples",
+        ),
+        case(
+            "accuracy of a 10 Hz model on an events CSV",
+            &["accuracy", "--model", &ten_hz_model, "--", &events_csv],
+            2,
+            "holds `events` ones",
+        ),
+        case(
+            "dataset --train u32::MAX",
+            &[
+                "dataset",
+                "--out",
+                &d("ds"),
+                "--train",
+                "4294967295",
+                "--val",
+                "1",
+                "--test",
+                "1",
+            ],
+            2,
+            "--train",
+        ),
+        case(
+            "eval --throws u32::MAX",
+            &["eval", "--out", &d("ev"), "--throws", "4294967295"],
+            2,
+            "--throws",
+        ),
+        case(
+            "eval with a field session twice",
+            &["eval", "--out", &d("ev"), "--field-sessions", "08,08"],
+            2,
+            "names 08 twice",
+        ),
+    ]);
     let failures = run_cases(&mut sb, &rows, Duration::from_secs(60), |_, _| None);
     assert!(failures.is_empty(), "{}", failures.join("\n"));
+    for never in ["hot.aedat4", "low.aedat4", "ds", "ev"] {
+        assert!(!sb.dir.join(never).exists(), "{never} was written");
+    }
     assert!(!sb.dir.join("lab").exists(), "setup wrote its folder");
     assert_eq!(
         std::fs::read_to_string(sb.dir.join("t.csv")).expect("read"),
