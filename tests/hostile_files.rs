@@ -354,3 +354,19 @@ fn a_write_past_the_file_size_limit_fails_and_leaves_no_temporary() {
     assert!(left.is_empty(), "left {left:?}");
     sb.finish();
 }
+
+/// A simulated camera asked for more than it can render (1000× real time) used to publish
+/// without ever returning to its loop: no heartbeat, so the supervisor killed it as hung,
+/// again and again, and the run still ended 0. It now yields every 20 ms and keeps up its
+/// heartbeat, however far behind real time it falls.
+#[test]
+fn a_camera_behind_its_speed_keeps_its_heartbeat() {
+    let mut sb = Sandbox::new("[camera]\nspeed = 1000.0\n");
+    let mut run = sb.evcatch();
+    run.args(["run", "--duration", "4", "-c"]).arg(&sb.config);
+    let done = sb.run(run, Duration::from_secs(60));
+    assert!(done.status.success(), "{}", done.stderr);
+    assert!(!done.stderr.contains("hung"), "{}", done.stderr);
+    assert!(!done.stderr.contains("restarting in"), "{}", done.stderr);
+    sb.finish();
+}

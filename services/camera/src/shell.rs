@@ -12,6 +12,10 @@ use ipc_schema::{
 };
 use std::time::{Duration, Instant};
 
+/// Longest the camera publishes batches that are due before it lets its loop run (heartbeat,
+/// shutdown): well inside the shortest heartbeat deadline a config may set (three periods).
+const BUSY_YIELD: Duration = Duration::from_millis(20);
+
 /// Most events in one shared-memory sample; a denser batch is split.
 pub const MAX_EVENTS_PER_SAMPLE: usize = 1 << 16;
 
@@ -134,6 +138,7 @@ impl ServiceShell for CameraShell {
                 })
             };
             let mut batches = 0;
+            let busy_since = Instant::now();
             while due(next_end, skipped_us).is_none_or(|d| d <= Instant::now()) {
                 chunk.clear();
                 live = source.fill(next_end, &mut chunk).map_err(&source_error)?;
@@ -220,8 +225,10 @@ impl ServiceShell for CameraShell {
                     );
                     return Ok(None);
                 }
-                if config.speed == 0.0 && batches >= 64 {
-                    // As fast as possible, but yield to the heartbeat and shutdown now and then.
+                // As fast as possible, or behind a speed the source cannot keep up with
+                // (a simulator asked for 1000× real time): yield to the heartbeat and the
+                // shutdown now and then, or the supervisor kills the camera as hung.
+                if (config.speed == 0.0 && batches >= 64) || busy_since.elapsed() >= BUSY_YIELD {
                     return Ok(Some(Instant::now()));
                 }
             }
