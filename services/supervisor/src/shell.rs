@@ -224,6 +224,14 @@ impl Supervisor {
                 let Ok(kind) = ServiceKind::try_from(r.service) else {
                     return fail(format!("unknown service code {}", r.service));
                 };
+                // The swap replaces this very process: a restart now would be acknowledged
+                // and then lost when the standby takes over.
+                if kind == ServiceKind::Predictor && self.swap.in_progress() {
+                    return fail(
+                        "a swap of the predictor is in progress: restart it once the swap is done"
+                            .into(),
+                    );
+                }
                 let timeout = self.children.stop_timeout;
                 let Some(slot) = self.children.slot_mut(kind) else {
                     return fail(format!("{kind} is not supervised here"));
