@@ -65,7 +65,7 @@ fn follow_links(path: &Path) -> Result<PathBuf, CliError> {
 }
 
 /// `(device, inode)` of an existing file, following symlinks.
-fn identity(path: &Path) -> Option<(u64, u64)> {
+pub fn identity(path: &Path) -> Option<(u64, u64)> {
     std::fs::metadata(path).ok().map(|m| (m.dev(), m.ino()))
 }
 

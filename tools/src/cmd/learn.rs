@@ -481,7 +481,7 @@ fn fit(
 /// Trains a model on a dataset.
 pub fn train_cmd(a: TrainArgs) -> Result<(), CliError> {
     check_train_args(a.epochs, a.lr, a.lr_decay)?;
-    super::in_range("--threads", a.threads, 1..=1024)?;
+    super::in_range("--threads", a.threads, 1..=super::MAX_THREADS)?;
     super::in_range("--hidden", a.hidden, 1..=2048)?;
     super::in_range("--batch", a.batch, 1..=65536)?;
     let s = sampling(&a.sampling)?;
@@ -757,7 +757,7 @@ pub fn finetune(a: FinetuneArgs) -> Result<(), CliError> {
             "give recordings or --tracks, not both, not neither".into(),
         ));
     }
-    super::in_range("--threads", a.threads, 1..=1024)?;
+    super::in_range("--threads", a.threads, 1..=super::MAX_THREADS)?;
     let n_inputs = a.recordings.len() + a.tracks.len();
     let split = ValidationSplit::choose(a.val_every, a.val_recordings, n_inputs)?;
     let inputs: Vec<&Path> = a

@@ -119,11 +119,14 @@ pub fn seconds_arg(what: &str, s: f64) -> Result<std::time::Duration, String> {
     std::time::Duration::try_from_secs_f64(s).map_err(|e| format!("{what}: {e}"))
 }
 
-/// Worker threads for `jobs` units of work: `--threads` (1..=1024) or every core, never more
-/// than there are units.
+/// Most worker threads any `--threads` may ask for.
+pub const MAX_THREADS: usize = 1024;
+
+/// Worker threads for `jobs` units of work: `--threads` (1..=[`MAX_THREADS`]) or every core,
+/// never more than there are units.
 pub fn worker_threads(flag: Option<usize>, jobs: usize) -> Result<usize, CliError> {
     let n = match flag {
-        Some(n) => in_range("--threads", n, 1..=1024)?,
+        Some(n) => in_range("--threads", n, 1..=MAX_THREADS)?,
         None => std::thread::available_parallelism().map_or(2, |n| n.get()),
     };
     Ok(n.clamp(1, jobs.max(1)))

@@ -230,13 +230,11 @@ fn from_recordings(
 /// throws would sit in the held-out folds and, as copies, in the folds fitted, which makes
 /// every candidate look better than it is.
 fn refuse_duplicates<'p>(paths: impl Iterator<Item = &'p PathBuf>) -> Result<(), CliError> {
-    use std::os::unix::fs::MetadataExt;
     let mut seen: Vec<((u64, u64), &PathBuf)> = vec![];
     for p in paths {
-        let Ok(m) = std::fs::metadata(p) else {
+        let Some(id) = crate::output::identity(p) else {
             continue; // reported by the reader, with its own words
         };
-        let id = (m.dev(), m.ino());
         if let Some((_, first)) = seen.iter().find(|(i, _)| *i == id) {
             return Err(CliError::Usage(format!(
                 "{} and {} are the same file: give each recording once",
@@ -346,7 +344,7 @@ pub fn run(a: SetupArgs) -> Result<(), CliError> {
         ));
     }
     super::in_range("--epochs", a.epochs, 1..=super::learn::MAX_EPOCHS)?;
-    super::in_range("--threads", a.threads, 1..=1024)?;
+    super::in_range("--threads", a.threads, 1..=super::MAX_THREADS)?;
     if a.out.exists() && std::fs::read_dir(&a.out).map_or(true, |mut d| d.next().is_some()) {
         return Err(CliError::Usage(format!(
             "{} exists and is not empty: set up into a new folder",
