@@ -141,10 +141,18 @@ impl ControlClient {
             what,
         };
         let deadline = Instant::now() + timeout;
-        // The server may not be connected yet right after start: retry until the deadline.
+        // The server may not be connected yet right after start: retry until the deadline. A
+        // request sent while no server is connected reaches nobody and is never answered (a
+        // `ctl` started with `run` used to wait out its whole timeout), so it is sent again.
         let pending = loop {
             match self.client.send_copy(request) {
-                Ok(p) => break p,
+                Ok(p) if p.number_of_server_connections() > 0 => break p,
+                Ok(_) if Instant::now() >= deadline => {
+                    return Err(err(format!(
+                        "no supervisor answered within {timeout:?} (is the deployment running?)"
+                    )));
+                }
+                Ok(_) => std::thread::sleep(Duration::from_millis(5)),
                 Err(e) if Instant::now() >= deadline => return Err(err(format!("send: {e:?}"))),
                 Err(_) => std::thread::sleep(Duration::from_millis(5)),
             }
