@@ -84,7 +84,8 @@ fn wait_all_ready(sb: &Sandbox, timeout: Duration) -> Services {
         }
         assert!(
             start.elapsed() < timeout,
-            "deployment not ready within {timeout:?}"
+            "deployment not ready within {timeout:?}; supervisor log:\n{}",
+            sb.log("run", "err")
         );
         std::thread::sleep(Duration::from_millis(50));
     }
@@ -376,5 +377,90 @@ fn a_replacement_that_cannot_start_leaves_the_old_predictor_running() {
     );
     assert_eq!(after["predictor"].2, "ready");
     stop(&mut sb, run);
+    sb.finish();
+}
+
+/// Waits until `service` is ready under a pid other than `not`, and returns that pid (None once
+/// the supervisor no longer answers: the run ended).
+fn next_ready_pid(sb: &Sandbox, service: &str, not: u64) -> Option<u64> {
+    let start = Instant::now();
+    while start.elapsed() < Duration::from_secs(20) {
+        match try_services(sb) {
+            Some(s) => {
+                if let Some((pid, _, st)) = s.get(service)
+                    && *pid != not
+                    && *pid != 0
+                    && st == "ready"
+                {
+                    return Some(*pid);
+                }
+            }
+            None if start.elapsed() > Duration::from_secs(1) => return None,
+            None => {}
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    None
+}
+
+fn signal_pid(pid: u64, signal: libc::c_int) {
+    // SAFETY: the pid was read from the supervisor a moment ago; the worst a recycled pid can
+    // get is a signal the test's own user may send.
+    unsafe { libc::kill(pid as libc::pid_t, signal) };
+}
+
+/// A service killed as hung again and again used to end the run with 0, as if the deployment
+/// had worked (the restart intensity only stops a crash loop once a whole period has seen it).
+/// The run now ends 1, naming the service and its hangs.
+#[test]
+fn a_run_whose_tracker_hangs_again_and_again_ends_with_an_error() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let mut sb = Sandbox::new(&DEPLOYMENT.replace(
+        "heartbeat_deadline_ms = 3000",
+        "heartbeat_deadline_ms = 400",
+    ));
+    let run = start(&mut sb);
+    let ready = wait_all_ready(&sb, Duration::from_secs(20));
+    // SIGSTOP three trackers, each as soon as it is ready: each is killed as hung, replaced.
+    let mut pid = ready["tracker"].0;
+    for _ in 0..3 {
+        signal_pid(pid, libc::SIGSTOP);
+        pid = next_ready_pid(&sb, "tracker", pid)
+            .unwrap_or_else(|| panic!("no new tracker; supervisor log:\n{}", sb.log("run", "err")));
+    }
+    ctl(&sb, &["stop"]);
+    let status = sb.wait_logged(run, Duration::from_secs(30));
+    let err = sb.log("run", "err");
+    assert_eq!(status.code(), Some(1), "{err}");
+    let last = err.lines().last().unwrap_or("");
+    assert!(
+        last.contains("the deployment was degraded: tracker was out of service"),
+        "{err}"
+    );
+    // Three hangs at least (a loaded machine may add a late heartbeat of its own).
+    assert!(last.contains(" of them hangs"), "{err}");
+    sb.finish();
+}
+
+/// A service its policy does not restart (`temporary`) that crashed stays down for the rest of
+/// the run: the run ends 1 instead of 0.
+#[test]
+fn a_run_with_a_crashed_service_left_down_ends_with_an_error() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let mut sb = Sandbox::new(&format!(
+        "{DEPLOYMENT}[supervisor.restart_overrides.planner]\nrestart = \"temporary\"\n"
+    ));
+    let mut cmd = sb.evcatch();
+    cmd.args(["run", "--duration", "5", "--config"])
+        .arg(&sb.config);
+    let run = sb.spawn_logged(cmd, "run");
+    let ready = wait_all_ready(&sb, Duration::from_secs(20));
+    signal_pid(ready["planner"].0, libc::SIGKILL);
+    let status = sb.wait_logged(run, Duration::from_secs(30));
+    let err = sb.log("run", "err");
+    assert_eq!(status.code(), Some(1), "{err}");
+    let last = err.lines().last().unwrap_or("");
+    assert!(last.contains("planner was out of service"), "{err}");
+    assert!(last.contains("still down at the end"), "{err}");
     sb.finish();
 }

@@ -1,5 +1,6 @@
 //! The supervised processes: one slot per service, spawned, reaped, stopped in order.
 
+use crate::availability::Availability;
 use crate::policy::RestartTracker;
 use evcatch_runtime::ServiceError;
 use ipc_schema::ServiceKind;
@@ -32,6 +33,8 @@ pub struct Slot {
     pub requested_exit: bool,
     /// Executable override.
     pub exec: Option<PathBuf>,
+    /// Time out of service after failures, for the run's verdict.
+    pub availability: Availability,
 }
 
 /// The command that starts `kind`: `exec --config FILE`, or `<this exe> service <kind>` when

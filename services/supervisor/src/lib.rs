@@ -2,8 +2,9 @@
 //! exits and heartbeats, restarts them by policy (OTP-style intensity and back-off), serves the
 //! control service (`evcatch ctl`), hot-swaps the predictor, and stops everything in order.
 //!
-//! The cores (`roster`, `policy`) are pure; the shell spawns, reaps and signals the children.
+//! The cores (`roster`, `policy`, `availability`) are pure; the shell spawns, reaps and signals the children.
 
+pub mod availability;
 pub mod children;
 pub mod config;
 pub mod instance_lock;

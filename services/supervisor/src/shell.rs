@@ -66,7 +66,14 @@ impl Supervisor {
     }
 
     /// A child is gone (already reaped): clean its iceoryx2 leftovers and apply the policy.
-    fn went_down(&mut self, i: usize, cause: String, abnormal: bool) -> Result<(), ServiceError> {
+    /// `hung_ms`: it was killed after this long without a heartbeat.
+    fn went_down(
+        &mut self,
+        i: usize,
+        cause: String,
+        abnormal: bool,
+        hung_ms: Option<u64>,
+    ) -> Result<(), ServiceError> {
         let cleaned = Ipc::cleanup_dead_nodes(&self.iceoryx2);
         let now_ms = self.now_ms();
         let slot = &mut self.children.slots[i];
@@ -83,6 +90,9 @@ impl Supervisor {
                 slot.kind
             );
             return Ok(());
+        }
+        if abnormal {
+            slot.availability.failed(now_ms, hung_ms);
         }
         match slot.tracker.exited(now_ms, abnormal) {
             Decision::RestartAfter(ms) => {
@@ -141,6 +151,7 @@ impl Supervisor {
                     i,
                     format!("(pid {}) {cause}", child_id(&self.children.slots[i])),
                     abnormal,
+                    None,
                 )?;
                 continue;
             }
@@ -156,6 +167,7 @@ impl Supervisor {
                         deadline_ns / 1_000_000
                     ),
                     true,
+                    Some(deadline_ns / 1_000_000),
                 )?;
             }
         }
@@ -307,6 +319,7 @@ impl ServiceShell for SupervisorShell {
                 restarts: 0,
                 ready: false,
                 requested_exit: false,
+                availability: Default::default(),
                 exec: config
                     .exec
                     .get(name)
@@ -344,6 +357,7 @@ impl ServiceShell for SupervisorShell {
                     if let Some(slot) = sup.children.slot_mut(kind) {
                         slot.ready = true;
                         slot.tracker.ready(now_ms);
+                        slot.availability.ready(now_ms);
                         match slot.down_at.take() {
                             Some(t) => tracing::info!(
                                 "{kind} back (pid {}, generation {}) {} ms after it went down: {}",
@@ -386,8 +400,16 @@ impl ServiceShell for SupervisorShell {
             }
             Ok(Flow::Continue)
         });
+        let run_ms = sup.now_ms();
         sup.children.stop_all();
         report.summary();
+        let verdict = crate::availability::degraded(
+            sup.children
+                .slots
+                .iter()
+                .map(|s| (s.kind.as_str(), &s.availability, s.last_cause.as_deref())),
+            run_ms,
+        );
         let cleanup = Ipc::cleanup_domain(ctx.ipc.config(), Some(ctx.ipc.node()));
         tracing::info!(
             dead_nodes = cleanup.dead_nodes,
@@ -407,6 +429,8 @@ impl ServiceShell for SupervisorShell {
                 );
             }
         }
-        result.map(|_| ())
+        result?;
+        // The deployment ran its course, but a service spent too much of it out of service.
+        verdict.map_or(Ok(()), |line| Err(ServiceError::Runtime(line)))
     }
 }
