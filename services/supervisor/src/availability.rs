@@ -91,12 +91,15 @@ pub fn degraded<'a>(
         "back at the end"
     };
     Some(format!(
-        "the deployment was degraded: {name} was out of service {:.1} s of the {:.1} s run ({:.0} %, over {} % allowed; {} failures, {} of them hangs; {state}; last: {})",
+        "the deployment was degraded: {name} was out of service {:.1} s of the {:.1} s run ({:.0} %, over {} % allowed; {}, {} of them hangs; {state}; last: {})",
         down as f64 / 1e3,
         end as f64 / 1e3,
         fraction * 100.0,
         MAX_DOWN_FRACTION * 100.0,
-        a.failures,
+        match a.failures {
+            1 => "1 failure".to_string(),
+            n => format!("{n} failures"),
+        },
         a.hangs,
         cause.unwrap_or("unknown"),
     ))
