@@ -464,3 +464,84 @@ fn a_run_with_a_crashed_service_left_down_ends_with_an_error() {
     assert!(last.contains("still down at the end"), "{err}");
     sb.finish();
 }
+
+/// A swap ordered while the running predictor hangs used to wait for it for ever: its hang
+/// was not checked during the hand-over, so nothing answered the track and no restart or
+/// second swap was allowed. It is now killed at the heartbeat deadline and the new one takes
+/// over.
+#[test]
+fn a_swap_replaces_a_hung_predictor() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let mut sb = Sandbox::new(&DEPLOYMENT.replace(
+        "heartbeat_deadline_ms = 3000",
+        "heartbeat_deadline_ms = 500",
+    ));
+    let run = start(&mut sb);
+    let ready = wait_all_ready(&sb, Duration::from_secs(20));
+    let old = ready["predictor"].0;
+    signal_pid(old, libc::SIGSTOP);
+    let out = sb
+        .evcatch()
+        .args(["swap", "predictor", "--timeout", "20", "--config"])
+        .arg(&sb.config)
+        .output()
+        .expect("swap");
+    assert!(
+        out.status.success(),
+        "swap failed: {}\nsupervisor log:\n{}",
+        String::from_utf8_lossy(&out.stderr),
+        sb.log("run", "err")
+    );
+    let new = next_ready_pid(&sb, "predictor", old).expect("a new predictor");
+    assert_ne!(new, old);
+    assert!(
+        !crate::harness::process_exists(old as u32),
+        "the hung predictor is still there"
+    );
+    ctl(&sb, &["stop"]);
+    sb.wait_logged(run, Duration::from_secs(30));
+    sb.finish();
+}
+
+/// `ctl stop` during a swap used to leave the standby predictor running after `run` ended
+/// (here one that ignores SIGTERM and never gets ready).
+#[test]
+fn stopping_during_a_swap_stops_the_standby_too() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let mut sb = Sandbox::new(DEPLOYMENT);
+    let sleeper = sb.write(
+        "standby.sh",
+        "#!/bin/sh\ntrap '' TERM INT\necho $$ > \"$(dirname \"$0\")/standby.pid\"\nwhile true; do sleep 1; done\n",
+    );
+    std::fs::set_permissions(&sleeper, std::fs::Permissions::from_mode(0o755)).expect("chmod");
+    let run = start(&mut sb);
+    wait_all_ready(&sb, Duration::from_secs(20));
+    let mut swap = sb.evcatch();
+    swap.args(["swap", "predictor", "--exec"])
+        .arg(&sleeper)
+        .arg("--config")
+        .arg(&sb.config);
+    let swap = sb.spawn_logged(swap, "swap");
+    let pid_file = sb.dir.join("standby.pid");
+    let start = Instant::now();
+    while !pid_file.exists() {
+        assert!(
+            start.elapsed() < Duration::from_secs(20),
+            "the standby never started"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let standby: u32 = std::fs::read_to_string(&pid_file)
+        .expect("pid")
+        .trim()
+        .parse()
+        .expect("a pid");
+    ctl(&sb, &["stop"]);
+    sb.wait_logged(run, Duration::from_secs(30));
+    assert!(
+        !crate::harness::process_exists(standby),
+        "the standby outlived the run"
+    );
+    sb.wait_logged(swap, Duration::from_secs(30));
+    sb.finish();
+}

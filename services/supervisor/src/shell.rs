@@ -38,7 +38,7 @@ pub(crate) struct Supervisor {
 }
 
 impl Supervisor {
-    fn now_ms(&self) -> u64 {
+    pub(crate) fn now_ms(&self) -> u64 {
         self.epoch.elapsed().as_millis() as u64
     }
 
@@ -131,10 +131,27 @@ impl Supervisor {
             let Some(child) = slot.child.as_mut() else {
                 continue;
             };
-            // During a hand-over the old predictor's exit is the swap's business.
+            // During a hand-over the old predictor's exit is the swap's business; a hang is
+            // not: it would hold the swap (and every prediction) for ever. Killed, it counts as
+            // exited and the new one takes over.
             if kind == ServiceKind::Predictor && self.swap.handing_over() {
+                if self.roster.status(kind, now_ns, deadline_ns) == Some(ServiceStatus::Late) {
+                    tracing::warn!(
+                        "predictor (pid {}) sent no heartbeat for {} ms during the hand-over (hung): killed; the new one takes over",
+                        child.id(),
+                        deadline_ns / 1_000_000
+                    );
+                    kill(child);
+                    Ipc::cleanup_dead_nodes(&self.iceoryx2);
+                    let now_ms = self.now_ms();
+                    self.children.slots[i]
+                        .availability
+                        .failed(now_ms, Some(deadline_ns / 1_000_000));
+                }
                 continue;
             }
+            // Going down before the hand-over ends a swap: its policy restarts the predictor.
+            let swap_ends = kind == ServiceKind::Predictor && self.swap.in_progress();
             if let Ok(Some(status)) = child.try_wait() {
                 if status.code() == Some(2) {
                     // Exit 2 is a config error (a file it names, a bad value): restarting cannot
@@ -147,6 +164,12 @@ impl Supervisor {
                     }));
                 }
                 let (cause, abnormal) = describe(&status);
+                if swap_ends {
+                    crate::swap::abort(
+                        self,
+                        "the running predictor went down before the hand-over",
+                    );
+                }
                 self.went_down(
                     i,
                     format!("(pid {}) {cause}", child_id(&self.children.slots[i])),
@@ -160,6 +183,9 @@ impl Supervisor {
             {
                 let pid = child.id();
                 kill(child);
+                if swap_ends {
+                    crate::swap::abort(self, "the running predictor hung before the hand-over");
+                }
                 self.went_down(
                     i,
                     format!(
@@ -401,6 +427,7 @@ impl ServiceShell for SupervisorShell {
             Ok(Flow::Continue)
         });
         let run_ms = sup.now_ms();
+        crate::swap::abort(&mut sup, "the supervisor is stopping");
         sup.children.stop_all();
         report.summary();
         let verdict = crate::availability::degraded(

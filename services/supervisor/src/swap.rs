@@ -14,7 +14,10 @@
 //!    time the old process takes to exit.
 //!
 //! If the new process dies or is not ready within `swap_timeout_ms`, it is stopped and the old
-//! one, which never saw an order, keeps running.
+//! one, which never saw an order, keeps running. If the old one goes down before the
+//! hand-over, the swap is given up and the restart policy brings a predictor back; if it hangs
+//! after the order (no heartbeat for the deadline), it is killed and the new one takes over.
+//! A supervisor that stops during a swap stops the standby too.
 
 use crate::children::{service_command, stop};
 use crate::shell::Supervisor;
@@ -33,6 +36,8 @@ use evcatch_runtime::control::{PREDICTOR_MODEL_ENV as MODEL_ENV, SWAP_STANDBY_EN
 const AHEAD: u64 = 16;
 /// A track sample younger than this means a throw is in flight.
 const IN_FLIGHT: Duration = Duration::from_millis(200);
+/// SIGTERM → SIGKILL delay for an old predictor that never reached the hand-over.
+const RETIRE_TIMEOUT: Duration = Duration::from_millis(200);
 
 #[derive(Debug)]
 struct Pending {
@@ -226,11 +231,34 @@ pub(crate) fn on_health(sup: &mut Supervisor, h: &Health) -> Result<(), ServiceE
     Ok(())
 }
 
+/// Gives a swap in progress up: its standby is stopped (the supervisor stops, or the running
+/// predictor went down before the hand-over and its restart policy takes over). Returns
+/// whether a swap was in progress.
+pub(crate) fn abort(sup: &mut Supervisor, why: &str) -> bool {
+    let Some(mut p) = sup.swap.pending.take() else {
+        return false;
+    };
+    // Short: the supervisor loop (heartbeats of every other service) waits meanwhile.
+    stop(
+        ServiceKind::Predictor,
+        &mut p.child,
+        Duration::from_millis(500),
+    );
+    let msg = format!(
+        "failed: {why}; the new predictor (generation {}) was stopped",
+        p.generation
+    );
+    tracing::error!("swap {msg}");
+    sup.swap.last_result = Some(msg);
+    true
+}
+
 /// Every loop: follow the track, time out a standby, commit when the old predictor has exited.
 pub(crate) fn tick(sup: &mut Supervisor) -> Result<(), ServiceError> {
     while let Some(s) = sup.swap.track.receive()? {
         sup.swap.last_track = Some((s.sequence, Instant::now()));
     }
+    let now_ms = sup.now_ms();
     let Some(p) = sup.swap.pending.as_mut() else {
         return Ok(());
     };
@@ -267,9 +295,10 @@ pub(crate) fn tick(sup: &mut Supervisor) -> Result<(), ServiceError> {
                 None => true,
             };
             if !old_done && Instant::now() > p.deadline + Duration::from_secs(30) {
-                // The old one never reached the hand-over (no samples): retire it now.
+                // The old one never reached the hand-over (no samples): retire it now. Briefly:
+                // the supervisor loop, every other service's heartbeat, waits meanwhile.
                 if let Some(c) = slot.child.as_mut() {
-                    stop(ServiceKind::Predictor, c, stop_timeout);
+                    stop(ServiceKind::Predictor, c, stop_timeout.min(RETIRE_TIMEOUT));
                 }
             } else if !old_done {
                 return Ok(());
@@ -285,6 +314,7 @@ pub(crate) fn tick(sup: &mut Supervisor) -> Result<(), ServiceError> {
             let took = p.started.elapsed().as_millis();
             slot.generation = p.generation;
             slot.ready = true;
+            slot.availability.ready(now_ms);
             slot.last_cause = Some("replaced by hot-swap".into());
             let pid = p.child.id();
             slot.child = Some(p.child);
