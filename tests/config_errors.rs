@@ -67,6 +67,12 @@ const CASES: &[(&str, &str, &[&str])] = &[
         ],
     ),
     (
+        // Three sandbox heartbeats (60 ms) fit, but not a busy machine's delays.
+        "a heartbeat deadline no busy machine can meet",
+        "[supervisor]\nheartbeat_deadline_ms = 80\n",
+        &["[supervisor] heartbeat_deadline_ms", "less than 100 ms"],
+    ),
+    (
         "an exec that does not exist",
         "[supervisor.exec]\npredictor = \"/nonexistent/evcatch-predictor\"\n",
         &["[supervisor] exec", "not an executable file"],
@@ -201,6 +207,18 @@ fn a_service_started_alone_checks_its_own_section_and_the_deployment() {
         &p,
         &["[deployment] instance"],
         "instance",
+    );
+    // What `evcatch config` refuses across sections, a service refuses too (it used to run).
+    let p = sb.write(
+        "x.toml",
+        &format!("{base}[setup]\ninterception_x_px = 500.0\n"),
+    );
+    assert_one_line_exit_2(
+        &mut sb,
+        &["service", "tracker", "--config"],
+        &p,
+        &["[setup] interception_x_px", "outside"],
+        "a column outside the sensor",
     );
     // `EnvFilter` takes a bare typo as a target name, which would log nothing.
     let p = sb.write(

@@ -141,3 +141,34 @@ fn run_stops_by_itself_after_duration() {
     assert!(done.stderr.contains("ready in"), "{}", done.stderr);
     sb.finish();
 }
+
+/// A service run on its own (a per-service systemd unit) used to leave iceoryx2's per-domain
+/// segment in /dev/shm on every exit; the last node of a domain now removes it.
+#[test]
+fn a_service_run_on_its_own_leaves_nothing_in_shared_memory() {
+    let mut sb = Sandbox::new("");
+    let mut cmd = sb.evcatch();
+    cmd.args(["service", "tracker", "--config"]).arg(&sb.config);
+    let tracker = sb.spawn_logged(cmd, "tracker");
+    let start = Instant::now();
+    while !sb.log("tracker", "err").contains("tracker ready") {
+        assert!(
+            start.elapsed() < Duration::from_secs(20),
+            "the tracker never got ready: {}",
+            sb.log("tracker", "err")
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    assert!(
+        !sb.shm_entries().is_empty(),
+        "a live service has its domain in /dev/shm"
+    );
+    sb.signal(tracker, libc::SIGTERM);
+    assert!(sb.wait_logged(tracker, Duration::from_secs(20)).success());
+    assert!(
+        sb.shm_entries().is_empty(),
+        "left in /dev/shm: {:?}",
+        sb.shm_entries()
+    );
+    sb.finish();
+}

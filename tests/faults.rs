@@ -482,7 +482,16 @@ fn a_swap_replaces_a_hung_predictor() {
     signal_pid(old, libc::SIGSTOP);
     let out = sb
         .evcatch()
-        .args(["swap", "predictor", "--timeout", "20", "--config"])
+        // The baseline by its name, as the config takes it (it was refused: "no such file").
+        .args([
+            "swap",
+            "predictor",
+            "--model",
+            "physics",
+            "--timeout",
+            "20",
+            "--config",
+        ])
         .arg(&sb.config)
         .output()
         .expect("swap");

@@ -25,6 +25,10 @@ fn special_files_unbounded_flags_and_impossible_roots_end_with_one_line() {
     let track = "trajectory,t_us,x_px,y_px\n1,0,10,20\n1,5000,20,22\n1,10000,30,25\n";
     sb.write("t.csv", track);
     sb.write("afile", "x\n");
+    sb.write(
+        "three.txt",
+        "0.000001 5 5 1\n0.000002 6 6 0\n0.000003 7 7 1\n",
+    );
     let base = std::fs::read_to_string(&sb.config).expect("sandbox config");
     let root = |name: &str, root: &str| {
         // The sandbox's own root line replaced (a second key would be a TOML error).
@@ -64,6 +68,13 @@ fn special_files_unbounded_flags_and_impossible_roots_end_with_one_line() {
     let t = d("t.csv");
     let mut rows = vec![
         case("a FIFO as recording", &["info", &fifo], 1, "pipe or socket"),
+        // Each dropped event was counted twice (the source's drops are in its report too).
+        case(
+            "a sensor too small for every event",
+            &["track", &d("three.txt"), "--sensor", "2x2"],
+            1,
+            "all 3 events were dropped",
+        ),
         case("a FIFO as config", &["config", &fifo], 2, "pipe or socket"),
         case(
             "/dev/zero as config",

@@ -224,6 +224,15 @@ fn run_service<S: ServiceShell>(args: &ServiceArgs) -> Result<(), ServiceError> 
     );
     let result = S::run(&mut ctx, config);
     let _ = ctx.heartbeat.beat(HealthState::Stopping, &ctx.counters);
+    // The last node of a domain to go removes iceoryx2's per-domain segment, which otherwise
+    // stays in /dev/shm for good: the supervisor does it for a deployment, this for services
+    // run on their own (per-service systemd units). With others alive it only sweeps the dead.
+    let cleanup = Ipc::cleanup_domain(ctx.ipc.config(), Some(ctx.ipc.node()));
+    tracing::debug!(
+        others_alive = cleanup.others_alive,
+        segment_removed = cleanup.segment_removed,
+        "domain cleaned"
+    );
     match &result {
         Ok(()) => tracing::info!(
             received = ctx.counters.received,

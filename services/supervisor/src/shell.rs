@@ -160,7 +160,7 @@ impl Supervisor {
                     return Err(ServiceError::Config(evcatch_runtime::ConfigError::Section {
                         path: self.config_path.clone().unwrap_or_else(|| "<defaults>".into()),
                         section: kind.as_str().to_string(),
-                        message: "the service exited with status 2 (its config error is the line above); not restarted".into(),
+                        message: "the service exited with status 2, a config error (its own line is above, if it printed one); not restarted".into(),
                     }));
                 }
                 let (cause, abnormal) = describe(&status);
@@ -408,7 +408,8 @@ impl ServiceShell for SupervisorShell {
                 evcatch_runtime::notify::ready(&format!("deployment `{instance}` ready"));
             }
             if !announced && started.elapsed() > Duration::from_millis(config.ready_timeout_ms) {
-                return Err(ServiceError::Runtime(format!("not every service was ready within {} ms", config.ready_timeout_ms)));
+                let late: Vec<&str> = sup.children.slots.iter().filter(|s| !s.ready).map(|s| s.kind.as_str()).collect();
+                return Err(ServiceError::Runtime(format!("not every service was ready within {} ms: {} not ready", config.ready_timeout_ms, late.join(", "))));
             }
             crate::swap::tick(&mut sup)?;
             sup.watch(deadline_ns)?;

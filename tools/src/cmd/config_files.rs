@@ -145,6 +145,9 @@ pub fn check_files(file: &ConfigFile) -> Result<(), CliError> {
     Ok(())
 }
 
+/// Shortest heartbeat deadline accepted, ms.
+const MIN_HEARTBEAT_DEADLINE_MS: u64 = 100;
+
 /// The supervisor's settings that only make sense together with the deployment's: a deadline
 /// that a healthy service's heartbeats can meet, and executables that exist.
 fn check_supervision(file: &ConfigFile, dep: &DeploymentConfig) -> Result<(), CliError> {
@@ -161,6 +164,20 @@ fn check_supervision(file: &ConfigFile, dep: &DeploymentConfig) -> Result<(), Cl
                 "{} ms is less than 3 × [deployment] heartbeat_ms ({} ms): healthy services \
                  would be killed as hung",
                 sup.heartbeat_deadline_ms, dep.heartbeat_ms
+            ),
+        ));
+    }
+    // And never below what a loaded machine's scheduler can delay a healthy process by: 1 ms
+    // heartbeats with a 3 ms deadline had every service killed again and again.
+    if sup.heartbeat_deadline_ms < MIN_HEARTBEAT_DEADLINE_MS {
+        return Err(value(
+            file,
+            "supervisor",
+            "heartbeat_deadline_ms",
+            format!(
+                "{} ms is less than {MIN_HEARTBEAT_DEADLINE_MS} ms: a healthy service delayed \
+                 by a busy machine would be killed as hung",
+                sup.heartbeat_deadline_ms
             ),
         ));
     }

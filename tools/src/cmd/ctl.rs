@@ -124,7 +124,16 @@ pub fn swap(a: SwapArgs) -> Result<(), CliError> {
     }
     let timeout = super::seconds_arg("--timeout", a.timeout).map_err(CliError::Usage)?;
     let mut arg = String::new();
-    for (k, p) in [("model", &a.model), ("exec", &a.exec)] {
+    // The baseline by its name, as `[predictor] model` takes it (no file).
+    let physics = a
+        .model
+        .as_deref()
+        .is_some_and(|m| m.as_os_str() == evcatch_predictor::spec::PHYSICS);
+    if physics {
+        arg.push_str(&format!("model={}\n", evcatch_predictor::spec::PHYSICS));
+    }
+    let model = a.model.as_ref().filter(|_| !physics);
+    for (k, p) in [("model", &model.cloned()), ("exec", &a.exec)] {
         if let Some(p) = p {
             let abs = std::path::absolute(p)
                 .map_err(|e| CliError::Other(format!("{}: {e}", p.display())))?;
@@ -137,7 +146,7 @@ pub fn swap(a: SwapArgs) -> Result<(), CliError> {
             arg.push_str(&format!("{k}={}\n", abs.display()));
         }
     }
-    if let Some(m) = &a.model {
+    if let Some(m) = model {
         super::config_files::check_swap_model(a.config.clone(), m)?;
     }
     let ipc = tool_ipc(a.config, "swap")?;

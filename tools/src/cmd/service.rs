@@ -13,9 +13,18 @@ pub struct ServiceCmd {
     args: ServiceArgs,
 }
 
-/// Runs the named service until SIGINT/SIGTERM.
+/// Runs the named service until SIGINT/SIGTERM, once its config passed what `evcatch config`
+/// checks: a service started by hand, by a per-service systemd unit or by a swap's `--exec`
+/// script with a config `run` would refuse (a model of another sampling, a column outside the
+/// sensor) used to run with it, and a swapped-in predictor then answered nothing.
 pub fn run(cmd: ServiceCmd) -> ExitCode {
     let a = &cmd.args;
+    let checked = evcatch_runtime::service::load_config(a)
+        .map_err(super::CliError::from)
+        .and_then(|(file, _)| super::config::check(&file));
+    if let Err(e) = checked {
+        return super::report(Err(e));
+    }
     match cmd.name.as_str() {
         "camera" => service_main::<evcatch_camera::shell::CameraShell>(a),
         "tracker" => service_main::<evcatch_tracker::shell::TrackerShell>(a),

@@ -102,14 +102,14 @@ pub fn run(a: TrackArgs) -> Result<(), CliError> {
         }
     }
     // A `--sensor` too small for an ECD or YARP file drops its events; without a word the
-    // CSV would just come out empty.
+    // CSV would just come out empty. (The report counts the source's own drops too.)
     let skipped: u64 = src.report().skipped.iter().map(|(_, n)| n).sum();
-    if delivered == 0 && src.dropped() + skipped > 0 {
+    if delivered == 0 && skipped > 0 {
         return Err(CliError::Other(format!(
             "{}: all {} events were dropped (outside the {width}x{height} sensor or out of time \
              order): check --sensor",
             a.recording.display(),
-            src.dropped() + skipped
+            skipped
         )));
     }
     for (what, n) in src.report().skipped {
