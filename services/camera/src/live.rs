@@ -291,12 +291,47 @@ struct Worker {
     bytes: Arc<std::sync::atomic::AtomicU64>,
 }
 
+/// The wait before the next connection: `min` after one that delivered events, doubling up to
+/// `max` while connections fail (cannot connect, or end before any event).
+#[derive(Debug, Clone)]
+struct Backoff {
+    min: Duration,
+    max: Duration,
+    next: Duration,
+    failures_in_a_row: u64,
+}
+
+impl Backoff {
+    fn new(min: Duration, max: Duration) -> Self {
+        Backoff {
+            min,
+            max,
+            next: min,
+            failures_in_a_row: 0,
+        }
+    }
+
+    /// The wait after a connection ended; `delivered`: it brought events.
+    fn after(&mut self, delivered: bool) -> Duration {
+        if delivered {
+            self.next = self.min;
+            self.failures_in_a_row = 0;
+        } else {
+            self.failures_in_a_row += 1;
+        }
+        let wait = self.next;
+        self.next = (self.next * 2).min(self.max.max(self.min));
+        wait
+    }
+}
+
 /// How one connection ended.
 enum End {
     /// Stop was asked for, or the consumer is gone.
     Stop,
-    /// Reconnect after the back-off; the text says why, the flag whether a header was read
-    /// (which resets the back-off).
+    /// Reconnect after the back-off; the text says why, the flag whether the connection
+    /// delivered events (which resets the back-off: a header followed by garbage or nothing
+    /// does not, or a broken server is asked again every `reconnect_min_ms` for ever).
     Retry(String, bool),
 }
 
@@ -337,34 +372,29 @@ impl Worker {
     }
 
     fn run(self) {
-        let min = Duration::from_millis(self.cfg.reconnect_min_ms);
-        let max = Duration::from_millis(self.cfg.reconnect_max_ms);
-        let mut backoff = min;
-        let mut failures_in_a_row = 0u64;
+        let mut backoff = Backoff::new(
+            Duration::from_millis(self.cfg.reconnect_min_ms),
+            Duration::from_millis(self.cfg.reconnect_max_ms),
+        );
         while !self.stop.load(Ordering::SeqCst) {
             match self.connection() {
                 End::Stop => return,
-                End::Retry(why, was_connected) => {
-                    if was_connected {
-                        backoff = min;
-                        failures_in_a_row = 0;
-                    } else {
-                        failures_in_a_row += 1;
-                    }
+                End::Retry(why, delivered) => {
+                    let wait = backoff.after(delivered);
+                    let failures_in_a_row = backoff.failures_in_a_row;
                     // One line per loss; while nothing answers, the first failure and then
                     // every 20th, so a camera left off does not flood the log.
                     if failures_in_a_row <= 1 || failures_in_a_row.is_multiple_of(20) {
                         tracing::warn!(
                             address = %self.addr,
-                            retry_in_ms = backoff.as_millis() as u64,
+                            retry_in_ms = wait.as_millis() as u64,
                             failures_in_a_row,
                             "live stream: {why}"
                         );
                     }
-                    if !self.send(LiveMsg::Lost(why)) || !self.pause(backoff) {
+                    if !self.send(LiveMsg::Lost(why)) || !self.pause(wait) {
                         return;
                     }
-                    backoff = (backoff * 2).min(max);
                 }
             }
         }
@@ -431,6 +461,7 @@ impl Worker {
         if !self.send(hello) {
             return End::Stop;
         }
+        let mut delivered = false;
         loop {
             let mut events = Vec::new();
             match reader.read_events(&mut events, 1 << 16) {
@@ -439,9 +470,10 @@ impl Worker {
                         return End::Stop;
                     }
                     self.count(|s| s.lost += 1);
-                    return End::Retry("the server closed the connection".into(), true);
+                    return End::Retry("the server closed the connection".into(), delivered);
                 }
                 Ok(n) => {
+                    delivered = true;
                     self.count(|s| s.events += n as u64);
                     if !self.send(LiveMsg::Events(events)) {
                         return End::Stop;
@@ -449,7 +481,7 @@ impl Worker {
                 }
                 Err(e) => {
                     return match self.failed(e, false) {
-                        End::Retry(why, _) => End::Retry(why, true),
+                        End::Retry(why, _) => End::Retry(why, delivered),
                         stop => stop,
                     };
                 }
@@ -672,6 +704,23 @@ mod tests {
         })
         .unwrap();
         assert_eq!(n, 3);
+    }
+
+    /// A server that sends a valid header and then garbage used to be asked again every
+    /// `reconnect_min_ms` for ever: only a connection that delivered events resets the wait.
+    #[test]
+    fn the_wait_doubles_while_connections_bring_no_events_and_resets_after_one_that_does() {
+        let ms = Duration::from_millis;
+        let mut b = Backoff::new(ms(100), ms(1000));
+        let waits: Vec<u128> = (0..6).map(|_| b.after(false).as_millis()).collect();
+        assert_eq!(waits, [100, 200, 400, 800, 1000, 1000]);
+        assert_eq!(b.failures_in_a_row, 6);
+        assert_eq!(b.after(true), ms(100));
+        assert_eq!(b.failures_in_a_row, 0);
+        assert_eq!(b.after(false), ms(200));
+        // A maximum below the minimum waits the minimum.
+        let mut b = Backoff::new(ms(50), ms(10));
+        assert_eq!([b.after(false), b.after(false)], [ms(50), ms(50)]);
     }
 
     /// A loopback server that first sends garbage, then closes, then serves a valid stream:
