@@ -241,12 +241,26 @@ fn special_files_unbounded_flags_and_impossible_roots_end_with_one_line() {
         )
         .display()
         .to_string();
+    let camera_only = sb
+        .write(
+            "camera-only.toml",
+            &format!("{base}[supervisor]\nservices = [\"camera\"]\n"),
+        )
+        .display()
+        .to_string();
     rows.extend([
         case(
             "run --throws beyond the simulated camera's",
             &["run", "-c", &one_throw, "--throws", "3"],
             2,
             "draws only 1",
+        ),
+        // Nothing judges a throw without the sim Franka's referee: it waited for ever.
+        case(
+            "run --throws with no referee",
+            &["run", "-c", &camera_only, "--throws", "1"],
+            2,
+            "nothing in this deployment judges throws: no franka runs",
         ),
         case(
             "hot pixels beyond any sensor's bandwidth",

@@ -21,6 +21,27 @@ pub struct RunArgs {
 /// `--throws N` on a simulated camera that draws fewer would wait for ever on sensor noise.
 fn check_throws_to_come(file: &evcatch_runtime::ConfigFile, n: u32) -> Result<(), super::CliError> {
     let cam: evcatch_camera::CameraConfig = file.section("camera")?;
+    let sup: evcatch_supervisor::config::SupervisorConfig = file.section("supervisor")?;
+    let franka: evcatch_panda::config::FrankaConfig = file.section("franka")?;
+    // A throw is judged by the simulated Franka's referee against the simulated camera's
+    // ground truth: without either, `--throws` would wait for ever.
+    let runs = |s: &str| sup.services.iter().any(|x| x == s);
+    let missing = if !matches!(cam.source, evcatch_camera::config::Source::Sim) {
+        Some("the camera is not the simulator ([camera] source), so no ground truth comes")
+    } else if !runs("camera") {
+        Some("no camera runs ([supervisor] services)")
+    } else if !runs("franka") {
+        Some("no franka runs ([supervisor] services), so no referee")
+    } else if franka.backend != evcatch_panda::config::Backend::Sim {
+        Some("the franka backend is not `sim`, whose referee judges throws")
+    } else {
+        None
+    };
+    if let Some(why) = missing {
+        return Err(super::CliError::Usage(format!(
+            "--throws {n}: nothing in this deployment judges throws: {why}; use --duration"
+        )));
+    }
     if matches!(cam.source, evcatch_camera::config::Source::Sim)
         && cam.sim.throws != 0
         && n > cam.sim.throws
