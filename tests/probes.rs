@@ -655,3 +655,80 @@ fn play_refuses_bad_recordings_with_one_line() {
     }
     sb.finish();
 }
+
+fn track_sample(sequence: u64) -> TrackSample {
+    TrackSample {
+        stamp: ipc_schema::Stamp {
+            data_time_us: sequence as i64 * 1000,
+            publish_time_ns: 0,
+        },
+        sequence,
+        trajectory_id: 1,
+        sampling: 0,
+        flags: 0,
+        _pad: [0; 2],
+        t_us: sequence as i64 * 1000,
+        dt_us: 1000,
+        x_px: 10.0,
+        y_px: 20.0,
+    }
+}
+
+/// A new subscriber first receives the channel's history (the track channel keeps 2048
+/// samples): `hz`, `bw` and `record` took it for traffic of the moment they started (millions
+/// of Hz, a recording of samples published long before). They now count what is published
+/// after they start.
+#[test]
+fn hz_and_record_skip_the_history_a_new_subscriber_receives() {
+    let mut sb = Sandbox::new("");
+    let ipc = sb.ipc("test-publisher");
+    let mut track = ipc
+        .outbox::<ipc_schema::channels::Track>()
+        .expect("track outbox");
+    for i in 0..100 {
+        track.publish(track_sample(i)).expect("publish");
+    }
+    // Only history is there: nothing to count.
+    let mut hz = sb.evcatch();
+    hz.args([
+        "probe",
+        "hz",
+        "track",
+        "--count",
+        "5",
+        "--timeout",
+        "2",
+        "--config",
+    ])
+    .arg(&sb.config);
+    let done = sb.run(hz, LONG);
+    assert_eq!(
+        done.status.code(),
+        Some(1),
+        "{}\n{}",
+        done.stdout,
+        done.stderr
+    );
+    assert!(done.stderr.contains("after 0 sample(s)"), "{}", done.stderr);
+
+    let out = sb.dir.join("live.mcap");
+    let rec = record(&mut sb, &["track", "--duration", "3"], &out);
+    let start = std::time::Instant::now();
+    let mut next = 100;
+    while !sb.has_exited(rec) && start.elapsed() < LONG {
+        track.publish(track_sample(next)).expect("publish");
+        next += 1;
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    let done = sb.wait(rec, LONG);
+    assert!(done.status.success(), "{}", done.stderr);
+    let messages = read_mcap(&out);
+    assert!(!messages.is_empty(), "nothing recorded: {}", done.stderr);
+    for (_, _, _, _, j) in &messages {
+        let seq = j["sequence"].as_u64().expect("a sequence");
+        assert!(seq >= 100, "history sample {seq} recorded");
+    }
+    drop(track);
+    drop(ipc);
+    sb.finish();
+}

@@ -183,6 +183,11 @@ impl Sandbox {
         self.children[i].id()
     }
 
+    /// Whether child `i` has exited (it stays to be waited for).
+    pub fn has_exited(&mut self, i: usize) -> bool {
+        matches!(self.children[i].try_wait(), Ok(Some(_)))
+    }
+
     /// Sends `signal` to child `i`.
     pub fn signal(&self, i: usize, signal: libc::c_int) {
         // SAFETY: the child is unreaped (the sandbox owns it), so its pid is not recycled.

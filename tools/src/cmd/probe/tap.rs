@@ -144,13 +144,22 @@ pub trait Tap {
     fn kind(&self) -> &Kind;
     /// The listener to wait on.
     fn listener(&self) -> Option<&Listener<Svc>>;
-    /// Calls `f` on every queued sample; returns how many there were.
+    /// Calls `f` on every queued sample published since the tap opened (not the history a new
+    /// subscriber receives first); returns how many there were.
     fn drain(&self, f: &mut dyn FnMut(Raw<'_>)) -> Result<u64, CliError>;
+}
+
+/// Whether a sample is live traffic for a tap opened at `since_ns`: a new subscriber first
+/// receives the channel's history (2048 track samples, published long before), which `hz`,
+/// `bw` and `record` took for a burst at the moment they started.
+fn is_live(stamp: &Stamp, since_ns: u64) -> bool {
+    stamp.publish_time_ns >= since_ns
 }
 
 struct StructTap<C: Channel> {
     kind: Kind,
     inbox: Inbox<C>,
+    since_ns: u64,
 }
 
 impl<C: Channel> Tap for StructTap<C>
@@ -167,14 +176,15 @@ where
         let mut n = 0;
         // In place: a frame is 900 KiB and is never copied out of shared memory.
         while let Some(()) = self.inbox.receive_with(|v| {
-            f(Raw {
-                bytes: bytes_of(v),
-                events: None,
-                stamp: *v.stamp(),
-            })
-        })? {
-            n += 1;
-        }
+            if is_live(v.stamp(), self.since_ns) {
+                n += 1;
+                f(Raw {
+                    bytes: bytes_of(v),
+                    events: None,
+                    stamp: *v.stamp(),
+                })
+            }
+        })? {}
         Ok(n)
     }
 }
@@ -182,6 +192,7 @@ where
 struct EventsTap {
     kind: Kind,
     inbox: Inbox<Events>,
+    since_ns: u64,
 }
 
 impl Tap for EventsTap {
@@ -194,36 +205,40 @@ impl Tap for EventsTap {
     fn drain(&self, f: &mut dyn FnMut(Raw<'_>)) -> Result<u64, CliError> {
         let mut n = 0;
         while let Some(()) = self.inbox.receive_batch(|h, events| {
-            f(Raw {
-                bytes: bytes_of(h),
-                events: Some(events),
-                stamp: h.stamp,
-            })
-        })? {
-            n += 1;
-        }
+            if is_live(&h.stamp, self.since_ns) {
+                n += 1;
+                f(Raw {
+                    bytes: bytes_of(h),
+                    events: Some(events),
+                    stamp: h.stamp,
+                })
+            }
+        })? {}
         Ok(n)
     }
 }
 
-/// Subscribes to channel `name`.
+/// Subscribes to channel `name`: the samples published from now on (not its history).
 pub fn open_tap(ipc: &Ipc, name: &str) -> Result<Box<dyn Tap>, CliError> {
     let kind = Kind::named(name)?;
-    fn s<C: Channel>(ipc: &Ipc, kind: Kind) -> Result<Box<dyn Tap>, CliError>
+    let since_ns = evcatch_runtime::monotonic_ns();
+    fn s<C: Channel>(ipc: &Ipc, kind: Kind, since_ns: u64) -> Result<Box<dyn Tap>, CliError>
     where
         C::Payload: ZeroCopySend + Copy + Stamped,
     {
         Ok(Box::new(StructTap::<C> {
             kind,
             inbox: ipc.inbox::<C>()?,
+            since_ns,
         }))
     }
     let events = kind.events;
-    with_struct_channel!(name, s(ipc, kind.clone()), {
+    with_struct_channel!(name, s(ipc, kind.clone(), since_ns), {
         debug_assert!(events);
         Ok(Box::new(EventsTap {
             kind,
             inbox: ipc.events_inbox()?,
+            since_ns,
         }))
     })
 }
