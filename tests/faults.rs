@@ -344,6 +344,12 @@ fn twenty_hot_swaps_during_throws_answer_every_sample_exactly_once() {
     // Answers came from many generations: the swaps happened while samples flowed.
     let gens: std::collections::BTreeSet<u32> = answered.values().map(|v| v[0].0).collect();
     assert!(gens.len() >= 3, "answers from generations {gens:?}");
+    // Every swapped-in predictor took the predictor's name over from the one it replaced.
+    assert!(
+        !sb.log("run", "err").contains("already running"),
+        "{}",
+        sb.log("run", "err")
+    );
     stop(&mut sb, run);
     sb.finish();
 }
@@ -507,6 +513,22 @@ fn a_swap_replaces_a_hung_predictor() {
         !crate::harness::process_exists(old as u32),
         "the hung predictor is still there"
     );
+    // One process per service: a second tracker used to join the deployment and publish
+    // beside the first; the swapped-in predictor holds its name too.
+    for service in ["tracker", "predictor"] {
+        let out = sb
+            .evcatch()
+            .args(["service", service, "--config"])
+            .arg(&sb.config)
+            .output()
+            .expect("service");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{service}: {err}");
+        assert!(
+            err.contains(&format!("a {service} of deployment")) && err.contains("already running"),
+            "{service}: {err}"
+        );
+    }
     ctl(&sb, &["stop"]);
     sb.wait_logged(run, Duration::from_secs(30));
     sb.finish();
@@ -520,7 +542,8 @@ fn stopping_during_a_swap_stops_the_standby_too() {
     let mut sb = Sandbox::new(DEPLOYMENT);
     let sleeper = sb.write(
         "standby.sh",
-        "#!/bin/sh\ntrap '' TERM INT\necho $$ > \"$(dirname \"$0\")/standby.pid\"\nwhile true; do sleep 1; done\n",
+        // Written whole, then renamed: the test must never read a half-written pid.
+        "#!/bin/sh\ntrap '' TERM INT\nd=\"$(dirname \"$0\")\"\necho $$ > \"$d/standby.tmp\"\nmv \"$d/standby.tmp\" \"$d/standby.pid\"\nwhile true; do sleep 1; done\n",
     );
     std::fs::set_permissions(&sleeper, std::fs::Permissions::from_mode(0o755)).expect("chmod");
     let run = start(&mut sb);

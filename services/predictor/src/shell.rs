@@ -248,12 +248,21 @@ impl ServiceShell for PredictorShell {
         // that process exits (its samples go with it).
         let listeners = [track.listener(), watch.as_ref().and_then(|w| w.listener())];
         let file = ctx.file.clone();
+        // A standby claims the predictor's name once the one it replaces has handed over.
+        let claim = ctx.claim.clone();
+        let mut claimed = None;
         ctx.serve(mode, &listeners, |counters| {
             // Predictions before orders: when the "retired" order is read, every answer the old
             // predictor published is already in this queue.
             watch_old(&watch, &mut handover)?;
             while let Some(o) = orders.receive()? {
                 handover.order(&o);
+            }
+            if standby && claimed.is_none() && !handover.waiting() && !handover.done() {
+                // The old one has exited (the "retired" order follows its exit), unless a
+                // stray copy holds the name: say so, and serve on — the supervisor chose this
+                // one.
+                claimed = Some(claim.acquire().map_err(|e| tracing::error!("{e}")).ok());
             }
             // Answers held in standby, released by the order: before any newer answer.
             for ready in handover.release() {

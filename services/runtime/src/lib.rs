@@ -17,6 +17,7 @@ pub mod logging;
 pub mod notify;
 pub mod section;
 pub mod service;
+pub mod service_lock;
 pub mod signals;
 pub mod wait_loop;
 

@@ -78,6 +78,10 @@ pub struct ServiceContext {
     pub counters: Counters,
     /// Generation of this process.
     pub generation: u32,
+    /// This service's claim in its deployment (one process per service).
+    pub claim: crate::service_lock::ServiceClaim,
+    /// The claim, held; `None` for a hot-swap standby until it takes over.
+    pub service_lock: Option<crate::service_lock::ServiceLock>,
 }
 
 impl ServiceContext {
@@ -197,6 +201,24 @@ fn run_service<S: ServiceShell>(args: &ServiceArgs) -> Result<(), ServiceError> 
     }
     let node_name = format!("{}-{}", S::KIND, std::process::id());
     let ipc = Ipc::new(&file, &deployment, &node_name)?;
+    let claim =
+        crate::service_lock::ServiceClaim::new(ipc.config(), ipc.instance(), S::KIND.as_str());
+    // A hot-swap standby runs beside the predictor it replaces: it claims the name once that
+    // one has handed over.
+    let standby = S::KIND == ServiceKind::Predictor
+        && std::env::var(crate::control::SWAP_STANDBY_ENV).is_ok_and(|v| v == "1");
+    let service_lock = if standby {
+        None
+    } else {
+        // A second copy is the operator's mistake, not a crash: exit 2, never restarted.
+        Some(claim.acquire().map_err(|m| {
+            ServiceError::Config(ConfigError::Section {
+                path: file.path().to_path_buf(),
+                section: "deployment".into(),
+                message: m,
+            })
+        })?)
+    };
     let health = ipc.outbox::<HealthCh>()?;
     let heartbeat = Heartbeat::new(
         health,
@@ -213,6 +235,8 @@ fn run_service<S: ServiceShell>(args: &ServiceArgs) -> Result<(), ServiceError> 
         heartbeat,
         counters: Counters::default(),
         generation: args.generation,
+        claim,
+        service_lock,
     };
     ctx.heartbeat.beat(HealthState::Starting, &ctx.counters)?;
     tracing::info!(
