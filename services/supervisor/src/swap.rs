@@ -245,7 +245,7 @@ pub(crate) fn abort(sup: &mut Supervisor, why: &str) -> bool {
         Duration::from_millis(500),
     );
     let msg = format!(
-        "failed: {why}; the new predictor (generation {}) was stopped",
+        "failed: {why} (the new predictor, generation {}, was stopped)",
         p.generation
     );
     tracing::error!("swap {msg}");
@@ -271,18 +271,11 @@ pub(crate) fn tick(sup: &mut Supervisor) -> Result<(), ServiceError> {
     }
     match p.handover {
         None if Instant::now() > p.deadline => {
-            let mut p = sup.swap.pending.take().expect("checked above");
-            stop(
-                ServiceKind::Predictor,
-                &mut p.child,
-                Duration::from_millis(500),
-            );
-            let msg = format!(
-                "failed: the new predictor was not ready within {} ms; the old one keeps running",
+            let why = format!(
+                "the new predictor was not ready within {} ms; the old one keeps running",
                 sup.config.swap_timeout_ms
             );
-            tracing::error!("swap {msg}");
-            sup.swap.last_result = Some(msg);
+            abort(sup, &why);
         }
         None => {}
         Some(handover) => {
