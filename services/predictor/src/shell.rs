@@ -250,7 +250,7 @@ impl ServiceShell for PredictorShell {
         let file = ctx.file.clone();
         // A standby claims the predictor's name once the one it replaces has handed over.
         let claim = ctx.claim.clone();
-        let mut claimed = None;
+        let (mut claimed, mut told) = (None, false);
         ctx.serve(mode, &listeners, |counters| {
             // Predictions before orders: when the "retired" order is read, every answer the old
             // predictor published is already in this queue.
@@ -260,9 +260,17 @@ impl ServiceShell for PredictorShell {
             }
             if standby && claimed.is_none() && !handover.waiting() && !handover.done() {
                 // The old one has exited (the "retired" order follows its exit), unless a
-                // stray copy holds the name: say so, and serve on — the supervisor chose this
-                // one.
-                claimed = Some(claim.acquire().map_err(|e| tracing::error!("{e}")).ok());
+                // stray copy took the name meanwhile: say so once, serve on (the supervisor
+                // chose this one) and take the name as soon as the stray is gone, so that later
+                // copies are refused again.
+                match claim.acquire() {
+                    Ok(lock) => claimed = Some(lock),
+                    Err(e) if !told => {
+                        tracing::error!("{e}");
+                        told = true;
+                    }
+                    Err(_) => {}
+                }
             }
             // Answers held in standby, released by the order: before any newer answer.
             for ready in handover.release() {

@@ -46,6 +46,11 @@ struct Pending {
     deadline: Instant,
     handover: Option<u64>,
     started: Instant,
+    /// When the hand-over was ordered.
+    ordered_at: Option<Instant>,
+    /// The standby's newest heartbeat: the roster starts watching it from there when it takes
+    /// the slot (a hang right at the takeover was never detected).
+    last_health: Option<Health>,
 }
 
 /// The swap in progress and the track position.
@@ -170,6 +175,8 @@ pub(crate) fn request(sup: &mut Supervisor, r: &ControlRequest) -> String {
                 deadline,
                 handover: None,
                 started: Instant::now(),
+                last_health: None,
+                ordered_at: None,
             });
             json(
                 true,
@@ -205,6 +212,9 @@ pub(crate) fn on_health(sup: &mut Supervisor, h: &Health) -> Result<(), ServiceE
     let Some(p) = sup.swap.pending.as_mut() else {
         return Ok(());
     };
+    if h.pid == p.child.id() {
+        p.last_health = Some(*h);
+    }
     if p.handover.is_some() || h.pid != p.child.id() || h.state != HealthState::Ready as u8 {
         return Ok(());
     }
@@ -221,6 +231,7 @@ pub(crate) fn on_health(sup: &mut Supervisor, h: &Health) -> Result<(), ServiceE
         .orders
         .publish(order(old, p.generation, handover, SWAP_PHASE_HAND_OVER))?;
     p.handover = Some(handover);
+    p.ordered_at = Some(Instant::now());
     tracing::info!(
         old,
         new = p.generation,
@@ -287,9 +298,17 @@ pub(crate) fn tick(sup: &mut Supervisor) -> Result<(), ServiceError> {
                 Some(c) => matches!(c.try_wait(), Ok(Some(_))),
                 None => true,
             };
-            if !old_done && Instant::now() > p.deadline + Duration::from_secs(30) {
-                // The old one never reached the hand-over (no samples): retire it now. Briefly:
-                // the supervisor loop, every other service's heartbeat, waits meanwhile.
+            // The old one exits at the hand-over sample; a throw that ended before it leaves
+            // it waiting for the next throw (2.7 s seen, up to the 30 s fallback once the
+            // simulated throws are done). Once the track has been quiet since the order, no
+            // sample before the hand-over can still come, and every answer of the old one
+            // was read by the new one long ago: retire it now.
+            let quiet = |at: Instant| at.elapsed() >= IN_FLIGHT;
+            let idle = p.ordered_at.is_some_and(quiet)
+                && sup.swap.last_track.is_none_or(|(_, at)| quiet(at));
+            if !old_done && (idle || Instant::now() > p.deadline + Duration::from_secs(30)) {
+                // Briefly: the supervisor loop, every other service's heartbeat, waits
+                // meanwhile.
                 if let Some(c) = slot.child.as_mut() {
                     stop(ServiceKind::Predictor, c, stop_timeout.min(RETIRE_TIMEOUT));
                 }
@@ -312,6 +331,10 @@ pub(crate) fn tick(sup: &mut Supervisor) -> Result<(), ServiceError> {
             let pid = p.child.id();
             slot.child = Some(p.child);
             sup.roster.spawned(ServiceKind::Predictor, pid);
+            if let Some(h) = &p.last_health {
+                // Ready since its standby start: watched for hangs from now on.
+                sup.roster.heartbeat(h, evcatch_runtime::monotonic_ns());
+            }
             sup.swap.completed += 1;
             let msg = format!(
                 "done: generation {} (pid {pid}) answers from track sample {handover}, {took} ms after the request",
