@@ -10,8 +10,10 @@
 use std::os::linux::net::SocketAddrExt;
 use std::os::unix::net::{SocketAddr, UnixListener};
 
-/// The name `role` of the deployment `instance` holds: unique per iceoryx2 domain (root and
-/// prefix), so deployments in other domains never collide.
+/// The name `role` of the deployment `instance` holds: unique per iceoryx2 prefix, so
+/// deployments of other prefixes never collide. Not per root: the shared memory is named by
+/// the prefix and instance alone, and one root spelled two ways (`/tmp/x/./iox/`) would
+/// otherwise be two claims on the same channels.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct ServiceClaim {
     key: String,
@@ -29,11 +31,7 @@ impl ServiceClaim {
     /// The claim of `role` (a service name) in the deployment `instance` of the iceoryx2 domain
     /// `config` describes.
     pub fn new(config: &iceoryx2::config::Config, instance: &str, role: &str) -> Self {
-        let domain = format!(
-            "{}\0{}\0{instance}\0{role}",
-            config.global.root_path(),
-            config.global.prefix
-        );
+        let domain = format!("{}\0{instance}\0{role}", config.global.prefix);
         // Abstract names are at most 107 bytes: a hash of the whole key keeps any root short.
         ServiceClaim {
             key: format!("evcatch/{:016x}", fnv1a(domain.as_bytes())),
@@ -92,11 +90,25 @@ mod tests {
             e.contains("a tracker of deployment `lab` is already running"),
             "{e}"
         );
-        // Another role, instance or domain is another claim.
+        // The same prefix under another root, or spelled another way, is the same claim.
+        let same = ServiceClaim::new(
+            &config(
+                "/tmp/./evcatch-claim-test/",
+                &format!("clm{}_", std::process::id()),
+            ),
+            "lab",
+            "tracker",
+        );
+        assert!(same.acquire().is_err());
+        // Another role, instance or prefix is another claim.
         let other = [
             ServiceClaim::new(&c, "lab", "camera"),
             ServiceClaim::new(&c, "lab2", "tracker"),
-            ServiceClaim::new(&config("/tmp/other-root/", "clm_"), "lab", "tracker"),
+            ServiceClaim::new(
+                &config("/tmp/evcatch-claim-test/", "clmother_"),
+                "lab",
+                "tracker",
+            ),
         ];
         let also: Vec<ServiceLock> = other.iter().map(|o| o.acquire().expect("free")).collect();
         drop(held);
