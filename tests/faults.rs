@@ -577,3 +577,53 @@ fn stopping_during_a_swap_stops_the_standby_too() {
     sb.wait_logged(swap, Duration::from_secs(30));
     sb.finish();
 }
+
+/// A service that never got ready, in a run shorter than `ready_timeout_ms`, used to end the
+/// run 0 without a word.
+#[test]
+fn a_run_whose_tracker_never_gets_ready_ends_with_an_error() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let mut sb = Sandbox::new("");
+    let silent = sb.write("silent.sh", "#!/bin/sh\nexec sleep 100\n");
+    std::fs::set_permissions(&silent, std::fs::Permissions::from_mode(0o755)).expect("chmod");
+    let config = sb.write(
+        "silent.toml",
+        &format!(
+            "{}{DEPLOYMENT}[supervisor.exec]\ntracker = \"{}\"\n",
+            std::fs::read_to_string(&sb.config).expect("config"),
+            silent.display()
+        ),
+    );
+    let mut cmd = sb.evcatch();
+    cmd.args(["run", "--duration", "3", "--config"])
+        .arg(&config);
+    let run = sb.spawn_logged(cmd, "run");
+    let status = sb.wait_logged(run, Duration::from_secs(30));
+    let err = sb.log("run", "err");
+    assert_eq!(status.code(), Some(1), "{err}");
+    let last = err.lines().last().unwrap_or("");
+    assert!(last.contains("tracker was out of service"), "{err}");
+    assert!(last.contains("not ready since it started"), "{err}");
+    sb.finish();
+}
+
+/// `run --throws N` with the camera down for good (its policy does not restart it) waited for
+/// ever for throws nothing could judge.
+#[test]
+fn run_throws_stops_when_the_camera_is_down_for_good() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let mut sb = Sandbox::new(&format!(
+        "{DEPLOYMENT}[supervisor.restart_overrides.camera]\nrestart = \"temporary\"\n"
+    ));
+    let mut cmd = sb.evcatch();
+    cmd.args(["run", "--throws", "50", "--config"])
+        .arg(&sb.config);
+    let run = sb.spawn_logged(cmd, "run");
+    let ready = wait_all_ready(&sb, Duration::from_secs(20));
+    signal_pid(ready["camera"].0, libc::SIGKILL);
+    let status = sb.wait_logged(run, Duration::from_secs(30));
+    let err = sb.log("run", "err");
+    assert_eq!(status.code(), Some(1), "{err}");
+    assert!(err.contains("no more throws can be judged"), "{err}");
+    sb.finish();
+}

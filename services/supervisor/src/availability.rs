@@ -22,9 +22,37 @@ pub struct Availability {
     down_ms: u64,
     failures: u32,
     hangs: u32,
+    /// When the current process started, and whether it has been ready since.
+    started_ms: Option<u64>,
+    ready: bool,
 }
 
 impl Availability {
+    /// A process of the service started at `now_ms`.
+    pub fn started(&mut self, now_ms: u64) {
+        self.started_ms = Some(now_ms);
+        self.ready = false;
+    }
+
+    /// At the end of the run (`now_ms`): a process that has not been ready since it started
+    /// (a run shorter than `ready_timeout_ms` never said so) has been out of service since its
+    /// start; a ready one silent for `silent_ms`, not yet killed as hung, since its last
+    /// heartbeat.
+    pub fn close(&mut self, now_ms: u64, silent_ms: Option<u64>) {
+        if self.is_down() {
+            return;
+        }
+        let since = match (self.started_ms, self.ready) {
+            (Some(t), false) => t,
+            (Some(_), true) => match silent_ms {
+                Some(s) => now_ms.saturating_sub(s),
+                None => return,
+            },
+            (None, _) => return,
+        };
+        self.down_since_ms = Some(since);
+    }
+
     /// The service failed at `now_ms`; a hung one (`silent_ms` without a heartbeat before it was
     /// killed) has been out of service since its last heartbeat. A failure while it is already
     /// down (a crash before it came back) extends the same outage.
@@ -35,10 +63,12 @@ impl Availability {
         }
         let since = now_ms.saturating_sub(silent_ms.unwrap_or(0));
         self.down_since_ms.get_or_insert(since);
+        self.ready = false;
     }
 
     /// The service reported ready at `now_ms`: an outage, if any, ends.
     pub fn ready(&mut self, now_ms: u64) {
+        self.ready = true;
         if let Some(since) = self.down_since_ms.take() {
             self.down_ms += now_ms.saturating_sub(since);
         }
@@ -78,7 +108,7 @@ pub fn degraded<'a>(
     let end = end_ms.max(1);
     let (name, a, cause) = services
         .into_iter()
-        .filter(|(_, a, _)| a.failures > 0)
+        .filter(|(_, a, _)| a.down_ms(end) > 0)
         .max_by_key(|(_, a, _)| a.down_ms(end))?;
     let down = a.down_ms(end);
     let fraction = down as f64 / end as f64;
@@ -101,7 +131,11 @@ pub fn degraded<'a>(
             n => format!("{n} failures"),
         },
         a.hangs,
-        cause.unwrap_or("unknown"),
+        match (a.failures, cause) {
+            (0, _) => "not ready since it started, or silent at the end",
+            (_, Some(c)) => c,
+            (_, None) => "unknown",
+        },
     ))
 }
 
@@ -184,6 +218,38 @@ mod tests {
             line.contains("4 failures, 4 of them hangs; back at the end"),
             "{line}"
         );
+    }
+
+    #[test]
+    fn at_the_end_a_process_never_ready_or_silent_counts_and_a_healthy_one_does_not() {
+        let mut never = Availability::default();
+        never.started(100);
+        never.close(5_000, None);
+        let line = degraded([("tracker", &never, None)], 5_000).expect("degraded");
+        assert!(line.contains("tracker was out of service 4.9 s"), "{line}");
+        assert!(line.contains("0 failures, 0 of them hangs; still down at the end; last: not ready since it started"), "{line}");
+
+        let mut silent = Availability::default();
+        silent.started(0);
+        silent.ready(400);
+        silent.close(6_000, Some(5_000));
+        assert_eq!(silent.down_ms(6_000), 5_000);
+
+        let mut healthy = Availability::default();
+        healthy.started(0);
+        healthy.ready(400);
+        healthy.close(2_000, None);
+        assert_eq!(healthy.down_ms(2_000), 0);
+        assert_eq!(degraded([("camera", &healthy, None)], 2_000), None);
+
+        // An outage already open keeps its start.
+        let mut down = Availability::default();
+        down.started(0);
+        down.ready(100);
+        down.failed(1_000, None);
+        down.started(1_000);
+        down.close(3_000, None);
+        assert_eq!(down.down_ms(3_000), 2_000);
     }
 
     #[test]

@@ -35,6 +35,8 @@ pub(crate) struct Supervisor {
     iceoryx2: iceoryx2::config::Config,
     epoch: Instant,
     pub(crate) swap: crate::swap::SwapState,
+    /// `run --throws N`: stop after N judged throws.
+    stop_after: Option<u32>,
 }
 
 impl Supervisor {
@@ -59,6 +61,8 @@ impl Supervisor {
             slot.generation
         );
         self.roster.spawned(slot.kind, child.id());
+        slot.availability
+            .started(self.epoch.elapsed().as_millis() as u64);
         slot.child = Some(child);
         slot.ready = false;
         slot.restart_at = None;
@@ -96,6 +100,11 @@ impl Supervisor {
         }
         match slot.tracker.exited(now_ms, abnormal) {
             Decision::RestartAfter(ms) => {
+                if !abnormal {
+                    // Unasked, restarted by its policy: out of service until it is ready again
+                    // (one that exits 0 at once and is restarted in a loop never serves).
+                    slot.availability.failed(now_ms, None);
+                }
                 slot.generation += 1;
                 slot.restarts += 1;
                 slot.restart_at = Some(Instant::now() + Duration::from_millis(ms));
@@ -113,6 +122,16 @@ impl Supervisor {
                     slot.kind,
                     slot.tracker.policy().restart
                 );
+                // `run --throws N` waits for verdicts that need the camera's truth and the
+                // Franka's referee: without them for good it would wait for ever.
+                if self.stop_after.is_some()
+                    && matches!(slot.kind, ServiceKind::Camera | ServiceKind::Franka)
+                {
+                    return Err(ServiceError::Runtime(format!(
+                        "{} {cause} and its policy does not restart it: no more throws can be judged",
+                        slot.kind
+                    )));
+                }
                 Ok(())
             }
             Decision::GiveUp(reason) => Err(ServiceError::Runtime(format!(
@@ -330,6 +349,7 @@ impl ServiceShell for SupervisorShell {
             epoch: Instant::now(),
             config: config.clone(),
             swap: crate::swap::SwapState::new(&ctx.ipc)?,
+            stop_after,
         };
         for name in &config.services {
             let kind = ServiceKind::from_name(name)
@@ -428,6 +448,18 @@ impl ServiceShell for SupervisorShell {
             Ok(Flow::Continue)
         });
         let run_ms = sup.now_ms();
+        // A service still starting, or silent past half its deadline, is out of service now.
+        let now_ns = monotonic_ns();
+        for slot in sup.children.slots.iter_mut().filter(|s| s.child.is_some()) {
+            let silent_ms = sup
+                .roster
+                .entries()
+                .iter()
+                .find(|e| e.kind == slot.kind && e.last.is_some())
+                .map(|e| now_ns.saturating_sub(e.last_ns) / 1_000_000)
+                .filter(|ms| *ms > config.heartbeat_deadline_ms / 2);
+            slot.availability.close(run_ms, silent_ms);
+        }
         crate::swap::abort(&mut sup, "the supervisor is stopping");
         sup.children.stop_all();
         report.summary();
