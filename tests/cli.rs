@@ -490,3 +490,17 @@ fn accuracy_tracks_recordings_with_the_configs_tracker() {
     assert_ne!(errors[0], errors[1], "the config's tracker was not used");
     sb.finish();
 }
+
+/// Any verb whose stdout reader has gone (`| head`) ends quietly with 141, as a SIGPIPE death
+/// would, instead of panicking with a backtrace.
+#[test]
+fn a_closed_stdout_ends_a_verb_quietly() {
+    let mut sh = std::process::Command::new("bash");
+    sh.arg("-c")
+        .arg("set -o pipefail; for i in 1 2 3 4 5 6 7 8; do \"$0\" schema; done | true")
+        .arg(env!("CARGO_BIN_EXE_evcatch"));
+    let out = sh.output().expect("bash");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!err.contains("panicked"), "{err}");
+    assert_eq!(out.status.code(), Some(141), "{err}");
+}

@@ -732,3 +732,19 @@ fn hz_and_record_skip_the_history_a_new_subscriber_receives() {
     drop(ipc);
     sb.finish();
 }
+
+/// `probe … | head` used to panic with a backtrace ("failed printing to stdout") once the
+/// reader had gone; a closed stdout now ends the probe quietly.
+#[test]
+fn a_probe_whose_reader_has_gone_ends_quietly() {
+    let mut sb = Sandbox::new("");
+    let mut sh = std::process::Command::new("bash");
+    sh.arg("-c")
+        .arg("set -o pipefail; \"$0\" probe list --config \"$1\" | true")
+        .arg(env!("CARGO_BIN_EXE_evcatch"))
+        .arg(&sb.config);
+    let done = sb.run(sh, LONG);
+    assert!(!done.stderr.contains("panicked"), "{}", done.stderr);
+    assert!(done.status.success(), "{}", done.stderr);
+    sb.finish();
+}

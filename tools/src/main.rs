@@ -72,7 +72,28 @@ enum Verb {
     Bench(cmd::bench::BenchCmd),
 }
 
+/// `println!` panics once stdout's reader has gone (`evcatch replay … | head`). Like any shell
+/// tool the command then ends quietly, with the status a SIGPIPE death gives (141), its
+/// temporaries removed; any other panic keeps the default report.
+fn quiet_on_closed_stdout() {
+    let default = std::panic::take_hook();
+    std::panic::set_hook(Box::new(move |info| {
+        let text = info
+            .payload()
+            .downcast_ref::<String>()
+            .map(String::as_str)
+            .or_else(|| info.payload().downcast_ref::<&str>().copied())
+            .unwrap_or("");
+        if text.starts_with("failed printing to stdout") && text.contains("Broken pipe") {
+            output::remove_temporaries();
+            std::process::exit(141);
+        }
+        default(info);
+    }));
+}
+
 fn main() -> ExitCode {
+    quiet_on_closed_stdout();
     let cli = Cli::parse();
     match cli.verb {
         Verb::Run(a) => cmd::run::run(a),

@@ -203,6 +203,16 @@ fn on_signal() {
     }
 }
 
+/// Removes every temporary this process is writing (a command ending abruptly: a closed
+/// stdout).
+pub fn remove_temporaries() {
+    // `try_lock`: called from a panic hook, which may run on a thread that holds it.
+    let live = LIVE.try_lock().map(|l| l.clone()).unwrap_or_default();
+    for p in &live {
+        remove_any(p);
+    }
+}
+
 fn remove_any(p: &Path) {
     if p.is_dir() {
         let _ = std::fs::remove_dir_all(p);

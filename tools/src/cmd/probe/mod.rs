@@ -162,6 +162,15 @@ pub struct MeterArgs {
 }
 
 /// Seconds from the command line, checked.
+/// One line on standard output. A closed stdout (`| head`) ends the probe quietly, as a
+/// shutdown: `println!` panicked with a backtrace there.
+pub(crate) fn say(line: std::fmt::Arguments<'_>) {
+    use std::io::Write;
+    if writeln!(std::io::stdout(), "{line}").is_err() {
+        evcatch_runtime::signals::request_shutdown();
+    }
+}
+
 fn seconds(what: &str, s: f64) -> Result<Duration, CliError> {
     crate::cmd::seconds_arg(what, s).map_err(CliError::Usage)
 }
@@ -317,31 +326,28 @@ fn list(config: Option<PathBuf>, listen: Duration) -> Result<(), CliError> {
     } else {
         Some(listen_rates(&ipc, &rows, listen)?)
     };
-    print!(
-        "{:<14} {:>10} {:>11} {:>5}",
+    let rate_head = if rates.is_some() {
+        format!(" {:>10}", "rate")
+    } else {
+        String::new()
+    };
+    say(format_args!(
+        "{:<14} {:>10} {:>11} {:>5}{rate_head}",
         "channel", "publishers", "subscribers", "nodes"
-    );
-    println!(
-        "{}",
-        if rates.is_some() {
-            format!(" {:>10}", "rate")
-        } else {
-            String::new()
-        }
-    );
+    ));
     for (i, (name, counts, n)) in rows.iter().enumerate() {
         let (p, s) = counts.map_or(("?".to_string(), "?".to_string()), |(p, s)| {
             (p.to_string(), s.to_string())
         });
-        print!("{name:<14} {p:>10} {s:>11} {n:>5}");
-        match rates.as_ref().and_then(|r| r[i]) {
-            Some(hz) => println!(" {:>7.1} Hz", hz),
-            None if rates.is_some() => println!(" {:>10}", "-"),
-            None => println!(),
-        }
+        let rate = match rates.as_ref().and_then(|r| r[i]) {
+            Some(hz) => format!(" {hz:>7.1} Hz"),
+            None if rates.is_some() => format!(" {:>10}", "-"),
+            None => String::new(),
+        };
+        say(format_args!("{name:<14} {p:>10} {s:>11} {n:>5}{rate}"));
     }
     for (name, pattern, n) in others {
-        println!("{name:<14} ({pattern}, {n} node(s))");
+        say(format_args!("{name:<14} ({pattern}, {n} node(s))"));
     }
     Ok(())
 }
@@ -454,9 +460,9 @@ where
         while opts.count.is_none_or(|c| printed < c) {
             let Some(v) = inbox.receive()? else { break };
             if opts.json {
-                println!("{}", serde_json::Value::Object(decode(&v)));
+                say(format_args!("{}", serde_json::Value::Object(decode(&v))));
             } else {
-                println!("{v:?}");
+                say(format_args!("{v:?}"));
             }
             printed += 1;
             n += 1;
@@ -473,9 +479,9 @@ fn echo_events(ipc: &Ipc, opts: EchoOpts) -> Result<(), CliError> {
             if opts.json {
                 let mut j = decode(h);
                 j.insert("events_in_slice".into(), events.len().into());
-                println!("{}", serde_json::Value::Object(j));
+                say(format_args!("{}", serde_json::Value::Object(j)));
             } else {
-                println!("{h:?} ({} events)", events.len());
+                say(format_args!("{h:?} ({} events)", events.len()));
             }
         })? {
             n += 1;
@@ -495,9 +501,9 @@ fn echo_frames(ipc: &Ipc, opts: EchoOpts) -> Result<(), CliError> {
                 j.insert("width".into(), f.width.into());
                 j.insert("height".into(), f.height.into());
                 j.insert("channels".into(), f.channels.into());
-                println!("{}", serde_json::Value::Object(j));
+                say(format_args!("{}", serde_json::Value::Object(j)));
             } else {
-                println!("{f:?}");
+                say(format_args!("{f:?}"));
             }
         })? {
             n += 1;

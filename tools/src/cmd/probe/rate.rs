@@ -211,14 +211,17 @@ pub fn meter(ipc: &Ipc, channel: &str, report: Report, o: MeterOpts) -> Result<(
     let mut reported_empty = false;
     let print = |window: &Window, reported_empty: &mut bool| match window.stats() {
         Some(s) => {
-            println!("{}", render(report, name, &s, o.window, o.json));
+            super::say(format_args!(
+                "{}",
+                render(report, name, &s, o.window, o.json)
+            ));
             *reported_empty = false;
         }
         None if window.total() > 0 && !*reported_empty && !o.json => {
-            println!(
+            super::say(format_args!(
                 "{name}: no new samples in the last {:.1} s",
                 o.window.as_secs_f64()
-            );
+            ));
             *reported_empty = true;
         }
         None => {}
