@@ -164,7 +164,13 @@ pub fn swap(a: SwapArgs) -> Result<(), CliError> {
     let deadline = Instant::now() + timeout.max(Duration::from_millis(100));
     loop {
         std::thread::sleep(Duration::from_millis(20));
-        let s = call(&client, request(ControlCommand::Status, None, "")?)?;
+        // A supervisor that stops meanwhile (`ctl stop`, SIGTERM) stops the standby too.
+        let s = call(&client, request(ControlCommand::Status, None, "")?).map_err(|e| {
+            CliError::Other(format!(
+                "swap: the supervisor stopped answering during the swap (a stopping deployment \
+                 stops the new predictor too): {e}"
+            ))
+        })?;
         let swap = &s["swap"];
         if !swap["in_progress"].as_bool().unwrap_or(false) {
             let result = swap["last_result"].as_str().unwrap_or("").to_string();

@@ -422,7 +422,7 @@ fn echo_loop(
         || {
             seen += drain()?;
             // Like `ros2 topic echo` it waits for a publisher; but not without a word.
-            if seen == 0 && !said && start.elapsed() > QUIET_NOTE_AFTER {
+            if seen == 0 && !said && opts.timeout.is_none() && start.elapsed() > QUIET_NOTE_AFTER {
                 eprintln!(
                     "probe: nothing received in {} s: is the deployment running with this \
                      config? (waiting; --timeout S gives up)",
