@@ -589,8 +589,13 @@ fn a_run_whose_tracker_never_gets_ready_ends_with_an_error() {
     let config = sb.write(
         "silent.toml",
         &format!(
-            "{}{DEPLOYMENT}[supervisor.exec]\ntracker = \"{}\"\n",
+            "{}{}[supervisor.exec]\ntracker = \"{}\"\n",
             std::fs::read_to_string(&sb.config).expect("config"),
+            // Not ready within a deadline of its start counts as out of service.
+            DEPLOYMENT.replace(
+                "heartbeat_deadline_ms = 3000",
+                "heartbeat_deadline_ms = 1000"
+            ),
             silent.display()
         ),
     );

@@ -255,6 +255,19 @@ fn special_files_unbounded_flags_and_impossible_roots_end_with_one_line() {
             2,
             "draws only 1",
         ),
+        // clap's own errors came over three to five lines.
+        case(
+            "a negative count",
+            &["run", "--throws", "-1"],
+            2,
+            "unexpected argument '-1'",
+        ),
+        case(
+            "an unknown service",
+            &["service", "bogus"],
+            2,
+            "[possible values: camera",
+        ),
         // Nothing judges a throw without the sim Franka's referee: it waited for ever.
         case(
             "run --throws with no referee",

@@ -92,9 +92,45 @@ fn quiet_on_closed_stdout() {
     }));
 }
 
+/// The command line, or clap's own output for `--help` / `--version`. A usage error is one
+/// line, as every other error is (clap prints the error, a tip and the usage over five lines):
+/// `evcatch: error: …` with the tip appended, exit 2.
+fn parse() -> Result<Cli, ExitCode> {
+    use clap::Parser;
+    use clap::error::ErrorKind;
+    Cli::try_parse().map_err(|e| {
+        if matches!(
+            e.kind(),
+            ErrorKind::DisplayHelp
+                | ErrorKind::DisplayVersion
+                | ErrorKind::DisplayHelpOnMissingArgumentOrSubcommand
+        ) {
+            let _ = e.print();
+            return if e.kind() == ErrorKind::DisplayHelpOnMissingArgumentOrSubcommand {
+                ExitCode::from(2)
+            } else {
+                ExitCode::SUCCESS
+            };
+        }
+        let text = e.render().to_string();
+        let mut lines = text.lines().map(str::trim).filter(|l| !l.is_empty());
+        let first = lines.next().unwrap_or("bad arguments");
+        let mut line = first.strip_prefix("error: ").unwrap_or(first).to_string();
+        for tip in lines.filter(|l| l.starts_with("tip:") || l.starts_with("[possible values")) {
+            line.push_str("; ");
+            line.push_str(tip);
+        }
+        eprintln!("evcatch: error: {line} (see --help)");
+        ExitCode::from(2)
+    })
+}
+
 fn main() -> ExitCode {
     quiet_on_closed_stdout();
-    let cli = Cli::parse();
+    let cli = match parse() {
+        Ok(c) => c,
+        Err(code) => return code,
+    };
     match cli.verb {
         Verb::Run(a) => cmd::run::run(a),
         Verb::Ctl(c) => cmd::report(cmd::ctl::run(c)),

@@ -35,15 +35,17 @@ impl Availability {
     }
 
     /// At the end of the run (`now_ms`): a process that has not been ready since it started
-    /// (a run shorter than `ready_timeout_ms` never said so) has been out of service since its
-    /// start; a ready one silent for `silent_ms`, not yet killed as hung, since its last
-    /// heartbeat.
-    pub fn close(&mut self, now_ms: u64, silent_ms: Option<u64>) {
+    /// more than `grace_ms` ago (a run shorter than `ready_timeout_ms` never said so) has been
+    /// out of service since its start; a ready one silent for `silent_ms`, not yet killed as
+    /// hung, since its last heartbeat. Within the grace it is just starting (a run stopped
+    /// during start-up is no failure).
+    pub fn close(&mut self, now_ms: u64, silent_ms: Option<u64>, grace_ms: u64) {
         if self.is_down() {
             return;
         }
         let since = match (self.started_ms, self.ready) {
-            (Some(t), false) => t,
+            (Some(t), false) if now_ms.saturating_sub(t) > grace_ms => t,
+            (Some(_), false) => return,
             (Some(_), true) => match silent_ms {
                 Some(s) => now_ms.saturating_sub(s),
                 None => return,
@@ -224,7 +226,11 @@ mod tests {
     fn at_the_end_a_process_never_ready_or_silent_counts_and_a_healthy_one_does_not() {
         let mut never = Availability::default();
         never.started(100);
-        never.close(5_000, None);
+        never.close(5_000, None, 1_000);
+        let mut starting = Availability::default();
+        starting.started(0);
+        starting.close(900, None, 1_000);
+        assert_eq!(starting.down_ms(900), 0, "a run stopped during start-up");
         let line = degraded([("tracker", &never, None)], 5_000).expect("degraded");
         assert!(line.contains("tracker was out of service 4.9 s"), "{line}");
         assert!(line.contains("0 failures, 0 of them hangs; still down at the end; last: not ready since it started"), "{line}");
@@ -232,13 +238,13 @@ mod tests {
         let mut silent = Availability::default();
         silent.started(0);
         silent.ready(400);
-        silent.close(6_000, Some(5_000));
+        silent.close(6_000, Some(5_000), 1_000);
         assert_eq!(silent.down_ms(6_000), 5_000);
 
         let mut healthy = Availability::default();
         healthy.started(0);
         healthy.ready(400);
-        healthy.close(2_000, None);
+        healthy.close(2_000, None, 1_000);
         assert_eq!(healthy.down_ms(2_000), 0);
         assert_eq!(degraded([("camera", &healthy, None)], 2_000), None);
 
@@ -248,7 +254,7 @@ mod tests {
         down.ready(100);
         down.failed(1_000, None);
         down.started(1_000);
-        down.close(3_000, None);
+        down.close(3_000, None, 1_000);
         assert_eq!(down.down_ms(3_000), 2_000);
     }
 

@@ -458,7 +458,10 @@ impl ServiceShell for SupervisorShell {
                 .find(|e| e.kind == slot.kind && e.last.is_some())
                 .map(|e| now_ns.saturating_sub(e.last_ns) / 1_000_000)
                 .filter(|ms| *ms > config.heartbeat_deadline_ms / 2);
-            slot.availability.close(run_ms, silent_ms);
+            // Not ready within a heartbeat deadline of its start: as out of service as a
+            // ready one that silent would be.
+            slot.availability
+                .close(run_ms, silent_ms, config.heartbeat_deadline_ms);
         }
         crate::swap::abort(&mut sup, "the supervisor is stopping");
         sup.children.stop_all();
