@@ -415,6 +415,14 @@ fn signal_pid(pid: u64, signal: libc::c_int) {
     unsafe { libc::kill(pid as libc::pid_t, signal) };
 }
 
+/// Waits for the run, which must end 1; returns its last stderr line and the whole log.
+fn failed_run(sb: &mut Sandbox, run: usize) -> (String, String) {
+    let status = sb.wait_logged(run, Duration::from_secs(30));
+    let err = sb.log("run", "err");
+    assert_eq!(status.code(), Some(1), "{err}");
+    (err.lines().last().unwrap_or("").to_string(), err)
+}
+
 /// A service killed as hung again and again used to end the run with 0, as if the deployment
 /// had worked (the restart intensity only stops a crash loop once a whole period has seen it).
 /// The run now ends 1, naming the service and its hangs.
@@ -435,10 +443,7 @@ fn a_run_whose_tracker_hangs_again_and_again_ends_with_an_error() {
             .unwrap_or_else(|| panic!("no new tracker; supervisor log:\n{}", sb.log("run", "err")));
     }
     ctl(&sb, &["stop"]);
-    let status = sb.wait_logged(run, Duration::from_secs(30));
-    let err = sb.log("run", "err");
-    assert_eq!(status.code(), Some(1), "{err}");
-    let last = err.lines().last().unwrap_or("");
+    let (last, err) = failed_run(&mut sb, run);
     assert!(
         last.contains("the deployment was degraded: tracker was out of service"),
         "{err}"
@@ -462,10 +467,7 @@ fn a_run_with_a_crashed_service_left_down_ends_with_an_error() {
     let run = sb.spawn_logged(cmd, "run");
     let ready = wait_all_ready(&sb, Duration::from_secs(20));
     signal_pid(ready["planner"].0, libc::SIGKILL);
-    let status = sb.wait_logged(run, Duration::from_secs(30));
-    let err = sb.log("run", "err");
-    assert_eq!(status.code(), Some(1), "{err}");
-    let last = err.lines().last().unwrap_or("");
+    let (last, err) = failed_run(&mut sb, run);
     assert!(last.contains("planner was out of service"), "{err}");
     assert!(last.contains("still down at the end"), "{err}");
     sb.finish();
@@ -603,10 +605,7 @@ fn a_run_whose_tracker_never_gets_ready_ends_with_an_error() {
     cmd.args(["run", "--duration", "3", "--config"])
         .arg(&config);
     let run = sb.spawn_logged(cmd, "run");
-    let status = sb.wait_logged(run, Duration::from_secs(30));
-    let err = sb.log("run", "err");
-    assert_eq!(status.code(), Some(1), "{err}");
-    let last = err.lines().last().unwrap_or("");
+    let (last, err) = failed_run(&mut sb, run);
     assert!(last.contains("tracker was out of service"), "{err}");
     assert!(last.contains("not ready since it started"), "{err}");
     sb.finish();
