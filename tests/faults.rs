@@ -544,8 +544,9 @@ fn stopping_during_a_swap_stops_the_standby_too() {
     let mut sb = Sandbox::new(DEPLOYMENT);
     let sleeper = sb.write(
         "standby.sh",
-        // Written whole, then renamed: the test must never read a half-written pid.
-        "#!/bin/sh\ntrap '' TERM INT\nd=\"$(dirname \"$0\")\"\necho $$ > \"$d/standby.tmp\"\nmv \"$d/standby.tmp\" \"$d/standby.pid\"\nwhile true; do sleep 1; done\n",
+        // Written whole, then renamed: the test must never read a half-written pid. It ends
+        // with its parent, so a failed test leaves no orphan.
+        "#!/bin/sh\ntrap '' TERM INT\nd=\"$(dirname \"$0\")\"\necho $$ > \"$d/standby.tmp\"\nmv \"$d/standby.tmp\" \"$d/standby.pid\"\nwhile kill -0 $PPID 2>/dev/null; do sleep 0.2; done\n",
     );
     std::fs::set_permissions(&sleeper, std::fs::Permissions::from_mode(0o755)).expect("chmod");
     let run = start(&mut sb);
