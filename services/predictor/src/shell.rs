@@ -9,7 +9,7 @@ use crate::sample_check::SampleCheck;
 use crate::session::Session;
 use crate::spec::{PredictorSpec, SpecError};
 use evcatch_runtime::ConfigError;
-use evcatch_runtime::control::{PREDICTOR_MODEL_ENV as MODEL_ENV, SWAP_STANDBY_ENV as STANDBY_ENV};
+use evcatch_runtime::control::PREDICTOR_MODEL_ENV as MODEL_ENV;
 use evcatch_runtime::{
     Flow, ServiceContext, ServiceError, ServiceShell, Validate, WaitMode, monotonic_ns,
 };
@@ -200,7 +200,7 @@ impl ServiceShell for PredictorShell {
             // The swap names the one model to serve, whatever the sampling.
             config.per_sampling.clear();
         }
-        let standby = std::env::var(STANDBY_ENV).is_ok_and(|v| v == "1");
+        let standby = evcatch_runtime::control::is_swap_standby();
         let spec = config.spec(&ctx.file, tracker_sampling(&ctx.file)?);
         let setup: evcatch_geometry::SetupConfig = ctx.file.section("setup")?;
         // A missing, truncated or unfitting model is the config's fault: exit 2, which systemd

@@ -178,5 +178,10 @@ impl ControlClient {
 /// Environment variable telling a predictor to start in standby for a hot-swap: it rebuilds
 /// its state from the track history and publishes only after the hand-over order.
 pub const SWAP_STANDBY_ENV: &str = "EVCATCH_SWAP_STANDBY";
+
+/// Whether this process was started as a hot-swap standby ([`SWAP_STANDBY_ENV`] = 1).
+pub fn is_swap_standby() -> bool {
+    std::env::var(SWAP_STANDBY_ENV).is_ok_and(|v| v == "1")
+}
 /// Environment variable replacing `[predictor] model` for a swapped-in predictor.
 pub const PREDICTOR_MODEL_ENV: &str = "EVCATCH_PREDICTOR_MODEL";

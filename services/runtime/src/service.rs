@@ -205,8 +205,7 @@ fn run_service<S: ServiceShell>(args: &ServiceArgs) -> Result<(), ServiceError> 
         crate::service_lock::ServiceClaim::new(ipc.config(), ipc.instance(), S::KIND.as_str());
     // A hot-swap standby runs beside the predictor it replaces: it claims the name once that
     // one has handed over.
-    let standby = S::KIND == ServiceKind::Predictor
-        && std::env::var(crate::control::SWAP_STANDBY_ENV).is_ok_and(|v| v == "1");
+    let standby = S::KIND == ServiceKind::Predictor && crate::control::is_swap_standby();
     let service_lock = if standby {
         None
     } else {

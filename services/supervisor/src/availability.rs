@@ -5,9 +5,10 @@
 //! which a service was killed as hung again and again, or a crashed service its policy leaves
 //! down, used to end 0 as if it had worked. A run now ends with an error when any service was
 //! out of service for more than [`MAX_DOWN_FRACTION`] of it. Out of service counts from a
-//! failure (a crash, a non-zero exit, or the last heartbeat of a service killed as hung) until
-//! the service is ready again, or the end of the run. Exits an operator asked for (`ctl
-//! restart`, a swap) and clean exits are not failures.
+//! failure (a crash, a non-zero exit, an unasked clean exit its policy restarts, or the last
+//! heartbeat of a service killed as hung) until the service is ready again, or the end of the
+//! run. Exits an operator asked for (`ctl restart`, a swap) and a clean exit its policy leaves
+//! are not failures.
 
 /// The largest share of a run any one service may spend out of service for the run to count as
 /// a success. One crash recovered in half a second in a run of tens of seconds (what the fault
@@ -22,28 +23,26 @@ pub struct Availability {
     down_ms: u64,
     failures: u32,
     hangs: u32,
-    /// When the current process started, and whether it has been ready since.
+    /// When the current process started.
     started_ms: Option<u64>,
-    ready: bool,
 }
 
 impl Availability {
     /// A process of the service started at `now_ms`.
     pub fn started(&mut self, now_ms: u64) {
         self.started_ms = Some(now_ms);
-        self.ready = false;
     }
 
-    /// At the end of the run (`now_ms`): a process that has not been ready since it started
+    /// At the end of the run (`now_ms`): a process that has not been `ready` since it started
     /// more than `grace_ms` ago (a run shorter than `ready_timeout_ms` never said so) has been
     /// out of service since its start; a ready one silent for `silent_ms`, not yet killed as
     /// hung, since its last heartbeat. Within the grace it is just starting (a run stopped
     /// during start-up is no failure).
-    pub fn close(&mut self, now_ms: u64, silent_ms: Option<u64>, grace_ms: u64) {
+    pub fn close(&mut self, now_ms: u64, ready: bool, silent_ms: Option<u64>, grace_ms: u64) {
         if self.is_down() {
             return;
         }
-        let since = match (self.started_ms, self.ready) {
+        let since = match (self.started_ms, ready) {
             (Some(t), false) if now_ms.saturating_sub(t) > grace_ms => t,
             (Some(_), false) => return,
             (Some(_), true) => match silent_ms {
@@ -65,12 +64,10 @@ impl Availability {
         }
         let since = now_ms.saturating_sub(silent_ms.unwrap_or(0));
         self.down_since_ms.get_or_insert(since);
-        self.ready = false;
     }
 
     /// The service reported ready at `now_ms`: an outage, if any, ends.
     pub fn ready(&mut self, now_ms: u64) {
-        self.ready = true;
         if let Some(since) = self.down_since_ms.take() {
             self.down_ms += now_ms.saturating_sub(since);
         }
@@ -226,10 +223,10 @@ mod tests {
     fn at_the_end_a_process_never_ready_or_silent_counts_and_a_healthy_one_does_not() {
         let mut never = Availability::default();
         never.started(100);
-        never.close(5_000, None, 1_000);
+        never.close(5_000, false, None, 1_000);
         let mut starting = Availability::default();
         starting.started(0);
-        starting.close(900, None, 1_000);
+        starting.close(900, false, None, 1_000);
         assert_eq!(starting.down_ms(900), 0, "a run stopped during start-up");
         let line = degraded([("tracker", &never, None)], 5_000).expect("degraded");
         assert!(line.contains("tracker was out of service 4.9 s"), "{line}");
@@ -238,13 +235,13 @@ mod tests {
         let mut silent = Availability::default();
         silent.started(0);
         silent.ready(400);
-        silent.close(6_000, Some(5_000), 1_000);
+        silent.close(6_000, true, Some(5_000), 1_000);
         assert_eq!(silent.down_ms(6_000), 5_000);
 
         let mut healthy = Availability::default();
         healthy.started(0);
         healthy.ready(400);
-        healthy.close(2_000, None, 1_000);
+        healthy.close(2_000, true, None, 1_000);
         assert_eq!(healthy.down_ms(2_000), 0);
         assert_eq!(degraded([("camera", &healthy, None)], 2_000), None);
 
@@ -254,7 +251,7 @@ mod tests {
         down.ready(100);
         down.failed(1_000, None);
         down.started(1_000);
-        down.close(3_000, None, 1_000);
+        down.close(3_000, false, None, 1_000);
         assert_eq!(down.down_ms(3_000), 2_000);
     }
 

@@ -45,6 +45,7 @@ impl Supervisor {
     }
 
     fn spawn(&mut self, i: usize) -> Result<(), ServiceError> {
+        let now_ms = self.now_ms();
         let slot = &mut self.children.slots[i];
         let child = service_command(
             slot.kind,
@@ -61,8 +62,7 @@ impl Supervisor {
             slot.generation
         );
         self.roster.spawned(slot.kind, child.id());
-        slot.availability
-            .started(self.epoch.elapsed().as_millis() as u64);
+        slot.availability.started(now_ms);
         slot.child = Some(child);
         slot.ready = false;
         slot.restart_at = None;
@@ -95,16 +95,14 @@ impl Supervisor {
             );
             return Ok(());
         }
-        if abnormal {
+        let decision = slot.tracker.exited(now_ms, abnormal);
+        // Out of service until it is ready again: a failure, or an unasked clean exit its policy
+        // restarts (one that exits 0 at once and is restarted in a loop never serves).
+        if abnormal || matches!(decision, Decision::RestartAfter(_)) {
             slot.availability.failed(now_ms, hung_ms);
         }
-        match slot.tracker.exited(now_ms, abnormal) {
+        match decision {
             Decision::RestartAfter(ms) => {
-                if !abnormal {
-                    // Unasked, restarted by its policy: out of service until it is ready again
-                    // (one that exits 0 at once and is restarted in a loop never serves).
-                    slot.availability.failed(now_ms, None);
-                }
                 slot.generation += 1;
                 slot.restarts += 1;
                 slot.restart_at = Some(Instant::now() + Duration::from_millis(ms));
@@ -451,6 +449,7 @@ impl ServiceShell for SupervisorShell {
         // A service still starting, or silent past half its deadline, is out of service now.
         let now_ns = monotonic_ns();
         for slot in sup.children.slots.iter_mut().filter(|s| s.child.is_some()) {
+            let ready = slot.ready;
             let silent_ms = sup
                 .roster
                 .entries()
@@ -461,7 +460,7 @@ impl ServiceShell for SupervisorShell {
             // Not ready within a heartbeat deadline of its start: as out of service as a
             // ready one that silent would be.
             slot.availability
-                .close(run_ms, silent_ms, config.heartbeat_deadline_ms);
+                .close(run_ms, ready, silent_ms, config.heartbeat_deadline_ms);
         }
         crate::swap::abort(&mut sup, "the supervisor is stopping");
         sup.children.stop_all();

@@ -243,11 +243,11 @@ pub(crate) fn on_health(sup: &mut Supervisor, h: &Health) -> Result<(), ServiceE
 }
 
 /// Gives a swap in progress up: its standby is stopped (the supervisor stops, or the running
-/// predictor went down before the hand-over and its restart policy takes over). Returns
-/// whether a swap was in progress.
-pub(crate) fn abort(sup: &mut Supervisor, why: &str) -> bool {
+/// predictor went down before the hand-over and its restart policy takes over); nothing
+/// without one.
+pub(crate) fn abort(sup: &mut Supervisor, why: &str) {
     let Some(mut p) = sup.swap.pending.take() else {
-        return false;
+        return;
     };
     // Short: the supervisor loop (heartbeats of every other service) waits meanwhile.
     stop(
@@ -261,7 +261,6 @@ pub(crate) fn abort(sup: &mut Supervisor, why: &str) -> bool {
     );
     tracing::error!("swap {msg}");
     sup.swap.last_result = Some(msg);
-    true
 }
 
 /// Every loop: follow the track, time out a standby, commit when the old predictor has exited.

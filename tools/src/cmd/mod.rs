@@ -73,10 +73,7 @@ fn compact_numbers(text: &str) -> String {
     let mut out = String::with_capacity(text.len());
     let mut run = String::new();
     let flush = |run: &mut String, out: &mut String| {
-        match run.parse::<f64>() {
-            Ok(x) if run.len() > 24 => out.push_str(&format!("{x:e}")),
-            _ => out.push_str(run),
-        }
+        out.push_str(&evcatch_runtime::limits::show(&run));
         run.clear();
     };
     for c in text.chars() {

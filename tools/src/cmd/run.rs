@@ -42,10 +42,7 @@ fn check_throws_to_come(file: &evcatch_runtime::ConfigFile, n: u32) -> Result<()
             "--throws {n}: nothing in this deployment judges throws: {why}; use --duration"
         )));
     }
-    if matches!(cam.source, evcatch_camera::config::Source::Sim)
-        && cam.sim.throws != 0
-        && n > cam.sim.throws
-    {
+    if cam.sim.throws != 0 && n > cam.sim.throws {
         return Err(super::CliError::Usage(format!(
             "--throws {n}: the simulated camera draws only {} ([camera.sim] throws)",
             cam.sim.throws

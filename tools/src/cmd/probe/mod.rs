@@ -161,7 +161,6 @@ pub struct MeterArgs {
     config: Option<PathBuf>,
 }
 
-/// Seconds from the command line, checked.
 /// One line on standard output. A closed stdout (`| head`) ends the probe quietly, as a
 /// shutdown: `println!` panicked with a backtrace there.
 pub(crate) fn say(line: std::fmt::Arguments<'_>) {
@@ -171,6 +170,7 @@ pub(crate) fn say(line: std::fmt::Arguments<'_>) {
     }
 }
 
+/// Seconds from the command line, checked.
 fn seconds(what: &str, s: f64) -> Result<Duration, CliError> {
     crate::cmd::seconds_arg(what, s).map_err(CliError::Usage)
 }
