@@ -273,6 +273,12 @@ fn hostile_inputs_get_the_documented_exit_code_and_one_line() {
             "--wait",
         ),
         case(
+            "probe pub --keep-alive NaN",
+            &["probe", "pub", "track", "--keep-alive", "NaN", "-c", &config],
+            2,
+            "--keep-alive",
+        ),
+        case(
             "run --duration 1e300",
             &["run", "-c", &config, "--duration", "1e300"],
             2,

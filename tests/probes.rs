@@ -68,6 +68,40 @@ fn publish_track(sb: &mut Sandbox, n: u64, rate: u64, subscribers: usize) -> Fin
     done
 }
 
+/// A subscriber finds a publisher's samples only when it next receives; `probe pub` stays
+/// until its readers have gone (at most `--keep-alive`), so one that looks late still gets all.
+#[test]
+fn a_reader_that_looks_late_still_gets_every_published_sample() {
+    const N: u64 = 5;
+    let mut sb = Sandbox::new("");
+    {
+        let ipc = sb.ipc("test-late-reader");
+        let inbox = ipc.inbox::<ipc_schema::channels::Track>().expect("inbox");
+        let mut publ = sb.evcatch();
+        publ.args(["probe", "pub", "track", "-n", &N.to_string()])
+            .args(["--rate", "1000", "--keep-alive", "3600", "--config"])
+            .arg(&sb.config);
+        let publ = sb.spawn(publ);
+        // Long enough for `pub` to have sent everything (about 10 ms after it starts), and it
+        // is still there: this reader has not left.
+        std::thread::sleep(Duration::from_secs(1));
+        let mut got = vec![];
+        let start = std::time::Instant::now();
+        while (got.len() as u64) < N && start.elapsed() < LONG {
+            while let Some(s) = inbox.receive().expect("receive") {
+                got.push(s.sequence);
+            }
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        assert_eq!(got, (0..N).collect::<Vec<_>>());
+        // The reader leaves: `pub` ends without waiting out its keep-alive.
+        drop(inbox);
+        let done = sb.wait(publ, LONG);
+        assert!(done.status.success(), "{}", done.stderr);
+    }
+    sb.finish();
+}
+
 #[test]
 fn hz_and_bw_report_the_rate_and_bandwidth_of_the_publisher() {
     let mut sb = Sandbox::new("");

@@ -569,6 +569,8 @@ pub struct PlayOpts {
     pub subscribers: usize,
     /// Give up waiting for subscribers after this time.
     pub wait: Duration,
+    /// After the last message, stay at most this long while anyone is subscribed.
+    pub keep_alive: Duration,
 }
 
 /// Sleeps until `until`, in slices, so Ctrl-C is seen; false on Ctrl-C.
@@ -628,11 +630,11 @@ pub fn play(ipc: &Ipc, rec: &Recording, o: PlayOpts) -> Result<(), CliError> {
             break;
         }
     }
-    // A subscriber finds a publisher's samples through the publisher's entry in the channel,
-    // which goes when this process exits: stay a moment so a reader that is slow to wake still
-    // gets the last messages.
     if published > 0 {
-        sleep_until(Instant::now() + Duration::from_millis(100));
+        super::tap::keep_alive(
+            || sinks.iter().map(|s| s.subscriber_count()).sum(),
+            o.keep_alive,
+        );
     }
     let names: Vec<&str> = rec.kinds.iter().map(|k| k.channel).collect();
     eprintln!(

@@ -110,6 +110,10 @@ pub enum ProbeCmd {
         /// Give up waiting for subscribers after this many seconds.
         #[arg(long, default_value_t = 10.0)]
         wait: f64,
+        /// After the last message, stay until the subscribers have gone, at most this many
+        /// seconds (a reader slow to start still gets everything); 0: exit at once.
+        #[arg(long, default_value_t = 1.0)]
+        keep_alive: f64,
         /// Deployment config.
         #[arg(long, short = 'c')]
         config: Option<PathBuf>,
@@ -130,6 +134,10 @@ pub enum ProbeCmd {
         /// Give up waiting for subscribers after this many seconds.
         #[arg(long, default_value_t = 10.0)]
         wait: f64,
+        /// After the last sample, stay until the subscribers have gone, at most this many
+        /// seconds (a reader slow to start still gets everything); 0: exit at once.
+        #[arg(long, default_value_t = 1.0)]
+        keep_alive: f64,
         /// Deployment config.
         #[arg(long, short = 'c')]
         config: Option<PathBuf>,
@@ -217,6 +225,7 @@ pub fn run(cmd: ProbeCmd) -> Result<(), CliError> {
             channels,
             subscribers,
             wait,
+            keep_alive,
             config,
         } => {
             evcatch_runtime::limits::check_playback_speed(rate)
@@ -226,6 +235,7 @@ pub fn run(cmd: ProbeCmd) -> Result<(), CliError> {
                 looped,
                 subscribers,
                 wait: seconds("--wait", wait)?,
+                keep_alive: seconds("--keep-alive", keep_alive)?,
             };
             // The whole file is read and checked before anything touches the deployment.
             let mut rec = bag::load(&file)?;
@@ -269,6 +279,7 @@ pub fn run(cmd: ProbeCmd) -> Result<(), CliError> {
             rate,
             subscribers,
             wait,
+            keep_alive,
             config,
         } => {
             evcatch_runtime::limits::check_sample_rate_hz(rate)
@@ -278,6 +289,7 @@ pub fn run(cmd: ProbeCmd) -> Result<(), CliError> {
                 period: seconds("1 / --rate", 1.0 / rate)?,
                 subscribers,
                 wait: seconds("--wait", wait)?,
+                keep_alive: seconds("--keep-alive", keep_alive)?,
             };
             let ipc = tool_ipc(config, "probe")?;
             match channel.as_str() {
@@ -517,6 +529,7 @@ struct PubOpts {
     period: Duration,
     subscribers: usize,
     wait: Duration,
+    keep_alive: Duration,
 }
 
 fn publish<C: Channel>(ipc: &Ipc, p: PubOpts, make: fn(u64) -> C::Payload) -> Result<(), CliError>
@@ -553,5 +566,8 @@ where
         outbox.published(),
         outbox.channel()
     );
+    if outbox.published() > 0 {
+        tap::keep_alive(|| outbox.subscriber_count(), p.keep_alive);
+    }
     Ok(())
 }

@@ -11,6 +11,7 @@ use iceoryx2::prelude::{PortFactory, ZeroCopySend};
 use ipc_schema::channels::*;
 use ipc_schema::layout::{FieldLayout, Layout};
 use ipc_schema::{Event, EventBatchHeader, Stamp, Stamped};
+use std::time::{Duration, Instant};
 
 /// Calls `f::<C>(args…)` for the single-struct channel `C` named `name`, else evaluates `other`.
 /// The one list of single-struct channels the probes know.
@@ -241,6 +242,23 @@ pub fn open_tap(ipc: &Ipc, name: &str) -> Result<Box<dyn Tap>, CliError> {
             since_ns,
         }))
     })
+}
+
+/// Keeps a publisher up after its last sample until its subscribers have gone, at most
+/// `at_most` (Ctrl-C ends it at once), like `ros2 topic pub --keep-alive`. A subscriber reaches
+/// a publisher's samples through the publisher's entry in the channel, which goes with the
+/// publisher, and it looks the entry up only when it next receives: one that had not looked
+/// yet when the publisher exited lost every sample (iceoryx2 0.10; a `record` slow to start
+/// under load wrote an empty file). A reader that takes what it wanted and leaves (`record -n`,
+/// `echo -n`) ends the wait at once.
+pub fn keep_alive(subscribers: impl Fn() -> usize, at_most: Duration) {
+    let until = Instant::now() + at_most;
+    while subscribers() > 0
+        && Instant::now() < until
+        && !evcatch_runtime::signals::shutdown_requested()
+    {
+        std::thread::sleep(Duration::from_millis(5));
+    }
 }
 
 /// A publisher on one channel that takes payload bytes.
