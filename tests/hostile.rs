@@ -274,7 +274,15 @@ fn hostile_inputs_get_the_documented_exit_code_and_one_line() {
         ),
         case(
             "probe pub --keep-alive NaN",
-            &["probe", "pub", "track", "--keep-alive", "NaN", "-c", &config],
+            &[
+                "probe",
+                "pub",
+                "track",
+                "--keep-alive",
+                "NaN",
+                "-c",
+                &config,
+            ],
             2,
             "--keep-alive",
         ),
