@@ -39,7 +39,9 @@ pub struct Intercept {
 /// must first turn round, and a farther stop would only make it turn faster and leave it far
 /// from home for the next throw. (Letting it pass through as well cost catches everywhere
 /// `evcatch eval` looks: physics at events 93.5 → 90.3 % of field 08–09, 33 Hz 90.3 → 85.5 %,
-/// simulated 10 Hz 46.0 → 44.0 %; none gained.)
+/// simulated 10 Hz 46.0 → 44.0 %; none gained. Letting it pass through only when the move to
+/// rest would miss by over 2 or 3.5 cm left the simulated events split at 96.7 % and cost 10 Hz
+/// 2–3 throws: the misses it touched ended 1–2 cm farther off.)
 pub fn intercept(
     model: &MotionModel,
     from: &AxisState,
