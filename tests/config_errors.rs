@@ -113,6 +113,16 @@ const CASES: &[(&str, &str, &[&str])] = &[
         &["[franka] line", "not reachable"],
     ),
     (
+        "a reference posture outside the joint limits",
+        "[franka.line]\nreference_rad = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]\n",
+        &["[franka] line", "reference posture joint 4"],
+    ),
+    (
+        "a reference posture of three joints",
+        "[franka.line]\nreference_rad = [0.0, 0.0, 0.0]\n",
+        &["reference_rad"],
+    ),
+    (
         "over a Franka limit",
         "[franka.motion]\nmax_jerk_mps3 = 9000.0\n",
         &["[franka] motion", "max_jerk_mps3"],

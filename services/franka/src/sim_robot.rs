@@ -3,7 +3,7 @@
 //! motion (refused with the reason otherwise); every tick solves the inverse kinematics and
 //! runs the executed joints through Franka's finite-difference limit monitor.
 
-use crate::ik::{DEFAULT_REFERENCE, LineIk, VerticalLine};
+use crate::ik::{LineIk, VerticalLine};
 use crate::kinematics::Joints;
 use crate::limits::{JointLimits, JointMonitor, Violation};
 use crate::line_path::{LinePath, scale_joint_limits};
@@ -102,7 +102,7 @@ impl SimPanda {
     /// A Panda on `line`, at rest at the home height at sensor time `t_us`.
     pub fn new(line: &VerticalLine, motion: &MotionConfig, t_us: i64) -> Result<Self, SimError> {
         let (model, path) = capability(line, motion)?;
-        let ik = LineIk::new(*line, DEFAULT_REFERENCE)?;
+        let ik = LineIk::new(*line)?;
         let home = motion.home_height_m;
         let q = ik.solve(home, &path.joints(home))?;
         let monitor = JointMonitor::new(&JointLimits::PANDA, TICK_US as f64 * 1e-6)

@@ -2,9 +2,9 @@
 //! within their limits, instead of one set of bounds made for the hardest moves of the range.
 //!
 //! The joint-safe bounds of a line are set by its worst moves (full-range moves, near the
-//! stretched end of the line): 2.6 m/s² on the default line, where the Cartesian limit is 13.
-//! Most moves between two heights have room for 3–4.5 m/s² (a 7.5 cm correction from 0.41 m
-//! takes 260 ms instead of 346). Ruckig plans with constant bounds, so a move's bounds are
+//! stretched ends of the line): 3.1 m/s² on the default line's configured range, where the
+//! Cartesian limit is 13. Most moves between two heights have room for more (a 7.5 cm
+//! correction from 0.41 m takes 237 ms instead of 317). Ruckig plans with constant bounds, so a move's bounds are
 //! looked up in a table of time scales for rest-to-rest moves between grid heights, made once
 //! at start, and every move planned with them is checked against the joint limits before it is
 //! used. A move that does not pass (one starting in motion, say) falls back to the line's

@@ -1,6 +1,7 @@
 //! `[franka]`: which robot, where its gripper line is, and how it moves.
 
 use crate::ik::{VerticalLine, default_line};
+use crate::kinematics::Joints;
 use crate::motion::MotionConfig;
 use evcatch_runtime::{Validate, WaitMode};
 use serde::Deserialize;
@@ -25,6 +26,10 @@ pub struct LineConfig {
     pub y_m: f64,
     /// Base-frame z of the table top, m.
     pub table_z_m: f64,
+    /// The arm's reference posture along the line, joints 1–7, rad: the IK takes the joints
+    /// nearest it, which sets how fast the gripper can move (a line placed elsewhere may want
+    /// another; see `DEFAULT_REFERENCE` in `panda/src/ik.rs` for how the default was found).
+    pub reference_rad: Joints,
 }
 
 impl Default for LineConfig {
@@ -34,6 +39,7 @@ impl Default for LineConfig {
             x_m: l.x_m,
             y_m: l.y_m,
             table_z_m: l.table_z_m,
+            reference_rad: l.reference,
         }
     }
 }
@@ -94,6 +100,7 @@ impl FrankaConfig {
             table_z_m: self.line.table_z_m,
             height_min_m: self.motion.height_min_m,
             height_max_m: self.motion.height_max_m,
+            reference: self.line.reference_rad,
         }
     }
 }

@@ -26,6 +26,10 @@ pub struct VerticalLine {
     pub height_min_m: f64,
     /// Highest TCP height above the table, m.
     pub height_max_m: f64,
+    /// The arm's posture along the line, rad: of the joints that put the hand on the line
+    /// (one redundant degree of freedom), the IK takes those closest to it. It decides how
+    /// the vertical motion is shared among the joints, and so how fast the gripper can move.
+    pub reference: Joints,
 }
 
 /// Why a [`VerticalLine`] is unusable.
@@ -47,6 +51,14 @@ pub enum LineError {
         /// `height_max_m`.
         max_m: f64,
     },
+    /// The reference posture is not finite or outside the joint limits.
+    #[error("reference posture joint {} = {value} rad is not finite or outside its limits", joint + 1)]
+    Reference {
+        /// 0-based joint index.
+        joint: usize,
+        /// Its value, rad.
+        value: f64,
+    },
 }
 
 impl VerticalLine {
@@ -60,7 +72,8 @@ impl VerticalLine {
         height_m >= self.height_min_m && height_m <= self.height_max_m
     }
 
-    /// Checks that every parameter is finite and the height range is not empty.
+    /// Checks that every parameter is finite, the height range is not empty and the reference
+    /// posture lies within the joint limits.
     pub fn validate(&self) -> Result<(), LineError> {
         let fields = [
             ("x_m", self.x_m),
@@ -78,6 +91,12 @@ impl VerticalLine {
                 max_m: self.height_max_m,
             });
         }
+        if let Some(joint) = JointLimits::PANDA.first_outside(&self.reference) {
+            return Err(LineError::Reference {
+                joint,
+                value: self.reference[joint],
+            });
+        }
         Ok(())
     }
 }
@@ -86,17 +105,17 @@ impl VerticalLine {
 /// base stands on a pedestal beside it), at x = 0.65 m, y = −0.15 m. Use it with
 /// [`DEFAULT_REFERENCE`] ([`default_ik`]).
 ///
-/// Chosen by the `search_default_line` test (`cargo test --release -p evcatch-franka --lib --
+/// Chosen by the `search_default_line` test (`cargo test --release -p evcatch-panda --lib --
 /// --ignored --nocapture search_default_line`) over x 0.55–0.70 m, y −0.15/0/0.15 m, table z
 /// −0.25…−0.05 m and reference swivels 0–2 rad: among the candidates whose whole line keeps
 /// 0.2 rad from every position bound, it leaves the most headroom to the worst joint
 /// derivative limit in the 0.025 → 0.625 m quintic move (s = 10τ³ − 15τ⁴ + 6τ⁵) sampled at
-/// 1 kHz. Measured with backward differences (`default_line_quintic_moves`):
-/// - in 1.1 s: joint position margin 0.345 rad, velocity 73.5 %, acceleration 72.8 %, jerk
-///   1.6 % of the limits (joint 2 dominates); TCP velocity 60.2 %, acceleration 22.0 %,
-///   jerk 0.4 %.
-/// - in 0.5 s the quintic is out of the Panda's reach: velocity 161.7 %, acceleration 352.4 %,
-///   jerk 16.8 %; TCP velocity 132.4 %, acceleration 106.6 % (faster moves need a profile
+/// 1 kHz. Its reference posture was then searched on its own ([`DEFAULT_REFERENCE`]).
+/// Measured with backward differences (`default_line_quintic_moves`):
+/// - in 1.1 s: joint position margin 0.310 rad, velocity 70.2 %, acceleration 68.0 %, jerk
+///   1.5 % of the limits; TCP velocity 60.2 %, acceleration 22.0 %, jerk 0.4 %.
+/// - in 0.5 s the quintic is out of the Panda's reach: velocity 154.5 %, acceleration 329.3 %,
+///   jerk 16.1 %; TCP velocity 132.4 %, acceleration 106.6 % (faster moves need a profile
 ///   bounded in velocity and acceleration).
 ///
 /// With [`Q_READY`] as the reference the best line of that grid uses 94 % of joint 2's
@@ -109,21 +128,19 @@ pub fn default_line() -> VerticalLine {
         table_z_m: -0.175,
         height_min_m: 0.0,
         height_max_m: 0.65,
+        reference: DEFAULT_REFERENCE,
     }
 }
 
-/// The reference posture for [`default_line`]: [`Q_READY`] with the elbow swung sideways
-/// (joint 1 turned by +1.6 rad, joint 3 by −1.6 rad). Seeds far from it (even [`Q_READY`])
-/// still converge to the same joints, just in more iterations.
-pub const DEFAULT_REFERENCE: Joints = [
-    1.6,
-    -std::f64::consts::FRAC_PI_4,
-    -1.6,
-    -3.0 * std::f64::consts::FRAC_PI_4,
-    0.0,
-    std::f64::consts::FRAC_PI_2,
-    std::f64::consts::FRAC_PI_4,
-];
+/// The reference posture for [`default_line`]: what [`crate::posture::search`] finds on the
+/// configured range (0.02–0.63 m) from the ready posture with the elbow swung sideways (joint
+/// 1 +1.6 rad, joint 3 −1.6 rad, the posture found with the line), the unit test
+/// `the_search_reproduces_the_default_posture_and_it_moves_faster` checks it. Joint 2 binds
+/// less: 5.5 m/s² from rest over the crossing heights instead of 4.6, the line's ends 3.3
+/// instead of 3.1, every joint at least 0.3 rad inside its bounds; the shoulder pitches back
+/// and the wrist takes part of the vertical motion, the elbow stays above the base. Seeds far
+/// from it (even [`Q_READY`]) still converge to the same joints, in more iterations.
+pub const DEFAULT_REFERENCE: Joints = [2.24, -1.43, -1.6, -1.98, 0.0, 1.57, 1.43];
 
 /// Why [`LineIk`] found no joints.
 #[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
@@ -131,14 +148,6 @@ pub enum IkError {
     /// The line itself is unusable.
     #[error(transparent)]
     Line(#[from] LineError),
-    /// The reference posture is not finite or outside the joint limits.
-    #[error("reference posture joint {} = {value} rad is not finite or outside its limits", joint + 1)]
-    Reference {
-        /// 0-based joint index.
-        joint: usize,
-        /// Its value, rad.
-        value: f64,
-    },
     /// The requested height is NaN or infinite.
     #[error("height {height_m} m is not a finite number")]
     NonFiniteHeight {
@@ -239,18 +248,12 @@ const NULL_GAIN_MAX: f64 = 20.0;
 const MAX_STEP_RAD: f64 = 0.3;
 
 impl LineIk {
-    /// An IK for `line`, preferring postures close to `reference` (finite and within limits).
-    pub fn new(line: VerticalLine, reference: Joints) -> Result<Self, IkError> {
+    /// An IK for `line`, preferring postures close to its reference posture.
+    pub fn new(line: VerticalLine) -> Result<Self, IkError> {
         line.validate()?;
-        if let Some(joint) = JointLimits::PANDA.first_outside(&reference) {
-            return Err(IkError::Reference {
-                joint,
-                value: reference[joint],
-            });
-        }
         Ok(Self {
             line,
-            reference,
+            reference: line.reference,
             orientation: hand_down(),
         })
     }
@@ -482,7 +485,7 @@ mod tests {
             x_m: 2.0,
             ..default_line()
         };
-        let err = LineIk::new(far, Q_READY)
+        let err = LineIk::new(far)
             .expect("valid")
             .solve(0.3, &Q_READY)
             .expect_err("must fail");
@@ -500,26 +503,26 @@ mod tests {
             nan.validate(),
             Err(LineError::NonFinite { name: "y_m", .. })
         ));
-        assert!(LineIk::new(nan, Q_READY).is_err());
+        assert!(LineIk::new(nan).is_err());
         let empty = VerticalLine {
             height_min_m: 0.5,
             height_max_m: 0.4,
             ..default_line()
         };
         assert!(matches!(
-            LineIk::new(empty, Q_READY),
+            LineIk::new(empty),
             Err(IkError::Line(LineError::EmptyRange { .. }))
         ));
         let mut reference = Q_READY;
         reference[3] = 0.0;
         assert!(matches!(
-            LineIk::new(default_line(), reference),
-            Err(IkError::Reference { joint: 3, .. })
+            LineIk::new(VerticalLine {
+                reference,
+                ..default_line()
+            }),
+            Err(IkError::Line(LineError::Reference { joint: 3, .. }))
         ));
-        assert_eq!(
-            LineIk::new(default_line(), DEFAULT_REFERENCE).as_ref(),
-            Ok(&default_ik())
-        );
+        assert_eq!(LineIk::new(default_line()).as_ref(), Ok(&default_ik()));
     }
 
     /// The closed-form quintic rest-to-rest height profile.
@@ -580,7 +583,7 @@ mod tests {
     /// `None` if the move breaks a limit or the whole line is not reachable with 0.2 rad of
     /// position margin.
     fn score(line: VerticalLine, reference: Joints) -> Option<(f64, Usage, Usage)> {
-        let ik = LineIk::new(line, reference).ok()?;
+        let ik = LineIk::new(VerticalLine { reference, ..line }).ok()?;
         let mut q = ik.solve(0.0, &reference).ok()?;
         let mut margin = f64::INFINITY;
         for k in 0..=650 {

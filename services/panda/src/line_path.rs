@@ -6,7 +6,7 @@
 //! with q′, q″, q‴ = dⁿq/dhⁿ from finite differences of the table (the IK converges to 1e-9,
 //! far below what a 2 mm step amplifies).
 
-use crate::ik::{DEFAULT_REFERENCE, IkError, LineIk, VerticalLine};
+use crate::ik::{IkError, LineIk, VerticalLine};
 use crate::kinematics::Joints;
 use crate::limits::{JointLimits, JointUsage, Violation};
 use crate::profile::{AxisLimits, AxisState, JerkLimited, Profile};
@@ -37,6 +37,7 @@ impl LinePath {
     /// Tabulates `line` (2 mm steps, two margin steps beyond each end), solving the IK
     /// outwards from the middle of the line, near the line's reference posture.
     pub fn new(line: &VerticalLine) -> Result<Self, IkError> {
+        let reference = &line.reference;
         let h0 = line.height_min_m - 2.0 * STEP_M;
         let n = ((line.height_max_m - line.height_min_m) / STEP_M).ceil() as usize + 5;
         // The IK takes heights on its line only: widen it by the margin steps.
@@ -45,12 +46,12 @@ impl LinePath {
             height_max_m: h0 + (n - 1) as f64 * STEP_M,
             ..*line
         };
-        let ik = LineIk::new(wide, DEFAULT_REFERENCE)?;
+        let ik = LineIk::new(wide)?;
         // Start from the middle of the line and walk both ways, so both halves stay on the
-        // branch of the ready posture.
+        // branch of the reference posture.
         let mid = n / 2;
-        let mut q = vec![DEFAULT_REFERENCE; n];
-        q[mid] = ik.solve(h0 + mid as f64 * STEP_M, &DEFAULT_REFERENCE)?;
+        let mut q = vec![*reference; n];
+        q[mid] = ik.solve(h0 + mid as f64 * STEP_M, reference)?;
         for k in (0..mid).rev() {
             q[k] = ik.solve(h0 + k as f64 * STEP_M, &q[k + 1])?;
         }
@@ -92,6 +93,16 @@ impl LinePath {
     /// The joints at height `h` (interpolated; use the IK for control).
     pub fn joints(&self, h: f64) -> Joints {
         self.at(&self.q, h)
+    }
+
+    /// The largest vertical acceleration the gripper has from rest at height `h` with only
+    /// `headroom` of each joint's acceleration bound used, m/s² (q̈ = q′·ḧ at ḣ = 0): the
+    /// measure of how well a reference posture shares the vertical motion among the joints.
+    pub fn rest_acceleration(&self, h: f64, limits: &JointLimits, headroom: f64) -> f64 {
+        let d1 = self.at(&self.d1, h);
+        (0..7)
+            .map(|i| headroom * limits.ddq_max[i] / d1[i].abs())
+            .fold(f64::INFINITY, f64::min)
     }
 
     /// Checks a profile, sampled every `dt_s`, against the line's range and every joint limit
@@ -248,7 +259,7 @@ mod tests {
     fn the_table_follows_the_line_and_its_derivatives_match_the_ik() {
         let line = default_line();
         let path = LinePath::new(&line).expect("valid in this test");
-        let ik = LineIk::new(line, DEFAULT_REFERENCE).expect("valid in this test");
+        let ik = LineIk::new(line).expect("valid in this test");
         for h in [0.013, 0.2, 0.4444, 0.6] {
             let q = path.joints(h);
             // Interpolated joints put the TCP on the line within 0.1 mm.

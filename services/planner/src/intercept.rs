@@ -6,8 +6,9 @@
 //! braking costs. Passing through the target and stopping beyond it skips the braking: from
 //! rest it covers up to a·T²/2 in T. That is worth a few catches in a hundred, not more: the
 //! late re-targets that decide the misses (the last bounce seen 150–250 ms before the crossing,
-//! the target 4–8 cm away at this arm's joint-safe 2.6 m/s²) mostly need more than
-//! accelerating throughout gives. The move is an ordinary time-optimal move to rest, only at a
+//! the target 4–8 cm away at this arm's joint-safe 3–5 m/s²) mostly need more than
+//! accelerating throughout gives; what caught them was a faster arm (the reference posture
+//! of `evcatch_panda::ik::DEFAULT_REFERENCE`). The move is an ordinary time-optimal move to rest, only at a
 //! stop height beyond the target inside the line's range, so the driver executes and checks it
 //! like any other; only the planner knows it aims short of the stop.
 
