@@ -32,6 +32,7 @@ const VERBS: &[&[&str]] = &[
     &["eval"],
     &["replay"],
     &["calibrate"],
+    &["posture"],
     &["ctl", "status"],
     &["ctl", "restart"],
     &["ctl", "stop"],
@@ -503,4 +504,65 @@ fn a_closed_stdout_ends_a_verb_quietly() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(!err.contains("panicked"), "{err}");
     assert_eq!(out.status.code(), Some(141), "{err}");
+}
+
+/// `evcatch posture`: the default posture is where its own search ends; a line placed
+/// elsewhere gets a faster posture as a config line the config check accepts; a posture too
+/// near a joint bound is one error line.
+#[test]
+fn posture_scores_the_configured_line_and_prints_a_faster_posture_as_config() {
+    let mut sb = Sandbox::new("");
+    let base = std::fs::read_to_string(&sb.config).expect("sandbox config");
+    // The sandbox config with `line` as its `[franka.line]`, written to `name`.
+    let with_line = |sb: &Sandbox, name: &str, line: &str| -> std::path::PathBuf {
+        sb.write(name, &format!("{base}[franka.line]\n{line}\n"))
+    };
+    let posture = |sb: &mut Sandbox, config: &std::path::Path| {
+        let mut c = sb.evcatch();
+        c.arg("posture").arg("-c").arg(config);
+        sb.run(c, Duration::from_secs(30))
+    };
+    let config = sb.config.clone();
+    let done = posture(&mut sb, &config);
+    assert!(done.status.success(), "{}", done.stderr);
+    assert!(
+        done.stdout.contains("configured [2.24, -1.43") && done.stdout.contains("keep it"),
+        "{}",
+        done.stdout
+    );
+    let elsewhere = "x_m = 0.55\ny_m = 0.0\ntable_z_m = -0.1";
+    let config = with_line(&sb, "elsewhere.toml", elsewhere);
+    let done = posture(&mut sb, &config);
+    assert!(done.status.success(), "{}", done.stderr);
+    let found = done
+        .stdout
+        .lines()
+        .find(|l| l.starts_with("reference_rad = ["))
+        .unwrap_or_else(|| panic!("no config line: {}", done.stdout));
+    assert!(
+        done.stdout.contains("% over the crossings"),
+        "{}",
+        done.stdout
+    );
+    let adopted = with_line(&sb, "adopted.toml", &format!("{elsewhere}\n{found}"));
+    let mut c = sb.evcatch();
+    c.arg("config").arg(&adopted);
+    let done = sb.run(c, Duration::from_secs(30));
+    assert!(done.status.success(), "{found}: {}", done.stderr);
+    let near = with_line(
+        &sb,
+        "near.toml",
+        "reference_rad = [2.24, -1.43, -1.6, -1.98, 0.0, 1.57, 2.75]",
+    );
+    let done = posture(&mut sb, &near);
+    let lines = done.stderr_lines();
+    assert!(
+        done.status.code() == Some(1)
+            && lines.len() == 1
+            && lines[0].starts_with("evcatch: error: posture: joint"),
+        "{:?}: {}",
+        done.status,
+        done.stderr
+    );
+    sb.finish();
 }

@@ -47,6 +47,8 @@ enum Verb {
     Replay(cmd::replay::ReplayArgs),
     /// Fit the pixel→height calibration to `pixel_y,robot_z_m` pairs.
     Calibrate(cmd::calibrate::CalibrateArgs),
+    /// Score the arm's reference posture on the configured line and search for a faster one.
+    Posture(cmd::posture::PostureArgs),
     /// Bring a new lab up from one recorded session: geometry, physics priors, fine-tuned
     /// models, calibration, a deployment config and a report.
     Setup(cmd::setup::SetupArgs),
@@ -152,6 +154,7 @@ fn main() -> ExitCode {
         Verb::Convert(a) => cmd::report(cmd::recording::convert(a)),
         Verb::Replay(a) => cmd::report(cmd::replay::run(a)),
         Verb::Calibrate(a) => cmd::report(cmd::calibrate::run(a)),
+        Verb::Posture(a) => cmd::report(cmd::posture::run(a)),
         Verb::Setup(a) => cmd::report(cmd::setup::run(a)),
         Verb::Simulate(a) => cmd::report(cmd::recording::simulate(a)),
     }

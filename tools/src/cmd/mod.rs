@@ -10,6 +10,7 @@ pub mod eval;
 pub mod learn;
 pub mod live;
 pub mod plot;
+pub mod posture;
 pub mod probe;
 pub mod recording;
 pub mod replay;
