@@ -3,15 +3,48 @@
 //!
 //! The same `SimPanda` runs as the reference model at the robot's 1 kHz: it takes the
 //! commands, refuses any that would break a limit (before motion, with the reason), and yields
-//! the gripper height of every tick; the robot is commanded the Cartesian pose on the line at
-//! that height with the orientation it had at start. Robot state is published from what the
-//! robot reports. There is no referee on a real robot (no truth channel).
+//! the gripper height and joints of every tick; the robot is commanded the Cartesian pose on the
+//! line at that height with the orientation it had at start, and the model's elbow (joint 3):
+//! every limit was checked on the model's joints, and the robot's own IK would otherwise keep
+//! the elbow where it started, a different joint motion. The arm must start in the line's
+//! posture ([`posture_mismatch`]). Robot state is published from what the robot reports. There
+//! is no referee on a real robot (no truth channel).
 //!
 //! Tested without a robot: it builds in CI, and the command path (decoding, limit checks,
 //! profiles) is the simulated one, covered by its tests. Not tested: a real control loop.
 
 use crate::config::FrankaConfig;
+use crate::kinematics::Joints;
 use evcatch_runtime::{ServiceContext, ServiceError};
+
+/// How far a real joint may sit from the line's posture at start, rad: beyond it the first
+/// commanded pose would pull the arm into the model's posture at once (a reflex stop).
+pub const POSTURE_TOLERANCE_RAD: f64 = 0.05;
+
+/// Why the arm's joints `actual` are not the line's posture `expected` at the same height (the
+/// first joint off by more than [`POSTURE_TOLERANCE_RAD`], or a joint that is not a number),
+/// as the line to print; `None` when they are.
+pub fn posture_mismatch(expected: &Joints, actual: &Joints) -> Option<String> {
+    let off = (0..7).find(|&i| {
+        let d = (actual[i] - expected[i]).abs();
+        d.is_nan() || d > POSTURE_TOLERANCE_RAD
+    })?;
+    let show = |q: &Joints| -> String {
+        let parts: Vec<String> = q.iter().map(|x| format!("{x:.2}")).collect();
+        format!("[{}]", parts.join(", "))
+    };
+    Some(format!(
+        "the arm is not in the line's posture: joint {} is at {:.3} rad, the posture has {:.3} \
+         (joints {} against {}); move it there first, or set [franka.line] reference_rad = {} \
+         to adopt this one",
+        off + 1,
+        actual[off],
+        expected[off],
+        show(actual),
+        show(expected),
+        show(actual)
+    ))
+}
 
 /// Runs the driver against a real robot until shutdown.
 #[cfg(not(feature = "fci"))]
@@ -55,6 +88,11 @@ pub fn run(ctx: &mut ServiceContext, config: &FrankaConfig) -> Result<(), Servic
     };
     let mut reference =
         SimPanda::new(&line, &motion, 0).map_err(|e| ServiceError::Runtime(e.to_string()))?;
+    if let Some(why) = posture_mismatch(&reference.tick_state().q, &start.q) {
+        return Err(ServiceError::Runtime(format!("fci: {why}")));
+    }
+    // The flip of joint 4 the robot's IK keeps; joint 3 follows the model.
+    let flip = start.elbow[1];
     let mode = ctx.wait_mode(config.wait);
     let commands = ctx.ipc.inbox_for::<Commands>(mode)?;
     let mut states = ctx.ipc.outbox::<RobotStates>()?;
@@ -91,6 +129,7 @@ pub fn run(ctx: &mut ServiceContext, config: &FrankaConfig) -> Result<(), Servic
         }
         let tick = reference.step();
         out.O_T_EE[14] = line.table_z_m + tick.axis.position;
+        out.elbow = Some([tick.q[2], flip]);
         let now = clock.now_us().unwrap_or(tick.t_us);
         let published = states.publish(RobotState {
             stamp: Stamp {
@@ -125,4 +164,36 @@ pub fn run(ctx: &mut ServiceContext, config: &FrankaConfig) -> Result<(), Servic
         .control_cartesian_pose(callback, None, None, None)
         .map_err(|e| fail("control loop", e))?;
     failure.map_or(Ok(()), Err)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::ik::default_line;
+    use crate::line_path::LinePath;
+
+    #[test]
+    fn an_arm_in_the_line_posture_passes_and_one_elsewhere_is_told_what_to_do() {
+        let path = LinePath::new(&default_line()).expect("default line");
+        let expected = path.joints(0.28);
+        assert_eq!(posture_mismatch(&expected, &expected), None);
+        let mut near = expected;
+        near[6] += 0.04;
+        assert_eq!(posture_mismatch(&expected, &near), None);
+        // The old default posture, elbow merely swung sideways, at the same height.
+        let old = LinePath::new(&crate::ik::VerticalLine {
+            reference: [1.6, -0.785, -1.6, -2.356, 0.0, 1.571, 0.785],
+            ..default_line()
+        })
+        .expect("old posture reaches the line")
+        .joints(0.28);
+        let why = posture_mismatch(&expected, &old).expect("a different posture");
+        assert!(
+            why.contains("reference_rad = [") && !why.contains('\n'),
+            "{why}"
+        );
+        let mut nan = expected;
+        nan[2] = f64::NAN;
+        assert!(posture_mismatch(&expected, &nan).is_some());
+    }
 }
