@@ -224,7 +224,6 @@ pub struct IkSolution {
 #[derive(Debug, Clone, PartialEq)]
 pub struct LineIk {
     line: VerticalLine,
-    reference: Joints,
     orientation: Matrix3<f64>,
 }
 
@@ -253,7 +252,6 @@ impl LineIk {
         line.validate()?;
         Ok(Self {
             line,
-            reference: line.reference,
             orientation: hand_down(),
         })
     }
@@ -263,9 +261,9 @@ impl LineIk {
         &self.line
     }
 
-    /// The reference posture.
+    /// The reference posture (the line's).
     pub fn reference(&self) -> &Joints {
-        &self.reference
+        &self.line.reference
     }
 
     /// The fixed TCP orientation (hand pointing down), base frame.
@@ -298,7 +296,7 @@ impl LineIk {
             });
         }
         let target = self.line.point(height_m);
-        let reference = Vector7::from(self.reference);
+        let reference = Vector7::from(self.line.reference);
         let mut q = Vector7::from(*seed);
         let (mut position_error_m, mut orientation_error_rad) = (f64::INFINITY, f64::INFINITY);
         let mut null_gain = 1.0;
@@ -372,7 +370,6 @@ impl LineIk {
 pub fn default_ik() -> LineIk {
     LineIk {
         line: default_line(),
-        reference: DEFAULT_REFERENCE,
         orientation: hand_down(),
     }
 }
@@ -543,7 +540,7 @@ mod tests {
         let steps = (duration_s / DT).round() as i64;
         let mut monitor =
             MotionMonitor::new(&JointLimits::PANDA, &CartesianLimits::PANDA, DT).expect("period");
-        let mut q = ik.solve(from, &ik.reference)?;
+        let mut q = ik.solve(from, ik.reference())?;
         for k in -rest..=steps + rest {
             let height = quintic(from, to, duration_s, k as f64 * DT);
             q = ik.solve(height, &q)?;
