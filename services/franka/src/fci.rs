@@ -15,6 +15,7 @@
 
 use crate::config::FrankaConfig;
 use crate::kinematics::Joints;
+use evcatch_panda::posture::toml_joints;
 use evcatch_runtime::{ServiceContext, ServiceError};
 
 /// How far a real joint may sit from the line's posture at start, rad: beyond it the first
@@ -29,10 +30,6 @@ pub fn posture_mismatch(expected: &Joints, actual: &Joints) -> Option<String> {
         let d = (actual[i] - expected[i]).abs();
         d.is_nan() || d > POSTURE_TOLERANCE_RAD
     })?;
-    let show = |q: &Joints| -> String {
-        let parts: Vec<String> = q.iter().map(|x| format!("{x:.2}")).collect();
-        format!("[{}]", parts.join(", "))
-    };
     Some(format!(
         "the arm is not in the line's posture: joint {} is at {:.3} rad, the posture has {:.3} \
          (joints {} against {}); move it there first, or set [franka.line] reference_rad = {} \
@@ -40,9 +37,9 @@ pub fn posture_mismatch(expected: &Joints, actual: &Joints) -> Option<String> {
         off + 1,
         actual[off],
         expected[off],
-        show(actual),
-        show(expected),
-        show(actual)
+        toml_joints(actual),
+        toml_joints(expected),
+        toml_joints(actual)
     ))
 }
 

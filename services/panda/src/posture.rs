@@ -98,6 +98,12 @@ pub fn score(line: &VerticalLine) -> Result<PostureScore, PostureError> {
     })
 }
 
+/// `q` as a TOML array at 0.01 rad (the search's lattice): what a `reference_rad` line holds.
+pub fn toml_joints(q: &Joints) -> String {
+    let parts: Vec<String> = q.iter().map(|x| format!("{x:.2}")).collect();
+    format!("[{}]", parts.join(", "))
+}
+
 /// What [`search`] found.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PostureSearch {

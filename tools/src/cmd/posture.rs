@@ -3,7 +3,7 @@
 
 use super::CliError;
 use evcatch_panda::config::FrankaConfig;
-use evcatch_panda::posture::{PostureScore, search};
+use evcatch_panda::posture::{PostureScore, search, toml_joints};
 use std::path::PathBuf;
 
 /// Options of `evcatch posture`.
@@ -20,11 +20,6 @@ fn describe(s: &PostureScore) -> String {
         "{:.2} m/s² over the crossings, {:.2} at the line's ends",
         s.crossings_mps2, s.ends_mps2
     )
-}
-
-fn toml_joints(q: &[f64; 7]) -> String {
-    let parts: Vec<String> = q.iter().map(|x| format!("{x:.2}")).collect();
-    format!("[{}]", parts.join(", "))
 }
 
 /// Prints the configured posture's score, the searched one's and its `reference_rad` line.
